@@ -1,0 +1,57 @@
+"""rtcodec: a rigid-transform-basis codec for animated triangle meshes (.rtb).
+
+Public API::
+
+    import rtcodec
+    data = rtcodec.encode(animation, tol=0.01)          # bytes
+    animation2 = rtcodec.decode(data, smooth=False)     # Animation
+    with rtcodec.open("file.rtb") as reader:            # streaming and random access
+        frame = reader.frame(10)
+"""
+
+from .api import decode, encode, encode_to, open
+from .errors import (
+    ChecksumError,
+    CorruptDataError,
+    InputFileError,
+    InvalidAnimationError,
+    InvalidArgumentError,
+    LimitExceededError,
+    RtbFormatError,
+    RtcodecError,
+    TruncatedError,
+    UnsupportedInputError,
+    UnsupportedVersionError,
+)
+from .format.limits import Limits
+from .model import Animation, FrameSource
+from .stream.decoder import Decoder
+from .stream.encoder import Encoder
+from .stream.reader import Reader
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "encode",
+    "encode_to",
+    "decode",
+    "open",
+    "Animation",
+    "FrameSource",
+    "Encoder",
+    "Decoder",
+    "Reader",
+    "Limits",
+    "RtcodecError",
+    "InvalidAnimationError",
+    "InvalidArgumentError",
+    "InputFileError",
+    "UnsupportedInputError",
+    "RtbFormatError",
+    "TruncatedError",
+    "ChecksumError",
+    "UnsupportedVersionError",
+    "LimitExceededError",
+    "CorruptDataError",
+    "__version__",
+]

@@ -1,0 +1,1 @@
+"""Bytes: the .rtb container's framing, limits and chunk records (see spec/rtb-v1.md)."""

@@ -1,0 +1,461 @@
+"""Chunk records: each chunk's payload as a dataclass, built and parsed both ways.
+
+``Record.to_payload()`` gives the decoded payload bytes (the framing layer
+compresses and checksums them); ``Record.from_payload(data, ...)`` parses and
+validates, raising :class:`~rtcodec.errors.RtbFormatError` subclasses that name
+the chunk and field. Array fields are numpy arrays. Byte layouts are in
+spec/rtb-v1.md section 4; the field tables there and the construct structs
+here must agree.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import construct as cs
+import numpy as np
+
+from ..errors import CorruptDataError, UnsupportedVersionError, describe
+from .constants import (
+    MESH_CODEC_RAW,
+    MESH_CODEC_VALENCE,
+    METRIC_CODES,
+    SMALL_CODING_EXACT,
+    SMALL_CODING_QUANTISED,
+    UNKNOWN_FRAME_COUNT,
+    VERTEX_ORDER_CANONICAL,
+    VERTEX_ORDER_USER,
+)
+from .intcode import pack_ints, pack_uints, unpack_ints, unpack_uints
+from .limits import Limits
+
+__all__ = [
+    "StreamHeader",
+    "MeshRecord",
+    "MetadataRecord",
+    "LabelRecord",
+    "TransformTable",
+    "SmallTable",
+    "FrameIndex",
+    "EndRecord",
+]
+
+
+def _parse_fixed(struct: cs.Struct, data: bytes, name: str):
+    if len(data) < struct.sizeof():
+        raise CorruptDataError(describe(f"{name} payload too short", expected=f">= {struct.sizeof()} bytes", found=len(data), chunk=name))
+    return struct.parse(bytes(data[: struct.sizeof()]))
+
+
+def _exact_length(data: bytes, used: int, name: str) -> None:
+    if len(data) != used:
+        raise CorruptDataError(describe(f"{name} payload has trailing bytes", expected=f"{used} bytes", found=len(data), chunk=name))
+
+
+def _finite_positive(value: float, name: str, field_name: str, *, allow_zero: bool = False) -> None:
+    if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise CorruptDataError(describe(f"{field_name} must be a finite positive number", found=value, chunk=name, field=field_name))
+
+
+# --- HEAD ---------------------------------------------------------------------
+
+_HEAD = cs.Struct(
+    "vertex_count" / cs.Int32ul,
+    "face_count" / cs.Int32ul,
+    "frame_count" / cs.Int32ul,
+    "fps" / cs.Float64l,
+    "tol" / cs.Float64l,
+    "metric" / cs.Int8ul,
+    "vertex_order" / cs.Int8ul,
+    "sigma" / cs.Int8ul,
+    "tau" / cs.Int8ul,
+    "base_frame_index" / cs.Int32ul,
+)
+
+
+@dataclass(frozen=True)
+class StreamHeader:
+    """HEAD: what a decoder must know before the first frame."""
+
+    vertex_count: int
+    face_count: int
+    frame_count: int | None  # None: unknown when the stream started (END has it)
+    fps: float
+    tol: float
+    metric: str
+    vertex_order: int = VERTEX_ORDER_USER
+    sigma: int = 1
+    tau: int = 0
+    base_frame_index: int = 0
+
+    def to_payload(self) -> bytes:
+        return _HEAD.build(
+            dict(
+                vertex_count=self.vertex_count,
+                face_count=self.face_count,
+                frame_count=UNKNOWN_FRAME_COUNT if self.frame_count is None else self.frame_count,
+                fps=self.fps,
+                tol=self.tol,
+                metric=METRIC_CODES[self.metric],
+                vertex_order=self.vertex_order,
+                sigma=self.sigma,
+                tau=self.tau,
+                base_frame_index=self.base_frame_index,
+            )
+        )
+
+    @classmethod
+    def from_payload(cls, data: bytes, limits: Limits) -> "StreamHeader":
+        name = "HEAD"
+        raw = _parse_fixed(_HEAD, data, name)
+        _exact_length(data, _HEAD.sizeof(), name)
+        if raw.vertex_count < 1:
+            raise CorruptDataError(describe("stream has no vertices", expected=">= 1", found=0, chunk=name, field="vertex_count"))
+        limits.check("vertex_count", raw.vertex_count, "max_vertex_count", chunk=name, field="vertex_count")
+        limits.check("face_count", raw.face_count, "max_face_count", chunk=name, field="face_count")
+        frame_count = None if raw.frame_count == UNKNOWN_FRAME_COUNT else raw.frame_count
+        if frame_count is not None:
+            limits.check("frame_count", frame_count, "max_frame_count", chunk=name, field="frame_count")
+        _finite_positive(raw.fps, name, "fps")
+        _finite_positive(raw.tol, name, "tol", allow_zero=True)
+        metrics = {code: metric for metric, code in METRIC_CODES.items()}
+        if raw.metric not in metrics:
+            raise UnsupportedVersionError(describe("unknown metric code", expected=sorted(metrics), found=raw.metric, chunk=name, field="metric"))
+        if raw.vertex_order not in (VERTEX_ORDER_USER, VERTEX_ORDER_CANONICAL):
+            raise UnsupportedVersionError(describe("unknown vertex_order", expected="0 or 1", found=raw.vertex_order, chunk=name, field="vertex_order"))
+        if frame_count is not None and raw.base_frame_index >= max(frame_count, 1):
+            raise CorruptDataError(describe("base_frame_index past the last frame", expected=f"< {frame_count}", found=raw.base_frame_index, chunk=name, field="base_frame_index"))
+        return cls(
+            vertex_count=raw.vertex_count,
+            face_count=raw.face_count,
+            frame_count=frame_count,
+            fps=raw.fps,
+            tol=raw.tol,
+            metric=metrics[raw.metric],
+            vertex_order=raw.vertex_order,
+            sigma=raw.sigma,
+            tau=raw.tau,
+            base_frame_index=raw.base_frame_index,
+        )
+
+
+# --- MESH ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MeshRecord:
+    """MESH: ``u8 mesh_codec`` then that codec's bytes (raw: float32 positions, int32 faces)."""
+
+    mesh_codec: int
+    body: bytes
+
+    def to_payload(self) -> bytes:
+        return bytes([self.mesh_codec]) + self.body
+
+    @classmethod
+    def from_payload(cls, data: bytes) -> "MeshRecord":
+        if not data:
+            raise CorruptDataError(describe("MESH payload empty", expected="a mesh_codec byte", found="0 bytes", chunk="MESH"))
+        if data[0] not in (MESH_CODEC_RAW, MESH_CODEC_VALENCE):
+            raise UnsupportedVersionError(describe("unknown mesh_codec", expected="0 or 1", found=data[0], chunk="MESH", field="mesh_codec"))
+        return cls(data[0], bytes(data[1:]))
+
+    @staticmethod
+    def raw_body(positions: np.ndarray, faces: np.ndarray) -> bytes:
+        return np.ascontiguousarray(positions, dtype="<f4").tobytes() + np.ascontiguousarray(faces, dtype="<i4").tobytes()
+
+    @staticmethod
+    def parse_raw_body(body: bytes, vertex_count: int, face_count: int) -> tuple[np.ndarray, np.ndarray]:
+        expected = vertex_count * 12 + face_count * 12
+        if len(body) != expected:
+            raise CorruptDataError(describe("raw MESH body size", expected=f"{expected} bytes for {vertex_count} vertices and {face_count} faces", found=len(body), chunk="MESH"))
+        positions = np.frombuffer(body, dtype="<f4", count=vertex_count * 3).reshape(vertex_count, 3).astype(np.float64)
+        faces = np.frombuffer(body, dtype="<i4", offset=vertex_count * 12).reshape(face_count, 3).astype(np.int32)
+        if not np.isfinite(positions).all():
+            raise CorruptDataError(describe("MESH position is not finite", chunk="MESH", field="positions"))
+        if face_count and (faces.min() < 0 or faces.max() >= vertex_count):
+            raise CorruptDataError(describe("MESH face index out of range", expected=f"[0, {vertex_count})", found=f"[{faces.min()}, {faces.max()}]", chunk="MESH", field="faces"))
+        return positions, faces
+
+
+# --- META ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MetadataRecord:
+    """META: one JSON object, UTF-8."""
+
+    values: dict = field(default_factory=dict)
+
+    def to_payload(self) -> bytes:
+        return json.dumps(self.values, sort_keys=True, separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+    @classmethod
+    def from_payload(cls, data: bytes, limits: Limits) -> "MetadataRecord":
+        limits.check("META size", len(data), "max_metadata_size", chunk="META")
+        try:
+            values = json.loads(bytes(data).decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+            raise CorruptDataError(describe(f"META is not UTF-8 JSON ({type(exc).__name__})", chunk="META")) from None
+        if not isinstance(values, dict):
+            raise CorruptDataError(describe("META must hold a JSON object", found=type(values).__name__, chunk="META"))
+        return cls(values)
+
+
+# --- LABL ---------------------------------------------------------------------
+
+_LABL = cs.Struct(
+    "first_frame" / cs.Int32ul,
+    "frame_count" / cs.Int32ul,
+    "piece_count" / cs.Int32ul,
+    "small_count" / cs.Int32ul,
+)
+
+
+@dataclass(frozen=True, eq=False)
+class LabelRecord:
+    """LABL: a window's frame range and the piece of every vertex (-1: small vertex).
+
+    Labels are stored as ``label + 1`` (0 = small) packed at the narrowest width.
+    """
+
+    first_frame: int
+    frame_count: int
+    labels: np.ndarray  # int32 (N,)
+    piece_count: int
+
+    @property
+    def small_count(self) -> int:
+        return int(np.count_nonzero(self.labels < 0))
+
+    def to_payload(self) -> bytes:
+        head = _LABL.build(dict(first_frame=self.first_frame, frame_count=self.frame_count, piece_count=self.piece_count, small_count=self.small_count))
+        return head + pack_uints(self.labels.astype(np.int64) + 1)
+
+    @classmethod
+    def from_payload(cls, data: bytes, vertex_count: int, limits: Limits) -> "LabelRecord":
+        name = "LABL"
+        raw = _parse_fixed(_LABL, data, name)
+        if raw.frame_count < 1:
+            raise CorruptDataError(describe("window without frames", expected=">= 1", found=0, chunk=name, field="frame_count"))
+        limits.check("window frame_count", raw.frame_count, "max_frame_count", chunk=name, field="frame_count")
+        limits.check("window end frame", raw.first_frame + raw.frame_count, "max_frame_count", chunk=name, field="first_frame")
+        if raw.piece_count > vertex_count or raw.small_count > vertex_count:
+            raise CorruptDataError(describe("more pieces or small vertices than vertices", expected=f"<= {vertex_count}", found=f"{raw.piece_count} pieces, {raw.small_count} small", chunk=name, field="piece_count"))
+        stored, used = unpack_uints(data, _LABL.sizeof(), vertex_count, chunk=name, field="labels")
+        _exact_length(data, _LABL.sizeof() + used, name)
+        if stored.size and int(stored.max()) > raw.piece_count:
+            raise CorruptDataError(describe("label out of range", expected=f"<= {raw.piece_count}", found=int(stored.max()), chunk=name, field="labels"))
+        labels = stored.astype(np.int64) - 1
+        counts = np.bincount(labels + 1, minlength=raw.piece_count + 1)
+        if counts[0] != raw.small_count:
+            raise CorruptDataError(describe("small vertex count differs from the labels", expected=raw.small_count, found=int(counts[0]), chunk=name, field="small_count"))
+        if raw.piece_count and counts[1:].min() < 1:
+            raise CorruptDataError(describe("a piece has no vertex", expected="every piece in use", found=f"piece {int(np.argmin(counts[1:]))} empty", chunk=name, field="labels"))
+        return cls(raw.first_frame, raw.frame_count, labels.astype(np.int32), raw.piece_count)
+
+
+# --- RTTB ---------------------------------------------------------------------
+
+_RTTB = cs.Struct("piece_count" / cs.Int32ul, "key_count" / cs.Int32ul, "translation_step" / cs.Float64l)
+
+
+@dataclass(frozen=True, eq=False)
+class TransformTable:
+    """RTTB: a window's quantised rigid transforms.
+
+    ``rotation_steps`` float64 (P,): step of piece p's rotation vector (radians).
+    ``change_mask`` bool (P, F-1): a new key starts at frame f+1 of piece p.
+    ``rotation_ints``/``translation_ints`` int64 (K, 3), keys piece-major in time
+    order; stored as the difference to the previous key of the same piece (the
+    first key of each piece as is). Values = ints * step.
+    """
+
+    translation_step: float
+    rotation_steps: np.ndarray
+    change_mask: np.ndarray
+    rotation_ints: np.ndarray
+    translation_ints: np.ndarray
+
+    @property
+    def piece_count(self) -> int:
+        return int(self.rotation_steps.shape[0])
+
+    @property
+    def key_count(self) -> int:
+        return int(self.rotation_ints.shape[0])
+
+    def key_offsets(self) -> np.ndarray:
+        per_piece = 1 + self.change_mask.sum(axis=1)
+        return np.concatenate([[0], np.cumsum(per_piece)]).astype(np.int64)
+
+    def to_payload(self) -> bytes:
+        p, k = self.piece_count, self.key_count
+        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step))
+        mask = np.packbits(self.change_mask.astype(np.uint8).ravel(), bitorder="little").tobytes()
+        values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
+        residual = values.copy()
+        if k:
+            offsets = self.key_offsets()
+            first = np.zeros(k, dtype=bool)
+            first[offsets[:-1]] = True
+            residual[1:] -= values[:-1]
+            residual[first] = values[first]
+        return head + np.asarray(self.rotation_steps, dtype="<f8").tobytes() + mask + pack_ints(residual.ravel())
+
+    @classmethod
+    def from_payload(cls, data: bytes, piece_count: int, frame_count: int) -> "TransformTable":
+        name = "RTTB"
+        raw = _parse_fixed(_RTTB, data, name)
+        if raw.piece_count != piece_count:
+            raise CorruptDataError(describe("RTTB piece_count differs from LABL", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
+        _finite_positive(raw.translation_step, name, "translation_step")
+        offset = _RTTB.sizeof()
+        steps_size = 8 * piece_count
+        mask_bits = piece_count * (frame_count - 1)
+        mask_size = (mask_bits + 7) // 8
+        if len(data) < offset + steps_size + mask_size:
+            raise CorruptDataError(describe("RTTB too short for its steps and change mask", expected=f">= {offset + steps_size + mask_size} bytes", found=len(data), chunk=name))
+        steps = np.frombuffer(data, dtype="<f8", count=piece_count, offset=offset).astype(np.float64)
+        if piece_count and (not np.isfinite(steps).all() or steps.min() <= 0):
+            raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_steps"))
+        offset += steps_size
+        bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8, count=mask_size, offset=offset), bitorder="little", count=mask_bits)
+        mask = bits.astype(bool).reshape(piece_count, max(frame_count - 1, 0))
+        offset += mask_size
+        key_count = piece_count + int(bits.sum())
+        if key_count != raw.key_count:
+            raise CorruptDataError(describe("RTTB key_count differs from the change mask", expected=key_count, found=raw.key_count, chunk=name, field="key_count"))
+        residual, used = unpack_ints(data, offset, key_count * 6, chunk=name, field="keys")
+        _exact_length(data, offset + used, name)
+        residual = residual.reshape(key_count, 6)
+        table = cls(raw.translation_step, steps, mask, residual[:, :3], residual[:, 3:])
+        values = residual.copy()
+        if key_count:
+            offsets = table.key_offsets()
+            # undo the per-piece differences: a cumulative sum restarted at each piece's first key
+            total = np.cumsum(residual, axis=0)
+            starts = offsets[:-1]
+            base = total[starts] - residual[starts]
+            values = total - np.repeat(base, np.diff(offsets), axis=0)
+        return cls(raw.translation_step, steps, mask, values[:, :3].copy(), values[:, 3:].copy())
+
+
+# --- SMAL ---------------------------------------------------------------------
+
+_SMAL = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l)
+
+
+@dataclass(frozen=True, eq=False)
+class SmallTable:
+    """SMAL: per-frame values of a window's small vertices, frame-major.
+
+    coding 0: ``ints`` (F, S, 3) are displacements ``u - base`` on a grid of
+    ``step``. coding 1: ``ints`` are the float32 bit patterns of the positions
+    (exact). Stored as frame 0 then differences to the previous frame,
+    zigzag-packed at one width (so frames can be decoded one at a time).
+    """
+
+    coding: int
+    step: float
+    ints: np.ndarray  # int64 (F, S, 3)
+
+    HEADER_SIZE = _SMAL.sizeof()
+
+    def to_payload(self) -> bytes:
+        f, s, _ = self.ints.shape
+        head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
+        delta = self.ints.copy()
+        delta[1:] -= self.ints[:-1]
+        return head + pack_ints(delta.ravel())
+
+    @classmethod
+    def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float, int, int]:
+        """Check the fixed header (``head``: its first ``HEADER_SIZE + 1`` bytes) against the
+        window's shape and the payload's size; return ``(coding, step, width, values_offset)``."""
+        name = "SMAL"
+        raw = _parse_fixed(_SMAL, head, name)
+        if raw.coding not in (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT):
+            raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0 or 1", found=raw.coding, chunk=name, field="coding"))
+        if raw.small_count != small_count or raw.frame_count != frame_count:
+            raise CorruptDataError(
+                describe("SMAL shape differs from LABL", expected=f"{small_count} small x {frame_count} frames", found=f"{raw.small_count} x {raw.frame_count}", chunk=name, field="small_count")
+            )
+        if raw.coding == SMALL_CODING_QUANTISED:
+            _finite_positive(raw.step, name, "step")
+        if len(head) <= _SMAL.sizeof():
+            raise CorruptDataError(describe("SMAL payload too short", expected="a width byte", found=len(head), chunk=name, field="values"))
+        width = head[_SMAL.sizeof()]
+        if width not in (1, 2, 4, 8):
+            raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=name, field="values"))
+        expected = _SMAL.sizeof() + 1 + small_count * frame_count * 3 * width
+        if payload_size != expected:
+            raise CorruptDataError(describe("SMAL size differs from its shape", expected=f"{expected} bytes", found=payload_size, chunk=name, field="values"))
+        return raw.coding, raw.step, width, _SMAL.sizeof() + 1
+
+    @classmethod
+    def from_payload(cls, data: bytes, small_count: int, frame_count: int) -> "SmallTable":
+        coding, step, _, _ = cls.parse_header(bytes(data[: cls.HEADER_SIZE + 1]), len(data), small_count, frame_count)
+        delta, _ = unpack_ints(data, _SMAL.sizeof(), small_count * frame_count * 3, chunk="SMAL", field="values")
+        ints = np.cumsum(delta.reshape(frame_count, small_count, 3), axis=0)
+        return cls(coding, step, ints)
+
+
+# --- FIDX and END -------------------------------------------------------------
+
+_FIDX_ENTRY = np.dtype([("first_frame", "<u4"), ("frame_count", "<u4"), ("offset", "<u8")])
+
+
+@dataclass(frozen=True, eq=False)
+class FrameIndex:
+    """FIDX: ``u32 window_count`` then per window ``u32 first_frame, u32 frame_count, u64 offset`` of its LABL chunk."""
+
+    entries: np.ndarray  # structured, dtype _FIDX_ENTRY
+
+    @classmethod
+    def build(cls, first_frames, frame_counts, offsets) -> "FrameIndex":
+        entries = np.zeros(len(first_frames), dtype=_FIDX_ENTRY)
+        entries["first_frame"], entries["frame_count"], entries["offset"] = first_frames, frame_counts, offsets
+        return cls(entries)
+
+    def to_payload(self) -> bytes:
+        return len(self.entries).to_bytes(4, "little") + self.entries.tobytes()
+
+    @classmethod
+    def from_payload(cls, data: bytes, frame_count: int, file_size: int | None) -> "FrameIndex":
+        name = "FIDX"
+        if len(data) < 4:
+            raise CorruptDataError(describe("FIDX payload too short", expected=">= 4 bytes", found=len(data), chunk=name))
+        count = int.from_bytes(data[:4], "little")
+        _exact_length(data, 4 + count * _FIDX_ENTRY.itemsize, name)
+        entries = np.frombuffer(data, dtype=_FIDX_ENTRY, count=count, offset=4).copy()
+        ends = entries["first_frame"].astype(np.int64) + entries["frame_count"]
+        starts = np.concatenate([[0], ends[:-1]])
+        if count and (np.any(entries["first_frame"] != starts) or ends[-1] != frame_count or np.any(entries["frame_count"] == 0)):
+            raise CorruptDataError(describe("FIDX windows do not tile the frames", expected=f"consecutive windows covering {frame_count} frames", chunk=name, field="entries"))
+        if count and (np.any(np.diff(entries["offset"].astype(np.int64)) <= 0) or (file_size is not None and int(entries["offset"].max()) >= file_size)):
+            raise CorruptDataError(describe("FIDX offsets not increasing inside the file", chunk=name, field="offset"))
+        return cls(entries)
+
+
+_END = cs.Struct("frame_count" / cs.Int32ul, "window_count" / cs.Int32ul, "frame_index_offset" / cs.Int64ul)
+END_PAYLOAD_SIZE = _END.sizeof()
+
+
+@dataclass(frozen=True)
+class EndRecord:
+    """END: totals and where the frame index is (0: none)."""
+
+    frame_count: int
+    window_count: int
+    frame_index_offset: int
+
+    def to_payload(self) -> bytes:
+        return _END.build(dict(frame_count=self.frame_count, window_count=self.window_count, frame_index_offset=self.frame_index_offset))
+
+    @classmethod
+    def from_payload(cls, data: bytes) -> "EndRecord":
+        raw = _parse_fixed(_END, data, "END ")
+        _exact_length(data, _END.sizeof(), "END ")
+        return cls(raw.frame_count, raw.window_count, raw.frame_index_offset)

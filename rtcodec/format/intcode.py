@@ -1,0 +1,69 @@
+"""Integer arrays to bytes and back: zigzag, the narrowest width, frame deltas.
+
+Packed form (spec/rtb-v1.md section 4.1)::
+
+    u8 width (1, 2, 4 or 8)   then   count * width bytes, little-endian unsigned
+
+Values are zigzag-mapped first (0, -1, 1, -2, ... -> 0, 1, 2, 3, ...), so small
+signed residuals take one byte each and zstd sees long runs of zeros.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import CorruptDataError, TruncatedError, describe
+
+__all__ = ["zigzag", "unzigzag", "pack_uints", "unpack_uints", "pack_ints", "unpack_ints", "packed_size"]
+
+_WIDTH_DTYPES = {1: np.dtype("<u1"), 2: np.dtype("<u2"), 4: np.dtype("<u4"), 8: np.dtype("<u8")}
+
+
+def zigzag(values: np.ndarray) -> np.ndarray:
+    v = np.asarray(values, dtype=np.int64)
+    return ((v << 1) ^ (v >> 63)).astype(np.uint64)
+
+
+def unzigzag(values: np.ndarray) -> np.ndarray:
+    u = np.asarray(values, dtype=np.uint64)
+    return ((u >> np.uint64(1)).astype(np.int64)) ^ -((u & np.uint64(1)).astype(np.int64))
+
+
+def pack_uints(values: np.ndarray) -> bytes:
+    """``u8 width`` + values at the narrowest of 1/2/4/8 bytes."""
+    u = np.asarray(values, dtype=np.uint64).ravel()
+    top = int(u.max()) if u.size else 0
+    width = 1 if top < 1 << 8 else 2 if top < 1 << 16 else 4 if top < 1 << 32 else 8
+    return bytes([width]) + u.astype(_WIDTH_DTYPES[width]).tobytes()
+
+
+def packed_size(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> int:
+    """Bytes that ``count`` packed values take at ``data[offset:]`` (header byte included); checks the width."""
+    if offset >= len(data):
+        raise TruncatedError(describe("packed integers missing", expected="a width byte", found="end of payload", chunk=chunk, field=field, offset=offset))
+    width = data[offset]
+    if width not in _WIDTH_DTYPES:
+        raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=chunk, field=field, offset=offset))
+    size = 1 + count * width
+    if offset + size > len(data):
+        raise CorruptDataError(
+            describe("packed integers run past the payload", expected=f"{size} bytes", found=f"{len(data) - offset} bytes", chunk=chunk, field=field, offset=offset)
+        )
+    return size
+
+
+def unpack_uints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
+    """Inverse of :func:`pack_uints`; returns ``(uint64 values, bytes used)``."""
+    size = packed_size(data, offset, count, chunk=chunk, field=field)
+    width = data[offset]
+    values = np.frombuffer(data, dtype=_WIDTH_DTYPES[width], count=count, offset=offset + 1).astype(np.uint64)
+    return values, size
+
+
+def pack_ints(values: np.ndarray) -> bytes:
+    return pack_uints(zigzag(values))
+
+
+def unpack_ints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
+    values, size = unpack_uints(data, offset, count, chunk=chunk, field=field)
+    return unzigzag(values), size

@@ -1,0 +1,174 @@
+"""The rigid-transform basis of one window of frames: what the container stores.
+
+A window is ``F`` consecutive frames of an animation with ``N`` vertices,
+approximated against one fixed base mesh ``base`` ``(N, 3)``. Every vertex is
+either in a *big piece* (3 or more vertices sharing one rigid transform per
+frame) or a *small vertex* (coded as its own per-frame displacement).
+
+Reconstruction at window frame ``f`` (0-based), exactly as a decoder does it::
+
+    piece p = labels[j] >= 0:   k = last key of p with key_frames[k] <= f
+                                u[f, j] = R(rotvecs[k]) @ (base[j] - pivots[p]) + pivots[p] + translations[k]
+    small vertex labels[j] == -1, s = its index in small_vertices:
+                                u[f, j] = base[j] + small_displacements[f, s]
+
+``R(r)`` is the rotation by angle ``|r|`` about axis ``r / |r|`` (Rodrigues).
+Keys of piece ``p`` are ``key_offsets[p]:key_offsets[p+1]`` in the flat key
+arrays, with strictly increasing ``key_frames`` whose first value is 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import InvalidArgumentError
+
+__all__ = ["RigidBasis", "rotation_matrices", "rotation_vectors"]
+
+
+def rotation_matrices(rotvecs: np.ndarray) -> np.ndarray:
+    """Rodrigues: ``(..., 3)`` rotation vectors to ``(..., 3, 3)`` rotation matrices (float64)."""
+    r = np.asarray(rotvecs, dtype=np.float64)
+    theta = np.linalg.norm(r, axis=-1)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    # sin(t)/t and (1-cos(t))/t^2, with Taylor series near 0
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    x, y, z = r[..., 0], r[..., 1], r[..., 2]
+    zero = np.zeros_like(x)
+    k = np.stack(
+        [np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], -2
+    )
+    eye = np.broadcast_to(np.eye(3), k.shape)
+    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def rotation_vectors(matrices: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rotation_matrices` for proper rotations: ``(..., 3, 3)`` to ``(..., 3)``.
+
+    Angles lie in ``[0, pi]``.
+    """
+    m = np.asarray(matrices, dtype=np.float64)
+    flat = m.reshape(-1, 3, 3)
+    if flat.shape[0] == 0:
+        return np.zeros(m.shape[:-2] + (3,))
+    return Rotation.from_matrix(flat).as_rotvec().reshape(m.shape[:-2] + (3,))
+
+
+@dataclass(frozen=True, eq=False)
+class RigidBasis:
+    """One window's rigid-transform basis (see the module docstring for the formula).
+
+    Attributes:
+        base: float64 ``(N, 3)``: the base mesh the transforms move (the
+            *quantised* base mesh, as the decoder will have it).
+        frame_count: ``F``, frames in the window.
+        labels: int32 ``(N,)``: piece index in ``[0, P)``, or -1 for a small vertex.
+        pivots: float64 ``(P, 3)``: each piece's rotation centre.
+        key_offsets: int64 ``(P + 1,)``: CSR offsets into the key arrays.
+        key_frames: int32 ``(K,)``: window frame where each key starts to hold.
+        rotvecs: float64 ``(K, 3)``: rotation vector of each key.
+        translations: float64 ``(K, 3)``: translation of each key.
+        small_vertices: int32 ``(S,)``: ascending vertex indices with label -1.
+        small_displacements: float64 ``(F, S, 3)``: ``u - base`` of each small vertex.
+    """
+
+    base: np.ndarray
+    frame_count: int
+    labels: np.ndarray
+    pivots: np.ndarray
+    key_offsets: np.ndarray
+    key_frames: np.ndarray
+    rotvecs: np.ndarray
+    translations: np.ndarray
+    small_vertices: np.ndarray
+    small_displacements: np.ndarray
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.base.shape[0])
+
+    @property
+    def piece_count(self) -> int:
+        """Big pieces (``P``)."""
+        return int(self.pivots.shape[0])
+
+    @property
+    def small_vertex_count(self) -> int:
+        """Small vertices (``S``), each coded as its own translation."""
+        return int(self.small_vertices.shape[0])
+
+    @property
+    def key_count(self) -> int:
+        """Rigid transforms kept after temporal aggregation (``K``)."""
+        return int(self.key_frames.shape[0])
+
+    @property
+    def rts_kept_percent(self) -> float:
+        """The paper's "% RTs": kept transforms over ``P * F``, in percent (0 when P = 0)."""
+        total = self.piece_count * self.frame_count
+        return 100.0 * self.key_count / total if total else 0.0
+
+    def check(self) -> None:
+        """Raise :class:`InvalidArgumentError` if the arrays break the documented invariants."""
+        n, p, k, f = self.vertex_count, self.piece_count, self.key_count, self.frame_count
+        problems = []
+        if self.labels.shape != (n,) or (self.labels.size and (self.labels.min() < -1 or self.labels.max() >= p)):
+            problems.append("labels")
+        if self.key_offsets.shape != (p + 1,) or self.key_offsets[0] != 0 or self.key_offsets[-1] != k:
+            problems.append("key_offsets")
+        elif p and np.any(np.diff(self.key_offsets) < 1):
+            problems.append("key_offsets (a piece without keys)")
+        if self.rotvecs.shape != (k, 3) or self.translations.shape != (k, 3):
+            problems.append("rotvecs/translations")
+        if p:
+            starts = self.key_offsets[:-1]
+            if np.any(self.key_frames[starts] != 0):
+                problems.append("key_frames (first key not at frame 0)")
+            d = np.diff(self.key_frames.astype(np.int64))
+            inner = np.ones(k - 1, bool) if k > 1 else np.zeros(0, bool)
+            if k > 1:
+                inner[self.key_offsets[1:-1] - 1] = False
+            if np.any(d[inner] <= 0) or (k and self.key_frames.max() >= f):
+                problems.append("key_frames (not increasing inside a piece, or past the window)")
+        small = np.flatnonzero(self.labels == -1).astype(np.int32)
+        if not np.array_equal(small, self.small_vertices):
+            problems.append("small_vertices")
+        if self.small_displacements.shape != (f, small.size, 3):
+            problems.append("small_displacements")
+        if problems:
+            raise InvalidArgumentError("RigidBasis breaks its invariants: " + ", ".join(problems))
+
+    def key_index_per_frame(self) -> np.ndarray:
+        """int64 ``(F, P)``: the flat key index that holds for each piece at each frame."""
+        f, p = self.frame_count, self.piece_count
+        out = np.empty((f, p), dtype=np.int64)
+        piece_of_key = np.repeat(np.arange(p), np.diff(self.key_offsets))
+        marks = np.zeros((f, p), dtype=np.int64)
+        marks[self.key_frames, piece_of_key] = 1
+        # cumulative count of keys seen so far, offset to the piece's first key
+        out[:] = np.cumsum(marks, axis=0) - 1 + self.key_offsets[:-1][None, :]
+        return out
+
+    def reconstruct(self, frames: slice | None = None) -> np.ndarray:
+        """float64 ``(F', N, 3)``: the unsmoothed approximation for window frames ``frames``."""
+        index = self.key_index_per_frame()
+        if frames is not None:
+            index = index[frames]
+        out = np.empty((index.shape[0], self.vertex_count, 3))
+        big = self.labels >= 0
+        if self.piece_count:
+            rot = rotation_matrices(self.rotvecs)  # (K, 3, 3)
+            lab = self.labels[big]
+            rel = self.base[big] - self.pivots[lab]  # (nb, 3)
+            keys = index[:, lab]  # (F', nb)
+            moved = np.einsum("fvij,vj->fvi", rot[keys], rel)
+            out[:, big] = moved + self.pivots[lab][None] + self.translations[keys]
+        if self.small_vertex_count:
+            disp = self.small_displacements if frames is None else self.small_displacements[frames]
+            out[:, self.small_vertices] = self.base[self.small_vertices][None] + disp
+        return out

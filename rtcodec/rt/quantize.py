@@ -1,0 +1,283 @@
+"""Quantisation of a rigid-transform basis, and the error budget it spends.
+
+The budget (max metric; per vertex, Euclidean)::
+
+    tol = fit + transform_quantisation + output_rounding
+
+* ``output_rounding`` = sqrt(3) * 2**-23 * max|coordinate|: the decoder
+  computes in float64 and returns float32 (half an ulp per coordinate, twice
+  over for safety).
+* ``transform_quantisation`` = ``quantisation_share * tol``, spent half on
+  rotation, half on translation: with per-axis rounding error <= step/2, a
+  rotation vector moves by at most sqrt(3)/2 * rotation_step, and the exponential
+  map is 1-Lipschitz, so a vertex at distance rho from its piece's pivot moves
+  by at most sqrt(3)/2 * (rotation_step * rho + translation_step).
+  ``rotation_step_p = translation_step / rho_p`` and
+  ``translation_step = transform_quantisation / sqrt(3)`` make that <= the share
+  (adaptive Q per piece: big pieces get finer rotation steps).
+* ``fit`` is what the segmenter may use. It fits against the *quantised* base
+  mesh, so the base mesh's own quantisation error is inside ``fit``; the base
+  step keeps that error at ``base_share * tol``.
+* Small vertices have no fit error: their displacement is quantised on a grid
+  and held while the held value stays within ``small_threshold``
+  (``tol - output_rounding`` for max; ``transform_quantisation`` for l2).
+
+For the l2 metric the same shares bound e2 by Minkowski's inequality per frame:
+``RMSE(fit + q) <= RMSE(fit) + max|q|``, so ``e2 <= e2_fit + transform_quantisation``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InvalidArgumentError, describe
+from .basis import RigidBasis
+
+__all__ = [
+    "ErrorBudget",
+    "split_budget",
+    "QuantisedBasis",
+    "quantise_basis",
+    "dequantise_basis",
+    "quantise_small",
+    "piece_pivots",
+    "piece_radii",
+    "key_frames_from_mask",
+]
+
+SQRT3 = math.sqrt(3.0)
+
+
+@dataclass(frozen=True)
+class ErrorBudget:
+    """How a tolerance is shared out (see the module docstring)."""
+
+    tol: float
+    metric: str
+    output_rounding: float
+    transform_quantisation: float
+    fit: float
+    base_step: float  # 0: lossless base mesh
+    small_threshold: float
+    small_step: float  # 0: exact small vertices (tol = 0)
+
+    @property
+    def exact(self) -> bool:
+        return self.tol == 0
+
+
+def split_budget(
+    tol: float,
+    metric: str,
+    max_abs_coordinate: float,
+    *,
+    quantisation_share: float = 0.2,
+    base_share: float = 0.05,
+    small_step_share: float = 1.0,
+) -> ErrorBudget:
+    """Share ``tol`` between fitting, quantisation and float32 output.
+
+    ``small_step_share``: the small-vertex grid step as a share of the largest
+    step that keeps one rounding within ``small_threshold``.
+    """
+    if not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol < 0:
+        raise InvalidArgumentError(describe("tol must be a finite number >= 0", found=tol))
+    if metric not in ("max", "l2"):
+        raise InvalidArgumentError(describe("unknown metric", expected="'max' or 'l2'", found=metric))
+    output = SQRT3 * 2.0**-23 * max(float(max_abs_coordinate), 1e-30)
+    if tol == 0:
+        return ErrorBudget(0.0, metric, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if tol <= 4 * output:
+        raise InvalidArgumentError(
+            describe(
+                "tol is below float32 precision of these coordinates",
+                expected=f"0 (lossless) or > {4 * output:.3g}",
+                found=tol,
+            )
+        )
+    transform = quantisation_share * tol
+    fit = tol - transform - output
+    base_step = 2.0 * base_share * tol / SQRT3
+    threshold = (tol - output) if metric == "max" else transform
+    small_step = small_step_share * 2.0 * threshold / SQRT3
+    return ErrorBudget(float(tol), metric, output, transform, fit, base_step, threshold, small_step)
+
+
+def piece_pivots(base: np.ndarray, labels: np.ndarray, piece_count: int) -> np.ndarray:
+    """Centroid of each piece's base vertices, float64 ``(P, 3)``.
+
+    Summed in increasing vertex order in float64 (``np.bincount`` accumulates
+    sequentially), so any decoder that does the same gets the same pivots.
+    """
+    big = labels >= 0
+    lab = labels[big]
+    counts = np.bincount(lab, minlength=piece_count).astype(np.float64)
+    sums = np.stack([np.bincount(lab, weights=base[big, axis], minlength=piece_count) for axis in range(3)], axis=1)
+    return sums / np.maximum(counts, 1.0)[:, None]
+
+
+def piece_radii(base: np.ndarray, labels: np.ndarray, pivots: np.ndarray) -> np.ndarray:
+    """Largest distance of each piece's base vertices from its pivot, float64 ``(P,)``."""
+    radii = np.zeros(pivots.shape[0])
+    big = labels >= 0
+    if big.any():
+        distance = np.linalg.norm(base[big] - pivots[labels[big]], axis=1)
+        np.maximum.at(radii, labels[big], distance)
+    return radii
+
+
+def key_frames_from_mask(change_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(key_offsets, key_frames)`` from a ``(P, F-1)`` change mask (piece-major keys)."""
+    p, gaps = change_mask.shape
+    marks = np.concatenate([np.ones((p, 1), dtype=bool), change_mask.astype(bool)], axis=1)
+    piece_index, frame_index = np.nonzero(marks)  # row-major: piece-major, frames ascending
+    counts = np.bincount(piece_index, minlength=p)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return offsets, frame_index.astype(np.int32)
+
+
+@dataclass(frozen=True, eq=False)
+class QuantisedBasis:
+    """Integer form of a :class:`RigidBasis` as the RTTB and SMAL chunks store it."""
+
+    labels: np.ndarray  # int32 (N,)
+    frame_count: int
+    translation_step: float
+    rotation_steps: np.ndarray  # (P,)
+    change_mask: np.ndarray  # bool (P, F-1)
+    rotation_ints: np.ndarray  # int64 (K, 3)
+    translation_ints: np.ndarray  # int64 (K, 3)
+    small_coding: int  # 0 grid displacements, 1 exact float32 bits
+    small_step: float
+    small_ints: np.ndarray  # int64 (F, S, 3)
+
+
+def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
+    """Replace each key's rotation vector by the equivalent one nearest the previous key's.
+
+    ``r`` and ``r - 2 pi r/|r|`` are the same rotation; choosing the nearer keeps
+    per-piece differences small across the angle-pi wrap.
+    """
+    out = rotvecs.copy()
+    first = np.zeros(len(out), dtype=bool)
+    first[key_offsets[:-1]] = True
+    for k in range(1, len(out)):
+        if first[k]:
+            continue
+        r = out[k]
+        angle = np.linalg.norm(r)
+        if angle < 1e-12:
+            continue
+        alternative = r * (1.0 - 2.0 * np.pi / angle)
+        if np.linalg.norm(alternative - out[k - 1]) < np.linalg.norm(r - out[k - 1]):
+            out[k] = alternative
+    return out
+
+
+def quantise_small(
+    frames: np.ndarray, base: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget
+) -> tuple[int, float, np.ndarray]:
+    """Small vertices' per-frame values: ``(coding, step, ints (F, S, 3))``.
+
+    Grid coding holds the previous frame's value while it stays within
+    ``budget.small_threshold`` of the original (closed loop: the check uses the
+    exact decoded value ``base + step * ints``), else rounds to the grid.
+    """
+    from ..format.constants import SMALL_CODING_EXACT, SMALL_CODING_QUANTISED
+
+    original = np.asarray(frames[:, small_vertices], dtype=np.float32)
+    if budget.exact:
+        bits = original.view(np.uint32).astype(np.int64)
+        return SMALL_CODING_EXACT, 0.0, bits
+    step = budget.small_step
+    b = base[small_vertices]
+    target = original.astype(np.float64) - b[None]
+    ints = np.empty(target.shape, dtype=np.int64)
+    current = np.rint(target[0] / step).astype(np.int64)
+    ints[0] = current
+    threshold_squared = budget.small_threshold**2
+    for f in range(1, target.shape[0]):
+        held_error = np.sum((current * step - target[f]) ** 2, axis=1)
+        moved = held_error > threshold_squared
+        if moved.any():
+            current = current.copy()
+            current[moved] = np.rint(target[f, moved] / step).astype(np.int64)
+        ints[f] = current
+    return SMALL_CODING_QUANTISED, step, ints
+
+
+def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget) -> QuantisedBasis:
+    """Quantise ``basis`` (fitted on ``frames`` against ``basis.base``) within ``budget``."""
+    p, f = basis.piece_count, basis.frame_count
+    pivots = piece_pivots(basis.base, basis.labels, p)
+    radii = piece_radii(basis.base, basis.labels, pivots)
+    translation_step = budget.transform_quantisation / SQRT3 if p else 1.0
+    # a piece whose vertices all sit on its pivot has any rotation step; cap it at 1 radian
+    rotation_steps = np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0)
+    # the basis may use other pivots: move translations to ours (same motion)
+    if p:
+        piece_of_key = np.repeat(np.arange(p), np.diff(basis.key_offsets))
+        from .basis import rotation_matrices
+
+        rot = rotation_matrices(basis.rotvecs)
+        shift = pivots[piece_of_key] - basis.pivots[piece_of_key]
+        translations = basis.translations + np.einsum("kij,kj->ki", rot, shift) - shift
+        rotvecs = _unwrap_rotvecs(basis.rotvecs, basis.key_offsets)
+        rotation_ints = np.rint(rotvecs / rotation_steps[piece_of_key][:, None]).astype(np.int64)
+        translation_ints = np.rint(translations / translation_step).astype(np.int64)
+    else:
+        rotation_ints = translation_ints = np.zeros((0, 3), dtype=np.int64)
+    change_mask = np.zeros((p, max(f - 1, 0)), dtype=bool)
+    if p:
+        later = np.ones(basis.key_count, dtype=bool)
+        later[basis.key_offsets[:-1]] = False
+        change_mask[piece_of_key[later], basis.key_frames[later] - 1] = True
+    coding, small_step, small_ints = quantise_small(frames, basis.base, basis.small_vertices, budget)
+    return QuantisedBasis(
+        labels=basis.labels,
+        frame_count=f,
+        translation_step=float(translation_step),
+        rotation_steps=rotation_steps,
+        change_mask=change_mask,
+        rotation_ints=rotation_ints,
+        translation_ints=translation_ints,
+        small_coding=coding,
+        small_step=float(small_step),
+        small_ints=small_ints,
+    )
+
+
+def dequantise_basis(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
+    """The :class:`RigidBasis` a decoder rebuilds from ``q`` and the decoded ``base``.
+
+    Exact small vertices (coding 1) come back as displacements from ``base``;
+    decoders that need bit-exact output read their float32 bits directly.
+    """
+    labels = q.labels
+    p = q.rotation_steps.shape[0]
+    pivots = piece_pivots(base, labels, p)
+    key_offsets, key_frames = key_frames_from_mask(q.change_mask)
+    piece_of_key = np.repeat(np.arange(p), np.diff(key_offsets))
+    rotvecs = q.rotation_ints * q.rotation_steps[piece_of_key][:, None]
+    translations = q.translation_ints * q.translation_step
+    small = np.flatnonzero(labels < 0).astype(np.int32)
+    if q.small_coding == 1:
+        values = q.small_ints.astype(np.uint32).view(np.float32).astype(np.float64)
+        displacements = values - base[small][None]
+    else:
+        displacements = q.small_ints * q.small_step
+    return RigidBasis(
+        base=base,
+        frame_count=q.frame_count,
+        labels=labels,
+        pivots=pivots,
+        key_offsets=key_offsets,
+        key_frames=key_frames,
+        rotvecs=rotvecs,
+        translations=translations.astype(np.float64),
+        small_vertices=small,
+        small_displacements=displacements.astype(np.float64).reshape(q.frame_count, small.size, 3),
+    )

@@ -1,0 +1,1 @@
+"""Streams: the push encoder and decoder that join rt/, mesh/ and format/."""

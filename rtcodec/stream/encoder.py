@@ -1,0 +1,481 @@
+"""Push encoder: frames in, .rtb bytes out, one window of frames at a time.
+
+::
+
+    encoder = Encoder(faces, vertex_count, tol=0.01)
+    with open("out.rtb", "wb") as f:
+        for frame in frames:
+            f.write(encoder.push(frame))
+        f.write(encoder.finish())
+
+Chunk order written: file header, HEAD, MESH, META, then per window LABL,
+RTTB, SMAL (only when the window has small vertices), then FIDX and END.
+Windows are segmented independently against the fixed base mesh.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InvalidAnimationError, InvalidArgumentError, describe
+from ..format.chunks import (
+    EndRecord,
+    FrameIndex,
+    LabelRecord,
+    MeshRecord,
+    MetadataRecord,
+    SmallTable,
+    StreamHeader,
+    TransformTable,
+)
+from ..format.constants import (
+    MESH_CODEC_RAW,
+    MESH_CODEC_VALENCE,
+    TAG_END,
+    TAG_FIDX,
+    TAG_HEAD,
+    TAG_LABL,
+    TAG_MESH,
+    TAG_META,
+    TAG_RTTB,
+    TAG_SMAL,
+    VERTEX_ORDER_CANONICAL,
+    VERTEX_ORDER_USER,
+)
+from ..format.framing import build_chunk, build_file_header
+from ..model import validate_faces, validate_frame
+from ..rt.basis import RigidBasis
+from ..rt.quantize import ErrorBudget, QuantisedBasis, dequantise_basis, quantise_basis, split_budget
+
+__all__ = ["Encoder", "EncodeStats", "WindowStats", "recommended_smoothing", "DEFAULT_MEMORY_BUDGET_SIZE"]
+
+DEFAULT_MEMORY_BUDGET_SIZE = 96 << 20
+"""Bytes the encoder plans for one window's working set (about 8 float64 copies of its frames)."""
+_WORKING_COPIES = 8
+
+
+def recommended_smoothing(tol: float, diagonal: float) -> tuple[int, int]:
+    """``(sigma, tau)`` for a tolerance, after the paper: tau 0 when fine, up to 7 when coarse.
+
+    ``tau = clip(round(log2(tol / diagonal / 0.0005)), 0, 7)``; sigma 1 when tau > 0,
+    else 0 (at fine tolerances smoothing only adds error).
+    """
+    if tol <= 0 or diagonal <= 0:
+        return 0, 0
+    tau = int(np.clip(round(math.log2(tol / diagonal / 0.0005)), 0, 7))
+    return (1 if tau > 0 else 0), tau
+
+
+@dataclass
+class WindowStats:
+    first_frame: int
+    frame_count: int
+    piece_count: int
+    small_vertex_count: int
+    key_count: int
+    label_size: int
+    table_size: int
+    small_size: int
+    max_error: float
+    e2: float
+
+    @property
+    def rts_kept_percent(self) -> float:
+        total = self.piece_count * self.frame_count
+        return 100.0 * self.key_count / total if total else 0.0
+
+
+@dataclass
+class EncodeStats:
+    """What the encoder did; sizes are stored chunk bytes with framing."""
+
+    budget: ErrorBudget | None = None
+    header_size: int = 0
+    mesh_size: int = 0
+    windows: list[WindowStats] = field(default_factory=list)
+    index_size: int = 0
+    total_size: int = 0
+
+    @property
+    def max_error(self) -> float:
+        return max((w.max_error for w in self.windows), default=0.0)
+
+
+def _segment(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: ErrorBudget, segmenter: str) -> RigidBasis:
+    n = base.shape[0]
+    if budget.exact:
+        return RigidBasis(
+            base=base,
+            frame_count=frames.shape[0],
+            labels=np.full(n, -1, dtype=np.int32),
+            pivots=np.zeros((0, 3)),
+            key_offsets=np.zeros(1, dtype=np.int64),
+            key_frames=np.zeros(0, dtype=np.int32),
+            rotvecs=np.zeros((0, 3)),
+            translations=np.zeros((0, 3)),
+            small_vertices=np.arange(n, dtype=np.int32),
+            small_displacements=frames - base[None],
+        )
+    from ..rt.segment import segment
+
+    return segment(frames, base, faces, tol=budget.fit, metric=budget.metric, segmenter=segmenter)
+
+
+def _canonical_pieces(basis: RigidBasis) -> RigidBasis:
+    """Renumber pieces in order of their first vertex (labels then read as runs)."""
+    p = basis.piece_count
+    if p == 0:
+        return basis
+    big = np.flatnonzero(basis.labels >= 0)
+    _, first = np.unique(basis.labels[big], return_index=True)
+    order = np.argsort(big[first], kind="stable")  # old piece ids sorted by first vertex
+    new_of_old = np.empty(p, dtype=np.int32)
+    new_of_old[order] = np.arange(p, dtype=np.int32)
+    labels = np.where(basis.labels >= 0, new_of_old[np.maximum(basis.labels, 0)], -1).astype(np.int32)
+    counts = np.diff(basis.key_offsets)[order]
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    take = np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in order])
+    return RigidBasis(
+        base=basis.base,
+        frame_count=basis.frame_count,
+        labels=labels,
+        pivots=basis.pivots[order],
+        key_offsets=offsets,
+        key_frames=basis.key_frames[take],
+        rotvecs=basis.rotvecs[take],
+        translations=basis.translations[take],
+        small_vertices=basis.small_vertices,
+        small_displacements=basis.small_displacements,
+    )
+
+
+def _demote_to_small(basis: RigidBasis, frames: np.ndarray, vertices: np.ndarray) -> RigidBasis:
+    """Make ``vertices`` small (exact displacements); drop pieces left with fewer than 1 vertex."""
+    labels = basis.labels.copy()
+    labels[vertices] = -1
+    keep = np.zeros(basis.piece_count, dtype=bool)
+    keep[np.unique(labels[labels >= 0])] = True
+    old = np.flatnonzero(keep)
+    new_of_old = np.full(basis.piece_count, -1, dtype=np.int32)
+    new_of_old[old] = np.arange(old.size, dtype=np.int32)
+    labels = np.where(labels >= 0, new_of_old[np.maximum(labels, 0)], -1).astype(np.int32)
+    counts = np.diff(basis.key_offsets)[old]
+    take = np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in old]) if old.size else np.zeros(0, np.int64)
+    small = np.flatnonzero(labels < 0).astype(np.int32)
+    return RigidBasis(
+        base=basis.base,
+        frame_count=basis.frame_count,
+        labels=labels,
+        pivots=basis.pivots[old],
+        key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        key_frames=basis.key_frames[take],
+        rotvecs=basis.rotvecs[take],
+        translations=basis.translations[take],
+        small_vertices=small,
+        small_displacements=frames[:, small] - basis.base[small][None],
+    )
+
+
+def decoded_window(q: QuantisedBasis, base: np.ndarray) -> np.ndarray:
+    """float32 ``(F, N, 3)``: exactly what a decoder outputs for this window, unsmoothed."""
+    basis = dequantise_basis(q, base)
+    out = basis.reconstruct().astype(np.float32)
+    if q.small_coding == 1 and basis.small_vertex_count:
+        out[:, basis.small_vertices] = q.small_ints.astype(np.uint32).view(np.float32)
+    return out
+
+
+def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))
+
+
+def encode_window(
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str
+) -> tuple[QuantisedBasis, float, float]:
+    """Segment, quantise and verify one window; returns ``(quantised, max error, e2)``.
+
+    The check decodes exactly as a decoder does. With metric max, vertices past
+    ``tol`` (possible only through rounding the bound cannot see) become small
+    vertices, whose error the quantiser controls directly.
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
+    budget = split_budget(tol, metric, max_abs)
+    basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
+    for _attempt in range(3):
+        q = quantise_basis(basis, frames, budget)
+        errors = _window_errors(decoded_window(q, base), frames)
+        e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+        if metric == "max":
+            worst = errors.max(axis=0)
+            over = np.flatnonzero((worst > tol) & (basis.labels >= 0))
+            if over.size == 0:
+                return q, float(errors.max()), e2
+            basis = _canonical_pieces(_demote_to_small(basis, frames, over))
+        else:
+            if e2 <= tol:
+                return q, float(errors.max()), e2
+            over = np.flatnonzero(basis.labels >= 0)
+            basis = _demote_to_small(basis, frames, over)
+    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
+
+
+def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
+    """The LABL, RTTB and SMAL chunks of one quantised window (SMAL empty when no small vertex)."""
+    label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
+    table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints)
+    label_chunk = build_chunk(TAG_LABL, label.to_payload(), critical=True, zstd_level=zstd_level)
+    table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
+    small_chunk = b""
+    if label.small_count:
+        small = SmallTable(q.small_coding, q.small_step, q.small_ints)
+        small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
+    return label_chunk, table_chunk, small_chunk
+
+
+def _encode_window_job(args) -> tuple[QuantisedBasis, float, float]:
+    return encode_window(*args)
+
+
+class Encoder:
+    """Push encoder (see the module docstring).
+
+    Args:
+        faces: int ``(f, 3)``, constant over the animation.
+        vertex_count: vertices per frame.
+        tol: the tolerance, in the animation's units; 0 is lossless.
+        metric: ``"max"`` (every vertex of every frame within tol, unsmoothed)
+            or ``"l2"`` (the paper's e2 within tol, per window).
+        fps: frames per second, stored in HEAD.
+        frame_count: total frames if known (written to HEAD; checked at finish).
+        window: frames per window; default from ``memory_budget_size``.
+        base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``,
+            which must lie in the first window.
+        segmenter: ``"grow"`` (default) or ``"paper"``.
+        keep_order: decoded vertex order equals the input order (else the
+            base-mesh coder's canonical order; see ``vertex_order``).
+        mesh_codec: ``"raw"`` or ``"valence"`` (Touma-Gotsman); default valence when available.
+        executor: a ``concurrent.futures`` executor to segment windows in
+            parallel (``jobs`` windows in flight); ``None`` encodes in this process.
+    """
+
+    def __init__(
+        self,
+        faces,
+        vertex_count: int,
+        *,
+        tol: float,
+        metric: str = "max",
+        fps: float = 30.0,
+        frame_count: int | None = None,
+        window: int | None = None,
+        base=None,
+        base_frame_index: int = 0,
+        segmenter: str = "grow",
+        keep_order: bool = True,
+        mesh_codec: str | None = None,
+        metadata: dict | None = None,
+        memory_budget_size: int = DEFAULT_MEMORY_BUDGET_SIZE,
+        zstd_level: int = 19,
+        executor: Executor | None = None,
+        jobs: int = 1,
+    ):
+        if not isinstance(vertex_count, (int, np.integer)) or vertex_count < 1:
+            raise InvalidArgumentError(describe("vertex_count must be >= 1", found=vertex_count))
+        self.vertex_count = int(vertex_count)
+        self.faces = validate_faces(faces, self.vertex_count)
+        split_budget(tol, metric, 1.0)  # validates tol and metric early
+        if segmenter not in ("grow", "paper"):
+            raise InvalidArgumentError(describe("unknown segmenter", expected="'grow' or 'paper'", found=segmenter))
+        if not math.isfinite(fps) or fps <= 0:
+            raise InvalidArgumentError(describe("fps must be positive", found=fps))
+        if frame_count is not None and frame_count < 1:
+            raise InvalidArgumentError(describe("frame_count must be >= 1", found=frame_count))
+        if window is None:
+            per_frame = self.vertex_count * 3 * 8 * _WORKING_COPIES
+            window = max(1, memory_budget_size // per_frame)
+            if frame_count is not None and frame_count <= window:
+                window = frame_count
+        if window < 1:
+            raise InvalidArgumentError(describe("window must be >= 1 frame", found=window))
+        if base is None and base_frame_index >= window:
+            raise InvalidArgumentError(describe("base frame must lie in the first window", expected=f"< {window}", found=base_frame_index))
+        self.tol = float(tol)
+        self.metric = metric
+        self.fps = float(fps)
+        self.frame_count = frame_count
+        self.window = int(window)
+        self.segmenter = segmenter
+        self.keep_order = keep_order
+        self.mesh_codec = mesh_codec
+        self.metadata = dict(metadata or {})
+        self.zstd_level = zstd_level
+        self.executor = executor
+        self.jobs = max(1, int(jobs))
+        self.base_frame_index = int(base_frame_index)
+        self._user_base = None if base is None else validate_frame(base, self.vertex_count, frame_index=-1)
+        self._base: np.ndarray | None = None  # decoded (quantised) base, in stream order
+        self._stream_order: np.ndarray | None = None  # stream vertex i is input vertex _stream_order[i]
+        self._pending: list[np.ndarray] = []
+        self._frames_seen = 0
+        self._first_frame_of_pending = 0
+        self._written_size = 0
+        self._index: list[tuple[int, int, int]] = []
+        self._in_flight: list = []
+        self._finished = False
+        self.stats = EncodeStats()
+
+    # -- output bookkeeping -----------------------------------------------------
+
+    def _emit(self, parts: list[bytes]) -> bytes:
+        out = b"".join(parts)
+        self._written_size += len(out)
+        return out
+
+    def _start(self) -> bytes:
+        """Quantise the base mesh and write the header chunks."""
+        base = self._user_base if self._user_base is not None else self._pending[self.base_frame_index]
+        budget = split_budget(self.tol, self.metric, float(np.abs(base).max()))
+        self.stats.budget = budget
+        codec = self.mesh_codec
+        if codec is None:
+            codec = "valence" if _valence_available() else "raw"
+        if codec == "valence":
+            from ..mesh import encode_base_mesh
+
+            encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, keep_order=self.keep_order)
+            mesh = MeshRecord(MESH_CODEC_VALENCE, encoded.payload)
+            self._base = np.asarray(encoded.positions, dtype=np.float64)
+            self._stream_order = None if self.keep_order else np.asarray(encoded.vertex_order)
+            stream_faces = encoded.faces
+        elif codec == "raw":
+            if not self.keep_order:
+                raise InvalidArgumentError("keep_order=False needs the valence mesh codec")
+            mesh = MeshRecord(MESH_CODEC_RAW, MeshRecord.raw_body(base, self.faces))
+            self._base = base.astype(np.float32).astype(np.float64)
+            stream_faces = self.faces
+        else:
+            raise InvalidArgumentError(describe("unknown mesh_codec", expected="'raw' or 'valence'", found=codec))
+        self._stream_faces = stream_faces
+        diagonal = float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+        sigma, tau = recommended_smoothing(self.tol, diagonal)
+        header = StreamHeader(
+            vertex_count=self.vertex_count,
+            face_count=int(self.faces.shape[0]),
+            frame_count=self.frame_count,
+            fps=self.fps,
+            tol=self.tol,
+            metric=self.metric,
+            vertex_order=VERTEX_ORDER_USER if self._stream_order is None else VERTEX_ORDER_CANONICAL,
+            sigma=sigma,
+            tau=tau,
+            base_frame_index=self.base_frame_index,
+        )
+        parts = [build_file_header(), build_chunk(TAG_HEAD, header.to_payload(), critical=True, zstd_level=None)]
+        self.stats.header_size = len(parts[0]) + len(parts[1])
+        mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
+        self.stats.mesh_size = len(mesh_chunk)
+        parts.append(mesh_chunk)
+        metadata = dict(self.metadata)
+        metadata.setdefault("encoder", "rtcodec")
+        metadata.setdefault("segmenter", self.segmenter)
+        metadata.setdefault("window", self.window)
+        parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
+        return self._emit(parts)
+
+    # -- windows ------------------------------------------------------------------
+
+    def _window_arguments(self, frames: list[np.ndarray]) -> tuple:
+        stacked = np.stack(frames).astype(np.float64)
+        if self._stream_order is not None:
+            stacked = stacked[:, self._stream_order]
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter)
+
+    def _write_window(self, first_frame: int, frame_count: int, result) -> bytes:
+        q, max_error, e2 = result
+        label_chunk, table_chunk, small_chunk = window_chunks(q, first_frame, self.zstd_level)
+        self._index.append((first_frame, frame_count, self._written_size))
+        self.stats.windows.append(
+            WindowStats(
+                first_frame=first_frame,
+                frame_count=frame_count,
+                piece_count=int(q.rotation_steps.shape[0]),
+                small_vertex_count=int(np.count_nonzero(q.labels < 0)),
+                key_count=int(q.rotation_ints.shape[0]),
+                label_size=len(label_chunk),
+                table_size=len(table_chunk),
+                small_size=len(small_chunk),
+                max_error=max_error,
+                e2=e2,
+            )
+        )
+        return self._emit([label_chunk, table_chunk, small_chunk])
+
+    def _flush_window(self, *, drain: bool) -> bytes:
+        out = []
+        if self._pending:
+            first, frames = self._first_frame_of_pending, self._pending
+            self._first_frame_of_pending += len(frames)
+            self._pending = []
+            arguments = self._window_arguments(frames)
+            if self.executor is None:
+                out.append(self._write_window(first, len(frames), encode_window(*arguments)))
+            else:
+                self._in_flight.append((first, len(frames), self.executor.submit(_encode_window_job, arguments)))
+        while self._in_flight and (drain or len(self._in_flight) >= self.jobs):
+            first, count, future = self._in_flight.pop(0)
+            out.append(self._write_window(first, count, future.result()))
+        return b"".join(out)
+
+    def push(self, frame) -> bytes:
+        """Add the next frame; return bytes that are ready to write (often empty)."""
+        if self._finished:
+            raise InvalidArgumentError("push() after finish()")
+        frame = validate_frame(frame, self.vertex_count, frame_index=self._frames_seen)
+        if self.frame_count is not None and self._frames_seen >= self.frame_count:
+            raise InvalidAnimationError(describe("more frames than declared", expected=self.frame_count, found=self._frames_seen + 1))
+        self._pending.append(frame)
+        self._frames_seen += 1
+        out = b""
+        if self._base is None:
+            if self._user_base is None and len(self._pending) <= self.base_frame_index:
+                return b""
+            out = self._start()
+        if len(self._pending) >= self.window:
+            out += self._flush_window(drain=False)
+        return out
+
+    def finish(self) -> bytes:
+        """Encode what is left and write FIDX and END. The encoder is closed after."""
+        if self._finished:
+            raise InvalidArgumentError("finish() called twice")
+        if self._frames_seen == 0:
+            raise InvalidAnimationError(describe("no frames to encode", expected="at least 1 frame", found=0))
+        if self._base is None:
+            raise InvalidArgumentError(describe("base frame never arrived", expected=f"frame {self.base_frame_index}", found=f"{self._frames_seen} frames"))
+        if self.frame_count is not None and self._frames_seen != self.frame_count:
+            raise InvalidAnimationError(describe("fewer frames than declared", expected=self.frame_count, found=self._frames_seen))
+        out = self._flush_window(drain=True)
+        firsts, counts, offsets = zip(*self._index)
+        index = FrameIndex.build(firsts, counts, offsets)
+        index_offset = self._written_size + len(out)
+        index_chunk = build_chunk(TAG_FIDX, index.to_payload(), critical=False, zstd_level=self.zstd_level)
+        end = EndRecord(self._frames_seen, len(self._index), index_offset)
+        end_chunk = build_chunk(TAG_END, end.to_payload(), critical=True, zstd_level=None)
+        self.stats.index_size = len(index_chunk) + len(end_chunk)
+        tail = self._emit([index_chunk, end_chunk])
+        self._finished = True
+        self.stats.total_size = self._written_size
+        return out + tail
+
+
+def _valence_available() -> bool:
+    try:
+        from ..mesh import encode_base_mesh  # noqa: F401
+    except ImportError:
+        return False
+    return True

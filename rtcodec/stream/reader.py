@@ -1,0 +1,239 @@
+"""A reader over an .rtb file or stream: ``rtcodec.open(path_or_file)``.
+
+::
+
+    with rtcodec.open("walk.rtb") as reader:
+        print(reader.info.vertex_count, len(reader))
+        for frame in reader:          # sequential, bounded memory
+            ...
+        last = reader.frame(len(reader) - 1)   # random access (seekable input)
+
+Random access reads the END chunk at the tail, then the frame index (FIDX; when
+absent, the chunk headers are walked to rebuild it), and decodes only the
+windows it needs (a few are cached). ``frame(i)`` returns the same array as the
+i-th frame of sequential decoding, smoothed or not.
+"""
+
+from __future__ import annotations
+
+import bisect
+import io
+import os
+from collections import OrderedDict
+from collections.abc import Iterator
+from typing import BinaryIO
+
+import numpy as np
+
+from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, RtbFormatError, describe
+from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord, TransformTable
+from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, TAG_END, TAG_FIDX, TAG_LABL, TAG_RTTB, TAG_SMAL
+from ..format.framing import parse_chunk_header, read_chunk_at
+from ..format.limits import DEFAULT_LIMITS, Limits
+from ..rt.smooth import ring_mean_matrix, smooth_frame
+from .decoder import Decoder, StreamInfo, resolve_smoothing
+from .window import WindowDecoder
+
+__all__ = ["Reader", "READ_BLOCK_SIZE"]
+
+READ_BLOCK_SIZE = 1 << 16
+_CACHED_WINDOW_COUNT = 3
+
+
+class Reader:
+    """See the module docstring. A path is closed by the reader; a file object is left open."""
+
+    def __init__(self, source: str | os.PathLike | BinaryIO, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS):
+        if isinstance(source, (str, os.PathLike)):
+            try:
+                self._file: BinaryIO = open(source, "rb")
+            except OSError as exc:
+                raise InputFileError(describe(f"cannot open .rtb file ({exc.strerror})", path=source)) from None
+            self._owns_file = True
+        elif hasattr(source, "read"):
+            self._file = source
+            self._owns_file = False
+        else:
+            raise InvalidArgumentError(describe("open() needs a path or a binary file object", found=type(source).__name__))
+        self._limits = limits
+        self._smooth_arguments = (smooth, sigma, tau)
+        self._seekable = _is_seekable(self._file)
+        self._windows: OrderedDict[int, WindowDecoder] = OrderedDict()
+        self._index: FrameIndex | None = None
+        self._ring = None
+        self._sequential_started = False
+        try:
+            self._start = self._file.tell() if self._seekable else 0
+            self._head_decoder = Decoder(smooth=False, limits=limits)
+            self._read_info()
+            self.sigma, self.tau = resolve_smoothing(self.info.header, smooth, sigma, tau)
+            if self._seekable:
+                self._read_tail()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- set-up -----------------------------------------------------------------
+
+    def _read_info(self) -> None:
+        decoder = self._head_decoder
+        self._prefix = bytearray()
+        while decoder.info is None:
+            block = self._file.read(READ_BLOCK_SIZE)
+            if not block:
+                decoder.close()  # raises TruncatedError
+                raise CorruptDataError("stream has no base mesh")
+            self._prefix += block
+            decoder.feed(block)
+            for _ in decoder:
+                break  # reading frames is not the point; info is set by the pump
+        self.info: StreamInfo = decoder.info
+
+    def _read_tail(self) -> None:
+        f = self._file
+        f.seek(0, io.SEEK_END)
+        self._file_size = f.tell()
+        end_offset = self._file_size - (CHUNK_HEADER_SIZE + END_PAYLOAD_SIZE)
+        if end_offset < self._start + FILE_HEADER_SIZE:
+            raise CorruptDataError(describe("file too short for an end chunk", offset=self._file_size))
+        end_chunk = read_chunk_at(f, end_offset, limits=self._limits, file_size=self._file_size)
+        if end_chunk.tag != TAG_END:
+            # not an error yet for streaming reads; seeking needs the END chunk at the tail
+            self._end = None
+            return
+        self._end = EndRecord.from_payload(end_chunk.data())
+        if self.info.header.frame_count is not None and self._end.frame_count != self.info.header.frame_count:
+            raise CorruptDataError(describe("END frame_count differs from HEAD", expected=self.info.header.frame_count, found=self._end.frame_count, chunk="END ", offset=end_offset))
+        index = None
+        if self._end.frame_index_offset:
+            chunk = read_chunk_at(f, self._start + self._end.frame_index_offset, limits=self._limits, file_size=self._file_size)
+            if chunk.tag == TAG_FIDX:
+                index = FrameIndex.from_payload(chunk.data(), self._end.frame_count, self._file_size - self._start)
+        self._index = index if index is not None else self._walk_index(end_offset)
+        if len(self._index.entries) != self._end.window_count:
+            raise CorruptDataError(describe("frame index window count differs from END", expected=self._end.window_count, found=len(self._index.entries), chunk="FIDX"))
+
+    def _walk_index(self, end_offset: int) -> FrameIndex:
+        """Rebuild the frame index from the LABL chunks' headers (FIDX missing)."""
+        f = self._file
+        offset = self._start + FILE_HEADER_SIZE
+        firsts, counts, offsets = [], [], []
+        for _ in range(self._file_size):  # bounded: every chunk is at least a header long
+            if offset >= end_offset:
+                break
+            f.seek(offset)
+            header = parse_chunk_header(f.read(CHUNK_HEADER_SIZE), offset - self._start, self._limits)
+            if header.tag == TAG_LABL:
+                label = LabelRecord.from_payload(read_chunk_at(f, offset, limits=self._limits).data(), self.info.vertex_count, self._limits)
+                firsts.append(label.first_frame)
+                counts.append(label.frame_count)
+                offsets.append(offset - self._start)
+            offset += header.total_size
+        return FrameIndex.from_payload(FrameIndex.build(firsts, counts, offsets).to_payload(), self._end.frame_count, None)
+
+    # -- random access ----------------------------------------------------------
+
+    def __len__(self) -> int:
+        count = self.frame_count
+        if count is None:
+            raise TypeError("frame count unknown: the input is not seekable and HEAD does not declare it")
+        return count
+
+    @property
+    def frame_count(self) -> int | None:
+        if self._seekable and self._end is not None:
+            return self._end.frame_count
+        return self.info.header.frame_count
+
+    def _window(self, number: int) -> WindowDecoder:
+        if number in self._windows:
+            self._windows.move_to_end(number)
+            return self._windows[number]
+        entry = self._index.entries[number]
+        offset = self._start + int(entry["offset"])
+        label_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
+        if label_chunk.tag != TAG_LABL:
+            raise CorruptDataError(describe("frame index points at the wrong chunk", expected="'LABL'", found=label_chunk.header.name, offset=offset))
+        label = LabelRecord.from_payload(label_chunk.data(), self.info.vertex_count, self._limits)
+        if label.first_frame != entry["first_frame"] or label.frame_count != entry["frame_count"]:
+            raise CorruptDataError(describe("LABL differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk="LABL", offset=offset))
+        offset += label_chunk.header.total_size
+        table_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
+        if table_chunk.tag != TAG_RTTB:
+            raise CorruptDataError(describe("LABL not followed by RTTB", expected="'RTTB'", found=table_chunk.header.name, offset=offset))
+        table = TransformTable.from_payload(table_chunk.data(), label.piece_count, label.frame_count)
+        small_chunk = None
+        if label.small_count:
+            offset += table_chunk.header.total_size
+            small_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
+            if small_chunk.tag != TAG_SMAL:
+                raise CorruptDataError(describe("window with small vertices lacks SMAL", expected="'SMAL'", found=small_chunk.header.name, offset=offset))
+        window = WindowDecoder(label, table, small_chunk, self.info.base)
+        self._windows[number] = window
+        if len(self._windows) > _CACHED_WINDOW_COUNT:
+            self._windows.popitem(last=False)
+        return window
+
+    def _raw_frame(self, index: int) -> np.ndarray:
+        firsts = self._index.entries["first_frame"]
+        number = bisect.bisect_right(firsts.tolist(), index) - 1
+        window = self._window(number)
+        return window.frame(index - window.first_frame)
+
+    def frame(self, index: int) -> np.ndarray:
+        """Frame ``index`` (negative counts from the end), float32 ``(N, 3)``."""
+        if not self._seekable or self._index is None:
+            raise InvalidArgumentError("random access needs a seekable input with an end chunk and frame index")
+        count = self.frame_count
+        if not isinstance(index, (int, np.integer)):
+            raise InvalidArgumentError(describe("frame index must be an integer", found=type(index).__name__))
+        if index < 0:
+            index += count
+        if not 0 <= index < count:
+            raise InvalidArgumentError(describe("frame index out of range", expected=f"[0, {count})", found=index))
+        if self.sigma == 0 and self.tau == 0:
+            return self._raw_frame(int(index))
+        if self._ring is None:
+            self._ring = ring_mean_matrix(self.info.faces, self.info.vertex_count, self.sigma)
+        return smooth_frame(self._raw_frame, int(index), count, self.info.base, self._ring, self.tau)
+
+    # -- sequential -------------------------------------------------------------
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        smooth, sigma, tau = self._smooth_arguments
+        decoder = Decoder(smooth=smooth, sigma=sigma, tau=tau, limits=self._limits)
+        if self._seekable:
+            self._file.seek(self._start)
+        else:
+            if self._sequential_started:
+                raise InvalidArgumentError("a non-seekable input can be read only once")
+            decoder.feed(bytes(self._prefix))
+        self._sequential_started = True
+        yield from decoder
+        while True:
+            block = self._file.read(READ_BLOCK_SIZE)
+            if not block:
+                break
+            decoder.feed(block)
+            yield from decoder
+        decoder.close()
+        yield from decoder
+
+    # -- context ------------------------------------------------------------------
+
+    def close(self) -> None:
+        if self._owns_file and not self._file.closed:
+            self._file.close()
+
+    def __enter__(self) -> "Reader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _is_seekable(f) -> bool:
+    try:
+        return bool(f.seekable())
+    except (AttributeError, OSError, ValueError):
+        return False

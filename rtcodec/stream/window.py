@@ -1,0 +1,112 @@
+"""Rebuilding the frames of one window from its LABL, RTTB and SMAL chunks."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from ..errors import CorruptDataError, describe
+from ..format.chunks import LabelRecord, SmallTable, TransformTable
+from ..format.constants import SMALL_CODING_EXACT
+from ..format.framing import Chunk
+from ..format.intcode import unzigzag
+from ..rt.basis import rotation_matrices
+from ..rt.quantize import key_frames_from_mask, piece_pivots
+
+__all__ = ["WindowDecoder"]
+
+_WIDTH_DTYPES = {1: "<u1", 2: "<u2", 4: "<u4", 8: "<u8"}
+
+
+class WindowDecoder:
+    """The frames of one window: ``iter_frames()`` in order (bounded memory) or ``frame(f)``.
+
+    Output is float32 ``(N, 3)``, computed in float64 as spec/rtb-v1.md section 5 says.
+    """
+
+    def __init__(self, label: LabelRecord, table: TransformTable, small_chunk: Chunk | None, base: np.ndarray):
+        self.first_frame = label.first_frame
+        self.frame_count = label.frame_count
+        self.base = base
+        labels = label.labels
+        self._labels = labels
+        p = label.piece_count
+        self._big = np.flatnonzero(labels >= 0)
+        self._small = np.flatnonzero(labels < 0)
+        big_labels = labels[self._big]
+        self._big_labels = big_labels
+        pivots = piece_pivots(base, labels, p)
+        self._relative = base[self._big] - pivots[big_labels]
+        offsets, key_frames = key_frames_from_mask(table.change_mask)
+        piece_of_key = np.repeat(np.arange(p), np.diff(offsets))
+        self._key_offsets = offsets
+        self._change_mask = table.change_mask
+        self._rotations = rotation_matrices(table.rotation_ints * table.rotation_steps[piece_of_key][:, None])
+        self._translations = table.translation_ints * table.translation_step + pivots[piece_of_key]
+        if not (np.isfinite(self._rotations).all() and np.isfinite(self._translations).all()):
+            raise CorruptDataError(describe("transform values are not finite", chunk="RTTB", field="keys"))
+        self._small_chunk = small_chunk
+        self._small_header = None
+        self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
+        if self._small.size:
+            if small_chunk is None:
+                raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
+            head = small_chunk.reader().read_exact(min(SmallTable.HEADER_SIZE + 1, small_chunk.header.decoded_size))
+            self._small_header = SmallTable.parse_header(head, small_chunk.header.decoded_size, self._small.size, self.frame_count)
+        elif small_chunk is not None:
+            raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
+
+    def _rigid(self, keys: np.ndarray, out: np.ndarray) -> None:
+        if self._big.size:
+            k = keys[self._big_labels]
+            moved = np.einsum("nij,nj->ni", self._rotations[k], self._relative)
+            out[self._big] = moved + self._translations[k]
+
+    def _small_values(self, ints: np.ndarray) -> np.ndarray:
+        coding, step, _, _ = self._small_header
+        if coding == SMALL_CODING_EXACT:
+            return (ints & 0xFFFFFFFF).astype(np.uint32).view(np.float32)
+        return self.base[self._small] + ints * step
+
+    def iter_frames(self) -> Iterator[np.ndarray]:
+        """Yield the window's frames in order, reading SMAL one frame at a time."""
+        keys = self._key_offsets[:-1].copy()
+        out = np.zeros((self.base.shape[0], 3))
+        reader = None
+        running = None
+        if self._small.size:
+            coding, step, width, values_offset = self._small_header
+            reader = self._small_chunk.reader()
+            reader.read_exact(values_offset)
+            row_size = self._small.size * 3 * width
+            running = np.zeros((self._small.size, 3), dtype=np.int64)
+            dtype = _WIDTH_DTYPES[width]
+        for f in range(self.frame_count):
+            if f:
+                keys += self._change_mask[:, f - 1]
+            self._rigid(keys, out)
+            frame = out.astype(np.float32)
+            if reader is not None:
+                row = np.frombuffer(reader.read_exact(row_size), dtype=dtype).astype(np.uint64)
+                running += unzigzag(row).reshape(-1, 3)
+                frame[self._small] = self._small_values(running)
+            yield frame
+        if reader is not None:
+            reader.close()
+
+    def frame(self, index: int) -> np.ndarray:
+        """Frame ``index`` of the window (0-based), by random access."""
+        if not 0 <= index < self.frame_count:
+            raise IndexError(index)
+        keys = self._key_offsets[:-1] + self._change_mask[:, :index].sum(axis=1)
+        out = np.zeros((self.base.shape[0], 3))
+        self._rigid(keys, out)
+        frame = out.astype(np.float32)
+        if self._small.size:
+            if self._small_ints is None:
+                table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count)
+                self._small_ints = table.ints
+            frame[self._small] = self._small_values(self._small_ints[index])
+        return frame
+

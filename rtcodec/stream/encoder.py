@@ -462,7 +462,7 @@ class Encoder:
         out = self._flush_window(drain=True)
         firsts, counts, offsets = zip(*self._index)
         index = FrameIndex.build(firsts, counts, offsets)
-        index_offset = self._written_size + len(out)
+        index_offset = self._written_size  # _flush_window already counted its bytes
         index_chunk = build_chunk(TAG_FIDX, index.to_payload(), critical=False, zstd_level=self.zstd_level)
         end = EndRecord(self._frames_seen, len(self._index), index_offset)
         end_chunk = build_chunk(TAG_END, end.to_payload(), critical=True, zstd_level=None)

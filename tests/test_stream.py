@@ -1,0 +1,156 @@
+"""The stream layer: encoder, push decoder and reader agree with each other and with tol."""
+
+import io
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+import rtcodec
+from rtcodec import metrics
+from rtcodec.errors import InvalidAnimationError, InvalidArgumentError
+from rtcodec.stream.encoder import Encoder, recommended_smoothing
+
+from synthetic import rigid_bodies
+
+
+@pytest.fixture(scope="module")
+def animation():
+    return rigid_bodies(3, 14, noise=0.002, seed=1)
+
+
+@pytest.fixture(scope="module")
+def encoded(animation):
+    return rtcodec.encode(animation, tol=0.05, window=5, mesh_codec="raw")
+
+
+def test_max_error_within_tol_unsmoothed(animation, encoded):
+    decoded = rtcodec.decode(encoded, smooth=False)
+    assert decoded.vertices.dtype == np.float32
+    assert decoded.vertices.shape == animation.vertices.shape
+    assert metrics.max_error(animation.vertices, decoded.vertices) <= 0.05
+    np.testing.assert_array_equal(decoded.faces, animation.faces)
+    assert decoded.fps == animation.fps
+
+
+def test_l2_metric_bound(animation):
+    data = rtcodec.encode(animation, tol=0.05, metric="l2", mesh_codec="raw")
+    decoded = rtcodec.decode(data, smooth=False)
+    assert metrics.e2_error(animation.vertices, decoded.vertices) <= 0.05
+
+
+@pytest.mark.parametrize("smooth", [False, True])
+def test_random_access_equals_sequential(encoded, smooth, tmp_path):
+    path = tmp_path / "a.rtb"
+    path.write_bytes(encoded)
+    with rtcodec.open(path, smooth=smooth, sigma=1, tau=2) as reader:
+        sequential = list(reader)
+        assert len(sequential) == len(reader) == 14
+        for i in [13, 0, 7, 4, 5, 9, 1, 12]:  # crosses window borders in both directions
+            np.testing.assert_array_equal(reader.frame(i), sequential[i])
+        np.testing.assert_array_equal(reader.frame(-1), sequential[-1])
+    one_shot = rtcodec.decode(encoded, smooth=smooth, sigma=1, tau=2).vertices
+    np.testing.assert_array_equal(np.stack(sequential), one_shot)
+
+
+def test_smoothing_changes_frames_and_off_is_identity(encoded):
+    plain = rtcodec.decode(encoded, smooth=False).vertices
+    zero = rtcodec.decode(encoded, sigma=0, tau=0).vertices
+    smoothed = rtcodec.decode(encoded, sigma=1, tau=3).vertices
+    np.testing.assert_array_equal(plain, zero)
+    assert not np.array_equal(plain, smoothed)
+
+
+def test_push_decoder_one_byte_at_a_time(encoded):
+    decoder = rtcodec.Decoder(smooth=False)
+    frames = []
+    for i in range(len(encoded)):
+        decoder.feed(encoded[i : i + 1])
+        frames.extend(decoder)
+    decoder.close()
+    assert decoder.eof
+    np.testing.assert_array_equal(np.stack(frames), rtcodec.decode(encoded, smooth=False).vertices)
+
+
+def test_reader_over_unseekable_stream(encoded):
+    class Pipe(io.RawIOBase):
+        def __init__(self, data):
+            self._data = io.BytesIO(data)
+
+        def readable(self):
+            return True
+
+        def readinto(self, buffer):
+            chunk = self._data.read(min(len(buffer), 3))
+            buffer[: len(chunk)] = chunk
+            return len(chunk)
+
+    with rtcodec.open(Pipe(encoded), smooth=False) as reader:
+        frames = np.stack(list(reader))
+        with pytest.raises(InvalidArgumentError):
+            reader.frame(0)
+    np.testing.assert_array_equal(frames, rtcodec.decode(encoded, smooth=False).vertices)
+
+
+def test_push_encoder_equals_one_shot(animation, encoded):
+    encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, window=5, fps=animation.fps, frame_count=animation.frame_count, mesh_codec="raw")
+    parts = [encoder.push(frame) for frame in animation]
+    parts.append(encoder.finish())
+    assert b"".join(parts) == encoded
+    assert [w.frame_count for w in encoder.stats.windows] == [5, 5, 4]
+    assert encoder.stats.total_size == len(encoded)
+
+
+def test_process_pool_gives_identical_bytes(animation, encoded):
+    with ProcessPoolExecutor(2) as pool:
+        parallel = rtcodec.encode(animation, tol=0.05, window=5, mesh_codec="raw", executor=pool, jobs=2)
+    assert parallel == encoded
+
+
+def test_windows_all_meet_tol(animation):
+    for window in (1, 3, 14):
+        data = rtcodec.encode(animation, tol=0.05, window=window, mesh_codec="raw")
+        assert metrics.max_error(animation.vertices, rtcodec.decode(data, smooth=False).vertices) <= 0.05
+
+
+def test_lossless_is_bit_exact(animation):
+    data = rtcodec.encode(animation, tol=0, mesh_codec="raw")
+    np.testing.assert_array_equal(rtcodec.decode(data, smooth=False).vertices, animation.vertices)
+
+
+def test_base_frame_index(animation):
+    data = rtcodec.encode(animation, tol=0.05, base_frame_index=3, mesh_codec="raw")
+    decoded = rtcodec.decode(data, smooth=False)
+    assert metrics.max_error(animation.vertices, decoded.vertices) <= 0.05
+
+
+def test_encoder_rejects_bad_arguments(animation):
+    faces, n = animation.faces, animation.vertex_count
+    for kwargs, message in [
+        (dict(tol=-1), "tol"),
+        (dict(tol=float("nan")), "tol"),
+        (dict(tol=0.1, metric="l3"), "metric"),
+        (dict(tol=0.1, segmenter="magic"), "segmenter"),
+        (dict(tol=0.1, window=0), "window"),
+        (dict(tol=0.1, window=4, base_frame_index=6), "base frame"),
+    ]:
+        with pytest.raises(InvalidArgumentError, match=message):
+            Encoder(faces, n, **kwargs)
+    encoder = Encoder(faces, n, tol=0.1, frame_count=2, mesh_codec="raw")
+    encoder.push(animation.vertices[0])
+    with pytest.raises(InvalidAnimationError, match="fewer frames than declared"):
+        encoder.finish()
+    with pytest.raises(InvalidAnimationError, match="wrong shape"):
+        Encoder(faces, n, tol=0.1).push(animation.vertices[0, :-1])
+
+
+def test_metadata_round_trips(animation):
+    data = rtcodec.encode(animation, tol=0.05, metadata={"name": "bodies"}, mesh_codec="raw")
+    assert rtcodec.decode(data).metadata["name"] == "bodies"
+
+
+def test_recommended_smoothing():
+    assert recommended_smoothing(0.001, 10.0) == (0, 0)
+    assert recommended_smoothing(1.0, 20.0) == (1, 7)
+    sigma, tau = recommended_smoothing(0.1, 20.0)
+    assert sigma == 1 and 0 < tau < 7

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallTable, TransformTable
@@ -35,17 +36,24 @@ class WindowDecoder:
         self._big = np.flatnonzero(labels >= 0)
         self._small = np.flatnonzero(labels < 0)
         big_labels = labels[self._big]
-        self._big_labels = big_labels
         pivots = piece_pivots(base, labels, p)
-        self._relative = base[self._big] - pivots[big_labels]
+        relative = base[self._big] - pivots[big_labels]
+        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for j in piece p is linear in the
+        # per-piece 12-vector (R row-major, then t + c): one sparse (3N x 12P) product per frame
+        rows = (3 * self._big[:, None, None] + np.arange(3)[None, :, None]).repeat(4, axis=2)
+        columns = 12 * big_labels[:, None, None] + np.arange(3)[None, :, None] * 3 + np.arange(3)[None, None, :]
+        columns = np.concatenate([columns, np.broadcast_to(12 * big_labels[:, None, None] + 9 + np.arange(3)[None, :, None], (len(big_labels), 3, 1))], axis=2)
+        values = np.concatenate([np.broadcast_to(relative[:, None, :], (len(big_labels), 3, 3)), np.ones((len(big_labels), 3, 1))], axis=2)
+        self._moves = sp.csr_matrix((values.ravel(), (rows.ravel(), columns.ravel())), shape=(3 * base.shape[0], 12 * p))
         offsets, key_frames = key_frames_from_mask(table.change_mask)
         piece_of_key = np.repeat(np.arange(p), np.diff(offsets))
         self._key_offsets = offsets
         self._change_mask = table.change_mask
-        self._rotations = rotation_matrices(table.rotation_ints * table.rotation_steps[piece_of_key][:, None])
-        self._translations = table.translation_ints * table.translation_step + pivots[piece_of_key]
-        if not (np.isfinite(self._rotations).all() and np.isfinite(self._translations).all()):
+        rotations = rotation_matrices(table.rotation_ints * table.rotation_steps[piece_of_key][:, None])
+        translations = table.translation_ints * table.translation_step + pivots[piece_of_key]
+        if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
             raise CorruptDataError(describe("transform values are not finite", chunk="RTTB", field="keys"))
+        self._affine = np.concatenate([rotations.reshape(-1, 9), translations], axis=1)  # (K, 12)
         self._small_chunk = small_chunk
         self._small_header = None
         self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
@@ -57,11 +65,12 @@ class WindowDecoder:
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
 
-    def _rigid(self, keys: np.ndarray, out: np.ndarray) -> None:
-        if self._big.size:
-            k = keys[self._big_labels]
-            moved = np.einsum("nij,nj->ni", self._rotations[k], self._relative)
-            out[self._big] = moved + self._translations[k]
+    def _rigid(self, keys: np.ndarray) -> np.ndarray:
+        """float32 ``(N, 3)``: big vertices moved by the keys in force, others 0."""
+        if not self._big.size:
+            return np.zeros((self.base.shape[0], 3), dtype=np.float32)
+        moved = self._moves @ self._affine[keys].ravel()
+        return moved.astype(np.float32).reshape(-1, 3)
 
     def _small_values(self, ints: np.ndarray) -> np.ndarray:
         coding, step, _, _ = self._small_header
@@ -72,7 +81,6 @@ class WindowDecoder:
     def iter_frames(self) -> Iterator[np.ndarray]:
         """Yield the window's frames in order, reading SMAL one frame at a time."""
         keys = self._key_offsets[:-1].copy()
-        out = np.zeros((self.base.shape[0], 3))
         reader = None
         running = None
         if self._small.size:
@@ -85,8 +93,7 @@ class WindowDecoder:
         for f in range(self.frame_count):
             if f:
                 keys += self._change_mask[:, f - 1]
-            self._rigid(keys, out)
-            frame = out.astype(np.float32)
+            frame = self._rigid(keys)
             if reader is not None:
                 row = np.frombuffer(reader.read_exact(row_size), dtype=dtype).astype(np.uint64)
                 running += unzigzag(row).reshape(-1, 3)
@@ -100,9 +107,7 @@ class WindowDecoder:
         if not 0 <= index < self.frame_count:
             raise IndexError(index)
         keys = self._key_offsets[:-1] + self._change_mask[:, :index].sum(axis=1)
-        out = np.zeros((self.base.shape[0], 3))
-        self._rigid(keys, out)
-        frame = out.astype(np.float32)
+        frame = self._rigid(keys)
         if self._small.size:
             if self._small_ints is None:
                 table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count)

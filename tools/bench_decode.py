@@ -1,0 +1,112 @@
+"""Decode speed and memory on a real animation, beside per-frame Draco decoding.
+
+    python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01] [--repeats 5]
+
+Prints a markdown table: frames/s (median of repeats) for rtcodec unsmoothed,
+smoothed (sigma 1, tau 3), random access, and DracoPy decoding each frame of
+the same animation (14-bit positions), and the ratios. Then peak RSS of a
+streaming decode in a fresh process against that process's baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import rtcodec
+
+DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/chicken-crossing/chickenCrossing.npz"
+
+_RSS_CHILD = r"""
+import resource, sys, json
+import numpy as np, rtcodec
+def rss(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+baseline = rss()
+count = 0
+with rtcodec.open(sys.argv[1], smooth=sys.argv[2] == "1", sigma=1, tau=3) as reader:
+    info_rss = rss()
+    for frame in reader:
+        count += 1
+print(json.dumps(dict(baseline=baseline, after_header=info_rss, peak=rss(), frames=count)))
+"""
+
+
+def frames_per_second(function, frame_count: int, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return frame_count / statistics.median(times)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--input", type=Path, default=DEFAULT_INPUT)
+    parser.add_argument("--tol", type=float, default=0.01)
+    parser.add_argument("--window", type=int, default=None)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args(argv)
+    data = np.load(args.input)
+    animation = rtcodec.Animation(data["vertices"], data["faces"])
+    m, n = animation.vertices.shape[:2]
+    encoded = rtcodec.encode(animation, tol=args.tol, window=args.window)
+    path = Path("/tmp/bench_decode.rtb")
+    path.write_bytes(encoded)
+
+    def sequential(smooth):
+        def run():
+            with rtcodec.open(path, smooth=smooth, sigma=1, tau=3) as reader:
+                for _ in reader:
+                    pass
+        return run
+
+    def random_access():
+        with rtcodec.open(path, smooth=False) as reader:
+            for i in np.random.default_rng(0).permutation(m):
+                reader.frame(int(i))
+
+    rows = [
+        ("rtcodec unsmoothed (sequential)", frames_per_second(sequential(False), m, args.repeats)),
+        ("rtcodec sigma 1, tau 3 (sequential)", frames_per_second(sequential(True), m, args.repeats)),
+        ("rtcodec unsmoothed, random order frame(i)", frames_per_second(random_access, m, args.repeats)),
+    ]
+    draco_note = ""
+    try:
+        import DracoPy
+
+        blobs = [DracoPy.encode(frame, animation.faces, quantization_bits=14, compression_level=7) for frame in animation.vertices]
+        rows.append(("DracoPy per frame, 14 bits", frames_per_second(lambda: [DracoPy.decode(b) for b in blobs], m, args.repeats)))
+        draco_note = f"Draco bytes: {sum(map(len, blobs))}"
+    except ImportError:
+        draco_note = "DracoPy not installed (pip install .[peers]): no Draco row"
+    reference = rows[-1][1] if draco_note.startswith("Draco bytes") else None
+    print(f"{args.input.name}: {n} vertices, {m} frames, tol {args.tol}, .rtb {len(encoded)} bytes; {draco_note}\n")
+    print("| decoder | frames/s (median of %d) | vs Draco |" % args.repeats)
+    print("|---|---|---|")
+    for name, fps in rows:
+        ratio = f"{fps / reference:.2f}x" if reference else ""
+        print(f"| {name} | {fps:,.0f} | {ratio} |")
+    print()
+    print("| streaming decode | baseline RSS MiB | after header MiB | peak MiB | peak - baseline MiB | base mesh + 7 frames MiB |")
+    print("|---|---|---|---|---|---|")
+    for smooth in ("0", "1"):
+        out = subprocess.run([sys.executable, "-c", _RSS_CHILD, str(path), smooth], capture_output=True, text=True, check=True)
+        r = json.loads(out.stdout)
+        mib = 1 << 20
+        budget = (n * 3 * 8 + 7 * n * 12) / mib
+        label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
+        print(f"| {label} | {r['baseline'] / mib:.1f} | {r['after_header'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['baseline']) / mib:.1f} | {budget:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""File helpers shared by the format modules: atomic writes and path checks."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+from ..errors import InputFileError, describe
+
+__all__ = ["atomic_write", "atomic_directory", "require_file", "file_size", "read_exactly"]
+
+
+def require_file(path: Path) -> Path:
+    """Return ``path`` if it is an existing regular file, else raise :class:`InputFileError`."""
+    if not path.exists():
+        raise InputFileError(describe("file not found", path=path))
+    if not path.is_file():
+        raise InputFileError(describe("not a regular file", path=path))
+    return path
+
+
+def file_size(path: Path) -> int:
+    """Size of ``path`` in bytes; :class:`InputFileError` if it cannot be read."""
+    try:
+        return os.stat(require_file(path)).st_size
+    except OSError as error:
+        raise InputFileError(describe(f"cannot stat file ({error.strerror})", path=path)) from error
+
+
+def read_exactly(stream: BinaryIO, size: int) -> bytes:
+    """Read up to ``size`` bytes, retrying short reads of unbuffered files; shorter only at EOF."""
+    parts = []
+    remaining = size
+    while remaining > 0:
+        chunk = stream.read(remaining)
+        if not chunk:
+            break
+        parts.append(chunk)
+        remaining -= len(chunk)
+    return b"".join(parts)
+
+
+@contextlib.contextmanager
+def atomic_write(path: Path) -> Iterator[BinaryIO]:
+    """Open a temporary file beside ``path`` for writing; rename it to ``path`` on success.
+
+    On any exception the temporary file is removed, so ``path`` never holds a partial file.
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise InputFileError(describe("output directory does not exist", path=directory))
+    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            yield stream
+        os.replace(temp_name, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temp_name)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_directory(path: Path) -> Iterator[Path]:
+    """Yield a temporary directory beside ``path``; rename it to ``path`` on success.
+
+    ``path`` must not exist or be an empty directory (an existing non-empty directory is
+    refused rather than mixed with new files). On failure the temporary directory is removed.
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputFileError(describe("output path exists and is not a directory", path=path))
+        if any(path.iterdir()):
+            raise InputFileError(
+                describe("output directory is not empty", expected="a new or empty directory",
+                         path=path)
+            )
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputFileError(describe("output directory's parent does not exist", path=parent))
+    temp_dir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent))
+    try:
+        yield temp_dir
+        if path.exists():
+            path.rmdir()
+        os.replace(temp_dir, path)
+    except BaseException:
+        shutil.rmtree(temp_dir, ignore_errors=True)
+        raise

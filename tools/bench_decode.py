@@ -26,16 +26,22 @@ import rtcodec
 DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/chicken-crossing/chickenCrossing.npz"
 
 _RSS_CHILD = r"""
-import resource, sys, json
+import sys, json, tracemalloc
 import numpy as np, rtcodec
-def rss(): return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+def rss():  # current resident set, bytes (ru_maxrss would carry the parent's high-water mark across exec)
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmRSS:"))
 baseline = rss()
-count = 0
+peak = baseline
+tracemalloc.start()
 with rtcodec.open(sys.argv[1], smooth=sys.argv[2] == "1", sigma=1, tau=3) as reader:
-    info_rss = rss()
+    after_header = rss()
+    count = 0
     for frame in reader:
         count += 1
-print(json.dumps(dict(baseline=baseline, after_header=info_rss, peak=rss(), frames=count)))
+        peak = max(peak, rss())
+traced_peak = tracemalloc.get_traced_memory()[1]
+print(json.dumps(dict(baseline=baseline, after_header=after_header, peak=peak, traced_peak=traced_peak, frames=count)))
 """
 
 
@@ -54,11 +60,12 @@ def main(argv=None) -> int:
     parser.add_argument("--tol", type=float, default=0.01)
     parser.add_argument("--window", type=int, default=None)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--mesh-codec", default=None, help="raw or valence (default: valence)")
     args = parser.parse_args(argv)
     data = np.load(args.input)
     animation = rtcodec.Animation(data["vertices"], data["faces"])
     m, n = animation.vertices.shape[:2]
-    encoded = rtcodec.encode(animation, tol=args.tol, window=args.window)
+    encoded = rtcodec.encode(animation, tol=args.tol, window=args.window, mesh_codec=args.mesh_codec)
     path = Path("/tmp/bench_decode.rtb")
     path.write_bytes(encoded)
 
@@ -96,15 +103,15 @@ def main(argv=None) -> int:
         ratio = f"{fps / reference:.2f}x" if reference else ""
         print(f"| {name} | {fps:,.0f} | {ratio} |")
     print()
-    print("| streaming decode | baseline RSS MiB | after header MiB | peak MiB | peak - baseline MiB | base mesh + 7 frames MiB |")
-    print("|---|---|---|---|---|---|")
+    print("| streaming decode | baseline RSS MiB | after header MiB | peak RSS MiB | peak - baseline MiB | traced peak MiB | base mesh + 7 frames MiB |")
+    print("|---|---|---|---|---|---|---|")
     for smooth in ("0", "1"):
         out = subprocess.run([sys.executable, "-c", _RSS_CHILD, str(path), smooth], capture_output=True, text=True, check=True)
         r = json.loads(out.stdout)
         mib = 1 << 20
         budget = (n * 3 * 8 + 7 * n * 12) / mib
         label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
-        print(f"| {label} | {r['baseline'] / mib:.1f} | {r['after_header'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['baseline']) / mib:.1f} | {budget:.2f} |")
+        print(f"| {label} | {r['baseline'] / mib:.1f} | {r['after_header'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['baseline']) / mib:.1f} | {r['traced_peak'] / mib:.2f} | {budget:.2f} |")
     return 0
 
 

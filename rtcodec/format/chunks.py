@@ -258,7 +258,33 @@ class LabelRecord:
 
 # --- RTTB ---------------------------------------------------------------------
 
-_RTTB = cs.Struct("piece_count" / cs.Int32ul, "key_count" / cs.Int32ul, "translation_step" / cs.Float64l)
+_RTTB = cs.Struct("piece_count" / cs.Int32ul, "key_count" / cs.Int32ul, "translation_step" / cs.Float64l, "predictor_order" / cs.Int8ul)
+
+
+def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
+    """Residuals of per-piece sequences: order 1 ``v[k] - v[k-1]``, order 2 the difference of that."""
+    residual = values.copy()
+    for _ in range(order):
+        shifted = residual.copy()
+        shifted[1:] -= residual[:-1]
+        shifted[starts] = residual[starts]
+        residual = shifted
+        starts = np.unique(np.concatenate([starts, starts + 1]))
+        starts = starts[starts < len(values)]
+    return residual
+
+
+def _unpredict(residual: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
+    from .intcode import segment_cumsum
+
+    levels = [starts]
+    for _ in range(order - 1):
+        nxt = np.unique(np.concatenate([levels[-1], levels[-1] + 1]))
+        levels.append(nxt[nxt < len(residual)])
+    values = residual
+    for level in reversed(levels):
+        values = segment_cumsum(values, level)
+    return values
 
 
 @dataclass(frozen=True, eq=False)
@@ -268,8 +294,9 @@ class TransformTable:
     ``rotation_steps`` float64 (P,): step of piece p's rotation vector (radians).
     ``change_mask`` bool (P, F-1): a new key starts at frame f+1 of piece p.
     ``rotation_ints``/``translation_ints`` int64 (K, 3), keys piece-major in time
-    order; stored as the difference to the previous key of the same piece (the
-    first key of each piece as is). Values = ints * step.
+    order. Stored as per-piece residuals of ``predictor_order`` (1: difference to
+    the previous key, 2: difference of differences), one component plane after
+    another, as zigzag varints. Values = ints * step.
     """
 
     translation_step: float
@@ -277,6 +304,7 @@ class TransformTable:
     change_mask: np.ndarray
     rotation_ints: np.ndarray
     translation_ints: np.ndarray
+    predictor_order: int = 0  # 0: let to_payload choose the smaller of 1 and 2
 
     @property
     def piece_count(self) -> int:
@@ -290,27 +318,36 @@ class TransformTable:
         per_piece = 1 + self.change_mask.sum(axis=1)
         return np.concatenate([[0], np.cumsum(per_piece)]).astype(np.int64)
 
-    def to_payload(self) -> bytes:
+    def _body(self, order: int) -> bytes:
+        from .intcode import pack_varints
+
         p, k = self.piece_count, self.key_count
-        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step))
+        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order))
         mask = np.packbits(self.change_mask.astype(np.uint8).ravel(), bitorder="little").tobytes()
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
-        residual = values.copy()
-        if k:
-            offsets = self.key_offsets()
-            first = np.zeros(k, dtype=bool)
-            first[offsets[:-1]] = True
-            residual[1:] -= values[:-1]
-            residual[first] = values[first]
-        return head + np.asarray(self.rotation_steps, dtype="<f8").tobytes() + mask + pack_ints(residual.ravel())
+        residual = _predict(values, self.key_offsets()[:-1], order) if k else values
+        return head + np.asarray(self.rotation_steps, dtype="<f8").tobytes() + mask + pack_varints(residual.T.ravel())
+
+    def to_payload(self) -> bytes:
+        if self.predictor_order:
+            return self._body(self.predictor_order)
+        import zstandard
+
+        candidates = [self._body(order) for order in (1, 2)]
+        sizes = [len(zstandard.ZstdCompressor(level=9).compress(c)) for c in candidates]
+        return candidates[int(np.argmin(sizes))]
 
     @classmethod
     def from_payload(cls, data: bytes, piece_count: int, frame_count: int) -> "TransformTable":
+        from .intcode import unpack_varints
+
         name = "RTTB"
         raw = _parse_fixed(_RTTB, data, name)
         if raw.piece_count != piece_count:
             raise CorruptDataError(describe("RTTB piece_count differs from LABL", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
         _finite_positive(raw.translation_step, name, "translation_step")
+        if raw.predictor_order not in (1, 2):
+            raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
         offset = _RTTB.sizeof()
         steps_size = 8 * piece_count
         mask_bits = piece_count * (frame_count - 1)
@@ -327,19 +364,12 @@ class TransformTable:
         key_count = piece_count + int(bits.sum())
         if key_count != raw.key_count:
             raise CorruptDataError(describe("RTTB key_count differs from the change mask", expected=key_count, found=raw.key_count, chunk=name, field="key_count"))
-        residual, used = unpack_ints(data, offset, key_count * 6, chunk=name, field="keys")
+        residual, used = unpack_varints(data, offset, key_count * 6, chunk=name, field="keys")
         _exact_length(data, offset + used, name)
-        residual = residual.reshape(key_count, 6)
-        table = cls(raw.translation_step, steps, mask, residual[:, :3], residual[:, 3:])
-        values = residual.copy()
-        if key_count:
-            offsets = table.key_offsets()
-            # undo the per-piece differences: a cumulative sum restarted at each piece's first key
-            total = np.cumsum(residual, axis=0)
-            starts = offsets[:-1]
-            base = total[starts] - residual[starts]
-            values = total - np.repeat(base, np.diff(offsets), axis=0)
-        return cls(raw.translation_step, steps, mask, values[:, :3].copy(), values[:, 3:].copy())
+        residual = residual.reshape(6, key_count).T
+        table = cls(raw.translation_step, steps, mask, residual[:, :3], residual[:, 3:], raw.predictor_order)
+        values = _unpredict(residual, table.key_offsets()[:-1], raw.predictor_order) if key_count else residual
+        return cls(raw.translation_step, steps, mask, values[:, :3].copy(), values[:, 3:].copy(), raw.predictor_order)
 
 
 # --- SMAL ---------------------------------------------------------------------
@@ -353,8 +383,9 @@ class SmallTable:
 
     coding 0: ``ints`` (F, S, 3) are displacements ``u - base`` on a grid of
     ``step``. coding 1: ``ints`` are the float32 bit patterns of the positions
-    (exact). Stored as frame 0 then differences to the previous frame,
-    zigzag-packed at one width (so frames can be decoded one at a time).
+    (exact). Stored as frame 0 then differences to the previous frame, each
+    frame as its own packed row (``u8 width`` then S*3 zigzag values), so frames
+    decode one at a time and a wide first frame does not widen the rest.
     """
 
     coding: int
@@ -368,12 +399,12 @@ class SmallTable:
         head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
         delta = self.ints.copy()
         delta[1:] -= self.ints[:-1]
-        return head + pack_ints(delta.ravel())
+        return head + b"".join(pack_ints(row.ravel()) for row in delta)
 
     @classmethod
-    def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float, int, int]:
-        """Check the fixed header (``head``: its first ``HEADER_SIZE + 1`` bytes) against the
-        window's shape and the payload's size; return ``(coding, step, width, values_offset)``."""
+    def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float]:
+        """Check the fixed header (``head``: at least its ``HEADER_SIZE`` bytes) against the
+        window's shape and the payload's size bounds; return ``(coding, step)``."""
         name = "SMAL"
         raw = _parse_fixed(_SMAL, head, name)
         if raw.coding not in (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT):
@@ -384,22 +415,23 @@ class SmallTable:
             )
         if raw.coding == SMALL_CODING_QUANTISED:
             _finite_positive(raw.step, name, "step")
-        if len(head) <= _SMAL.sizeof():
-            raise CorruptDataError(describe("SMAL payload too short", expected="a width byte", found=len(head), chunk=name, field="values"))
-        width = head[_SMAL.sizeof()]
-        if width not in (1, 2, 4, 8):
-            raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=name, field="values"))
-        expected = _SMAL.sizeof() + 1 + small_count * frame_count * 3 * width
-        if payload_size != expected:
-            raise CorruptDataError(describe("SMAL size differs from its shape", expected=f"{expected} bytes", found=payload_size, chunk=name, field="values"))
-        return raw.coding, raw.step, width, _SMAL.sizeof() + 1
+        row = 3 * small_count
+        low, high = _SMAL.sizeof() + frame_count * (1 + row), _SMAL.sizeof() + frame_count * (1 + 8 * row)
+        if not low <= payload_size <= high:
+            raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
+        return raw.coding, raw.step
 
     @classmethod
     def from_payload(cls, data: bytes, small_count: int, frame_count: int) -> "SmallTable":
-        coding, step, _, _ = cls.parse_header(bytes(data[: cls.HEADER_SIZE + 1]), len(data), small_count, frame_count)
-        delta, _ = unpack_ints(data, _SMAL.sizeof(), small_count * frame_count * 3, chunk="SMAL", field="values")
-        ints = np.cumsum(delta.reshape(frame_count, small_count, 3), axis=0)
-        return cls(coding, step, ints)
+        coding, step = cls.parse_header(bytes(data[: cls.HEADER_SIZE]), len(data), small_count, frame_count)
+        offset = cls.HEADER_SIZE
+        delta = np.empty((frame_count, small_count, 3), dtype=np.int64)
+        for f in range(frame_count):
+            row, used = unpack_ints(data, offset, small_count * 3, chunk="SMAL", field=f"frame {f}")
+            delta[f] = row.reshape(small_count, 3)
+            offset += used
+        _exact_length(data, offset, "SMAL")
+        return cls(coding, step, np.cumsum(delta, axis=0))
 
 
 # --- FIDX and END -------------------------------------------------------------

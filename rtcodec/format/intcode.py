@@ -67,3 +67,57 @@ def pack_ints(values: np.ndarray) -> bytes:
 def unpack_ints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
     values, size = unpack_uints(data, offset, count, chunk=chunk, field=field)
     return unzigzag(values), size
+
+
+_VARINT_MAX_SIZE = 10  # 64 bits in 7-bit groups
+
+
+def pack_varints(values: np.ndarray) -> bytes:
+    """Unsigned LEB128 of zigzag(values): 7 bits per byte, high bit set on all but the last byte."""
+    u = zigzag(np.asarray(values).ravel())
+    sizes = np.ones(u.shape, dtype=np.int64)
+    for shift in range(7, 64, 7):
+        sizes += u >= (np.uint64(1) << np.uint64(shift))
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    out = np.zeros(int(ends[-1]) if u.size else 0, dtype=np.uint8)
+    for b in range(_VARINT_MAX_SIZE):
+        mask = sizes > b
+        if not mask.any():
+            break
+        group = ((u[mask] >> np.uint64(7 * b)) & np.uint64(0x7F)).astype(np.uint8)
+        more = (sizes[mask] > b + 1).astype(np.uint8) << 7
+        out[starts[mask] + b] = group | more
+    return out.tobytes()
+
+
+def unpack_varints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
+    """Inverse of :func:`pack_varints`: ``(int64 values, bytes used)``; errors name chunk and field."""
+    raw = np.frombuffer(data, dtype=np.uint8, offset=offset)
+    if count == 0:
+        return np.zeros(0, dtype=np.int64), 0
+    ends = np.flatnonzero(raw < 0x80)[:count]
+    if ends.size < count:
+        raise CorruptDataError(describe("varints run past the payload", expected=f"{count} values", found=f"{ends.size} values", chunk=chunk, field=field, offset=offset))
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    sizes = ends - starts + 1
+    if sizes.max() > _VARINT_MAX_SIZE:
+        raise CorruptDataError(describe("varint longer than 10 bytes", chunk=chunk, field=field, offset=offset))
+    u = np.zeros(count, dtype=np.uint64)
+    for b in range(int(sizes.max())):
+        mask = sizes > b
+        group = (raw[starts[mask] + b] & 0x7F).astype(np.uint64)
+        if b == _VARINT_MAX_SIZE - 1 and np.any(group > 1):
+            raise CorruptDataError(describe("varint overflows 64 bits", chunk=chunk, field=field, offset=offset))
+        u[mask] |= group << np.uint64(7 * b)
+    return unzigzag(u), int(ends[-1]) + 1
+
+
+def segment_cumsum(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Cumulative sum along axis 0 restarting at every index in ``starts`` (which must include 0)."""
+    if values.shape[0] == 0:
+        return values.copy()
+    total = np.cumsum(values, axis=0)
+    lengths = np.diff(np.append(starts, values.shape[0]))
+    before = total[starts] - values[starts]
+    return total - np.repeat(before, lengths, axis=0)

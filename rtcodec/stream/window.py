@@ -60,7 +60,7 @@ class WindowDecoder:
         if self._small.size:
             if small_chunk is None:
                 raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
-            head = small_chunk.reader().read_exact(min(SmallTable.HEADER_SIZE + 1, small_chunk.header.decoded_size))
+            head = small_chunk.reader().read_exact(min(SmallTable.HEADER_SIZE, small_chunk.header.decoded_size))
             self._small_header = SmallTable.parse_header(head, small_chunk.header.decoded_size, self._small.size, self.frame_count)
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
@@ -73,7 +73,7 @@ class WindowDecoder:
         return moved.astype(np.float32).reshape(-1, 3)
 
     def _small_values(self, ints: np.ndarray) -> np.ndarray:
-        coding, step, _, _ = self._small_header
+        coding, step = self._small_header
         if coding == SMALL_CODING_EXACT:
             return (ints & 0xFFFFFFFF).astype(np.uint32).view(np.float32)
         return self.base[self._small] + ints * step
@@ -84,18 +84,19 @@ class WindowDecoder:
         reader = None
         running = None
         if self._small.size:
-            coding, step, width, values_offset = self._small_header
             reader = self._small_chunk.reader()
-            reader.read_exact(values_offset)
-            row_size = self._small.size * 3 * width
+            reader.read_exact(SmallTable.HEADER_SIZE)
+            value_count = self._small.size * 3
             running = np.zeros((self._small.size, 3), dtype=np.int64)
-            dtype = _WIDTH_DTYPES[width]
         for f in range(self.frame_count):
             if f:
                 keys += self._change_mask[:, f - 1]
             frame = self._rigid(keys)
             if reader is not None:
-                row = np.frombuffer(reader.read_exact(row_size), dtype=dtype).astype(np.uint64)
+                width = reader.read_exact(1)[0]
+                if width not in _WIDTH_DTYPES:
+                    raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk="SMAL", field=f"frame {f}", offset=self._small_chunk.header.offset))
+                row = np.frombuffer(reader.read_exact(value_count * width), dtype=_WIDTH_DTYPES[width]).astype(np.uint64)
                 running += unzigzag(row).reshape(-1, 3)
                 frame[self._small] = self._small_values(running)
             yield frame

@@ -27,6 +27,7 @@ from .format.limits import Limits
 from .model import Animation, FrameSource
 from .stream.decoder import Decoder
 from .stream.encoder import Encoder
+from .stream.inspect import inspect, list_chunks
 from .stream.reader import Reader
 
 __version__ = "0.1.0"
@@ -36,6 +37,8 @@ __all__ = [
     "encode_to",
     "decode",
     "open",
+    "inspect",
+    "list_chunks",
     "Animation",
     "FrameSource",
     "Encoder",

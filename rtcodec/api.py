@@ -1,4 +1,4 @@
-"""One-call entry points: ``encode``, ``decode``, ``open``, ``inspect``."""
+"""One-call entry points: ``encode``, ``encode_to``, ``decode``, ``open`` (``inspect`` lives in stream/inspect.py)."""
 
 from __future__ import annotations
 

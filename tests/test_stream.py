@@ -154,3 +154,41 @@ def test_recommended_smoothing():
     assert recommended_smoothing(1.0, 20.0) == (1, 7)
     sigma, tau = recommended_smoothing(0.1, 20.0)
     assert sigma == 1 and 0 < tau < 7
+
+
+def test_small_vertices_predicted_by_reference_pieces():
+    """A hand-built basis: one piece moving far, its neighbours left small; they must follow it."""
+    from synthetic import grid_mesh
+
+    from rtcodec.rt.basis import RigidBasis
+    from rtcodec.rt.quantize import quantise_basis, split_budget
+    from rtcodec.stream.encoder import decode_window_chunks, window_chunks
+
+    base, faces = grid_mesh(4, 6)
+    frame_count = 8
+    lift = np.linspace(0, 5, frame_count)[:, None, None] * np.array([0.0, 0.0, 1.0])
+    wobble = 0.003 * np.sin(np.arange(frame_count))[:, None, None] * (base[None, :, :1] > 3)
+    frames = base[None] + lift + wobble  # everything rises; the right columns wobble a little
+    small = np.flatnonzero(base[:, 0] > 3).astype(np.int32)
+    labels = np.zeros(len(base), dtype=np.int32)
+    labels[small] = -1
+    basis = RigidBasis(
+        base=base, frame_count=frame_count, labels=labels, pivots=base[labels == 0].mean(axis=0, keepdims=True),
+        key_offsets=np.array([0, frame_count]), key_frames=np.arange(frame_count, dtype=np.int32),
+        rotvecs=np.zeros((frame_count, 3)), translations=lift[:, 0, :].copy(),
+        small_vertices=small, small_displacements=frames[:, small] - base[small],
+    )
+    basis.check()
+    budget = split_budget(0.01, "max", float(np.abs(frames).max()))
+    q = quantise_basis(basis, frames, budget, faces)
+    neighbours_of_piece = np.unique(faces[(labels[faces] == 0).any(axis=1)])
+    touching = np.isin(small, neighbours_of_piece)
+    assert np.all(q.small_references[touching] == 0) and np.all(q.small_references[~touching] == -1)
+    chunks = window_chunks(q, 0, 19)
+    decoded = decode_window_chunks(chunks, base, len(base))
+    assert metrics.max_error(frames, decoded) <= 0.01
+    q_plain = quantise_basis(basis, frames, budget, faces=None)
+    assert np.all(q_plain.small_references == -1)
+    # following the piece, the residuals hold still; plain displacements change every frame
+    variation = lambda ints: np.abs(np.diff(ints[:, touching], axis=0)).sum()  # noqa: E731
+    assert variation(q.small_ints) < variation(q_plain.small_ints) / 10

@@ -381,15 +381,17 @@ _SMAL = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count
 class SmallTable:
     """SMAL: per-frame values of a window's small vertices, frame-major.
 
-    coding 0: ``ints`` (F, S, 3) are displacements ``u - base`` on a grid of
-    ``step``. coding 1: ``ints`` are the float32 bit patterns of the positions
-    (exact). Stored as frame 0 then differences to the previous frame, each
-    frame as its own packed row (``u8 width`` then S*3 zigzag values), so frames
-    decode one at a time and a wide first frame does not widen the rest.
+    coding 0: ``ints`` (F, S, 3) are residuals on a grid of ``step`` from each
+    small vertex's prediction: its base position moved by its reference piece
+    (``references``, -1: not moved). coding 1: ``ints`` are the float32 bit
+    patterns of the positions (exact; references all -1). Stored as frame 0
+    then differences to the previous frame, each frame as its own packed row, so
+    frames decode one at a time and a wide first frame does not widen the rest.
     """
 
     coding: int
     step: float
+    references: np.ndarray  # int32 (S,)
     ints: np.ndarray  # int64 (F, S, 3)
 
     HEADER_SIZE = _SMAL.sizeof()
@@ -399,7 +401,8 @@ class SmallTable:
         head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
         delta = self.ints.copy()
         delta[1:] -= self.ints[:-1]
-        return head + b"".join(pack_ints(row.ravel()) for row in delta)
+        references = pack_uints(np.asarray(self.references, dtype=np.int64) + 1)
+        return head + references + b"".join(pack_ints(row.ravel()) for row in delta)
 
     @classmethod
     def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float]:
@@ -416,22 +419,34 @@ class SmallTable:
         if raw.coding == SMALL_CODING_QUANTISED:
             _finite_positive(raw.step, name, "step")
         row = 3 * small_count
-        low, high = _SMAL.sizeof() + frame_count * (1 + row), _SMAL.sizeof() + frame_count * (1 + 8 * row)
+        low = _SMAL.sizeof() + 1 + small_count + frame_count * (1 + row)
+        high = _SMAL.sizeof() + 1 + 8 * small_count + frame_count * (1 + 8 * row)
         if not low <= payload_size <= high:
             raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
         return raw.coding, raw.step
 
+    @staticmethod
+    def check_references(references: np.ndarray, piece_count: int, coding: int) -> np.ndarray:
+        """``references`` (stored + 1 values) as int32 pieces or -1; raise if out of range."""
+        if references.size and int(references.max()) > piece_count:
+            raise CorruptDataError(describe("small vertex reference piece out of range", expected=f"<= {piece_count}", found=int(references.max()), chunk="SMAL", field="references"))
+        if coding == SMALL_CODING_EXACT and references.size and int(references.max()) > 0:
+            raise CorruptDataError(describe("exact small vertices cannot have reference pieces", chunk="SMAL", field="references"))
+        return references.astype(np.int32) - 1
+
     @classmethod
-    def from_payload(cls, data: bytes, small_count: int, frame_count: int) -> "SmallTable":
+    def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int) -> "SmallTable":
         coding, step = cls.parse_header(bytes(data[: cls.HEADER_SIZE]), len(data), small_count, frame_count)
-        offset = cls.HEADER_SIZE
+        stored, used = unpack_uints(data, cls.HEADER_SIZE, small_count, chunk="SMAL", field="references")
+        references = cls.check_references(stored, piece_count, coding)
+        offset = cls.HEADER_SIZE + used
         delta = np.empty((frame_count, small_count, 3), dtype=np.int64)
         for f in range(frame_count):
             row, used = unpack_ints(data, offset, small_count * 3, chunk="SMAL", field=f"frame {f}")
             delta[f] = row.reshape(small_count, 3)
             offset += used
         _exact_length(data, offset, "SMAL")
-        return cls(coding, step, np.cumsum(delta, axis=0))
+        return cls(coding, step, references, np.cumsum(delta, axis=0))
 
 
 # --- FIDX and END -------------------------------------------------------------

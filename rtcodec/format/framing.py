@@ -56,6 +56,7 @@ __all__ = [
     "build_file_header",
     "parse_file_header",
     "build_chunk",
+    "parse_chunk",
     "parse_chunk_header",
     "read_chunk_at",
 ]
@@ -382,6 +383,14 @@ class ChunkParser:
             raise TruncatedError(describe(f"stream ended before the end chunk{where}", expected="an 'END ' chunk", found=f"{self._available()} stray bytes", offset=self.offset))
         if self._available():
             raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self._available()} more bytes", offset=self.offset))
+
+
+def parse_chunk(data: bytes, *, offset: int = 0, limits: Limits = DEFAULT_LIMITS) -> Chunk:
+    """Check one complete chunk held in ``data`` (exactly its bytes); ``offset`` is only for messages."""
+    header = parse_chunk_header(data[:CHUNK_HEADER_SIZE], offset, limits)
+    if len(data) != header.total_size:
+        raise TruncatedError(describe("chunk bytes", expected=header.total_size, found=len(data), chunk=header.name, offset=offset))
+    return _check_and_decode(header, bytes(data[CHUNK_HEADER_SIZE : header.header_size]), bytes(data[header.header_size :]))
 
 
 def _read_exact(stream: BinaryIO, size: int, what: str, offset: int, chunk: str | None = None) -> bytes:

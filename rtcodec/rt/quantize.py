@@ -29,7 +29,8 @@ For the l2 metric the same shares bound e2 by Minkowski's inequality per frame:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import numbers
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,6 +44,8 @@ __all__ = [
     "quantise_basis",
     "dequantise_basis",
     "quantise_small",
+    "choose_references",
+    "reference_positions",
     "piece_pivots",
     "piece_radii",
     "key_frames_from_mask",
@@ -83,7 +86,7 @@ def split_budget(
     ``small_step_share``: the small-vertex grid step as a share of the largest
     step that keeps one rounding within ``small_threshold``.
     """
-    if not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol < 0:
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not math.isfinite(tol) or tol < 0:
         raise InvalidArgumentError(describe("tol must be a finite number >= 0", found=tol))
     if metric not in ("max", "l2"):
         raise InvalidArgumentError(describe("unknown metric", expected="'max' or 'l2'", found=metric))
@@ -103,7 +106,8 @@ def split_budget(
     base_step = 2.0 * base_share * tol / SQRT3
     threshold = (tol - output) if metric == "max" else transform
     small_step = small_step_share * 2.0 * threshold / SQRT3
-    return ErrorBudget(float(tol), metric, output, transform, fit, base_step, threshold, small_step)
+    tol = float(tol)
+    return ErrorBudget(tol, metric, output, transform, fit, base_step, threshold, small_step)
 
 
 def piece_pivots(base: np.ndarray, labels: np.ndarray, piece_count: int) -> np.ndarray:
@@ -150,8 +154,9 @@ class QuantisedBasis:
     change_mask: np.ndarray  # bool (P, F-1)
     rotation_ints: np.ndarray  # int64 (K, 3)
     translation_ints: np.ndarray  # int64 (K, 3)
-    small_coding: int  # 0 grid displacements, 1 exact float32 bits
+    small_coding: int  # 0 grid residuals, 1 exact float32 bits
     small_step: float
+    small_references: np.ndarray  # int32 (S,): piece whose motion predicts the small vertex, -1: none
     small_ints: np.ndarray  # int64 (F, S, 3)
 
 
@@ -177,24 +182,77 @@ def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def quantise_small(
-    frames: np.ndarray, base: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget
-) -> tuple[int, float, np.ndarray]:
+def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.ndarray) -> np.ndarray:
+    """float64 ``(F, n, 3)``: ``vertices`` moved by the pieces ``references`` (-1: not moved)."""
+    base = basis.base
+    out = np.repeat(base[vertices][None], basis.frame_count, axis=0)
+    has = references >= 0
+    if has.any():
+        from .basis import rotation_matrices
+
+        pieces = references[has]
+        keys = basis.key_index_per_frame()[:, pieces]  # (F, m)
+        rotations = rotation_matrices(basis.rotvecs[keys])
+        relative = base[vertices[has]] - basis.pivots[pieces]
+        out[:, has] = np.einsum("fmij,mj->fmi", rotations, relative) + basis.pivots[pieces] + basis.translations[keys]
+    return out
+
+
+def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
+    """For each small vertex, the neighbouring piece (on the face graph) whose motion best predicts it.
+
+    The cost of a prediction is the total variation over frames of the residual
+    ``v - prediction`` (what the frame-delta coder pays for); "no piece" (the
+    base position, i.e. plain displacements) competes too. Ties: the lower piece.
+    """
+    small = basis.small_vertices
+    none = np.full(small.size, -1, dtype=np.int32)
+    if small.size == 0 or basis.piece_count == 0 or faces is None or len(faces) == 0 or basis.frame_count < 2:
+        return none
+    import scipy.sparse as sp
+
+    n = basis.vertex_count
+    f = np.asarray(faces, dtype=np.int64)
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    graph = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
+    sub = graph[small].tocoo()
+    neighbour_labels = basis.labels[sub.col]
+    keep = neighbour_labels >= 0
+    pairs = np.unique(np.stack([sub.row[keep], neighbour_labels[keep]], axis=1), axis=0)  # (small index, piece)
+    if pairs.size == 0:
+        return none
+
+    def variation(positions: np.ndarray, which: np.ndarray) -> np.ndarray:
+        residual = frames[:, small[which]] - positions
+        return np.linalg.norm(np.diff(residual, axis=0), axis=2).sum(axis=0)
+
+    none_cost = variation(np.repeat(basis.base[small][None], basis.frame_count, axis=0), np.arange(small.size))
+    candidates = reference_positions(basis, small[pairs[:, 0]], pairs[:, 1].astype(np.int32))
+    cost = variation(candidates, pairs[:, 0])
+    order = np.lexsort((pairs[:, 1], cost, pairs[:, 0]))  # by small vertex, then cost, then piece
+    first = order[np.concatenate([[True], np.diff(pairs[order, 0]) != 0])]
+    best = none.copy()
+    better = cost[first] < none_cost[pairs[first, 0]]
+    best[pairs[first[better], 0]] = pairs[first[better], 1]
+    return best
+
+
+def quantise_small(frames: np.ndarray, prediction: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget) -> tuple[int, float, np.ndarray]:
     """Small vertices' per-frame values: ``(coding, step, ints (F, S, 3))``.
 
-    Grid coding holds the previous frame's value while it stays within
-    ``budget.small_threshold`` of the original (closed loop: the check uses the
-    exact decoded value ``base + step * ints``), else rounds to the grid.
+    Grid coding stores ``v - prediction`` on a grid and holds the previous frame's
+    value while it stays within ``budget.small_threshold`` of the original (closed
+    loop: the check uses the decoded value ``prediction + step * ints``), else
+    rounds to the grid. Exact coding stores the float32 bit patterns.
     """
     from ..format.constants import SMALL_CODING_EXACT, SMALL_CODING_QUANTISED
 
     original = np.asarray(frames[:, small_vertices], dtype=np.float32)
     if budget.exact:
-        bits = original.view(np.uint32).astype(np.int64)
-        return SMALL_CODING_EXACT, 0.0, bits
+        return SMALL_CODING_EXACT, 0.0, original.view(np.uint32).astype(np.int64)
     step = budget.small_step
-    b = base[small_vertices]
-    target = original.astype(np.float64) - b[None]
+    target = original.astype(np.float64) - prediction
     ints = np.empty(target.shape, dtype=np.int64)
     current = np.rint(target[0] / step).astype(np.int64)
     ints[0] = current
@@ -209,45 +267,81 @@ def quantise_small(
     return SMALL_CODING_QUANTISED, step, ints
 
 
-def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget) -> QuantisedBasis:
-    """Quantise ``basis`` (fitted on ``frames`` against ``basis.base``) within ``budget``."""
+def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(translation_step, rotation_steps, change_mask, rotation_ints, translation_ints)``."""
     p, f = basis.piece_count, basis.frame_count
-    pivots = piece_pivots(basis.base, basis.labels, p)
     radii = piece_radii(basis.base, basis.labels, pivots)
     translation_step = budget.transform_quantisation / SQRT3 if p else 1.0
     # a piece whose vertices all sit on its pivot has any rotation step; cap it at 1 radian
     rotation_steps = np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0)
-    # the basis may use other pivots: move translations to ours (same motion)
-    if p:
-        piece_of_key = np.repeat(np.arange(p), np.diff(basis.key_offsets))
-        from .basis import rotation_matrices
-
-        rot = rotation_matrices(basis.rotvecs)
-        shift = pivots[piece_of_key] - basis.pivots[piece_of_key]
-        translations = basis.translations + np.einsum("kij,kj->ki", rot, shift) - shift
-        rotvecs = _unwrap_rotvecs(basis.rotvecs, basis.key_offsets)
-        rotation_ints = np.rint(rotvecs / rotation_steps[piece_of_key][:, None]).astype(np.int64)
-        translation_ints = np.rint(translations / translation_step).astype(np.int64)
-    else:
-        rotation_ints = translation_ints = np.zeros((0, 3), dtype=np.int64)
     change_mask = np.zeros((p, max(f - 1, 0)), dtype=bool)
-    if p:
-        later = np.ones(basis.key_count, dtype=bool)
-        later[basis.key_offsets[:-1]] = False
-        change_mask[piece_of_key[later], basis.key_frames[later] - 1] = True
-    coding, small_step, small_ints = quantise_small(frames, basis.base, basis.small_vertices, budget)
-    return QuantisedBasis(
+    if not p:
+        empty = np.zeros((0, 3), dtype=np.int64)
+        return float(translation_step), rotation_steps, change_mask, empty, empty
+    from .basis import rotation_matrices
+
+    piece_of_key = np.repeat(np.arange(p), np.diff(basis.key_offsets))
+    # the basis may use other pivots: move translations to ours (same motion)
+    rot = rotation_matrices(basis.rotvecs)
+    shift = pivots[piece_of_key] - basis.pivots[piece_of_key]
+    translations = basis.translations + np.einsum("kij,kj->ki", rot, shift) - shift
+    rotvecs = _unwrap_rotvecs(basis.rotvecs, basis.key_offsets)
+    rotation_ints = np.rint(rotvecs / rotation_steps[piece_of_key][:, None]).astype(np.int64)
+    translation_ints = np.rint(translations / translation_step).astype(np.int64)
+    later = np.ones(basis.key_count, dtype=bool)
+    later[basis.key_offsets[:-1]] = False
+    change_mask[piece_of_key[later], basis.key_frames[later] - 1] = True
+    return float(translation_step), rotation_steps, change_mask, rotation_ints, translation_ints
+
+
+def _rigid_part(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
+    """The dequantised pieces of ``q`` (small vertices still without displacements)."""
+    labels = q.labels
+    p = q.rotation_steps.shape[0]
+    pivots = piece_pivots(base, labels, p)
+    key_offsets, key_frames = key_frames_from_mask(q.change_mask)
+    piece_of_key = np.repeat(np.arange(p), np.diff(key_offsets))
+    small = np.flatnonzero(labels < 0).astype(np.int32)
+    return RigidBasis(
+        base=base,
+        frame_count=q.frame_count,
+        labels=labels,
+        pivots=pivots,
+        key_offsets=key_offsets,
+        key_frames=key_frames,
+        rotvecs=q.rotation_ints * q.rotation_steps[piece_of_key][:, None],
+        translations=(q.translation_ints * q.translation_step).astype(np.float64),
+        small_vertices=small,
+        small_displacements=np.zeros((q.frame_count, small.size, 3)),
+    )
+
+
+def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces: np.ndarray | None = None) -> QuantisedBasis:
+    """Quantise ``basis`` (fitted on ``frames`` against ``basis.base``) within ``budget``.
+
+    With ``faces``, small vertices are predicted by a neighbouring piece's motion
+    (see :func:`choose_references`) and only the residual is quantised.
+    """
+    pivots = piece_pivots(basis.base, basis.labels, basis.piece_count)
+    translation_step, rotation_steps, change_mask, rotation_ints, translation_ints = _transforms(basis, pivots, budget)
+    q = QuantisedBasis(
         labels=basis.labels,
-        frame_count=f,
-        translation_step=float(translation_step),
+        frame_count=basis.frame_count,
+        translation_step=translation_step,
         rotation_steps=rotation_steps,
         change_mask=change_mask,
         rotation_ints=rotation_ints,
         translation_ints=translation_ints,
-        small_coding=coding,
-        small_step=float(small_step),
-        small_ints=small_ints,
+        small_coding=0,
+        small_step=0.0,
+        small_references=np.full(basis.small_vertex_count, -1, dtype=np.int32),
+        small_ints=np.zeros((basis.frame_count, basis.small_vertex_count, 3), dtype=np.int64),
     )
+    rigid = _rigid_part(q, basis.base)
+    references = q.small_references if budget.exact else choose_references(rigid, frames, faces)
+    prediction = reference_positions(rigid, basis.small_vertices, references)
+    coding, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
+    return replace(q, small_coding=coding, small_step=float(small_step), small_references=references, small_ints=small_ints)
 
 
 def dequantise_basis(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
@@ -256,28 +350,11 @@ def dequantise_basis(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
     Exact small vertices (coding 1) come back as displacements from ``base``;
     decoders that need bit-exact output read their float32 bits directly.
     """
-    labels = q.labels
-    p = q.rotation_steps.shape[0]
-    pivots = piece_pivots(base, labels, p)
-    key_offsets, key_frames = key_frames_from_mask(q.change_mask)
-    piece_of_key = np.repeat(np.arange(p), np.diff(key_offsets))
-    rotvecs = q.rotation_ints * q.rotation_steps[piece_of_key][:, None]
-    translations = q.translation_ints * q.translation_step
-    small = np.flatnonzero(labels < 0).astype(np.int32)
+    rigid = _rigid_part(q, base)
+    small = rigid.small_vertices
     if q.small_coding == 1:
-        values = q.small_ints.astype(np.uint32).view(np.float32).astype(np.float64)
-        displacements = values - base[small][None]
+        displacements = q.small_ints.astype(np.uint32).view(np.float32).astype(np.float64) - base[small][None]
     else:
-        displacements = q.small_ints * q.small_step
-    return RigidBasis(
-        base=base,
-        frame_count=q.frame_count,
-        labels=labels,
-        pivots=pivots,
-        key_offsets=key_offsets,
-        key_frames=key_frames,
-        rotvecs=rotvecs,
-        translations=translations.astype(np.float64),
-        small_vertices=small,
-        small_displacements=displacements.astype(np.float64).reshape(q.frame_count, small.size, 3),
-    )
+        prediction = reference_positions(rigid, small, q.small_references)
+        displacements = prediction + q.small_ints * q.small_step - base[small][None]
+    return replace(rigid, small_displacements=displacements.reshape(q.frame_count, small.size, 3))

@@ -36,6 +36,8 @@ from ..format.constants import (
     TAG_SMAL,
 )
 from ..format.framing import Chunk, ChunkParser
+
+_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, TAG_LABL, TAG_RTTB, TAG_SMAL, TAG_FIDX, TAG_END))
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..rt.smooth import StreamingSmoother
 from .window import WindowDecoder
@@ -167,6 +169,8 @@ class Decoder:
             if tag == TAG_META:
                 return self._read_metadata(chunk)
             if chunk.header.critical:
+                if tag not in _KNOWN_TAGS:  # spec 3: an unknown critical tag is UnsupportedVersion wherever it is
+                    raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
                 self._expect(chunk, "'MESH' after 'HEAD'")
             return
         if tag == TAG_META:
@@ -209,6 +213,8 @@ class Decoder:
             self.end = end
             return
         if tag == TAG_FIDX or not chunk.header.critical:
+            if self._label is not None:  # spec 3.1: nothing else between the chunks of one window group
+                self._expect(chunk, "'RTTB' or 'SMAL' inside a window group")
             return
         raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
 

@@ -46,10 +46,12 @@ from ..format.constants import (
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
-from ..format.framing import build_chunk, build_file_header
+from ..format.framing import build_chunk, build_file_header, parse_chunk
+from ..format.limits import DEFAULT_LIMITS
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
-from ..rt.quantize import ErrorBudget, QuantisedBasis, dequantise_basis, quantise_basis, split_budget
+from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
+from .window import WindowDecoder
 
 __all__ = ["Encoder", "EncodeStats", "WindowStats", "recommended_smoothing", "DEFAULT_MEMORY_BUDGET_SIZE"]
 
@@ -180,48 +182,18 @@ def _demote_to_small(basis: RigidBasis, frames: np.ndarray, vertices: np.ndarray
     )
 
 
-def decoded_window(q: QuantisedBasis, base: np.ndarray) -> np.ndarray:
-    """float32 ``(F, N, 3)``: exactly what a decoder outputs for this window, unsmoothed."""
-    basis = dequantise_basis(q, base)
-    out = basis.reconstruct().astype(np.float32)
-    if q.small_coding == 1 and basis.small_vertex_count:
-        out[:, basis.small_vertices] = q.small_ints.astype(np.uint32).view(np.float32)
-    return out
+@dataclass(frozen=True)
+class EncodedWindow:
+    """One window's chunks (SMAL empty when it has no small vertex) and what they decode to."""
 
-
-def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))
-
-
-def encode_window(
-    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str
-) -> tuple[QuantisedBasis, float, float]:
-    """Segment, quantise and verify one window; returns ``(quantised, max error, e2)``.
-
-    The check decodes exactly as a decoder does. With metric max, vertices past
-    ``tol`` (possible only through rounding the bound cannot see) become small
-    vertices, whose error the quantiser controls directly.
-    """
-    frames = np.asarray(frames, dtype=np.float64)
-    max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
-    budget = split_budget(tol, metric, max_abs)
-    basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
-    for _attempt in range(3):
-        q = quantise_basis(basis, frames, budget)
-        errors = _window_errors(decoded_window(q, base), frames)
-        e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
-        if metric == "max":
-            worst = errors.max(axis=0)
-            over = np.flatnonzero((worst > tol) & (basis.labels >= 0))
-            if over.size == 0:
-                return q, float(errors.max()), e2
-            basis = _canonical_pieces(_demote_to_small(basis, frames, over))
-        else:
-            if e2 <= tol:
-                return q, float(errors.max()), e2
-            over = np.flatnonzero(basis.labels >= 0)
-            basis = _demote_to_small(basis, frames, over)
-    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
+    label_chunk: bytes
+    table_chunk: bytes
+    small_chunk: bytes
+    piece_count: int
+    small_vertex_count: int
+    key_count: int
+    max_error: float
+    e2: float
 
 
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
@@ -232,12 +204,55 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple
     table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
     if label.small_count:
-        small = SmallTable(q.small_coding, q.small_step, q.small_ints)
+        small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints)
         small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
     return label_chunk, table_chunk, small_chunk
 
 
-def _encode_window_job(args) -> tuple[QuantisedBasis, float, float]:
+def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, vertex_count: int) -> np.ndarray:
+    """float32 ``(F, N, 3)``: what the decoder makes of one window's chunk bytes, unsmoothed."""
+    label_chunk, table_chunk, small_chunk = chunks
+    label = LabelRecord.from_payload(parse_chunk(label_chunk).data(), vertex_count, DEFAULT_LIMITS)
+    table = TransformTable.from_payload(parse_chunk(table_chunk).data(), label.piece_count, label.frame_count)
+    window = WindowDecoder(label, table, parse_chunk(small_chunk) if small_chunk else None, base)
+    return np.stack(list(window.iter_frames()))
+
+
+def encode_window(
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19
+) -> EncodedWindow:
+    """Segment, quantise, write and verify one window.
+
+    The check decodes the chunk bytes with the real decoder. With metric max,
+    vertices past ``tol`` (the bound leaves room, so this is a safety net) become
+    small vertices, whose error the quantiser controls directly; with l2, all do.
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
+    budget = split_budget(tol, metric, max_abs)
+    basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
+    for _attempt in range(3):
+        q = quantise_basis(basis, frames, budget, faces)
+        chunks = window_chunks(q, first_frame, zstd_level)
+        errors = _window_errors(decode_window_chunks(chunks, base, base.shape[0]), frames)
+        e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+        if metric == "max":
+            done = errors.max() <= tol
+            over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0))
+        else:
+            done = e2 <= tol
+            over = np.flatnonzero(basis.labels >= 0)
+        if done:
+            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2)
+        basis = _canonical_pieces(_demote_to_small(basis, frames, over))
+    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
+
+
+def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))
+
+
+def _encode_window_job(args) -> EncodedWindow:
     return encode_window(*args)
 
 
@@ -393,35 +408,33 @@ class Encoder:
         stacked = np.stack(frames).astype(np.float64)
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
-        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter)
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level)
 
-    def _write_window(self, first_frame: int, frame_count: int, result) -> bytes:
-        q, max_error, e2 = result
-        label_chunk, table_chunk, small_chunk = window_chunks(q, first_frame, self.zstd_level)
+    def _write_window(self, first_frame: int, frame_count: int, window: EncodedWindow) -> bytes:
         self._index.append((first_frame, frame_count, self._written_size))
         self.stats.windows.append(
             WindowStats(
                 first_frame=first_frame,
                 frame_count=frame_count,
-                piece_count=int(q.rotation_steps.shape[0]),
-                small_vertex_count=int(np.count_nonzero(q.labels < 0)),
-                key_count=int(q.rotation_ints.shape[0]),
-                label_size=len(label_chunk),
-                table_size=len(table_chunk),
-                small_size=len(small_chunk),
-                max_error=max_error,
-                e2=e2,
+                piece_count=window.piece_count,
+                small_vertex_count=window.small_vertex_count,
+                key_count=window.key_count,
+                label_size=len(window.label_chunk),
+                table_size=len(window.table_chunk),
+                small_size=len(window.small_chunk),
+                max_error=window.max_error,
+                e2=window.e2,
             )
         )
-        return self._emit([label_chunk, table_chunk, small_chunk])
+        return self._emit([window.label_chunk, window.table_chunk, window.small_chunk])
 
     def _flush_window(self, *, drain: bool) -> bytes:
         out = []
         if self._pending:
             first, frames = self._first_frame_of_pending, self._pending
+            arguments = self._window_arguments(frames)
             self._first_frame_of_pending += len(frames)
             self._pending = []
-            arguments = self._window_arguments(frames)
             if self.executor is None:
                 out.append(self._write_window(first, len(frames), encode_window(*arguments)))
             else:

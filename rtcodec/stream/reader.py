@@ -25,7 +25,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, RtbFormatError, describe
+from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, RtbFormatError, TruncatedError, describe
 from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord, TransformTable
 from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, TAG_END, TAG_FIDX, TAG_LABL, TAG_RTTB, TAG_SMAL
 from ..format.framing import parse_chunk_header, read_chunk_at
@@ -96,11 +96,14 @@ class Reader:
         end_offset = self._file_size - (CHUNK_HEADER_SIZE + END_PAYLOAD_SIZE)
         if end_offset < self._start + FILE_HEADER_SIZE:
             raise CorruptDataError(describe("file too short for an end chunk", offset=self._file_size))
-        end_chunk = read_chunk_at(f, end_offset, limits=self._limits, file_size=self._file_size)
-        if end_chunk.tag != TAG_END:
-            # not an error yet for streaming reads; seeking needs the END chunk at the tail
+        f.seek(end_offset)
+        if _read_full(f, len(TAG_END)) != TAG_END:
+            # not an error yet for streaming reads (sequential decoding reports the truncation);
+            # seeking needs the END chunk at the tail. The tag is checked before the header is
+            # parsed: the tail of a truncated file is arbitrary bytes, not a chunk header.
             self._end = None
             return
+        end_chunk = read_chunk_at(f, end_offset, limits=self._limits, file_size=self._file_size)
         self._end = EndRecord.from_payload(end_chunk.data())
         if self.info.header.frame_count is not None and self._end.frame_count != self.info.header.frame_count:
             raise CorruptDataError(describe("END frame_count differs from HEAD", expected=self.info.header.frame_count, found=self._end.frame_count, chunk="END ", offset=end_offset))
@@ -122,7 +125,7 @@ class Reader:
             if offset >= end_offset:
                 break
             f.seek(offset)
-            header = parse_chunk_header(f.read(CHUNK_HEADER_SIZE), offset - self._start, self._limits)
+            header = parse_chunk_header(_read_full(f, CHUNK_HEADER_SIZE), offset - self._start, self._limits)
             if header.tag == TAG_LABL:
                 label = LabelRecord.from_payload(read_chunk_at(f, offset, limits=self._limits).data(), self.info.vertex_count, self._limits)
                 firsts.append(label.first_frame)
@@ -182,8 +185,10 @@ class Reader:
 
     def frame(self, index: int) -> np.ndarray:
         """Frame ``index`` (negative counts from the end), float32 ``(N, 3)``."""
-        if not self._seekable or self._index is None:
-            raise InvalidArgumentError("random access needs a seekable input with an end chunk and frame index")
+        if not self._seekable:
+            raise InvalidArgumentError("random access needs a seekable input")
+        if self._index is None:
+            raise TruncatedError(describe("no end chunk at the tail of the file (truncated?)", expected="'END ' as the last chunk", found=f"{self._file_size} bytes without it"))
         count = self.frame_count
         if not isinstance(index, (int, np.integer)):
             raise InvalidArgumentError(describe("frame index must be an integer", found=type(index).__name__))
@@ -230,6 +235,18 @@ class Reader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _read_full(f: BinaryIO, size: int) -> bytes:
+    """Up to ``size`` bytes, fewer only at the end of the file (``read`` may return short counts)."""
+    parts, remaining = [], size
+    while remaining:
+        block = f.read(remaining)
+        if not block:
+            break
+        parts.append(block)
+        remaining -= len(block)
+    return b"".join(parts)
 
 
 def _is_seekable(f) -> bool:

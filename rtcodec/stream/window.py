@@ -31,21 +31,10 @@ class WindowDecoder:
         self.frame_count = label.frame_count
         self.base = base
         labels = label.labels
-        self._labels = labels
         p = label.piece_count
-        self._big = np.flatnonzero(labels >= 0)
         self._small = np.flatnonzero(labels < 0)
-        big_labels = labels[self._big]
         pivots = piece_pivots(base, labels, p)
-        relative = base[self._big] - pivots[big_labels]
-        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for j in piece p is linear in the
-        # per-piece 12-vector (R row-major, then t + c): one sparse (3N x 12P) product per frame
-        rows = (3 * self._big[:, None, None] + np.arange(3)[None, :, None]).repeat(4, axis=2)
-        columns = 12 * big_labels[:, None, None] + np.arange(3)[None, :, None] * 3 + np.arange(3)[None, None, :]
-        columns = np.concatenate([columns, np.broadcast_to(12 * big_labels[:, None, None] + 9 + np.arange(3)[None, :, None], (len(big_labels), 3, 1))], axis=2)
-        values = np.concatenate([np.broadcast_to(relative[:, None, :], (len(big_labels), 3, 3)), np.ones((len(big_labels), 3, 1))], axis=2)
-        self._moves = sp.csr_matrix((values.ravel(), (rows.ravel(), columns.ravel())), shape=(3 * base.shape[0], 12 * p))
-        offsets, key_frames = key_frames_from_mask(table.change_mask)
+        offsets, _ = key_frames_from_mask(table.change_mask)
         piece_of_key = np.repeat(np.arange(p), np.diff(offsets))
         self._key_offsets = offsets
         self._change_mask = table.change_mask
@@ -57,26 +46,65 @@ class WindowDecoder:
         self._small_chunk = small_chunk
         self._small_header = None
         self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
+        references = np.zeros(0, dtype=np.int32)
         if self._small.size:
             if small_chunk is None:
                 raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
-            head = small_chunk.reader().read_exact(min(SmallTable.HEADER_SIZE, small_chunk.header.decoded_size))
+            reader = small_chunk.reader()
+            head = reader.read_exact(min(SmallTable.HEADER_SIZE, small_chunk.header.decoded_size))
             self._small_header = SmallTable.parse_header(head, small_chunk.header.decoded_size, self._small.size, self.frame_count)
+            width = reader.read_exact(1)[0]
+            if width not in _WIDTH_DTYPES:
+                raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk="SMAL", field="references"))
+            stored = np.frombuffer(reader.read_exact(self._small.size * width), dtype=_WIDTH_DTYPES[width])
+            references = SmallTable.check_references(stored, p, self._small_header[0])
+            self._values_offset = SmallTable.HEADER_SIZE + 1 + self._small.size * width
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
+        # vertices moved by a piece: the piece's own, and small vertices with a reference piece
+        moved = np.flatnonzero(labels >= 0)
+        moved_pieces = labels[moved]
+        if self._small.size:
+            referenced = references >= 0
+            moved = np.concatenate([moved, self._small[referenced]])
+            moved_pieces = np.concatenate([moved_pieces, references[referenced]])
+            # a small vertex without a reference piece starts from its base position
+            self._small_origin = np.where(referenced[:, None], 0.0, base[self._small])
+        self._moved_count = moved.size
+        relative = base[moved] - pivots[moved_pieces]
+        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for vertex j moved by piece p is linear
+        # in the per-piece 12-vector (R row-major, then t + c): one sparse (3N x 12P) product per frame
+        rows = (3 * moved[:, None, None] + np.arange(3)[None, :, None]).repeat(4, axis=2)
+        rotation_columns = 12 * moved_pieces[:, None, None] + 3 * np.arange(3)[None, :, None] + np.arange(3)[None, None, :]
+        translation_columns = 12 * moved_pieces[:, None, None] + 9 + np.arange(3)[None, :, None]
+        columns = np.concatenate([rotation_columns, translation_columns], axis=2)
+        values = np.concatenate([np.broadcast_to(relative[:, None, :], (moved.size, 3, 3)), np.ones((moved.size, 3, 1))], axis=2)
+        self._moves = sp.csr_matrix((values.ravel(), (rows.ravel(), columns.ravel())), shape=(3 * base.shape[0], 12 * p))
 
     def _rigid(self, keys: np.ndarray) -> np.ndarray:
-        """float32 ``(N, 3)``: big vertices moved by the keys in force, others 0."""
-        if not self._big.size:
-            return np.zeros((self.base.shape[0], 3), dtype=np.float32)
-        moved = self._moves @ self._affine[keys].ravel()
-        return moved.astype(np.float32).reshape(-1, 3)
+        """float64 ``(N, 3)``: vertices moved by the keys in force (0 for vertices no piece moves)."""
+        if not self._moved_count:
+            return np.zeros((self.base.shape[0], 3))
+        return (self._moves @ self._affine[keys].ravel()).reshape(-1, 3)
 
-    def _small_values(self, ints: np.ndarray) -> np.ndarray:
-        coding, step = self._small_header
-        if coding == SMALL_CODING_EXACT:
-            return (ints & 0xFFFFFFFF).astype(np.uint32).view(np.float32)
-        return self.base[self._small] + ints * step
+    def _with_small(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
+        # finite float64 transforms and steps can still overflow float32, and exact small
+        # vertices can hold NaN/inf bit patterns: a frame is checked before it is handed out
+        with np.errstate(over="ignore", invalid="ignore"):
+            frame = self._compose(rigid, ints)
+        if not np.isfinite(frame).all():
+            raise CorruptDataError(describe("decoded frame is not finite", expected="float32 coordinates", found="inf or NaN", chunk="RTTB" if ints is None else "SMAL", offset=None if self._small_chunk is None else self._small_chunk.header.offset))
+        return frame
+
+    def _compose(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
+        if ints is not None:
+            coding, step = self._small_header
+            if coding == SMALL_CODING_EXACT:
+                frame = rigid.astype(np.float32)
+                frame[self._small] = (ints & 0xFFFFFFFF).astype(np.uint32).view(np.float32)
+                return frame
+            rigid[self._small] += self._small_origin + ints * step
+        return rigid.astype(np.float32)
 
     def iter_frames(self) -> Iterator[np.ndarray]:
         """Yield the window's frames in order, reading SMAL one frame at a time."""
@@ -85,21 +113,20 @@ class WindowDecoder:
         running = None
         if self._small.size:
             reader = self._small_chunk.reader()
-            reader.read_exact(SmallTable.HEADER_SIZE)
+            reader.read_exact(self._values_offset)
             value_count = self._small.size * 3
             running = np.zeros((self._small.size, 3), dtype=np.int64)
         for f in range(self.frame_count):
             if f:
                 keys += self._change_mask[:, f - 1]
-            frame = self._rigid(keys)
+            rigid = self._rigid(keys)
             if reader is not None:
                 width = reader.read_exact(1)[0]
                 if width not in _WIDTH_DTYPES:
                     raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk="SMAL", field=f"frame {f}", offset=self._small_chunk.header.offset))
                 row = np.frombuffer(reader.read_exact(value_count * width), dtype=_WIDTH_DTYPES[width]).astype(np.uint64)
                 running += unzigzag(row).reshape(-1, 3)
-                frame[self._small] = self._small_values(running)
-            yield frame
+            yield self._with_small(rigid, running)
         if reader is not None:
             reader.close()
 
@@ -108,11 +135,10 @@ class WindowDecoder:
         if not 0 <= index < self.frame_count:
             raise IndexError(index)
         keys = self._key_offsets[:-1] + self._change_mask[:, :index].sum(axis=1)
-        frame = self._rigid(keys)
+        ints = None
         if self._small.size:
             if self._small_ints is None:
-                table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count)
+                table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count, len(self._key_offsets) - 1)
                 self._small_ints = table.ints
-            frame[self._small] = self._small_values(self._small_ints[index])
-        return frame
-
+            ints = self._small_ints[index]
+        return self._with_small(self._rigid(keys), ints)

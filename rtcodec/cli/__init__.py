@@ -1,0 +1,1 @@
+"""Command-line tools: ``rtenc``, ``rtdec``, ``rtinfo``, ``rtdemo`` (each module's ``main(argv) -> int``)."""

@@ -1,0 +1,276 @@
+"""``rtenc``: encode a mesh animation file to .rtb."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import itertools
+import sys
+import time
+import zipfile
+from collections.abc import Iterator
+
+import numpy as np
+
+from ..errors import InputFileError, describe
+from ..model import DEFAULT_FPS, Animation
+from .common import (
+    STDIO,
+    ProgressBar,
+    UsageError,
+    atomic_output_file,
+    check_output_free,
+    format_size,
+    parse_tolerance,
+    run,
+)
+
+__all__ = ["main", "build_parser"]
+
+PROG = "rtenc"
+
+EPILOG = """\
+inputs:
+  walk.npz                 keys vertices (frames, n, 3), faces (f, 3), optional fps
+  frames/  or 'f_*.obj'    an OBJ sequence: a directory or a quoted glob, natural order
+  walk.pc2 / walk.mdd      point caches; faces from --mesh BASE (OBJ/PLY/OFF/STL)
+  fox.glb / fox.gltf       one clip (--clip NAME or index, default the first) baked at --fps
+  -                        .npz bytes on standard input
+
+tolerance:
+  --tol 0.002              in the animation's units (0: lossless)
+  --tol 0.5%               a share of the bounding-box diagonal of the base frame
+
+examples:
+  rtenc walk.npz -o walk.rtb --tol 0.5%
+  rtenc frames/ -o walk.rtb --tol 0.001 --metric l2 --jobs 2
+  rtenc walk.pc2 --mesh walk_base.obj -o walk.rtb --tol 0.2%
+  rtenc fox.glb --list-clips
+  rtenc fox.glb --clip Run --fps 30 -o run.rtb --tol 0.5%
+  cat walk.npz | rtenc - -o - --tol 0.01 > walk.rtb
+
+The output is written to a temporary file beside it and renamed at the end, so
+an interrupted run leaves no partial file and an existing output untouched.
+Exit status: 0 done, 1 bad input or data, 2 bad usage, 130 interrupted.
+"""
+
+# metadata of the input copied into META; long per-frame lists (e.g. OBJ file names) stay out
+_METADATA_KEYS = ("source", "format", "clip", "clip_index", "start_time", "base_mesh", "notes", "pc2_start_frame", "pc2_sample_rate")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description="Encode a mesh animation (constant connectivity) to an .rtb file.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", metavar="INPUT", help="animation file, OBJ directory or glob, or - for .npz on stdin")
+    parser.add_argument("-o", "--output", metavar="OUT.rtb", help="output file, or - for stdout")
+    parser.add_argument("--tol", type=parse_tolerance, metavar="TOL", help="tolerance: a length, or a percentage of the base frame's bbox diagonal (e.g. 0.5%%)")
+    parser.add_argument("--metric", choices=("max", "l2"), default="max", help="max: every vertex within tol (default); l2: the paper's mean per-frame RMSE")
+    parser.add_argument("--window", type=_positive_int, metavar="N", help="frames per window (default: from a memory budget)")
+    parser.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="windows encoded in parallel by N processes (default 1)")
+    parser.add_argument("--base-frame", type=_non_negative_int, default=0, metavar="K", help="frame used as the base mesh (default 0; must lie in the first window)")
+    parser.add_argument("--segmenter", choices=("grow", "paper"), default="grow", help="grow: region growing (default); paper: the paper's shrinking sets")
+    parser.add_argument("--canonical-order", action="store_true", help="store vertices in the base-mesh coder's order (smaller; decoded order differs from the input)")
+    parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
+    parser.add_argument("--mesh", metavar="BASE", help="base mesh file with the faces, for .pc2 and .mdd inputs")
+    parser.add_argument("--clip", metavar="NAME", help="glTF clip to bake: name or index (default: the first)")
+    parser.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (overrides the input's; for glTF the bake rate)")
+    parser.add_argument("--list-clips", action="store_true", help="print the glTF file's clips and exit")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
+    parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file")
+    return parser
+
+
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1: {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number: {text!r}")
+    return value
+
+
+def read_npz_bytes(data: bytes, fps: float | None, where: str = "<stdin>") -> Animation:
+    """An :class:`Animation` from the bytes of an .npz file (keys vertices, faces, optional fps)."""
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+            missing = [key for key in ("vertices", "faces") if key not in archive.files]
+            if missing:
+                raise InputFileError(describe("npz animation lacks required arrays", expected="keys 'vertices' and 'faces'", found=f"keys {sorted(archive.files)}", path=where))
+            vertices, faces = archive["vertices"], archive["faces"]
+            stored_fps = float(archive["fps"].reshape(-1)[0]) if "fps" in archive.files and archive["fps"].size == 1 else None
+    except InputFileError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise InputFileError(describe(f"cannot read npz data ({exc})", path=where)) from None
+    fps = fps if fps is not None else (stored_fps if stored_fps is not None else DEFAULT_FPS)
+    return Animation(vertices, faces, fps=fps, metadata={"source": where, "format": "npz"})
+
+
+class TrackedSource:
+    """A frame source over another that counts frames, drives a progress bar and can look ahead.
+
+    ``peek(k)`` reads frames ``0..k`` early (kept and yielded again by the iteration).
+    Iterable once. ``metadata``: the input's, limited to short descriptive keys.
+    """
+
+    def __init__(self, source, progress: ProgressBar | None = None):
+        self._source = source
+        self.faces = source.faces
+        self.vertex_count = source.vertex_count
+        self.frame_count = source.frame_count
+        self.fps = source.fps
+        metadata = dict(getattr(source, "metadata", {}) or {})
+        self.metadata = {key: metadata[key] for key in _METADATA_KEYS if key in metadata}
+        self.progress = progress
+        self.frames_read = 0
+        self._frames = iter(source)
+        self._ahead: list[np.ndarray] = []
+
+    def peek(self, index: int) -> np.ndarray | None:
+        """Frame ``index`` read ahead, or ``None`` if the source has fewer frames."""
+        while len(self._ahead) <= index:
+            frame = next(self._frames, None)
+            if frame is None:
+                return None
+            self._ahead.append(frame)
+        return self._ahead[index]
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        ahead, self._ahead = self._ahead, []
+        for frame in itertools.chain(ahead, self._frames):
+            self.frames_read += 1
+            yield frame
+            if self.progress is not None:
+                self.progress.update()
+
+
+def open_input(args: argparse.Namespace):
+    """The frame source ``INPUT`` names (``-``: .npz bytes on stdin)."""
+    if args.input == STDIO:
+        if args.mesh or args.clip:
+            raise UsageError("--mesh and --clip need a file INPUT, not -")
+        return read_npz_bytes(sys.stdin.buffer.read(), args.fps)
+    from ..io import open_frames
+
+    return open_frames(args.input, mesh=args.mesh, clip=args.clip, fps=args.fps)
+
+
+def bbox_diagonal(frame: np.ndarray) -> float:
+    frame = np.asarray(frame, dtype=np.float64)
+    return float(np.linalg.norm(frame.max(axis=0) - frame.min(axis=0)))
+
+
+def encode_main(args: argparse.Namespace) -> int:
+    if args.list_clips:
+        if args.input == STDIO:
+            raise UsageError("--list-clips needs a .gltf or .glb file")
+        from ..io import list_clips
+
+        for name in list_clips(args.input):
+            print(name)
+        return 0
+    if args.output is None:
+        raise UsageError("the following arguments are required: -o/--output")
+    if args.tol is None:
+        raise UsageError("the following arguments are required: --tol")
+    if args.canonical_order and args.mesh_codec == "raw":
+        raise UsageError("--canonical-order needs the valence mesh codec")
+    check_output_free(args.output, args.force)
+
+    started = time.perf_counter()
+    source = open_input(args)
+    progress = ProgressBar(source.frame_count, label=PROG, enabled=not args.quiet)
+    tracked = TrackedSource(source, progress)
+    tol, relative = args.tol
+    if relative:
+        base = tracked.peek(args.base_frame)
+        if base is None:
+            raise UsageError(f"--base-frame {args.base_frame} is past the input's last frame")
+        tol *= bbox_diagonal(base)
+    options = dict(
+        tol=float(tol),
+        metric=args.metric,
+        window=args.window,
+        base_frame_index=args.base_frame,
+        segmenter=args.segmenter,
+        keep_order=not args.canonical_order,
+        mesh_codec=args.mesh_codec,
+    )
+    from ..api import encode_to
+
+    executor = None
+    try:
+        if args.jobs > 1:
+            executor = _worker_pool(args.jobs)
+            options.update(executor=executor, jobs=args.jobs)
+        with progress, atomic_output_file(args.output) as sink:
+            encoder = encode_to(tracked, sink, **options)
+    except BaseException:
+        if executor is not None:
+            _stop_workers(executor)
+            executor = None
+        raise
+    finally:
+        if executor is not None:
+            executor.shutdown(wait=True)
+    if not args.quiet:
+        print(summary_line(tracked, encoder, time.perf_counter() - started), file=sys.stderr)
+    return 0
+
+
+def _worker_pool(jobs: int):
+    """A process pool whose workers ignore Ctrl-C: the parent handles it and stops them."""
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(jobs, initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN))
+
+
+def _stop_workers(executor) -> None:
+    """Cancel queued windows and end the workers now (a window in progress may take long)."""
+    executor.shutdown(wait=False, cancel_futures=True)
+    # ProcessPoolExecutor has no public way to stop running tasks; its process table is private
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.terminate()
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.join(timeout=5)
+
+
+def summary_line(source: TrackedSource, encoder, seconds: float) -> str:
+    """``frames, vertices, raw size, output size, ratio, max error, pieces, time`` on one line."""
+    stats = encoder.stats
+    frames, vertices = source.frames_read, source.vertex_count
+    raw_size = frames * vertices * 12
+    ratio = raw_size / stats.total_size if stats.total_size else float("inf")
+    pieces = sum(w.piece_count for w in stats.windows)
+    small = sum(w.small_vertex_count for w in stats.windows)
+    return (
+        f"{PROG}: {frames} frames x {vertices} vertices, raw {format_size(raw_size)} -> {format_size(stats.total_size)} "
+        f"({ratio:.1f}:1), max error {stats.max_error:.4g} (tol {encoder.tol:.4g}, {encoder.metric}), "
+        f"{pieces} pieces + {small} small vertices in {len(stats.windows)} windows, {seconds:.2f} s"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(PROG, build_parser(), encode_main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

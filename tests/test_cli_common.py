@@ -1,0 +1,153 @@
+"""rtcodec.cli.common: the progress bar, safe outputs, tolerance parsing, error-to-exit-status mapping."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+
+import pytest
+
+from rtcodec.cli.common import (
+    EXIT_DATA,
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    ProgressBar,
+    UsageError,
+    atomic_output_file,
+    atomic_output_path,
+    format_size,
+    parse_tolerance,
+    run,
+)
+from rtcodec.errors import CorruptDataError
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+class Clock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_progress_waits_then_draws_at_most_ten_times_a_second():
+    stream, clock = Terminal(), Clock()
+    bar = ProgressBar(100, label="rtenc", stream=stream, clock=clock)
+    for _ in range(10):  # the first 0.4 s: a short job prints nothing
+        clock.now += 0.04
+        bar.update()
+    assert stream.getvalue() == ""
+    for _ in range(90):  # 0.01 s a frame for 0.9 s: at most 10 draws
+        clock.now += 0.01
+        bar.update()
+    assert 1 <= bar.draw_count <= 10
+    last = stream.getvalue().split("\r")[-1]
+    assert last.startswith("rtenc [") and "/100 frames" in last and "frames/s" in last
+    bar.close()
+    assert stream.getvalue().endswith("\r")
+    assert stream.getvalue().split("\r")[-2].strip() == ""  # the line was blanked
+
+
+def test_progress_line_content():
+    clock = Clock()
+    bar = ProgressBar(40, label="rtdec", stream=Terminal(), clock=clock)
+    bar.done = 10
+    assert bar.line(clock.now + 2.0) == "rtdec [######..................] 10/40 frames  5.0 frames/s"
+    unknown = ProgressBar(None, label="rtenc", stream=Terminal(), clock=clock)
+    unknown.done = 3
+    assert unknown.line(clock.now + 1.0) == "rtenc 3 frames  3.0 frames/s"
+
+
+def test_progress_off_when_not_a_terminal_or_quiet():
+    clock = Clock()
+    for bar in (ProgressBar(5, label="x", stream=io.StringIO(), clock=clock), ProgressBar(5, label="x", stream=Terminal(), enabled=False, clock=clock)):
+        for _ in range(5):
+            clock.now += 1.0
+            bar.update()
+        bar.close()
+        assert bar.stream.getvalue() == "" and bar.done == 5
+
+
+def test_atomic_output_file_replaces_only_on_success(tmp_path):
+    target = tmp_path / "out.rtb"
+    target.write_bytes(b"old")
+    with pytest.raises(KeyboardInterrupt), atomic_output_file(str(target)) as sink:
+        sink.write(b"partial")
+        raise KeyboardInterrupt
+    assert target.read_bytes() == b"old" and os.listdir(tmp_path) == ["out.rtb"]
+    with atomic_output_file(str(target)) as sink:
+        sink.write(b"new")
+    assert target.read_bytes() == b"new" and os.listdir(tmp_path) == ["out.rtb"]
+
+
+def test_atomic_output_path_for_directories(tmp_path):
+    target = tmp_path / "frames"
+    target.mkdir()
+    (target / "old.obj").write_text("old")
+    with pytest.raises(RuntimeError), atomic_output_path(str(target)) as staged:
+        staged.mkdir()
+        (staged / "new.obj").write_text("new")
+        raise RuntimeError("boom")
+    assert os.listdir(target) == ["old.obj"] and os.listdir(tmp_path) == ["frames"]
+    with atomic_output_path(str(target)) as staged:
+        staged.mkdir()
+        (staged / "new.obj").write_text("new")
+    assert os.listdir(target) == ["new.obj"] and os.listdir(tmp_path) == ["frames"]
+
+
+def test_parse_tolerance():
+    assert parse_tolerance("0.01") == (0.01, False)
+    assert parse_tolerance("0.5%") == (0.005, True)
+    assert parse_tolerance("0") == (0.0, False)
+    for bad in ("-1", "nan", "inf", "x", "%"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse_tolerance(bad)
+
+
+def test_format_size():
+    assert format_size(1023) == "1023 B"
+    assert format_size(1536) == "1.50 KiB"
+    assert format_size(3 << 20) == "3.00 MiB"
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog="tool")
+    parser.add_argument("x")
+    return parser
+
+
+@pytest.mark.parametrize(
+    ("error", "status", "message"),
+    [
+        (CorruptDataError("bad\nbytes (chunk 'RTTB')"), EXIT_DATA, "tool: error: bad bytes (chunk 'RTTB')"),
+        (FileNotFoundError(2, "No such file or directory", "a.npz"), EXIT_DATA, "tool: error: No such file or directory (a.npz)"),
+        (UsageError("nonsense"), EXIT_USAGE, "tool: error: nonsense"),
+        (KeyboardInterrupt(), EXIT_INTERRUPTED, "tool: interrupted"),
+    ],
+)
+def test_run_maps_errors_to_exit_status(capsys, error, status, message):
+    def body(args):
+        raise error
+
+    assert run("tool", _parser(), body, ["x"]) == status
+    assert capsys.readouterr().err.strip().splitlines()[-1] == message
+
+
+def test_run_returns_argparse_status(capsys):
+    assert run("tool", _parser(), lambda args: 0, []) == EXIT_USAGE
+    assert run("tool", _parser(), lambda args: 0, ["--help"]) == 0
+    assert run("tool", _parser(), lambda args: 7, ["x"]) == 7
+
+
+def test_bugs_keep_their_traceback():
+    def body(args):
+        raise ZeroDivisionError
+
+    with pytest.raises(ZeroDivisionError):
+        run("tool", _parser(), body, ["x"])

@@ -59,13 +59,29 @@ def test_npz_no_smooth_is_within_tol(rtb_path, tmp_path, animation, rtb_bytes, c
     assert summary.startswith("rtdec: 9 frames x 98 vertices") and "smoothing off" in summary
 
 
-def test_default_applies_the_recommended_smoothing(rtb_path, tmp_path, rtb_bytes):
+def _with_recommendation(data: bytes, sigma: int, tau: int) -> bytes:
+    """``data`` with HEAD rewritten to recommend (sigma, tau) (the chunk right after the 12-byte file header)."""
+    import dataclasses
+
+    from rtcodec.format.chunks import StreamHeader
+    from rtcodec.format.constants import TAG_HEAD
+    from rtcodec.format.framing import build_chunk, parse_chunk
+
+    size = 28 + 36
+    header = StreamHeader.from_payload(parse_chunk(data[12 : 12 + size]).data(), rtcodec.Limits())
+    head = build_chunk(TAG_HEAD, dataclasses.replace(header, sigma=sigma, tau=tau).to_payload(), critical=True, zstd_level=None)
+    return data[:12] + head + data[12 + size :]
+
+
+def test_default_applies_the_recommended_smoothing(tmp_path, rtb_bytes):
+    data = _with_recommendation(rtb_bytes, 1, 2)
+    path = tmp_path / "smooth.rtb"
+    path.write_bytes(data)
     out = tmp_path / "out.npz"
-    assert rtdec.main([str(rtb_path), "-o", str(out), "-q"]) == 0
-    header = inspect(rtb_bytes)
-    assert header["sigma"] or header["tau"]  # the test means something only if smoothing is on
-    assert np.array_equal(read_animation(out).vertices, rtcodec.decode(rtb_bytes).vertices)
-    assert not np.array_equal(read_animation(out).vertices, rtcodec.decode(rtb_bytes, smooth=False).vertices)
+    assert rtdec.main([str(path), "-o", str(out), "-q"]) == 0
+    assert (inspect(data)["sigma"], inspect(data)["tau"]) == (1, 2)
+    assert np.array_equal(read_animation(out).vertices, rtcodec.decode(data, sigma=1, tau=2).vertices)
+    assert not np.array_equal(read_animation(out).vertices, rtcodec.decode(data, smooth=False).vertices)
 
 
 def test_sigma_and_tau_override(rtb_path, tmp_path, rtb_bytes):

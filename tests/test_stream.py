@@ -9,7 +9,7 @@ import pytest
 import rtcodec
 from rtcodec import metrics
 from rtcodec.errors import InvalidAnimationError, InvalidArgumentError
-from rtcodec.stream.encoder import Encoder, recommended_smoothing
+from rtcodec.stream.encoder import Encoder
 
 from synthetic import rigid_bodies
 
@@ -149,11 +149,15 @@ def test_metadata_round_trips(animation):
     assert rtcodec.decode(data).metadata["name"] == "bodies"
 
 
-def test_recommended_smoothing():
-    assert recommended_smoothing(0.001, 10.0) == (0, 0)
-    assert recommended_smoothing(1.0, 20.0) == (1, 7)
-    sigma, tau = recommended_smoothing(0.1, 20.0)
-    assert sigma == 1 and 0 < tau < 7
+def test_recommended_smoothing_keeps_tol(animation):
+    for tol in (0.05, 0.5):
+        data = rtcodec.encode(animation, tol=tol, mesh_codec="raw")
+        header = rtcodec.open(io.BytesIO(data)).info.header
+        smoothed = rtcodec.decode(data).vertices  # smoothing as HEAD recommends
+        assert metrics.max_error(animation.vertices, smoothed) <= tol
+        if tol == 0.5:
+            assert header.tau > 0  # coarse: there is room to smooth
+
 
 
 def test_small_vertices_predicted_by_reference_pieces():

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import BinaryIO, Self, TextIO
 
 from ..errors import RtcodecError
+from ..io import atomic_write, give_default_mode
 
 __all__ = [
     "EXIT_OK",
@@ -113,24 +114,6 @@ def format_size(size: int) -> str:
 # --- output files ---------------------------------------------------------------
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _give_default_mode(path: Path) -> None:
-    """Temporary files and directories are private (0600/0700); give the result the usual mode."""
-    mask = _umask()
-    if path.is_dir():
-        os.chmod(path, 0o777 & ~mask)
-        for entry in os.scandir(path):
-            if entry.is_file(follow_symlinks=False):
-                os.chmod(entry.path, 0o666 & ~mask)
-    else:
-        os.chmod(path, 0o666 & ~mask)
-
-
 def check_output_free(path: str, force: bool) -> None:
     """Raise :class:`UsageError` if ``path`` exists and ``force`` is off, or if ``path`` is ``-``
     and standard output is a terminal (binary data would garble it)."""
@@ -153,19 +136,8 @@ def atomic_output_file(path: str) -> Iterator[BinaryIO]:
         yield sys.stdout.buffer
         sys.stdout.buffer.flush()
         return
-    target = Path(path)
-    handle, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent if str(target.parent) else ".")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            yield stream
-            stream.flush()
-            os.fsync(stream.fileno())
-        _give_default_mode(Path(temp_name))
-        os.replace(temp_name, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temp_name)
-        raise
+    with atomic_write(Path(path)) as stream:
+        yield stream
 
 
 @contextlib.contextmanager
@@ -184,7 +156,7 @@ def atomic_output_path(path: str) -> Iterator[Path]:
     try:
         staged = temp_dir / target.name
         yield staged
-        _give_default_mode(staged)
+        give_default_mode(staged)
         if staged.is_dir() and not staged.is_symlink():
             if target.is_dir() and not target.is_symlink():
                 aside = temp_dir / ".replaced"

@@ -35,10 +35,11 @@ from ..errors import (
 )
 from ..model import DEFAULT_FPS, Animation, FrameSource, validate_faces, validate_frame
 from . import gltf, mdd, npz, obj, pc2
+from ._files import atomic_write, give_default_mode
 from .mesh_file import read_base_mesh
 
 __all__ = ["open_frames", "read_animation", "write_animation", "list_clips", "StreamedFrames",
-           "READ_SUFFIXES", "WRITE_SUFFIXES"]
+           "atomic_write", "give_default_mode", "READ_SUFFIXES", "WRITE_SUFFIXES"]
 
 READ_SUFFIXES = (".npz", ".obj", ".pc2", ".mdd", ".gltf", ".glb")
 WRITE_SUFFIXES = (".npz", ".pc2", ".mdd")

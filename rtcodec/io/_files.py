@@ -45,6 +45,25 @@ def read_exactly(stream: BinaryIO, size: int) -> bytes:
     return b"".join(parts)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def give_default_mode(path: Path) -> None:
+    """Temporary files and directories are private (0600/0700); give a result the usual mode
+    (0666/0777 less the umask), and a directory's files too."""
+    mask = _umask()
+    if path.is_dir():
+        os.chmod(path, 0o777 & ~mask)
+        for entry in os.scandir(path):
+            if entry.is_file(follow_symlinks=False):
+                os.chmod(entry.path, 0o666 & ~mask)
+    else:
+        os.chmod(path, 0o666 & ~mask)
+
+
 @contextlib.contextmanager
 def atomic_write(path: Path) -> Iterator[BinaryIO]:
     """Open a temporary file beside ``path`` for writing; rename it to ``path`` on success.
@@ -59,6 +78,9 @@ def atomic_write(path: Path) -> Iterator[BinaryIO]:
     try:
         with os.fdopen(handle, "wb") as stream:
             yield stream
+            stream.flush()
+            os.fsync(stream.fileno())
+        give_default_mode(Path(temp_name))
         os.replace(temp_name, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -88,6 +110,7 @@ def atomic_directory(path: Path) -> Iterator[Path]:
     temp_dir = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent))
     try:
         yield temp_dir
+        give_default_mode(temp_dir)
         if path.exists():
             path.rmdir()
         os.replace(temp_dir, path)

@@ -53,23 +53,38 @@ from ..rt.basis import RigidBasis
 from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
 from .window import WindowDecoder
 
-__all__ = ["Encoder", "EncodeStats", "WindowStats", "recommended_smoothing", "DEFAULT_MEMORY_BUDGET_SIZE"]
+__all__ = ["Encoder", "EncodeStats", "WindowStats", "EncodedWindow", "encode_window", "choose_smoothing", "DEFAULT_MEMORY_BUDGET_SIZE"]
 
 DEFAULT_MEMORY_BUDGET_SIZE = 96 << 20
 """Bytes the encoder plans for one window's working set (about 8 float64 copies of its frames)."""
 _WORKING_COPIES = 8
 
 
-def recommended_smoothing(tol: float, diagonal: float) -> tuple[int, int]:
-    """``(sigma, tau)`` for a tolerance, after the paper: tau 0 when fine, up to 7 when coarse.
+SMOOTHING_CANDIDATES = ((1, 7), (1, 5), (1, 3), (1, 2), (1, 1), (0, 3), (0, 1))
+"""(sigma, tau) pairs the encoder tries for HEAD's recommendation, strongest first."""
 
-    ``tau = clip(round(log2(tol / diagonal / 0.0005)), 0, 7)``; sigma 1 when tau > 0,
-    else 0 (at fine tolerances smoothing only adds error).
+
+def choose_smoothing(decoded: np.ndarray, frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str) -> tuple[int, int]:
+    """The strongest (sigma, tau) of :data:`SMOOTHING_CANDIDATES` whose smoothed output of this
+    window still meets ``tol`` (max: every vertex; l2: e2), else ``(0, 0)``.
+
+    The paper smooths for looks (tau 0 at fine tolerances up to 7 at coarse ones),
+    and smoothing can move vertices beyond tol; a default that breaks the
+    promise would surprise users, so the recommendation is measured, not guessed.
     """
-    if tol <= 0 or diagonal <= 0:
+    from ..rt.smooth import smooth_all
+
+    if tol <= 0 or decoded.shape[0] < 1:
         return 0, 0
-    tau = int(np.clip(round(math.log2(tol / diagonal / 0.0005)), 0, 7))
-    return (1 if tau > 0 else 0), tau
+    for sigma, tau in SMOOTHING_CANDIDATES:
+        if tau >= decoded.shape[0] and sigma == 0:
+            continue
+        smoothed = smooth_all(decoded, base, faces, sigma=sigma, tau=tau).astype(np.float64)
+        errors = np.sqrt(np.sum((smoothed - frames) ** 2, axis=2))
+        score = errors.max() if metric == "max" else float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+        if score <= tol:
+            return sigma, tau
+    return 0, 0
 
 
 @dataclass
@@ -101,6 +116,7 @@ class EncodeStats:
     windows: list[WindowStats] = field(default_factory=list)
     index_size: int = 0
     total_size: int = 0
+    smoothing: tuple[int, int] = (0, 0)  # HEAD's recommended (sigma, tau)
 
     @property
     def max_error(self) -> float:
@@ -194,6 +210,7 @@ class EncodedWindow:
     key_count: int
     max_error: float
     e2: float
+    smoothing: tuple[int, int] | None = None  # chosen on request (the first window)
 
 
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
@@ -219,7 +236,8 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
 
 
 def encode_window(
-    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
+    choose_smoothing_too: bool = False,
 ) -> EncodedWindow:
     """Segment, quantise, write and verify one window.
 
@@ -234,7 +252,8 @@ def encode_window(
     for _attempt in range(3):
         q = quantise_basis(basis, frames, budget, faces)
         chunks = window_chunks(q, first_frame, zstd_level)
-        errors = _window_errors(decode_window_chunks(chunks, base, base.shape[0]), frames)
+        decoded = decode_window_chunks(chunks, base, base.shape[0])
+        errors = _window_errors(decoded, frames)
         e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
         if metric == "max":
             done = errors.max() <= tol
@@ -243,7 +262,8 @@ def encode_window(
             done = e2 <= tol
             over = np.flatnonzero(basis.labels >= 0)
         if done:
-            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2)
+            smoothing = choose_smoothing(decoded, frames, base, faces, tol, metric) if choose_smoothing_too else None
+            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, smoothing)
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
 
@@ -351,8 +371,12 @@ class Encoder:
         self._written_size += len(out)
         return out
 
-    def _start(self) -> bytes:
-        """Quantise the base mesh and write the header chunks."""
+    def _start(self) -> None:
+        """Quantise the base mesh and prepare the chunks before the first window.
+
+        They are written with the first window, once HEAD's recommended smoothing
+        has been measured on it.
+        """
         base = self._user_base if self._user_base is not None else self._pending[self.base_frame_index]
         budget = split_budget(self.tol, self.metric, float(np.abs(base).max()))
         self.stats.budget = budget
@@ -376,8 +400,10 @@ class Encoder:
         else:
             raise InvalidArgumentError(describe("unknown mesh_codec", expected="'raw' or 'valence'", found=codec))
         self._stream_faces = stream_faces
-        diagonal = float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
-        sigma, tau = recommended_smoothing(self.tol, diagonal)
+        self._mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
+
+    def _header_chunks(self, smoothing: tuple[int, int]) -> bytes:
+        sigma, tau = smoothing
         header = StreamHeader(
             vertex_count=self.vertex_count,
             face_count=int(self.faces.shape[0]),
@@ -392,15 +418,15 @@ class Encoder:
         )
         parts = [build_file_header(), build_chunk(TAG_HEAD, header.to_payload(), critical=True, zstd_level=None)]
         self.stats.header_size = len(parts[0]) + len(parts[1])
-        mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
-        self.stats.mesh_size = len(mesh_chunk)
-        parts.append(mesh_chunk)
+        self.stats.mesh_size = len(self._mesh_chunk)
+        self.stats.smoothing = smoothing
+        parts.append(self._mesh_chunk)
         metadata = dict(self.metadata)
         metadata.setdefault("encoder", "rtcodec")
         metadata.setdefault("segmenter", self.segmenter)
         metadata.setdefault("window", self.window)
         parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
-        return self._emit(parts)
+        return b"".join(parts)
 
     # -- windows ------------------------------------------------------------------
 
@@ -408,10 +434,12 @@ class Encoder:
         stacked = np.stack(frames).astype(np.float64)
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
-        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level)
+        first = self._first_frame_of_pending
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, first, self.zstd_level, first == 0)
 
     def _write_window(self, first_frame: int, frame_count: int, window: EncodedWindow) -> bytes:
-        self._index.append((first_frame, frame_count, self._written_size))
+        header = self._header_chunks(window.smoothing) if first_frame == 0 else b""
+        self._index.append((first_frame, frame_count, self._written_size + len(header)))
         self.stats.windows.append(
             WindowStats(
                 first_frame=first_frame,
@@ -426,7 +454,7 @@ class Encoder:
                 e2=window.e2,
             )
         )
-        return self._emit([window.label_chunk, window.table_chunk, window.small_chunk])
+        return self._emit([header, window.label_chunk, window.table_chunk, window.small_chunk])
 
     def _flush_window(self, *, drain: bool) -> bytes:
         out = []
@@ -457,7 +485,7 @@ class Encoder:
         if self._base is None:
             if self._user_base is None and len(self._pending) <= self.base_frame_index:
                 return b""
-            out = self._start()
+            self._start()
         if len(self._pending) >= self.window:
             out += self._flush_window(drain=False)
         return out

@@ -44,6 +44,7 @@ tolerance:
 examples:
   rtenc walk.npz -o walk.rtb --tol 0.5%
   rtenc frames/ -o walk.rtb --tol 0.001 --metric l2 --jobs 2
+  rtenc long.pc2 --mesh base.obj -o long.rtb --tol 0.01 --window 100 --scheduler tcp://10.0.0.5:8786
   rtenc walk.pc2 --mesh walk_base.obj -o walk.rtb --tol 0.2%
   rtenc fox.glb --list-clips
   rtenc fox.glb --clip Run --fps 30 -o run.rtb --tol 0.5%
@@ -65,7 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tol", type=parse_tolerance, metavar="TOL", help="tolerance: a length, or a percentage of the base frame's bbox diagonal (e.g. 0.5%%)")
     parser.add_argument("--metric", choices=("max", "l2"), default="max", help="max: every vertex within tol (default); l2: the paper's mean per-frame RMSE")
     parser.add_argument("--window", type=_positive_int, metavar="N", help="frames per window (default: from a memory budget)")
-    parser.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="windows encoded in parallel by N processes (default 1)")
+    parser.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="windows encoded in parallel by N processes (default 1); with --scheduler, windows in flight on the cluster")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="encode windows as tasks on a Dask cluster (e.g. tcp://10.0.0.5:8786); needs pip install rtcodec[dask]")
     parser.add_argument("--base-frame", type=_non_negative_int, default=0, metavar="K", help="frame used as the base mesh (default 0; must lie in the first window)")
     parser.add_argument("--segmenter", choices=("grow", "paper"), default="grow", help="grow: region growing (default); paper: the paper's shrinking sets")
     parser.add_argument("--canonical-order", action="store_true", help="store vertices in the base-mesh coder's order (smaller; decoded order differs from the input)")
@@ -216,8 +218,12 @@ def encode_main(args: argparse.Namespace) -> int:
     from ..api import encode_to
 
     executor = None
+    client = None
     try:
-        if args.jobs > 1:
+        if args.scheduler:
+            client = _dask_client(args.scheduler)
+            options.update(executor=client.get_executor(), jobs=max(args.jobs, 2))
+        elif args.jobs > 1:
             executor = _worker_pool(args.jobs)
             options.update(executor=executor, jobs=args.jobs)
         with progress, atomic_output_file(args.output) as sink:
@@ -230,9 +236,23 @@ def encode_main(args: argparse.Namespace) -> int:
     finally:
         if executor is not None:
             executor.shutdown(wait=True)
+        if client is not None:
+            client.close()
     if not args.quiet:
         print(summary_line(tracked, encoder, time.perf_counter() - started), file=sys.stderr)
     return 0
+
+
+def _dask_client(address: str):
+    """A dask.distributed client of the scheduler at ``address`` (the optional ``dask`` extra)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs dask.distributed: pip install 'rtcodec[dask]'") from None
+    try:
+        return Client(address, timeout=5)
+    except (OSError, TimeoutError) as exc:
+        raise InputFileError(f"cannot reach the Dask scheduler at {address!r} ({exc})") from None
 
 
 def _worker_pool(jobs: int):

@@ -78,7 +78,7 @@ def split_budget(
     max_abs_coordinate: float,
     *,
     quantisation_share: float = 0.2,
-    base_share: float = 0.05,
+    base_share: float = 0.15,
     small_step_share: float = 1.0,
 ) -> ErrorBudget:
     """Share ``tol`` between fitting, quantisation and float32 output.

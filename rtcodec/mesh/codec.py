@@ -1,0 +1,620 @@
+"""The base-mesh payload: header, sections, and the two entry points (spec/base-mesh.md)."""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from rtcodec.errors import (
+    CorruptDataError,
+    InvalidArgumentError,
+    LimitExceededError,
+    TruncatedError,
+    UnsupportedVersionError,
+    describe,
+)
+from rtcodec.mesh.geometry import (
+    build_predictors,
+    decode_coordinates,
+    encode_coordinates,
+    float32_to_ordered,
+    ordered_to_float32,
+)
+from rtcodec.mesh.packing import (
+    pack_uints,
+    pack_uints_best,
+    unpack_uints,
+    unpack_uints_best,
+    unzigzag,
+    zigzag,
+)
+from rtcodec.mesh.prepare import split_manifold
+from rtcodec.mesh.rangecoder import (
+    AdaptiveModel,
+    RangeDecoder,
+    RangeEncoder,
+    small_uint_model,
+)
+from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
+
+__all__ = ["FORMAT_VERSION", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
+
+FORMAT_VERSION = 1
+FLAG_KEEP_ORDER = 1
+FLAG_LOSSLESS = 2
+# version, flags, coordinate_bits, reserved; 8 u32 counts; origin xyz + step (f64); 6 u32 section sizes
+_HEADER = struct.Struct("<BBBB8I4d6I")
+HEADER_SIZE = _HEADER.size
+_ORDER_HEADER = struct.Struct("<3I")
+_MAX_COORDINATE_BITS = 62
+_U32_MAX = (1 << 32) - 1
+
+
+@dataclass(frozen=True)
+class EncodedBaseMesh:
+    """A coded base mesh and exactly what :func:`decode_base_mesh` returns for it.
+
+    ``vertex_order[i]`` is the input vertex of decoded vertex ``i`` (identity when the order is kept).
+    Sizes are bytes of ``payload``'s parts: ``connectivity_size`` = valence stream + copies +
+    remainder faces + welds, ``geometry_size`` = coordinates, ``order_size`` = the keep_order part
+    (0 without it); the 92-byte header is in none of them.
+    """
+
+    payload: bytes
+    positions: np.ndarray
+    faces: np.ndarray
+    vertex_order: np.ndarray
+    connectivity_size: int
+    geometry_size: int
+    order_size: int
+
+
+def _lexmin_rotation(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rotation index r, rotated faces): the lexicographically smallest rotation ``roll(face, -r)``."""
+    best = faces
+    best_r = np.zeros(len(faces), np.int64)
+    for r in (1, 2):
+        cand = np.roll(faces, -r, axis=1)
+        less = (cand[:, 0] < best[:, 0]) | (
+            (cand[:, 0] == best[:, 0])
+            & ((cand[:, 1] < best[:, 1]) | ((cand[:, 1] == best[:, 1]) & (cand[:, 2] < best[:, 2])))
+        )
+        best = np.where(less[:, None], cand, best)
+        best_r = np.where(less, r, best_r)
+    return best_r, best
+
+
+def _roll_rows(faces: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """Row i rotated left by ``shift[i]`` (0, 1 or 2)."""
+    cols = (np.arange(3)[None, :] + shift[:, None]) % 3
+    return np.take_along_axis(faces, cols, axis=1)
+
+
+def _first_appearance_rank(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """rank[v]: position of v in the order of first appearance in ``faces`` (row-major), then the
+    vertices in no face in increasing order."""
+    flat = faces.ravel()
+    first = np.full(vertex_count, np.iinfo(np.int64).max, np.int64)
+    if flat.size:
+        np.minimum.at(first, flat, np.arange(flat.size, dtype=np.int64))
+    order = np.lexsort((np.arange(vertex_count), first))
+    rank = np.empty(vertex_count, np.int64)
+    rank[order] = np.arange(vertex_count)
+    return rank
+
+
+def _code_rotations(shifts: np.ndarray) -> bytes:
+    enc = RangeEncoder()
+    models = [AdaptiveModel(3) for _ in range(3)]
+    ctx = 0
+    for s in shifts.tolist():
+        enc.encode(models[ctx], s)
+        ctx = s
+    return enc.finish()
+
+
+def _decode_rotations(data: bytes, count: int, offset: int) -> np.ndarray:
+    dec = RangeDecoder(data, field="order.rotations", offset=offset)
+    models = [AdaptiveModel(3) for _ in range(3)]
+    out = [0] * count
+    ctx = 0
+    for i in range(count):
+        ctx = out[i] = dec.decode(models[ctx])
+    if dec.consumed_size != len(data):
+        raise CorruptDataError(describe("rotation stream has unread bytes", field="order.rotations", offset=offset))
+    return np.asarray(out, np.int64)
+
+
+def _check_inputs(positions, faces, step):
+    pos = np.asarray(positions)
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] < 1:
+        raise InvalidArgumentError(describe("positions", expected="shape (N>=1, 3)", found=pos.shape))
+    if pos.shape[0] > _U32_MAX:
+        raise InvalidArgumentError(describe("vertex count", expected=f"<= {_U32_MAX}", found=pos.shape[0]))
+    f = np.asarray(faces)
+    if f.size == 0:
+        f = np.zeros((0, 3), np.int64)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise InvalidArgumentError(describe("faces", expected="shape (F, 3)", found=f.shape))
+    if not np.issubdtype(f.dtype, np.integer):
+        raise InvalidArgumentError(describe("faces dtype", expected="integers", found=f.dtype))
+    f = f.astype(np.int64)
+    if f.size and (f.min() < 0 or f.max() >= pos.shape[0]):
+        raise InvalidArgumentError(describe("face index", expected=f"in [0, {pos.shape[0]})",
+                                            found=f"[{f.min()}, {f.max()}]"))
+    if step is not None:
+        if not (isinstance(step, (int, float, np.integer, np.floating)) and np.isfinite(step) and step > 0):
+            raise InvalidArgumentError(describe("step", expected="a finite number > 0 or None", found=step))
+        if not np.all(np.isfinite(pos)):
+            raise InvalidArgumentError(describe("positions", expected="finite values when quantised",
+                                                found="NaN or infinity"))
+    return pos, f
+
+
+def _quantise(pos: np.ndarray, step: float | None):
+    """(integer coordinates, origin, step, coordinate_bits, dequantised float64 positions)."""
+    if step is None:
+        values = pos.astype(np.float32)
+        return float32_to_ordered(values), np.zeros(3), 0.0, 32, values.astype(np.float64)
+    pos64 = pos.astype(np.float64)
+    origin = pos64.min(axis=0)
+    step = float(step)
+    scaled = np.rint((pos64 - origin) / step)
+    top = float(scaled.max()) if scaled.size else 0.0
+    if top >= 2.0 ** _MAX_COORDINATE_BITS:
+        raise InvalidArgumentError(describe("step", expected=f"extent / step < 2**{_MAX_COORDINATE_BITS}",
+                                            found=step))
+    q = scaled.astype(np.int64)
+    bits = int(q.max()).bit_length()
+    return q, origin, step, bits, _dequantise(q, origin, step)
+
+
+def _dequantise(q: np.ndarray, origin: np.ndarray, step: float) -> np.ndarray:
+    return origin[None, :] + q.astype(np.float64) * step
+
+
+def _weld(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(welded id of each vertex, first vertex of each welded id): vertices with identical key rows
+    share a welded id; welded ids are numbered by first appearance."""
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    rank = np.empty(len(first), np.int64)
+    by_first = np.argsort(first, kind="stable")
+    rank[by_first] = np.arange(len(first))
+    return rank[inverse], first[by_first]
+
+
+def _code_weld_symbols(corner_welded, corner_copy, split_count) -> bytes:
+    """Range-code, for every corner of a welded vertex with several inputs, ``used - copy``
+    (spec section 8)."""
+    enc = RangeEncoder()
+    models = [small_uint_model() for _ in range(_WELD_CONTEXTS)]
+    used: dict[int, int] = {}
+    for w, c in zip(corner_welded.tolist(), corner_copy.tolist()):
+        u = used.get(w, 0)
+        enc.encode_small_uint(models[_weld_context(u, split_count[w])], u - c)
+        if c == u:
+            used[w] = u + 1
+    return enc.finish()
+
+
+_WELD_CONTEXTS = 6
+
+
+def _weld_context(used: int, split: int) -> int:
+    return (min(2, used)) + (3 if used >= split else 0)
+
+
+def encode_base_mesh(positions, faces, *, step: float | None, keep_order: bool = True) -> EncodedBaseMesh:
+    """Code one triangle mesh. ``step=None``: positions lossless as float32; else every coordinate
+    within ``step / 2`` of the input (grid origin = per-axis minimum). Every face round-trips exactly.
+
+    Vertices at bit-identical positions are welded for coding when that makes the payload smaller
+    (both are tried when the mesh has such vertices).
+    """
+    pos, in_faces = _check_inputs(positions, faces, step)
+    if pos.shape[0] > _U32_MAX or len(in_faces) > _U32_MAX:
+        raise InvalidArgumentError(describe("vertex or face count", expected=f"<= {_U32_MAX}",
+                                            found=(pos.shape[0], len(in_faces))))
+    quantised = _quantise(pos, step)
+    coords = quantised[0]
+    # Weld vertices at bit-identical input positions (float32 bits when lossless).
+    weld_key = coords if step is None else np.ascontiguousarray(pos, dtype=np.float64).view(np.int64)
+    weld_of_input, welded_rep = _weld(weld_key)
+    welded = _encode(pos, in_faces, step, keep_order, quantised, weld_of_input, welded_rep)
+    if len(welded_rep) == pos.shape[0]:
+        return welded
+    identity = np.arange(pos.shape[0], dtype=np.int64)
+    plain = _encode(pos, in_faces, step, keep_order, quantised, identity, identity)
+    return welded if len(welded.payload) <= len(plain.payload) else plain
+
+
+def _encode(pos, in_faces, step, keep_order, quantised, weld_of_input, welded_rep) -> EncodedBaseMesh:
+    vertex_count = pos.shape[0]
+    face_count = len(in_faces)
+    coords, origin, step_value, coordinate_bits, dequantised = quantised
+    welded_count = len(welded_rep)
+    w_faces = weld_of_input[in_faces] if face_count else in_faces
+    w_coords = coords[welded_rep]
+
+    split = split_manifold(w_faces, welded_count)
+    mv = split.manifold_vertex_count
+    if len(split.accepted_face_index):
+        conn_bytes, res, component_count = encode_connectivity(
+            split.closed_faces, mv + split.dummy_count, mv, len(split.accepted_face_index))
+        add_vertices = res.vertex_order
+        add_faces = res.faces
+    else:
+        conn_bytes, component_count = b"", 0
+        add_vertices = np.zeros(0, np.int64)
+        add_faces = np.zeros((0, 3), np.int64)
+    tg_vertex_count = len(add_vertices)
+    tg_face_count = len(add_faces)
+    is_dummy = add_vertices >= mv
+    add_to_real = np.where(is_dummy, -1, np.cumsum(~is_dummy) - 1)
+    real_manifold = add_vertices[~is_dummy]
+    source = split.source_vertex[real_manifold]  # welded vertex of each real coded vertex
+    real_count = len(source)
+    first_real = np.full(welded_count, -1, np.int64)
+    if real_count:
+        rev = np.arange(real_count - 1, -1, -1)
+        first_real[source[rev]] = rev
+    copy_of = np.where(first_real[source] == np.arange(real_count), -1, first_real[source])
+    is_copy = copy_of >= 0
+    extras = np.flatnonzero(first_real < 0)
+    canonical_to_welded = np.concatenate([source[~is_copy], extras])
+    welded_to_canonical = np.empty(welded_count, np.int64)
+    welded_to_canonical[canonical_to_welded] = np.arange(welded_count)
+
+    real_faces_mask = ~is_dummy[add_faces].any(axis=1) if tg_face_count else np.zeros(0, bool)
+    tg_real_faces = add_faces[real_faces_mask]
+    tg_canonical = welded_to_canonical[source[add_to_real[tg_real_faces]]] if len(tg_real_faces) else \
+        np.zeros((0, 3), np.int64)
+    remainder = welded_to_canonical[w_faces[split.remainder_face_index]].reshape(-1, 3)
+    welded_faces = np.concatenate([tg_canonical, remainder]).reshape(-1, 3)
+
+    # Geometry: real coded vertices in ADD order, then the extras.
+    geo_coords = np.concatenate([w_coords[source], w_coords[extras]])
+    geo_predictors = build_predictors(add_to_real[add_faces], len(geo_coords))
+    geo_copy = np.concatenate([copy_of, np.full(len(extras), -1, np.int64)])
+    geo_bytes = encode_coordinates(geo_coords, geo_predictors, geo_copy)
+
+    copy_index = np.flatnonzero(is_copy)
+    copy_values = np.stack([np.diff(copy_index, prepend=-1) - 1, copy_of[copy_index]], axis=1)
+    copies_bytes = pack_uints(copy_values.astype(np.uint64))
+    remainder_bytes = pack_uints(zigzag(np.diff(remainder.ravel(), prepend=0)))
+
+    # Match coded faces to input faces (face_perm: input face -> coded face) and find, for every
+    # coded corner, its input vertex.
+    user_welded = welded_to_canonical[w_faces] if face_count else w_faces
+    _, canon_key = _lexmin_rotation(welded_faces)
+    _, user_key = _lexmin_rotation(user_welded)
+    order_c = np.lexsort((canon_key[:, 2], canon_key[:, 1], canon_key[:, 0]))
+    order_u = np.lexsort((user_key[:, 2], user_key[:, 1], user_key[:, 0]))
+    face_perm = np.empty(face_count, np.int64)
+    face_perm[order_u] = order_c
+    src = np.empty(face_count, np.int64)
+    src[face_perm] = np.arange(face_count)
+    shift = np.full(face_count, -1, np.int64)
+    for k in (2, 1, 0):
+        shift = np.where((np.roll(welded_faces, -k, axis=1) == user_welded[src]).all(axis=1), k, shift)
+    if face_count and shift.min() < 0:
+        raise RuntimeError("face matching lost a face (bug)")
+    # Coded corner k of face j is input corner (k - shift) % 3 of input face src[j].
+    corner_input = np.take_along_axis(in_faces[src], (np.arange(3)[None, :] - shift[:, None]) % 3, axis=1)
+
+    # Unweld: input vertices of one welded vertex numbered by first use in coded corner order.
+    split_count = np.bincount(welded_to_canonical[weld_of_input], minlength=welded_count)
+    first_use = np.full(vertex_count, np.iinfo(np.int64).max, np.int64)
+    flat_input = corner_input.ravel()
+    if flat_input.size:
+        np.minimum.at(first_use, flat_input, np.arange(flat_input.size, dtype=np.int64))
+    input_welded = welded_to_canonical[weld_of_input]
+    canonical_to_input = np.lexsort((np.arange(vertex_count), first_use, input_welded))
+    input_to_canonical = np.empty(vertex_count, np.int64)
+    input_to_canonical[canonical_to_input] = np.arange(vertex_count)
+    welded_base = np.concatenate([[0], np.cumsum(split_count)[:-1]])
+    input_copy = input_to_canonical - welded_base[input_welded]
+    canonical_faces = input_to_canonical[corner_input].reshape(-1, 3)
+    weld_bytes = b""
+    if welded_count != vertex_count:
+        multi = split_count[welded_faces.ravel()] > 1
+        symbols = _code_weld_symbols(welded_faces.ravel()[multi], input_copy[flat_input[multi]],
+                                     split_count.tolist())
+        counts = pack_uints((split_count - 1).astype(np.uint64))
+        weld_bytes = struct.pack("<I", len(counts)) + counts + symbols
+
+    order_bytes = b""
+    if keep_order:
+        user_order_canon = canonical_faces[face_perm]
+        rank = _first_appearance_rank(user_order_canon, vertex_count)
+        ranks_by_user = rank[input_to_canonical]
+        mapped = canonical_to_input[user_order_canon]
+        m, _ = _lexmin_rotation(mapped)
+        r = np.full(face_count, -1, np.int64)
+        for k in (2, 1, 0):
+            r = np.where((np.roll(mapped, -k, axis=1) == in_faces).all(axis=1), k, r)
+        if face_count and r.min() < 0:
+            raise RuntimeError("face permutation lost a face (bug)")
+        face_part = pack_uints_best(zigzag(np.diff(face_perm, prepend=-1) - 1))
+        vertex_part = pack_uints_best(zigzag(np.diff(ranks_by_user, prepend=-1) - 1))
+        rotation_part = _code_rotations((r - m) % 3) if face_count else b""
+        order_bytes = (_ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part))
+                       + face_part + vertex_part + rotation_part)
+        out_positions = dequantised
+        out_faces = in_faces.astype(np.int32)
+        vertex_order = np.arange(vertex_count, dtype=np.int64)
+    else:
+        out_positions = dequantised[canonical_to_input]
+        out_faces = canonical_faces.astype(np.int32)
+        vertex_order = canonical_to_input
+
+    flags = (FLAG_KEEP_ORDER if keep_order else 0) | (FLAG_LOSSLESS if step is None else 0)
+    header = _HEADER.pack(
+        FORMAT_VERSION, flags, coordinate_bits, 0,
+        vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
+        int(is_copy.sum()), len(remainder),
+        float(origin[0]), float(origin[1]), float(origin[2]), step_value,
+        len(conn_bytes), len(copies_bytes), len(remainder_bytes), len(geo_bytes), len(weld_bytes),
+        len(order_bytes),
+    )
+    payload = header + conn_bytes + copies_bytes + remainder_bytes + geo_bytes + weld_bytes + order_bytes
+    return EncodedBaseMesh(
+        payload=payload,
+        positions=out_positions,
+        faces=out_faces,
+        vertex_order=vertex_order,
+        connectivity_size=len(conn_bytes) + len(copies_bytes) + len(remainder_bytes) + len(weld_bytes),
+        geometry_size=len(geo_bytes),
+        order_size=len(order_bytes),
+    )
+
+
+def _limit(what: str, value: int, limit: int, field: str, offset: int) -> None:
+    if value > limit:
+        raise LimitExceededError(describe(what, expected=f"<= {limit}", found=value, field=field, offset=offset))
+
+
+def _corrupt(what: str, field: str, offset: int, expected=None, found=None) -> CorruptDataError:
+    return CorruptDataError(describe(what, expected=expected, found=found, field=field, offset=offset))
+
+
+def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Decode a payload of :func:`encode_base_mesh`: (positions float64 (N, 3), faces int32 (F, 3)).
+
+    Raises :class:`TruncatedError`, :class:`CorruptDataError`, :class:`LimitExceededError` or
+    :class:`UnsupportedVersionError` on bad bytes, and nothing else.
+    """
+    data = bytes(payload)
+    if len(data) < HEADER_SIZE:
+        raise TruncatedError(describe("base-mesh header", expected=f"{HEADER_SIZE} bytes",
+                                      found=f"{len(data)} bytes", field="header", offset=0))
+    (version, flags, coordinate_bits, reserved, vertex_count, face_count, welded_count, tg_vertex_count,
+     tg_face_count, component_count, copy_count, remainder_count, ox, oy, oz, step,
+     conn_size, copies_size, remainder_size, geo_size, weld_size, order_size) = _HEADER.unpack_from(data, 0)
+    if version != FORMAT_VERSION:
+        raise UnsupportedVersionError(describe("base-mesh version", expected=FORMAT_VERSION, found=version,
+                                               field="version", offset=0))
+    if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS) or reserved:
+        raise _corrupt("unknown flag bits", "flags", 1, found=flags)
+    keep_order = bool(flags & FLAG_KEEP_ORDER)
+    lossless = bool(flags & FLAG_LOSSLESS)
+    if vertex_count < 1:
+        raise _corrupt("vertex count", "vertex_count", 4, expected=">= 1", found=0)
+    _limit("vertex count", vertex_count, max_vertex_count, "vertex_count", 4)
+    _limit("face count", face_count, max_face_count, "face_count", 8)
+    if welded_count < 1:
+        raise _corrupt("welded vertex count", "welded_vertex_count", 12, expected=">= 1", found=0)
+    _limit("welded vertex count", welded_count, vertex_count, "welded_vertex_count", 12)
+    _limit("remainder face count", remainder_count, face_count, "remainder_face_count", 32)
+    tg_real_faces = face_count - remainder_count
+    # Each boundary edge adds one dummy face: at most 3 per real face.
+    _limit("coded face count", tg_face_count, 4 * tg_real_faces, "tg_face_count", 20)
+    _limit("component count", component_count, tg_real_faces, "component_count", 24)
+    _limit("coded vertex count", tg_vertex_count, 3 * tg_real_faces + component_count, "tg_vertex_count", 16)
+    _limit("copy count", copy_count, tg_vertex_count, "copy_count", 28)
+    if (tg_real_faces > 0) != (component_count > 0):
+        raise _corrupt("component count", "component_count", 24, found=component_count)
+    if lossless:
+        if coordinate_bits != 32 or (ox, oy, oz, step) != (0.0, 0.0, 0.0, 0.0):
+            raise _corrupt("lossless header", "coordinate_bits", 2, expected="32 and zero origin/step",
+                           found=coordinate_bits)
+    else:
+        if coordinate_bits > _MAX_COORDINATE_BITS:
+            raise _corrupt("coordinate bits", "coordinate_bits", 2, expected=f"<= {_MAX_COORDINATE_BITS}",
+                           found=coordinate_bits)
+        if not (np.isfinite(step) and step > 0 and np.isfinite(ox) and np.isfinite(oy) and np.isfinite(oz)):
+            raise _corrupt("grid origin/step", "step", 60, expected="finite, step > 0", found=step)
+    sizes = (("connectivity", conn_size), ("copies", copies_size), ("remainder", remainder_size),
+             ("geometry", geo_size), ("welds", weld_size), ("order", order_size))
+    total = HEADER_SIZE + sum(size for _, size in sizes)
+    if total > len(data):
+        raise TruncatedError(describe("base-mesh payload", expected=f"{total} bytes", found=f"{len(data)} bytes",
+                                      field="section sizes", offset=68))
+    if total < len(data):
+        raise _corrupt("base-mesh payload length", "section sizes", 68, expected=total, found=len(data))
+    if keep_order != (order_size > 0):
+        raise _corrupt("order section size", "order_size", 88, found=order_size)
+    if (welded_count != vertex_count) != (weld_size > 0):
+        raise _corrupt("welds section size", "welds_size", 84, found=weld_size)
+    off = HEADER_SIZE
+    sections = {}
+    for name, size in sizes:
+        sections[name] = (data[off:off + size], off)
+        off += size
+
+    # Connectivity.
+    if component_count:
+        conn, conn_off = sections["connectivity"]
+        res = decode_connectivity(conn, offset=conn_off, component_count=component_count,
+                                  vertex_total=tg_vertex_count, face_total=tg_face_count)
+        is_dummy = res.is_dummy
+        add_faces = res.faces
+    else:
+        if conn_size or tg_vertex_count or tg_face_count:
+            raise _corrupt("connectivity without components", "connectivity", HEADER_SIZE)
+        is_dummy = np.zeros(0, bool)
+        add_faces = np.zeros((0, 3), np.int64)
+    add_to_real = np.where(is_dummy, -1, np.cumsum(~is_dummy) - 1)
+    real_count = int((~is_dummy).sum())
+    real_faces_mask = ~is_dummy[add_faces].any(axis=1) if len(add_faces) else np.zeros(0, bool)
+    if int(real_faces_mask.sum()) != tg_real_faces:
+        raise _corrupt("coded real face count", "connectivity", HEADER_SIZE, expected=tg_real_faces,
+                       found=int(real_faces_mask.sum()))
+    if copy_count > real_count or real_count - copy_count > welded_count:
+        raise _corrupt("copy count", "copy_count", 28, found=copy_count)
+
+    # Copies.
+    copies_data, copies_off = sections["copies"]
+    copy_values = unpack_uints(copies_data, 2 * copy_count, field="copies", offset=copies_off).reshape(-1, 2)
+    copy_of = np.full(real_count, -1, np.int64)
+    if copy_count:
+        gaps = copy_values[:, 0]
+        if int(gaps.max()) > real_count:
+            raise _corrupt("copy index gap", "copies", copies_off, found=int(gaps.max()))
+        copy_index = np.cumsum(gaps.astype(np.int64) + 1) - 1
+        primary = copy_values[:, 1]
+        if copy_index[-1] >= real_count or int(primary.max()) >= real_count:
+            raise _corrupt("copy index", "copies", copies_off, expected=f"< {real_count}")
+        primary = primary.astype(np.int64)
+        if np.any(primary >= copy_index):
+            raise _corrupt("copy refers to a later vertex", "copies", copies_off)
+        copy_of[copy_index] = primary
+        if np.any(copy_of[primary] >= 0):
+            raise _corrupt("copy refers to a copy", "copies", copies_off)
+    is_copy = copy_of >= 0
+    primary_count = real_count - copy_count
+    extra_count = welded_count - primary_count
+    real_to_canonical = np.cumsum(~is_copy) - 1
+    real_to_canonical = np.where(is_copy, real_to_canonical[np.maximum(copy_of, 0)], real_to_canonical)
+
+    # Remainder faces.
+    rem_data, rem_off = sections["remainder"]
+    rem_delta = unzigzag(unpack_uints(rem_data, 3 * remainder_count, field="remainder", offset=rem_off))
+    rem_flat = np.cumsum(rem_delta)
+    if rem_flat.size and (rem_flat.min() < 0 or rem_flat.max() >= welded_count):
+        raise _corrupt("remainder vertex index", "remainder", rem_off, expected=f"in [0, {welded_count})")
+    tg_real = add_faces[real_faces_mask]
+    tg_canonical = real_to_canonical[add_to_real[tg_real]] if len(tg_real) else np.zeros((0, 3), np.int64)
+    welded_faces = np.concatenate([tg_canonical.reshape(-1, 3), rem_flat.reshape(-1, 3)])
+
+    # Geometry.
+    geo_predictors = build_predictors(add_to_real[add_faces], real_count + extra_count)
+    geo_copy = np.concatenate([copy_of, np.full(extra_count, -1, np.int64)])
+    geo_data, geo_off = sections["geometry"]
+    coords = decode_coordinates(geo_data, offset=geo_off, predictors=geo_predictors, copy_of=geo_copy,
+                                value_bits=coordinate_bits)
+    coords = coords[geo_copy < 0]
+    if lossless:
+        positions = ordered_to_float32(coords).astype(np.float64)
+    else:
+        if coords.size and (coords.min() < 0 or coords.max() >= (1 << coordinate_bits)):
+            raise _corrupt("grid coordinate", "geometry", geo_off, expected=f"in [0, 2**{coordinate_bits})")
+        with np.errstate(over="ignore", invalid="ignore"):
+            positions = _dequantise(coords, np.array([ox, oy, oz]), step)
+        if not np.all(np.isfinite(positions)):
+            raise _corrupt("dequantised position", "step", 60, expected="finite values", found="overflow")
+
+    # Welds.
+    if weld_size:
+        positions, canonical_faces = _decode_welds(sections["welds"], positions, welded_faces, vertex_count)
+    else:
+        canonical_faces = welded_faces
+    if not keep_order:
+        return positions, canonical_faces.astype(np.int32)
+
+    # Order.
+    order_data, order_off = sections["order"]
+    if len(order_data) < _ORDER_HEADER.size:
+        raise TruncatedError(describe("order header", expected=f"{_ORDER_HEADER.size} bytes",
+                                      found=f"{len(order_data)} bytes", field="order", offset=order_off))
+    face_size, vertex_size, rotation_size = _ORDER_HEADER.unpack_from(order_data, 0)
+    if _ORDER_HEADER.size + face_size + vertex_size + rotation_size != len(order_data):
+        raise _corrupt("order part sizes", "order", order_off, expected=len(order_data) - _ORDER_HEADER.size,
+                       found=face_size + vertex_size + rotation_size)
+    p = _ORDER_HEADER.size
+    face_part = order_data[p:p + face_size]
+    vertex_part = order_data[p + face_size:p + face_size + vertex_size]
+    rotation_part = order_data[p + face_size + vertex_size:]
+    face_perm = np.cumsum(unzigzag(unpack_uints_best(face_part, face_count, field="order.faces",
+                                                offset=order_off + p)) + 1) - 1
+    if face_count and not _is_permutation(face_perm, face_count):
+        raise _corrupt("face permutation", "order.faces", order_off + p)
+    user_order_canon = canonical_faces[face_perm]
+    rank = _first_appearance_rank(user_order_canon, vertex_count)
+    ranks_by_user = np.cumsum(unzigzag(unpack_uints_best(vertex_part, vertex_count, field="order.vertices",
+                                                    offset=order_off + p + face_size)) + 1) - 1
+    if not _is_permutation(ranks_by_user, vertex_count):
+        raise _corrupt("vertex permutation", "order.vertices", order_off + p + face_size)
+    canonical_of_rank = np.empty(vertex_count, np.int64)
+    canonical_of_rank[rank] = np.arange(vertex_count)
+    canonical_of_user = canonical_of_rank[ranks_by_user]
+    user_of_canonical = np.empty(vertex_count, np.int64)
+    user_of_canonical[canonical_of_user] = np.arange(vertex_count)
+    mapped = user_of_canonical[user_order_canon]
+    rot_off = order_off + p + face_size + vertex_size
+    if face_count:
+        shifts = _decode_rotations(rotation_part, face_count, rot_off)
+        m, _ = _lexmin_rotation(mapped)
+        faces_out = _roll_rows(mapped, (shifts + m) % 3)
+    else:
+        if rotation_size:
+            raise _corrupt("rotation stream without faces", "order.rotations", rot_off)
+        faces_out = mapped.reshape(-1, 3)
+    return positions[canonical_of_user], faces_out.astype(np.int32)
+
+
+def _decode_welds(section, welded_positions, welded_faces, vertex_count):
+    """Expand welded vertices into their input vertices (positions repeated, corners re-pointed)."""
+    data, off = section
+    welded_count = len(welded_positions)
+    if len(data) < 4:
+        raise TruncatedError(describe("weld header", expected="4 bytes", found=f"{len(data)} bytes",
+                                      field="welds", offset=off))
+    (counts_size,) = struct.unpack_from("<I", data, 0)
+    if 4 + counts_size > len(data):
+        raise TruncatedError(describe("weld split counts", expected=f"{counts_size} bytes",
+                                      found=f"{len(data) - 4} bytes", field="welds.counts", offset=off + 4))
+    extra = unpack_uints(data[4:4 + counts_size], welded_count, field="welds.counts", offset=off + 4)
+    if extra.size and int(extra.max()) >= vertex_count:
+        raise _corrupt("weld split count", "welds.counts", off + 4, expected=f"< {vertex_count}")
+    split_count = extra.astype(np.int64) + 1
+    if int(split_count.sum()) != vertex_count:
+        raise _corrupt("weld split counts sum", "welds.counts", off + 4, expected=vertex_count,
+                       found=int(split_count.sum()))
+    base = np.concatenate([[0], np.cumsum(split_count)[:-1]])
+    flat = welded_faces.ravel()
+    multi = split_count[flat] > 1
+    sym_off = off + 4 + counts_size
+    dec = RangeDecoder(data[4 + counts_size:], field="welds.corners", offset=sym_off)
+    models = [small_uint_model() for _ in range(_WELD_CONTEXTS)]
+    splits = split_count.tolist()
+    used: dict[int, int] = {}
+    copies = []
+    for w in flat[multi].tolist():
+        u = used.get(w, 0)
+        back = dec.decode_small_uint(models[_weld_context(u, splits[w])])
+        c = u - back
+        if back > u or c >= splits[w]:
+            raise _corrupt("weld corner copy", "welds.corners", sym_off + dec.pos,
+                           expected=f"0..{min(u, splits[w] - 1)}", found=c)
+        if c == u:
+            used[w] = u + 1
+        copies.append(c)
+    if dec.consumed_size != len(data) - 4 - counts_size:
+        raise _corrupt("weld corner stream has unread bytes", "welds.corners", sym_off)
+    corner = base[flat]
+    corner[multi] += np.asarray(copies, np.int64)
+    return np.repeat(welded_positions, split_count, axis=0), corner.reshape(-1, 3)
+
+
+def _is_permutation(values: np.ndarray, count: int) -> bool:
+    if values.size != count:
+        return False
+    if count == 0:
+        return True
+    if values.min() < 0 or values.max() >= count:
+        return False
+    return bool(np.all(np.bincount(values, minlength=count) == 1))

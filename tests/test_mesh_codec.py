@@ -1,0 +1,257 @@
+"""Round trips of the base-mesh codec: shared meshes, generated triangulations, lossless mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from conftest import shared_path
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rtcodec.errors import InvalidArgumentError
+from rtcodec.mesh import decode_base_mesh, encode_base_mesh
+
+
+def _normalised(faces: np.ndarray) -> np.ndarray:
+    """Faces rotated to their lexicographically smallest rotation, rows sorted: equal iff the two
+    lists hold the same oriented triangles."""
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    rots = np.stack([np.roll(faces, -k, axis=1) for k in range(3)], axis=1)  # (F, 3, 3)
+    best = rots[:, 0]
+    for k in (1, 2):
+        cand = rots[:, k]
+        less = [tuple(a) < tuple(b) for a, b in zip(cand.tolist(), best.tolist())]
+        best = np.where(np.asarray(less, bool)[:, None], cand, best)
+    return best[np.lexsort(best.T[::-1])]
+
+
+def check_round_trip(vertices, faces, step, keep_order):
+    """Encode, decode, and check every promise of the contract; returns the encoding."""
+    vertices = np.asarray(vertices)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    enc = encode_base_mesh(vertices, faces, step=step, keep_order=keep_order)
+    positions, out_faces = decode_base_mesh(enc.payload, max_vertex_count=len(vertices),
+                                            max_face_count=len(faces))
+    assert positions.dtype == np.float64 and out_faces.dtype == np.int32
+    np.testing.assert_array_equal(positions, enc.positions)
+    np.testing.assert_array_equal(out_faces, enc.faces)
+    order = enc.vertex_order
+    assert sorted(order.tolist()) == list(range(len(vertices)))
+    if keep_order:
+        np.testing.assert_array_equal(order, np.arange(len(vertices)))
+        np.testing.assert_array_equal(out_faces, faces)
+    else:
+        np.testing.assert_array_equal(_normalised(order[out_faces]), _normalised(faces))
+    source = vertices[order]
+    if step is None:
+        expected = source.astype(np.float32)
+        np.testing.assert_array_equal(positions.astype(np.float32).view(np.uint32), expected.view(np.uint32))
+    else:
+        err = np.abs(positions - source.astype(np.float64)).max() if len(source) else 0.0
+        assert err <= step / 2 * (1 + 1e-9) + 1e-12 * np.abs(source).max()
+    return enc
+
+
+def _load_static(path):
+    mesh = trimesh.load(path, process=False, force="mesh")
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces, np.int64)
+
+
+def _step(vertices, bits):
+    extent = float(np.ptp(vertices, axis=0).max())
+    return (extent if extent > 0 else 1.0) / (2**bits - 1)
+
+
+STATIC_NAMES = [
+    "draco-testdata/cube_att.obj", "draco-testdata/cube_quads.obj", "draco-testdata/deg_faces.obj",
+    "draco-testdata/degenerate_mesh.obj", "draco-testdata/extra_vertex.obj",
+    "draco-testdata/multiple_isolated_triangles.obj", "draco-testdata/multiple_tetrahedrons.obj",
+    "draco-testdata/non_manifold_wrap.obj", "draco-testdata/octagon.obj", "draco-testdata/test_nm.obj",
+    "draco-testdata/test_nm_trans.obj", "draco-testdata/three_faces_123.obj", "draco-testdata/two_faces_123.obj",
+    "libigl/2triangles.off", "libigl/3holes.off", "libigl/beetle.off", "libigl/bumpy.off", "libigl/bunny.off",
+    "libigl/camelhead.off", "libigl/cow.off", "libigl/decimated-knight.off", "libigl/fertility.off",
+    "libigl/halftunnel.off", "libigl/horse_quad.obj", "libigl/lion.off", "libigl/planexy.off",
+    "trimesh-models/7_8ths_cube.stl", "trimesh-models/featuretype.STL", "trimesh-models/fixed_top.ply",
+    "trimesh-models/jacked.obj", "trimesh-models/joined_tetrahedra.obj", "trimesh-models/multibody.stl",
+    "trimesh-models/not_convex.obj", "trimesh-models/plate_holes.STL", "trimesh-models/quadknot.obj",
+    "trimesh-models/soup.stl", "trimesh-models/teapot.stl", "trimesh-models/tube.obj",
+    "trimesh-models/two_objects.obj", "trimesh-models/wallhole.obj",
+]
+
+
+@pytest.mark.parametrize("name", STATIC_NAMES)
+def test_shared_static_mesh_round_trips(name):
+    vertices, faces = _load_static(shared_path("static", *name.split("/")))
+    check_round_trip(vertices, faces, _step(vertices, 11), True)
+    if len(vertices) <= 5000:  # the canonical order on the small ones (keeps the suite fast)
+        check_round_trip(vertices, faces, _step(vertices, 8), False)
+
+
+def test_static_list_covers_the_shared_folder():
+    root = shared_path("static")
+    found = sorted(str(p.relative_to(root)) for p in root.glob("*/*") if p.suffix.lower() not in (".txt", ".md"))
+    assert found == sorted(STATIC_NAMES)
+
+
+def test_shared_animation_base_meshes_round_trip_lossless_and_quantised():
+    for path in sorted(shared_path("anim").glob("*/*.npz")):
+        with np.load(path) as npz:
+            vertices, faces = npz["vertices"][0], npz["faces"]
+        check_round_trip(vertices, faces, None, True)
+        check_round_trip(vertices, faces, _step(vertices, 14), False)
+
+
+def test_shared_gltf_characters_with_uv_seams_round_trip():
+    for name in ("fox/Fox.glb", "cesiumman/CesiumMan.glb"):
+        scene = trimesh.load(shared_path("anim", *name.split("/")), process=False)
+        for mesh in scene.dump():
+            vertices = np.asarray(mesh.vertices)
+            check_round_trip(vertices, mesh.faces, _step(vertices, 11), True)
+
+
+def test_manifold_primitives_cost_little_connectivity():
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    enc = check_round_trip(sphere.vertices, sphere.faces, 1e-3, False)
+    # Regular mesh: almost every valence is 6; the whole connectivity is a few dozen bytes.
+    assert enc.connectivity_size * 8 / len(sphere.vertices) < 0.5
+
+
+def test_genus_and_components():
+    torus = trimesh.creation.torus(1.0, 0.3, major_sections=16, minor_sections=9)
+    box = trimesh.creation.box()
+    vertices = np.concatenate([torus.vertices, box.vertices + 5, torus.vertices + 10])
+    faces = np.concatenate([torus.faces, box.faces + len(torus.vertices),
+                            torus.faces + len(torus.vertices) + len(box.vertices)])
+    for keep_order in (True, False):
+        check_round_trip(vertices, faces, 1e-3, keep_order)
+
+
+def test_zero_faces_and_unreferenced_vertices():
+    vertices = np.random.default_rng(1).normal(size=(7, 3))
+    check_round_trip(vertices, np.zeros((0, 3), np.int64), 0.01, True)
+    check_round_trip(vertices, np.zeros((0, 3), np.int64), None, False)
+    check_round_trip(vertices[:1], np.zeros((0, 3), np.int64), 0.01, True)
+    check_round_trip(vertices, [[0, 1, 2]], 0.01, True)
+
+
+def test_welded_duplicates_keep_their_identity():
+    # A soup: every face has its own three vertices, positions shared between faces.
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    vertices = sphere.vertices[sphere.faces.ravel()]
+    faces = np.arange(len(vertices)).reshape(-1, 3)
+    welded = check_round_trip(vertices, faces, 1e-3, True)
+    check_round_trip(vertices, faces, 1e-3, False)
+    plain = encode_base_mesh(vertices[: len(vertices)] + np.arange(len(vertices))[:, None] * 1e-9,
+                             faces, step=1e-3, keep_order=True)
+    assert len(welded.payload) < len(plain.payload)
+
+
+def test_lossless_keeps_special_float_bit_patterns():
+    vertices = np.array([[0.0, -0.0, 1.5], [np.inf, -np.inf, 3.0], [np.nan, 1e-45, -2.0], [1.0, 2.0, 3.0]],
+                        np.float32)
+    check_round_trip(vertices, [[0, 1, 2], [0, 2, 3]], None, True)
+
+
+def test_bad_arguments_raise_invalid_argument():
+    vertices = np.zeros((3, 3))
+    with pytest.raises(InvalidArgumentError):
+        encode_base_mesh(vertices, [[0, 1, 3]], step=0.1)
+    with pytest.raises(InvalidArgumentError):
+        encode_base_mesh(vertices, [[0, 1, 2]], step=0.0)
+    with pytest.raises(InvalidArgumentError):
+        encode_base_mesh(np.array([[np.nan, 0, 0]]), np.zeros((0, 3), int), step=0.1)
+    with pytest.raises(InvalidArgumentError):
+        encode_base_mesh(np.zeros((0, 3)), np.zeros((0, 3), int), step=0.1)
+
+
+def _primitive(kind: int, detail: int) -> trimesh.Trimesh:
+    if kind == 0:
+        return trimesh.creation.icosphere(subdivisions=detail % 3)
+    if kind == 1:
+        return trimesh.creation.box()
+    if kind == 2:
+        return trimesh.creation.cylinder(0.5, 1.0, sections=3 + detail)
+    return trimesh.creation.torus(1.0, 0.3, major_sections=3 + detail, minor_sections=3 + detail % 5)
+
+
+@st.composite
+def triangulations(draw):
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    parts_v, parts_f, offset = [], [], 0
+    for _ in range(draw(st.integers(1, 3))):
+        mesh = _primitive(draw(st.integers(0, 3)), draw(st.integers(0, 9)))
+        faces = np.asarray(mesh.faces, np.int64)
+        holes = draw(st.floats(0.0, 0.6))
+        faces = faces[rng.random(len(faces)) >= holes]
+        parts_v.append(np.asarray(mesh.vertices) + rng.normal(size=3) * 3)
+        parts_f.append(faces + offset)
+        offset += len(mesh.vertices)
+    vertices = np.concatenate(parts_v)
+    faces = np.concatenate(parts_f).reshape(-1, 3)
+    if len(faces) and draw(st.booleans()):  # duplicates, flipped duplicates, degenerate faces
+        picks = faces[rng.integers(0, len(faces), size=draw(st.integers(1, 6)))]
+        flip = rng.random(len(picks)) < 0.5
+        picks[flip] = picks[flip][:, ::-1]
+        degenerate = np.stack([picks[:, 0], picks[:, 0], picks[:, 1]], axis=1)
+        faces = np.concatenate([faces, picks, degenerate[: draw(st.integers(0, 2))]])
+    if draw(st.booleans()):  # unreferenced vertices
+        vertices = np.concatenate([vertices, rng.normal(size=(draw(st.integers(1, 5)), 3))])
+    if draw(st.booleans()):  # shuffle vertex order, face order and corner rotations
+        perm = rng.permutation(len(vertices))
+        inverse = np.empty_like(perm)
+        inverse[perm] = np.arange(len(perm))
+        vertices = vertices[perm]
+        faces = inverse[faces]
+        faces = faces[rng.permutation(len(faces))]
+        shift = rng.integers(0, 3, size=len(faces))
+        faces = np.take_along_axis(faces, (np.arange(3)[None, :] + shift[:, None]) % 3, axis=1)
+    return vertices, faces.reshape(-1, 3)
+
+
+@given(triangulations(), st.sampled_from([None, 1e-3, 0.05]), st.booleans())
+def test_generated_triangulations_round_trip(mesh, step, keep_order):
+    vertices, faces = mesh
+    check_round_trip(vertices, faces, step, keep_order)
+
+
+# Payloads written by the encoder of format version 1; decoding them must keep giving the same
+# meshes (a format change that breaks them needs a new version number).
+GOLDEN_BOX = bytes.fromhex(
+    "010107000a0000000e0000000a0000000d00000012000000020000000200000002000000000000000000e0bf00000000"
+    "0000e0bf000000000000e0bf7b14ae47e17a843f0c0000000e000000100000001e000000000000002f0000002df646bd"
+    "2b60ff2033744ff00128b52ffd2004210000090100030128b52ffd200631000000020202000841e50f2391c5ffac5ba8"
+    "6b6f3f3f68aa6a5984f46708d9827d7ac752c600100000000c0000000700000001015a1e6f6a6006eb43538519479200"
+    "010d9bea4f6e0f931ebb33006e9c2f69f17c0d"
+)
+GOLDEN_WELDED_SOUP = bytes.fromhex(
+    "01000b003c000000140000000c0000000c00000014000000010000000000000000000000e503460b8838ebbfe503460b"
+    "8838ebbfe503460b8838ebbffca9f1d24d62503f0500000001000000010000003a00000020000000000000002d26ff01"
+    "48000047a5dab18b9b383980bec4a9692046f0269b538fa17fa49961112d35cc87a124e638578e8c66bc091bad08ff40"
+    "e19da633220b8d8658c7735000120000000128b52ffd200c45000010040401001bc00200000000000000000000"
+)
+GOLDEN_SOUP_ORDER = [0, 3, 6, 9, 12, 1, 14, 21, 50, 19, 2, 4, 18, 47, 16, 5, 7, 15, 59, 28, 8, 10, 27, 56, 25, 11, 13, 22, 24, 53, 23, 48, 52, 37, 35, 49, 20, 45, 32, 34, 46, 17, 57, 44, 31, 58, 29, 54, 41, 43, 55, 26, 51, 38, 40, 36, 39, 42, 30, 33]
+GOLDEN_SOUP_FACES = [[0, 5, 10], [1, 11, 15], [2, 16, 20], [3, 21, 25], [6, 4, 26], [7, 27, 30], [8, 31, 35], [12, 9, 36], [13, 37, 40], [17, 14, 41], [18, 42, 45], [22, 19, 46], [23, 47, 50], [28, 24, 51], [32, 29, 52], [33, 53, 55], [56, 54, 48], [57, 49, 43], [58, 44, 38], [34, 59, 39]]
+
+
+def _golden_box():
+    box = trimesh.creation.box()
+    vertices = np.concatenate([box.vertices, [[0.25, 0.5, -0.125]], box.vertices[:1]])
+    faces = np.asarray(box.faces, np.int64)[1:]
+    faces = np.concatenate([faces, faces[:1], [[2, 2, 3]], [[9, 1, 2]]])
+    return vertices, faces
+
+
+def test_golden_payloads_still_decode():
+    vertices, faces = _golden_box()
+    positions, out_faces = decode_base_mesh(GOLDEN_BOX, max_vertex_count=100, max_face_count=100)
+    np.testing.assert_array_equal(out_faces, faces)
+    origin = vertices.min(axis=0)
+    np.testing.assert_array_equal(positions, origin + np.rint((vertices - origin) / 0.01) * 0.01)
+
+    ico = trimesh.creation.icosahedron()
+    soup = np.asarray(ico.vertices)[ico.faces.ravel()]
+    positions, out_faces = decode_base_mesh(GOLDEN_WELDED_SOUP, max_vertex_count=100, max_face_count=100)
+    np.testing.assert_array_equal(out_faces, GOLDEN_SOUP_FACES)
+    assert np.abs(positions - soup[GOLDEN_SOUP_ORDER]).max() <= 0.0005 + 1e-12
+    assert len(np.unique(positions, axis=0)) == 12  # 60 corners of 12 welded positions

@@ -8,6 +8,7 @@ from typing import BinaryIO
 import numpy as np
 
 from .errors import InvalidAnimationError, describe
+from .format.constants import FILE_HEADER_SIZE
 from .format.limits import DEFAULT_LIMITS, Limits
 from .model import Animation, FrameSource
 from .stream.decoder import Decoder
@@ -26,12 +27,31 @@ def _encoder_for(source: Animation | FrameSource, options: dict) -> Encoder:
 
 def encode_to(source: Animation | FrameSource, sink: BinaryIO, **options) -> Encoder:
     """Encode ``source`` frame by frame into the binary file ``sink``; return the finished encoder
-    (its ``stats`` say what was written). Options are :class:`~rtcodec.stream.encoder.Encoder`'s."""
+    (its ``stats`` say what was written). Options are :class:`~rtcodec.stream.encoder.Encoder`'s.
+
+    When ``sink`` can seek, HEAD's smoothing recommendation is rewritten at the end with the one
+    measured on the whole stream; on a pipe it stays as checked on the frames up to the first window.
+    """
     encoder = _encoder_for(source, options)
+    start = _tell(sink)
     for frame in source:
         sink.write(encoder.push(frame))
     sink.write(encoder.finish())
+    if start is not None and encoder.final_smoothing != encoder.header_smoothing:
+        # HEAD was written with the first window; put in the recommendation that held for all frames
+        end = sink.tell()
+        sink.seek(start + FILE_HEADER_SIZE)
+        sink.write(encoder.header_chunk(encoder.final_smoothing))
+        sink.seek(end)
     return encoder
+
+
+def _tell(sink: BinaryIO) -> int | None:
+    """The sink's position if it can seek back, else None."""
+    try:
+        return sink.tell() if sink.seekable() else None
+    except (AttributeError, OSError, ValueError):
+        return None
 
 
 def encode(source: Animation | FrameSource, *, tol: float, **options) -> bytes:

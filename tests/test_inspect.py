@@ -129,11 +129,14 @@ def _payload_middle(info, tag):
 def test_flipped_payload_byte_is_a_checksum_error(encoded):
     _, _, data = encoded
     info = inspect(data)
-    position = _payload_middle(info, "RTTB")
     damaged = bytearray(data)
-    damaged[position] ^= 0x10
+    damaged[_payload_middle(info, "RTTB")] ^= 0x10
     with pytest.raises(ChecksumError, match="RTTB"):
         inspect(bytes(damaged))
+    # lenient mode reports a mismatch when the bytes still parse: damage the stored CRC itself
+    damaged = bytearray(data)
+    rttb = next(c for c in info["chunks"] if c["tag"] == "RTTB")
+    damaged[rttb["offset"] + 24] ^= 0x10
     lenient = inspect(bytes(damaged), strict=False)
     bad = [c for c in lenient["chunks"] if not c["crc_ok"]]
     assert [c["tag"] for c in bad] == ["RTTB"]

@@ -96,7 +96,10 @@ def test_push_encoder_equals_one_shot(animation, encoded):
     encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, window=5, fps=animation.fps, frame_count=animation.frame_count, mesh_codec="raw")
     parts = [encoder.push(frame) for frame in animation]
     parts.append(encoder.finish())
-    assert b"".join(parts) == encoded
+    pushed = b"".join(parts)
+    head_end = 12 + len(encoder.header_chunk((0, 0)))
+    # encode() rewrites HEAD with the smoothing measured on the whole stream; the rest is identical
+    assert pushed[:12] + encoder.header_chunk(encoder.final_smoothing) + pushed[head_end:] == encoded
     assert [w.frame_count for w in encoder.stats.windows] == [5, 5, 4]
     assert encoder.stats.total_size == len(encoded)
 
@@ -150,8 +153,9 @@ def test_metadata_round_trips(animation):
 
 
 def test_recommended_smoothing_keeps_tol(animation):
+    """HEAD's recommendation is measured over every frame: default decoding stays within tol."""
     for tol in (0.05, 0.5):
-        data = rtcodec.encode(animation, tol=tol, mesh_codec="raw")
+        data = rtcodec.encode(animation, tol=tol, mesh_codec="raw", window=4)  # several windows
         header = rtcodec.open(io.BytesIO(data)).info.header
         smoothed = rtcodec.decode(data).vertices  # smoothing as HEAD recommends
         assert metrics.max_error(animation.vertices, smoothed) <= tol

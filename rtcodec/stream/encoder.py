@@ -51,40 +51,14 @@ from ..format.limits import DEFAULT_LIMITS
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
+from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
 
-__all__ = ["Encoder", "EncodeStats", "WindowStats", "EncodedWindow", "encode_window", "choose_smoothing", "DEFAULT_MEMORY_BUDGET_SIZE"]
+__all__ = ["Encoder", "EncodeStats", "WindowStats", "EncodedWindow", "encode_window", "DEFAULT_MEMORY_BUDGET_SIZE"]
 
 DEFAULT_MEMORY_BUDGET_SIZE = 96 << 20
 """Bytes the encoder plans for one window's working set (about 8 float64 copies of its frames)."""
 _WORKING_COPIES = 8
-
-
-SMOOTHING_CANDIDATES = ((1, 7), (1, 5), (1, 3), (1, 2), (1, 1), (0, 3), (0, 1))
-"""(sigma, tau) pairs the encoder tries for HEAD's recommendation, strongest first."""
-
-
-def choose_smoothing(decoded: np.ndarray, frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str) -> tuple[int, int]:
-    """The strongest (sigma, tau) of :data:`SMOOTHING_CANDIDATES` whose smoothed output of this
-    window still meets ``tol`` (max: every vertex; l2: e2), else ``(0, 0)``.
-
-    The paper smooths for looks (tau 0 at fine tolerances up to 7 at coarse ones),
-    and smoothing can move vertices beyond tol; a default that breaks the
-    promise would surprise users, so the recommendation is measured, not guessed.
-    """
-    from ..rt.smooth import smooth_all
-
-    if tol <= 0 or decoded.shape[0] < 1:
-        return 0, 0
-    for sigma, tau in SMOOTHING_CANDIDATES:
-        if tau >= decoded.shape[0] and sigma == 0:
-            continue
-        smoothed = smooth_all(decoded, base, faces, sigma=sigma, tau=tau).astype(np.float64)
-        errors = np.sqrt(np.sum((smoothed - frames) ** 2, axis=2))
-        score = errors.max() if metric == "max" else float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
-        if score <= tol:
-            return sigma, tau
-    return 0, 0
 
 
 @dataclass
@@ -210,7 +184,6 @@ class EncodedWindow:
     key_count: int
     max_error: float
     e2: float
-    smoothing: tuple[int, int] | None = None  # chosen on request (the first window)
 
 
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
@@ -236,8 +209,7 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
 
 
 def encode_window(
-    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
-    choose_smoothing_too: bool = False,
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19
 ) -> EncodedWindow:
     """Segment, quantise, write and verify one window.
 
@@ -262,8 +234,7 @@ def encode_window(
             done = e2 <= tol
             over = np.flatnonzero(basis.labels >= 0)
         if done:
-            smoothing = choose_smoothing(decoded, frames, base, faces, tol, metric) if choose_smoothing_too else None
-            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, smoothing)
+            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2)
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
 
@@ -296,6 +267,12 @@ class Encoder:
         mesh_codec: ``"raw"`` or ``"valence"`` (Touma-Gotsman); default valence when available.
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
+        smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then
+            every candidate is checked on the decoded stream (see
+            :mod:`.smoothing_check`): HEAD, written with the first window, holds
+            the strongest candidate not failed by then; ``final_smoothing`` after
+            :meth:`finish` is the one that held over the whole stream, and
+            :func:`rtcodec.encode_to` rewrites HEAD with it when the sink can seek.
     """
 
     def __init__(
@@ -318,6 +295,7 @@ class Encoder:
         zstd_level: int = 19,
         executor: Executor | None = None,
         jobs: int = 1,
+        smoothing: tuple[int, int] | None = None,
     ):
         if not isinstance(vertex_count, (int, np.integer)) or vertex_count < 1:
             raise InvalidArgumentError(describe("vertex_count must be >= 1", found=vertex_count))
@@ -352,6 +330,11 @@ class Encoder:
         self.executor = executor
         self.jobs = max(1, int(jobs))
         self.base_frame_index = int(base_frame_index)
+        if smoothing is not None and (len(smoothing) != 2 or min(smoothing) < 0 or max(smoothing) > 255):
+            raise InvalidArgumentError(describe("smoothing must be (sigma, tau) in [0, 255]", found=smoothing))
+        self._smoothing = None if smoothing is None else (int(smoothing[0]), int(smoothing[1]))
+        self.header_smoothing: tuple[int, int] | None = None  # what the HEAD written so far says
+        self.final_smoothing: tuple[int, int] | None = None  # measured on the whole stream, after finish()
         self._user_base = None if base is None else validate_frame(base, self.vertex_count, frame_index=-1)
         self._base: np.ndarray | None = None  # decoded (quantised) base, in stream order
         self._stream_order: np.ndarray | None = None  # stream vertex i is input vertex _stream_order[i]
@@ -400,9 +383,11 @@ class Encoder:
         else:
             raise InvalidArgumentError(describe("unknown mesh_codec", expected="'raw' or 'valence'", found=codec))
         self._stream_faces = stream_faces
+        self._smoothing_check = SmoothingCheck(self._base, stream_faces, self.tol, self.metric)
         self._mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
 
-    def _header_chunks(self, smoothing: tuple[int, int]) -> bytes:
+    def header_chunk(self, smoothing: tuple[int, int]) -> bytes:
+        """The HEAD chunk with this recommended ``(sigma, tau)`` (always 64 bytes, at stream offset 12)."""
         sigma, tau = smoothing
         header = StreamHeader(
             vertex_count=self.vertex_count,
@@ -416,10 +401,13 @@ class Encoder:
             tau=tau,
             base_frame_index=self.base_frame_index,
         )
-        parts = [build_file_header(), build_chunk(TAG_HEAD, header.to_payload(), critical=True, zstd_level=None)]
+        return build_chunk(TAG_HEAD, header.to_payload(), critical=True, zstd_level=None)
+
+    def _header_chunks(self, smoothing: tuple[int, int]) -> bytes:
+        self.header_smoothing = smoothing
+        parts = [build_file_header(), self.header_chunk(smoothing)]
         self.stats.header_size = len(parts[0]) + len(parts[1])
         self.stats.mesh_size = len(self._mesh_chunk)
-        self.stats.smoothing = smoothing
         parts.append(self._mesh_chunk)
         metadata = dict(self.metadata)
         metadata.setdefault("encoder", "rtcodec")
@@ -434,11 +422,15 @@ class Encoder:
         stacked = np.stack(frames).astype(np.float64)
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
-        first = self._first_frame_of_pending
-        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, first, self.zstd_level, first == 0)
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level)
 
-    def _write_window(self, first_frame: int, frame_count: int, window: EncodedWindow) -> bytes:
-        header = self._header_chunks(window.smoothing) if first_frame == 0 else b""
+    def _write_window(self, first_frame: int, frames: np.ndarray, window: EncodedWindow) -> bytes:
+        frame_count = len(frames)
+        if self._smoothing is None:
+            decoded = decode_window_chunks((window.label_chunk, window.table_chunk, window.small_chunk), self._base, self.vertex_count)
+            for decoded_frame, original in zip(decoded, frames):
+                self._smoothing_check.push(decoded_frame, original)
+        header = self._header_chunks(self._smoothing or self._smoothing_check.provisional()) if first_frame == 0 else b""
         self._index.append((first_frame, frame_count, self._written_size + len(header)))
         self.stats.windows.append(
             WindowStats(
@@ -464,12 +456,12 @@ class Encoder:
             self._first_frame_of_pending += len(frames)
             self._pending = []
             if self.executor is None:
-                out.append(self._write_window(first, len(frames), encode_window(*arguments)))
+                out.append(self._write_window(first, arguments[0], encode_window(*arguments)))
             else:
-                self._in_flight.append((first, len(frames), self.executor.submit(_encode_window_job, arguments)))
+                self._in_flight.append((first, arguments[0], self.executor.submit(_encode_window_job, arguments)))
         while self._in_flight and (drain or len(self._in_flight) >= self.jobs):
-            first, count, future = self._in_flight.pop(0)
-            out.append(self._write_window(first, count, future.result()))
+            first, frames, future = self._in_flight.pop(0)
+            out.append(self._write_window(first, frames, future.result()))
         return b"".join(out)
 
     def push(self, frame) -> bytes:
@@ -501,6 +493,8 @@ class Encoder:
         if self.frame_count is not None and self._frames_seen != self.frame_count:
             raise InvalidAnimationError(describe("fewer frames than declared", expected=self.frame_count, found=self._frames_seen))
         out = self._flush_window(drain=True)
+        self.final_smoothing = self._smoothing or self._smoothing_check.finish()
+        self.stats.smoothing = self.final_smoothing
         firsts, counts, offsets = zip(*self._index)
         index = FrameIndex.build(firsts, counts, offsets)
         index_offset = self._written_size  # _flush_window already counted its bytes

@@ -1,0 +1,81 @@
+"""Which smoothing keeps the error promise: checked on the decoded stream as it is written.
+
+The encoder pushes every decoded frame (exactly what a decoder outputs, unsmoothed)
+and the matching original frame. One :class:`~rtcodec.rt.smooth.StreamingSmoother`
+per candidate (sigma, tau) smooths the decoded stream as a decoder would, across
+window borders, and each smoothed frame is compared with its original. A
+candidate fails at the first frame beyond ``tol`` (metric max) or, for l2, when
+the mean over all frames of the per-frame RMSE exceeds ``tol``. Memory: each
+candidate keeps ``2 tau + 1`` frames; originals are kept for the largest tau.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..rt.smooth import StreamingSmoother
+
+__all__ = ["SMOOTHING_CANDIDATES", "SmoothingCheck"]
+
+SMOOTHING_CANDIDATES = ((1, 7), (1, 5), (1, 3), (1, 2), (1, 1), (0, 3), (0, 1))
+"""(sigma, tau) pairs tried for HEAD's recommendation, strongest first."""
+
+
+class SmoothingCheck:
+    def __init__(self, base: np.ndarray, faces: np.ndarray, tol: float, metric: str):
+        self.tol = tol
+        self.metric = metric
+        enabled = tol > 0
+        self._candidates = [
+            dict(smoothing=pair, smoother=StreamingSmoother(base, faces, sigma=pair[0], tau=pair[1], frame_count=None), ok=enabled, emitted=0, rmse_sum=0.0)
+            for pair in SMOOTHING_CANDIDATES
+        ] if enabled else []
+        self._originals: dict[int, np.ndarray] = {}
+        self._pushed = 0
+
+    def _compare(self, candidate: dict, smoothed: list[np.ndarray]) -> None:
+        for frame in smoothed:
+            original = self._originals[candidate["emitted"]]
+            errors = np.sqrt(np.sum((frame.astype(np.float64) - original) ** 2, axis=1))
+            candidate["emitted"] += 1
+            if self.metric == "max":
+                if errors.max() > self.tol:
+                    candidate["ok"] = False
+                    return
+            else:
+                candidate["rmse_sum"] += float(np.sqrt(np.mean(errors**2)))
+
+    def _forget_old_originals(self) -> None:
+        live = [c["emitted"] for c in self._candidates if c["ok"]]
+        oldest = min(live, default=self._pushed)
+        for index in [i for i in self._originals if i < oldest]:
+            del self._originals[index]
+
+    def push(self, decoded: np.ndarray, original: np.ndarray) -> None:
+        """The next decoded frame (float32, unsmoothed) and its original."""
+        self._originals[self._pushed] = np.asarray(original, dtype=np.float64)
+        self._pushed += 1
+        for candidate in self._candidates:
+            if candidate["ok"]:
+                self._compare(candidate, candidate["smoother"].push(decoded))
+        self._forget_old_originals()
+
+    def provisional(self) -> tuple[int, int]:
+        """The strongest candidate not failed by the frames pushed so far (its last tau frames unchecked)."""
+        for candidate in self._candidates:
+            if candidate["ok"] and (self.metric == "max" or candidate["rmse_sum"] <= self.tol * max(candidate["emitted"], 1)):
+                return candidate["smoothing"]
+        return 0, 0
+
+    def finish(self) -> tuple[int, int]:
+        """Flush every candidate; return the strongest that kept ``tol`` over the whole stream."""
+        for candidate in self._candidates:
+            if candidate["ok"]:
+                self._compare(candidate, candidate["smoother"].finish())
+                if self.metric == "l2" and candidate["rmse_sum"] / max(candidate["emitted"], 1) > self.tol:
+                    candidate["ok"] = False
+        self._originals.clear()
+        for candidate in self._candidates:
+            if candidate["ok"]:
+                return candidate["smoothing"]
+        return 0, 0

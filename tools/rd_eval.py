@@ -90,14 +90,32 @@ def load(name: str) -> Animation | str:
     return rtio.read_animation(path, clip=clip, fps=30)
 
 
-def measure(animation: Animation, codec: str, point: peers.Point, decoded: np.ndarray) -> Measured:
+NEEDS_FACES = frozenset({"raw-f32+zstd", "quant+zstd", "meshopt-delta", "pca", "dembones"})
+"""Peers whose streams hold no connectivity: a file of theirs is charged for the faces (see below)."""
+
+
+def connectivity_size(animation: Animation) -> int:
+    """Bytes the faces take, in the user's vertex and face order, with rtcodec's own mesh coder
+    (Touma-Gotsman connectivity plus the order it restores): what a peer without connectivity must
+    add to be a self-contained file, as rtcodec is."""
+    from rtcodec.mesh import encode_base_mesh
+
+    if len(animation.faces) == 0:
+        return 0
+    encoded = encode_base_mesh(animation.vertices[0], animation.faces, step=None, keep_order=True)
+    return encoded.connectivity_size + encoded.order_size
+
+
+def measure(animation: Animation, codec: str, point: peers.Point, decoded: np.ndarray, faces_size: int = 0) -> Measured:
+    """One point; codecs in :data:`NEEDS_FACES` are charged ``faces_size`` bytes."""
     original = animation.vertices
     frames, vertices = animation.frame_count, animation.vertex_count
+    size = point.size_bytes + (faces_size if codec in NEEDS_FACES else 0)
     return Measured(
         codec=codec,
         parameter=point.parameter,
-        size_bytes=point.size_bytes,
-        bpvf=metrics.bits_per_vertex_frame(point.size_bytes, vertices, frames),
+        size_bytes=size,
+        bpvf=metrics.bits_per_vertex_frame(size, vertices, frames),
         kg=metrics.kg_error(original, decoded),
         snr_db=metrics.snr_db(original, decoded),
         max_error=metrics.max_error(original, decoded),
@@ -119,6 +137,8 @@ def tolerances(name: str, animation: Animation, quick: bool) -> list[float]:
 def evaluate(name: str, animation: Animation, codec_names: list[str], quick: bool, log) -> tuple[list[Measured], list[str]]:
     """Run the sweeps named in ``codec_names`` (peers and/or ``"rtcodec"``) and measure every point."""
     results, notices = [], []
+    faces_size = connectivity_size(animation)
+    notices.append(f"{name}: peers without connectivity are charged {faces_size} bytes for the faces")
     sweeps = [(peer, peers.PEER_SWEEPS[peer]) for peer in codec_names if peer in peers.PEER_SWEEPS]
     if "rtcodec" in codec_names:
         sweeps.append(("rtcodec", lambda a, q: peers.sweep_rtcodec(a, q, tolerances(name, a, q))))
@@ -130,7 +150,7 @@ def evaluate(name: str, animation: Animation, codec_names: list[str], quick: boo
                 if isinstance(item, peers.Notice):
                     notices.append(f"{name}, {item.codec}: {item.message}")
                     continue
-                results.append(measure(animation, item.codec, item, item.decoded))
+                results.append(measure(animation, item.codec, item, item.decoded, faces_size))
                 if item.unsmoothed is not None:
                     results.append(measure(animation, item.codec + " (unsmoothed)", item, item.unsmoothed))
                 count += 1

@@ -453,6 +453,8 @@ class _GrowSegmenter:
                     alive.remove(b)
                     del stats[b]
                     for other in near.pop(b):
+                        if other not in near:  # merged already: "near" is not symmetric (nearest vertices)
+                            continue
                         near[other].discard(b)
                         if other != a:
                             near[other].add(a)

@@ -102,8 +102,11 @@ class Decoder:
         limits: bounds checked before anything a stream declares is allocated.
     """
 
-    def __init__(self, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS):
+    def __init__(self, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS, mesh_cache: dict | None = None):
         self._parser = ChunkParser(limits=limits)
+        # decoded base meshes by (stream offset, CRC) of their MESH chunk: a Reader shares one between
+        # the decoders it starts, so iterating again does not decode the base mesh again
+        self._mesh_cache = {} if mesh_cache is None else mesh_cache
         self._limits = limits
         self._smooth = (smooth, sigma, tau)
         self.info: StreamInfo | None = None
@@ -160,7 +163,10 @@ class Decoder:
             return
         if self.info is None:
             if tag == TAG_MESH:
-                base, faces = decode_mesh(chunk, self._header, self._limits)
+                key = (chunk.header.offset, chunk.header.crc32, chunk.header.payload_size)
+                if key not in self._mesh_cache:
+                    self._mesh_cache[key] = decode_mesh(chunk, self._header, self._limits)
+                base, faces = self._mesh_cache[key]
                 self.info = StreamInfo(self._header, base, faces, self._metadata)
                 sigma, tau = resolve_smoothing(self._header, *self._smooth)
                 if sigma or tau:
@@ -228,8 +234,9 @@ class Decoder:
         self._label = self._table = None
         self._windows.append(window)
 
-    def _pump(self) -> None:
-        while True:
+    def _pump(self, *, everything: bool = False) -> None:
+        """Parse buffered chunks until a window is ready to read out (memory: one window's tables)."""
+        while everything or not self._windows:
             chunk = self._parser.next_chunk()
             if chunk is None:
                 return
@@ -275,7 +282,7 @@ class Decoder:
     def close(self) -> None:
         """Check that the stream was complete (end chunk, nothing after it); raise if not."""
         self._closed = True
-        self._pump()
+        self._pump(everything=True)
         self._parser.finish()
         if self.end is None:
             raise TruncatedError("stream ended before the end chunk")

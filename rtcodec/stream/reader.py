@@ -64,7 +64,8 @@ class Reader:
         self._sequential_started = False
         try:
             self._start = self._file.tell() if self._seekable else 0
-            self._head_decoder = Decoder(smooth=False, limits=limits)
+            self._mesh_cache: dict = {}
+            self._head_decoder = Decoder(smooth=False, limits=limits, mesh_cache=self._mesh_cache)
             self._read_info()
             self.sigma, self.tau = resolve_smoothing(self.info.header, smooth, sigma, tau)
             if self._seekable:
@@ -109,6 +110,9 @@ class Reader:
             raise CorruptDataError(describe("END frame_count differs from HEAD", expected=self.info.header.frame_count, found=self._end.frame_count, chunk="END ", offset=end_offset))
         index = None
         if self._end.frame_index_offset:
+            if not FILE_HEADER_SIZE <= self._end.frame_index_offset < end_offset - self._start:
+                # the index lies between the file header and END; a u64 beyond the file cannot even be seeked to
+                raise CorruptDataError(describe("END frame_index_offset outside the file", expected=f"[{FILE_HEADER_SIZE}, {end_offset - self._start})", found=self._end.frame_index_offset, chunk="END ", field="frame_index_offset", offset=end_offset))
             chunk = read_chunk_at(f, self._start + self._end.frame_index_offset, limits=self._limits, file_size=self._file_size)
             if chunk.tag == TAG_FIDX:
                 index = FrameIndex.from_payload(chunk.data(), self._end.frame_count, self._file_size - self._start)
@@ -206,7 +210,7 @@ class Reader:
 
     def __iter__(self) -> Iterator[np.ndarray]:
         smooth, sigma, tau = self._smooth_arguments
-        decoder = Decoder(smooth=smooth, sigma=sigma, tau=tau, limits=self._limits)
+        decoder = Decoder(smooth=smooth, sigma=sigma, tau=tau, limits=self._limits, mesh_cache=self._mesh_cache)
         if self._seekable:
             self._file.seek(self._start)
         else:

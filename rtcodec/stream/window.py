@@ -18,6 +18,7 @@ from ..rt.quantize import key_frames_from_mask, piece_pivots
 __all__ = ["WindowDecoder"]
 
 _WIDTH_DTYPES = {1: "<u1", 2: "<u2", 4: "<u4", 8: "<u8"}
+_KEY_BLOCK = 2048
 
 
 class WindowDecoder:
@@ -38,8 +39,9 @@ class WindowDecoder:
         piece_of_key = np.repeat(np.arange(p), np.diff(offsets))
         self._key_offsets = offsets
         self._change_mask = table.change_mask
-        rotations = rotation_matrices(table.rotation_ints * table.rotation_steps[piece_of_key][:, None])
-        translations = table.translation_ints * table.translation_step + pivots[piece_of_key]
+        with np.errstate(over="ignore", invalid="ignore"):  # huge stored values: checked just below, without warnings
+            rotations = rotation_matrices(table.rotation_ints * table.rotation_steps[piece_of_key][:, None])
+            translations = table.translation_ints * table.translation_step + pivots[piece_of_key]
         if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
             raise CorruptDataError(describe("transform values are not finite", chunk="RTTB", field="keys"))
         self._affine = np.concatenate([rotations.reshape(-1, 9), translations], axis=1)  # (K, 12)

@@ -22,7 +22,7 @@ from rtcodec.stream.encoder import encode_window
 from rtcodec.format.chunks import LabelRecord, SmallTable, TransformTable, _predict
 from rtcodec.format.framing import parse_chunk
 from rtcodec.format.limits import DEFAULT_LIMITS
-from rtcodec.format.intcode import pack_varints, zigzag
+from rtcodec.format.intcode import pack_varints
 d = np.load(Path(__file__).resolve().parents[1].parent / 'shared/data/anim/chicken-crossing/chickenCrossing.npz')
 v = d['vertices'].astype(np.float64); faces = d['faces']
 base = v[0].astype(np.float32).astype(np.float64)

@@ -203,6 +203,13 @@ class PayloadReader:
             self._stream.close()
 
 
+def _header_bytes(tag: bytes, header_size: int, flags: int, codec: int, payload_size: int, decoded_size: int, crc32: int = 0) -> bytes:
+    """The fixed 28 header bytes (the CRC is computed over the first 24 with crc32 still 0)."""
+    return CHUNK_HEADER.build(
+        dict(tag=tag, header_size=header_size, flags=flags, codec=codec, payload_size=payload_size, decoded_size=decoded_size, crc32=crc32)
+    )
+
+
 def build_chunk(tag: bytes, payload: bytes, *, critical: bool, zstd_level: int | None = 19) -> bytes:
     """Frame ``payload`` as one chunk; zstd-compressed when that is smaller (``zstd_level=None``: raw)."""
     if len(tag) != 4:
@@ -213,19 +220,7 @@ def build_chunk(tag: bytes, payload: bytes, *, critical: bool, zstd_level: int |
         packed = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True).compress(payload)
         if len(packed) < len(payload):
             stored, codec = packed, CODEC_ZSTD
-    header = bytearray(
-        CHUNK_HEADER.build(
-            dict(
-                tag=tag,
-                header_size=CHUNK_HEADER_SIZE,
-                flags=FLAG_CRITICAL if critical else 0,
-                codec=codec,
-                payload_size=len(stored),
-                decoded_size=len(payload),
-                crc32=0,
-            )
-        )
-    )
+    header = bytearray(_header_bytes(tag, CHUNK_HEADER_SIZE, FLAG_CRITICAL if critical else 0, codec, len(stored), len(payload)))
     crc = zlib.crc32(stored, zlib.crc32(bytes(header[:24])))
     header[_CRC_FIELD] = crc.to_bytes(4, "little")
     return bytes(header) + stored
@@ -256,17 +251,7 @@ def parse_chunk_header(data: bytes, offset: int, limits: Limits) -> ChunkHeader:
 
 def _check_and_decode(header: ChunkHeader, extension: bytes, stored: bytes) -> Chunk:
     where = dict(chunk=header.name, offset=header.offset)
-    prefix = CHUNK_HEADER.build(
-        dict(
-            tag=header.tag,
-            header_size=header.header_size,
-            flags=header.flags,
-            codec=header.codec,
-            payload_size=header.payload_size,
-            decoded_size=header.decoded_size,
-            crc32=0,
-        )
-    )[:24]
+    prefix = _header_bytes(header.tag, header.header_size, header.flags, header.codec, header.payload_size, header.decoded_size)[:24]
     crc = zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(prefix)))
     if crc != header.crc32:
         raise ChecksumError(describe("chunk CRC-32 mismatch", expected=f"{header.crc32:#010x}", found=f"{crc:#010x}", field="crc32", **where))

@@ -10,7 +10,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
-from ..errors import InputFileError, describe
+import numpy as np
+
+from ..errors import InputFileError, InvalidAnimationError, describe
 
 __all__ = ["atomic_write", "atomic_directory", "require_file", "file_size", "read_exactly"]
 
@@ -30,6 +32,36 @@ def file_size(path: Path) -> int:
         return os.stat(require_file(path)).st_size
     except OSError as error:
         raise InputFileError(describe(f"cannot stat file ({error.strerror})", path=path)) from error
+
+
+def iter_point_frames(path: Path, *, data_offset: int, frame_count: int, point_count: int, dtype: str,
+                      what: str) -> Iterator[np.ndarray]:
+    """Yield float32 ``(point_count, 3)`` frames stored back to back from ``data_offset``, one read
+    per frame (PC2 and MDD bodies). A short frame or a non-finite coordinate is an error naming the
+    frame (``what`` is its name: "frame" or "sample"), the offset and the file."""
+    frame_size = point_count * 12
+    try:
+        stream = open(path, "rb", buffering=0)  # one read per frame, no read-ahead
+    except OSError as error:
+        raise InputFileError(describe(f"cannot open file ({error.strerror})", path=path)) from error
+    with stream:
+        stream.seek(data_offset)
+        for index in range(frame_count):
+            offset = data_offset + index * frame_size
+            raw = read_exactly(stream, frame_size)
+            if len(raw) != frame_size:
+                raise InputFileError(describe(f"{what} {index} is truncated (file shrank?)",
+                                              expected=f"{frame_size} bytes", found=f"{len(raw)} bytes",
+                                              offset=offset, path=path))
+            frame = np.frombuffer(raw, dtype=dtype).astype(np.float32).reshape(-1, 3)
+            finite = np.isfinite(frame)
+            if not finite.all():
+                vertex, axis = divmod(int(np.flatnonzero(~finite)[0]), 3)
+                raise InvalidAnimationError(describe(
+                    f"frame {index} vertex {vertex} coordinate {'xyz'[axis]} is not finite",
+                    expected="a finite float32", found=float(frame[vertex, axis]),
+                    offset=offset + 12 * vertex + 4 * axis, path=path))
+            yield frame
 
 
 def read_exactly(stream: BinaryIO, size: int) -> bytes:

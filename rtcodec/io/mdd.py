@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, InvalidAnimationError, describe
-from ._files import atomic_write, file_size, read_exactly
+from ._files import atomic_write, file_size, iter_point_frames
 
 __all__ = ["MddHeader", "read_mdd_header", "iter_mdd_frames", "write_mdd"]
 
@@ -99,30 +99,8 @@ def read_mdd_header(path: str | Path) -> MddHeader:
 
 def iter_mdd_frames(path: str | Path, header: MddHeader) -> Iterator[np.ndarray]:
     """Yield float32 ``(point_count, 3)`` frames, reading one frame per step."""
-    path = Path(path)
-    try:
-        stream = open(path, "rb", buffering=0)  # one read per frame, no read-ahead
-    except OSError as error:
-        raise InputFileError(describe(f"cannot open file ({error.strerror})", path=path)) from error
-    with stream:
-        stream.seek(header.data_offset)
-        for index in range(header.frame_count):
-            offset = header.data_offset + index * header.frame_size
-            raw = read_exactly(stream, header.frame_size)
-            if len(raw) != header.frame_size:
-                raise InputFileError(describe(f"MDD frame {index} is truncated (file shrank?)",
-                                              expected=f"{header.frame_size} bytes",
-                                              found=f"{len(raw)} bytes", offset=offset,
-                                              path=path))
-            frame = np.frombuffer(raw, dtype=">f4").astype(np.float32).reshape(-1, 3)
-            finite = np.isfinite(frame)
-            if not finite.all():
-                vertex, axis = divmod(int(np.flatnonzero(~finite)[0]), 3)
-                raise InvalidAnimationError(describe(
-                    f"frame {index} vertex {vertex} coordinate {'xyz'[axis]} is not finite",
-                    expected="a finite float32", found=float(frame[vertex, axis]),
-                    offset=offset + 12 * vertex + 4 * axis, path=path))
-            yield frame
+    return iter_point_frames(Path(path), data_offset=header.data_offset, frame_count=header.frame_count,
+                             point_count=header.point_count, dtype=">f4", what="MDD frame")
 
 
 def write_mdd(path: str | Path, frames: Iterable[np.ndarray], point_count: int, *, fps: float,

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, InvalidAnimationError, describe
-from ._files import atomic_write, file_size, read_exactly
+from ._files import atomic_write, file_size, iter_point_frames
 
 __all__ = ["Pc2Header", "read_pc2_header", "iter_pc2_frames", "write_pc2", "SCENE_FPS"]
 
@@ -99,34 +99,8 @@ def read_pc2_header(path: str | Path) -> Pc2Header:
 
 def iter_pc2_frames(path: str | Path, header: Pc2Header) -> Iterator[np.ndarray]:
     """Yield float32 ``(point_count, 3)`` samples, reading one sample per step."""
-    path = Path(path)
-    try:
-        stream = open(path, "rb", buffering=0)  # one read per frame, no read-ahead
-    except OSError as error:
-        raise InputFileError(describe(f"cannot open file ({error.strerror})", path=path)) from error
-    with stream:
-        stream.seek(HEADER.size)
-        for index in range(header.sample_count):
-            offset = HEADER.size + index * header.frame_size
-            raw = read_exactly(stream, header.frame_size)
-            if len(raw) != header.frame_size:
-                raise InputFileError(describe(f"PC2 sample {index} is truncated (file shrank?)",
-                                              expected=f"{header.frame_size} bytes",
-                                              found=f"{len(raw)} bytes", offset=offset,
-                                              path=path))
-            frame = np.frombuffer(raw, dtype="<f4").astype(np.float32).reshape(-1, 3)
-            _check_finite(frame, index, path, offset)
-            yield frame
-
-
-def _check_finite(frame: np.ndarray, index: int, path: Path, offset: int) -> None:
-    finite = np.isfinite(frame)
-    if not finite.all():
-        vertex, axis = divmod(int(np.flatnonzero(~finite)[0]), 3)
-        raise InvalidAnimationError(describe(
-            f"frame {index} vertex {vertex} coordinate {'xyz'[axis]} is not finite",
-            expected="a finite float32", found=float(frame[vertex, axis]),
-            offset=offset + 12 * vertex + 4 * axis, path=path))
+    return iter_point_frames(Path(path), data_offset=HEADER.size, frame_count=header.sample_count,
+                             point_count=header.point_count, dtype="<f4", what="PC2 sample")
 
 
 def write_pc2(path: str | Path, frames: Iterable[np.ndarray], point_count: int, *,

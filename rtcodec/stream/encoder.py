@@ -264,7 +264,7 @@ class Encoder:
         segmenter: ``"grow"`` (default) or ``"paper"``.
         keep_order: decoded vertex order equals the input order (else the
             base-mesh coder's canonical order; see ``vertex_order``).
-        mesh_codec: ``"raw"`` or ``"valence"`` (Touma-Gotsman); default valence when available.
+        mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
         smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then
@@ -363,9 +363,7 @@ class Encoder:
         base = self._user_base if self._user_base is not None else self._pending[self.base_frame_index]
         budget = split_budget(self.tol, self.metric, float(np.abs(base).max()))
         self.stats.budget = budget
-        codec = self.mesh_codec
-        if codec is None:
-            codec = "valence" if _valence_available() else "raw"
+        codec = self.mesh_codec or "valence"
         if codec == "valence":
             from ..mesh import encode_base_mesh
 
@@ -507,10 +505,3 @@ class Encoder:
         self.stats.total_size = self._written_size
         return out + tail
 
-
-def _valence_available() -> bool:
-    try:
-        from ..mesh import encode_base_mesh  # noqa: F401
-    except ImportError:
-        return False
-    return True

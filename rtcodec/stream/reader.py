@@ -25,7 +25,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, RtbFormatError, TruncatedError, describe
+from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, TruncatedError, describe
 from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord, TransformTable
 from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, TAG_END, TAG_FIDX, TAG_LABL, TAG_RTTB, TAG_SMAL
 from ..format.framing import parse_chunk_header, read_chunk_at

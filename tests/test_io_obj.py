@@ -116,7 +116,6 @@ def test_different_faces_names_the_file(tmp_path: Path) -> None:
     ("v 0 0\nv 1 0 0\nv 0 1 0\n", InputFileError, r"'v' line 1 has too few coordinates"),
     ("v 0 0 x\nv 1 0 0\nv 0 1 0\n", InputFileError, r"not a number.*bad\.obj"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", InputFileError, r"'f' line 1 has too few corners"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 \\\n 3\n", UnsupportedInputError, r"continuation"),
     ("# nothing\n", InvalidAnimationError, r"no vertices.*bad\.obj"),
 ])
 def test_bad_obj_content(tmp_path: Path, text: str, error: type, message: str) -> None:
@@ -161,3 +160,10 @@ def test_formatted_floats_parse_back_bit_exact(vertices: np.ndarray) -> None:
     mesh = parse_obj(format_obj(vertices, face_text, comment="x"))
     assert mesh.vertices.tobytes() == vertices.tobytes()
     assert mesh.faces.tolist() == [[0, 0, 0]]
+
+
+def test_line_continuation_joins_lines(tmp_path: Path) -> None:
+    (tmp_path / "cont.obj").write_text("v 0 0 0\nv 1 0 \\\n 0\nv 0 1 0\nf 1 2 \\\n 3\n")
+    animation = read_animation(tmp_path / "cont.obj")
+    np.testing.assert_array_equal(animation.vertices[0], [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(animation.faces, [[0, 1, 2]])

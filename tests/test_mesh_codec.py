@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+
+from rtcodec.io.mesh_file import read_base_mesh
 from conftest import shared_path
 from hypothesis import given
 from hypothesis import strategies as st
@@ -54,8 +56,9 @@ def check_round_trip(vertices, faces, step, keep_order):
 
 
 def _load_static(path):
-    mesh = trimesh.load(path, process=False, force="mesh")
-    return np.asarray(mesh.vertices), np.asarray(mesh.faces, np.int64)
+    """The project's own reader: OBJ by rtcodec's parser (polygons fan-triangulated), others by trimesh."""
+    vertices, faces = read_base_mesh(path)
+    return np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
 
 
 def _step(vertices, bits):

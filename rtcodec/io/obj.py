@@ -8,8 +8,8 @@ numbers of a ``v`` line are used (a ``w`` or vertex colours are dropped).
 index is kept. Indices are 1-based; negative indices count back from the last ``v`` line
 before the face. A face with k > 3 corners is fan-triangulated as ``(c0, c[i], c[i+1])``
 for ``i = 1 .. k-2``; the count of such polygons is returned (callers record it in
-metadata, no warning is emitted). ``l`` and ``p`` elements are ignored. Line continuations
-(a trailing backslash) are not supported.
+metadata, no warning is emitted). ``l`` and ``p`` elements are ignored. A trailing backslash continues
+a line on the next one.
 
 A sequence is one OBJ per frame: faces are parsed from the first file; every later file must
 have the same vertex count and the same ``f`` lines (compared byte for byte, and as parsed
@@ -121,11 +121,9 @@ def _parse_vertex_lines(lines: list[bytes], path: object) -> np.ndarray:
     return vertices
 
 
-def _check_supported(data: bytes, path: object) -> None:
-    if _CONTINUATION.search(data):
-        raise UnsupportedInputError(
-            describe("OBJ line continuations (trailing backslash) are not supported", path=path)
-        )
+def _join_continuations(data: bytes) -> bytes:
+    """A trailing backslash continues a line on the next one (OBJ's line continuation)."""
+    return _CONTINUATION.sub(b" ", data) if b"\\" in data else data
 
 
 def _vertex_count_before_faces(data: bytes) -> np.ndarray:
@@ -194,7 +192,7 @@ def _parse_face_lines(data: bytes, lines: list[bytes], vertex_count: int,
 
 def parse_obj(data: bytes, *, path: object = None) -> ObjMesh:
     """Parse OBJ bytes into vertices (file order) and triangles (fan-triangulated)."""
-    _check_supported(data, path)
+    data = _join_continuations(data)
     vertices = _parse_vertex_lines(_VERTEX_LINE.findall(data), path)
     faces, polygon_count = _parse_face_lines(data, _FACE_LINE.findall(data), len(vertices), path)
     notes = []
@@ -264,8 +262,7 @@ def iter_obj_sequence(header: ObjSequenceHeader) -> Iterator[np.ndarray]:
     """Yield float32 ``(n, 3)`` frames, one file at a time, checking each against the first."""
     yield header.first_vertices
     for path in header.files[1:]:
-        data = _read_bytes(path)
-        _check_supported(data, path)
+        data = _join_continuations(_read_bytes(path))
         vertices = _parse_vertex_lines(_VERTEX_LINE.findall(data), path)
         if len(vertices) != header.vertex_count:
             raise InvalidAnimationError(

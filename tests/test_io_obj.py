@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis.extra.numpy import arrays
 
-from rtcodec.errors import InputFileError, InvalidAnimationError, UnsupportedInputError
+from rtcodec.errors import InputFileError, InvalidAnimationError
 from rtcodec.io import open_frames, read_animation, write_animation
 from rtcodec.io.obj import face_lines_text, format_obj, natural_sort_key, parse_obj
 from rtcodec.model import Animation

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, InvalidAnimationError, UnsupportedInputError, describe
+from ..errors import InputFileError, InvalidAnimationError, describe
 from ._files import atomic_directory, require_file
 
 __all__ = [

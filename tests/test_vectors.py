@@ -1,0 +1,120 @@
+"""The golden vectors in spec/vectors/ decode to their .npz, every way a stream can be read.
+
+The vectors are written only by ``tools/make_vectors.py``; these tests only read them.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rtcodec
+
+VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
+VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb"))
+EXPECTED_NAMES = {
+    "single-triangle-static",
+    "two-bodies-rigid",
+    "small-vertices",
+    "lossless",
+    "two-windows",
+    "l2",
+    "valence-mesh",
+    "streamed-unknown-count",
+}
+
+
+def _expected(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path.with_suffix(".npz")) as archive:
+        return {name: archive[name] for name in archive.files}
+
+
+def test_every_vector_is_present():
+    assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
+    for path in VECTOR_PATHS:
+        assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
+
+
+@pytest.fixture(params=VECTOR_PATHS, ids=lambda p: p.stem)
+def vector(request) -> tuple[Path, bytes, dict]:
+    path = request.param
+    return path, path.read_bytes(), _expected(path)
+
+
+def test_one_shot_decode(vector):
+    _, data, expected = vector
+    animation = rtcodec.decode(data, smooth=False)
+    assert animation.vertices.dtype == np.float32
+    np.testing.assert_array_equal(animation.vertices, expected["vertices"], strict=True)
+    np.testing.assert_array_equal(animation.faces, expected["faces"], strict=True)
+    assert animation.fps == float(expected["fps"])
+
+
+def test_smoothed_decode(vector):
+    # smoothing is float64 arithmetic over rings and frames; allow the last float32 ulp
+    _, data, expected = vector
+    animation = rtcodec.decode(data)
+    np.testing.assert_allclose(animation.vertices, expected["smoothed_vertices"], rtol=0, atol=1e-6)
+
+
+def test_push_decoder_byte_by_byte(vector):
+    _, data, expected = vector
+    decoder = rtcodec.Decoder(smooth=False)
+    frames = []
+    for i in range(len(data)):
+        decoder.feed(data[i : i + 1])
+        frames.extend(decoder)
+        assert not decoder.eof or i == len(data) - 1
+    decoder.close()
+    frames.extend(decoder)
+    assert decoder.eof
+    np.testing.assert_array_equal(np.stack(frames), expected["vertices"], strict=True)
+
+
+def test_reader_over_file(vector):
+    path, _, expected = vector
+    with rtcodec.open(path, smooth=False) as reader:
+        assert reader.info.vertex_count == expected["vertices"].shape[1]
+        assert len(reader) == expected["vertices"].shape[0]
+        np.testing.assert_array_equal(reader.info.faces, expected["faces"])
+        np.testing.assert_array_equal(np.stack(list(reader)), expected["vertices"], strict=True)
+        for i in range(len(reader)):
+            np.testing.assert_array_equal(reader.frame(i), expected["vertices"][i], strict=True)
+        for i in reversed(range(len(reader))):  # out of order: the window cache must not matter
+            np.testing.assert_array_equal(reader.frame(i - len(reader)), expected["vertices"][i], strict=True)
+
+
+def test_reader_random_access_smoothed_equals_sequential(vector):
+    _, data, expected = vector
+    with rtcodec.open(io.BytesIO(data)) as reader:
+        sequential = np.stack(list(reader))
+        np.testing.assert_allclose(sequential, expected["smoothed_vertices"], rtol=0, atol=1e-6)
+        for i in range(len(reader)):
+            np.testing.assert_array_equal(reader.frame(i), sequential[i])
+
+
+def test_reader_without_frame_index_walks_the_chunks(vector):
+    """END with frame_index_offset 0 (no FIDX): the reader rebuilds the index from LABL headers."""
+    from rtcodec.format.chunks import EndRecord
+    from rtcodec.format.constants import CHUNK_HEADER_SIZE, TAG_END
+    from rtcodec.format.framing import build_chunk
+
+    _, data, expected = vector
+    end_size = CHUNK_HEADER_SIZE + len(EndRecord(0, 0, 0).to_payload())
+    end = EndRecord.from_payload(data[-end_size + CHUNK_HEADER_SIZE :])
+    stripped = data[:-end_size] + build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, 0).to_payload(), critical=True, zstd_level=None)
+    with rtcodec.open(io.BytesIO(stripped), smooth=False) as reader:
+        for i in range(len(reader)):
+            np.testing.assert_array_equal(reader.frame(i), expected["vertices"][i])
+
+
+def test_hex_dump_names_every_header_field(vector):
+    path, data, _ = vector
+    text = path.with_name(path.stem + ".hex.txt").read_text()
+    assert text.count(" tag  = ") == text.count("# chunk ")
+    for name in ("magic", "major", "minor", "header_size", "payload_size", "decoded_size", "crc32"):
+        assert f" {name}  = " in text
+    assert f"({len(data)} bytes," in text

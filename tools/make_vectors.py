@@ -1,0 +1,371 @@
+"""Write the golden .rtb vectors of the spec to ``spec/vectors/`` (the only writer there).
+
+::
+
+    /tmp/venv/bin/python tools/make_vectors.py            # (re)write spec/vectors/
+    /tmp/venv/bin/python tools/make_vectors.py --check    # rebuild in memory, fail if any file differs
+
+Per vector ``NAME``: ``NAME.rtb``; ``NAME.npz`` with the decoded frames (``vertices`` float32
+(F, N, 3) unsmoothed, ``smoothed_vertices`` with the stream's recommended smoothing, ``faces``
+int32, ``fps``); ``NAME.hex.txt``, an annotated dump (one line per header field: offset, bytes,
+field, value; payloads summarised). Also ``README.md``. The animations are built from fixed
+formulas and seeded generators, so every run writes the same bytes (``--check`` verifies).
+
+Before writing, every vector is checked: the decoded frames stay within the tolerance of the
+source animation for its metric, and one-shot decoding, the push decoder fed one byte at a time
+and the file reader agree exactly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import math
+import struct
+import sys
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import rtcodec
+from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE
+from rtcodec.format.framing import ChunkParser
+from rtcodec.metrics import e2_error
+
+VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
+
+
+# --- source animations (pure functions of their arguments) ---------------------
+
+
+def _cube(centre, size: float, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)
+    faces = np.array(
+        [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+         [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]],
+        dtype=np.int32,
+    )
+    return (corners - 0.5) * size + np.asarray(centre, dtype=np.float64), faces + offset
+
+
+def _rotation_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rotation_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def two_bodies(frame_count: int) -> rtcodec.Animation:
+    """Two unit cubes (16 vertices, 24 faces): A spins about z on the spot, B slides and tilts."""
+    a, fa = _cube((-1.5, 0.0, 0.0), 1.0, 0)
+    b, fb = _cube((1.5, 0.0, 0.0), 1.0, 8)
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    frames = []
+    for f in range(frame_count):
+        moved_a = (a - ca) @ _rotation_z(0.15 * f).T + ca
+        moved_b = (b - cb) @ _rotation_x(0.1 * f).T + cb + np.array([0.05 * f, 0.0, 0.02 * f])
+        frames.append(np.concatenate([moved_a, moved_b]))
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.concatenate([fa, fb]), fps=24.0)
+
+
+def noisy_sheet(frame_count: int, seed: int) -> rtcodec.Animation:
+    """A 4x4 grid (16 vertices, 18 faces) that rotates rigidly while 3 vertices jitter (seeded)."""
+    grid = np.array([[x, y, 0.0] for y in range(4) for x in range(4)], dtype=np.float64)
+    faces = []
+    for y in range(3):
+        for x in range(3):
+            i = 4 * y + x
+            faces += [[i, i + 1, i + 5], [i, i + 5, i + 4]]
+    rng = np.random.default_rng(seed)
+    centre = grid.mean(axis=0)
+    frames = []
+    for f in range(frame_count):
+        frame = (grid - centre) @ _rotation_z(0.08 * f).T + centre
+        frame[[5, 6, 10]] += rng.normal(scale=0.2, size=(3, 3))
+        frames.append(frame)
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+
+def single_triangle() -> rtcodec.Animation:
+    vertices = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]], dtype=np.float32)
+    return rtcodec.Animation(vertices, np.array([[0, 1, 2]], dtype=np.int32), fps=30.0)
+
+
+# --- the vectors --------------------------------------------------------------------
+
+
+@dataclass
+class Vector:
+    name: str
+    tests: str
+    animation: rtcodec.Animation
+    tol: float
+    options: dict = field(default_factory=dict)
+    streamed: bool = False  # encode with frame_count unknown (HEAD frame_count = 0xFFFFFFFF)
+    expect: dict = field(default_factory=dict)  # (tag, field) -> value every such chunk must hold
+
+    @property
+    def metric(self) -> str:
+        return self.options.get("metric", "max")
+
+
+def vectors() -> list[Vector]:
+    raw = {"mesh_codec": "raw"}
+    return [
+        Vector("single-triangle-static", "the smallest stream: 3 vertices, 1 face, 1 frame, one rigid piece", single_triangle(), 1e-3, raw,
+               expect={("LABL", "piece_count"): 1, ("LABL", "small_count"): 0, ("END ", "window_count"): 1}),
+        Vector("two-bodies-rigid", "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTB differences", two_bodies(10), 0.01, raw,
+               expect={("LABL", "piece_count"): 2, ("LABL", "small_count"): 0, ("HEAD", "metric"): 0}),
+        Vector("small-vertices", "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)", noisy_sheet(6, seed=7), 0.01, raw,
+               expect={("LABL", "small_count"): 3, ("SMAL", "coding"): 0}),
+        Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
+               expect={("LABL", "piece_count"): 0, ("LABL", "small_count"): 16, ("SMAL", "coding"): 1}),
+        Vector("two-windows", "window=4 over 8 frames: two LABL/RTTB windows, FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
+               expect={("LABL", "frame_count"): 4, ("END ", "window_count"): 2}),
+        Vector("l2", "metric l2 (HEAD metric 1): e2 within tol", noisy_sheet(6, seed=11), 0.02, dict(raw, metric="l2"),
+               expect={("HEAD", "metric"): 1}),
+        Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_codec"): 1}),
+        Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
+               expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3}),
+    ]
+
+
+def encode_vector(vector: Vector) -> bytes:
+    if not vector.streamed:
+        return rtcodec.encode(vector.animation, tol=vector.tol, **vector.options)
+    animation = vector.animation
+    encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=vector.tol, fps=animation.fps, frame_count=None, **vector.options)
+    parts = [encoder.push(frame) for frame in animation.vertices]
+    parts.append(encoder.finish())
+    return b"".join(parts)
+
+
+def decode_all_ways(data: bytes, smooth: bool) -> rtcodec.Animation:
+    """Decode ``data`` one-shot and check that the push decoder (1 byte per feed) and the Reader agree."""
+    one_shot = rtcodec.decode(data, smooth=smooth)
+    decoder = rtcodec.Decoder(smooth=smooth)
+    pushed = []
+    for i in range(len(data)):
+        decoder.feed(data[i : i + 1])
+        pushed.extend(decoder)
+    decoder.close()
+    pushed.extend(decoder)
+    with rtcodec.open(io.BytesIO(data), smooth=smooth) as reader:
+        streamed = list(reader)
+        random_access = [reader.frame(i) for i in range(len(reader))]
+    for name, frames in (("push decoder", pushed), ("reader iteration", streamed), ("reader.frame", random_access)):
+        if len(frames) != one_shot.frame_count or not np.array_equal(np.stack(frames), one_shot.vertices):
+            raise SystemExit(f"{name} differs from decode() (smooth={smooth})")
+    return one_shot
+
+
+def chunk_fields(data: bytes) -> list[tuple[str, dict]]:
+    """``(tag, fields)`` per chunk: the fixed-layout payload fields (and MESH's mesh_codec)."""
+    parser = ChunkParser()
+    parser.feed(data)
+    out = []
+    while (chunk := parser.next_chunk()) is not None:
+        payload = chunk.data()
+        fields, position = {}, 0
+        for name, fmt in _FIXED_PREFIXES.get(chunk.tag, []):
+            fields[name] = struct.unpack_from(fmt, payload, position)[0]
+            position += struct.calcsize(fmt)
+        if chunk.tag == b"MESH":
+            fields["mesh_codec"] = payload[0]
+        out.append((chunk.header.name, fields))
+    parser.finish()
+    return out
+
+
+def check_structure(vector: Vector, data: bytes) -> None:
+    """Every chunk named in ``vector.expect`` holds the expected field values (and one exists)."""
+    chunks = chunk_fields(data)
+    for (tag, name), value in vector.expect.items():
+        found = [fields[name] for chunk_tag, fields in chunks if chunk_tag == tag]
+        if not found or any(v != value for v in found):
+            raise SystemExit(f"{vector.name}: expected every {tag!r} chunk to have {name} = {value}, found {found}")
+
+
+def check_tolerance(vector: Vector, decoded: np.ndarray) -> float:
+    source = vector.animation.vertices.astype(np.float64)
+    if vector.metric == "max":
+        error = float(np.linalg.norm(decoded.astype(np.float64) - source, axis=2).max())
+    else:
+        error = float(e2_error(source, decoded.astype(np.float64)))
+    if error > vector.tol:
+        raise SystemExit(f"{vector.name}: {vector.metric} error {error} exceeds tol {vector.tol}")
+    return error
+
+
+# --- annotated hex dump ------------------------------------------------------------
+
+
+def _hex(data: bytes) -> str:
+    return " ".join(f"{b:02x}" for b in data)
+
+
+_CHUNK_FIELDS = [("tag", 0, 4, None), ("header_size", 4, 2, "<H"), ("flags", 6, 1, "<B"), ("codec", 7, 1, "<B"),
+                 ("payload_size", 8, 8, "<Q"), ("decoded_size", 16, 8, "<Q"), ("crc32", 24, 4, "<I")]
+_HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<I"), ("fps", "<d"), ("tol", "<d"),
+                ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
+_FIXED_PREFIXES = {
+    b"LABL": [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")],
+    b"RTTB": [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d")],
+    b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
+    b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],
+    b"HEAD": _HEAD_FIELDS,
+}
+
+
+def _line(offset: int, data: bytes, name: str, value: object = "") -> str:
+    return f"{offset:08x}  {_hex(data):<24}  {name}{'  = ' + str(value) if value != '' else ''}"
+
+
+def hex_dump(data: bytes) -> str:
+    """One line per file-header and chunk-header field; payload fields of fixed layout decoded
+    (from the decoded payload when zstd); the rest of each payload summarised in one line."""
+    lines = ["# offset    bytes (hex)               field = value", "# file header"]
+    lines.append(_line(0, data[0:8], "magic", repr(data[0:8])))
+    lines.append(_line(8, data[8:10], "major", struct.unpack("<H", data[8:10])[0]))
+    lines.append(_line(10, data[10:12], "minor", struct.unpack("<H", data[10:12])[0]))
+    parser = ChunkParser()
+    parser.feed(data)
+    offset = FILE_HEADER_SIZE
+    while True:
+        chunk = parser.next_chunk()
+        if chunk is None:
+            break
+        header = chunk.header
+        raw_header = data[offset : offset + CHUNK_HEADER_SIZE]
+        lines.append(f"# chunk {header.name!r} ({'critical' if header.critical else 'ancillary'}, {'zstd' if header.codec == CODEC_ZSTD else 'raw'})")
+        for name, start, size, fmt in _CHUNK_FIELDS:
+            value = raw_header[start : start + size]
+            shown = repr(value) if fmt is None else struct.unpack(fmt, value)[0]
+            if name == "crc32":
+                shown = f"{shown:#010x}"
+            lines.append(_line(offset + start, value, name, shown))
+        payload_offset = offset + header.header_size
+        payload = chunk.data()
+        fields = _FIXED_PREFIXES.get(header.tag, [])
+        position = 0
+        for name, fmt in fields:
+            size = struct.calcsize(fmt)
+            value = payload[position : position + size]
+            shown = struct.unpack(fmt, value)[0]
+            if header.codec == CODEC_ZSTD:
+                lines.append(f"{'(zstd)':8}  {_hex(value):<24}  payload[{position}] {name}  = {shown}")
+            else:
+                lines.append(_line(payload_offset + position, value, name, shown))
+            position += size
+        rest = len(payload) - position
+        if rest:
+            if header.tag == b"MESH":
+                what = f"mesh_codec {payload[0]}, then that codec's body"
+            elif header.tag == b"META":
+                what = f"JSON {payload.decode('utf-8')}"
+            else:
+                what = "packed arrays (spec/rtb-v1.md section 4)"
+            lines.append(f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}")
+        offset += header.total_size
+    parser.finish()
+    lines.append(f"{offset:08x}  end of stream ({len(data)} bytes, CRC-32 of the whole file {zlib.crc32(data):#010x})")
+    return "\n".join(lines) + "\n"
+
+
+# --- output ------------------------------------------------------------------------
+
+
+def npz_bytes(arrays: dict) -> bytes:
+    """An uncompressed .npz with fixed zip timestamps (np.savez stamps the current time)."""
+    import zipfile
+
+    sink = io.BytesIO()
+    with zipfile.ZipFile(sink, "w", compression=zipfile.ZIP_STORED) as archive:
+        for name, array in arrays.items():
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.asarray(array), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            archive.writestr(info, member.getvalue())
+    return sink.getvalue()
+
+
+README_HEAD = """# Golden vectors for .rtb v1
+
+Written by `tools/make_vectors.py` (never edit by hand; tests only read them):
+
+    /tmp/venv/bin/python tools/make_vectors.py           # rewrite this folder
+    /tmp/venv/bin/python tools/make_vectors.py --check   # fail if a rebuild differs (determinism)
+
+Each vector `NAME` has:
+
+- `NAME.rtb`: the stream.
+- `NAME.npz`: what a conforming decoder outputs: `vertices` float32 (frames, n, 3) without
+  smoothing (bit-exact: spec/rtb-v1.md section 5 computes in float64 and rounds to float32 once),
+  `smoothed_vertices` with the smoothing HEAD recommends (sigma, tau), `faces` int32 (f, 3), `fps`.
+- `NAME.hex.txt`: annotated dump, one line per header field (offset, bytes, field = value);
+  fixed-layout payload fields decoded, the rest summarised.
+
+The source animations are formulas (cubes rotated and slid, a grid with seeded noise) in
+`tools/make_vectors.py`; before writing, the tool checks the decoded frames against the source
+(error within tol for the vector's metric) and that `rtcodec.decode`, the push decoder fed one
+byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly.
+`tests/test_vectors.py` decodes them; `tests/test_corruption.py` truncates and bit-flips them;
+`fuzz/corpus/rtb/` is seeded from them.
+
+| vector | bytes | frames | vertices | tol | metric | error | what it tests |
+|---|---|---|---|---|---|---|---|
+"""
+
+
+def build_all() -> dict[str, bytes]:
+    files: dict[str, bytes] = {}
+    rows = []
+    for vector in vectors():
+        data = encode_vector(vector)
+        if encode_vector(vector) != data:
+            raise SystemExit(f"{vector.name}: two encodings in one run differ (encoder not deterministic)")
+        plain = decode_all_ways(data, smooth=False)
+        smoothed = decode_all_ways(data, smooth=True)
+        error = check_tolerance(vector, plain.vertices)
+        check_structure(vector, data)
+        if not np.array_equal(plain.faces, vector.animation.faces) and vector.options.get("mesh_codec") == "raw":
+            raise SystemExit(f"{vector.name}: raw mesh codec changed the faces")
+        files[f"{vector.name}.rtb"] = data
+        files[f"{vector.name}.npz"] = npz_bytes(
+            {"vertices": plain.vertices, "smoothed_vertices": smoothed.vertices, "faces": plain.faces, "fps": np.float64(plain.fps)}
+        )
+        files[f"{vector.name}.hex.txt"] = hex_dump(data).encode("utf-8")
+        rows.append(
+            f"| `{vector.name}` | {len(data)} | {plain.frame_count} | {plain.vertex_count} | {vector.tol:g} | {vector.metric} | {error:.3g} | {vector.tests} |"
+        )
+    files["README.md"] = (README_HEAD + "\n".join(rows) + "\n").encode("utf-8")
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="rebuild in memory and compare with the files on disk")
+    parser.add_argument("--out", type=Path, default=VECTOR_DIR, help="output folder (default spec/vectors)")
+    args = parser.parse_args(argv)
+    files = build_all()
+    if args.check:
+        differing = [name for name, content in files.items() if not (args.out / name).exists() or (args.out / name).read_bytes() != content]
+        for name in differing:
+            print(f"differs: {name}")
+        print(f"{len(files) - len(differing)}/{len(files)} files identical")
+        return 1 if differing else 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, content in files.items():
+        (args.out / name).write_bytes(content)
+    print(f"wrote {len(files)} files to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

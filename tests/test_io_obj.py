@@ -55,7 +55,7 @@ def test_natural_sort_order(tmp_path: Path) -> None:
     for index in (10, 2, 1):
         (tmp_path / f"frame{index}.obj").write_text(f"v {index} 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\n")
     (tmp_path / "notes.txt").write_text("ignored")
-    source = open_frames(tmp_path)
+    source = open_frames(str(tmp_path / "frame*.obj"))  # a glob selects frames: 1, 2, 10 on purpose
     assert source.frame_count == 3
     assert [frame[0, 0] for frame in source] == [1.0, 2.0, 10.0]
     assert sorted(["f10", "f2", "f1"], key=natural_sort_key) == ["f1", "f2", "f10"]
@@ -167,3 +167,16 @@ def test_line_continuation_joins_lines(tmp_path: Path) -> None:
     animation = read_animation(tmp_path / "cont.obj")
     np.testing.assert_array_equal(animation.vertices[0], [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
     np.testing.assert_array_equal(animation.faces, [[0, 1, 2]])
+
+
+def test_directory_with_a_missing_frame_is_an_error(tmp_path: Path) -> None:
+    for index in (1, 2, 4):
+        (tmp_path / f"walk_{index:04d}.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(InputFileError, match=r"missing a frame between 'walk_0002.obj' and 'walk_0004.obj'"):
+        open_frames(tmp_path)
+
+
+def test_directory_with_a_constant_step_is_fine(tmp_path: Path) -> None:
+    for index in (0, 2, 4, 6):
+        (tmp_path / f"f{index}.obj").write_text(f"v {index} 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert [frame[0, 0] for frame in open_frames(tmp_path)] == [0.0, 2.0, 4.0, 6.0]

@@ -232,7 +232,34 @@ def find_obj_sequence(path_or_pattern: str | Path) -> list[Path]:
     if not files:
         raise InputFileError(describe(f"no OBJ frame files found in {where}",
                                       expected="at least one file"))
-    return sorted(files, key=lambda p: natural_sort_key(str(p)))
+    files = sorted(files, key=lambda p: natural_sort_key(str(p)))
+    if Path(text).is_dir():
+        _check_no_missing_frame(files)
+    return files
+
+
+_TRAILING_NUMBER = re.compile(r"(\d+)\D*$")
+
+
+def _check_no_missing_frame(files: list[Path]) -> None:
+    """In a directory whose file names all end in a frame number, the numbers must advance by one
+    constant step (1, 2, 3 or 0, 2, 4); a skipped number is a missing frame, reported by name.
+    (A glob selects frames explicitly and is not checked.)"""
+    matches = [_TRAILING_NUMBER.search(p.stem) for p in files]
+    if len(files) < 3 or not all(matches):
+        return
+    numbers = np.array([int(m.group(1)) for m in matches], dtype=np.int64)
+    steps = np.diff(numbers)
+    step = int(np.min(steps)) if steps.size else 1
+    if step <= 0:
+        return  # repeated numbers: not a numbered sequence
+    gap = np.flatnonzero(steps != step)
+    if gap.size:
+        before, after = files[gap[0]], files[gap[0] + 1]
+        raise InputFileError(describe(
+            f"OBJ sequence is missing a frame between {before.name!r} and {after.name!r}",
+            expected=f"frame numbers advancing by {step}",
+            found=f"{numbers[gap[0]]} then {numbers[gap[0] + 1]}", path=after.parent))
 
 
 @dataclass

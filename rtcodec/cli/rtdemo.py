@@ -89,6 +89,7 @@ def demo(*, tol: float, relative: bool, metric: str = "max", frame_count: int = 
         max_error=float(errors.max()),
         e2=e2,
         smoothed_max_error=float(smoothed_errors.max()),
+        smoothing=(info["sigma"], info["tau"]),
         big_pieces=info["big_pieces"],
         small_pieces=info["small_pieces"],
         rts_kept_percent=info["rts_kept_percent"],
@@ -116,7 +117,8 @@ def demo_main(args: argparse.Namespace) -> int:
         ("compression ratio", f"{result['ratio']:.1f} : 1   ({8 * result['encoded_size'] / (result['vertex_count'] * result['frame_count']):.3f} bits per vertex per frame)"),
         ("tolerance", f"{result['tol']:.6g} ({args.metric})" + (f" = {100 * tol:g}% of the diagonal" if relative else "")),
         (f"{'max' if args.metric == 'max' else 'L2 (e2)'} error, unsmoothed", f"{measured:.6g}   {verdict}"),
-        ("max error, smoothed", f"{result['smoothed_max_error']:.6g}   (decoder smoothing may exceed tol; see rtdec --no-smooth)"),
+        ("max error, default decode", f"{result['smoothed_max_error']:.6g}   (smoothing sigma {result['smoothing'][0]}, tau {result['smoothing'][1]}: "
+         "the strongest the encoder measured to keep tol)"),
         ("pieces", f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% of RTs kept"),
         ("encode time", f"{result['encode_seconds']:.2f} s"),
         ("decode speed", f"{result['decode_frames_per_second']:.0f} frames/s (unsmoothed, whole file: base mesh included)"),

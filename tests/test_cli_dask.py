@@ -1,6 +1,5 @@
 """rtenc --scheduler: windows encoded as tasks on a (local) Dask cluster give the same bytes."""
 
-import numpy as np
 import pytest
 
 from rtcodec.cli import rtenc

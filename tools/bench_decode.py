@@ -11,7 +11,6 @@ streaming decode in a fresh process against that process's baseline.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import statistics
 import subprocess

@@ -28,6 +28,7 @@ from ..errors import (
     TruncatedError,
     describe,
 )
+from ..format import intcode
 
 __all__ = [
     "MAX_STREAM_VALUES",
@@ -53,7 +54,7 @@ def quantise(values: np.ndarray, step: float) -> np.ndarray:
 def pack_ints(values: np.ndarray, *, level: int = 19) -> bytes:
     """Encode a flat signed integer array as an integer stream (see module doc)."""
     flat = np.ascontiguousarray(np.asarray(values, dtype=np.int64).reshape(-1))
-    zigzag = ((flat << 1) ^ (flat >> 63)).view(np.uint64)
+    zigzag = intcode.zigzag(flat)
     top = int(zigzag.max()) if zigzag.size else 0
     width = next(w for w in (1, 2, 4, 8) if top < (1 << (8 * w)))
     narrow = zigzag.astype(_WIDTH_DTYPES[width])
@@ -88,8 +89,7 @@ def unpack_ints(data: bytes, *, expected_count: int, what: str = "integer stream
     if len(raw) != size:
         raise CorruptDataError(describe(f"{what} decompressed size", expected=size, found=len(raw)))
     planes = np.frombuffer(raw, dtype=np.uint8).reshape(width, count)
-    zigzag = planes.T.copy().view(_WIDTH_DTYPES[width]).reshape(-1).astype(np.uint64)
-    return ((zigzag >> np.uint64(1)).astype(np.int64)) ^ -((zigzag & np.uint64(1)).astype(np.int64))
+    return intcode.unzigzag(planes.T.copy().view(_WIDTH_DTYPES[width]).reshape(-1))
 
 
 def predict_residuals(values: np.ndarray, order: int) -> np.ndarray:

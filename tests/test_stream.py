@@ -200,3 +200,41 @@ def test_small_vertices_predicted_by_reference_pieces():
     # following the piece, the residuals hold still; plain displacements change every frame
     variation = lambda ints: np.abs(np.diff(ints[:, touching], axis=0)).sum()  # noqa: E731
     assert variation(q.small_ints) < variation(q_plain.small_ints) / 10
+
+
+def test_automatic_windows_tile_the_frames_and_never_grow_the_file():
+    from rtcodec.stream.encoder import MIN_AUTO_WINDOW
+
+    animation = rigid_bodies(3, 48, noise=0.001, seed=3)
+    fixed = rtcodec.encode(animation, tol=0.01, window=48, mesh_codec="raw")
+    sink = io.BytesIO()
+    encoder = rtcodec.encode_to(animation, sink, tol=0.01, window="auto", mesh_codec="raw")
+    windows = encoder.stats.windows
+    assert [w.first_frame for w in windows] == list(np.cumsum([0] + [w.frame_count for w in windows[:-1]]))
+    assert sum(w.frame_count for w in windows) == 48 and min(w.frame_count for w in windows) >= MIN_AUTO_WINDOW
+    # the split is taken only when smaller; META says "auto", so allow its few extra bytes
+    assert len(sink.getvalue()) <= len(fixed) + 32
+    decoded = rtcodec.decode(sink.getvalue(), smooth=False).vertices
+    assert metrics.max_error(animation.vertices, decoded) <= 0.01
+    with pytest.raises(InvalidArgumentError, match="window"):
+        Encoder(animation.faces, animation.vertex_count, tol=0.01, window="sometimes")
+
+
+def test_automatic_split_recursion(monkeypatch):
+    """encode_block halves a block only where the halves are smaller, and tiles the frames."""
+    import rtcodec.stream.encoder as encoder_module
+    from rtcodec.stream.encoder import EncodedWindow, encode_block
+
+    def fake_encode_window(frames, base, faces, tol, metric, segmenter, first_frame, zstd_level):
+        # windows inside frames 0-63 are cheap when short; any window reaching past frame 64 is not
+        count = len(frames)
+        size = count + (100 if first_frame < 64 else 0) if first_frame + count <= 64 or first_frame >= 64 else 10 * count
+        return EncodedWindow(b"x" * size, b"", b"", 1, 0, 1, 0.0, 0.0, first_frame, count)
+
+    monkeypatch.setattr(encoder_module, "encode_window", fake_encode_window)
+    windows = encode_block(np.zeros((128, 1, 3)), None, None, 0.1, "max", "grow", 0, 19, True)
+    spans = [(w.first_frame, w.frame_count) for w in windows]
+    # 0-127 costs 1280 > two halves (164 + 64): split; 0-63 costs 164 < its halves (132 + 132): kept;
+    # 64-127 costs 64 < its halves (32 + 32 = 64, not smaller): kept
+    assert spans == [(0, 64), (64, 64)]
+    assert encode_block(np.zeros((128, 1, 3)), None, None, 0.1, "max", "grow", 0, 19, False)[0].frame_count == 128

@@ -2,7 +2,8 @@
 
     python tools/bench_size.py [--input PATH] [--tols 1 0.5 0.1 0.01] [--windows 0 50 20] [--mesh-codec raw|valence]
 
-``--windows 0`` means one window for the whole animation. Prints one markdown
+``--windows 0`` means one window for the whole animation, ``auto`` the encoder's automatic split
+(of blocks of the default window). Prints one markdown
 row per (tol, window): bytes, KiB, the paper's size, the ratio to it (target:
 <= 0.5), max error (unsmoothed, must be <= tol), pieces, small vertices,
 % RTs kept, bytes per chunk kind and encode seconds.
@@ -30,7 +31,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--input", type=Path, default=DEFAULT_INPUT)
     parser.add_argument("--tols", type=float, nargs="+", default=[1.0, 0.5, 0.1, 0.01])
-    parser.add_argument("--windows", type=int, nargs="+", default=[0, 50, 20])
+    parser.add_argument("--windows", nargs="+", default=["0", "50", "20"], help="frames per window; 0: one window; auto: the encoder's automatic split")
     parser.add_argument("--metric", default="max")
     parser.add_argument("--mesh-codec", default=None)
     parser.add_argument("--segmenter", default="grow")
@@ -38,13 +39,14 @@ def main(argv=None) -> int:
     data = np.load(args.input)
     animation = rtcodec.Animation(data["vertices"], data["faces"])
     print(f"{args.input.name}: {animation.vertex_count} vertices, {animation.frame_count} frames, metric {args.metric}, segmenter {args.segmenter}\n")
-    print("| tol | window | bytes | KiB | paper K | ratio | max err | pieces | small | % RTs | mesh | labels | RT tables | small tab | encode s |")
+    print("| tol | window (count) | bytes | KiB | paper K | ratio | max err | pieces | small | % RTs | mesh | labels | RT tables | small tab | encode s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for tol in args.tols:
         for window in args.windows:
             sink = io.BytesIO()
             start = time.perf_counter()
-            encoder = encode_to(animation, sink, tol=tol, metric=args.metric, window=window or animation.frame_count, mesh_codec=args.mesh_codec, segmenter=args.segmenter)
+            chosen = "auto" if window == "auto" else (int(window) or animation.frame_count)
+            encoder = encode_to(animation, sink, tol=tol, metric=args.metric, window=chosen, mesh_codec=args.mesh_codec, segmenter=args.segmenter)
             seconds = time.perf_counter() - start
             size = len(sink.getvalue())
             decoded = rtcodec.decode(sink.getvalue(), smooth=False).vertices
@@ -57,7 +59,7 @@ def main(argv=None) -> int:
             paper_k = f"{paper[0]}" if paper else ""
             ratio = f"{size / 1024 / paper[0]:.3f}" if paper else ""
             print(
-                f"| {tol:g} | {window or 'all'} | {size} | {size / 1024:.1f} | {paper_k} | {ratio} | {error:.4g} | "
+                f"| {tol:g} | {window if window != '0' else 'all'} ({len(windows)}) | {size} | {size / 1024:.1f} | {paper_k} | {ratio} | {error:.4g} | "
                 f"{sum(w.piece_count for w in windows)} | {sum(w.small_vertex_count for w in windows)} | {100 * keys / max(slots, 1):.1f} | "
                 f"{stats.mesh_size} | {sum(w.label_size for w in windows)} | {sum(w.table_size for w in windows)} | {sum(w.small_size for w in windows)} | {seconds:.1f} |"
             )

@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-o", "--output", metavar="OUT.rtb", help="output file, or - for stdout")
     parser.add_argument("--tol", type=parse_tolerance, metavar="TOL", help="tolerance: a length, or a percentage of the base frame's bbox diagonal (e.g. 0.5%%)")
     parser.add_argument("--metric", choices=("max", "l2"), default="max", help="max: every vertex within tol (default); l2: the paper's mean per-frame RMSE")
-    parser.add_argument("--window", type=_positive_int, metavar="N", help="frames per window (default: from a memory budget)")
+    parser.add_argument("--window", type=_window, metavar="N|auto", help="frames per window (default: from a memory budget); auto: split each such block where that makes the file smaller (slower)")
     parser.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="windows encoded in parallel by N processes (default 1); with --scheduler, windows in flight on the cluster")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="encode windows as tasks on a Dask cluster (e.g. tcp://10.0.0.5:8786); needs pip install rtcodec[dask]")
     parser.add_argument("--base-frame", type=_non_negative_int, default=0, metavar="K", help="frame used as the base mesh (default 0; must lie in the first window)")
@@ -79,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
     parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file")
     return parser
+
+
+def _window(text: str) -> int | str:
+    return "auto" if text == "auto" else _positive_int(text)
 
 
 def _positive_int(text: str) -> int:

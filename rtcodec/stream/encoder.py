@@ -54,7 +54,7 @@ from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_bud
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
 
-__all__ = ["Encoder", "EncodeStats", "WindowStats", "EncodedWindow", "encode_window", "DEFAULT_MEMORY_BUDGET_SIZE"]
+__all__ = ["Encoder", "EncodeStats", "WindowStats", "EncodedWindow", "encode_window", "encode_block", "DEFAULT_MEMORY_BUDGET_SIZE"]
 
 DEFAULT_MEMORY_BUDGET_SIZE = 96 << 20
 """Bytes the encoder plans for one window's working set (about 8 float64 copies of its frames)."""
@@ -184,6 +184,13 @@ class EncodedWindow:
     key_count: int
     max_error: float
     e2: float
+    first_frame: int = 0
+    frame_count: int = 0
+
+    @property
+    def size(self) -> int:
+        """Bytes of the window's chunks."""
+        return len(self.label_chunk) + len(self.table_chunk) + len(self.small_chunk)
 
 
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
@@ -234,7 +241,7 @@ def encode_window(
             done = e2 <= tol
             over = np.flatnonzero(basis.labels >= 0)
         if done:
-            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2)
+            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames))
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
 
@@ -243,8 +250,41 @@ def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))
 
 
-def _encode_window_job(args) -> EncodedWindow:
-    return encode_window(*args)
+MIN_AUTO_WINDOW = 16
+"""Shortest window the automatic split makes (frames)."""
+
+
+def encode_block(
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
+    adaptive: bool = False,
+) -> list[EncodedWindow]:
+    """A block of frames as one window or, with ``adaptive``, as the windows that make it smallest.
+
+    Adaptive: the block is halved while the two halves' chunks take fewer bytes than the whole
+    (each half then considered again), down to :data:`MIN_AUTO_WINDOW` frames. Short windows let
+    pieces be rigid over less time (fewer small vertices, fewer keys) but pay labels per window;
+    the sizes decide, so boundaries follow where the motion changes enough to matter.
+    """
+    arguments = (base, faces, tol, metric, segmenter)
+    whole = encode_window(frames, *arguments, first_frame, zstd_level)
+    if not adaptive:
+        return [whole]
+
+    def split(block: np.ndarray, encoded: EncodedWindow, first: int) -> list[EncodedWindow]:
+        if len(block) < 2 * MIN_AUTO_WINDOW:
+            return [encoded]
+        half = len(block) // 2
+        left = encode_window(block[:half], *arguments, first, zstd_level)
+        right = encode_window(block[half:], *arguments, first + half, zstd_level)
+        if left.size + right.size >= encoded.size:
+            return [encoded]
+        return split(block[:half], left, first) + split(block[half:], right, first + half)
+
+    return split(np.asarray(frames, dtype=np.float64), whole, first_frame)
+
+
+def _encode_block_job(args) -> list[EncodedWindow]:
+    return encode_block(*args)
 
 
 class Encoder:
@@ -258,7 +298,8 @@ class Encoder:
             or ``"l2"`` (the paper's e2 within tol, per window).
         fps: frames per second, stored in HEAD.
         frame_count: total frames if known (written to HEAD; checked at finish).
-        window: frames per window; default from ``memory_budget_size``.
+        window: frames per window; default from ``memory_budget_size``. ``"auto"``: blocks of
+            that size, each split where that makes the file smaller (:func:`encode_block`).
         base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``,
             which must lie in the first window.
         segmenter: ``"grow"`` (default) or ``"paper"``.
@@ -284,7 +325,7 @@ class Encoder:
         metric: str = "max",
         fps: float = 30.0,
         frame_count: int | None = None,
-        window: int | None = None,
+        window: int | str | None = None,
         base=None,
         base_frame_index: int = 0,
         segmenter: str = "grow",
@@ -308,13 +349,14 @@ class Encoder:
             raise InvalidArgumentError(describe("fps must be positive", found=fps))
         if frame_count is not None and frame_count < 1:
             raise InvalidArgumentError(describe("frame_count must be >= 1", found=frame_count))
-        if window is None:
+        self.adaptive_windows = window == "auto"
+        if window is None or window == "auto":
             per_frame = self.vertex_count * 3 * 8 * _WORKING_COPIES
             window = max(1, memory_budget_size // per_frame)
             if frame_count is not None and frame_count <= window:
                 window = frame_count
-        if window < 1:
-            raise InvalidArgumentError(describe("window must be >= 1 frame", found=window))
+        if isinstance(window, str) or isinstance(window, bool) or window < 1:
+            raise InvalidArgumentError(describe("window must be a frame count >= 1 or 'auto'", found=window))
         if base is None and base_frame_index >= window:
             raise InvalidArgumentError(describe("base frame must lie in the first window", expected=f"< {window}", found=base_frame_index))
         self.tol = float(tol)
@@ -410,7 +452,7 @@ class Encoder:
         metadata = dict(self.metadata)
         metadata.setdefault("encoder", "rtcodec")
         metadata.setdefault("segmenter", self.segmenter)
-        metadata.setdefault("window", self.window)
+        metadata.setdefault("window", f"auto, blocks of {self.window}" if self.adaptive_windows else self.window)
         parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
         return b"".join(parts)
 
@@ -420,7 +462,15 @@ class Encoder:
         stacked = np.stack(frames).astype(np.float64)
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
-        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level)
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level, self.adaptive_windows)
+
+    def _write_block(self, block_first: int, frames: np.ndarray, windows: list[EncodedWindow]) -> bytes:
+        """Write a block's windows; ``frames`` are the block's originals (for the smoothing check)."""
+        parts = []
+        for window in windows:
+            start = window.first_frame - block_first
+            parts.append(self._write_window(window.first_frame, frames[start : start + window.frame_count], window))
+        return b"".join(parts)
 
     def _write_window(self, first_frame: int, frames: np.ndarray, window: EncodedWindow) -> bytes:
         frame_count = len(frames)
@@ -454,12 +504,12 @@ class Encoder:
             self._first_frame_of_pending += len(frames)
             self._pending = []
             if self.executor is None:
-                out.append(self._write_window(first, arguments[0], encode_window(*arguments)))
+                out.append(self._write_block(first, arguments[0], encode_block(*arguments)))
             else:
-                self._in_flight.append((first, arguments[0], self.executor.submit(_encode_window_job, arguments)))
+                self._in_flight.append((first, arguments[0], self.executor.submit(_encode_block_job, arguments)))
         while self._in_flight and (drain or len(self._in_flight) >= self.jobs):
             first, frames, future = self._in_flight.pop(0)
-            out.append(self._write_window(first, frames, future.result()))
+            out.append(self._write_block(first, frames, future.result()))
         return b"".join(out)
 
     def push(self, frame) -> bytes:

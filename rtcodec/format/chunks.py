@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import construct as cs
 import numpy as np
+import zstandard
 
 from ..errors import CorruptDataError, UnsupportedVersionError, describe
 from .constants import (
@@ -27,7 +28,7 @@ from .constants import (
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
-from .intcode import pack_ints, pack_uints, unpack_ints, unpack_uints
+from .intcode import pack_ints, pack_uints, pack_varints, segment_cumsum, unpack_ints, unpack_uints, unpack_varints
 from .limits import Limits
 
 __all__ = [
@@ -275,8 +276,6 @@ def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
 
 
 def _unpredict(residual: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
-    from .intcode import segment_cumsum
-
     levels = [starts]
     for _ in range(order - 1):
         nxt = np.unique(np.concatenate([levels[-1], levels[-1] + 1]))
@@ -319,8 +318,6 @@ class TransformTable:
         return np.concatenate([[0], np.cumsum(per_piece)]).astype(np.int64)
 
     def _body(self, order: int) -> bytes:
-        from .intcode import pack_varints
-
         p, k = self.piece_count, self.key_count
         head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order))
         mask = np.packbits(self.change_mask.astype(np.uint8).ravel(), bitorder="little").tobytes()
@@ -331,16 +328,12 @@ class TransformTable:
     def to_payload(self) -> bytes:
         if self.predictor_order:
             return self._body(self.predictor_order)
-        import zstandard
-
         candidates = [self._body(order) for order in (1, 2)]
         sizes = [len(zstandard.ZstdCompressor(level=9).compress(c)) for c in candidates]
         return candidates[int(np.argmin(sizes))]
 
     @classmethod
     def from_payload(cls, data: bytes, piece_count: int, frame_count: int) -> "TransformTable":
-        from .intcode import unpack_varints
-
         name = "RTTB"
         raw = _parse_fixed(_RTTB, data, name)
         if raw.piece_count != piece_count:

@@ -42,7 +42,6 @@ __all__ = [
     "split_budget",
     "QuantisedBasis",
     "quantise_basis",
-    "dequantise_basis",
     "quantise_small",
     "choose_references",
     "reference_positions",
@@ -342,19 +341,3 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
     prediction = reference_positions(rigid, basis.small_vertices, references)
     coding, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
     return replace(q, small_coding=coding, small_step=float(small_step), small_references=references, small_ints=small_ints)
-
-
-def dequantise_basis(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
-    """The :class:`RigidBasis` a decoder rebuilds from ``q`` and the decoded ``base``.
-
-    Exact small vertices (coding 1) come back as displacements from ``base``;
-    decoders that need bit-exact output read their float32 bits directly.
-    """
-    rigid = _rigid_part(q, base)
-    small = rigid.small_vertices
-    if q.small_coding == 1:
-        displacements = q.small_ints.astype(np.uint32).view(np.float32).astype(np.float64) - base[small][None]
-    else:
-        prediction = reference_positions(rigid, small, q.small_references)
-        displacements = prediction + q.small_ints * q.small_step - base[small][None]
-    return replace(rigid, small_displacements=displacements.reshape(q.frame_count, small.size, 3))

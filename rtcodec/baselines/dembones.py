@@ -30,6 +30,7 @@ from ..errors import (
     LimitExceededError,
     describe,
 )
+from ..rt.basis import rotation_matrices, rotation_vectors
 from ._pack import (
     MAX_STREAM_VALUES,
     SectionReader,
@@ -41,8 +42,6 @@ from ._pack import (
 )
 from .pca import (
     _pack_predicted,
-    _rotation_matrices,
-    _rotation_vectors,
     _unpack_predicted,
 )
 
@@ -91,7 +90,7 @@ def encode_solution(animation, weights: np.ndarray, transforms: np.ndarray, *, s
     radius = float(np.sqrt(np.sum((rest - centroid) ** 2, axis=1)).max()) or 1.0
     angular_step = step / radius
     rotations = transforms[:, :, :3, :3].reshape(-1, 3, 3)
-    rotvecs = _rotation_vectors(rotations).reshape(frame_count, bone_count, 3)
+    rotvecs = rotation_vectors(rotations).reshape(frame_count, bone_count, 3)
     images = (np.einsum("fbij,j->fbi", transforms[:, :, :3, :3], centroid) + transforms[:, :, :3, 3])
     rest_integers = quantise(rest, step)
     motion_integers = np.concatenate([quantise(rotvecs, angular_step), quantise(images, step)], axis=2).reshape(frame_count, bone_count * 6)
@@ -149,7 +148,7 @@ def decode(data: bytes, *, faces: np.ndarray | None = None) -> np.ndarray:
     vertex_index = np.repeat(np.arange(vertex_count), counts)
     sums = np.bincount(vertex_index, weights=weight_values, minlength=vertex_count)
     weight_values = weight_values / np.where(sums > 0, sums, 1.0)[vertex_index]
-    rotations = _rotation_matrices(motion[:, :, :3].reshape(-1, 3) * angular_step).reshape(frame_count, bone_count, 3, 3)
+    rotations = rotation_matrices(motion[:, :, :3].reshape(-1, 3) * angular_step).reshape(frame_count, bone_count, 3, 3)
     images = motion[:, :, 3:] * step
     local = rest - np.asarray(centroid)
     output = np.zeros((frame_count, vertex_count, 3))

@@ -54,6 +54,7 @@ from ..errors import (
     LimitExceededError,
     describe,
 )
+from ..rt.basis import rotation_matrices, rotation_vectors
 from ._pack import (
     SectionReader,
     SectionWriter,
@@ -74,42 +75,6 @@ _HEADER = struct.Struct("<IIIBB2xddd")
 MAX_VALUES = 1 << 28
 
 
-def _rotation_matrices(rotvecs: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotation vectors ``(m, 3)`` to matrices ``(m, 3, 3)``."""
-    theta = np.linalg.norm(rotvecs, axis=1)
-    safe = np.where(theta > 1e-12, theta, 1.0)
-    axis = rotvecs / safe[:, None]
-    kx, ky, kz = axis.T
-    zero = np.zeros_like(kx)
-    k = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], axis=1).reshape(-1, 3, 3)
-    sin = np.sin(theta)[:, None, None]
-    cos = np.cos(theta)[:, None, None]
-    matrices = np.eye(3)[None] + sin * k + (1 - cos) * (k @ k)
-    matrices[theta <= 1e-12] = np.eye(3)
-    return matrices
-
-
-def _rotation_vectors(matrices: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`_rotation_matrices` (angles in ``[0, pi]``)."""
-    trace = np.trace(matrices, axis1=1, axis2=2)
-    theta = np.arccos(np.clip((trace - 1) / 2, -1.0, 1.0))
-    skew = np.stack(
-        [matrices[:, 2, 1] - matrices[:, 1, 2], matrices[:, 0, 2] - matrices[:, 2, 0], matrices[:, 1, 0] - matrices[:, 0, 1]],
-        axis=1,
-    )
-    sin = np.sin(theta)
-    result = np.zeros((len(matrices), 3))
-    regular = sin > 1e-6
-    result[regular] = skew[regular] * (theta[regular] / (2 * sin[regular]))[:, None]
-    near_pi = (~regular) & (theta > 1.0)
-    for index in np.flatnonzero(near_pi):  # rare: angle ~ pi, axis from the symmetric part
-        symmetric = (matrices[index] + np.eye(3)) / 2
-        axis = symmetric[np.argmax(np.diag(symmetric))]
-        axis = axis / np.linalg.norm(axis)
-        result[index] = axis * theta[index]
-    return result
-
-
 def _fit_motion(frames: np.ndarray, base: np.ndarray, mode: str) -> np.ndarray:
     """Least-squares per-frame parameters ``(M, p)`` mapping centred ``base`` onto each frame."""
     frame_count = len(frames)
@@ -126,7 +91,7 @@ def _fit_motion(frames: np.ndarray, base: np.ndarray, mode: str) -> np.ndarray:
         fix = np.ones((frame_count, 3))
         fix[:, 2] = sign
         rotations = np.transpose(vt, (0, 2, 1)) @ (fix[:, :, None] * np.transpose(u, (0, 2, 1)))
-        return np.concatenate([_rotation_vectors(rotations), centroids], axis=1)
+        return np.concatenate([rotation_vectors(rotations), centroids], axis=1)
     # affine: x = L b + t; with centred b, t = centroid and L = X_c^T b (b^T b)^-1
     gram_inverse = np.linalg.pinv(base.T @ base)
     centred = frames - centroids[:, None]
@@ -150,7 +115,7 @@ def _apply_motion(aligned: np.ndarray, parameters: np.ndarray, mode: str, *, inv
     if mode == "centroid":
         return aligned - translations[:, None] if inverse else aligned + translations[:, None]
     if mode == "rigid":
-        linear = _rotation_matrices(parameters[:, :3])
+        linear = rotation_matrices(parameters[:, :3])
         linear_inverse = np.transpose(linear, (0, 2, 1))
     else:
         linear = parameters[:, :9].reshape(-1, 3, 3)

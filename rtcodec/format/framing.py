@@ -166,6 +166,11 @@ class PayloadReader:
             self._raw = None
             self._stream = zstandard.ZstdDecompressor().stream_reader(chunk.stored, read_across_frames=False)
 
+    @property
+    def position(self) -> int:
+        """Decoded payload bytes read so far."""
+        return self._position
+
     def read_exact(self, size: int) -> bytes:
         end = self._position + size
         if end > self._chunk.header.decoded_size:

@@ -37,13 +37,24 @@ def pack_uints(values: np.ndarray) -> bytes:
     return bytes([width]) + u.astype(_WIDTH_DTYPES[width]).tobytes()
 
 
+def width_dtype(width: int, *, chunk: str, field: str, offset: int | None = None) -> np.dtype:
+    """The little-endian unsigned dtype of a packed width byte; raise if it is not 1, 2, 4 or 8."""
+    if width not in _WIDTH_DTYPES:
+        raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=chunk, field=field, offset=offset))
+    return _WIDTH_DTYPES[width]
+
+
+def read_packed_uints(read_exact, count: int, *, chunk: str, field: str, offset: int | None = None) -> np.ndarray:
+    """Packed values from a sequential reader: ``read_exact(n)`` returns the next n bytes."""
+    dtype = width_dtype(read_exact(1)[0], chunk=chunk, field=field, offset=offset)
+    return np.frombuffer(read_exact(count * dtype.itemsize), dtype=dtype).astype(np.uint64)
+
+
 def packed_size(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> int:
     """Bytes that ``count`` packed values take at ``data[offset:]`` (header byte included); checks the width."""
     if offset >= len(data):
         raise TruncatedError(describe("packed integers missing", expected="a width byte", found="end of payload", chunk=chunk, field=field, offset=offset))
-    width = data[offset]
-    if width not in _WIDTH_DTYPES:
-        raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=chunk, field=field, offset=offset))
+    width = width_dtype(data[offset], chunk=chunk, field=field, offset=offset).itemsize
     size = 1 + count * width
     if offset + size > len(data):
         raise CorruptDataError(

@@ -11,13 +11,12 @@ from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallTable, TransformTable
 from ..format.constants import SMALL_CODING_EXACT
 from ..format.framing import Chunk
-from ..format.intcode import unzigzag
+from ..format.intcode import read_packed_uints, unzigzag
 from ..rt.basis import rotation_matrices
 from ..rt.quantize import key_frames_from_mask, piece_pivots
 
 __all__ = ["WindowDecoder"]
 
-_WIDTH_DTYPES = {1: "<u1", 2: "<u2", 4: "<u4", 8: "<u8"}
 _KEY_BLOCK = 2048
 
 
@@ -55,12 +54,9 @@ class WindowDecoder:
             reader = small_chunk.reader()
             head = reader.read_exact(min(SmallTable.HEADER_SIZE, small_chunk.header.decoded_size))
             self._small_header = SmallTable.parse_header(head, small_chunk.header.decoded_size, self._small.size, self.frame_count)
-            width = reader.read_exact(1)[0]
-            if width not in _WIDTH_DTYPES:
-                raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk="SMAL", field="references"))
-            stored = np.frombuffer(reader.read_exact(self._small.size * width), dtype=_WIDTH_DTYPES[width])
+            stored = read_packed_uints(reader.read_exact, self._small.size, chunk="SMAL", field="references")
             references = SmallTable.check_references(stored, p, self._small_header[0])
-            self._values_offset = SmallTable.HEADER_SIZE + 1 + self._small.size * width
+            self._values_offset = reader.position
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
         # vertices moved by a piece: the piece's own, and small vertices with a reference piece
@@ -123,10 +119,7 @@ class WindowDecoder:
                 keys += self._change_mask[:, f - 1]
             rigid = self._rigid(keys)
             if reader is not None:
-                width = reader.read_exact(1)[0]
-                if width not in _WIDTH_DTYPES:
-                    raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk="SMAL", field=f"frame {f}", offset=self._small_chunk.header.offset))
-                row = np.frombuffer(reader.read_exact(value_count * width), dtype=_WIDTH_DTYPES[width]).astype(np.uint64)
+                row = read_packed_uints(reader.read_exact, value_count, chunk="SMAL", field=f"frame {f}", offset=self._small_chunk.header.offset)
                 running += unzigzag(row).reshape(-1, 3)
             yield self._with_small(rigid, running)
         if reader is not None:

@@ -186,6 +186,7 @@ class EncodedWindow:
     e2: float
     first_frame: int = 0
     frame_count: int = 0
+    decoded: np.ndarray | None = None  # float32 (F, N, 3): the verified decode, for the smoothing check
 
     @property
     def size(self) -> int:
@@ -241,7 +242,7 @@ def encode_window(
             done = e2 <= tol
             over = np.flatnonzero(basis.labels >= 0)
         if done:
-            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames))
+            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames), decoded)
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
 
@@ -475,8 +476,7 @@ class Encoder:
     def _write_window(self, first_frame: int, frames: np.ndarray, window: EncodedWindow) -> bytes:
         frame_count = len(frames)
         if self._smoothing is None:
-            decoded = decode_window_chunks((window.label_chunk, window.table_chunk, window.small_chunk), self._base, self.vertex_count)
-            for decoded_frame, original in zip(decoded, frames):
+            for decoded_frame, original in zip(window.decoded, frames):
                 self._smoothing_check.push(decoded_frame, original)
         header = self._header_chunks(self._smoothing or self._smoothing_check.provisional()) if first_frame == 0 else b""
         self._index.append((first_frame, frame_count, self._written_size + len(header)))

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import rtcodec
+from rtcodec.metrics import max_error
 from rtcodec.cli import rtdec
 from rtcodec.cli.rtdec import parse_frame_range
 from rtcodec.io import read_animation
@@ -38,10 +39,6 @@ def rtb_path(tmp_path, rtb_bytes):
     return path
 
 
-def _max_error(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.linalg.norm(a.astype(np.float64) - b.astype(np.float64), axis=-1).max())
-
-
 def _only_line(text: str) -> str:
     lines = [line for line in text.splitlines() if line.strip()]
     assert len(lines) == 1, text
@@ -52,7 +49,7 @@ def test_npz_no_smooth_is_within_tol(rtb_path, tmp_path, animation, rtb_bytes, c
     out = tmp_path / "out.npz"
     assert rtdec.main([str(rtb_path), "-o", str(out), "--no-smooth"]) == 0
     decoded = read_animation(out)
-    assert _max_error(decoded.vertices, animation.vertices) <= TOL
+    assert max_error(decoded.vertices, animation.vertices) <= TOL
     assert np.array_equal(decoded.vertices, rtcodec.decode(rtb_bytes, smooth=False).vertices)
     assert np.array_equal(decoded.faces, animation.faces) and decoded.fps == animation.fps
     summary = _only_line(capsys.readouterr().err)
@@ -254,7 +251,7 @@ def test_entry_point_stdin_to_stdout(rtb_bytes, animation):
     with np.load(io.BytesIO(result.stdout)) as archive:
         vertices = archive["vertices"]
         assert np.array_equal(archive["faces"], animation.faces)
-    assert _max_error(vertices, animation.vertices) <= TOL
+    assert max_error(vertices, animation.vertices) <= TOL
 
 
 def test_entry_point_exit_status_for_bad_data(tmp_path):

@@ -13,6 +13,7 @@ import pytest
 from conftest import shared_path
 
 import rtcodec
+from rtcodec.metrics import max_error
 from rtcodec.cli import rtenc
 from rtcodec.io import read_animation, write_animation
 from rtcodec.model import Animation
@@ -35,10 +36,6 @@ def npz_path(tmp_path, animation):
     return path
 
 
-def _max_error(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.linalg.norm(a.astype(np.float64) - b.astype(np.float64), axis=-1).max())
-
-
 def _only_line(text: str) -> str:
     lines = [line for line in text.splitlines() if line.strip()]
     assert len(lines) == 1, text
@@ -49,7 +46,7 @@ def test_npz_round_trip_within_tol(npz_path, tmp_path, animation, capsys):
     out = tmp_path / "out.rtb"
     assert rtenc.main([str(npz_path), "-o", str(out), "--tol", str(TOL)]) == 0
     decoded = rtcodec.decode(out.read_bytes(), smooth=False)
-    assert _max_error(decoded.vertices, animation.vertices) <= TOL
+    assert max_error(decoded.vertices, animation.vertices) <= TOL
     assert np.array_equal(decoded.faces, animation.faces)
     summary = _only_line(capsys.readouterr().err)
     assert summary.startswith("rtenc: 8 frames x 98 vertices")
@@ -107,7 +104,7 @@ def test_obj_directory_and_glob_inputs(tmp_path, animation):
         out = tmp_path / "o.rtb"
         assert rtenc.main([source, "-o", str(out), "--tol", str(TOL), "-q", "--force"]) == 0
         decoded = rtcodec.decode(out.read_bytes(), smooth=False)
-        assert _max_error(decoded.vertices, animation.vertices) <= TOL
+        assert max_error(decoded.vertices, animation.vertices) <= TOL
         assert rtcodec.open(out).info.metadata["format"] == "obj-sequence"
         assert "files" not in rtcodec.open(out).info.metadata  # per-frame lists stay out of META
 
@@ -120,7 +117,7 @@ def test_pc2_input_needs_its_mesh(tmp_path, animation):
     base = next(base_dir.iterdir())
     out = tmp_path / "o.rtb"
     assert rtenc.main([str(cache), "-o", str(out), "--tol", str(TOL), "--mesh", str(base), "-q"]) == 0
-    assert _max_error(rtcodec.decode(out.read_bytes(), smooth=False).vertices, animation.vertices) <= TOL
+    assert max_error(rtcodec.decode(out.read_bytes(), smooth=False).vertices, animation.vertices) <= TOL
     assert rtenc.main([str(cache), "-o", str(tmp_path / "p.rtb"), "--tol", str(TOL), "-q"]) == 1
 
 
@@ -269,7 +266,7 @@ def test_entry_point_reads_stdin_and_writes_stdout(npz_path, animation):
     assert result.returncode == 0, result.stderr
     assert result.stderr.decode().startswith("rtenc: 8 frames")
     decoded = rtcodec.decode(result.stdout, smooth=False)
-    assert _max_error(decoded.vertices, animation.vertices) <= TOL
+    assert max_error(decoded.vertices, animation.vertices) <= TOL
 
 
 def test_entry_point_exit_status_for_bad_input(tmp_path):

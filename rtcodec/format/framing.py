@@ -59,6 +59,7 @@ __all__ = [
     "parse_chunk",
     "parse_chunk_header",
     "read_chunk_at",
+    "read_exact",
 ]
 
 FILE_HEADER = cs.Struct("magic" / cs.Bytes(8), "major" / cs.Int16ul, "minor" / cs.Int16ul)
@@ -383,7 +384,7 @@ def parse_chunk(data: bytes, *, offset: int = 0, limits: Limits = DEFAULT_LIMITS
     return _check_and_decode(header, bytes(data[CHUNK_HEADER_SIZE : header.header_size]), bytes(data[header.header_size :]))
 
 
-def _read_exact(stream: BinaryIO, size: int, what: str, offset: int, chunk: str | None = None) -> bytes:
+def read_exact(stream: BinaryIO, size: int, what: str, offset: int, chunk: str | None = None) -> bytes:
     """Read exactly ``size`` bytes in blocks (memory grows with data actually read)."""
     parts = []
     remaining = size
@@ -399,12 +400,12 @@ def _read_exact(stream: BinaryIO, size: int, what: str, offset: int, chunk: str 
 def read_chunk_at(stream: BinaryIO, offset: int, *, limits: Limits = DEFAULT_LIMITS, file_size: int | None = None) -> Chunk:
     """Read, check and decode the chunk at ``offset`` of a seekable binary file."""
     stream.seek(offset)
-    raw = _read_exact(stream, CHUNK_HEADER_SIZE, "a chunk header", offset)
+    raw = read_exact(stream, CHUNK_HEADER_SIZE, "a chunk header", offset)
     header = parse_chunk_header(raw, offset, limits)
     if file_size is not None and offset + header.total_size > file_size:
         raise TruncatedError(
             describe("chunk runs past the end of the file", expected=f"{header.total_size} bytes", found=f"{file_size - offset} bytes", chunk=header.name, offset=offset)
         )
-    extension = _read_exact(stream, header.header_size - CHUNK_HEADER_SIZE, "a chunk header extension", offset, header.name)
-    stored = _read_exact(stream, header.payload_size, "a chunk payload", offset, header.name)
+    extension = read_exact(stream, header.header_size - CHUNK_HEADER_SIZE, "a chunk header extension", offset, header.name)
+    stored = read_exact(stream, header.payload_size, "a chunk payload", offset, header.name)
     return _check_and_decode(header, extension, stored)

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, TruncatedError, describe
 from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord, TransformTable
 from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, TAG_END, TAG_FIDX, TAG_LABL, TAG_RTTB, TAG_SMAL
-from ..format.framing import parse_chunk_header, read_chunk_at
+from ..format.framing import parse_chunk_header, read_chunk_at, read_exact
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..rt.smooth import ring_mean_matrix, smooth_frame
 from .decoder import Decoder, StreamInfo, resolve_smoothing
@@ -98,7 +98,7 @@ class Reader:
         if end_offset < self._start + FILE_HEADER_SIZE:
             raise CorruptDataError(describe("file too short for an end chunk", offset=self._file_size))
         f.seek(end_offset)
-        if _read_full(f, len(TAG_END)) != TAG_END:
+        if read_exact(f, len(TAG_END), "the end chunk tag", end_offset - self._start) != TAG_END:
             # not an error yet for streaming reads (sequential decoding reports the truncation);
             # seeking needs the END chunk at the tail. The tag is checked before the header is
             # parsed: the tail of a truncated file is arbitrary bytes, not a chunk header.
@@ -129,7 +129,7 @@ class Reader:
             if offset >= end_offset:
                 break
             f.seek(offset)
-            header = parse_chunk_header(_read_full(f, CHUNK_HEADER_SIZE), offset - self._start, self._limits)
+            header = parse_chunk_header(read_exact(f, CHUNK_HEADER_SIZE, "a chunk header", offset - self._start), offset - self._start, self._limits)
             if header.tag == TAG_LABL:
                 label = LabelRecord.from_payload(read_chunk_at(f, offset, limits=self._limits).data(), self.info.vertex_count, self._limits)
                 firsts.append(label.first_frame)
@@ -240,17 +240,6 @@ class Reader:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-def _read_full(f: BinaryIO, size: int) -> bytes:
-    """Up to ``size`` bytes, fewer only at the end of the file (``read`` may return short counts)."""
-    parts, remaining = [], size
-    while remaining:
-        block = f.read(remaining)
-        if not block:
-            break
-        parts.append(block)
-        remaining -= len(block)
-    return b"".join(parts)
 
 
 def _is_seekable(f) -> bool:

@@ -30,17 +30,24 @@ import numpy as np, rtcodec
 def rss():  # current resident set, bytes (ru_maxrss would carry the parent's high-water mark across exec)
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmRSS:"))
-baseline = rss()
-peak = baseline
+cold = rss()
+# a player has the decoder's code loaded: decode a 3-vertex stream once, so the warm baseline holds it
+tiny = rtcodec.Animation(np.random.default_rng(0).normal(size=(4, 3, 3)).astype(np.float32), np.array([[0, 1, 2]]))
+for _ in rtcodec.decode(rtcodec.encode(tiny, tol=0.01), sigma=1, tau=3):
+    pass
+warm = rss()
+peak = warm
 tracemalloc.start()
 with rtcodec.open(sys.argv[1], smooth=sys.argv[2] == "1", sigma=1, tau=3) as reader:
     after_header = rss()
+    open_traced, open_peak = tracemalloc.get_traced_memory()
+    tracemalloc.reset_peak()
     count = 0
     for frame in reader:
         count += 1
         peak = max(peak, rss())
-traced_peak = tracemalloc.get_traced_memory()[1]
-print(json.dumps(dict(baseline=baseline, after_header=after_header, peak=peak, traced_peak=traced_peak, frames=count)))
+frames_peak = tracemalloc.get_traced_memory()[1]
+print(json.dumps(dict(cold=cold, warm=warm, after_header=after_header, peak=peak, open_peak=open_peak, frames_peak=frames_peak, frames=count)))
 """
 
 
@@ -109,15 +116,21 @@ def main(argv=None) -> int:
         ratio = f"{fps / reference:.2f}x" if reference else ""
         print(f"| {name} | {fps:,.0f} | {ratio} |")
     print()
-    print("| streaming decode | baseline RSS MiB | after header MiB | peak RSS MiB | peak - baseline MiB | traced peak MiB | base mesh + 7 frames MiB |")
-    print("|---|---|---|---|---|---|---|")
+    mib = 1 << 20
+    frame_size = n * 3 * 4
+    budget = (n * 3 * 8 + animation.faces.size * 4 + 3 * 7 * frame_size) / mib
+    print("Peak RSS of a streaming decode (`rtcodec.open`, iteration) in a fresh process. cold: after `import rtcodec`; "
+          "warm: after decoding a 3-vertex stream once (the decoder's code loaded, as in a player). traced: Python "
+          "allocations (tracemalloc) while opening (header, base mesh, smoothing rings) and while reading the frames. "
+          f"budget: base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames = {budget:.2f} MiB.\n")
+    print("| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for smooth in ("0", "1"):
         out = subprocess.run([sys.executable, "-c", _RSS_CHILD, str(path), smooth], capture_output=True, text=True, check=True)
         r = json.loads(out.stdout)
-        mib = 1 << 20
-        budget = (n * 3 * 8 + 7 * n * 12) / mib
         label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
-        print(f"| {label} | {r['baseline'] / mib:.1f} | {r['after_header'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['baseline']) / mib:.1f} | {r['traced_peak'] / mib:.2f} | {budget:.2f} |")
+        print(f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['warm']) / mib:.1f} | {(r['peak'] - r['cold']) / mib:.1f} | "
+              f"{r['open_peak'] / mib:.2f} | {r['frames_peak'] / mib:.2f} | {budget:.2f} |")
     return 0
 
 

@@ -11,6 +11,7 @@ here must agree.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import construct as cs
@@ -28,7 +29,7 @@ from .constants import (
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
-from .intcode import pack_ints, pack_uints, pack_varints, segment_cumsum, unpack_ints, unpack_uints, unpack_varints
+from .intcode import ByteCursor, pack_ints, pack_uints, pack_varints, segment_cumsum, unpack_ints, unpack_uints
 from .limits import Limits
 
 __all__ = [
@@ -37,6 +38,8 @@ __all__ = [
     "MetadataRecord",
     "LabelRecord",
     "TransformTable",
+    "TransformReader",
+    "TransformBlock",
     "SmallTable",
     "FrameIndex",
     "EndRecord",
@@ -259,7 +262,15 @@ class LabelRecord:
 
 # --- RTTB ---------------------------------------------------------------------
 
-_RTTB = cs.Struct("piece_count" / cs.Int32ul, "key_count" / cs.Int32ul, "translation_step" / cs.Float64l, "predictor_order" / cs.Int8ul)
+_RTTB = cs.Struct(
+    "piece_count" / cs.Int32ul,
+    "key_count" / cs.Int32ul,
+    "translation_step" / cs.Float64l,
+    "predictor_order" / cs.Int8ul,
+    "block_frame_count" / cs.Int16ul,
+)
+DEFAULT_BLOCK_FRAME_COUNT = 16
+"""Frames per RTTB block: a streaming decoder holds one block's keys (at most P x 16)."""
 
 
 def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
@@ -275,27 +286,139 @@ def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
     return residual
 
 
-def _unpredict(residual: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
-    levels = [starts]
-    for _ in range(order - 1):
-        nxt = np.unique(np.concatenate([levels[-1], levels[-1] + 1]))
-        levels.append(nxt[nxt < len(residual)])
-    values = residual
-    for level in reversed(levels):
-        values = segment_cumsum(values, level)
-    return values
+def _block_ranges(frame_count: int, block_frame_count: int) -> list[tuple[int, int]]:
+    return [(f, min(f + block_frame_count, frame_count)) for f in range(0, frame_count, block_frame_count)]
+
+
+def _segment_starts(pieces: np.ndarray) -> np.ndarray:
+    """Indices where a run of equal ``pieces`` begins (pieces sorted piece-major)."""
+    return np.flatnonzero(np.concatenate([[True], pieces[1:] != pieces[:-1]])) if pieces.size else np.zeros(0, dtype=np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class TransformBlock:
+    """The keys that start inside one RTTB block, piece-major then in time order."""
+
+    first_frame: int  # window frame of the block's first frame
+    frame_count: int
+    pieces: np.ndarray  # int64 (k,)
+    key_frames: np.ndarray  # int64 (k,): window frame where each key starts
+    values: np.ndarray  # int64 (k, 6): rx ry rz tx ty tz
+
+
+class TransformReader:
+    """Parse an RTTB payload incrementally: the fixed part on construction, then
+    :meth:`blocks` one at a time, so a decoder holds one block's keys, not the window's.
+
+    ``source`` has ``read_exact(n)`` and ``read_varints(count, field=)``: a
+    :class:`~rtcodec.format.intcode.ByteCursor` or a chunk's ``PayloadReader``.
+    """
+
+    def __init__(self, source, payload_size: int, piece_count: int, frame_count: int):
+        name = "RTTB"
+        raw = _parse_fixed(_RTTB, source.read_exact(min(_RTTB.sizeof(), payload_size)), name)
+        if raw.piece_count != piece_count:
+            raise CorruptDataError(describe("RTTB piece_count differs from LABL", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
+        _finite_positive(raw.translation_step, name, "translation_step")
+        if raw.predictor_order not in (1, 2):
+            raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
+        if raw.block_frame_count < 1:
+            raise CorruptDataError(describe("RTTB block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
+        self._ranges = _block_ranges(frame_count, raw.block_frame_count)
+        mask_size = sum((piece_count * (end - max(start, 1)) + 7) // 8 for start, end in self._ranges)
+        smallest = _RTTB.sizeof() + 8 * piece_count + mask_size + 6 * raw.key_count
+        if payload_size < smallest:
+            raise CorruptDataError(describe("RTTB too short for its steps, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
+        steps = np.frombuffer(source.read_exact(8 * piece_count), dtype="<f8").astype(np.float64)
+        if piece_count and (not np.isfinite(steps).all() or steps.min() <= 0):
+            raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_steps"))
+        self._source = source
+        self.piece_count = piece_count
+        self.frame_count = frame_count
+        self.key_count = raw.key_count
+        self.translation_step = raw.translation_step
+        self.predictor_order = raw.predictor_order
+        self.block_frame_count = raw.block_frame_count
+        self.rotation_steps = steps
+
+    def blocks(self) -> Iterator[TransformBlock]:
+        """Yield each block once, in order; raise if the keys do not add up to ``key_count``."""
+        p = self.piece_count
+        last_value = np.zeros((p, 6), dtype=np.int64)
+        last_diff = np.zeros((p, 6), dtype=np.int64)
+        keys_seen = np.zeros(p, dtype=np.int64)
+        total = 0
+        for number, (start, end) in enumerate(self._ranges):
+            changes_from = max(start, 1)
+            bit_count = p * (end - changes_from)
+            bits = np.unpackbits(np.frombuffer(self._source.read_exact((bit_count + 7) // 8), dtype=np.uint8), bitorder="little", count=bit_count)
+            starts_here = np.zeros((p, end - start), dtype=bool)
+            starts_here[:, changes_from - start :] = bits.reshape(p, end - changes_from)
+            if start == 0:
+                starts_here[:, 0] = True  # every piece has a key at window frame 0
+            pieces, offsets = np.nonzero(starts_here)
+            total += pieces.size
+            if total > self.key_count:
+                raise CorruptDataError(describe("RTTB change masks hold more keys than key_count", expected=self.key_count, found=f"> {total - pieces.size}", chunk="RTTB", field=f"block {number} mask"))
+            values = np.empty((pieces.size, 6), dtype=np.int64)
+            if pieces.size:
+                layout = _block_layout(pieces, keys_seen)
+                for component in range(6):  # plane by plane: the parse's temporaries stay a sixth of the block
+                    residual = self._source.read_varints(pieces.size, field=f"block {number} keys, component {component}")
+                    values[:, component] = self._unpredict(residual, pieces, layout, last_value[:, component], last_diff[:, component])
+                keys_seen[pieces[layout.starts]] += layout.lengths
+            yield TransformBlock(start, end - start, pieces.astype(np.int64), offsets.astype(np.int64) + start, values)
+        if total != self.key_count:
+            raise CorruptDataError(describe("RTTB key_count differs from the change masks", expected=total, found=self.key_count, chunk="RTTB", field="key_count"))
+
+    def _unpredict(self, residual, pieces, layout: "_BlockLayout", last_value, last_diff) -> np.ndarray:
+        """Undo the per-piece prediction of spec 4.5 for one component of one block; update the
+        carried per-piece state (``last_value``, ``last_diff``: views of one component)."""
+        if self.predictor_order == 1:
+            difference = residual
+        else:
+            # d[k] = v[k] - v[k-1] restarts at a piece's keys 0 and 1; a run continuing a piece
+            # from the previous block carries that piece's last difference in
+            carried = np.where(layout.carries, last_diff[pieces[layout.restarts]], 0)
+            difference = segment_cumsum(residual, layout.restarts) + np.repeat(carried, layout.run_lengths)
+            last_diff[pieces[layout.ends]] = difference[layout.ends]
+        values = segment_cumsum(difference, layout.starts) + last_value[pieces]
+        last_value[pieces[layout.ends]] = values[layout.ends]
+        return values
+
+
+@dataclass(frozen=True)
+class _BlockLayout:
+    """Where each piece's keys lie in a block (piece-major), for :meth:`TransformReader._unpredict`."""
+
+    starts: np.ndarray  # first key of each piece present
+    lengths: np.ndarray
+    ends: np.ndarray  # last key of each piece present
+    restarts: np.ndarray  # starts, and every key that is its piece's key 0 or 1 (order 2)
+    run_lengths: np.ndarray
+    carries: np.ndarray  # bool per restart: continues its piece's run from an earlier block
+
+
+def _block_layout(pieces: np.ndarray, keys_seen: np.ndarray) -> _BlockLayout:
+    starts = _segment_starts(pieces)
+    lengths = np.diff(np.append(starts, pieces.size))
+    index_in_piece = keys_seen[pieces] + np.arange(pieces.size) - np.repeat(starts, lengths)
+    restarts = np.union1d(starts, np.flatnonzero(index_in_piece <= 1))
+    return _BlockLayout(starts, lengths, starts + lengths - 1, restarts, np.diff(np.append(restarts, pieces.size)), index_in_piece[restarts] >= 2)
 
 
 @dataclass(frozen=True, eq=False)
 class TransformTable:
-    """RTTB: a window's quantised rigid transforms.
+    """RTTB: a window's quantised rigid transforms (spec 4.5).
 
     ``rotation_steps`` float64 (P,): step of piece p's rotation vector (radians).
     ``change_mask`` bool (P, F-1): a new key starts at frame f+1 of piece p.
     ``rotation_ints``/``translation_ints`` int64 (K, 3), keys piece-major in time
     order. Stored as per-piece residuals of ``predictor_order`` (1: difference to
-    the previous key, 2: difference of differences), one component plane after
-    another, as zigzag varints. Values = ints * step.
+    the previous key, 2: difference of differences), in blocks of
+    ``block_frame_count`` frames: per block the change mask of its frames, then
+    the residuals of the keys starting in it, one component plane after another,
+    as zigzag varints. Values = ints * step.
     """
 
     translation_step: float
@@ -304,6 +427,7 @@ class TransformTable:
     rotation_ints: np.ndarray
     translation_ints: np.ndarray
     predictor_order: int = 0  # 0: let to_payload choose the smaller of 1 and 2
+    block_frame_count: int = DEFAULT_BLOCK_FRAME_COUNT
 
     @property
     def piece_count(self) -> int:
@@ -319,11 +443,18 @@ class TransformTable:
 
     def _body(self, order: int) -> bytes:
         p, k = self.piece_count, self.key_count
-        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order))
-        mask = np.packbits(self.change_mask.astype(np.uint8).ravel(), bitorder="little").tobytes()
+        frame_count = self.change_mask.shape[1] + 1
+        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=self.block_frame_count))
+        starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
+        key_frames = np.nonzero(starts_at)[1]  # row-major: piece-major, then time: the key order
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
         residual = _predict(values, self.key_offsets()[:-1], order) if k else values
-        return head + np.asarray(self.rotation_steps, dtype="<f8").tobytes() + mask + pack_varints(residual.T.ravel())
+        parts = [head, np.asarray(self.rotation_steps, dtype="<f8").tobytes()]
+        for start, end in _block_ranges(frame_count, self.block_frame_count):
+            parts.append(np.packbits(starts_at[:, max(start, 1) : end].astype(np.uint8).ravel(), bitorder="little").tobytes())
+            in_block = (key_frames >= start) & (key_frames < end)
+            parts.append(pack_varints(residual[in_block].T.ravel()))
+        return b"".join(parts)
 
     def to_payload(self) -> bytes:
         if self.predictor_order:
@@ -334,35 +465,19 @@ class TransformTable:
 
     @classmethod
     def from_payload(cls, data: bytes, piece_count: int, frame_count: int) -> "TransformTable":
-        name = "RTTB"
-        raw = _parse_fixed(_RTTB, data, name)
-        if raw.piece_count != piece_count:
-            raise CorruptDataError(describe("RTTB piece_count differs from LABL", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
-        _finite_positive(raw.translation_step, name, "translation_step")
-        if raw.predictor_order not in (1, 2):
-            raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
-        offset = _RTTB.sizeof()
-        steps_size = 8 * piece_count
-        mask_bits = piece_count * (frame_count - 1)
-        mask_size = (mask_bits + 7) // 8
-        if len(data) < offset + steps_size + mask_size:
-            raise CorruptDataError(describe("RTTB too short for its steps and change mask", expected=f">= {offset + steps_size + mask_size} bytes", found=len(data), chunk=name))
-        steps = np.frombuffer(data, dtype="<f8", count=piece_count, offset=offset).astype(np.float64)
-        if piece_count and (not np.isfinite(steps).all() or steps.min() <= 0):
-            raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_steps"))
-        offset += steps_size
-        bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8, count=mask_size, offset=offset), bitorder="little", count=mask_bits)
-        mask = bits.astype(bool).reshape(piece_count, max(frame_count - 1, 0))
-        offset += mask_size
-        key_count = piece_count + int(bits.sum())
-        if key_count != raw.key_count:
-            raise CorruptDataError(describe("RTTB key_count differs from the change mask", expected=key_count, found=raw.key_count, chunk=name, field="key_count"))
-        residual, used = unpack_varints(data, offset, key_count * 6, chunk=name, field="keys")
-        _exact_length(data, offset + used, name)
-        residual = residual.reshape(6, key_count).T
-        table = cls(raw.translation_step, steps, mask, residual[:, :3], residual[:, 3:], raw.predictor_order)
-        values = _unpredict(residual, table.key_offsets()[:-1], raw.predictor_order) if key_count else residual
-        return cls(raw.translation_step, steps, mask, values[:, :3].copy(), values[:, 3:].copy(), raw.predictor_order)
+        cursor = ByteCursor(data, "RTTB")
+        reader = TransformReader(cursor, len(data), piece_count, frame_count)
+        blocks = list(reader.blocks())
+        _exact_length(data, cursor.position, "RTTB")
+        pieces = np.concatenate([b.pieces for b in blocks]) if blocks else np.zeros(0, dtype=np.int64)
+        key_frames = np.concatenate([b.key_frames for b in blocks]) if blocks else np.zeros(0, dtype=np.int64)
+        values = np.concatenate([b.values for b in blocks]) if blocks else np.zeros((0, 6), dtype=np.int64)
+        order = np.lexsort((key_frames, pieces))
+        mask = np.zeros((piece_count, max(frame_count - 1, 0)), dtype=bool)
+        later = key_frames > 0
+        mask[pieces[later], key_frames[later] - 1] = True
+        values = values[order]
+        return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count)
 
 
 # --- SMAL ---------------------------------------------------------------------

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import BinaryIO
 
 import construct as cs
+import numpy as np
 import zstandard
 
 from ..errors import (
@@ -46,6 +47,7 @@ from .constants import (
     VERSION_MAJOR,
     VERSION_MINOR,
 )
+from .intcode import unpack_varints
 from .limits import DEFAULT_LIMITS, Limits
 
 __all__ = [
@@ -166,11 +168,26 @@ class PayloadReader:
             _check_zstd_frame_header(chunk.stored, chunk.header.decoded_size, self._where)
             self._raw = None
             self._stream = zstandard.ZstdDecompressor().stream_reader(chunk.stored, read_across_frames=False)
+        self._pending = b""  # pulled from the stream, not yet read
 
     @property
     def position(self) -> int:
         """Decoded payload bytes read so far."""
         return self._position
+
+    def _pull(self, size: int) -> bytes:
+        """Up to ``size`` more bytes from the zstd stream (fewer only at its end)."""
+        parts, remaining = [], size
+        try:
+            while remaining:
+                block = self._stream.read(remaining)
+                if not block:
+                    break
+                parts.append(block)
+                remaining -= len(block)
+        except zstandard.ZstdError as exc:
+            raise CorruptDataError(describe(f"zstd payload does not decode ({exc})", field="payload", **self._where)) from None
+        return b"".join(parts)
 
     def read_exact(self, size: int) -> bytes:
         end = self._position + size
@@ -179,21 +196,34 @@ class PayloadReader:
         if self._raw is not None:
             out = bytes(self._raw[self._position : end])
         else:
-            parts, remaining = [], size
-            try:
-                while remaining:
-                    block = self._stream.read(remaining)
-                    if not block:
-                        break
-                    parts.append(block)
-                    remaining -= len(block)
-            except zstandard.ZstdError as exc:
-                raise CorruptDataError(describe(f"zstd payload does not decode ({exc})", field="payload", **self._where)) from None
-            out = b"".join(parts)
-            if remaining:
+            out = self._pending[:size]
+            self._pending = self._pending[size:]
+            if len(out) < size:
+                out += self._pull(size - len(out))
+            if len(out) < size:
                 raise CorruptDataError(describe("zstd payload ended early", expected=f"{size} bytes", found=len(out), field="payload", **self._where))
         self._position = end
         return out
+
+    def read_varints(self, count: int, *, field: str) -> np.ndarray:
+        """The next ``count`` zigzag varints (spec 4.5) as int64; reads ahead at most what they need plus 4 KiB."""
+        left = self._chunk.header.decoded_size - self._position
+        if self._raw is not None:
+            window = self._raw[self._position : self._position + min(left, count * 10)]
+            values, used = unpack_varints(window, 0, count, chunk=self._where["chunk"], field=field)
+        else:
+            buffered = self._pending
+            found = _terminator_count(buffered)
+            while found < count and len(buffered) < left:
+                more = self._pull(min(left - len(buffered), max(count - found, 4096)))
+                if not more:
+                    break
+                buffered += more
+                found += _terminator_count(more)
+            values, used = unpack_varints(buffered, 0, count, chunk=self._where["chunk"], field=field)
+            self._pending = buffered[used:]
+        self._position += used
+        return values
 
     def close(self) -> None:
         """Raise unless the whole payload was read and the zstd frame ended there."""
@@ -207,6 +237,11 @@ class PayloadReader:
             if extra:
                 raise CorruptDataError(describe("zstd frame longer than decoded_size", field="payload", **self._where))
             self._stream.close()
+
+
+def _terminator_count(data: bytes) -> int:
+    """Varints ending in ``data``: bytes with the continuation bit clear."""
+    return int(np.count_nonzero(np.frombuffer(data, dtype=np.uint8) < 0x80))
 
 
 def _header_bytes(tag: bytes, header_size: int, flags: int, codec: int, payload_size: int, decoded_size: int, crc32: int = 0) -> bytes:

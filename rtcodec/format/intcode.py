@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import CorruptDataError, TruncatedError, describe
 
-__all__ = ["zigzag", "unzigzag", "pack_uints", "unpack_uints", "pack_ints", "unpack_ints", "packed_size"]
+__all__ = ["zigzag", "unzigzag", "pack_uints", "unpack_uints", "pack_ints", "unpack_ints", "packed_size", "pack_varints", "unpack_varints", "ByteCursor"]
 
 _WIDTH_DTYPES = {1: np.dtype("<u1"), 2: np.dtype("<u2"), 4: np.dtype("<u4"), 8: np.dtype("<u8")}
 
@@ -132,3 +132,31 @@ def segment_cumsum(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
     lengths = np.diff(np.append(starts, values.shape[0]))
     before = total[starts] - values[starts]
     return total - np.repeat(before, lengths, axis=0)
+
+
+class ByteCursor:
+    """Sequential reads from a payload held in memory, with the interface of
+    :class:`~rtcodec.format.framing.PayloadReader`: ``read_exact(n)``, ``read_varints(count)``,
+    ``position``; running past the end raises :class:`CorruptDataError` naming ``chunk``."""
+
+    def __init__(self, data: bytes | memoryview, chunk: str):
+        self._data = memoryview(data)
+        self._chunk = chunk
+        self.position = 0
+
+    @property
+    def remaining(self) -> int:
+        return len(self._data) - self.position
+
+    def read_exact(self, size: int) -> bytes:
+        if size > self.remaining:
+            raise CorruptDataError(describe("read past the payload", expected=f"{size} more bytes", found=self.remaining, chunk=self._chunk, offset=self.position))
+        out = bytes(self._data[self.position : self.position + size])
+        self.position += size
+        return out
+
+    def read_varints(self, count: int, *, field: str) -> np.ndarray:
+        window = self._data[self.position : self.position + count * _VARINT_MAX_SIZE]
+        values, used = unpack_varints(window, 0, count, chunk=self._chunk, field=field)
+        self.position += used
+        return values

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CorruptDataError, InvalidArgumentError, TruncatedError, UnsupportedVersionError, describe
-from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader, TransformTable
+from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader
 from ..format.constants import (
     MESH_CODEC_RAW,
     TAG_END,
@@ -114,7 +114,7 @@ class Decoder:
         self.end: EndRecord | None = None
         self._header: StreamHeader | None = None
         self._label: LabelRecord | None = None
-        self._table: TransformTable | None = None
+        self._table: Chunk | None = None  # the window's RTTB, parsed as its frames are read
         self._windows: list[WindowDecoder] = []  # complete windows not yet read out
         self._frames: Iterator[np.ndarray] | None = None
         self._smoother: StreamingSmoother | None = None
@@ -195,7 +195,7 @@ class Decoder:
         if tag == TAG_RTTB:
             if self._label is None or self._table is not None:
                 self._expect(chunk, "'RTTB' right after 'LABL'")
-            self._table = TransformTable.from_payload(chunk.data(), self._label.piece_count, self._label.frame_count)
+            self._table = chunk
             if self._label.small_count == 0:
                 self._close_window(None)
             return

@@ -211,8 +211,7 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
     """float32 ``(F, N, 3)``: what the decoder makes of one window's chunk bytes, unsmoothed."""
     label_chunk, table_chunk, small_chunk = chunks
     label = LabelRecord.from_payload(parse_chunk(label_chunk).data(), vertex_count, DEFAULT_LIMITS)
-    table = TransformTable.from_payload(parse_chunk(table_chunk).data(), label.piece_count, label.frame_count)
-    window = WindowDecoder(label, table, parse_chunk(small_chunk) if small_chunk else None, base)
+    window = WindowDecoder(label, parse_chunk(table_chunk), parse_chunk(small_chunk) if small_chunk else None, base)
     return np.stack(list(window.iter_frames()))
 
 

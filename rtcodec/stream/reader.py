@@ -26,7 +26,7 @@ from typing import BinaryIO
 import numpy as np
 
 from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, TruncatedError, describe
-from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord, TransformTable
+from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord
 from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, TAG_END, TAG_FIDX, TAG_LABL, TAG_RTTB, TAG_SMAL
 from ..format.framing import parse_chunk_header, read_chunk_at, read_exact
 from ..format.limits import DEFAULT_LIMITS, Limits
@@ -65,8 +65,7 @@ class Reader:
         try:
             self._start = self._file.tell() if self._seekable else 0
             self._mesh_cache: dict = {}
-            self._head_decoder = Decoder(smooth=False, limits=limits, mesh_cache=self._mesh_cache)
-            self._read_info()
+            self._read_info(Decoder(smooth=False, limits=limits, mesh_cache=self._mesh_cache))
             self.sigma, self.tau = resolve_smoothing(self.info.header, smooth, sigma, tau)
             if self._seekable:
                 self._read_tail()
@@ -76,8 +75,8 @@ class Reader:
 
     # -- set-up -----------------------------------------------------------------
 
-    def _read_info(self) -> None:
-        decoder = self._head_decoder
+    def _read_info(self, decoder: Decoder) -> None:
+        """Read up to the base mesh; keep the bytes read only when the input cannot seek back."""
         self._prefix = bytearray()
         while decoder.info is None:
             block = self._file.read(READ_BLOCK_SIZE)
@@ -89,6 +88,8 @@ class Reader:
             for _ in decoder:
                 break  # reading frames is not the point; info is set by the pump
         self.info: StreamInfo = decoder.info
+        if self._seekable:
+            self._prefix = bytearray()
 
     def _read_tail(self) -> None:
         f = self._file
@@ -168,14 +169,13 @@ class Reader:
         table_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
         if table_chunk.tag != TAG_RTTB:
             raise CorruptDataError(describe("LABL not followed by RTTB", expected="'RTTB'", found=table_chunk.header.name, offset=offset))
-        table = TransformTable.from_payload(table_chunk.data(), label.piece_count, label.frame_count)
         small_chunk = None
         if label.small_count:
             offset += table_chunk.header.total_size
             small_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
             if small_chunk.tag != TAG_SMAL:
                 raise CorruptDataError(describe("window with small vertices lacks SMAL", expected="'SMAL'", found=small_chunk.header.name, offset=offset))
-        window = WindowDecoder(label, table, small_chunk, self.info.base)
+        window = WindowDecoder(label, table_chunk, small_chunk, self.info.base)
         self._windows[number] = window
         if len(self._windows) > _CACHED_WINDOW_COUNT:
             self._windows.popitem(last=False)

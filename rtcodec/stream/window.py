@@ -8,42 +8,42 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import CorruptDataError, describe
-from ..format.chunks import LabelRecord, SmallTable, TransformTable
+from ..format.chunks import LabelRecord, SmallTable, TransformReader, TransformTable
 from ..format.constants import SMALL_CODING_EXACT
 from ..format.framing import Chunk
 from ..format.intcode import read_packed_uints, unzigzag
 from ..rt.basis import rotation_matrices
-from ..rt.quantize import key_frames_from_mask, piece_pivots
+from ..rt.quantize import piece_pivots
 
 __all__ = ["WindowDecoder"]
 
-_KEY_BLOCK = 2048
+_KEY_BATCH = 512
+
 
 
 class WindowDecoder:
-    """The frames of one window: ``iter_frames()`` in order (bounded memory) or ``frame(f)``.
+    """The frames of one window: ``iter_frames()`` in order or ``frame(f)`` by random access.
 
     Output is float32 ``(N, 3)``, computed in float64 as spec/rtb-v1.md section 5 says.
+    ``iter_frames`` streams both tables: it holds one RTTB block's keys and one SMAL
+    row at a time. ``frame`` parses the window's whole RTTB once and keeps its keys.
+    The RTTB's fixed part and the SMAL header are checked on construction.
     """
 
-    def __init__(self, label: LabelRecord, table: TransformTable, small_chunk: Chunk | None, base: np.ndarray):
+    def __init__(self, label: LabelRecord, table_chunk: Chunk, small_chunk: Chunk | None, base: np.ndarray):
         self.first_frame = label.first_frame
         self.frame_count = label.frame_count
         self.base = base
         labels = label.labels
         p = label.piece_count
+        self._piece_count = p
         self._small = np.flatnonzero(labels < 0)
-        pivots = piece_pivots(base, labels, p)
-        offsets, _ = key_frames_from_mask(table.change_mask)
-        piece_of_key = np.repeat(np.arange(p), np.diff(offsets))
-        self._key_offsets = offsets
-        self._change_mask = table.change_mask
-        with np.errstate(over="ignore", invalid="ignore"):  # huge stored values: checked just below, without warnings
-            rotations = rotation_matrices(table.rotation_ints * table.rotation_steps[piece_of_key][:, None])
-            translations = table.translation_ints * table.translation_step + pivots[piece_of_key]
-        if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
-            raise CorruptDataError(describe("transform values are not finite", chunk="RTTB", field="keys"))
-        self._affine = np.concatenate([rotations.reshape(-1, 9), translations], axis=1)  # (K, 12)
+        self._pivots = piece_pivots(base, labels, p)
+        self._table_chunk = table_chunk
+        fixed = TransformReader(table_chunk.reader(), table_chunk.header.decoded_size, p, self.frame_count)
+        self._translation_step = fixed.translation_step
+        self._rotation_steps = fixed.rotation_steps
+        self._random_access: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (transforms, key offsets, change mask)
         self._small_chunk = small_chunk
         self._small_header = None
         self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
@@ -69,21 +69,42 @@ class WindowDecoder:
             # a small vertex without a reference piece starts from its base position
             self._small_origin = np.where(referenced[:, None], 0.0, base[self._small])
         self._moved_count = moved.size
-        relative = base[moved] - pivots[moved_pieces]
-        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for vertex j moved by piece p is linear
-        # in the per-piece 12-vector (R row-major, then t + c): one sparse (3N x 12P) product per frame
-        rows = (3 * moved[:, None, None] + np.arange(3)[None, :, None]).repeat(4, axis=2)
-        rotation_columns = 12 * moved_pieces[:, None, None] + 3 * np.arange(3)[None, :, None] + np.arange(3)[None, None, :]
-        translation_columns = 12 * moved_pieces[:, None, None] + 9 + np.arange(3)[None, :, None]
-        columns = np.concatenate([rotation_columns, translation_columns], axis=2)
-        values = np.concatenate([np.broadcast_to(relative[:, None, :], (moved.size, 3, 3)), np.ones((moved.size, 3, 1))], axis=2)
-        self._moves = sp.csr_matrix((values.ravel(), (rows.ravel(), columns.ravel())), shape=(3 * base.shape[0], 12 * p))
+        relative = base[moved] - self._pivots[moved_pieces]
+        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for vertex j moved by piece p is linear in
+        # the per-piece 12-vector [c, i] of _transforms: one sparse (3N x 12P) product per frame, 12 values
+        # per vertex (4x faster than gathering per vertex with numpy)
+        by_vertex = np.argsort(moved)
+        moved, moved_pieces, relative = moved[by_vertex], moved_pieces[by_vertex], relative[by_vertex]
+        row_sizes = np.zeros((base.shape[0], 3), dtype=np.int32)
+        row_sizes[moved] = 4
+        row_starts = np.concatenate([[0], np.cumsum(row_sizes.ravel())]).astype(np.int32)
+        columns = (12 * moved_pieces[:, None, None] + 3 * np.arange(4)[None, None, :] + np.arange(3)[None, :, None]).astype(np.int32)
+        values = np.empty((moved.size, 3, 4))
+        values[:, :, :3] = relative[:, None, :]
+        values[:, :, 3] = 1.0
+        self._moves = sp.csr_matrix((values.ravel(), columns.ravel(), row_starts), shape=(3 * base.shape[0], 12 * p))
 
-    def _rigid(self, keys: np.ndarray) -> np.ndarray:
-        """float64 ``(N, 3)``: vertices moved by the keys in force (0 for vertices no piece moves)."""
+    def _transforms(self, pieces: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """float64 ``(k, 4, 3)`` per key: ``[c, i] = R[i, c]`` for c < 3, then ``t + pivot``.
+
+        Worked out ``_KEY_BATCH`` keys at a time: Rodrigues' temporaries stay small."""
+        out = np.empty((pieces.size, 4, 3))
+        for start in range(0, pieces.size, _KEY_BATCH):
+            batch = slice(start, start + _KEY_BATCH)
+            with np.errstate(over="ignore", invalid="ignore"):  # huge stored values: checked just below, without warnings
+                rotations = rotation_matrices(values[batch, :3] * self._rotation_steps[pieces[batch]][:, None])
+                translations = values[batch, 3:] * self._translation_step + self._pivots[pieces[batch]]
+            if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
+                raise CorruptDataError(describe("transform values are not finite", chunk="RTTB", field="keys"))
+            out[batch, :3] = rotations.transpose(0, 2, 1)
+            out[batch, 3] = translations
+        return out
+
+    def _rigid(self, transforms: np.ndarray) -> np.ndarray:
+        """float64 ``(N, 3)``: vertices moved by the per-piece ``transforms`` (0 for the others)."""
         if not self._moved_count:
             return np.zeros((self.base.shape[0], 3))
-        return (self._moves @ self._affine[keys].ravel()).reshape(-1, 3)
+        return (self._moves @ transforms.ravel()).reshape(-1, 3)
 
     def _with_small(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
         # finite float64 transforms and steps can still overflow float32, and exact small
@@ -105,35 +126,54 @@ class WindowDecoder:
         return rigid.astype(np.float32)
 
     def iter_frames(self) -> Iterator[np.ndarray]:
-        """Yield the window's frames in order, reading SMAL one frame at a time."""
-        keys = self._key_offsets[:-1].copy()
-        reader = None
+        """Yield the window's frames in order, reading RTTB one block and SMAL one row at a time."""
+        table_reader = self._table_chunk.reader()
+        table = TransformReader(table_reader, self._table_chunk.header.decoded_size, self._piece_count, self.frame_count)
+        in_force = np.zeros((self._piece_count, 4, 3))
+        small_reader = None
         running = None
         if self._small.size:
-            reader = self._small_chunk.reader()
-            reader.read_exact(self._values_offset)
+            small_reader = self._small_chunk.reader()
+            small_reader.read_exact(self._values_offset)
             value_count = self._small.size * 3
             running = np.zeros((self._small.size, 3), dtype=np.int64)
-        for f in range(self.frame_count):
-            if f:
-                keys += self._change_mask[:, f - 1]
-            rigid = self._rigid(keys)
-            if reader is not None:
-                row = read_packed_uints(reader.read_exact, value_count, chunk="SMAL", field=f"frame {f}", offset=self._small_chunk.header.offset)
-                running += unzigzag(row).reshape(-1, 3)
-            yield self._with_small(rigid, running)
-        if reader is not None:
-            reader.close()
+        for block in table.blocks():
+            pieces = block.pieces
+            transforms = self._transforms(pieces, block.values)
+            by_frame = np.argsort(block.key_frames, kind="stable")
+            bounds = np.searchsorted(block.key_frames[by_frame], np.arange(block.first_frame, block.first_frame + block.frame_count + 1))
+            first_frame, frame_count = block.first_frame, block.frame_count
+            del block  # one block's keys at a time: drop them before the next block is parsed
+            for f in range(frame_count):
+                starting = by_frame[bounds[f] : bounds[f + 1]]
+                in_force[pieces[starting]] = transforms[starting]
+                rigid = self._rigid(in_force)
+                if small_reader is not None:
+                    frame_number = first_frame + f
+                    row = read_packed_uints(small_reader.read_exact, value_count, chunk="SMAL", field=f"frame {frame_number}", offset=self._small_chunk.header.offset)
+                    running += unzigzag(row).reshape(-1, 3)
+                yield self._with_small(rigid, running)
+            del transforms
+        table_reader.close()
+        if small_reader is not None:
+            small_reader.close()
 
     def frame(self, index: int) -> np.ndarray:
         """Frame ``index`` of the window (0-based), by random access."""
         if not 0 <= index < self.frame_count:
             raise IndexError(index)
-        keys = self._key_offsets[:-1] + self._change_mask[:, :index].sum(axis=1)
+        if self._random_access is None:
+            table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count)
+            offsets = table.key_offsets()
+            pieces = np.repeat(np.arange(self._piece_count), np.diff(offsets))
+            values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
+            self._random_access = (self._transforms(pieces, values), offsets, table.change_mask)
+        transforms, offsets, change_mask = self._random_access
+        keys = offsets[:-1] + change_mask[:, :index].sum(axis=1)
         ints = None
         if self._small.size:
             if self._small_ints is None:
-                table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count, len(self._key_offsets) - 1)
+                table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count, self._piece_count)
                 self._small_ints = table.ints
             ints = self._small_ints[index]
-        return self._with_small(self._rigid(keys), ints)
+        return self._with_small(self._rigid(transforms[keys]), ints)

@@ -1,0 +1,131 @@
+"""RTTB blocks (spec 4.5): byte layout, round trips for any block size, and the streaming parse."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rtcodec.errors import CorruptDataError, RtbFormatError
+from rtcodec.format.chunks import TransformReader, TransformTable
+from rtcodec.format.constants import TAG_RTTB
+from rtcodec.format.framing import build_chunk, parse_chunk
+from rtcodec.format.intcode import ByteCursor
+
+
+def _one_piece_table(order: int, block_frame_count: int) -> TransformTable:
+    # one piece, keys at frames 0, 1 and 2 whose rx is 5, 7, 10 (every other component 0)
+    rotation = np.array([[5, 0, 0], [7, 0, 0], [10, 0, 0]])
+    return TransformTable(0.5, np.array([0.25]), np.array([[True, True]]), rotation, np.zeros((3, 3), dtype=np.int64), order, block_frame_count)
+
+
+def test_bytes_match_the_spec_example():
+    """spec 4.5's worked example: order 2 residuals 5, 2, 1; blocks of 2 frames."""
+    payload = _one_piece_table(2, 2).to_payload()
+    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 2, 2) + struct.pack("<d", 0.25)
+    block0 = bytes([0b1]) + bytes([10, 4]) + bytes(10)  # mask of frame 1; rx zigzag(5), zigzag(2); 5 more planes of 2
+    block1 = bytes([0b1]) + bytes([2]) + bytes(5)  # mask of frame 2; rx zigzag(1); 5 more planes of 1
+    assert payload == fixed + block0 + block1
+
+
+def test_order_1_and_one_block():
+    payload = _one_piece_table(1, 16).to_payload()
+    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 1, 16) + struct.pack("<d", 0.25)
+    assert payload == fixed + bytes([0b11]) + bytes([10, 4, 6]) + bytes(15)
+
+
+@st.composite
+def tables(draw):
+    piece_count = draw(st.integers(0, 5))
+    frame_count = draw(st.integers(1, 30))
+    mask = np.array(draw(st.lists(st.booleans(), min_size=piece_count * (frame_count - 1), max_size=piece_count * (frame_count - 1))), dtype=bool)
+    mask = mask.reshape(piece_count, frame_count - 1)
+    key_count = piece_count + int(mask.sum())
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    scale = draw(st.sampled_from([3, 1000, 1 << 40]))
+    ints = rng.integers(-scale, scale, size=(key_count, 6))
+    order = draw(st.sampled_from([0, 1, 2]))
+    block = draw(st.integers(1, frame_count + 3))
+    return TransformTable(1e-3, rng.uniform(1e-5, 1e-3, piece_count), mask, ints[:, :3], ints[:, 3:], order, block), frame_count
+
+
+def _assert_same(parsed: TransformTable, table: TransformTable) -> None:
+    np.testing.assert_array_equal(parsed.change_mask, table.change_mask)
+    np.testing.assert_array_equal(parsed.rotation_ints, table.rotation_ints)
+    np.testing.assert_array_equal(parsed.translation_ints, table.translation_ints)
+    np.testing.assert_array_equal(parsed.rotation_steps, table.rotation_steps)
+    assert parsed.block_frame_count == table.block_frame_count
+
+
+@given(tables())
+def test_round_trip_for_any_block_size(case):
+    table, frame_count = case
+    payload = table.to_payload()
+    _assert_same(TransformTable.from_payload(payload, table.piece_count, frame_count), table)
+
+
+@given(tables())
+def test_streaming_blocks_from_a_zstd_chunk_equal_the_table(case):
+    """Blocks read from the compressed chunk, one at a time, hold exactly the keys starting in them."""
+    table, frame_count = case
+    chunk = parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True))
+    reader = chunk.reader()
+    stream = TransformReader(reader, chunk.header.decoded_size, table.piece_count, frame_count)
+    offsets = table.key_offsets()
+    values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
+    seen = 0
+    next_frame = 0
+    for block in stream.blocks():
+        assert block.first_frame == next_frame
+        next_frame += block.frame_count
+        assert np.all((block.key_frames >= block.first_frame) & (block.key_frames < next_frame))
+        for piece, key_frame, value in zip(block.pieces, block.key_frames, block.values):
+            keys = offsets[piece] + np.flatnonzero(np.concatenate([[True], table.change_mask[piece]])[: key_frame + 1]).size - 1
+            np.testing.assert_array_equal(value, values[keys])
+        seen += block.pieces.size
+    assert next_frame == frame_count and seen == table.key_count
+    reader.close()
+
+
+def test_block_frame_count_zero_is_corrupt():
+    payload = bytearray(_one_piece_table(1, 2).to_payload())
+    payload[17:19] = (0).to_bytes(2, "little")
+    with pytest.raises(CorruptDataError, match="block_frame_count"):
+        TransformTable.from_payload(bytes(payload), 1, 3)
+
+
+@pytest.mark.parametrize("key_count", [2, 4])
+def test_key_count_must_match_the_masks(key_count):
+    payload = bytearray(_one_piece_table(1, 2).to_payload())
+    payload[4:8] = key_count.to_bytes(4, "little")
+    with pytest.raises(RtbFormatError):
+        TransformTable.from_payload(bytes(payload), 1, 3)
+
+
+def test_payload_reader_varints_across_reads():
+    """read_varints and read_exact interleave on a zstd payload whose varints span many stream reads."""
+    from rtcodec.format.intcode import pack_varints
+
+    rng = np.random.default_rng(5)
+    first = rng.integers(-(1 << 50), 1 << 50, 7000)
+    second = rng.integers(-100, 100, 9000)
+    payload = b"ab" + pack_varints(first) + b"cd" + pack_varints(second)
+    for zstd_level in (19, None):
+        chunk = parse_chunk(build_chunk(b"TEST", payload, critical=False, zstd_level=zstd_level))
+        reader = chunk.reader()
+        assert reader.read_exact(2) == b"ab"
+        np.testing.assert_array_equal(reader.read_varints(first.size, field="first"), first)
+        assert reader.read_exact(2) == b"cd"
+        np.testing.assert_array_equal(reader.read_varints(second.size, field="second"), second)
+        reader.close()
+        reader = chunk.reader()
+        reader.read_exact(2)
+        with pytest.raises(CorruptDataError, match="varints run past"):
+            reader.read_varints(first.size + second.size + 10, field="too many")
+    cursor = ByteCursor(payload, "TEST")
+    cursor.read_exact(2)
+    np.testing.assert_array_equal(cursor.read_varints(first.size, field="first"), first)

@@ -238,3 +238,21 @@ def test_automatic_split_recursion(monkeypatch):
     # 64-127 costs 64 < its halves (32 + 32 = 64, not smaller): kept
     assert spans == [(0, 64), (64, 64)]
     assert encode_block(np.zeros((128, 1, 3)), None, None, 0.1, "max", "grow", 0, 19, False)[0].frame_count == 128
+
+
+def test_windows_of_several_rttb_blocks_stream_as_random_access_does():
+    """40-frame windows span three RTTB blocks of 16: streaming (one block of keys at a time),
+    random access (the whole table) and the bound agree; noise makes keys change and some small vertices."""
+    from rtcodec.format.chunks import DEFAULT_BLOCK_FRAME_COUNT
+
+    animation = rigid_bodies(3, 45, noise=0.01, seed=7)
+    data = rtcodec.encode(animation, tol=0.03, window=40, mesh_codec="raw")
+    assert 40 > 2 * DEFAULT_BLOCK_FRAME_COUNT
+    streamed = rtcodec.decode(data, smooth=False).vertices
+    with rtcodec.open(io.BytesIO(data), smooth=False) as reader:
+        random_order = np.random.default_rng(0).permutation(len(reader))
+        picked = {int(i): reader.frame(int(i)) for i in random_order}
+    np.testing.assert_array_equal(np.stack([picked[i] for i in range(len(streamed))]), streamed)
+    assert metrics.max_error(animation.vertices, streamed) <= 0.03
+    first = rtcodec.inspect(data)["windows"][0]
+    assert first["keys"] > 3 * first["pieces"] and first["small_vertices"] > 0  # keys in every block, a SMAL too

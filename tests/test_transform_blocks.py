@@ -25,7 +25,7 @@ def _one_piece_table(order: int, block_frame_count: int) -> TransformTable:
 def test_bytes_match_the_spec_example():
     """spec 4.5's worked example: order 2 residuals 5, 2, 1; blocks of 2 frames."""
     payload = _one_piece_table(2, 2).to_payload()
-    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 2, 2) + struct.pack("<d", 0.25)
+    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 2, 2) + struct.pack("<d", 0.25) + bytes([1, 0])  # references: width 1, none
     block0 = bytes([0b1]) + bytes([10, 4]) + bytes(10)  # mask of frame 1; rx zigzag(5), zigzag(2); 5 more planes of 2
     block1 = bytes([0b1]) + bytes([2]) + bytes(5)  # mask of frame 2; rx zigzag(1); 5 more planes of 1
     assert payload == fixed + block0 + block1
@@ -33,7 +33,7 @@ def test_bytes_match_the_spec_example():
 
 def test_order_1_and_one_block():
     payload = _one_piece_table(1, 16).to_payload()
-    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 1, 16) + struct.pack("<d", 0.25)
+    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 1, 16) + struct.pack("<d", 0.25) + bytes([1, 0])
     assert payload == fixed + bytes([0b11]) + bytes([10, 4, 6]) + bytes(15)
 
 
@@ -50,7 +50,15 @@ def tables(draw):
     ints = rng.integers(-scale, scale, size=(key_count, 6))
     order = draw(st.sampled_from([0, 1, 2]))
     block = draw(st.integers(1, frame_count + 3))
-    return TransformTable(1e-3, rng.uniform(1e-5, 1e-3, piece_count), mask, ints[:, :3], ints[:, 3:], order, block), frame_count
+    references = None
+    pairs = None
+    if draw(st.booleans()):  # an explicit forest: each piece refers to an earlier one or none
+        references = np.array([draw(st.integers(-1, q - 1)) for q in range(piece_count)], dtype=np.int32)
+    else:  # let the encoder choose among random mesh neighbours; correlated translations make it pick some
+        pairs = rng.integers(0, max(piece_count, 1), size=(2 * piece_count, 2))
+        ints[:, 3:] = ints[:1, 3:] + rng.integers(-3, 3, size=(key_count, 3)) if key_count else ints[:, 3:]
+    table = TransformTable(1e-3, rng.uniform(1e-5, 1e-3, piece_count), mask, ints[:, :3], ints[:, 3:], order, block, references, pairs)
+    return table, frame_count
 
 
 def _assert_same(parsed: TransformTable, table: TransformTable) -> None:
@@ -129,3 +137,38 @@ def test_payload_reader_varints_across_reads():
     cursor = ByteCursor(payload, "TEST")
     cursor.read_exact(2)
     np.testing.assert_array_equal(cursor.read_varints(first.size, field="first"), first)
+
+
+def _two_piece_payload(references) -> bytes:
+    table = TransformTable(0.5, np.array([0.25, 0.5]), np.zeros((2, 2), dtype=bool), np.zeros((2, 3), dtype=np.int64),
+                           np.array([[10, 20, 30], [11, 19, 33]]), 1, 16, np.array(references, dtype=np.int32))
+    return table.to_payload()
+
+
+def test_translation_reference_stores_the_difference():
+    """spec 4.5: piece 1 refers to piece 0, so its stored tx ty tz are (11-10, 19-20, 33-30)."""
+    payload = _two_piece_payload([-1, 0])
+    fixed = struct.pack("<IIdBH", 2, 2, 0.5, 1, 16) + struct.pack("<dd", 0.25, 0.5) + bytes([1, 0, 1])
+    planes = bytes([0]) + bytes(2) * 3 + bytes([20, 2]) + bytes([40, 1]) + bytes([60, 6])  # empty mask; rx ry rz; tx ty tz zigzag 10, 1 / 20, -1 / 30, 3
+    assert payload == fixed + planes
+    parsed = TransformTable.from_payload(payload, 2, 3)
+    np.testing.assert_array_equal(parsed.translation_ints, [[10, 20, 30], [11, 19, 33]])
+    np.testing.assert_array_equal(parsed.references, [-1, 0])
+
+
+@pytest.mark.parametrize("stored, match", [([0, 3], "out of range"), ([0, 2], "itself"), ([2, 1], "loop")])
+def test_bad_translation_references(stored, match):
+    payload = bytearray(_two_piece_payload([-1, -1]))
+    offset = 19 + 16 + 1
+    payload[offset : offset + 2] = bytes(stored)
+    with pytest.raises(CorruptDataError, match=match):
+        TransformTable.from_payload(bytes(payload), 2, 3)
+
+
+def test_reference_chains_longer_than_the_limit_are_corrupt():
+    from rtcodec.format.chunks import MAX_REFERENCE_DEPTH, reference_depths
+
+    chain = np.arange(-1, MAX_REFERENCE_DEPTH)  # piece q refers to q - 1: depths 0 .. MAX
+    np.testing.assert_array_equal(reference_depths(chain), np.arange(MAX_REFERENCE_DEPTH + 1))
+    assert reference_depths(np.arange(-1, MAX_REFERENCE_DEPTH + 1)) is None
+    assert reference_depths(np.array([1, 0])) is None

@@ -29,7 +29,7 @@ from .constants import (
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
-from .intcode import ByteCursor, pack_ints, pack_uints, pack_varints, segment_cumsum, unpack_ints, unpack_uints
+from .intcode import ByteCursor, pack_ints, pack_uints, pack_varints, read_packed_uints, unpack_ints, unpack_uints
 from .limits import Limits
 
 __all__ = [
@@ -271,6 +271,8 @@ _RTTB = cs.Struct(
 )
 DEFAULT_BLOCK_FRAME_COUNT = 16
 """Frames per RTTB block: a streaming decoder holds one block's keys (at most P x 16)."""
+MAX_REFERENCE_DEPTH = 8
+"""Longest chain of translation references (spec 4.5): a decoder resolves them in that many passes."""
 
 
 def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
@@ -288,6 +290,66 @@ def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
 
 def _block_ranges(frame_count: int, block_frame_count: int) -> list[tuple[int, int]]:
     return [(f, min(f + block_frame_count, frame_count)) for f in range(0, frame_count, block_frame_count)]
+
+
+def reference_depths(references: np.ndarray) -> np.ndarray | None:
+    """Depth of each piece in the reference forest (0: no reference); None if a chain is longer
+    than :data:`MAX_REFERENCE_DEPTH` or loops."""
+    depth = np.where(references < 0, 0, -1)
+    for level in range(1, MAX_REFERENCE_DEPTH + 1):
+        pending = depth < 0
+        if not pending.any():
+            return depth
+        ready = pending & (depth[np.maximum(references, 0)] == level - 1)
+        depth[ready] = level
+    return None if (depth < 0).any() else depth
+
+
+def choose_translation_references(residual: np.ndarray, starts_at: np.ndarray, piece_pairs: np.ndarray) -> np.ndarray:
+    """Greedy translation references (spec 4.5): int32 ``(P,)``, -1 for none.
+
+    ``residual`` (K, 6) temporal residuals piece-major, ``starts_at`` (P, F) key
+    starts, ``piece_pairs`` (E, 2) pieces adjacent on the mesh. In piece order,
+    piece q takes the earlier adjacent piece (depth below the limit) whose
+    residuals, subtracted where both have a key, leave the smallest sum of
+    absolute values, if that beats no reference.
+    """
+    p, frame_count = starts_at.shape
+    references = np.full(p, -1, dtype=np.int32)
+    if p < 2 or len(piece_pairs) == 0:
+        return references
+    dense = np.zeros((p, frame_count, 3), dtype=np.int64)
+    dense[starts_at] = residual[:, 3:]
+    own_cost = np.abs(dense).sum(axis=(1, 2))
+    pairs = np.unique(np.sort(np.asarray(piece_pairs, dtype=np.int64), axis=1), axis=0)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    pairs = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))]  # by the later piece, then the earlier
+    cost = np.empty(len(pairs), dtype=np.int64)
+    for start in range(0, len(pairs), 256):  # (pairs, F, 3) temporaries in batches
+        earlier, later = pairs[start : start + 256, 0], pairs[start : start + 256, 1]
+        cost[start : start + 256] = np.abs(dense[later] - dense[earlier] * starts_at[later][:, :, None]).sum(axis=(1, 2))
+    bounds = np.searchsorted(pairs[:, 1], np.arange(p + 1))
+    depth = np.zeros(p, dtype=np.int64)
+    for q in np.flatnonzero(bounds[1:] > bounds[:-1]):
+        candidates, candidate_cost = pairs[bounds[q] : bounds[q + 1], 0], cost[bounds[q] : bounds[q + 1]]
+        allowed = depth[candidates] < MAX_REFERENCE_DEPTH
+        if not allowed.any():
+            continue
+        best = int(np.argmin(np.where(allowed, candidate_cost, np.iinfo(np.int64).max)))
+        if candidate_cost[best] < own_cost[q]:
+            references[q] = candidates[best]
+            depth[q] = depth[candidates[best]] + 1
+    return references
+
+
+def _reference_keys(references: np.ndarray, pieces: np.ndarray, key_frames: np.ndarray, first_frame: int, frame_count: int) -> np.ndarray:
+    """For each key (pieces/key_frames, piece-major), the index of its reference piece's key at the
+    same frame among these keys, or -1 (no reference, or the reference has no key there)."""
+    grid = np.full((references.size, frame_count), -1, dtype=np.int64)
+    grid[pieces, key_frames - first_frame] = np.arange(pieces.size)
+    reference = references[pieces]
+    found = grid[np.maximum(reference, 0), key_frames - first_frame]
+    return np.where(reference >= 0, found, -1)
 
 
 def _segment_starts(pieces: np.ndarray) -> np.ndarray:
@@ -326,12 +388,24 @@ class TransformReader:
             raise CorruptDataError(describe("RTTB block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
         self._ranges = _block_ranges(frame_count, raw.block_frame_count)
         mask_size = sum((piece_count * (end - max(start, 1)) + 7) // 8 for start, end in self._ranges)
-        smallest = _RTTB.sizeof() + 8 * piece_count + mask_size + 6 * raw.key_count
+        smallest = _RTTB.sizeof() + 8 * piece_count + 1 + piece_count + mask_size + 6 * raw.key_count
         if payload_size < smallest:
-            raise CorruptDataError(describe("RTTB too short for its steps, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
+            raise CorruptDataError(describe("RTTB too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
         steps = np.frombuffer(source.read_exact(8 * piece_count), dtype="<f8").astype(np.float64)
         if piece_count and (not np.isfinite(steps).all() or steps.min() <= 0):
             raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_steps"))
+        stored = read_packed_uints(source.read_exact, piece_count, chunk=name, field="references")
+        if stored.size and int(stored.max()) > piece_count:
+            raise CorruptDataError(describe("translation reference out of range", expected=f"<= {piece_count}", found=int(stored.max()), chunk=name, field="references"))
+        references = stored.astype(np.int64) - 1
+        if np.any(references == np.arange(piece_count)):
+            raise CorruptDataError(describe("a piece references itself", chunk=name, field="references"))
+        depths = reference_depths(references)
+        if depths is None:
+            raise CorruptDataError(describe("translation references loop or chain too deep", expected=f"depth <= {MAX_REFERENCE_DEPTH}", chunk=name, field="references"))
+        self.references = references.astype(np.int32)
+        self._depths = depths
+        self._max_depth = int(depths.max(initial=0))
         self._source = source
         self.piece_count = piece_count
         self.frame_count = frame_count
@@ -363,13 +437,30 @@ class TransformReader:
             values = np.empty((pieces.size, 6), dtype=np.int64)
             if pieces.size:
                 layout = _block_layout(pieces, keys_seen)
-                for component in range(6):  # plane by plane: the parse's temporaries stay a sixth of the block
-                    residual = self._source.read_varints(pieces.size, field=f"block {number} keys, component {component}")
-                    values[:, component] = self._unpredict(residual, pieces, layout, last_value[:, component], last_diff[:, component])
+                levels = self._reference_levels(pieces, offsets + start, start, end - start)
+                for part in (slice(0, 3), slice(3, 6)):  # rotation planes, then translation planes: half the block's temporaries
+                    residual = self._source.read_varints(3 * pieces.size, field=f"block {number} keys").reshape(3, -1).T
+                    if part.start:
+                        for keys, reference_keys in levels:  # references first: their depth is lower
+                            residual[keys] += residual[reference_keys]
+                    values[:, part] = self._unpredict(residual, pieces, layout, last_value[:, part], last_diff[:, part])
                 keys_seen[pieces[layout.starts]] += layout.lengths
             yield TransformBlock(start, end - start, pieces.astype(np.int64), offsets.astype(np.int64) + start, values)
         if total != self.key_count:
             raise CorruptDataError(describe("RTTB key_count differs from the change masks", expected=total, found=self.key_count, chunk="RTTB", field="key_count"))
+
+    def _reference_levels(self, pieces, key_frames, first_frame, frame_count) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per reference depth 1, 2, ...: (keys predicted by a reference key, those reference keys)."""
+        if not self._max_depth:
+            return []
+        reference_keys = _reference_keys(self.references, pieces, key_frames, first_frame, frame_count)
+        key_depths = np.where(reference_keys >= 0, self._depths[pieces], 0)
+        levels = []
+        for level in range(1, self._max_depth + 1):
+            keys = np.flatnonzero(key_depths == level)
+            if keys.size:
+                levels.append((keys, reference_keys[keys]))
+        return levels
 
     def _unpredict(self, residual, pieces, layout: "_BlockLayout", last_value, last_diff) -> np.ndarray:
         """Undo the per-piece prediction of spec 4.5 for one component of one block; update the
@@ -379,12 +470,20 @@ class TransformReader:
         else:
             # d[k] = v[k] - v[k-1] restarts at a piece's keys 0 and 1; a run continuing a piece
             # from the previous block carries that piece's last difference in
-            carried = np.where(layout.carries, last_diff[pieces[layout.restarts]], 0)
-            difference = segment_cumsum(residual, layout.restarts) + np.repeat(carried, layout.run_lengths)
+            carried = np.where(layout.carries[:, None], last_diff[pieces[layout.restarts]], 0)
+            difference = _runs_cumsum(residual, layout.restarts, layout.run_lengths, carried)
             last_diff[pieces[layout.ends]] = difference[layout.ends]
-        values = segment_cumsum(difference, layout.starts) + last_value[pieces]
+        values = _runs_cumsum(difference, layout.starts, layout.lengths, last_value[pieces[layout.starts]])
         last_value[pieces[layout.ends]] = values[layout.ends]
         return values
+
+
+def _runs_cumsum(values: np.ndarray, starts: np.ndarray, lengths: np.ndarray, initial: np.ndarray) -> np.ndarray:
+    """Cumulative sums along axis 0 restarting at each run (``starts``, ``lengths``), each run
+    starting from its row of ``initial``."""
+    total = np.cumsum(values, axis=0)
+    offset = initial - (total[starts] - values[starts])
+    return total + np.repeat(offset, lengths, axis=0)
 
 
 @dataclass(frozen=True)
@@ -428,6 +527,8 @@ class TransformTable:
     translation_ints: np.ndarray
     predictor_order: int = 0  # 0: let to_payload choose the smaller of 1 and 2
     block_frame_count: int = DEFAULT_BLOCK_FRAME_COUNT
+    references: np.ndarray | None = None  # int32 (P,): translation reference piece, -1 none; None: choose
+    piece_pairs: np.ndarray | None = None  # (E, 2) pieces adjacent on the mesh, candidates when choosing
 
     @property
     def piece_count(self) -> int:
@@ -449,7 +550,17 @@ class TransformTable:
         key_frames = np.nonzero(starts_at)[1]  # row-major: piece-major, then time: the key order
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
         residual = _predict(values, self.key_offsets()[:-1], order) if k else values
-        parts = [head, np.asarray(self.rotation_steps, dtype="<f8").tobytes()]
+        references = self.references
+        if references is None:
+            pairs = np.zeros((0, 2), dtype=np.int64) if self.piece_pairs is None else self.piece_pairs
+            references = choose_translation_references(residual, starts_at, pairs)
+        references = np.asarray(references, dtype=np.int64)
+        reference_keys = _reference_keys(references, np.nonzero(starts_at)[0], key_frames, 0, frame_count)
+        predicted = reference_keys >= 0
+        stored = residual.copy()
+        stored[predicted, 3:] -= residual[reference_keys[predicted], 3:]
+        residual = stored
+        parts = [head, np.asarray(self.rotation_steps, dtype="<f8").tobytes(), pack_uints(references + 1)]
         for start, end in _block_ranges(frame_count, self.block_frame_count):
             parts.append(np.packbits(starts_at[:, max(start, 1) : end].astype(np.uint8).ravel(), bitorder="little").tobytes())
             in_block = (key_frames >= start) & (key_frames < end)
@@ -477,7 +588,7 @@ class TransformTable:
         later = key_frames > 0
         mask[pieces[later], key_frames[later] - 1] = True
         values = values[order]
-        return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count)
+        return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count, reader.references)
 
 
 # --- SMAL ---------------------------------------------------------------------

@@ -124,16 +124,6 @@ def unpack_varints(data: bytes | memoryview, offset: int, count: int, *, chunk: 
     return unzigzag(u), int(ends[-1]) + 1
 
 
-def segment_cumsum(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """Cumulative sum along axis 0 restarting at every index in ``starts`` (which must include 0)."""
-    if values.shape[0] == 0:
-        return values.copy()
-    total = np.cumsum(values, axis=0)
-    lengths = np.diff(np.append(starts, values.shape[0]))
-    before = total[starts] - values[starts]
-    return total - np.repeat(before, lengths, axis=0)
-
-
 class ByteCursor:
     """Sequential reads from a payload held in memory, with the interface of
     :class:`~rtcodec.format.framing.PayloadReader`: ``read_exact(n)``, ``read_varints(count)``,

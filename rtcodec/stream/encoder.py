@@ -194,10 +194,22 @@ class EncodedWindow:
         return len(self.label_chunk) + len(self.table_chunk) + len(self.small_chunk)
 
 
-def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
-    """The LABL, RTTB and SMAL chunks of one quantised window (SMAL empty when no small vertex)."""
+def piece_pairs(labels: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
+    """int64 ``(E, 2)``: the distinct pairs of pieces (a < b) that share a face edge."""
+    if faces is None or len(faces) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    corner_labels = np.asarray(labels, dtype=np.int64)[np.asarray(faces, dtype=np.int64)]
+    pairs = np.concatenate([corner_labels[:, [0, 1]], corner_labels[:, [1, 2]], corner_labels[:, [2, 0]]])
+    pairs = np.sort(pairs[(pairs >= 0).all(axis=1) & (pairs[:, 0] != pairs[:, 1])], axis=1)
+    return np.unique(pairs, axis=0)
+
+
+def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None) -> tuple[bytes, bytes, bytes]:
+    """The LABL, RTTB and SMAL chunks of one quantised window (SMAL empty when no small vertex).
+
+    ``faces`` give the pieces' neighbours, candidates for translation references (spec 4.5)."""
     label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
-    table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints)
+    table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints, piece_pairs=piece_pairs(q.labels, faces))
     label_chunk = build_chunk(TAG_LABL, label.to_payload(), critical=True, zstd_level=zstd_level)
     table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
@@ -230,7 +242,7 @@ def encode_window(
     basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
     for _attempt in range(3):
         q = quantise_basis(basis, frames, budget, faces)
-        chunks = window_chunks(q, first_frame, zstd_level)
+        chunks = window_chunks(q, first_frame, zstd_level, faces)
         decoded = decode_window_chunks(chunks, base, base.shape[0])
         errors = _window_errors(decoded, frames)
         e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))

@@ -17,7 +17,7 @@ from ..rt.quantize import piece_pivots
 
 __all__ = ["WindowDecoder"]
 
-_KEY_BATCH = 512
+_KEY_BATCH = 1024
 
 
 

@@ -223,15 +223,15 @@ def test_generated_triangulations_round_trip(mesh, step, keep_order):
 GOLDEN_BOX = bytes.fromhex(
     "010107000a0000000e0000000a0000000d00000012000000020000000200000002000000000000000000e0bf00000000"
     "0000e0bf000000000000e0bf7b14ae47e17a843f0c0000000e000000100000001e000000000000002f0000002df646bd"
-    "2b60ff2033744ff00128b52ffd2004210000090100030128b52ffd200631000000020202000841e50f2391c5ffac5ba8"
-    "6b6f3f3f68aa6a5984f46708d9827d7ac752c600100000000c0000000700000001015a1e6f6a6006eb43538519479200"
+    "2b60ff2033744ff00128b52ffd2004210000090100030128b52ffd20063100000002020200080141e50f2391b829241f"
+    "b554da8a373c4e9b268ccb6f6f9520d4e0ec7200100000000c0000000700000001015a1e6f6a6006eb43538519479200"
     "010d9bea4f6e0f931ebb33006e9c2f69f17c0d"
 )
 GOLDEN_WELDED_SOUP = bytes.fromhex(
     "01000b003c000000140000000c0000000c00000014000000010000000000000000000000e503460b8838ebbfe503460b"
-    "8838ebbfe503460b8838ebbffca9f1d24d62503f0500000001000000010000003a00000020000000000000002d26ff01"
-    "48000047a5dab18b9b383980bec4a9692046f0269b538fa17fa49961112d35cc87a124e638578e8c66bc091bad08ff40"
-    "e19da633220b8d8658c7735000120000000128b52ffd200c45000010040401001bc00200000000000000000000"
+    "8838ebbfe503460b8838ebbffca9f1d24d62503f0500000001000000010000003700000020000000000000002d26ff01"
+    "4800000147a5dab18b9b383980bec4a9692046f06c18c0786539803b86c668fd49ec0ff761848b6005f8883aae286360"
+    "07da79eb417797330000120000000128b52ffd200c45000010040401001bc00200000000000000000000"
 )
 GOLDEN_SOUP_ORDER = [0, 3, 6, 9, 12, 1, 14, 21, 50, 19, 2, 4, 18, 47, 16, 5, 7, 15, 59, 28, 8, 10, 27, 56, 25, 11, 13, 22, 24, 53, 23, 48, 52, 37, 35, 49, 20, 45, 32, 34, 46, 17, 57, 44, 31, 58, 29, 54, 41, 43, 55, 26, 51, 38, 40, 36, 39, 42, 30, 33]
 GOLDEN_SOUP_FACES = [[0, 5, 10], [1, 11, 15], [2, 16, 20], [3, 21, 25], [6, 4, 26], [7, 27, 30], [8, 31, 35], [12, 9, 36], [13, 37, 40], [17, 14, 41], [18, 42, 45], [22, 19, 46], [23, 47, 50], [28, 24, 51], [32, 29, 52], [33, 53, 55], [56, 54, 48], [57, 49, 43], [58, 44, 38], [34, 59, 39]]
@@ -258,3 +258,57 @@ def test_golden_payloads_still_decode():
     np.testing.assert_array_equal(out_faces, GOLDEN_SOUP_FACES)
     assert np.abs(positions - soup[GOLDEN_SOUP_ORDER]).max() <= 0.0005 + 1e-12
     assert len(np.unique(positions, axis=0)) == 12  # 60 corners of 12 welded positions
+
+
+def _grid_coords(mesh, scale=1000.0):
+    return np.rint(np.asarray(mesh.vertices) * scale).astype(np.int64), np.asarray(mesh.faces, np.int64)
+
+
+def test_geometry_order_makes_parallelograms_available_and_keeps_copies_next_to_their_primary():
+    from rtcodec.mesh.geometry import build_predictors, geometry_order
+
+    coords, faces = _grid_coords(trimesh.creation.icosphere(3))
+    n = len(coords)
+    copy_of = np.full(n, -1, np.int64)
+    copy_of[[50, 51, 400]] = [3, 3, 7]  # ids in faces, coordinates taken from the primary
+    order = geometry_order(faces, n, copy_of)
+    assert sorted(order.tolist()) == list(range(n))
+    position = np.empty(n, np.int64)
+    position[order] = np.arange(n)
+    assert position[50] == position[3] + 1 and position[51] == position[3] + 2
+    assert position[400] == position[7] + 1
+    in_order = np.diff(build_predictors(position[faces], n).par_start)
+    by_id = np.diff(build_predictors(faces, n).par_start)
+    assert (in_order >= 2).mean() > 0.85 > 0.5 > (by_id >= 2).mean()
+
+
+@pytest.mark.parametrize("mesh", [trimesh.creation.box().subdivide().subdivide().subdivide(),
+                                  trimesh.creation.cylinder(1, 2, sections=24).subdivide()])
+def test_selected_parallelograms_win_on_creased_meshes_and_both_modes_decode(mesh):
+    from rtcodec.mesh.geometry import MODE_FIXED, MODE_SELECTED, decode_coordinates, encode_coordinates
+
+    coords, faces = _grid_coords(mesh)
+    copy_of = np.full(len(coords), -1, np.int64)
+    fixed = encode_coordinates(coords, faces, copy_of, mode=MODE_FIXED)
+    selected = encode_coordinates(coords, faces, copy_of, mode=MODE_SELECTED)
+    assert fixed[0] == MODE_FIXED and selected[0] == MODE_SELECTED
+    assert len(selected) < 0.8 * len(fixed)
+    assert encode_coordinates(coords, faces, copy_of) == selected
+    for data in (fixed, selected):
+        out = decode_coordinates(data, offset=0, faces=faces, copy_of=copy_of, value_bits=12)
+        np.testing.assert_array_equal(out, coords)
+
+
+def test_geometry_mode_byte_is_checked():
+    from rtcodec.errors import CorruptDataError, TruncatedError
+    from rtcodec.mesh.geometry import decode_coordinates, encode_coordinates
+
+    coords, faces = _grid_coords(trimesh.creation.icosahedron())
+    copy_of = np.full(len(coords), -1, np.int64)
+    data = encode_coordinates(coords, faces, copy_of)
+    with pytest.raises(CorruptDataError, match="geometry mode"):
+        decode_coordinates(bytes([2]) + data[1:], offset=0, faces=faces, copy_of=copy_of, value_bits=12)
+    with pytest.raises(TruncatedError, match="geometry mode"):
+        decode_coordinates(b"", offset=0, faces=faces, copy_of=copy_of, value_bits=12)
+    with pytest.raises(InvalidArgumentError):
+        encode_coordinates(coords, faces, copy_of, mode=3)

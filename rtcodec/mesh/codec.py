@@ -16,7 +16,6 @@ from rtcodec.errors import (
     describe,
 )
 from rtcodec.mesh.geometry import (
-    build_predictors,
     decode_coordinates,
     encode_coordinates,
     float32_to_ordered,
@@ -277,9 +276,8 @@ def _encode(pos, in_faces, step, keep_order, quantised, weld_of_input, welded_re
 
     # Geometry: real coded vertices in ADD order, then the extras.
     geo_coords = np.concatenate([w_coords[source], w_coords[extras]])
-    geo_predictors = build_predictors(add_to_real[add_faces], len(geo_coords))
     geo_copy = np.concatenate([copy_of, np.full(len(extras), -1, np.int64)])
-    geo_bytes = encode_coordinates(geo_coords, geo_predictors, geo_copy)
+    geo_bytes = encode_coordinates(geo_coords, add_to_real[add_faces], geo_copy)
 
     copy_index = np.flatnonzero(is_copy)
     copy_values = np.stack([np.diff(copy_index, prepend=-1) - 1, copy_of[copy_index]], axis=1)
@@ -501,10 +499,9 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     welded_faces = np.concatenate([tg_canonical.reshape(-1, 3), rem_flat.reshape(-1, 3)])
 
     # Geometry.
-    geo_predictors = build_predictors(add_to_real[add_faces], real_count + extra_count)
     geo_copy = np.concatenate([copy_of, np.full(extra_count, -1, np.int64)])
     geo_data, geo_off = sections["geometry"]
-    coords = decode_coordinates(geo_data, offset=geo_off, predictors=geo_predictors, copy_of=geo_copy,
+    coords = decode_coordinates(geo_data, offset=geo_off, faces=add_to_real[add_faces], copy_of=geo_copy,
                                 value_bits=coordinate_bits)
     coords = coords[geo_copy < 0]
     if lossless:

@@ -2,14 +2,22 @@
 
 Coordinates are integers: grid indices ``round((x - origin) / step)`` when quantised, or the
 order-preserving integer image of the float32 bit pattern when lossless (:func:`float32_to_ordered`).
-The whole connectivity is known before any coordinate (it is decoded first), so vertex ``i`` is
-predicted from every earlier vertex it can use (:func:`build_predictors`):
+The whole connectivity is known before any coordinate (it is decoded first), so both sides derive
+the coding order from it (:func:`geometry_order`, a prediction-degree traversal: the next vertex is
+one with the most parallelograms available, after Cohen-Or et al., "Multi-way geometry encoding")
+and predict the ``p``-th vertex of that order from the earlier ones (:func:`build_predictors` on
+the relabelled faces):
 
 1. every parallelogram ``y + z - c``: a face ``(i, y, z)`` and the face ``(z, y, c)`` across its
    edge ``y - z``, with ``y, z, c < i``; per axis, one parallelogram is the prediction, two are
    averaged (floor), three or more give their median (floor of the mean of the middle two);
 2. else the earlier neighbours of ``i`` (along face edges): ``floor(sum / count)``;
 3. else the previous vertex (0 for the first).
+
+Mode 1 (*selected parallelograms*) adds, for each vertex with two or more parallelograms, one symbol
+naming which of them (a subset of the first four, or the rule-1 default) predict it; the encoder
+picks the cheapest per vertex, which wins across creases and on flat CAD-like parts. The encoder
+codes the stream in both modes and keeps the smaller; the mode is the section's first byte.
 
 Residuals ``actual - predicted`` are zigzag mapped and coded with
 :meth:`RangeEncoder.encode_small_uint`; the model is chosen per axis value by a context (one set of
@@ -20,19 +28,32 @@ spread (max - min) of the parallelogram predictions on that axis for several, 0 
 
 from __future__ import annotations
 
+import math
+from itertools import combinations
+
 import numpy as np
 
-from rtcodec.errors import CorruptDataError, describe
-from rtcodec.mesh.rangecoder import RangeDecoder, RangeEncoder, small_uint_model
+from rtcodec.errors import CorruptDataError, InvalidArgumentError, TruncatedError, describe
+from rtcodec.mesh.rangecoder import SMALL_DIRECT, SMALL_K0, AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = [
+    "MODE_FIXED",
+    "MODE_SELECTED",
     "Predictors",
     "build_predictors",
     "decode_coordinates",
     "encode_coordinates",
     "float32_to_ordered",
+    "geometry_order",
     "ordered_to_float32",
 ]
+
+MODE_FIXED = 0
+MODE_SELECTED = 1
+# Mode 1: a vertex chooses among subsets of its first SELECT_MAX parallelograms (or the default rule).
+SELECT_MAX = 4
+# SUBSETS[k]: the subsets of range(k), by increasing size, then lexicographic; symbol s >= 1 names SUBSETS[k][s - 1].
+SUBSETS = {k: [c for n in range(1, k + 1) for c in combinations(range(k), n)] for k in range(2, SELECT_MAX + 1)}
 
 CONTEXT_COUNT = 14
 _NO_PREDICTION_CONTEXT = (0, 0, 0)
@@ -75,25 +96,32 @@ def _csr(keys: np.ndarray, count: int, *columns: np.ndarray):
     return start.tolist(), [c[order].tolist() for c in columns]
 
 
-def build_predictors(faces: np.ndarray, vertex_count: int) -> Predictors:
-    """Tables of rule 1 and 2 for ``faces`` (T, 3) over ``0 .. vertex_count - 1``, ``-1`` meaning a
-    vertex with no coordinates (a dummy). Face orientation matters: the face across edge ``y -> z``
-    is the one containing ``z -> y``."""
-    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+def _opposite_tips(faces: np.ndarray, vertex_count: int):
+    """Per corner ``3 f + k`` of ``faces`` (T, 3): the corner's vertex ``x``, the edge ``y -> z`` facing
+    it, and ``c``, the third vertex of the first face (in order, then corner) holding ``z -> y``
+    (``-1`` when there is none)."""
     n = np.int64(vertex_count + 1)
-    # Corner k of each face: target x = face[k], edge y -> z = face[k+1] -> face[k+2].
     x = faces.ravel()
     y = np.roll(faces, -1, axis=1).ravel()
     z = np.roll(faces, -2, axis=1).ravel()
-    # Half-edge y -> z has third vertex x; look up the twin z -> y to get c.
+    if not len(x):
+        return x, y, z, x.copy()
     key = (y + 1) * n + (z + 1)
     twin = (z + 1) * n + (y + 1)
     order = np.argsort(key, kind="stable")
     sorted_key = key[order]
-    pos = np.minimum(np.searchsorted(sorted_key, twin), max(len(key) - 1, 0))
-    found = (sorted_key[pos] == twin) if len(key) else np.zeros(0, bool)
-    c = np.where(found, x[order][pos] if len(key) else x, -1)
-    ok = found & (x >= 0) & (y >= 0) & (z >= 0) & (c >= 0) & (y < x) & (z < x) & (c < x)
+    pos = np.minimum(np.searchsorted(sorted_key, twin), len(key) - 1)
+    c = np.where(sorted_key[pos] == twin, x[order][pos], -1)
+    return x, y, z, c
+
+
+def build_predictors(faces: np.ndarray, vertex_count: int) -> Predictors:
+    """Tables of rule 1 and 2 for ``faces`` (T, 3) over ``0 .. vertex_count - 1``, ``-1`` meaning a
+    vertex with no coordinates (a dummy). Face orientation matters: the face across edge ``y -> z``
+    is the one containing ``z -> y``. A vertex's parallelograms are sorted by ``(y, z, c)``."""
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    x, y, z, c = _opposite_tips(faces, vertex_count)
+    ok = (x >= 0) & (y >= 0) & (z >= 0) & (c >= 0) & (y < x) & (z < x) & (c < x)
     par_start, (par_y, par_z, par_c) = _csr(x[ok], vertex_count, y[ok], z[ok], c[ok])
     # Earlier neighbours: both directions of every edge between two coded vertices, deduplicated.
     a = np.concatenate([x, y])
@@ -102,6 +130,81 @@ def build_predictors(faces: np.ndarray, vertex_count: int) -> Predictors:
     pairs = np.unique(np.stack([a[keep], b[keep]], axis=1), axis=0) if keep.any() else np.zeros((0, 2), np.int64)
     nb_start, (nb,) = _csr(pairs[:, 0], vertex_count, pairs[:, 1])
     return Predictors(par_start, par_y, par_z, par_c, nb_start, nb)
+
+
+def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) -> np.ndarray:
+    """The coding order of the ``vertex_count`` vertices (``order[p]`` = vertex coded ``p``-th):
+    a traversal that always continues with a vertex that has the most parallelograms available
+    (two or more, then one, then a neighbour of a coded vertex; each class a LIFO stack), starting
+    each component at its smallest uncoded non-copy vertex; a copy follows its primary at once.
+    Exact rules: spec/base-mesh.md section 7.1. Runs in time linear in the face count."""
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    real = np.repeat((faces >= 0).all(axis=1), 3) if len(faces) else np.zeros(0, bool)
+    x, _, _, c = _opposite_tips(faces, vertex_count)
+    opp = np.where(real, c, -1).tolist()
+    corner_index = np.flatnonzero(real)
+    corner_vertex = x[real]
+    by_vertex = np.argsort(corner_vertex, kind="stable")
+    start = np.zeros(vertex_count + 1, np.int64)
+    np.cumsum(np.bincount(corner_vertex, minlength=vertex_count), out=start[1:])
+    start = start.tolist()
+    corners = corner_index[by_vertex].tolist()
+    flat = faces.ravel().tolist()
+    copy_list = np.asarray(copy_of, np.int64).tolist()
+    copies: list = [[] for _ in range(vertex_count)]
+    for v, primary in enumerate(copy_list):
+        if primary >= 0:
+            copies[primary].append(v)
+    coded = [False] * vertex_count
+    degree = [0] * vertex_count
+    many: list = []  # two or more parallelograms available
+    one: list = []
+    near: list = []  # a neighbour of a coded vertex, no parallelogram yet
+    out: list = []
+    cursor = 0
+
+    def visit(v):
+        coded[v] = True
+        out.append(v)
+        for j in range(start[v], start[v + 1]):
+            corner = corners[j]
+            f3 = corner - corner % 3
+            a = flat[f3 + (corner + 1) % 3]
+            b = flat[f3 + (corner + 2) % 3]
+            coded_a = coded[a]
+            coded_b = coded[b]
+            if coded_a and coded_b:
+                # The face is complete: each of its edges now completes a parallelogram for the
+                # (uncoded) tip across it.
+                for t in (opp[f3], opp[f3 + 1], opp[f3 + 2]):
+                    if t >= 0 and not coded[t]:
+                        d = degree[t] = degree[t] + 1
+                        (many if d >= 2 else one).append(t)
+            else:
+                if not coded_a and degree[a] == 0:
+                    near.append(a)
+                if not coded_b and degree[b] == 0:
+                    near.append(b)
+
+    while len(out) < vertex_count:
+        if many:
+            v = many.pop()
+        elif one:
+            v = one.pop()
+        elif near:
+            v = near.pop()
+        else:
+            while coded[cursor] or copy_list[cursor] >= 0:
+                cursor += 1
+            v = cursor
+        if coded[v]:
+            continue
+        if copy_list[v] >= 0:
+            v = copy_list[v]
+        visit(v)
+        for w in copies[v]:
+            visit(w)
+    return np.asarray(out, np.int64)
 
 
 def _models():
@@ -158,32 +261,132 @@ def _predict(xs, i, pr, prev):
     return prev, _NO_PREDICTION_CONTEXT
 
 
-def encode_coordinates(coords: np.ndarray, predictors: Predictors, copy_of: np.ndarray) -> bytes:
-    """Code ``coords`` (V, 3) int64 in order; ``copy_of[i] >= 0`` marks vertex i as a copy of an
-    earlier vertex (no residual)."""
+def _subset_predict(xs, pr, ps, subset):
+    """(prediction, per-axis context) from the parallelograms ``ps + j`` for ``j`` in ``subset``."""
+    py, pz, pc = pr.par_y, pr.par_z, pr.par_c
+    k = len(subset)
+    per_axis = ([], [], [])
+    for j in subset:
+        a = xs[py[ps + j]]
+        b = xs[pz[ps + j]]
+        d = xs[pc[ps + j]]
+        for t in range(3):
+            per_axis[t].append(a[t] + b[t] - d[t])
+    if k == 1:
+        return (per_axis[0][0], per_axis[1][0], per_axis[2][0]), _ONE_PARALLELOGRAM_CONTEXT
+    guess = []
+    ctx = []
+    for values in per_axis:
+        values.sort()
+        guess.append((values[(k - 1) // 2] + values[k // 2]) // 2)
+        ctx.append(2 + _bits(values[-1] - values[0]))
+    return tuple(guess), tuple(ctx)
+
+
+def _selection_models():
+    # One model per capped parallelogram count 2..SELECT_MAX: symbol 0 = default rule, s >= 1 = SUBSETS[k][s - 1].
+    return {k: AdaptiveModel(1 + len(SUBSETS[k])) for k in SUBSETS}
+
+
+def _cost_bits(model: AdaptiveModel, value: int) -> float:
+    """Bits :meth:`RangeEncoder.encode_small_uint` would spend on ``value`` with ``model`` now."""
+    if value < SMALL_DIRECT:
+        return math.log2(model.total / model.freq[value])
+    k = value.bit_length()
+    return math.log2(model.total / model.freq[SMALL_DIRECT + k - SMALL_K0]) + k - 1
+
+
+def _zigzag(r: int) -> int:
+    return (r << 1) if r >= 0 else ((-r << 1) - 1)
+
+
+def _encode_stream(xs, copies, pr, mode) -> bytes:
     enc = RangeEncoder()
     models = _models()
-    xs = np.asarray(coords, np.int64).tolist()
-    copies = np.asarray(copy_of, np.int64).tolist()
+    shared = models[0]
+    select = _selection_models()
     prev = (0, 0, 0)
     for i, (row, c) in enumerate(zip(xs, copies)):
         if c < 0:
-            guess, ctx = _predict(xs, i, predictors, prev)
+            k = pr.par_start[i + 1] - pr.par_start[i]
+            if mode == MODE_SELECTED and k >= 2:
+                ps = pr.par_start[i]
+                capped = min(k, SELECT_MAX)
+                model = select[capped]
+                options = [_predict(xs, i, pr, prev)] + [_subset_predict(xs, pr, ps, sub) for sub in SUBSETS[capped]]
+                best_cost = None
+                for symbol, (guess, ctx) in enumerate(options):
+                    cost = math.log2(model.total / model.freq[symbol])
+                    for axis in range(3):
+                        cost += _cost_bits(shared[ctx[axis]], _zigzag(row[axis] - guess[axis]))
+                    if best_cost is None or cost < best_cost:
+                        best_cost, best_symbol = cost, symbol
+                enc.encode(model, best_symbol)
+                guess, ctx = options[best_symbol]
+            else:
+                guess, ctx = _predict(xs, i, pr, prev)
             for axis in range(3):
-                r = row[axis] - guess[axis]
-                z = (r << 1) if r >= 0 else ((-r << 1) - 1)
-                enc.encode_small_uint(models[axis][ctx[axis]], z)
+                enc.encode_small_uint(models[axis][ctx[axis]], _zigzag(row[axis] - guess[axis]))
         prev = row
-    return enc.finish()
+    return bytes((mode,)) + enc.finish()
 
 
-def decode_coordinates(data: bytes, *, offset: int, predictors: Predictors, copy_of: np.ndarray,
+def _relabel(faces: np.ndarray, copy_of: np.ndarray, order: np.ndarray):
+    """Faces and copy table in coding positions (``order[p]`` is the vertex coded ``p``-th)."""
+    position = np.empty(len(order), np.int64)
+    position[order] = np.arange(len(order))
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    pos_faces = np.where(faces >= 0, position[np.maximum(faces, 0)], -1) if faces.size else faces
+    primary = copy_of[order]
+    pos_copy = np.where(primary >= 0, position[np.maximum(primary, 0)], -1)
+    return pos_faces, pos_copy
+
+
+def encode_coordinates(coords: np.ndarray, faces: np.ndarray, copy_of: np.ndarray, *,
+                       mode: int | None = None) -> bytes:
+    """Code ``coords`` (V, 3) int64 of the vertices of ``faces`` (T, 3; ``-1`` = dummy);
+    ``copy_of[i] >= 0`` marks vertex i as a copy of an earlier vertex (no residual). Returns the
+    mode byte and the range-coded stream, in ``mode`` (:data:`MODE_FIXED` or :data:`MODE_SELECTED`),
+    or by default in whichever is smaller (mode 0 on a tie)."""
+    coords = np.asarray(coords, np.int64)
+    copy_of = np.asarray(copy_of, np.int64)
+    order = geometry_order(faces, len(coords), copy_of)
+    pos_faces, pos_copy = _relabel(faces, copy_of, order)
+    pr = build_predictors(pos_faces, len(coords))
+    xs = coords[order].tolist()
+    copies = pos_copy.tolist()
+    if mode is not None:
+        if mode not in (MODE_FIXED, MODE_SELECTED):
+            raise InvalidArgumentError(describe("geometry mode", expected="0, 1 or None", found=repr(mode)))
+        return _encode_stream(xs, copies, pr, mode)
+    fixed = _encode_stream(xs, copies, pr, MODE_FIXED)
+    if not any(pr.par_start[i + 1] - pr.par_start[i] >= 2 for i in range(len(xs))):
+        return fixed
+    selected = _encode_stream(xs, copies, pr, MODE_SELECTED)
+    return selected if len(selected) < len(fixed) else fixed
+
+
+def decode_coordinates(data: bytes, *, offset: int, faces: np.ndarray, copy_of: np.ndarray,
                        value_bits: int) -> np.ndarray:
     """Inverse of :func:`encode_coordinates`; residuals wider than ``value_bits + 2`` bits are
-    corrupt (keeps the integers bounded). Returns (V, 3) int64."""
-    dec = RangeDecoder(data, field=_FIELD, offset=offset)
+    corrupt (keeps the integers bounded). Returns (V, 3) int64, ``V = len(copy_of)``, in vertex-id order."""
+    copy_of = np.asarray(copy_of, np.int64)
+    vertex_count = len(copy_of)
+    if not data:
+        raise TruncatedError(describe("geometry mode byte", expected="1 byte", found="0 bytes", field=_FIELD,
+                                      offset=offset))
+    mode = data[0]
+    if mode not in (MODE_FIXED, MODE_SELECTED):
+        raise CorruptDataError(describe("geometry mode", expected="0 or 1", found=str(mode), field=_FIELD,
+                                        offset=offset))
+    order = geometry_order(faces, vertex_count, copy_of)
+    pos_faces, pos_copy = _relabel(faces, copy_of, order)
+    pr = build_predictors(pos_faces, vertex_count)
+    dec = RangeDecoder(data[1:], field=_FIELD, offset=offset + 1)
     models = _models()
-    copies = np.asarray(copy_of, np.int64).tolist()
+    select = _selection_models()
+    copies = pos_copy.tolist()
+    par_start = pr.par_start
     xs: list = []
     prev = (0, 0, 0)
     max_bits = value_bits + 2
@@ -192,20 +395,32 @@ def decode_coordinates(data: bytes, *, offset: int, predictors: Predictors, copy
         if c >= 0:
             row = xs[c]
         else:
-            guess, ctx = _predict(xs, i, predictors, prev)
+            k = par_start[i + 1] - par_start[i]
+            if mode == MODE_SELECTED and k >= 2:
+                capped = min(k, SELECT_MAX)
+                symbol = dec.decode(select[capped])
+                if symbol:
+                    guess, ctx = _subset_predict(xs, pr, par_start[i], SUBSETS[capped][symbol - 1])
+                else:
+                    guess, ctx = _predict(xs, i, pr, prev)
+            else:
+                guess, ctx = _predict(xs, i, pr, prev)
             row = [0, 0, 0]
             for axis in range(3):
                 z = decode(models[axis][ctx[axis]])
                 k = z.bit_length()
                 if k > max_bits:
                     raise CorruptDataError(describe("coordinate residual too wide", expected=f"<= {max_bits} bits",
-                                                    found=f"{k} bits", field=_FIELD, offset=offset + dec.pos))
+                                                    found=f"{k} bits", field=_FIELD, offset=offset + 1 + dec.pos))
                 row[axis] = guess[axis] + ((z >> 1) if not (z & 1) else -((z + 1) >> 1))
         xs.append(row)
         prev = row
-    if dec.consumed_size != len(data):
+    if dec.consumed_size != len(data) - 1:
         raise CorruptDataError(describe("geometry stream has unread bytes",
-                                        found=f"{len(data) - dec.consumed_size} bytes", field=_FIELD, offset=offset))
+                                        found=f"{len(data) - 1 - dec.consumed_size} bytes", field=_FIELD,
+                                        offset=offset))
     if not xs:
         return np.zeros((0, 3), np.int64)
-    return np.asarray(xs, np.int64)
+    out = np.empty((vertex_count, 3), np.int64)
+    out[order] = np.asarray(xs, np.int64)
+    return out

@@ -39,6 +39,12 @@ except ImportError:  # optional peer
     DracoPy = None
 
 BITS = (8, 11, 14)
+# The manifold (or nearly manifold) meshes of the summary table: the libigl meshes but the two tiny
+# ones, fixed_top.ply, the three animation base meshes and the two glTF characters.
+MANIFOLD_SET = ("3holes.off", "beetle.off", "bumpy.off", "bunny.off", "camelhead.off", "cow.off",
+                "decimated-knight.off", "fertility.off", "halftunnel.off", "horse_quad.obj", "lion.off",
+                "fixed_top.ply", "chickenCrossing.npz[0]", "horse-gallop.npz[0]", "pcow.npz[0]",
+                "CesiumMan.glb[0]", "Fox.glb[0]")
 
 
 def load_meshes(data: Path):
@@ -109,6 +115,7 @@ def main(argv=None) -> int:
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     sums = {"conn": [], "dconn": [], "geo11": [], "dgeo11": []}
+    manifold = []  # (name, conn, draco conn, {bits: geo}, {bits: draco geo}) in bytes
     for name, v, f in meshes:
         n = len(v)
         per_v = 8.0 / n
@@ -136,6 +143,9 @@ def main(argv=None) -> int:
         row += [fmt(order), fmt(dorder), fmt(len(kept.payload) / 1024),
                 fmt(None if d11_kept is None else d11_kept / 1024), fmt(zidx), fmt(enc_s, 3), fmt(dec_s, 3)]
         print("| " + " | ".join(row) + " |")
+        if name in MANIFOLD_SET and d1 is not None and all(dgeo[b] is not None for b in BITS):
+            manifold.append((name, canon[11].connectivity_size, d1, {b: canon[b].geometry_size for b in BITS},
+                             {b: draco_size(v, f, b) - d1 for b in BITS}, dec_s))
         if d1 is not None and dgeo[11] is not None:
             sums["conn"].append(canon[11].connectivity_size)
             sums["dconn"].append(d1)
@@ -146,6 +156,22 @@ def main(argv=None) -> int:
         print(f"Totals over meshes Draco accepts: connectivity {sum(sums['conn'])} B vs Draco <= "
               f"{sum(sums['dconn'])} B; geometry at 11 bits {sum(sums['geo11'])} B vs Draco "
               f"{sum(sums['dgeo11'])} B")
+    if manifold:
+        print()
+        print(f"Summary over the {len(manifold)} manifold meshes (bytes; 'wins' = meshes where ours <= Draco):")
+        print()
+        print("| | ours | Draco | wins |")
+        print("|---|---|---|---|")
+        wins = sum(m[1] <= m[2] for m in manifold)
+        print(f"| connectivity | {sum(m[1] for m in manifold)} | <= {sum(m[2] for m in manifold)} | {wins} |")
+        for b in BITS:
+            ours = sum(m[3][b] for m in manifold)
+            theirs = sum(m[4][b] for m in manifold)
+            wins = sum(m[3][b] <= m[4][b] for m in manifold)
+            print(f"| geometry {b} bits | {ours} | {theirs} | {wins} |")
+        losses = [f"{m[0]} at {b} bits ({m[3][b]} vs {m[4][b]} B)" for m in manifold for b in BITS if m[3][b] > m[4][b]]
+        print()
+        print("Geometry above Draco: " + ("; ".join(losses) if losses else "none"))
     return 0
 
 

@@ -19,17 +19,19 @@ naming which of them (a subset of the first four, or the rule-1 default) predict
 picks the cheapest per vertex, which wins across creases and on flat CAD-like parts. The encoder
 codes the stream in both modes and keeps the smaller; the mode is the section's first byte.
 
-Residuals ``actual - predicted`` are zigzag mapped and coded with
-:meth:`RangeEncoder.encode_small_uint`; the model is chosen per axis value by a context (one set of
-``CONTEXT_COUNT`` models shared by the three axes): 1 for a single parallelogram, ``2 + bits`` of the
-spread (max - min) of the parallelogram predictions on that axis for several, 0 otherwise. Copies
-(vertices whose coordinates equal an earlier vertex's by construction) are skipped.
+Residuals ``actual - predicted`` are zigzag mapped and coded like
+:meth:`RangeEncoder.encode_small_uint` (models start from :data:`RESIDUAL_PRIOR`; the two bits
+below an escaped value's top bit use adaptive binary models per bit length); the model is chosen
+per axis value by a context (one set of ``CONTEXT_COUNT`` models shared by the three axes): 1 for a
+single parallelogram, ``2 + bits`` of the spread (max - min) of all the parallelogram predictions
+on that axis for several (whichever subset mode 1 chose), 0 otherwise. Copies (vertices whose
+coordinates equal an earlier vertex's by construction) are skipped.
 """
 
 from __future__ import annotations
 
 import math
-from itertools import combinations
+from itertools import accumulate, combinations
 
 import numpy as np
 
@@ -207,9 +209,71 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     return np.asarray(out, np.int64)
 
 
+# Initial counts of the residual models' direct symbols 0..15 (round(24 * 2**(-s / 4))); escapes start at 1.
+# A fresh model that already expects small residuals costs less while it learns (small meshes).
+RESIDUAL_PRIOR = (24, 20, 17, 14, 12, 10, 8, 7, 6, 5, 4, 4, 3, 3, 2, 2)
+# Bits below the top one of an escaped residual that are coded with adaptive binary models (per
+# bit length and position); the rest are raw.
+MANTISSA_MODELLED_BITS = 2
+
+
 def _models():
-    shared = [small_uint_model() for _ in range(CONTEXT_COUNT)]
+    shared = []
+    for _ in range(CONTEXT_COUNT):
+        model = small_uint_model()
+        model.freq[:SMALL_DIRECT] = RESIDUAL_PRIOR
+        model.total = sum(model.freq)
+        model.cum = [0, *accumulate(model.freq)]
+        shared.append(model)
     return [shared, shared, shared]  # indexed [axis][context]; the axes share their models
+
+
+class _Mantissa:
+    """Binary models ``[bit length][position]`` for the top bits below the leading one of escaped
+    residuals, created on first use (the same models the specification creates up front)."""
+
+    __slots__ = ("models",)
+
+    def __init__(self) -> None:
+        self.models: dict = {}
+
+    def pair(self, bit_length: int):
+        pair = self.models.get(bit_length)
+        if pair is None:
+            pair = self.models[bit_length] = [AdaptiveModel(2) for _ in range(MANTISSA_MODELLED_BITS)]
+        return pair
+
+
+def _put_residual(enc: RangeEncoder, model: AdaptiveModel, mantissa: _Mantissa, value: int) -> None:
+    """``value >= 0`` as :meth:`RangeEncoder.encode_small_uint`, except that the first
+    ``MANTISSA_MODELLED_BITS`` bits below an escaped value's top bit use ``mantissa`` models."""
+    if value < SMALL_DIRECT:
+        enc.encode(model, value)
+        return
+    k = value.bit_length()
+    enc.encode(model, SMALL_DIRECT + k - SMALL_K0)
+    rest = k - 1
+    for bit_model in mantissa.pair(k):
+        rest -= 1
+        enc.encode(bit_model, (value >> rest) & 1)
+    enc.encode_bits(value, rest)
+
+
+def _get_residual(dec: RangeDecoder, model: AdaptiveModel, mantissa: _Mantissa, max_bits: int, offset: int) -> int:
+    """Inverse of :func:`_put_residual`; a bit length above ``max_bits`` is corrupt."""
+    s = dec.decode(model)
+    k = s.bit_length() if s < SMALL_DIRECT else s - SMALL_DIRECT + SMALL_K0
+    if k > max_bits:
+        raise CorruptDataError(describe("coordinate residual too wide", expected=f"<= {max_bits} bits",
+                                        found=f"{k} bits", field=_FIELD, offset=offset + dec.pos))
+    if s < SMALL_DIRECT:
+        return s
+    value = 1
+    rest = k - 1
+    for bit_model in mantissa.pair(k):
+        rest -= 1
+        value = (value << 1) | dec.decode(bit_model)
+    return (value << rest) | dec.decode_bits(rest)
 
 
 def _bits(value: int) -> int:
@@ -261,8 +325,9 @@ def _predict(xs, i, pr, prev):
     return prev, _NO_PREDICTION_CONTEXT
 
 
-def _subset_predict(xs, pr, ps, subset):
-    """(prediction, per-axis context) from the parallelograms ``ps + j`` for ``j`` in ``subset``."""
+def _subset_guess(xs, pr, ps, subset):
+    """Rule-1 prediction from the parallelograms ``ps + j`` for ``j`` in ``subset`` (one: itself;
+    two: floor mean; more: median)."""
     py, pz, pc = pr.par_y, pr.par_z, pr.par_c
     k = len(subset)
     per_axis = ([], [], [])
@@ -273,14 +338,12 @@ def _subset_predict(xs, pr, ps, subset):
         for t in range(3):
             per_axis[t].append(a[t] + b[t] - d[t])
     if k == 1:
-        return (per_axis[0][0], per_axis[1][0], per_axis[2][0]), _ONE_PARALLELOGRAM_CONTEXT
+        return per_axis[0][0], per_axis[1][0], per_axis[2][0]
     guess = []
-    ctx = []
     for values in per_axis:
         values.sort()
         guess.append((values[(k - 1) // 2] + values[k // 2]) // 2)
-        ctx.append(2 + _bits(values[-1] - values[0]))
-    return tuple(guess), tuple(ctx)
+    return tuple(guess)
 
 
 def _selection_models():
@@ -304,6 +367,7 @@ def _encode_stream(xs, copies, pr, mode) -> bytes:
     enc = RangeEncoder()
     models = _models()
     shared = models[0]
+    mantissa = _Mantissa()
     select = _selection_models()
     prev = (0, 0, 0)
     for i, (row, c) in enumerate(zip(xs, copies)):
@@ -313,20 +377,23 @@ def _encode_stream(xs, copies, pr, mode) -> bytes:
                 ps = pr.par_start[i]
                 capped = min(k, SELECT_MAX)
                 model = select[capped]
-                options = [_predict(xs, i, pr, prev)] + [_subset_predict(xs, pr, ps, sub) for sub in SUBSETS[capped]]
+                # The contexts are those of the default whatever the choice: contexts that followed the
+                # choice would learn only from the residuals of winning subsets and bias the choice.
+                default, ctx = _predict(xs, i, pr, prev)
+                options = [default] + [_subset_guess(xs, pr, ps, sub) for sub in SUBSETS[capped]]
                 best_cost = None
-                for symbol, (guess, ctx) in enumerate(options):
+                for symbol, guess in enumerate(options):
                     cost = math.log2(model.total / model.freq[symbol])
                     for axis in range(3):
                         cost += _cost_bits(shared[ctx[axis]], _zigzag(row[axis] - guess[axis]))
                     if best_cost is None or cost < best_cost:
                         best_cost, best_symbol = cost, symbol
                 enc.encode(model, best_symbol)
-                guess, ctx = options[best_symbol]
+                guess = options[best_symbol]
             else:
                 guess, ctx = _predict(xs, i, pr, prev)
             for axis in range(3):
-                enc.encode_small_uint(models[axis][ctx[axis]], _zigzag(row[axis] - guess[axis]))
+                _put_residual(enc, models[axis][ctx[axis]], mantissa, _zigzag(row[axis] - guess[axis]))
         prev = row
     return bytes((mode,)) + enc.finish()
 
@@ -384,13 +451,13 @@ def decode_coordinates(data: bytes, *, offset: int, faces: np.ndarray, copy_of: 
     pr = build_predictors(pos_faces, vertex_count)
     dec = RangeDecoder(data[1:], field=_FIELD, offset=offset + 1)
     models = _models()
+    mantissa = _Mantissa()
     select = _selection_models()
     copies = pos_copy.tolist()
     par_start = pr.par_start
     xs: list = []
     prev = (0, 0, 0)
     max_bits = value_bits + 2
-    decode = dec.decode_small_uint
     for i, c in enumerate(copies):
         if c >= 0:
             row = xs[c]
@@ -399,19 +466,14 @@ def decode_coordinates(data: bytes, *, offset: int, faces: np.ndarray, copy_of: 
             if mode == MODE_SELECTED and k >= 2:
                 capped = min(k, SELECT_MAX)
                 symbol = dec.decode(select[capped])
+                guess, ctx = _predict(xs, i, pr, prev)
                 if symbol:
-                    guess, ctx = _subset_predict(xs, pr, par_start[i], SUBSETS[capped][symbol - 1])
-                else:
-                    guess, ctx = _predict(xs, i, pr, prev)
+                    guess = _subset_guess(xs, pr, par_start[i], SUBSETS[capped][symbol - 1])
             else:
                 guess, ctx = _predict(xs, i, pr, prev)
             row = [0, 0, 0]
             for axis in range(3):
-                z = decode(models[axis][ctx[axis]])
-                k = z.bit_length()
-                if k > max_bits:
-                    raise CorruptDataError(describe("coordinate residual too wide", expected=f"<= {max_bits} bits",
-                                                    found=f"{k} bits", field=_FIELD, offset=offset + 1 + dec.pos))
+                z = _get_residual(dec, models[axis][ctx[axis]], mantissa, max_bits, offset + 1)
                 row[axis] = guess[axis] + ((z >> 1) if not (z & 1) else -((z + 1) >> 1))
         xs.append(row)
         prev = row

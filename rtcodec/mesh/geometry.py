@@ -352,7 +352,8 @@ def _selection_models():
 
 
 def _cost_bits(model: AdaptiveModel, value: int) -> float:
-    """Bits :meth:`RangeEncoder.encode_small_uint` would spend on ``value`` with ``model`` now."""
+    """Estimated bits :func:`_put_residual` spends on ``value`` with ``model`` now (every bit below
+    an escape's top bit counted as one)."""
     if value < SMALL_DIRECT:
         return math.log2(model.total / model.freq[value])
     k = value.bit_length()

@@ -277,3 +277,68 @@ def test_leftover_vertices_sharing_no_edge_still_form_a_piece():
     assert_bound(basis, frames, 1e-4, "max")
     assert (basis.piece_count, basis.small_vertex_count) == (2, 0)
     assert np.unique(basis.labels[first:]).size == 1
+
+
+def _leftover_scene(frame_count=40, tol=0.01, seed=17):
+    """A rotating sphere, a cloud of randomly moving vertices, and two rigid triples hidden in the cloud.
+
+    Triple A moves with the sphere plus a slow world drift (10 tol over the animation), and has
+    mesh edges only to the sphere; triple B has its own random rigid motion and no edges. The triples'
+    corners are far apart inside the cloud, so only the small-groups step can find them.
+    """
+    rng = np.random.default_rng(seed)
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    rotations = Rotation.random(frame_count, random_state=seed).as_matrix()
+    def with_sphere(points):
+        return np.einsum("fij,nj->fni", rotations, points)
+    cloud = rng.uniform(-6.0, 6.0, size=(200, 3)) + [0.0, 0.0, 10.0]
+    corners_a = np.array([[-5.0, -5, 5], [5, -5, 5], [0, 5, 15]])
+    corners_b = np.array([[-5.0, 5, 15], [5, 5, 5], [0, -5, 15]])
+    drift = np.linspace(0.0, 10.0 * tol, frame_count)[:, None, None] * [1.0, 0.0, 0.0]
+    own = Rotation.random(frame_count, random_state=seed + 1).as_matrix()
+    frames = np.concatenate([
+        with_sphere(sphere.vertices),
+        cloud[None] + rng.normal(size=(frame_count, cloud.shape[0], 3)),
+        with_sphere(corners_a) + drift,
+        np.einsum("fij,nj->fni", own, corners_b - corners_b.mean(axis=0)) + rng.normal(size=(frame_count, 1, 3)),
+    ], axis=1)
+    base = np.concatenate([sphere.vertices, cloud, corners_a, corners_b - corners_b.mean(axis=0)])
+    first_a = len(sphere.vertices) + cloud.shape[0]
+    ties = np.array([[first_a + k, k, k + 1] for k in range(3)], np.int32)
+    faces = np.concatenate([sphere.faces, ties]).astype(np.int32)
+    return _f32(frames), _f32(base), faces, np.arange(first_a, first_a + 3), np.arange(first_a + 3, first_a + 6)
+
+
+@pytest.mark.parametrize("small_groups, found_a, found_b", [("all", True, True), ("paying", False, True),
+                                                             ("none", False, False)])
+def test_small_groups_find_rigid_triples_hidden_among_leftovers(small_groups, found_a, found_b):
+    tol = 0.01
+    frames, base, faces, triple_a, triple_b = _leftover_scene(tol=tol)
+    basis = segment(frames, base, faces, tol=tol, small_groups=small_groups)
+    assert_bound(basis, frames, tol, "max")
+    for triple, found in ((triple_a, found_a), (triple_b, found_b)):
+        labels = basis.labels[triple]
+        if found:  # one piece of exactly these three
+            assert labels[0] >= 0 and np.all(labels == labels[0])
+            assert np.count_nonzero(basis.labels == labels[0]) == 3
+        else:
+            assert np.all(labels == -1)
+    # the sphere is one piece and the randomly moving cloud stays small
+    assert np.unique(basis.labels[:42]).size == 1 and basis.labels[0] >= 0
+    assert np.all(basis.labels[42:242] == -1)
+
+
+def test_unknown_small_groups_mode_raises():
+    frames, base, faces, _ = tumbling_bodies(1, 2, seed=12)
+    with pytest.raises(InvalidArgumentError):
+        segment(frames, base, faces, tol=0.1, small_groups="some")
+
+
+@pytest.mark.parametrize("metric", METRICS)
+@pytest.mark.parametrize("small_groups", ["paying", "none"])
+@given(case=piecewise_rigid())
+def test_bound_holds_with_every_small_groups_mode(metric, small_groups, case):
+    frames, base, faces, tol = case
+    basis = segment(frames, base, faces, tol=tol, metric=metric, small_groups=small_groups)
+    assert_bound(basis, frames, tol, metric)
+    assert np.all(np.bincount(basis.labels[basis.labels >= 0], minlength=basis.piece_count) >= 3)

@@ -45,14 +45,14 @@ def size_formula_bits(key_count: int, small_count: int, frame_count: int, vertex
 
 
 def run(frames: np.ndarray, faces: np.ndarray, tol: float, segmenter: str, window: int, metric: str,
-        base_choice: str = "animation") -> dict:
+        base_choice: str = "animation", small_groups: str = "all") -> dict:
     """Segment ``frames`` in windows of ``window`` frames; totals over windows (pieces/small summed)."""
     totals = dict(time_s=0.0, cpu_s=0.0, big=0, small=0, keys=0, transforms=0, max_error=0.0, e2=0.0, bits=0.0)
     for start in range(0, frames.shape[0], window):
         chunk = frames[start : start + window].astype(np.float64)
         base = (frames[0] if base_choice == "animation" else chunk[0]).astype(np.float64)
         began, began_cpu = time.perf_counter(), time.process_time()
-        basis = segment(chunk, base, faces, tol=tol, metric=metric, segmenter=segmenter)
+        basis = segment(chunk, base, faces, tol=tol, metric=metric, segmenter=segmenter, small_groups=small_groups)
         totals["time_s"] += time.perf_counter() - began
         totals["cpu_s"] += time.process_time() - began_cpu
         error = np.linalg.norm(basis.reconstruct() - chunk, axis=2)
@@ -78,18 +78,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--metric", default="max", choices=["max", "l2"])
     parser.add_argument("--base", default="animation", choices=["animation", "window"],
                         help="base mesh of every window: the animation's frame 0, or the window's first frame")
+    parser.add_argument("--small-groups", default="all", choices=["all", "paying", "none"],
+                        help="the grow segmenter's last step (rtcodec.rt.segment.segment); the encoder uses 'paying'")
     args = parser.parse_args(argv)
     data = np.load(args.data)
     frames, faces = data["vertices"], data["faces"]
     frame_count, vertex_count = frames.shape[:2]
-    print(f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}\n")
+    print(f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}, small groups {args.small_groups}\n")
     print("| tol | segmenter | window | time s | cpu s | big | small | % RTs | max error | e2 | size KiB |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for tol in args.tols:
         for window in args.window:
             window = window or frame_count
             for segmenter in args.segmenter:
-                r = run(frames, faces, tol, segmenter, window, args.metric, args.base)
+                r = run(frames, faces, tol, segmenter, window, args.metric, args.base, args.small_groups)
                 rts = 100.0 * r["keys"] / r["transforms"] if r["transforms"] else 0.0
                 print(f"| {tol:g} | {segmenter} | {window} | {r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['big']} | {r['small']} | "
                       f"{rts:.1f} | {r['max_error']:.4g} | {r['e2']:.4g} | {r['bits'] / 8192:.1f} |", flush=True)

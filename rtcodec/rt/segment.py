@@ -38,6 +38,15 @@ and the weights repeat, or after 100 rounds.
 6. Leftover rounds (up to 3): the vertices still free are seeded and grown again
    on the graph of their 12 nearest free neighbours in the base, which finds
    rigid groups whose vertices share no mesh edge.
+7. Join with refit: each vertex still free joins a touching piece whose
+   least-squares refit with it still fits every member in every frame.
+8. Small groups (``small_groups``): among the vertices still free, pairs whose
+   distance changes by at most ``2 tol`` (a necessary condition) form triangles;
+   triples that fit (least squares, and Lawson's reweighting towards the minimax
+   fit in frames where least squares misses ``tol``) are taken greedily, those
+   that block the fewest others first, and grown like pieces. ``"paying"`` keeps
+   only groups whose keys (6 numbers each) cost fewer numbers than their
+   vertices held as small vertices (3 numbers a change).
 
 Rejections are cheap: candidates and seeds are first tested on 32 sampled
 "probe" frames, and only the survivors on every frame. Vertices left free at the
@@ -58,10 +67,11 @@ from .aggregate import aggregate_keys, build_basis, frames_fit, refit_pieces
 from .basis import RigidBasis
 from .kabsch import fit_rigid, proper_rotations, rigid_squared_errors
 
-__all__ = ["segment", "METRICS", "SEGMENTERS"]
+__all__ = ["segment", "METRICS", "SEGMENTERS", "SMALL_GROUPS"]
 
 METRICS = ("max", "l2")
 SEGMENTERS = ("grow", "paper")
+SMALL_GROUPS = ("all", "paying", "none")
 
 # Internal tolerance shrink so that rounding in the rotvec/pivot round trip of the
 # stored basis does not push a vertex that fits exactly at tol over it.
@@ -79,6 +89,7 @@ def segment(
     tol: float,
     metric: str = "max",
     segmenter: str = "grow",
+    small_groups: str = "all",
 ) -> RigidBasis:
     """Segment one window of frames into rigid pieces and aggregate their transforms.
 
@@ -90,6 +101,13 @@ def segment(
         metric: ``"max"``: every vertex of every frame within ``tol`` (Euclidean);
             ``"l2"``: the mean over frames of the per-frame RMSE within ``tol``.
         segmenter: ``"grow"`` or ``"paper"`` (module docstring).
+        small_groups: the grow segmenter's last step, rigid groups of >= 3 among the
+            vertices still free (module docstring, step 8): ``"all"`` keeps every
+            group found (fewest small vertices; pays in the paper's size model,
+            where a small vertex costs 3 numbers every frame); ``"paying"`` only
+            groups whose keys cost fewer numbers than their vertices would as
+            small vertices held while within ``tol`` (the codec's small table);
+            ``"none"`` skips the step. Ignored by ``"paper"``.
 
     Returns:
         A checked :class:`RigidBasis` whose ``reconstruct()`` meets the bound
@@ -101,9 +119,13 @@ def segment(
 
     Raises:
         InvalidArgumentError: bad shapes, non-finite values, faces out of range,
-            ``tol`` negative or NaN, unknown ``metric`` or ``segmenter``.
+            ``tol`` negative or NaN, unknown ``metric``, ``segmenter`` or ``small_groups``.
     """
     frames, base, faces, tol = _validate(frames, base, faces, tol, metric, segmenter)
+    if small_groups not in SMALL_GROUPS:
+        raise InvalidArgumentError(
+            describe("small_groups", expected=" or ".join(SMALL_GROUPS), found=repr(small_groups))
+        )
     vertex_count = frames.shape[1]
     tol_squared = (tol * (1.0 - _TOL_MARGIN)) ** 2
     frames_by_vertex = np.ascontiguousarray(frames.transpose(1, 0, 2))
@@ -113,7 +135,9 @@ def segment(
         members, fallbacks = _paper_pieces(base, frames_by_vertex, tol_squared, metric)
     else:
         adjacency = _adjacency(faces, base)
-        members, fallbacks = _GrowSegmenter(base, frames_by_vertex, adjacency, tol_squared, metric).run()
+        members, fallbacks = _GrowSegmenter(
+            base, frames_by_vertex, adjacency, tol_squared, metric, small_groups
+        ).run()
     members, fits, _ = refit_pieces(
         base, frames_by_vertex, members, fallbacks, tol_squared=tol_squared, metric=metric
     )
@@ -220,6 +244,54 @@ def _neighbours(graph: sp.csr_matrix, vertices: np.ndarray) -> np.ndarray:
     return graph.indices[offsets + np.arange(total)].astype(np.int64)
 
 
+def _triangles(pairs: np.ndarray) -> np.ndarray:
+    """``(T, 3)`` sorted vertex triples all of whose pairs are in ``pairs`` ``(P, 2)`` (``i < j`` rows)."""
+    later: dict[int, set[int]] = {}
+    for a, b in pairs.tolist():
+        later.setdefault(a, set()).add(b)
+    triples = []
+    for a, bs in later.items():
+        for b in sorted(bs):
+            for c in sorted(bs & later.get(b, set())):
+                triples.append((a, b, c))
+    return np.array(triples, dtype=np.int64).reshape(-1, 3)
+
+
+def _minimax_fits(source, targets, squared_errors, tol_squared, rounds):
+    """Lawson's reweighting of batched rigid fits towards the least worst error.
+
+    ``source`` and ``targets`` ``(B, k, 3)``, ``squared_errors`` ``(B, k)`` of the
+    least-squares fit. Each round sets ``w <- w d / sum(w d)`` (``d`` the errors of
+    the last fit) and refits; the fit with the least worst error so far is kept
+    (the least-squares fit if none beat it), and a problem stops once it is within
+    ``tol_squared``. Returns ``(R, c_source, c_target, squared errors)``.
+    """
+    best = list(fit_rigid(source, targets))
+    best_sq = squared_errors.copy()
+    best_worst = squared_errors.max(axis=1)
+    size = squared_errors.shape[1]
+    weights = np.full(squared_errors.shape, 1.0 / size)
+    distance = np.sqrt(squared_errors)
+    active = np.arange(source.shape[0])
+    for _ in range(rounds):
+        scaled = weights[active] * distance
+        total = scaled.sum(axis=1, keepdims=True)
+        weights[active] = np.where(total > 0, scaled / np.where(total > 0, total, 1.0), 1.0 / size)
+        fit = fit_rigid(source[active], targets[active], weights[active])
+        sq = rigid_squared_errors(*fit, source[active], targets[active])
+        worst = sq.max(axis=1)
+        better = worst < best_worst[active]
+        chosen = active[better]
+        for part, new in zip(best, fit):
+            part[chosen] = new[better]
+        best_sq[chosen], best_worst[chosen] = sq[better], worst[better]
+        going = best_worst[active] > tol_squared
+        active, distance = active[going], np.sqrt(sq[going])
+        if active.size == 0:
+            break
+    return best[0], best[1], best[2], best_sq
+
+
 def _probe_frames(frame_count: int) -> np.ndarray:
     if frame_count <= _PROBE_FRAME_COUNT:
         return np.arange(frame_count)
@@ -284,8 +356,15 @@ class _GrowSegmenter:
     LEFTOVER_NEIGHBOURS = 12
     # last, each leftover vertex tries to join a touching piece with a refit
     JOIN_WITH_REFIT = True
+    # then the vertices still free form rigid groups of >= 3 (connected or not), seeded by triples
+    # a triple's vertices are taken among each one's nearest free vertices in the base
+    SMALL_GROUP_NEIGHBOURS = 256
+    # Lawson reweighting rounds towards a minimax fit of a triple in frames where least squares misses tol
+    LAWSON_ROUNDS = 10
+    # a group is kept when this weight times its keys' numbers is at most its vertices' small-table numbers
+    GROUP_KEY_WEIGHT = 1.25
 
-    def __init__(self, base, frames_by_vertex, graph, tol_squared, metric):
+    def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups="all"):
         vertex_count, frame_count = frames_by_vertex.shape[:2]
         self.shift = base.mean(axis=0)
         self.base = base - self.shift
@@ -300,6 +379,7 @@ class _GrowSegmenter:
             self.targets.reshape(vertex_count, frame_count, 3)[:, self.probe].reshape(vertex_count, -1)
         )
         self.free = np.ones(vertex_count, dtype=bool)
+        self.small_groups = small_groups
 
     def _sq(self, fit, vertices, probe=False, fit_on_probe=False):
         """``(F, C)`` squared errors of ``vertices`` under the per-frame ``fit`` ``(R, t)``.
@@ -351,6 +431,18 @@ class _GrowSegmenter:
         self.graph = mesh_graph
         if self.JOIN_WITH_REFIT:
             self._join_with_refit(members, fits)
+        if self.small_groups != "none":
+            more_members, more_fits = self._small_groups()
+            self.graph = mesh_graph
+            if self.small_groups == "paying":
+                pays = self._groups_pay(members, fits, more_members, more_fits)
+            else:
+                pays = [True] * len(more_members)
+            for group, keep in zip(more_members, pays):
+                if not keep:
+                    self.free[group] = True
+            members = members + [m for m, keep in zip(more_members, pays) if keep]
+            fits = fits + [f for f, keep in zip(more_fits, pays) if keep]
         out_members, out_fits = [], []
         for piece, (rotations, translations) in zip(members, fits):
             out_members.append(np.sort(piece))
@@ -358,6 +450,179 @@ class _GrowSegmenter:
             source_centres = np.broadcast_to(self.shift, translations.shape).copy()
             out_fits.append((rotations, source_centres, translations + self.shift))
         return out_members, out_fits
+
+    def _small_groups(self):
+        """Rigid groups among the vertices still free, seeded by triples that fit.
+
+        Candidate pairs: each free vertex and its ``SMALL_GROUP_NEIGHBOURS`` nearest
+        free vertices in the base, kept when their distance changes by at most
+        ``2 tol`` in every frame (``2 sqrt(3) tol`` for l2: a triple within ``3 tol^2``
+        keeps each vertex within ``sqrt(3) tol``), a necessary condition. Triangles of
+        that pair graph are fitted on subsets of frames (:meth:`_triple_fits`), and those
+        that fit are taken greedily when all three are still free and they fit on every
+        frame: first those whose vertices belong to the fewest other fitting triples
+        (so one triple blocks few others), then by worst error. Each grows like a
+        piece, on the pair graph and by adoption of any free vertex that fits.
+        """
+        free = np.flatnonzero(self.free)
+        if free.size < 3:
+            return [], []
+        pairs = self._compatible_pairs(free)
+        triples = _triangles(pairs)
+        if triples.size == 0:
+            return [], []
+        # on subsets of frames (necessary tests), then each triple taken is checked on every frame
+        for targets in self._screens()[:-1] if self.use_probe else self._screens():
+            scores = self._triple_fits(triples, targets)[0]
+            keep = scores <= self.tol_squared
+            triples, scores = triples[keep], scores[keep]
+            if triples.size == 0:
+                return [], []
+        vertex_count = self.base.shape[0]
+        both = np.concatenate([pairs, pairs[:, ::-1]])
+        self.graph = sp.csr_matrix(
+            (np.ones(both.shape[0], dtype=np.int8), (both[:, 0], both[:, 1])), shape=(vertex_count,) * 2
+        )
+        self.graph.sort_indices()
+        blocking = np.bincount(triples.ravel(), minlength=vertex_count)[triples].sum(axis=1)
+        members, fits = [], []
+        for triple in triples[np.lexsort((scores, blocking))]:
+            if not self.free[triple].all():
+                continue
+            _, fit = self._triple_fits(triple[None], keep_fits=True)
+            sq = self._sq(fit, triple)
+            if not frames_fit(sq, self.tol_squared, self.metric).all():
+                continue
+            self.free[triple] = False
+            piece, fit = self._grow(triple, fit, sq.sum(axis=1))
+            members.append(piece)
+            fits.append(fit)
+        return members, fits
+
+    def _groups_pay(self, members, fits, groups, group_fits):
+        """Per group: do its keys cost fewer numbers than its vertices would as small vertices?
+
+        Keys: the group's transform held while it fits (as :func:`aggregate_keys`),
+        ``6`` numbers each. Small vertices: the residual to the best predicting
+        touching piece (or none: the base position), held while within ``tol``,
+        ``3`` numbers a change. A group is kept when ``GROUP_KEY_WEIGHT * 6 keys
+        <= 3 changes``.
+        """
+        if not groups:
+            return []
+        vertex_count = self.base.shape[0]
+        frame_count = self.frame_count
+        frames = self.targets.reshape(vertex_count, frame_count, 3).transpose(1, 0, 2)
+        zero = np.zeros((frame_count, 3))
+        centred = [(rotations, zero, translations) for rotations, translations in group_fits]
+        key_counts = aggregate_keys(self.base, frames, groups, centred,
+                                    tol_squared=self.tol_squared, metric=self.metric).sum(axis=0)
+        labels = np.full(vertex_count, -1, dtype=np.int64)
+        for piece, vertices in enumerate(members):
+            labels[vertices] = piece
+        grouped = np.concatenate(groups)
+        vertex_of_pair, piece_of_pair = [], []
+        for position, vertex in enumerate(grouped.tolist()):
+            touching = np.unique(labels[_neighbours(self.graph, np.array([vertex]))])
+            touching = np.concatenate([[-1], touching[touching >= 0]])
+            vertex_of_pair.append(np.full(touching.size, position))
+            piece_of_pair.append(touching)
+        vertex_of_pair = np.concatenate(vertex_of_pair)
+        piece_of_pair = np.concatenate(piece_of_pair)
+        points = self.base[grouped[vertex_of_pair]]  # (Q, 3)
+        prediction = np.repeat(points[None], frame_count, axis=0)  # (F, Q, 3)
+        moved = piece_of_pair >= 0
+        if moved.any():
+            rotations = np.stack([fits[p][0] for p in piece_of_pair[moved]], axis=1)  # (F, m, 3, 3)
+            translations = np.stack([fits[p][1] for p in piece_of_pair[moved]], axis=1)  # (F, m, 3)
+            prediction[:, moved] = np.einsum("fmij,mj->fmi", rotations, points[moved]) + translations
+        residual = frames[:, grouped[vertex_of_pair]] - prediction
+        held = residual[0].copy()
+        changes = np.ones(vertex_of_pair.size, dtype=np.int64)
+        for frame in range(1, frame_count):
+            diff = residual[frame] - held
+            renew = np.einsum("qi,qi->q", diff, diff) > self.tol_squared
+            held[renew] = residual[frame, renew]
+            changes += renew
+        best = np.full(grouped.size, np.iinfo(np.int64).max)
+        np.minimum.at(best, vertex_of_pair, changes)
+        sizes = np.array([g.size for g in groups])
+        small_numbers = 3 * np.add.reduceat(best, np.concatenate([[0], np.cumsum(sizes)[:-1]]))
+        return (self.GROUP_KEY_WEIGHT * 6 * key_counts <= small_numbers).tolist()
+
+    def _compatible_pairs(self, vertices):
+        """``(P, 2)`` pairs ``i < j`` of nearby ``vertices`` whose distance stays within the pair limit.
+
+        Tested on every 4th probe frame, then the probe frames, then every frame.
+        """
+        k = min(self.SMALL_GROUP_NEIGHBOURS + 1, vertices.size)
+        _, nearest = cKDTree(self.base[vertices]).query(self.base[vertices], k=k)
+        a = np.repeat(vertices, k)
+        b = vertices[np.asarray(nearest).reshape(-1)]
+        vertex_count = self.base.shape[0]
+        codes = np.unique(np.minimum(a, b) * vertex_count + np.maximum(a, b))
+        pairs = np.stack([codes // vertex_count, codes % vertex_count], axis=1)
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+        scale = 2.0 if self.metric == "max" else 2.0 * np.sqrt(3.0)
+        limit = scale * np.sqrt(self.tol_squared)
+        rest = np.linalg.norm(self.base[pairs[:, 0]] - self.base[pairs[:, 1]], axis=1)
+        for targets in self._screens():
+            keep = np.zeros(pairs.shape[0], dtype=bool)
+            step = max(1, 2_000_000 // targets.shape[1])
+            for start in range(0, pairs.shape[0], step):
+                block = slice(start, start + step)
+                diff = (targets[pairs[block, 0]] - targets[pairs[block, 1]]).reshape(-1, targets.shape[1] // 3, 3)
+                moved = np.sqrt(np.einsum("pfi,pfi->pf", diff, diff))
+                keep[block] = np.abs(moved - rest[block, None]).max(axis=1) <= limit
+            pairs, rest = pairs[keep], rest[keep]
+        return pairs
+
+    def _screens(self):
+        """``(N, 3F')`` frame subsets for necessary tests, coarsest first, ending with every frame."""
+        if not self.use_probe:
+            return [self.targets]
+        vertex_count = self.base.shape[0]
+        coarse = self.probe_targets.reshape(vertex_count, -1, 3)[:, ::4].reshape(vertex_count, -1)
+        return [coarse, self.probe_targets, self.targets]
+
+    def _triple_fits(self, groups, targets=None, keep_fits=False):
+        """Per group ``(G, k)``: the worst squared error (max) or worst per-frame mean (l2) of its fit.
+
+        The fit is least squares per frame; for max, frames where it misses ``tol``
+        are refitted towards the minimax fit by Lawson's reweighting
+        (``w <- w d / sum w d``, ``LAWSON_ROUNDS`` rounds, best kept), which rescues
+        most triples whose least-squares error is only a little over ``tol``.
+        ``targets``: ``(N, 3F')`` positions of the frames to test (default every frame).
+        With ``keep_fits`` (one group) also returns its fit ``(R (F,3,3), t (F,3))``.
+        """
+        targets_all = self.targets if targets is None else targets
+        frame_count = targets_all.shape[1] // 3
+        size = groups.shape[1]
+        scores = np.empty(groups.shape[0])
+        fit = None
+        step = max(1, 300_000 // frame_count)
+        for start in range(0, groups.shape[0], step):
+            block = groups[start : start + step]
+            source = self.base[block]  # (G, k, 3)
+            targets = targets_all[block].reshape(block.shape[0], size, frame_count, 3).transpose(0, 2, 1, 3)
+            rotations, source_centres, target_centres = fit_rigid(source[:, None], targets)  # (G, F, ...)
+            sq = rigid_squared_errors(rotations, source_centres, target_centres, source[:, None], targets)
+            if self.metric == "max":
+                worst = sq.max(axis=2)  # (G, F)
+                # frames beyond sqrt(3) tol cannot be rescued (see _small_groups); only the others are reweighted
+                repair = (worst > self.tol_squared) & (worst <= 3.0 * self.tol_squared)
+                repair &= (worst <= 3.0 * self.tol_squared).all(axis=1)[:, None]
+                g, f = np.nonzero(repair)
+                if g.size:
+                    fitted = _minimax_fits(source[g], targets[g, f], sq[g, f], self.tol_squared, self.LAWSON_ROUNDS)
+                    rotations[g, f], source_centres[g, f], target_centres[g, f], sq[g, f] = fitted
+                scores[start : start + step] = sq.max(axis=(1, 2))
+            else:
+                scores[start : start + step] = sq.mean(axis=2).max(axis=1)
+            if keep_fits:
+                translations = target_centres[0] - np.einsum("fij,fj->fi", rotations[0], source_centres[0])
+                fit = (rotations[0], translations)
+        return scores, fit
 
     def _join_with_refit(self, members, fits):
         """Each vertex still free joins a touching piece if the piece refitted with it still fits.

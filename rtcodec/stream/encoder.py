@@ -114,7 +114,8 @@ def _segment(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: Er
         )
     from ..rt.segment import segment
 
-    return segment(frames, base, faces, tol=budget.fit, metric=budget.metric, segmenter=segmenter)
+    # small vertices are held while within tol, so only the rigid groups of leftovers that cost fewer numbers pay
+    return segment(frames, base, faces, tol=budget.fit, metric=budget.metric, segmenter=segmenter, small_groups="paying")
 
 
 def _canonical_pieces(basis: RigidBasis) -> RigidBasis:

@@ -45,8 +45,10 @@ and the weights repeat, or after 100 rounds.
    triples that fit (least squares, and Lawson's reweighting towards the minimax
    fit in frames where least squares misses ``tol``) are taken greedily, those
    that block the fewest others first, and grown like pieces. ``"paying"`` keeps
-   only groups whose keys (6 numbers each) cost fewer numbers than their
-   vertices held as small vertices (3 numbers a change).
+   only groups (and pieces of fewer than ``PAY_TEST_SIZE`` vertices from the
+   earlier steps) whose keys (6 numbers each, weighted by ``GROUP_KEY_WEIGHT``)
+   cost no more numbers than their vertices held as small vertices (3 numbers
+   a change): :meth:`_GrowSegmenter._groups_pay`.
 
 Rejections are cheap: candidates and seeds are first tested on 32 sampled
 "probe" frames, and only the survivors on every frame. Vertices left free at the
@@ -105,9 +107,10 @@ def segment(
             vertices still free (module docstring, step 8): ``"all"`` keeps every
             group found (fewest small vertices; pays in the paper's size model,
             where a small vertex costs 3 numbers every frame); ``"paying"`` only
-            groups whose keys cost fewer numbers than their vertices would as
-            small vertices held while within ``tol`` (the codec's small table);
-            ``"none"`` skips the step. Ignored by ``"paper"``.
+            groups, and pieces of fewer than 6 vertices from the earlier steps,
+            whose keys cost fewer numbers than their vertices would as small
+            vertices held while within ``tol`` (the codec's small table; what the
+            encoder uses); ``"none"`` skips the step. Ignored by ``"paper"``.
 
     Returns:
         A checked :class:`RigidBasis` whose ``reconstruct()`` meets the bound
@@ -363,6 +366,8 @@ class _GrowSegmenter:
     LAWSON_ROUNDS = 10
     # a group is kept when this weight times its keys' numbers is at most its vertices' small-table numbers
     GROUP_KEY_WEIGHT = 1.25
+    # with "paying", pieces from the earlier steps smaller than this face the same test
+    PAY_TEST_SIZE = 6
 
     def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups="all"):
         vertex_count, frame_count = frames_by_vertex.shape[:2]
@@ -434,15 +439,18 @@ class _GrowSegmenter:
         if self.small_groups != "none":
             more_members, more_fits = self._small_groups()
             self.graph = mesh_graph
+            tested = [p for p, m in enumerate(members) if m.size < self.PAY_TEST_SIZE]
+            members, fits = members + more_members, fits + more_fits
             if self.small_groups == "paying":
-                pays = self._groups_pay(members, fits, more_members, more_fits)
-            else:
-                pays = [True] * len(more_members)
-            for group, keep in zip(more_members, pays):
-                if not keep:
-                    self.free[group] = True
-            members = members + [m for m, keep in zip(more_members, pays) if keep]
-            fits = fits + [f for f, keep in zip(more_fits, pays) if keep]
+                tested += list(range(len(members) - len(more_members), len(members)))
+                references = sorted(set(range(len(members))) - set(tested))
+                pays = self._groups_pay([members[p] for p in references], [fits[p] for p in references],
+                                        [members[p] for p in tested], [fits[p] for p in tested])
+                dropped = {p for p, keep in zip(tested, pays) if not keep}
+                for p in dropped:
+                    self.free[members[p]] = True
+                members = [m for p, m in enumerate(members) if p not in dropped]
+                fits = [f for p, f in enumerate(fits) if p not in dropped]
         out_members, out_fits = [], []
         for piece, (rotations, translations) in zip(members, fits):
             out_members.append(np.sort(piece))
@@ -473,6 +481,8 @@ class _GrowSegmenter:
             return [], []
         # on subsets of frames (necessary tests), then each triple taken is checked on every frame
         for targets in self._screens()[:-1] if self.use_probe else self._screens():
+            if self.metric == "l2":
+                triples = triples[self._triangle_distances_fit(triples, targets)]
             scores = self._triple_fits(triples, targets)[0]
             keep = scores <= self.tol_squared
             triples, scores = triples[keep], scores[keep]
@@ -500,13 +510,13 @@ class _GrowSegmenter:
         return members, fits
 
     def _groups_pay(self, members, fits, groups, group_fits):
-        """Per group: do its keys cost fewer numbers than its vertices would as small vertices?
+        """Per piece of ``groups``: do its keys cost fewer numbers than its vertices as small vertices?
 
         Keys: the group's transform held while it fits (as :func:`aggregate_keys`),
         ``6`` numbers each. Small vertices: the residual to the best predicting
         touching piece (or none: the base position), held while within ``tol``,
         ``3`` numbers a change. A group is kept when ``GROUP_KEY_WEIGHT * 6 keys
-        <= 3 changes``.
+        <= 3 changes``. ``members``/``fits``: the pieces that may predict (not ``groups``).
         """
         if not groups:
             return []
@@ -576,6 +586,27 @@ class _GrowSegmenter:
                 keep[block] = np.abs(moved - rest[block, None]).max(axis=1) <= limit
             pairs, rest = pairs[keep], rest[keep]
         return pairs
+
+    def _triangle_distances_fit(self, triples, targets):
+        """l2: per triple, can the sum of its distance changes stay within ``6 tol`` in every frame?
+
+        A necessary condition for a fit within ``3 tol^2`` (cheaper than the fit): a rigid
+        motion keeps distances, so each pair's change is at most ``e_i + e_j``, the three
+        changes sum to at most ``2 (e_a + e_b + e_c) <= 2 sqrt(3) sqrt(sum e^2) <= 6 tol``.
+        """
+        frame_count = targets.shape[1] // 3
+        keep = np.zeros(triples.shape[0], dtype=bool)
+        step = max(1, 1_000_000 // targets.shape[1])
+        for start in range(0, triples.shape[0], step):
+            block = triples[start : start + step]
+            moved = targets[block].reshape(block.shape[0], 3, frame_count, 3)
+            rest = self.base[block]
+            total = np.zeros((block.shape[0], frame_count))
+            for i, j in ((0, 1), (1, 2), (2, 0)):
+                now = np.linalg.norm(moved[:, i] - moved[:, j], axis=2)
+                total += np.abs(now - np.linalg.norm(rest[:, i] - rest[:, j], axis=1)[:, None])
+            keep[start : start + step] = total.max(axis=1) <= 6.0 * np.sqrt(self.tol_squared)
+        return keep
 
     def _screens(self):
         """``(N, 3F')`` frame subsets for necessary tests, coarsest first, ending with every frame."""

@@ -13,6 +13,7 @@ own first frame (as the paper's hand-cut sequences had their own base meshes).
 
     /tmp/venv/bin/python tools/bench_segment.py
     /tmp/venv/bin/python tools/bench_segment.py --tols 0.1 0.01 --segmenter grow --window 50 400
+    /tmp/venv/bin/python tools/bench_segment.py --segmenter grow --window 0 --small-groups paying
 """
 
 from __future__ import annotations

@@ -45,8 +45,8 @@ and the weights repeat, or after 100 rounds.
    triples that fit (least squares, and Lawson's reweighting towards the minimax
    fit in frames where least squares misses ``tol``) are taken greedily, those
    that block the fewest others first, and grown like pieces. ``"paying"`` keeps
-   only groups (and pieces of fewer than ``PAY_TEST_SIZE`` vertices from the
-   earlier steps) whose keys (6 numbers each, weighted by ``GROUP_KEY_WEIGHT``)
+   only groups (and, when some vertex is small anyway, pieces of fewer than
+   ``PAY_TEST_SIZE`` vertices from the earlier steps) whose keys (6 numbers each, weighted by ``GROUP_KEY_WEIGHT``)
    cost no more numbers than their vertices held as small vertices (3 numbers
    a change): :meth:`_GrowSegmenter._groups_pay`.
 
@@ -107,8 +107,8 @@ def segment(
             vertices still free (module docstring, step 8): ``"all"`` keeps every
             group found (fewest small vertices; pays in the paper's size model,
             where a small vertex costs 3 numbers every frame); ``"paying"`` only
-            groups, and pieces of fewer than 6 vertices from the earlier steps,
-            whose keys cost fewer numbers than their vertices would as small
+            groups, and pieces of fewer than 6 vertices from the earlier steps
+            when some vertex is small anyway, whose keys cost fewer numbers than their vertices would as small
             vertices held while within ``tol`` (the codec's small table; what the
             encoder uses); ``"none"`` skips the step. Ignored by ``"paper"``.
 
@@ -439,7 +439,9 @@ class _GrowSegmenter:
         if self.small_groups != "none":
             more_members, more_fits = self._small_groups()
             self.graph = mesh_graph
-            tested = [p for p, m in enumerate(members) if m.size < self.PAY_TEST_SIZE]
+            # the first small vertex of a window opens its small table (a chunk, one row a frame),
+            # a cost the per-vertex count does not see: pieces are tested only if it exists anyway
+            tested = [p for p, m in enumerate(members) if m.size < self.PAY_TEST_SIZE] if self.free.any() else []
             members, fits = members + more_members, fits + more_fits
             if self.small_groups == "paying":
                 tested += list(range(len(members) - len(more_members), len(members)))

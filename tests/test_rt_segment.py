@@ -309,12 +309,15 @@ def _leftover_scene(frame_count=40, tol=0.01, seed=17):
     return _f32(frames), _f32(base), faces, np.arange(first_a, first_a + 3), np.arange(first_a + 3, first_a + 6)
 
 
-@pytest.mark.parametrize("small_groups, found_a, found_b", [("all", True, True), ("paying", False, True),
-                                                             ("none", False, False)])
-def test_small_groups_find_rigid_triples_hidden_among_leftovers(small_groups, found_a, found_b):
+@pytest.mark.parametrize("small_groups, prune, found_a, found_b", [
+    (True, False, True, True),  # step 8 finds both
+    (True, True, False, True),  # A's keys (one a frame) cost more than its 3 held vertices; B's do not
+    (False, False, False, False),  # the earlier steps cannot find either
+])
+def test_small_groups_find_rigid_triples_hidden_among_leftovers(small_groups, prune, found_a, found_b):
     tol = 0.01
     frames, base, faces, triple_a, triple_b = _leftover_scene(tol=tol)
-    basis = segment(frames, base, faces, tol=tol, small_groups=small_groups)
+    basis = segment(frames, base, faces, tol=tol, small_groups=small_groups, prune_small_pieces=prune)
     assert_bound(basis, frames, tol, "max")
     for triple, found in ((triple_a, found_a), (triple_b, found_b)):
         labels = basis.labels[triple]
@@ -328,17 +331,47 @@ def test_small_groups_find_rigid_triples_hidden_among_leftovers(small_groups, fo
     assert np.all(basis.labels[42:242] == -1)
 
 
-def test_unknown_small_groups_mode_raises():
+@pytest.mark.parametrize("kwargs", [dict(small_groups="all"), dict(prune_small_pieces=1)])
+def test_non_bool_flags_raise(kwargs):
     frames, base, faces, _ = tumbling_bodies(1, 2, seed=12)
     with pytest.raises(InvalidArgumentError):
-        segment(frames, base, faces, tol=0.1, small_groups="some")
+        segment(frames, base, faces, tol=0.1, **kwargs)
+
+
+def test_pruning_demotes_a_small_piece_whose_keys_cost_more_than_held_small_vertices():
+    """A 4-vertex piece riding on the sphere with a slow drift: one key a frame vs a few small changes."""
+    frame_count, tol = 40, 0.01
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    rotations = Rotation.random(frame_count, random_state=21).as_matrix()
+    cap = np.array([[0.0, 0, 1.6], [0.3, 0, 1.6], [0, 0.3, 1.6], [0, 0, 1.9]])
+    drift = np.linspace(0.0, 10.0 * tol, frame_count)[:, None, None] * [0.0, 1.0, 0.0]
+    base = np.concatenate([sphere.vertices, cap])
+    frames = np.einsum("fij,nj->fni", rotations, base)
+    frames[:, 42:] += drift
+    faces = np.concatenate([sphere.faces, [[42, 43, 44], [42, 44, 45]], [[v, 0, 1] for v in range(42, 46)]]).astype(np.int32)
+    frames, base = _f32(frames), _f32(base)
+    kept = segment(frames, base, faces, tol=tol)
+    pruned = segment(frames, base, faces, tol=tol, prune_small_pieces=True)
+    assert kept.piece_count == 2 and np.unique(kept.labels[42:]).size == 1 and kept.labels[42] >= 0
+    # no vertex is small in `kept`, so pruning would open a small table: nothing is tested
+    assert pruned.piece_count == 2
+    # with one vertex small anyway (random motion), the drifting cap is demoted
+    loose = np.random.default_rng(22).normal(size=(frame_count, 1, 3)) * 5.0
+    frames = np.concatenate([frames, _f32(loose)], axis=1)
+    base = np.concatenate([base, _f32(loose[0])])
+    kept = segment(frames, base, faces, tol=tol)
+    pruned = segment(frames, base, faces, tol=tol, prune_small_pieces=True)
+    assert kept.piece_count == 2 and kept.small_vertex_count == 1
+    assert pruned.piece_count == 1 and np.all(pruned.labels[42:] == -1)
+    assert_bound(pruned, frames, tol, "max")
 
 
 @pytest.mark.parametrize("metric", METRICS)
-@pytest.mark.parametrize("small_groups", ["paying", "none"])
+@pytest.mark.parametrize("small_groups, prune", [(True, True), (False, True), (False, False)])
 @given(case=piecewise_rigid())
-def test_bound_holds_with_every_small_groups_mode(metric, small_groups, case):
+def test_bound_holds_with_every_flag_setting(metric, small_groups, prune, case):
     frames, base, faces, tol = case
-    basis = segment(frames, base, faces, tol=tol, metric=metric, small_groups=small_groups)
+    basis = segment(frames, base, faces, tol=tol, metric=metric, small_groups=small_groups,
+                    prune_small_pieces=prune)
     assert_bound(basis, frames, tol, metric)
     assert np.all(np.bincount(basis.labels[basis.labels >= 0], minlength=basis.piece_count) >= 3)

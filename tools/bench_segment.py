@@ -13,7 +13,7 @@ own first frame (as the paper's hand-cut sequences had their own base meshes).
 
     /tmp/venv/bin/python tools/bench_segment.py
     /tmp/venv/bin/python tools/bench_segment.py --tols 0.1 0.01 --segmenter grow --window 50 400
-    /tmp/venv/bin/python tools/bench_segment.py --segmenter grow --window 0 --small-groups paying
+    /tmp/venv/bin/python tools/bench_segment.py --segmenter grow --window 0 --codec-mode
 """
 
 from __future__ import annotations
@@ -46,14 +46,15 @@ def size_formula_bits(key_count: int, small_count: int, frame_count: int, vertex
 
 
 def run(frames: np.ndarray, faces: np.ndarray, tol: float, segmenter: str, window: int, metric: str,
-        base_choice: str = "animation", small_groups: str = "all") -> dict:
+        base_choice: str = "animation", codec_mode: bool = False) -> dict:
     """Segment ``frames`` in windows of ``window`` frames; totals over windows (pieces/small summed)."""
     totals = dict(time_s=0.0, cpu_s=0.0, big=0, small=0, keys=0, transforms=0, max_error=0.0, e2=0.0, bits=0.0)
     for start in range(0, frames.shape[0], window):
         chunk = frames[start : start + window].astype(np.float64)
         base = (frames[0] if base_choice == "animation" else chunk[0]).astype(np.float64)
         began, began_cpu = time.perf_counter(), time.process_time()
-        basis = segment(chunk, base, faces, tol=tol, metric=metric, segmenter=segmenter, small_groups=small_groups)
+        basis = segment(chunk, base, faces, tol=tol, metric=metric, segmenter=segmenter,
+                        small_groups=not codec_mode, prune_small_pieces=codec_mode)
         totals["time_s"] += time.perf_counter() - began
         totals["cpu_s"] += time.process_time() - began_cpu
         error = np.linalg.norm(basis.reconstruct() - chunk, axis=2)
@@ -79,20 +80,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--metric", default="max", choices=["max", "l2"])
     parser.add_argument("--base", default="animation", choices=["animation", "window"],
                         help="base mesh of every window: the animation's frame 0, or the window's first frame")
-    parser.add_argument("--small-groups", default="all", choices=["all", "paying", "none"],
-                        help="the grow segmenter's last step (rtcodec.rt.segment.segment); the encoder uses 'paying'")
+    parser.add_argument("--codec-mode", action="store_true",
+                        help="segment as the encoder does: small_groups=False, prune_small_pieces=True")
     args = parser.parse_args(argv)
     data = np.load(args.data)
     frames, faces = data["vertices"], data["faces"]
     frame_count, vertex_count = frames.shape[:2]
-    print(f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}, small groups {args.small_groups}\n")
+    print(f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}, codec mode {args.codec_mode}\n")
     print("| tol | segmenter | window | time s | cpu s | big | small | % RTs | max error | e2 | size KiB |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for tol in args.tols:
         for window in args.window:
             window = window or frame_count
             for segmenter in args.segmenter:
-                r = run(frames, faces, tol, segmenter, window, args.metric, args.base, args.small_groups)
+                r = run(frames, faces, tol, segmenter, window, args.metric, args.base, args.codec_mode)
                 rts = 100.0 * r["keys"] / r["transforms"] if r["transforms"] else 0.0
                 print(f"| {tol:g} | {segmenter} | {window} | {r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['big']} | {r['small']} | "
                       f"{rts:.1f} | {r['max_error']:.4g} | {r['e2']:.4g} | {r['bits'] / 8192:.1f} |", flush=True)

@@ -44,11 +44,12 @@ and the weights repeat, or after 100 rounds.
    distance changes by at most ``2 tol`` (a necessary condition) form triangles;
    triples that fit (least squares, and Lawson's reweighting towards the minimax
    fit in frames where least squares misses ``tol``) are taken greedily, those
-   that block the fewest others first, and grown like pieces. ``"paying"`` keeps
-   only groups (and, when some vertex is small anyway, pieces of fewer than
-   ``PAY_TEST_SIZE`` vertices from the earlier steps) whose keys (6 numbers each, weighted by ``GROUP_KEY_WEIGHT``)
-   cost no more numbers than their vertices held as small vertices (3 numbers
-   a change): :meth:`_GrowSegmenter._groups_pay`.
+   that block the fewest others first, and grown like pieces.
+9. Pruning (``prune_small_pieces``): pieces of fewer than ``PRUNE_BELOW_SIZE``
+   vertices (when some vertex is small anyway) and step 8's groups are kept
+   only if their keys (6 numbers each, weighted by ``GROUP_KEY_WEIGHT``) cost
+   no more numbers than their vertices held as small vertices (3 numbers a
+   change): :meth:`_GrowSegmenter._pieces_pay`.
 
 Rejections are cheap: candidates and seeds are first tested on 32 sampled
 "probe" frames, and only the survivors on every frame. Vertices left free at the
@@ -69,11 +70,10 @@ from .aggregate import aggregate_keys, build_basis, frames_fit, refit_pieces
 from .basis import RigidBasis
 from .kabsch import fit_rigid, proper_rotations, rigid_squared_errors
 
-__all__ = ["segment", "METRICS", "SEGMENTERS", "SMALL_GROUPS"]
+__all__ = ["segment", "METRICS", "SEGMENTERS"]
 
 METRICS = ("max", "l2")
 SEGMENTERS = ("grow", "paper")
-SMALL_GROUPS = ("all", "paying", "none")
 
 # Internal tolerance shrink so that rounding in the rotvec/pivot round trip of the
 # stored basis does not push a vertex that fits exactly at tol over it.
@@ -91,7 +91,8 @@ def segment(
     tol: float,
     metric: str = "max",
     segmenter: str = "grow",
-    small_groups: str = "all",
+    small_groups: bool = True,
+    prune_small_pieces: bool = False,
 ) -> RigidBasis:
     """Segment one window of frames into rigid pieces and aggregate their transforms.
 
@@ -103,14 +104,16 @@ def segment(
         metric: ``"max"``: every vertex of every frame within ``tol`` (Euclidean);
             ``"l2"``: the mean over frames of the per-frame RMSE within ``tol``.
         segmenter: ``"grow"`` or ``"paper"`` (module docstring).
-        small_groups: the grow segmenter's last step, rigid groups of >= 3 among the
-            vertices still free (module docstring, step 8): ``"all"`` keeps every
-            group found (fewest small vertices; pays in the paper's size model,
-            where a small vertex costs 3 numbers every frame); ``"paying"`` only
-            groups, and pieces of fewer than 6 vertices from the earlier steps
-            when some vertex is small anyway, whose keys cost fewer numbers than their vertices would as small
-            vertices held while within ``tol`` (the codec's small table; what the
-            encoder uses); ``"none"`` skips the step. Ignored by ``"paper"``.
+        small_groups: step 8 of the grow segmenter (module docstring): rigid groups
+            of >= 3 among the vertices still free. Fewest small vertices, and a
+            gain in the paper's size model (a small vertex costs 3 numbers in
+            every frame). Ignored by ``"paper"``.
+        prune_small_pieces: step 9 of the grow segmenter: pieces of fewer than 6
+            vertices, and step 8's groups, are kept only if their keys cost fewer
+            numbers than their vertices as small vertices held while within
+            ``tol`` (the container's small table). The encoder uses
+            ``small_groups=False, prune_small_pieces=True`` (fewest bytes).
+            Ignored by ``"paper"``.
 
     Returns:
         A checked :class:`RigidBasis` whose ``reconstruct()`` meets the bound
@@ -122,13 +125,12 @@ def segment(
 
     Raises:
         InvalidArgumentError: bad shapes, non-finite values, faces out of range,
-            ``tol`` negative or NaN, unknown ``metric``, ``segmenter`` or ``small_groups``.
+            ``tol`` negative or NaN, unknown ``metric`` or ``segmenter``, flags not bool.
     """
     frames, base, faces, tol = _validate(frames, base, faces, tol, metric, segmenter)
-    if small_groups not in SMALL_GROUPS:
-        raise InvalidArgumentError(
-            describe("small_groups", expected=" or ".join(SMALL_GROUPS), found=repr(small_groups))
-        )
+    for name, flag in (("small_groups", small_groups), ("prune_small_pieces", prune_small_pieces)):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise InvalidArgumentError(describe(name, expected="True or False", found=repr(flag)))
     vertex_count = frames.shape[1]
     tol_squared = (tol * (1.0 - _TOL_MARGIN)) ** 2
     frames_by_vertex = np.ascontiguousarray(frames.transpose(1, 0, 2))
@@ -139,7 +141,7 @@ def segment(
     else:
         adjacency = _adjacency(faces, base)
         members, fallbacks = _GrowSegmenter(
-            base, frames_by_vertex, adjacency, tol_squared, metric, small_groups
+            base, frames_by_vertex, adjacency, tol_squared, metric, bool(small_groups), bool(prune_small_pieces)
         ).run()
     members, fits, _ = refit_pieces(
         base, frames_by_vertex, members, fallbacks, tol_squared=tol_squared, metric=metric
@@ -366,10 +368,11 @@ class _GrowSegmenter:
     LAWSON_ROUNDS = 10
     # a group is kept when this weight times its keys' numbers is at most its vertices' small-table numbers
     GROUP_KEY_WEIGHT = 1.25
-    # with "paying", pieces from the earlier steps smaller than this face the same test
-    PAY_TEST_SIZE = 6
+    # with prune_small_pieces, pieces from the earlier steps smaller than this face the same test
+    PRUNE_BELOW_SIZE = 6
 
-    def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups="all"):
+    def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups=True,
+                 prune_small_pieces=False):
         vertex_count, frame_count = frames_by_vertex.shape[:2]
         self.shift = base.mean(axis=0)
         self.base = base - self.shift
@@ -385,6 +388,7 @@ class _GrowSegmenter:
         )
         self.free = np.ones(vertex_count, dtype=bool)
         self.small_groups = small_groups
+        self.prune_small_pieces = prune_small_pieces
 
     def _sq(self, fit, vertices, probe=False, fit_on_probe=False):
         """``(F, C)`` squared errors of ``vertices`` under the per-frame ``fit`` ``(R, t)``.
@@ -436,23 +440,25 @@ class _GrowSegmenter:
         self.graph = mesh_graph
         if self.JOIN_WITH_REFIT:
             self._join_with_refit(members, fits)
-        if self.small_groups != "none":
-            more_members, more_fits = self._small_groups()
-            self.graph = mesh_graph
+        groups, group_fits = self._small_groups() if self.small_groups else ([], [])
+        self.graph = mesh_graph
+        if self.prune_small_pieces:
             # the first small vertex of a window opens its small table (a chunk, one row a frame),
             # a cost the per-vertex count does not see: pieces are tested only if it exists anyway
-            tested = [p for p, m in enumerate(members) if m.size < self.PAY_TEST_SIZE] if self.free.any() else []
-            members, fits = members + more_members, fits + more_fits
-            if self.small_groups == "paying":
-                tested += list(range(len(members) - len(more_members), len(members)))
-                references = sorted(set(range(len(members))) - set(tested))
-                pays = self._groups_pay([members[p] for p in references], [fits[p] for p in references],
-                                        [members[p] for p in tested], [fits[p] for p in tested])
-                dropped = {p for p, keep in zip(tested, pays) if not keep}
-                for p in dropped:
-                    self.free[members[p]] = True
-                members = [m for p, m in enumerate(members) if p not in dropped]
-                fits = [f for p, f in enumerate(fits) if p not in dropped]
+            small = self.free.any()
+            tested = [p for p, m in enumerate(members) if m.size < self.PRUNE_BELOW_SIZE] if small else []
+            tested += list(range(len(members), len(members) + len(groups)))
+            members, fits = members + groups, fits + group_fits
+            references = sorted(set(range(len(members))) - set(tested))
+            pays = self._pieces_pay([members[p] for p in references], [fits[p] for p in references],
+                                    [members[p] for p in tested], [fits[p] for p in tested])
+            dropped = {p for p, keep in zip(tested, pays) if not keep}
+            for p in dropped:
+                self.free[members[p]] = True
+            members = [m for p, m in enumerate(members) if p not in dropped]
+            fits = [f for p, f in enumerate(fits) if p not in dropped]
+        else:
+            members, fits = members + groups, fits + group_fits
         out_members, out_fits = [], []
         for piece, (rotations, translations) in zip(members, fits):
             out_members.append(np.sort(piece))
@@ -511,7 +517,7 @@ class _GrowSegmenter:
             fits.append(fit)
         return members, fits
 
-    def _groups_pay(self, members, fits, groups, group_fits):
+    def _pieces_pay(self, members, fits, groups, group_fits):
         """Per piece of ``groups``: do its keys cost fewer numbers than its vertices as small vertices?
 
         Keys: the group's transform held while it fits (as :func:`aggregate_keys`),

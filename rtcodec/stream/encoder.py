@@ -114,8 +114,10 @@ def _segment(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: Er
         )
     from ..rt.segment import segment
 
-    # small vertices are held while within tol, so only the rigid groups of leftovers that cost fewer numbers pay
-    return segment(frames, base, faces, tol=budget.fit, metric=budget.metric, segmenter=segmenter, small_groups="paying")
+    # small vertices are held while within tol, so small pieces often cost more than their vertices as small
+    # ones (docs/SEGMENTATION.md, "In the container"): keep only those that pay; step 8's groups do not
+    return segment(frames, base, faces, tol=budget.fit, metric=budget.metric, segmenter=segmenter,
+                   small_groups=False, prune_small_pieces=True)
 
 
 def _canonical_pieces(basis: RigidBasis) -> RigidBasis:

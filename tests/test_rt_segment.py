@@ -277,3 +277,101 @@ def test_leftover_vertices_sharing_no_edge_still_form_a_piece():
     assert_bound(basis, frames, 1e-4, "max")
     assert (basis.piece_count, basis.small_vertex_count) == (2, 0)
     assert np.unique(basis.labels[first:]).size == 1
+
+
+def _leftover_scene(frame_count=40, tol=0.01, seed=17):
+    """A rotating sphere, a cloud of randomly moving vertices, and two rigid triples hidden in the cloud.
+
+    Triple A moves with the sphere plus a slow world drift (10 tol over the animation), and has
+    mesh edges only to the sphere; triple B has its own random rigid motion and no edges. The triples'
+    corners are far apart inside the cloud, so only the small-groups step can find them.
+    """
+    rng = np.random.default_rng(seed)
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    rotations = Rotation.random(frame_count, random_state=seed).as_matrix()
+    def with_sphere(points):
+        return np.einsum("fij,nj->fni", rotations, points)
+    cloud = rng.uniform(-6.0, 6.0, size=(200, 3)) + [0.0, 0.0, 10.0]
+    corners_a = np.array([[-5.0, -5, 5], [5, -5, 5], [0, 5, 15]])
+    corners_b = np.array([[-5.0, 5, 15], [5, 5, 5], [0, -5, 15]])
+    drift = np.linspace(0.0, 10.0 * tol, frame_count)[:, None, None] * [1.0, 0.0, 0.0]
+    own = Rotation.random(frame_count, random_state=seed + 1).as_matrix()
+    frames = np.concatenate([
+        with_sphere(sphere.vertices),
+        cloud[None] + rng.normal(size=(frame_count, cloud.shape[0], 3)),
+        with_sphere(corners_a) + drift,
+        np.einsum("fij,nj->fni", own, corners_b - corners_b.mean(axis=0)) + rng.normal(size=(frame_count, 1, 3)),
+    ], axis=1)
+    base = np.concatenate([sphere.vertices, cloud, corners_a, corners_b - corners_b.mean(axis=0)])
+    first_a = len(sphere.vertices) + cloud.shape[0]
+    ties = np.array([[first_a + k, k, k + 1] for k in range(3)], np.int32)
+    faces = np.concatenate([sphere.faces, ties]).astype(np.int32)
+    return _f32(frames), _f32(base), faces, np.arange(first_a, first_a + 3), np.arange(first_a + 3, first_a + 6)
+
+
+@pytest.mark.parametrize("small_groups, prune, found_a, found_b", [
+    (True, False, True, True),  # step 8 finds both
+    (True, True, False, True),  # A's keys (one a frame) cost more than its 3 held vertices; B's do not
+    (False, False, False, False),  # the earlier steps cannot find either
+])
+def test_small_groups_find_rigid_triples_hidden_among_leftovers(small_groups, prune, found_a, found_b):
+    tol = 0.01
+    frames, base, faces, triple_a, triple_b = _leftover_scene(tol=tol)
+    basis = segment(frames, base, faces, tol=tol, small_groups=small_groups, prune_small_pieces=prune)
+    assert_bound(basis, frames, tol, "max")
+    for triple, found in ((triple_a, found_a), (triple_b, found_b)):
+        labels = basis.labels[triple]
+        if found:  # one piece of exactly these three
+            assert labels[0] >= 0 and np.all(labels == labels[0])
+            assert np.count_nonzero(basis.labels == labels[0]) == 3
+        else:
+            assert np.all(labels == -1)
+    # the sphere is one piece and the randomly moving cloud stays small
+    assert np.unique(basis.labels[:42]).size == 1 and basis.labels[0] >= 0
+    assert np.all(basis.labels[42:242] == -1)
+
+
+@pytest.mark.parametrize("kwargs", [dict(small_groups="all"), dict(prune_small_pieces=1)])
+def test_non_bool_flags_raise(kwargs):
+    frames, base, faces, _ = tumbling_bodies(1, 2, seed=12)
+    with pytest.raises(InvalidArgumentError):
+        segment(frames, base, faces, tol=0.1, **kwargs)
+
+
+def test_pruning_demotes_a_small_piece_whose_keys_cost_more_than_held_small_vertices():
+    """A 4-vertex piece riding on the sphere with a slow drift: one key a frame vs a few small changes."""
+    frame_count, tol = 40, 0.01
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    rotations = Rotation.random(frame_count, random_state=21).as_matrix()
+    cap = np.array([[0.0, 0, 1.6], [0.3, 0, 1.6], [0, 0.3, 1.6], [0, 0, 1.9]])
+    drift = np.linspace(0.0, 10.0 * tol, frame_count)[:, None, None] * [0.0, 1.0, 0.0]
+    base = np.concatenate([sphere.vertices, cap])
+    frames = np.einsum("fij,nj->fni", rotations, base)
+    frames[:, 42:] += drift
+    faces = np.concatenate([sphere.faces, [[42, 43, 44], [42, 44, 45]], [[v, 0, 1] for v in range(42, 46)]]).astype(np.int32)
+    frames, base = _f32(frames), _f32(base)
+    kept = segment(frames, base, faces, tol=tol)
+    pruned = segment(frames, base, faces, tol=tol, prune_small_pieces=True)
+    assert kept.piece_count == 2 and np.unique(kept.labels[42:]).size == 1 and kept.labels[42] >= 0
+    # no vertex is small in `kept`, so pruning would open a small table: nothing is tested
+    assert pruned.piece_count == 2
+    # with one vertex small anyway (random motion), the drifting cap is demoted
+    loose = np.random.default_rng(22).normal(size=(frame_count, 1, 3)) * 5.0
+    frames = np.concatenate([frames, _f32(loose)], axis=1)
+    base = np.concatenate([base, _f32(loose[0])])
+    kept = segment(frames, base, faces, tol=tol)
+    pruned = segment(frames, base, faces, tol=tol, prune_small_pieces=True)
+    assert kept.piece_count == 2 and kept.small_vertex_count == 1
+    assert pruned.piece_count == 1 and np.all(pruned.labels[42:] == -1)
+    assert_bound(pruned, frames, tol, "max")
+
+
+@pytest.mark.parametrize("metric", METRICS)
+@pytest.mark.parametrize("small_groups, prune", [(True, True), (False, True), (False, False)])
+@given(case=piecewise_rigid())
+def test_bound_holds_with_every_flag_setting(metric, small_groups, prune, case):
+    frames, base, faces, tol = case
+    basis = segment(frames, base, faces, tol=tol, metric=metric, small_groups=small_groups,
+                    prune_small_pieces=prune)
+    assert_bound(basis, frames, tol, metric)
+    assert np.all(np.bincount(basis.labels[basis.labels >= 0], minlength=basis.piece_count) >= 3)

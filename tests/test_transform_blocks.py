@@ -172,3 +172,23 @@ def test_reference_chains_longer_than_the_limit_are_corrupt():
     np.testing.assert_array_equal(reference_depths(chain), np.arange(MAX_REFERENCE_DEPTH + 1))
     assert reference_depths(np.arange(-1, MAX_REFERENCE_DEPTH + 1)) is None
     assert reference_depths(np.array([1, 0])) is None
+
+
+@given(st.integers(0, 40), st.integers(1, 70), st.integers(1, 20))
+def test_mask_size_formula_matches_the_blocks(piece_count, frame_count, block_frame_count):
+    from rtcodec.format.chunks import _block_ranges, _mask_size
+
+    walked = sum((piece_count * (end - max(start, 1)) + 7) // 8 for start, end in _block_ranges(frame_count, block_frame_count))
+    assert _mask_size(piece_count, frame_count, block_frame_count) == walked
+
+
+def test_a_window_declaring_2_24_frames_is_rejected_without_walking_its_blocks():
+    import tracemalloc
+
+    payload = _one_piece_table(1, 1).to_payload()
+    tracemalloc.start()
+    with pytest.raises(CorruptDataError, match="too short"):
+        TransformTable.from_payload(payload, 1, 1 << 24)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 1 << 20

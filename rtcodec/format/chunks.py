@@ -288,8 +288,22 @@ def _predict(values: np.ndarray, starts: np.ndarray, order: int) -> np.ndarray:
     return residual
 
 
-def _block_ranges(frame_count: int, block_frame_count: int) -> list[tuple[int, int]]:
-    return [(f, min(f + block_frame_count, frame_count)) for f in range(0, frame_count, block_frame_count)]
+def _block_ranges(frame_count: int, block_frame_count: int) -> Iterator[tuple[int, int]]:
+    """``(first, end)`` window frames of each block (lazily: a window may declare 2^24 frames)."""
+    return ((f, min(f + block_frame_count, frame_count)) for f in range(0, frame_count, block_frame_count))
+
+
+def _mask_size(piece_count: int, frame_count: int, block_frame_count: int) -> int:
+    """Bytes of all the blocks' change masks (spec 4.5), without walking the blocks."""
+    if frame_count <= 1:
+        return 0
+    first = (piece_count * (min(block_frame_count, frame_count) - 1) + 7) // 8
+    block_count = -(-frame_count // block_frame_count)
+    last_frames = frame_count - (block_count - 1) * block_frame_count
+    if block_count == 1:
+        return first
+    full = (piece_count * block_frame_count + 7) // 8
+    return first + (block_count - 2) * full + (piece_count * last_frames + 7) // 8
 
 
 def reference_depths(references: np.ndarray) -> np.ndarray | None:
@@ -386,9 +400,7 @@ class TransformReader:
             raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
         if raw.block_frame_count < 1:
             raise CorruptDataError(describe("RTTB block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
-        self._ranges = _block_ranges(frame_count, raw.block_frame_count)
-        mask_size = sum((piece_count * (end - max(start, 1)) + 7) // 8 for start, end in self._ranges)
-        smallest = _RTTB.sizeof() + 8 * piece_count + 1 + piece_count + mask_size + 6 * raw.key_count
+        smallest = _RTTB.sizeof() + 8 * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
         if payload_size < smallest:
             raise CorruptDataError(describe("RTTB too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
         steps = np.frombuffer(source.read_exact(8 * piece_count), dtype="<f8").astype(np.float64)
@@ -422,7 +434,7 @@ class TransformReader:
         last_diff = np.zeros((p, 6), dtype=np.int64)
         keys_seen = np.zeros(p, dtype=np.int64)
         total = 0
-        for number, (start, end) in enumerate(self._ranges):
+        for number, (start, end) in enumerate(_block_ranges(self.frame_count, self.block_frame_count)):
             changes_from = max(start, 1)
             bit_count = p * (end - changes_from)
             bits = np.unpackbits(np.frombuffer(self._source.read_exact((bit_count + 7) // 8), dtype=np.uint8), bitorder="little", count=bit_count)

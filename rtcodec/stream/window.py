@@ -20,7 +20,6 @@ __all__ = ["WindowDecoder"]
 _KEY_BATCH = 1024
 
 
-
 class WindowDecoder:
     """The frames of one window: ``iter_frames()`` in order or ``frame(f)`` by random access.
 

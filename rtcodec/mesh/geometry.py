@@ -30,6 +30,8 @@ coordinates equal an earlier vertex's by construction) are skipped.
 
 from __future__ import annotations
 
+from array import array
+
 import math
 from itertools import accumulate, combinations
 
@@ -95,7 +97,7 @@ def _csr(keys: np.ndarray, count: int, *columns: np.ndarray):
     order = np.lexsort((*reversed(columns), keys)) if columns else np.argsort(keys, kind="stable")
     start = np.zeros(count + 1, np.int64)
     np.cumsum(np.bincount(keys, minlength=count), out=start[1:])
-    return start.tolist(), [c[order].tolist() for c in columns]
+    return array("q", start.tobytes()), [array("q", c[order].astype(np.int64).tobytes()) for c in columns]
 
 
 def _opposite_tips(faces: np.ndarray, vertex_count: int):
@@ -143,15 +145,15 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     real = np.repeat((faces >= 0).all(axis=1), 3) if len(faces) else np.zeros(0, bool)
     x, _, _, c = _opposite_tips(faces, vertex_count)
-    opp = np.where(real, c, -1).tolist()
+    opp = array("q", np.where(real, c, -1).astype(np.int64).tobytes())
     corner_index = np.flatnonzero(real)
     corner_vertex = x[real]
     by_vertex = np.argsort(corner_vertex, kind="stable")
     start = np.zeros(vertex_count + 1, np.int64)
     np.cumsum(np.bincount(corner_vertex, minlength=vertex_count), out=start[1:])
-    start = start.tolist()
-    corners = corner_index[by_vertex].tolist()
-    flat = faces.ravel().tolist()
+    start = array("q", start.tobytes())
+    corners = array("q", corner_index[by_vertex].astype(np.int64).tobytes())
+    flat = array("q", faces.ravel().astype(np.int64).tobytes())
     copy_list = np.asarray(copy_of, np.int64).tolist()
     copies: list = [[] for _ in range(vertex_count)]
     for v, primary in enumerate(copy_list):

@@ -234,6 +234,19 @@ def test_small_table_round_trip(coding, step, references):
             SmallTable.from_payload(payload, 3, 4, 1)
 
 
+def test_small_table_rows_are_a_changed_bitmap_then_varints():
+    """spec 4.6: a held small vertex costs one bit; the changed ones' deltas are component-major."""
+    import struct
+
+    ints = np.array([[[1, 0, 0], [0, 0, 0], [0, -1, 2]], [[1, 0, 0], [0, 0, 0], [0, -1, 5]]])
+    payload = SmallTable(0, 0.5, np.array([-1, 0, -1], dtype=np.int32), ints).to_payload()
+    head = struct.pack("<BIId", 0, 3, 2, 0.5) + bytes([1, 0, 1, 0])  # references: width 1, stored ref + 1
+    row0 = bytes([0b101]) + bytes([2, 0]) + bytes([0, 1]) + bytes([0, 4])  # vertices 0, 2: x, y, z zigzag
+    row1 = bytes([0b100]) + bytes([0, 0, 6])  # vertex 2: z delta 3
+    assert payload == head + row0 + row1
+    np.testing.assert_array_equal(SmallTable.from_payload(payload, 3, 2, 1).ints, ints)
+
+
 def test_exact_small_vertices_have_no_reference_piece():
     table = SmallTable(1, 0.0, np.array([0, -1], dtype=np.int32), np.zeros((2, 2, 3), dtype=np.int64))
     with pytest.raises(CorruptDataError):

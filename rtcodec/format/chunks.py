@@ -29,7 +29,7 @@ from .constants import (
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
-from .intcode import ByteCursor, pack_ints, pack_uints, pack_varints, read_packed_uints, unpack_ints, unpack_uints
+from .intcode import ByteCursor, pack_uints, pack_varints, read_packed_uints, unpack_uints
 from .limits import Limits
 
 __all__ = [
@@ -610,14 +610,15 @@ _SMAL = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count
 
 @dataclass(frozen=True, eq=False)
 class SmallTable:
-    """SMAL: per-frame values of a window's small vertices, frame-major.
+    """SMAL: per-frame values of a window's small vertices, frame-major (spec 4.6).
 
     coding 0: ``ints`` (F, S, 3) are residuals on a grid of ``step`` from each
     small vertex's prediction: its base position moved by its reference piece
     (``references``, -1: not moved). coding 1: ``ints`` are the float32 bit
-    patterns of the positions (exact; references all -1). Stored as frame 0
-    then differences to the previous frame, each frame as its own packed row, so
-    frames decode one at a time and a wide first frame does not widen the rest.
+    patterns of the positions (exact; references all -1). Stored as frame deltas
+    (frame 0 against 0), one row per frame: a bitmap of the small vertices whose
+    value changed, then their deltas, so frames decode one at a time and a held
+    vertex costs one bit.
     """
 
     coding: int
@@ -632,8 +633,23 @@ class SmallTable:
         head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
         delta = self.ints.copy()
         delta[1:] -= self.ints[:-1]
-        references = pack_uints(np.asarray(self.references, dtype=np.int64) + 1)
-        return head + references + b"".join(pack_ints(row.ravel()) for row in delta)
+        parts = [head, pack_uints(np.asarray(self.references, dtype=np.int64) + 1)]
+        for row in delta:
+            changed = np.any(row != 0, axis=1)
+            parts.append(np.packbits(changed, bitorder="little").tobytes())
+            parts.append(pack_varints(row[changed].T.ravel()))
+        return b"".join(parts)
+
+    @staticmethod
+    def read_row(source, small_count: int, frame: int) -> np.ndarray:
+        """int64 ``(S, 3)`` deltas of window frame ``frame`` from ``source`` (``read_exact``,
+        ``read_varints``: a :class:`ByteCursor` or a chunk's ``PayloadReader``)."""
+        changed = np.unpackbits(np.frombuffer(source.read_exact((small_count + 7) // 8), dtype=np.uint8), bitorder="little", count=small_count).astype(bool)
+        delta = np.zeros((small_count, 3), dtype=np.int64)
+        count = int(changed.sum())
+        if count:
+            delta[changed] = source.read_varints(3 * count, field=f"frame {frame}").reshape(3, count).T
+        return delta
 
     @classmethod
     def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float]:
@@ -649,9 +665,9 @@ class SmallTable:
             )
         if raw.coding == SMALL_CODING_QUANTISED:
             _finite_positive(raw.step, name, "step")
-        row = 3 * small_count
-        low = _SMAL.sizeof() + 1 + small_count + frame_count * (1 + row)
-        high = _SMAL.sizeof() + 1 + 8 * small_count + frame_count * (1 + 8 * row)
+        bitmap = (small_count + 7) // 8
+        low = _SMAL.sizeof() + 1 + small_count + frame_count * bitmap
+        high = _SMAL.sizeof() + 1 + 8 * small_count + frame_count * (bitmap + 30 * small_count)
         if not low <= payload_size <= high:
             raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
         return raw.coding, raw.step
@@ -670,13 +686,12 @@ class SmallTable:
         coding, step = cls.parse_header(bytes(data[: cls.HEADER_SIZE]), len(data), small_count, frame_count)
         stored, used = unpack_uints(data, cls.HEADER_SIZE, small_count, chunk="SMAL", field="references")
         references = cls.check_references(stored, piece_count, coding)
-        offset = cls.HEADER_SIZE + used
+        cursor = ByteCursor(data, "SMAL")
+        cursor.read_exact(cls.HEADER_SIZE + used)
         delta = np.empty((frame_count, small_count, 3), dtype=np.int64)
         for f in range(frame_count):
-            row, used = unpack_ints(data, offset, small_count * 3, chunk="SMAL", field=f"frame {f}")
-            delta[f] = row.reshape(small_count, 3)
-            offset += used
-        _exact_length(data, offset, "SMAL")
+            delta[f] = cls.read_row(cursor, small_count, f)
+        _exact_length(data, cursor.position, "SMAL")
         return cls(coding, step, references, np.cumsum(delta, axis=0))
 
 

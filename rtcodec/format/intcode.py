@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import CorruptDataError, TruncatedError, describe
 
-__all__ = ["zigzag", "unzigzag", "pack_uints", "unpack_uints", "pack_ints", "unpack_ints", "packed_size", "pack_varints", "unpack_varints", "ByteCursor"]
+__all__ = ["zigzag", "unzigzag", "pack_uints", "unpack_uints", "packed_size", "pack_varints", "unpack_varints", "ByteCursor"]
 
 _WIDTH_DTYPES = {1: np.dtype("<u1"), 2: np.dtype("<u2"), 4: np.dtype("<u4"), 8: np.dtype("<u8")}
 
@@ -69,15 +69,6 @@ def unpack_uints(data: bytes | memoryview, offset: int, count: int, *, chunk: st
     width = data[offset]
     values = np.frombuffer(data, dtype=_WIDTH_DTYPES[width], count=count, offset=offset + 1).astype(np.uint64)
     return values, size
-
-
-def pack_ints(values: np.ndarray) -> bytes:
-    return pack_uints(zigzag(values))
-
-
-def unpack_ints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
-    values, size = unpack_uints(data, offset, count, chunk=chunk, field=field)
-    return unzigzag(values), size
 
 
 _VARINT_MAX_SIZE = 10  # 64 bits in 7-bit groups

@@ -11,7 +11,7 @@ from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallTable, TransformReader, TransformTable
 from ..format.constants import SMALL_CODING_EXACT
 from ..format.framing import Chunk
-from ..format.intcode import read_packed_uints, unzigzag
+from ..format.intcode import read_packed_uints
 from ..rt.basis import rotation_matrices
 from ..rt.quantize import piece_pivots
 
@@ -134,7 +134,6 @@ class WindowDecoder:
         if self._small.size:
             small_reader = self._small_chunk.reader()
             small_reader.read_exact(self._values_offset)
-            value_count = self._small.size * 3
             running = np.zeros((self._small.size, 3), dtype=np.int64)
         for block in table.blocks():
             pieces = block.pieces
@@ -148,9 +147,7 @@ class WindowDecoder:
                 in_force[pieces[starting]] = transforms[starting]
                 rigid = self._rigid(in_force)
                 if small_reader is not None:
-                    frame_number = first_frame + f
-                    row = read_packed_uints(small_reader.read_exact, value_count, chunk="SMAL", field=f"frame {frame_number}", offset=self._small_chunk.header.offset)
-                    running += unzigzag(row).reshape(-1, 3)
+                    running += SmallTable.read_row(small_reader, self._small.size, first_frame + f)
                 yield self._with_small(rigid, running)
             del transforms
         table_reader.close()

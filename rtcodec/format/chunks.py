@@ -641,15 +641,13 @@ class SmallTable:
         return b"".join(parts)
 
     @staticmethod
-    def read_row(source, small_count: int, frame: int) -> np.ndarray:
-        """int64 ``(S, 3)`` deltas of window frame ``frame`` from ``source`` (``read_exact``,
-        ``read_varints``: a :class:`ByteCursor` or a chunk's ``PayloadReader``)."""
-        changed = np.unpackbits(np.frombuffer(source.read_exact((small_count + 7) // 8), dtype=np.uint8), bitorder="little", count=small_count).astype(bool)
-        delta = np.zeros((small_count, 3), dtype=np.int64)
-        count = int(changed.sum())
-        if count:
-            delta[changed] = source.read_varints(3 * count, field=f"frame {frame}").reshape(3, count).T
-        return delta
+    def read_row(source, small_count: int, frame: int, out: np.ndarray) -> None:
+        """Add window frame ``frame``'s deltas to ``out`` (int64 ``(S, 3)``), reading from ``source``
+        (``read_exact``, ``read_varints``: a :class:`ByteCursor` or a chunk's ``PayloadReader``)."""
+        bits = np.unpackbits(np.frombuffer(source.read_exact((small_count + 7) // 8), dtype=np.uint8), bitorder="little", count=small_count)
+        changed = np.flatnonzero(bits)
+        if changed.size:
+            out[changed] += source.read_varints(3 * changed.size, field=f"frame {frame}").reshape(3, -1).T
 
     @classmethod
     def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float]:
@@ -688,11 +686,13 @@ class SmallTable:
         references = cls.check_references(stored, piece_count, coding)
         cursor = ByteCursor(data, "SMAL")
         cursor.read_exact(cls.HEADER_SIZE + used)
-        delta = np.empty((frame_count, small_count, 3), dtype=np.int64)
+        ints = np.empty((frame_count, small_count, 3), dtype=np.int64)
+        running = np.zeros((small_count, 3), dtype=np.int64)
         for f in range(frame_count):
-            delta[f] = cls.read_row(cursor, small_count, f)
+            cls.read_row(cursor, small_count, f, running)
+            ints[f] = running
         _exact_length(data, cursor.position, "SMAL")
-        return cls(coding, step, references, np.cumsum(delta, axis=0))
+        return cls(coding, step, references, ints)
 
 
 # --- FIDX and END -------------------------------------------------------------

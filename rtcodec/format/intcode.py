@@ -98,6 +98,9 @@ def unpack_varints(data: bytes | memoryview, offset: int, count: int, *, chunk: 
     raw = np.frombuffer(data, dtype=np.uint8, offset=offset)
     if count == 0:
         return np.zeros(0, dtype=np.int64), 0
+    head = raw[:count]
+    if head.size == count and head.max() < 0x80:  # all one-byte varints: the common case for residuals
+        return unzigzag(head.astype(np.uint64)), count
     ends = np.flatnonzero(raw < 0x80)[:count]
     if ends.size < count:
         raise CorruptDataError(describe("varints run past the payload", expected=f"{count} values", found=f"{ends.size} values", chunk=chunk, field=field, offset=offset))

@@ -147,7 +147,7 @@ class WindowDecoder:
                 in_force[pieces[starting]] = transforms[starting]
                 rigid = self._rigid(in_force)
                 if small_reader is not None:
-                    running += SmallTable.read_row(small_reader, self._small.size, first_frame + f)
+                    SmallTable.read_row(small_reader, self._small.size, first_frame + f, running)
                 yield self._with_small(rigid, running)
             del transforms
         table_reader.close()

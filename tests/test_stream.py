@@ -240,14 +240,24 @@ def test_automatic_split_recursion(monkeypatch):
     assert encode_block(np.zeros((128, 1, 3)), None, None, 0.1, "max", "grow", 0, 19, False)[0].frame_count == 128
 
 
-def test_windows_of_several_rttb_blocks_stream_as_random_access_does():
-    """40-frame windows span three RTTB blocks of 16: streaming (one block of keys at a time),
-    random access (the whole table) and the bound agree; noise makes keys change and some small vertices."""
-    from rtcodec.format.chunks import DEFAULT_BLOCK_FRAME_COUNT
+def test_windows_of_several_rttb_blocks_stream_as_random_access_does(monkeypatch):
+    """40-frame windows in RTTB blocks of 16 frames (the shortest the encoder writes; it writes
+    longer ones for few pieces, so the key budget is lowered here): streaming (one block of keys at
+    a time), random access (the whole table) and the bound agree; noise makes keys change and some
+    small vertices."""
+    from rtcodec.format import chunks
+    from rtcodec.format.framing import ChunkParser
 
+    monkeypatch.setattr(chunks, "BLOCK_KEY_BUDGET", 1)
     animation = rigid_bodies(3, 45, noise=0.01, seed=7)
     data = rtcodec.encode(animation, tol=0.03, window=40, mesh_codec="raw")
-    assert 40 > 2 * DEFAULT_BLOCK_FRAME_COUNT
+    parser = ChunkParser()
+    parser.feed(data)
+    block_frame_counts = []
+    while (chunk := parser.next_chunk()) is not None:
+        if chunk.tag == b"RTTB":
+            block_frame_counts.append(int.from_bytes(chunk.data()[17:19], "little"))
+    assert block_frame_counts == [chunks.MIN_BLOCK_FRAME_COUNT] * 2  # 40 frames: blocks of 16, 16, 8
     streamed = rtcodec.decode(data, smooth=False).vertices
     with rtcodec.open(io.BytesIO(data), smooth=False) as reader:
         random_order = np.random.default_rng(0).permutation(len(reader))

@@ -269,8 +269,16 @@ _RTTB = cs.Struct(
     "predictor_order" / cs.Int8ul,
     "block_frame_count" / cs.Int16ul,
 )
-DEFAULT_BLOCK_FRAME_COUNT = 16
-"""Frames per RTTB block: a streaming decoder holds one block's keys (at most P x 16)."""
+MIN_BLOCK_FRAME_COUNT = 16
+BLOCK_KEY_BUDGET = 2048
+"""RTTB blocks chosen by the encoder: ``max(16, ceil(2048 / P))`` frames (at most 65535), so a
+streaming decoder holds at most ``max(16 P, 2048 + P)`` keys, and few-piece windows keep long blocks
+(16-frame blocks made a 5-piece synthetic animation's RT tables 20% larger)."""
+
+
+def block_frame_count_for(piece_count: int) -> int:
+    """The encoder's RTTB block length for a window of ``piece_count`` pieces (see :data:`BLOCK_KEY_BUDGET`)."""
+    return int(min(65535, max(MIN_BLOCK_FRAME_COUNT, -(-BLOCK_KEY_BUDGET // max(piece_count, 1)))))
 MAX_REFERENCE_DEPTH = 8
 """Longest chain of translation references (spec 4.5): a decoder resolves them in that many passes."""
 
@@ -538,7 +546,7 @@ class TransformTable:
     rotation_ints: np.ndarray
     translation_ints: np.ndarray
     predictor_order: int = 0  # 0: let to_payload choose the smaller of 1 and 2
-    block_frame_count: int = DEFAULT_BLOCK_FRAME_COUNT
+    block_frame_count: int = 0  # 0: block_frame_count_for(piece_count)
     references: np.ndarray | None = None  # int32 (P,): translation reference piece, -1 none; None: choose
     piece_pairs: np.ndarray | None = None  # (E, 2) pieces adjacent on the mesh, candidates when choosing
 
@@ -557,7 +565,8 @@ class TransformTable:
     def _body(self, order: int) -> bytes:
         p, k = self.piece_count, self.key_count
         frame_count = self.change_mask.shape[1] + 1
-        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=self.block_frame_count))
+        block_frame_count = self.block_frame_count or block_frame_count_for(p)
+        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count))
         starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
         key_frames = np.nonzero(starts_at)[1]  # row-major: piece-major, then time: the key order
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
@@ -573,7 +582,7 @@ class TransformTable:
         stored[predicted, 3:] -= residual[reference_keys[predicted], 3:]
         residual = stored
         parts = [head, np.asarray(self.rotation_steps, dtype="<f8").tobytes(), pack_uints(references + 1)]
-        for start, end in _block_ranges(frame_count, self.block_frame_count):
+        for start, end in _block_ranges(frame_count, block_frame_count):
             parts.append(np.packbits(starts_at[:, max(start, 1) : end].astype(np.uint8).ravel(), bitorder="little").tobytes())
             in_block = (key_frames >= start) & (key_frames < end)
             parts.append(pack_varints(residual[in_block].T.ravel()))

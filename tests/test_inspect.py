@@ -8,6 +8,8 @@ import json
 import numpy as np
 import pytest
 
+from rtcodec.format.chunks import block_frame_count_for
+
 import rtcodec
 from rtcodec.errors import (
     ChecksumError,
@@ -62,6 +64,8 @@ def test_totals_match_encoder_stats(encoded):
         assert (row["first_frame"], row["frame_count"], row["keys"]) == (stats.first_frame, stats.frame_count, stats.key_count)
         assert row["size"] == stats.label_size + stats.table_size + stats.small_size
         assert row["rts_kept_percent"] == pytest.approx(stats.rts_kept_percent)
+        assert row["block_frames"] == block_frame_count_for(row["pieces"])
+        assert 0 <= row["referenced_pieces"] < max(row["pieces"], 1)
 
 
 def test_chunk_table_tiles_the_file(encoded):

@@ -16,7 +16,9 @@ Keys of the returned dict (JSON-serialisable)::
     window_count
     windows               per window: first_frame, frame_count, pieces,
                           small_vertices, keys, rts_kept_percent, size (bytes
-                          of its LABL + RTTB + SMAL chunks)
+                          of its LABL + RTTB + SMAL chunks), block_frames and
+                          referenced_pieces (RTTB: block length, pieces whose
+                          translations refer to another piece)
     big_pieces            sum over windows of the window's pieces
     big_pieces_per_window list
     small_pieces          sum over windows of the window's small vertices
@@ -350,6 +352,8 @@ class _Walker:
                 keys=table.key_count,
                 rts_kept_percent=100.0 * table.key_count / cells if cells else 0.0,
                 size=sum(c["size"] for c in self.chunks[first_chunk:]),
+                block_frames=table.block_frame_count,
+                referenced_pieces=int((table.references >= 0).sum()),
             )
         )
 

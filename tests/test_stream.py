@@ -246,17 +246,11 @@ def test_windows_of_several_rttb_blocks_stream_as_random_access_does(monkeypatch
     a time), random access (the whole table) and the bound agree; noise makes keys change and some
     small vertices."""
     from rtcodec.format import chunks
-    from rtcodec.format.framing import ChunkParser
 
     monkeypatch.setattr(chunks, "BLOCK_KEY_BUDGET", 1)
     animation = rigid_bodies(3, 45, noise=0.01, seed=7)
     data = rtcodec.encode(animation, tol=0.03, window=40, mesh_codec="raw")
-    parser = ChunkParser()
-    parser.feed(data)
-    block_frame_counts = []
-    while (chunk := parser.next_chunk()) is not None:
-        if chunk.tag == b"RTTB":
-            block_frame_counts.append(int.from_bytes(chunk.data()[17:19], "little"))
+    block_frame_counts = [window["block_frames"] for window in rtcodec.inspect(data)["windows"]]
     assert block_frame_counts == [chunks.MIN_BLOCK_FRAME_COUNT] * 2  # 40 frames: blocks of 16, 16, 8
     streamed = rtcodec.decode(data, smooth=False).vertices
     with rtcodec.open(io.BytesIO(data), smooth=False) as reader:

@@ -568,7 +568,7 @@ class TransformTable:
         block_frame_count = self.block_frame_count or block_frame_count_for(p)
         head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count))
         starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
-        key_frames = np.nonzero(starts_at)[1]  # row-major: piece-major, then time: the key order
+        key_pieces, key_frames = np.nonzero(starts_at)  # row-major: piece-major, then time: the key order
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
         residual = _predict(values, self.key_offsets()[:-1], order) if k else values
         references = self.references
@@ -576,7 +576,7 @@ class TransformTable:
             pairs = np.zeros((0, 2), dtype=np.int64) if self.piece_pairs is None else self.piece_pairs
             references = choose_translation_references(residual, starts_at, pairs)
         references = np.asarray(references, dtype=np.int64)
-        reference_keys = _reference_keys(references, np.nonzero(starts_at)[0], key_frames, 0, frame_count)
+        reference_keys = _reference_keys(references, key_pieces, key_frames, 0, frame_count)
         predicted = reference_keys >= 0
         stored = residual.copy()
         stored[predicted, 3:] -= residual[reference_keys[predicted], 3:]

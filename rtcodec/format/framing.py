@@ -47,7 +47,7 @@ from .constants import (
     VERSION_MAJOR,
     VERSION_MINOR,
 )
-from .intcode import unpack_varints
+from .intcode import ByteCursor, unpack_varints
 from .limits import DEFAULT_LIMITS, Limits
 
 __all__ = [
@@ -162,11 +162,11 @@ class PayloadReader:
         self._where = chunk._where()
         self._position = 0
         if chunk.header.codec == CODEC_RAW:
-            self._raw = memoryview(chunk.stored)
+            self._cursor = ByteCursor(chunk.stored, self._where["chunk"])
             self._stream = None
         else:
             _check_zstd_frame_header(chunk.stored, chunk.header.decoded_size, self._where)
-            self._raw = None
+            self._cursor = None
             self._stream = zstandard.ZstdDecompressor().stream_reader(chunk.stored, read_across_frames=False)
         self._pending = b""  # pulled from the stream, not yet read
 
@@ -193,8 +193,8 @@ class PayloadReader:
         end = self._position + size
         if end > self._chunk.header.decoded_size:
             raise CorruptDataError(describe("read past the decoded payload", expected=f"<= {self._chunk.header.decoded_size} bytes", found=end, field="payload", **self._where))
-        if self._raw is not None:
-            out = bytes(self._raw[self._position : end])
+        if self._cursor is not None:
+            out = self._cursor.read_exact(size)
         else:
             out = self._pending[:size]
             self._pending = self._pending[size:]
@@ -207,21 +207,21 @@ class PayloadReader:
 
     def read_varints(self, count: int, *, field: str) -> np.ndarray:
         """The next ``count`` zigzag varints (spec 4.5) as int64; reads ahead at most what they need plus 4 KiB."""
+        if self._cursor is not None:
+            values = self._cursor.read_varints(count, field=field)
+            self._position = self._cursor.position
+            return values
         left = self._chunk.header.decoded_size - self._position
-        if self._raw is not None:
-            window = self._raw[self._position : self._position + min(left, count * 10)]
-            values, used = unpack_varints(window, 0, count, chunk=self._where["chunk"], field=field)
-        else:
-            buffered = self._pending
-            found = _terminator_count(buffered)
-            while found < count and len(buffered) < left:
-                more = self._pull(min(left - len(buffered), max(count - found, 4096)))
-                if not more:
-                    break
-                buffered += more
-                found += _terminator_count(more)
-            values, used = unpack_varints(buffered, 0, count, chunk=self._where["chunk"], field=field)
-            self._pending = buffered[used:]
+        buffered = self._pending
+        found = _terminator_count(buffered)
+        while found < count and len(buffered) < left:
+            more = self._pull(min(left - len(buffered), max(count - found, 4096)))
+            if not more:
+                break
+            buffered += more
+            found += _terminator_count(more)
+        values, used = unpack_varints(buffered, 0, count, chunk=self._where["chunk"], field=field)
+        self._pending = buffered[used:]
         self._position += used
         return values
 

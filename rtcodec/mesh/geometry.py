@@ -93,11 +93,17 @@ class Predictors:
         self.nb = nb
 
 
+def _int64_array(values: np.ndarray) -> array:
+    """``values`` as an ``array('q')``: 8 bytes an entry for the per-vertex loops (a list of Python ints
+    takes about 36), indexed as fast."""
+    return array("q", np.ascontiguousarray(values, dtype=np.int64).tobytes())
+
+
 def _csr(keys: np.ndarray, count: int, *columns: np.ndarray):
     order = np.lexsort((*reversed(columns), keys)) if columns else np.argsort(keys, kind="stable")
     start = np.zeros(count + 1, np.int64)
     np.cumsum(np.bincount(keys, minlength=count), out=start[1:])
-    return array("q", start.tobytes()), [array("q", c[order].astype(np.int64).tobytes()) for c in columns]
+    return _int64_array(start), [_int64_array(c[order]) for c in columns]
 
 
 def _opposite_tips(faces: np.ndarray, vertex_count: int):
@@ -145,15 +151,15 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     real = np.repeat((faces >= 0).all(axis=1), 3) if len(faces) else np.zeros(0, bool)
     x, _, _, c = _opposite_tips(faces, vertex_count)
-    opp = array("q", np.where(real, c, -1).astype(np.int64).tobytes())
+    opp = _int64_array(np.where(real, c, -1))
     corner_index = np.flatnonzero(real)
     corner_vertex = x[real]
     by_vertex = np.argsort(corner_vertex, kind="stable")
     start = np.zeros(vertex_count + 1, np.int64)
     np.cumsum(np.bincount(corner_vertex, minlength=vertex_count), out=start[1:])
-    start = array("q", start.tobytes())
-    corners = array("q", corner_index[by_vertex].astype(np.int64).tobytes())
-    flat = array("q", faces.ravel().astype(np.int64).tobytes())
+    start = _int64_array(start)
+    corners = _int64_array(corner_index[by_vertex])
+    flat = _int64_array(faces.ravel())
     copy_list = np.asarray(copy_of, np.int64).tolist()
     copies: list = [[] for _ in range(vertex_count)]
     for v, primary in enumerate(copy_list):

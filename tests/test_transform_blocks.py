@@ -25,7 +25,7 @@ def _one_piece_table(order: int, block_frame_count: int) -> TransformTable:
 def test_bytes_match_the_spec_example():
     """spec 4.5's worked example: order 2 residuals 5, 2, 1; blocks of 2 frames."""
     payload = _one_piece_table(2, 2).to_payload()
-    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 2, 2) + struct.pack("<d", 0.25) + bytes([1, 0])  # references: width 1, none
+    fixed = struct.pack("<IIdBHB", 1, 3, 0.5, 2, 2, 0) + struct.pack("<d", 0.25) + bytes([1, 0])  # references: width 1, none
     block0 = bytes([0b1]) + bytes([10, 4]) + bytes(10)  # mask of frame 1; rx zigzag(5), zigzag(2); 5 more planes of 2
     block1 = bytes([0b1]) + bytes([2]) + bytes(5)  # mask of frame 2; rx zigzag(1); 5 more planes of 1
     assert payload == fixed + block0 + block1
@@ -33,7 +33,7 @@ def test_bytes_match_the_spec_example():
 
 def test_order_1_and_one_block():
     payload = _one_piece_table(1, 16).to_payload()
-    fixed = struct.pack("<IIdBH", 1, 3, 0.5, 1, 16) + struct.pack("<d", 0.25) + bytes([1, 0])
+    fixed = struct.pack("<IIdBHB", 1, 3, 0.5, 1, 16, 0) + struct.pack("<d", 0.25) + bytes([1, 0])
     assert payload == fixed + bytes([0b11]) + bytes([10, 4, 6]) + bytes(15)
 
 
@@ -148,7 +148,7 @@ def _two_piece_payload(references) -> bytes:
 def test_translation_reference_stores_the_difference():
     """spec 4.5: piece 1 refers to piece 0, so its stored tx ty tz are (11-10, 19-20, 33-30)."""
     payload = _two_piece_payload([-1, 0])
-    fixed = struct.pack("<IIdBH", 2, 2, 0.5, 1, 16) + struct.pack("<dd", 0.25, 0.5) + bytes([1, 0, 1])
+    fixed = struct.pack("<IIdBHB", 2, 2, 0.5, 1, 16, 0) + struct.pack("<dd", 0.25, 0.5) + bytes([1, 0, 1])
     planes = bytes([0]) + bytes(2) * 3 + bytes([20, 2]) + bytes([40, 1]) + bytes([60, 6])  # empty mask; rx ry rz; tx ty tz zigzag 10, 1 / 20, -1 / 30, 3
     assert payload == fixed + planes
     parsed = TransformTable.from_payload(payload, 2, 3)
@@ -159,7 +159,7 @@ def test_translation_reference_stores_the_difference():
 @pytest.mark.parametrize("stored, match", [([0, 3], "out of range"), ([0, 2], "itself"), ([2, 1], "loop")])
 def test_bad_translation_references(stored, match):
     payload = bytearray(_two_piece_payload([-1, -1]))
-    offset = 19 + 16 + 1
+    offset = 20 + 16 + 1
     payload[offset : offset + 2] = bytes(stored)
     with pytest.raises(CorruptDataError, match=match):
         TransformTable.from_payload(bytes(payload), 2, 3)

@@ -18,11 +18,13 @@ import construct as cs
 import numpy as np
 import zstandard
 
-from ..errors import CorruptDataError, UnsupportedVersionError, describe
+from ..errors import CorruptDataError, InvalidArgumentError, UnsupportedVersionError, describe
 from .constants import (
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     METRIC_CODES,
+    KEYS_HELD,
+    KEYS_LINEAR,
     SMALL_CODING_EXACT,
     SMALL_CODING_QUANTISED,
     UNKNOWN_FRAME_COUNT,
@@ -268,6 +270,7 @@ _RTTB = cs.Struct(
     "translation_step" / cs.Float64l,
     "predictor_order" / cs.Int8ul,
     "block_frame_count" / cs.Int16ul,
+    "key_interpolation" / cs.Int8ul,
 )
 MIN_BLOCK_FRAME_COUNT = 16
 BLOCK_KEY_BUDGET = 2048
@@ -408,6 +411,8 @@ class TransformReader:
             raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
         if raw.block_frame_count < 1:
             raise CorruptDataError(describe("RTTB block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
+        if raw.key_interpolation not in (KEYS_HELD, KEYS_LINEAR):
+            raise UnsupportedVersionError(describe("unknown key_interpolation", expected=f"{KEYS_HELD} or {KEYS_LINEAR}", found=raw.key_interpolation, chunk=name, field="key_interpolation"))
         smallest = _RTTB.sizeof() + 8 * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
         if payload_size < smallest:
             raise CorruptDataError(describe("RTTB too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
@@ -433,6 +438,7 @@ class TransformReader:
         self.translation_step = raw.translation_step
         self.predictor_order = raw.predictor_order
         self.block_frame_count = raw.block_frame_count
+        self.key_interpolation = raw.key_interpolation
         self.rotation_steps = steps
 
     def blocks(self) -> Iterator[TransformBlock]:
@@ -441,6 +447,7 @@ class TransformReader:
         last_value = np.zeros((p, 6), dtype=np.int64)
         last_diff = np.zeros((p, 6), dtype=np.int64)
         keys_seen = np.zeros(p, dtype=np.int64)
+        last_block = np.zeros(p, dtype=np.int64)  # block of each piece's latest key
         total = 0
         for number, (start, end) in enumerate(_block_ranges(self.frame_count, self.block_frame_count)):
             changes_from = max(start, 1)
@@ -454,6 +461,12 @@ class TransformReader:
             total += pieces.size
             if total > self.key_count:
                 raise CorruptDataError(describe("RTTB change masks hold more keys than key_count", expected=self.key_count, found=f"> {total - pieces.size}", chunk="RTTB", field=f"block {number} mask"))
+            if self.key_interpolation == KEYS_LINEAR and pieces.size:
+                late = last_block[pieces] < number - 1
+                if late.any():
+                    piece = int(pieces[np.argmax(late)])
+                    raise CorruptDataError(describe("linear keys: a piece's next key lies more than one block ahead", expected=f"a key of piece {piece} in block {number - 1} or none after block {int(last_block[piece])}", found=f"a key in block {number}", chunk="RTTB", field=f"block {number} mask"))
+                last_block[pieces] = number
             values = np.empty((pieces.size, 6), dtype=np.int64)
             if pieces.size:
                 layout = _block_layout(pieces, keys_seen)
@@ -537,7 +550,9 @@ class TransformTable:
     the previous key, 2: difference of differences), in blocks of
     ``block_frame_count`` frames: per block the change mask of its frames, then
     the residuals of the keys starting in it, one component plane after another,
-    as zigzag varints. Values = ints * step.
+    as zigzag varints. Values = ints * step. ``key_interpolation`` says how a decoder
+    fills the frames between keys: held (KEYS_HELD) or linear (KEYS_LINEAR; a piece's
+    next key then lies in the same block or the next).
     """
 
     translation_step: float
@@ -549,6 +564,7 @@ class TransformTable:
     block_frame_count: int = 0  # 0: block_frame_count_for(piece_count)
     references: np.ndarray | None = None  # int32 (P,): translation reference piece, -1 none; None: choose
     piece_pairs: np.ndarray | None = None  # (E, 2) pieces adjacent on the mesh, candidates when choosing
+    key_interpolation: int = KEYS_HELD  # KEYS_LINEAR: linear between a piece's keys (spec 4.5)
 
     @property
     def piece_count(self) -> int:
@@ -566,9 +582,14 @@ class TransformTable:
         p, k = self.piece_count, self.key_count
         frame_count = self.change_mask.shape[1] + 1
         block_frame_count = self.block_frame_count or block_frame_count_for(p)
-        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count))
+        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count, key_interpolation=self.key_interpolation))
         starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
         key_pieces, key_frames = np.nonzero(starts_at)  # row-major: piece-major, then time: the key order
+        if self.key_interpolation == KEYS_LINEAR:
+            blocks = key_frames // block_frame_count
+            same_piece = key_pieces[1:] == key_pieces[:-1]
+            if np.any(same_piece & (blocks[1:] - blocks[:-1] > 1)):
+                raise InvalidArgumentError(describe("linear keys: a piece's next key lies more than one block ahead", expected=f"keys of a piece at most one {block_frame_count}-frame block apart"))
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
         residual = _predict(values, self.key_offsets()[:-1], order) if k else values
         references = self.references
@@ -609,7 +630,8 @@ class TransformTable:
         later = key_frames > 0
         mask[pieces[later], key_frames[later] - 1] = True
         values = values[order]
-        return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count, reader.references)
+        return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count, reader.references,
+                   key_interpolation=reader.key_interpolation)
 
 
 # --- SMAL ---------------------------------------------------------------------

@@ -12,6 +12,10 @@ Reconstruction at window frame ``f`` (0-based), exactly as a decoder does it::
     small vertex labels[j] == -1, s = its index in small_vertices:
                                 u[f, j] = base[j] + small_displacements[f, s]
 
+With ``linear`` keys, a piece between its keys ``k`` (frame ``fa``) and ``k + 1`` (frame ``fb``)
+moves by the interpolated key ``w = (f - fa) / (fb - fa)``, ``r = rotvecs[k] + w (rotvecs[k+1] -
+rotvecs[k])``, likewise the translation; after its last key it holds that key.
+
 ``R(r)`` is the rotation by angle ``|r|`` about axis ``r / |r|`` (Rodrigues).
 Keys of piece ``p`` are ``key_offsets[p]:key_offsets[p+1]`` in the flat key
 arrays, with strictly increasing ``key_frames`` whose first value is 0.
@@ -88,6 +92,7 @@ class RigidBasis:
         translations: float64 ``(K, 3)``: translation of each key.
         small_vertices: int32 ``(S,)``: ascending vertex indices with label -1.
         small_displacements: float64 ``(F, S, 3)``: ``u - base`` of each small vertex.
+        linear: keys are interpolated linearly in time (else each holds until the next).
     """
 
     base: np.ndarray
@@ -100,6 +105,7 @@ class RigidBasis:
     translations: np.ndarray
     small_vertices: np.ndarray
     small_displacements: np.ndarray
+    linear: bool = False
 
     @property
     def vertex_count(self) -> int:
@@ -167,20 +173,36 @@ class RigidBasis:
         out[:] = np.cumsum(marks, axis=0) - 1 + self.key_offsets[:-1][None, :]
         return out
 
+    def frame_transforms(self, pieces: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(rotvecs, translations)``, float64 ``(F, P', 3)`` each: the motion of ``pieces``
+        (default all) at every frame, held or interpolated as the keys say."""
+        index = self.key_index_per_frame()
+        if pieces is not None:
+            index = index[:, pieces]
+        rotvecs, translations = self.rotvecs[index], self.translations[index]
+        if self.linear and index.size:
+            piece_of_key = np.repeat(np.arange(self.piece_count), np.diff(self.key_offsets))
+            nxt = np.minimum(index + 1, self.key_count - 1)
+            moving = (index + 1 < self.key_offsets[1:][piece_of_key[index]])
+            start = self.key_frames[index].astype(np.float64)
+            span = np.where(moving, self.key_frames[nxt] - start, 1.0)
+            weight = np.where(moving, (np.arange(self.frame_count)[:, None] - start) / span, 0.0)[..., None]
+            rotvecs = rotvecs + (self.rotvecs[nxt] - rotvecs) * weight
+            translations = translations + (self.translations[nxt] - translations) * weight
+        return rotvecs, translations
+
     def reconstruct(self, frames: slice | None = None) -> np.ndarray:
         """float64 ``(F', N, 3)``: the unsmoothed approximation for window frames ``frames``."""
-        index = self.key_index_per_frame()
-        if frames is not None:
-            index = index[frames]
-        out = np.empty((index.shape[0], self.vertex_count, 3))
+        frame_range = np.arange(self.frame_count)[frames if frames is not None else slice(None)]
+        out = np.empty((frame_range.size, self.vertex_count, 3))
         big = self.labels >= 0
         if self.piece_count:
-            rot = rotation_matrices(self.rotvecs)  # (K, 3, 3)
+            rotvecs, translations = self.frame_transforms()
+            rot = rotation_matrices(rotvecs[frame_range])  # (F', P, 3, 3)
             lab = self.labels[big]
             rel = self.base[big] - self.pivots[lab]  # (nb, 3)
-            keys = index[:, lab]  # (F', nb)
-            moved = np.einsum("fvij,vj->fvi", rot[keys], rel)
-            out[:, big] = moved + self.pivots[lab][None] + self.translations[keys]
+            moved = np.einsum("fvij,vj->fvi", rot[:, lab], rel)
+            out[:, big] = moved + self.pivots[lab][None] + translations[frame_range][:, lab]
         if self.small_vertex_count:
             disp = self.small_displacements if frames is None else self.small_displacements[frames]
             out[:, self.small_vertices] = self.base[self.small_vertices][None] + disp

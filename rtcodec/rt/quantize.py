@@ -157,6 +157,7 @@ class QuantisedBasis:
     small_step: float
     small_references: np.ndarray  # int32 (S,): piece whose motion predicts the small vertex, -1: none
     small_ints: np.ndarray  # int64 (F, S, 3)
+    linear: bool = False  # keys interpolated linearly (RTTB key_interpolation 1), else held
 
 
 def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
@@ -190,10 +191,10 @@ def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.
         from .basis import rotation_matrices
 
         pieces = references[has]
-        keys = basis.key_index_per_frame()[:, pieces]  # (F, m)
-        rotations = rotation_matrices(basis.rotvecs[keys])
+        rotvecs, translations = basis.frame_transforms(pieces)  # (F, m, 3)
+        rotations = rotation_matrices(rotvecs)
         relative = base[vertices[has]] - basis.pivots[pieces]
-        out[:, has] = np.einsum("fmij,mj->fmi", rotations, relative) + basis.pivots[pieces] + basis.translations[keys]
+        out[:, has] = np.einsum("fmij,mj->fmi", rotations, relative) + basis.pivots[pieces] + translations
     return out
 
 
@@ -284,7 +285,8 @@ def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget) -> t
     rot = rotation_matrices(basis.rotvecs)
     shift = pivots[piece_of_key] - basis.pivots[piece_of_key]
     translations = basis.translations + np.einsum("kij,kj->ki", rot, shift) - shift
-    rotvecs = _unwrap_rotvecs(basis.rotvecs, basis.key_offsets)
+    # linear keys come unwrapped along every frame (rt.interpolate): interpolation was checked on those vectors
+    rotvecs = basis.rotvecs if basis.linear else _unwrap_rotvecs(basis.rotvecs, basis.key_offsets)
     rotation_ints = np.rint(rotvecs / rotation_steps[piece_of_key][:, None]).astype(np.int64)
     translation_ints = np.rint(translations / translation_step).astype(np.int64)
     later = np.ones(basis.key_count, dtype=bool)
@@ -312,6 +314,7 @@ def _rigid_part(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
         translations=(q.translation_ints * q.translation_step).astype(np.float64),
         small_vertices=small,
         small_displacements=np.zeros((q.frame_count, small.size, 3)),
+        linear=q.linear,
     )
 
 
@@ -335,6 +338,7 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
         small_step=0.0,
         small_references=np.full(basis.small_vertex_count, -1, dtype=np.int32),
         small_ints=np.zeros((basis.frame_count, basis.small_vertex_count, 3), dtype=np.int64),
+        linear=basis.linear,
     )
     rigid = _rigid_part(q, basis.base)
     references = q.small_references if budget.exact else choose_references(rigid, frames, faces)

@@ -24,6 +24,7 @@ import numpy as np
 from ..errors import InvalidAnimationError, InvalidArgumentError, describe
 from ..format.chunks import (
     EndRecord,
+    block_frame_count_for,
     FrameIndex,
     LabelRecord,
     MeshRecord,
@@ -33,6 +34,8 @@ from ..format.chunks import (
     TransformTable,
 )
 from ..format.constants import (
+    KEYS_HELD,
+    KEYS_LINEAR,
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     TAG_END,
@@ -50,6 +53,7 @@ from ..format.framing import build_chunk, build_file_header, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
+from ..rt.interpolate import linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
@@ -145,6 +149,7 @@ def _canonical_pieces(basis: RigidBasis) -> RigidBasis:
         translations=basis.translations[take],
         small_vertices=basis.small_vertices,
         small_displacements=basis.small_displacements,
+        linear=basis.linear,
     )
 
 
@@ -172,6 +177,7 @@ def _demote_to_small(basis: RigidBasis, frames: np.ndarray, vertices: np.ndarray
         translations=basis.translations[take],
         small_vertices=small,
         small_displacements=frames[:, small] - basis.base[small][None],
+        linear=basis.linear,
     )
 
 
@@ -212,7 +218,8 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
 
     ``faces`` give the pieces' neighbours, candidates for translation references (spec 4.5)."""
     label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
-    table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints, piece_pairs=piece_pairs(q.labels, faces))
+    table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints, piece_pairs=piece_pairs(q.labels, faces),
+                           key_interpolation=KEYS_LINEAR if q.linear else KEYS_HELD)
     label_chunk = build_chunk(TAG_LABL, label.to_payload(), critical=True, zstd_level=zstd_level)
     table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
@@ -244,8 +251,7 @@ def encode_window(
     budget = split_budget(tol, metric, max_abs)
     basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
     for _attempt in range(3):
-        q = quantise_basis(basis, frames, budget, faces)
-        chunks = window_chunks(q, first_frame, zstd_level, faces)
+        chunks = _smaller_keys(basis, frames, budget, faces, first_frame, zstd_level)
         decoded = decode_window_chunks(chunks, base, base.shape[0])
         errors = _window_errors(decoded, frames)
         e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
@@ -259,6 +265,16 @@ def encode_window(
             return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames), decoded)
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
+
+
+def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
+    """The window's chunks with held keys or linear keys (:mod:`rtcodec.rt.interpolate`), whichever are smaller."""
+    held = window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces)
+    if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
+        return held
+    linear_basis = linear_keys(basis, frames, tol_squared=budget.fit**2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
+    linear = window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces)
+    return linear if sum(map(len, linear)) < sum(map(len, held)) else held
 
 
 def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:

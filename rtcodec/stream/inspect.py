@@ -16,9 +16,10 @@ Keys of the returned dict (JSON-serialisable)::
     window_count
     windows               per window: first_frame, frame_count, pieces,
                           small_vertices, keys, rts_kept_percent, size (bytes
-                          of its LABL + RTTB + SMAL chunks), block_frames and
-                          referenced_pieces (RTTB: block length, pieces whose
-                          translations refer to another piece)
+                          of its LABL + RTTB + SMAL chunks), block_frames,
+                          referenced_pieces and keys_between (RTTB: block
+                          length, pieces whose translations refer to another
+                          piece, "held" or "linear")
     big_pieces            sum over windows of the window's pieces
     big_pieces_per_window list
     small_pieces          sum over windows of the window's small vertices
@@ -72,6 +73,7 @@ from ..format.constants import (
     CODEC_RAW,
     CODEC_ZSTD,
     FILE_HEADER_SIZE,
+    KEYS_LINEAR,
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     TAG_END,
@@ -354,6 +356,7 @@ class _Walker:
                 size=sum(c["size"] for c in self.chunks[first_chunk:]),
                 block_frames=table.block_frame_count,
                 referenced_pieces=int((table.references >= 0).sum()),
+                keys_between="linear" if table.key_interpolation == KEYS_LINEAR else "held",
             )
         )
 

@@ -3,21 +3,35 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallTable, TransformReader, TransformTable
-from ..format.constants import SMALL_CODING_EXACT
+from ..format.constants import KEYS_LINEAR, SMALL_CODING_EXACT
 from ..format.framing import Chunk
 from ..format.intcode import read_packed_uints
 from ..rt.basis import rotation_matrices
-from ..rt.quantize import piece_pivots
+from ..rt.quantize import key_frames_from_mask, piece_pivots
 
 __all__ = ["WindowDecoder"]
 
 _KEY_BATCH = 1024
+
+
+@dataclass(frozen=True)
+class _RandomAccess:
+    """A window's whole RTTB, parsed once for :meth:`WindowDecoder.frame`; keys piece-major."""
+
+    transforms: np.ndarray  # float64 (K, 4, 3), as WindowDecoder._transforms
+    offsets: np.ndarray  # (P + 1,) first key of each piece
+    change_mask: np.ndarray  # bool (P, F - 1)
+    key_interpolation: int
+    pieces: np.ndarray  # (K,)
+    key_frames: np.ndarray  # (K,)
+    values: np.ndarray  # int64 (K, 6)
 
 
 class WindowDecoder:
@@ -42,7 +56,7 @@ class WindowDecoder:
         fixed = TransformReader(table_chunk.reader(), table_chunk.header.decoded_size, p, self.frame_count)
         self._translation_step = fixed.translation_step
         self._rotation_steps = fixed.rotation_steps
-        self._random_access: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (transforms, key offsets, change mask)
+        self._random_access: _RandomAccess | None = None
         self._small_chunk = small_chunk
         self._small_header = None
         self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
@@ -124,17 +138,32 @@ class WindowDecoder:
             rigid[self._small] += self._small_origin + ints * step
         return rigid.astype(np.float32)
 
+    def _small_rows(self) -> tuple[object, np.ndarray | None]:
+        """A reader positioned at the SMAL rows, and the running ints they add to (None, None without small vertices)."""
+        if not self._small.size:
+            return None, None
+        small_reader = self._small_chunk.reader()
+        small_reader.read_exact(self._values_offset)
+        return small_reader, np.zeros((self._small.size, 3), dtype=np.int64)
+
+    def _interpolated(self, pieces: np.ndarray, frame: int, start_frames: np.ndarray, start_values: np.ndarray,
+                      end_frames: np.ndarray, end_values: np.ndarray) -> np.ndarray:
+        """Transforms (``_transforms`` layout) of ``pieces`` at window ``frame``, between the keys
+        they start and end at (spec 4.5, linear keys): ``v = va + (vb - va) w``, ``w = (f - fa) / (fb - fa)``, in float64."""
+        start = start_values.astype(np.float64)
+        weight = ((frame - start_frames) / (end_frames - start_frames))[:, None]
+        return self._transforms(pieces, start + (end_values.astype(np.float64) - start) * weight)
+
     def iter_frames(self) -> Iterator[np.ndarray]:
         """Yield the window's frames in order, reading RTTB one block and SMAL one row at a time."""
         table_reader = self._table_chunk.reader()
         table = TransformReader(table_reader, self._table_chunk.header.decoded_size, self._piece_count, self.frame_count)
+        if table.key_interpolation == KEYS_LINEAR:
+            yield from self._iter_linear(table)
+            table_reader.close()
+            return
         in_force = np.zeros((self._piece_count, 4, 3))
-        small_reader = None
-        running = None
-        if self._small.size:
-            small_reader = self._small_chunk.reader()
-            small_reader.read_exact(self._values_offset)
-            running = np.zeros((self._small.size, 3), dtype=np.int64)
+        small_reader, running = self._small_rows()
         for block in table.blocks():
             pieces = block.pieces
             transforms = self._transforms(pieces, block.values)
@@ -154,22 +183,67 @@ class WindowDecoder:
         if small_reader is not None:
             small_reader.close()
 
+    def _iter_linear(self, table: TransformReader) -> Iterator[np.ndarray]:
+        """``iter_frames`` for linear keys: each block is read out with the next one parsed, where
+        the pieces' next keys lie (the reader checks that none lies further ahead)."""
+        p = self._piece_count
+        small_reader, running = self._small_rows()
+        blocks = table.blocks()
+        block = next(blocks, None)
+        upcoming = next(blocks, None)
+        carried_frames = np.zeros(0, dtype=np.int64)  # the key in force of every piece when a block starts
+        carried_values = np.zeros((0, 6), dtype=np.int64)
+        while block is not None:
+            later = [block] if upcoming is None else [block, upcoming]
+            pieces = np.concatenate([np.arange(p)[: carried_frames.size]] + [b.pieces for b in later])
+            frames = np.concatenate([carried_frames] + [b.key_frames for b in later])
+            values = np.concatenate([carried_values] + [b.values for b in later])
+            order = np.lexsort((frames, pieces))
+            pieces, frames, values = pieces[order], frames[order], values[order]
+            following = np.append(pieces[1:] == pieces[:-1], False)  # key k + 1 is the piece's next key
+            held = self._transforms(pieces, values)
+            first_frame, frame_count = block.first_frame, block.frame_count
+            key_at = {int(f): np.flatnonzero(frames == f) for f in np.unique(frames[(frames >= first_frame) & (frames < first_frame + frame_count)])}
+            in_force = np.flatnonzero(np.concatenate([[True], pieces[1:] != pieces[:-1]]))  # first key of each piece
+            for f in range(first_frame, first_frame + frame_count):
+                starting = key_at.get(f)
+                if starting is not None:
+                    in_force[pieces[starting]] = starting
+                transforms = held[in_force]
+                moving = np.flatnonzero(following[in_force])
+                if moving.size:
+                    a = in_force[moving]
+                    transforms[moving] = self._interpolated(pieces[a], f, frames[a], values[a], frames[a + 1], values[a + 1])
+                rigid = self._rigid(transforms)
+                if small_reader is not None:
+                    SmallTable.read_row(small_reader, self._small.size, f, running)
+                yield self._with_small(rigid, running)
+            carried_frames, carried_values = frames[in_force], values[in_force]
+            block, upcoming = upcoming, next(blocks, None)
+        if small_reader is not None:
+            small_reader.close()
+
     def frame(self, index: int) -> np.ndarray:
         """Frame ``index`` of the window (0-based), by random access."""
         if not 0 <= index < self.frame_count:
             raise IndexError(index)
         if self._random_access is None:
             table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count)
-            offsets = table.key_offsets()
+            offsets, key_frames = key_frames_from_mask(table.change_mask)
             pieces = np.repeat(np.arange(self._piece_count), np.diff(offsets))
             values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
-            self._random_access = (self._transforms(pieces, values), offsets, table.change_mask)
-        transforms, offsets, change_mask = self._random_access
-        keys = offsets[:-1] + change_mask[:, :index].sum(axis=1)
+            self._random_access = _RandomAccess(self._transforms(pieces, values), offsets, table.change_mask, table.key_interpolation, pieces, key_frames.astype(np.int64), values)
+        keys_of = self._random_access
+        keys = keys_of.offsets[:-1] + keys_of.change_mask[:, :index].sum(axis=1)
+        transforms = keys_of.transforms[keys]
+        if keys_of.key_interpolation == KEYS_LINEAR:
+            moving = np.flatnonzero(keys + 1 < keys_of.offsets[1:])
+            a = keys[moving]
+            transforms[moving] = self._interpolated(keys_of.pieces[a], index, keys_of.key_frames[a], keys_of.values[a], keys_of.key_frames[a + 1], keys_of.values[a + 1])
         ints = None
         if self._small.size:
             if self._small_ints is None:
                 table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count, self._piece_count)
                 self._small_ints = table.ints
             ints = self._small_ints[index]
-        return self._with_small(self._rigid(transforms[keys]), ints)
+        return self._with_small(self._rigid(transforms), ints)

@@ -146,13 +146,14 @@ class WindowDecoder:
         small_reader.read_exact(self._values_offset)
         return small_reader, np.zeros((self._small.size, 3), dtype=np.int64)
 
-    def _interpolated(self, pieces: np.ndarray, frame: int, start_frames: np.ndarray, start_values: np.ndarray,
-                      end_frames: np.ndarray, end_values: np.ndarray) -> np.ndarray:
-        """Transforms (``_transforms`` layout) of ``pieces`` at window ``frame``, between the keys
-        they start and end at (spec 4.5, linear keys): ``v = va + (vb - va) w``, ``w = (f - fa) / (fb - fa)``, in float64."""
+    @staticmethod
+    def _interpolated(frame, start_frames, start_values, end_frames, end_values, moving) -> np.ndarray:
+        """float64 ``(k, 6)`` key values at window frames ``frame`` (spec 4.5, linear keys):
+        ``x = va + (vb - va) w`` with ``w = (f - fa) / (fb - fa)`` where ``moving`` (a next key
+        exists), else ``w = 0``, so ``x = va`` exactly."""
         start = start_values.astype(np.float64)
-        weight = ((frame - start_frames) / (end_frames - start_frames))[:, None]
-        return self._transforms(pieces, start + (end_values.astype(np.float64) - start) * weight)
+        weight = np.where(moving, (frame - start_frames) / np.where(moving, end_frames - start_frames, 1), 0.0)[:, None]
+        return start + (end_values.astype(np.float64) - start) * weight
 
     def iter_frames(self) -> Iterator[np.ndarray]:
         """Yield the window's frames in order, reading RTTB one block and SMAL one row at a time."""
@@ -185,7 +186,8 @@ class WindowDecoder:
 
     def _iter_linear(self, table: TransformReader) -> Iterator[np.ndarray]:
         """``iter_frames`` for linear keys: each block is read out with the next one parsed, where
-        the pieces' next keys lie (the reader checks that none lies further ahead)."""
+        the pieces' next keys lie (the reader checks that none lies further ahead). Key values are
+        interpolated for a batch of frames at a time (about ``_KEY_BATCH`` piece-frames)."""
         p = self._piece_count
         small_reader, running = self._small_rows()
         blocks = table.blocks()
@@ -193,6 +195,7 @@ class WindowDecoder:
         upcoming = next(blocks, None)
         carried_frames = np.zeros(0, dtype=np.int64)  # the key in force of every piece when a block starts
         carried_values = np.zeros((0, 6), dtype=np.int64)
+        batch = max(1, _KEY_BATCH // max(p, 1))
         while block is not None:
             later = [block] if upcoming is None else [block, upcoming]
             pieces = np.concatenate([np.arange(p)[: carried_frames.size]] + [b.pieces for b in later])
@@ -201,24 +204,28 @@ class WindowDecoder:
             order = np.lexsort((frames, pieces))
             pieces, frames, values = pieces[order], frames[order], values[order]
             following = np.append(pieces[1:] == pieces[:-1], False)  # key k + 1 is the piece's next key
-            held = self._transforms(pieces, values)
             first_frame, frame_count = block.first_frame, block.frame_count
-            key_at = {int(f): np.flatnonzero(frames == f) for f in np.unique(frames[(frames >= first_frame) & (frames < first_frame + frame_count)])}
-            in_force = np.flatnonzero(np.concatenate([[True], pieces[1:] != pieces[:-1]]))  # first key of each piece
-            for f in range(first_frame, first_frame + frame_count):
-                starting = key_at.get(f)
-                if starting is not None:
-                    in_force[pieces[starting]] = starting
-                transforms = held[in_force]
-                moving = np.flatnonzero(following[in_force])
-                if moving.size:
-                    a = in_force[moving]
-                    transforms[moving] = self._interpolated(pieces[a], f, frames[a], values[a], frames[a + 1], values[a + 1])
-                rigid = self._rigid(transforms)
-                if small_reader is not None:
-                    SmallTable.read_row(small_reader, self._small.size, f, running)
-                yield self._with_small(rigid, running)
-            carried_frames, carried_values = frames[in_force], values[in_force]
+            # in_force[p, j]: index of piece p's key in force at the block's frame j
+            grid = np.full((p, frame_count), -1, dtype=np.int64)
+            inside = np.flatnonzero((frames >= first_frame) & (frames < first_frame + frame_count))
+            grid[pieces[inside], frames[inside] - first_frame] = inside
+            run_starts = np.flatnonzero(np.append(True, pieces[1:] != pieces[:-1])) if pieces.size else np.zeros(0, dtype=np.int64)
+            grid[:, 0] = np.maximum(grid[:, 0], run_starts)
+            in_force = np.maximum.accumulate(grid, axis=1)
+            moving = following[in_force]
+            ending = np.where(moving, in_force + 1, in_force)
+            for j in range(0, frame_count, batch):
+                count = min(batch, frame_count - j)
+                a, b, m = (x[:, j : j + count].T.ravel() for x in (in_force, ending, moving))
+                at = np.repeat(np.arange(first_frame + j, first_frame + j + count), p)
+                values_now = self._interpolated(at, frames[a], values[a], frames[b], values[b], m)
+                transforms = self._transforms(np.tile(np.arange(p), count), values_now).reshape(count, p, 4, 3)
+                for offset in range(count):
+                    rigid = self._rigid(transforms[offset])
+                    if small_reader is not None:
+                        SmallTable.read_row(small_reader, self._small.size, first_frame + j + offset, running)
+                    yield self._with_small(rigid, running)
+            carried_frames, carried_values = frames[in_force[:, -1]], values[in_force[:, -1]]
             block, upcoming = upcoming, next(blocks, None)
         if small_reader is not None:
             small_reader.close()
@@ -237,9 +244,10 @@ class WindowDecoder:
         keys = keys_of.offsets[:-1] + keys_of.change_mask[:, :index].sum(axis=1)
         transforms = keys_of.transforms[keys]
         if keys_of.key_interpolation == KEYS_LINEAR:
-            moving = np.flatnonzero(keys + 1 < keys_of.offsets[1:])
-            a = keys[moving]
-            transforms[moving] = self._interpolated(keys_of.pieces[a], index, keys_of.key_frames[a], keys_of.values[a], keys_of.key_frames[a + 1], keys_of.values[a + 1])
+            moving = keys + 1 < keys_of.offsets[1:]
+            ending = np.where(moving, keys + 1, keys)
+            values_now = self._interpolated(np.full(keys.size, index), keys_of.key_frames[keys], keys_of.values[keys], keys_of.key_frames[ending], keys_of.values[ending], moving)
+            transforms = self._transforms(np.arange(self._piece_count), values_now)
         ints = None
         if self._small.size:
             if self._small_ints is None:

@@ -132,6 +132,9 @@ def sweep_rtcodec(animation, quick: bool, tols) -> Iterator[Point | Notice]:
         return
     import io
 
+    # no peer stores metadata: rtcodec's META chunk (source path, glTF node notes: 100-290 bytes,
+    # a third of the morph cube's smallest file) is left out too
+    animation = rtcodec.Animation(animation.vertices, animation.faces, fps=animation.fps)
     for tol in tols:
         encoder = None
         try:

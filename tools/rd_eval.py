@@ -272,12 +272,24 @@ def cheapest_table(results: list[Measured]) -> str:
     return table(["KG %", "cheapest (bpvf)", "2nd", "3rd", "4th", "5th"], rows)
 
 
+def fixed_rate(results: list[Measured], codec: str, kg: float) -> float:
+    """bpvf of the rtcodec file outside its windows (file header, HEAD, MESH, FIDX, END: what it
+    costs before any frame) at the point nearest ``kg``; nan without chunk sizes."""
+    mine = [r for r in results if r.codec == codec and r.kg > 0 and "table_size" in r.stats]
+    if not mine:
+        return math.nan
+    nearest = min(mine, key=lambda r: abs(math.log(r.kg / kg)))
+    windows = nearest.stats["label_size"] + nearest.stats["table_size"] + nearest.stats["small_size"]
+    return (nearest.size_bytes - windows) * nearest.bpvf / nearest.size_bytes
+
+
 def ratio_table(name: str, results: list[Measured]) -> list[list]:
     rows = []
     for codec, ratio_rows in kg_ratio_rows(results).items():
         for row in ratio_rows:
+            floor = fixed_rate(results, codec, row.distortion) / row.best_peer_rate if row.best_peer_rate else math.nan
             rows.append([name, codec, row.distortion, row.rate, row.rate_how, row.best_peer, row.best_peer_rate,
-                         row.best_peer_how, row.ratio, ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-"])
+                         row.best_peer_how, row.ratio, ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-", floor])
     return rows
 
 
@@ -331,8 +343,11 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
     lines += ["### Target: rtcodec bpvf / best peer bpvf at equal KG error (target <= 0.5)", "",
               ("Rates read off each codec's Pareto front by log-log interpolation (`rtcodec.baselines.rd`; PCA as one curve per motion mode); "
                "`bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
-               "`unreached`: finer than the codec's finest point."), "",
-              table(["sequence", "codec", "KG %", "bpvf", "how", "best peer", "peer bpvf", "how", "ratio", "<= 0.5"], ratio_rows)
+               "`unreached`: finer than the codec's finest point. "
+               "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk "
+               "with the faces in the user's order, headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
+               "above 0.5 the target cannot be met with the base mesh coded as it is."), "",
+              table(["sequence", "codec", "KG %", "bpvf", "how", "best peer", "peer bpvf", "how", "ratio", "<= 0.5", "floor"], ratio_rows)
               if ratio_rows else "rtcodec was not run (see notices).", ""]
     for name, animation, results in per_sequence:
         if name == "chicken":

@@ -58,8 +58,8 @@ def format_report(info: dict, *, max_windows: int = 20) -> str:
         lines.append("metadata       " + json.dumps(info["metadata"], sort_keys=True)[:200])
     lines.append("")
     windows = info["windows"]
-    rows = [[i, w["first_frame"], w["frame_count"], w["pieces"], w["small_vertices"], w["keys"], f"{w['rts_kept_percent']:.1f}", w["size"]] for i, w in enumerate(windows[:max_windows])]
-    lines += _table(["window", "first", "frames", "pieces", "small", "keys", "% RTs", "bytes"], rows, set(range(8)))
+    rows = [[i, w["first_frame"], w["frame_count"], w["pieces"], w["small_vertices"], w["keys"], w["keys_between"], f"{w['rts_kept_percent']:.1f}", w["size"]] for i, w in enumerate(windows[:max_windows])]
+    lines += _table(["window", "first", "frames", "pieces", "small", "keys", "between", "% RTs", "bytes"], rows, {0, 1, 2, 3, 4, 5, 7, 8})
     if len(windows) > max_windows:
         lines.append(f"... {len(windows) - max_windows} more windows")
     lines.append("")

@@ -30,6 +30,14 @@ from .kabsch import fit_rigid
 
 __all__ = ["linear_keys"]
 
+LINEAR_FIT_SHARE = 0.5
+"""Share of the fit tolerance the encoder gives linear keys (:func:`rtcodec.stream.encoder.encode_window`).
+With the whole of it, interpolation spends the tolerance on every frame between keys where held
+keys, refitted at most frames, stay well inside it: files at a tol were smaller but the KG error
+rose more than the size fell (chicken frames 0-172, tol 0.01 / 0.02 / 0.05: held 15687 / 7804 /
+4230 bytes at KG 0.317 / 0.637 / 2.05; linear, whole tol, 13526 / 5519 / 2382 at KG 0.590 / 1.09 /
+2.62; half of it 15487 / 7467 / 3601 at KG 0.329 / 0.579 / 1.30, smaller than held at equal KG
+at every point)."""
 _VERTEX_TESTS_PER_BATCH = 1 << 17
 MAX_SPAN_FRAME_COUNT = 32
 """Longest gap between two keys of a piece: each frame re-tests the frames of a growing span, so
@@ -63,7 +71,8 @@ class _Pieces:
         self.starts = np.concatenate([[0], np.cumsum(self.sizes)[:-1]])
         self.relative = basis.base[self.vertices] - basis.pivots[self.piece_of_vertex]
         self.pivots = basis.pivots
-        self.frames = frames
+        self.frame_count = frames.shape[0]
+        self.targets = frames[:, self.vertices].transpose(1, 0, 2).reshape(-1, 3)  # row slot * F + frame
         self.tol_squared = tol_squared
         self.metric = metric
 
@@ -87,7 +96,7 @@ class _Pieces:
         slot = np.arange(test.size) + first  # position of each tested vertex in self.vertices
         rotations = rotation_matrices(rotvecs)
         moved = np.einsum("tij,tj->ti", rotations[test], self.relative[slot]) + (self.pivots[pieces] + translations)[test]
-        diff = moved - self.frames[frame_of[test], self.vertices[slot]]
+        diff = moved - self.targets[slot * self.frame_count + frame_of[test]]
         squared = np.einsum("ti,ti->t", diff, diff)
         bounds = np.cumsum(counts) - counts
         if self.metric == "max":

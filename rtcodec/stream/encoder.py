@@ -53,7 +53,7 @@ from ..format.framing import build_chunk, build_file_header, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
-from ..rt.interpolate import linear_keys
+from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
@@ -268,11 +268,12 @@ def encode_window(
 
 
 def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
-    """The window's chunks with held keys or linear keys (:mod:`rtcodec.rt.interpolate`), whichever are smaller."""
+    """The window's chunks with held keys or linear keys (:mod:`rtcodec.rt.interpolate`, fitted within
+    :data:`~rtcodec.rt.interpolate.LINEAR_FIT_SHARE` of the fit tolerance), whichever are smaller."""
     held = window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces)
     if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
         return held
-    linear_basis = linear_keys(basis, frames, tol_squared=budget.fit**2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
+    linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
     linear = window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces)
     return linear if sum(map(len, linear)) < sum(map(len, held)) else held
 

@@ -241,6 +241,7 @@ def test_small_table_rows_are_a_changed_bitmap_then_varints():
     ints = np.array([[[1, 0, 0], [0, 0, 0], [0, -1, 2]], [[1, 0, 0], [0, 0, 0], [0, -1, 5]]])
     payload = SmallTable(0, 0.5, np.array([-1, 0, -1], dtype=np.int32), ints).to_payload()
     head = struct.pack("<BIId", 0, 3, 2, 0.5) + bytes([1, 0, 1, 0])  # references: width 1, stored ref + 1
+    head += bytes([1, 0, 0, 0]) + bytes([1, 0, 0, 0])  # no second references, no blend weights
     row0 = bytes([0b101]) + bytes([2, 0]) + bytes([0, 1]) + bytes([0, 4])  # vertices 0, 2: x, y, z zigzag
     row1 = bytes([0b100]) + bytes([0, 0, 6])  # vertex 2: z delta 3
     assert payload == head + row0 + row1

@@ -189,9 +189,8 @@ def test_small_vertices_predicted_by_reference_pieces():
     basis.check()
     budget = split_budget(0.01, "max", float(np.abs(frames).max()))
     q = quantise_basis(basis, frames, budget, faces)
-    neighbours_of_piece = np.unique(faces[(labels[faces] == 0).any(axis=1)])
-    touching = np.isin(small, neighbours_of_piece)
-    assert np.all(q.small_references[touching] == 0) and np.all(q.small_references[~touching] == -1)
+    touching = np.ones(small.size, dtype=bool)  # every small vertex lies within 2 edges of the piece
+    assert np.all(q.small_references == 0) and np.all(q.small_second_references == -1)
     chunks = window_chunks(q, 0, 19)
     decoded = decode_window_chunks(chunks, base, len(base))
     assert metrics.max_error(frames, decoded) <= 0.01

@@ -20,11 +20,12 @@ import zstandard
 
 from ..errors import CorruptDataError, InvalidArgumentError, UnsupportedVersionError, describe
 from .constants import (
+    BLEND_STEPS,
+    KEYS_HELD,
+    KEYS_LINEAR,
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     METRIC_CODES,
-    KEYS_HELD,
-    KEYS_LINEAR,
     SMALL_CODING_EXACT,
     SMALL_CODING_QUANTISED,
     UNKNOWN_FRAME_COUNT,
@@ -645,8 +646,10 @@ class SmallTable:
 
     coding 0: ``ints`` (F, S, 3) are residuals on a grid of ``step`` from each
     small vertex's prediction: its base position moved by its reference piece
-    (``references``, -1: not moved). coding 1: ``ints`` are the float32 bit
-    patterns of the positions (exact; references all -1). Stored as frame deltas
+    (``references``, -1: not moved), or blended between the motions of that piece
+    (weight ``blend_weights / BLEND_STEPS``) and a second one (``second_references``,
+    -1: none). coding 1: ``ints`` are the float32 bit patterns of the positions
+    (exact; no references). Stored as frame deltas
     (frame 0 against 0), one row per frame: a bitmap of the small vertices whose
     value changed, then their deltas, so frames decode one at a time and a held
     vertex costs one bit.
@@ -656,6 +659,8 @@ class SmallTable:
     step: float
     references: np.ndarray  # int32 (S,)
     ints: np.ndarray  # int64 (F, S, 3)
+    second_references: np.ndarray | None = None  # int32 (S,), -1: none; None: all -1
+    blend_weights: np.ndarray | None = None  # (S,): weight of references[s] in 1/BLEND_STEPS, 0 without a second
 
     HEADER_SIZE = _SMAL.sizeof()
 
@@ -664,7 +669,9 @@ class SmallTable:
         head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
         delta = self.ints.copy()
         delta[1:] -= self.ints[:-1]
-        parts = [head, pack_uints(np.asarray(self.references, dtype=np.int64) + 1)]
+        second = np.full(s, -1, dtype=np.int64) if self.second_references is None else np.asarray(self.second_references, dtype=np.int64)
+        weights = np.zeros(s, dtype=np.int64) if self.blend_weights is None else np.asarray(self.blend_weights, dtype=np.int64)
+        parts = [head, pack_uints(np.asarray(self.references, dtype=np.int64) + 1), pack_uints(second + 1), pack_uints(weights)]
         for row in delta:
             changed = np.any(row != 0, axis=1)
             parts.append(np.packbits(changed, bitorder="little").tobytes())
@@ -695,35 +702,45 @@ class SmallTable:
         if raw.coding == SMALL_CODING_QUANTISED:
             _finite_positive(raw.step, name, "step")
         bitmap = (small_count + 7) // 8
-        low = _SMAL.sizeof() + 1 + small_count + frame_count * bitmap
-        high = _SMAL.sizeof() + 1 + 8 * small_count + frame_count * (bitmap + 30 * small_count)
+        low = _SMAL.sizeof() + 3 * (1 + small_count) + frame_count * bitmap
+        high = _SMAL.sizeof() + 3 * (1 + 8 * small_count) + frame_count * (bitmap + 30 * small_count)
         if not low <= payload_size <= high:
             raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
         return raw.coding, raw.step
 
     @staticmethod
-    def check_references(references: np.ndarray, piece_count: int, coding: int) -> np.ndarray:
-        """``references`` (stored + 1 values) as int32 pieces or -1; raise if out of range."""
-        if references.size and int(references.max()) > piece_count:
-            raise CorruptDataError(describe("small vertex reference piece out of range", expected=f"<= {piece_count}", found=int(references.max()), chunk="SMAL", field="references"))
-        if coding == SMALL_CODING_EXACT and references.size and int(references.max()) > 0:
-            raise CorruptDataError(describe("exact small vertices cannot have reference pieces", chunk="SMAL", field="references"))
-        return references.astype(np.int32) - 1
+    def read_predictors(read_exact, small_count: int, piece_count: int, coding: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The three packed arrays after the header (spec 4.6), checked: ``(references,
+        second_references, blend_weights)``, int32 pieces or -1 and int32 weights."""
+        fields = ("references", "second references", "blend weights")
+        stored = [read_packed_uints(read_exact, small_count, chunk="SMAL", field=name) for name in fields]
+        for name, values in zip(fields[:2], stored[:2]):
+            if values.size and int(values.max()) > piece_count:
+                raise CorruptDataError(describe(f"small vertex {name[:-1]} piece out of range", expected=f"<= {piece_count}", found=int(values.max()), chunk="SMAL", field=name))
+            if coding == SMALL_CODING_EXACT and values.size and int(values.max()) > 0:
+                raise CorruptDataError(describe("exact small vertices cannot have reference pieces", chunk="SMAL", field=name))
+        references, second = (values.astype(np.int32) - 1 for values in stored[:2])
+        weights = stored[2]
+        blended = second >= 0
+        if np.any(blended & ((references < 0) | (references == second))):
+            raise CorruptDataError(describe("a second reference needs a first, different reference piece", chunk="SMAL", field="second references"))
+        if np.any(blended & ((weights < 1) | (weights >= BLEND_STEPS))) or np.any(~blended & (weights != 0)):
+            raise CorruptDataError(describe("blend weight out of range", expected=f"1 to {BLEND_STEPS - 1} with a second reference, else 0", found=int(weights.max(initial=0)), chunk="SMAL", field="blend weights"))
+        return references, second, weights.astype(np.int32)
 
     @classmethod
     def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int) -> "SmallTable":
         coding, step = cls.parse_header(bytes(data[: cls.HEADER_SIZE]), len(data), small_count, frame_count)
-        stored, used = unpack_uints(data, cls.HEADER_SIZE, small_count, chunk="SMAL", field="references")
-        references = cls.check_references(stored, piece_count, coding)
         cursor = ByteCursor(data, "SMAL")
-        cursor.read_exact(cls.HEADER_SIZE + used)
+        cursor.read_exact(cls.HEADER_SIZE)
+        references, second, weights = cls.read_predictors(cursor.read_exact, small_count, piece_count, coding)
         ints = np.empty((frame_count, small_count, 3), dtype=np.int64)
         running = np.zeros((small_count, 3), dtype=np.int64)
         for f in range(frame_count):
             cls.read_row(cursor, small_count, f, running)
             ints[f] = running
         _exact_length(data, cursor.position, "SMAL")
-        return cls(coding, step, references, ints)
+        return cls(coding, step, references, ints, second, weights)
 
 
 # --- FIDX and END -------------------------------------------------------------

@@ -41,6 +41,8 @@ MESH_CODEC_VALENCE = 1  # Touma-Gotsman valence coder (spec/base-mesh.md)
 SMALL_CODING_QUANTISED = 0  # integer displacements on a grid, delta over frames
 SMALL_CODING_EXACT = 1  # float32 positions bit-exact (the lossless tol = 0 case)
 
+BLEND_STEPS = 16  # SMAL: a small vertex blended between two pieces' motions weighs the first k / 16
+
 KEYS_HELD = 0  # RTTB key_interpolation: a key holds until the piece's next key
 KEYS_LINEAR = 1  # RTTB key_interpolation: linear between a piece's keys, held after its last
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import InvalidArgumentError, describe
+from ..format.constants import BLEND_STEPS
 from .basis import RigidBasis
 
 __all__ = [
@@ -157,7 +158,9 @@ class QuantisedBasis:
     small_step: float
     small_references: np.ndarray  # int32 (S,): piece whose motion predicts the small vertex, -1: none
     small_ints: np.ndarray  # int64 (F, S, 3)
-    linear: bool = False  # keys interpolated linearly (RTTB key_interpolation 1), else held
+    linear: bool = False
+    small_second_references: np.ndarray | None = None  # int32 (S,): second piece of a blend, -1: none
+    small_blend_weights: np.ndarray | None = None  # (S,): weight of small_references in 1/BLEND_STEPS, 0: no blend  # keys interpolated linearly (RTTB key_interpolation 1), else held
 
 
 def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
@@ -182,60 +185,112 @@ def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.ndarray) -> np.ndarray:
-    """float64 ``(F, n, 3)``: ``vertices`` moved by the pieces ``references`` (-1: not moved)."""
-    base = basis.base
-    out = np.repeat(base[vertices][None], basis.frame_count, axis=0)
-    has = references >= 0
-    if has.any():
-        from .basis import rotation_matrices
-
-        pieces = references[has]
-        rotvecs, translations = basis.frame_transforms(pieces)  # (F, m, 3)
-        rotations = rotation_matrices(rotvecs)
-        relative = base[vertices[has]] - basis.pivots[pieces]
-        out[:, has] = np.einsum("fmij,mj->fmi", rotations, relative) + basis.pivots[pieces] + translations
+def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.ndarray,
+                        second: np.ndarray | None = None, weights: np.ndarray | None = None) -> np.ndarray:
+    """float64 ``(F, n, 3)``: ``vertices`` moved by the pieces ``references`` (-1: not moved) or, where
+    ``second`` >= 0, blended: ``w`` times moved by ``references`` plus ``1 - w`` times moved by
+    ``second``, ``w = weights / BLEND_STEPS`` (spec 4.6)."""
+    out = _moved_by(basis, vertices, references)
+    if second is not None:
+        blended = np.flatnonzero(second >= 0)
+        if blended.size:
+            share = (np.asarray(weights)[blended] / BLEND_STEPS)[None, :, None]
+            out[:, blended] = share * out[:, blended] + (1.0 - share) * _moved_by(basis, vertices[blended], second[blended])
     return out
 
 
-def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
-    """For each small vertex, the neighbouring piece (on the face graph) whose motion best predicts it.
+def _moved_by(basis: RigidBasis, vertices: np.ndarray, pieces: np.ndarray) -> np.ndarray:
+    base = basis.base
+    out = np.repeat(base[vertices][None], basis.frame_count, axis=0)
+    has = pieces >= 0
+    if has.any():
+        from .basis import rotation_matrices
 
-    The cost of a prediction is the total variation over frames of the residual
-    ``v - prediction`` (what the frame-delta coder pays for); "no piece" (the
-    base position, i.e. plain displacements) competes too. Ties: the lower piece.
+        moving = pieces[has]
+        used, which = np.unique(moving, return_inverse=True)  # Rodrigues once per piece and frame
+        rotvecs, translations = basis.frame_transforms(used)  # (F, u, 3)
+        rotations = rotation_matrices(rotvecs)
+        relative = base[vertices[has]] - basis.pivots[moving]
+        out[:, has] = np.einsum("fmij,mj->fmi", rotations[:, which], relative) + basis.pivots[moving] + translations[:, which]
+    return out
+
+
+_CANDIDATE_BATCH_SIZE = 1 << 22
+"""Float64 values of per-candidate motion a batch of small vertices may hold while predictions are chosen."""
+
+
+def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray | None, *, ring_count: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each small vertex, the prediction from nearby pieces' motion that leaves the least to code:
+    ``(references, second_references, blend_weights)`` as :class:`SmallTable` stores them.
+
+    Candidates are the pieces with a vertex within ``ring_count`` edges of the small vertex. The
+    cost of a prediction is the total variation over frames of the residual ``v - prediction``
+    (what the frame-delta coder pays for). Competing: no piece (the base position), each candidate
+    alone, and each pair of candidates blended with weights ``k / BLEND_STEPS``, ``k = 1 ..
+    BLEND_STEPS - 1`` (linear blend skinning of two pieces: skin between two rigid parts follows
+    both). Ties go to the simpler prediction, then to the earlier candidates.
     """
     small = basis.small_vertices
     none = np.full(small.size, -1, dtype=np.int32)
+    result = (none, none.copy(), np.zeros(small.size, dtype=np.int32))
     if small.size == 0 or basis.piece_count == 0 or faces is None or len(faces) == 0 or basis.frame_count < 2:
-        return none
+        return result
     import scipy.sparse as sp
 
     n = basis.vertex_count
     f = np.asarray(faces, dtype=np.int64)
-    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    graph = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
-    sub = graph[small].tocoo()
-    neighbour_labels = basis.labels[sub.col]
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0], np.arange(n)])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2], np.arange(n)])
+    graph = sp.csr_matrix((np.ones(rows.size, dtype=np.int32), (rows, cols)), shape=(n, n))
+    reach = graph[small]
+    for _ in range(ring_count - 1):
+        reach = (reach @ graph).astype(bool).astype(np.int32)
+    reach = reach.tocoo()
+    neighbour_labels = basis.labels[reach.col]
     keep = neighbour_labels >= 0
-    pairs = np.unique(np.stack([sub.row[keep], neighbour_labels[keep]], axis=1), axis=0)  # (small index, piece)
+    pairs = np.unique(np.stack([reach.row[keep], neighbour_labels[keep]], axis=1), axis=0)  # (small index, piece), sorted
     if pairs.size == 0:
-        return none
-
-    def variation(positions: np.ndarray, which: np.ndarray) -> np.ndarray:
-        residual = frames[:, small[which]] - positions
-        return np.linalg.norm(np.diff(residual, axis=0), axis=2).sum(axis=0)
-
-    none_cost = variation(np.repeat(basis.base[small][None], basis.frame_count, axis=0), np.arange(small.size))
-    candidates = reference_positions(basis, small[pairs[:, 0]], pairs[:, 1].astype(np.int32))
-    cost = variation(candidates, pairs[:, 0])
-    order = np.lexsort((pairs[:, 1], cost, pairs[:, 0]))  # by small vertex, then cost, then piece
-    first = order[np.concatenate([[True], np.diff(pairs[order, 0]) != 0])]
-    best = none.copy()
-    better = cost[first] < none_cost[pairs[first, 0]]
-    best[pairs[first[better], 0]] = pairs[first[better], 1]
-    return best
+        return result
+    references, second, weights = result
+    bounds = np.searchsorted(pairs[:, 0], np.arange(small.size + 1))
+    steps = np.arange(1, BLEND_STEPS) / BLEND_STEPS
+    per_vertex = max(1, int(np.diff(bounds).max()))
+    batch = max(1, _CANDIDATE_BATCH_SIZE // (3 * basis.frame_count * per_vertex))
+    for first in range(0, small.size, batch):
+        last = min(first + batch, small.size)
+        candidates = pairs[bounds[first] : bounds[last]]
+        local = candidates[:, 0] - first
+        # frame-to-frame motion: of each small vertex, and of each candidate's prediction for it
+        step_target = np.diff(frames[:, small[first:last]], axis=0)  # (F-1, b, 3)
+        step_moved = np.diff(_moved_by(basis, small[candidates[:, 0]], candidates[:, 1].astype(np.int32)), axis=0)  # (F-1, c, 3)
+        best = np.linalg.norm(step_target, axis=2).sum(axis=0)  # no piece: the residual moves as the vertex
+        single = np.linalg.norm(step_target[:, local] - step_moved, axis=2).sum(axis=0)
+        starts = bounds[first:last] - bounds[first]
+        has = np.diff(bounds[first : last + 1]) > 0
+        anchor = np.zeros(last - first, dtype=np.int64)  # per vertex its cheapest single candidate (first on ties)
+        order = np.lexsort((np.arange(single.size), single, local))
+        anchor[has] = order[starts[has]]
+        wins = has & (single[anchor] < best)
+        best[wins] = single[anchor[wins]]
+        references[first:last][wins] = candidates[anchor[wins], 1]
+        # blends of the anchor with each other candidate of its vertex: residual step dD - w dE, dD = target - b, dE = a - b
+        other = np.flatnonzero(np.arange(single.size) != anchor[local])
+        for chunk in range(0, other.size, 256):
+            ib = other[chunk : chunk + 256]
+            o = local[ib]
+            ia = anchor[o]
+            step_rest = step_target[:, o] - step_moved[:, ib]
+            step_between = step_moved[:, ia] - step_moved[:, ib]
+            costs = np.linalg.norm(step_rest[None] - steps[:, None, None, None] * step_between[None], axis=3).sum(axis=1)  # (k, pairs)
+            k = np.argmin(costs, axis=0)
+            cost = costs[k, np.arange(o.size)]
+            for pair in np.flatnonzero(cost < best[o]):  # few: a blend must beat the best single of its vertex
+                v = o[pair]
+                if cost[pair] < best[v]:
+                    best[v] = cost[pair]
+                    references[first + v], second[first + v], weights[first + v] = candidates[ia[pair], 1], candidates[ib[pair], 1], k[pair] + 1
+    weights[second < 0] = 0
+    return references, second, weights
 
 
 def quantise_small(frames: np.ndarray, prediction: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget) -> tuple[int, float, np.ndarray]:
@@ -341,7 +396,9 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
         linear=basis.linear,
     )
     rigid = _rigid_part(q, basis.base)
-    references = q.small_references if budget.exact else choose_references(rigid, frames, faces)
-    prediction = reference_positions(rigid, basis.small_vertices, references)
+    none = np.full(basis.small_vertex_count, -1, dtype=np.int32)
+    references, second, weights = (none, none, np.zeros_like(none)) if budget.exact else choose_references(rigid, frames, faces)
+    prediction = reference_positions(rigid, basis.small_vertices, references, second, weights)
     coding, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
-    return replace(q, small_coding=coding, small_step=float(small_step), small_references=references, small_ints=small_ints)
+    return replace(q, small_coding=coding, small_step=float(small_step), small_references=references, small_ints=small_ints,
+                   small_second_references=second, small_blend_weights=weights)

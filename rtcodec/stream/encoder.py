@@ -224,7 +224,7 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
     table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
     if label.small_count:
-        small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints)
+        small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)
         small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
     return label_chunk, table_chunk, small_chunk
 

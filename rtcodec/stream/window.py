@@ -10,9 +10,8 @@ import scipy.sparse as sp
 
 from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallTable, TransformReader, TransformTable
-from ..format.constants import KEYS_LINEAR, SMALL_CODING_EXACT
+from ..format.constants import BLEND_STEPS, KEYS_LINEAR, SMALL_CODING_EXACT
 from ..format.framing import Chunk
-from ..format.intcode import read_packed_uints
 from ..rt.basis import rotation_matrices
 from ..rt.quantize import key_frames_from_mask, piece_pivots
 
@@ -60,25 +59,28 @@ class WindowDecoder:
         self._small_chunk = small_chunk
         self._small_header = None
         self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
-        references = np.zeros(0, dtype=np.int32)
+        references = second = np.zeros(0, dtype=np.int32)
         if self._small.size:
             if small_chunk is None:
                 raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
             reader = small_chunk.reader()
             head = reader.read_exact(min(SmallTable.HEADER_SIZE, small_chunk.header.decoded_size))
             self._small_header = SmallTable.parse_header(head, small_chunk.header.decoded_size, self._small.size, self.frame_count)
-            stored = read_packed_uints(reader.read_exact, self._small.size, chunk="SMAL", field="references")
-            references = SmallTable.check_references(stored, p, self._small_header[0])
+            references, second, weights = SmallTable.read_predictors(reader.read_exact, self._small.size, p, self._small_header[0])
             self._values_offset = reader.position
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
-        # vertices moved by a piece: the piece's own, and small vertices with a reference piece
+        # vertices moved by a piece: the piece's own, small vertices with a reference piece, and those
+        # blended between two pieces (once per piece, each weighted; spec 4.6)
         moved = np.flatnonzero(labels >= 0)
         moved_pieces = labels[moved]
+        moved_weights = np.ones(moved.size)
         if self._small.size:
-            referenced = references >= 0
-            moved = np.concatenate([moved, self._small[referenced]])
-            moved_pieces = np.concatenate([moved_pieces, references[referenced]])
+            referenced, blended = references >= 0, second >= 0
+            share = np.where(blended, weights / BLEND_STEPS, 1.0)
+            moved = np.concatenate([moved, self._small[referenced], self._small[blended]])
+            moved_pieces = np.concatenate([moved_pieces, references[referenced], second[blended]])
+            moved_weights = np.concatenate([moved_weights, share[referenced], 1.0 - share[blended]])
             # a small vertex without a reference piece starts from its base position
             self._small_origin = np.where(referenced[:, None], 0.0, base[self._small])
         self._moved_count = moved.size
@@ -86,16 +88,13 @@ class WindowDecoder:
         # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for vertex j moved by piece p is linear in
         # the per-piece 12-vector [c, i] of _transforms: one sparse (3N x 12P) product per frame, 12 values
         # per vertex (4x faster than gathering per vertex with numpy)
-        by_vertex = np.argsort(moved)
-        moved, moved_pieces, relative = moved[by_vertex], moved_pieces[by_vertex], relative[by_vertex]
-        row_sizes = np.zeros((base.shape[0], 3), dtype=np.int32)
-        row_sizes[moved] = 4
-        row_starts = np.concatenate([[0], np.cumsum(row_sizes.ravel())]).astype(np.int32)
-        columns = (12 * moved_pieces[:, None, None] + 3 * np.arange(4)[None, None, :] + np.arange(3)[None, :, None]).astype(np.int32)
+        # entry (moved vertex j, coordinate i, c): row 3 j + i, column 12 piece + 3 c + i
+        rows = np.broadcast_to(3 * moved[:, None, None] + np.arange(3)[None, :, None], (moved.size, 3, 4))
+        columns = 12 * moved_pieces[:, None, None] + 3 * np.arange(4)[None, None, :] + np.arange(3)[None, :, None]
         values = np.empty((moved.size, 3, 4))
-        values[:, :, :3] = relative[:, None, :]
-        values[:, :, 3] = 1.0
-        self._moves = sp.csr_matrix((values.ravel(), columns.ravel(), row_starts), shape=(3 * base.shape[0], 12 * p))
+        values[:, :, :3] = (relative * moved_weights[:, None])[:, None, :]
+        values[:, :, 3] = moved_weights[:, None]
+        self._moves = sp.csr_matrix((values.ravel(), (rows.ravel(), columns.ravel())), shape=(3 * base.shape[0], 12 * p))
 
     def _transforms(self, pieces: np.ndarray, values: np.ndarray) -> np.ndarray:
         """float64 ``(k, 4, 3)`` per key: ``[c, i] = R[i, c]`` for c < 3, then ``t + pivot``.

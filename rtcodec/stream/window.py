@@ -58,30 +58,27 @@ class WindowDecoder:
             self._values_offset = reader.position
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
-        # vertices moved by a piece: the piece's own, and small vertices with a reference piece
-        moved = np.flatnonzero(labels >= 0)
-        moved_pieces = labels[moved]
+        # the piece moving each vertex: its own, or a small vertex's reference piece (-1: none)
+        mover = labels.copy()
         if self._small.size:
             referenced = references >= 0
-            moved = np.concatenate([moved, self._small[referenced]])
-            moved_pieces = np.concatenate([moved_pieces, references[referenced]])
+            mover[self._small[referenced]] = references[referenced]
             # a small vertex without a reference piece starts from its base position
             self._small_origin = np.where(referenced[:, None], 0.0, base[self._small])
+        moved = np.flatnonzero(mover >= 0)
         self._moved_count = moved.size
-        relative = base[moved] - self._pivots[moved_pieces]
-        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for vertex j moved by piece p is linear in
-        # the per-piece 12-vector [c, i] of _transforms: one sparse (3N x 12P) product per frame, 12 values
-        # per vertex (4x faster than gathering per vertex with numpy)
-        by_vertex = np.argsort(moved)
-        moved, moved_pieces, relative = moved[by_vertex], moved_pieces[by_vertex], relative[by_vertex]
-        row_sizes = np.zeros((base.shape[0], 3), dtype=np.int32)
-        row_sizes[moved] = 4
-        row_starts = np.concatenate([[0], np.cumsum(row_sizes.ravel())]).astype(np.int32)
-        columns = (12 * moved_pieces[:, None, None] + 3 * np.arange(4)[None, None, :] + np.arange(3)[None, :, None]).astype(np.int32)
-        values = np.empty((moved.size, 3, 4))
-        values[:, :, :3] = relative[:, None, :]
-        values[:, :, 3] = 1.0
-        self._moves = sp.csr_matrix((values.ravel(), columns.ravel(), row_starts), shape=(3 * base.shape[0], 12 * p))
+        # out[j, i] = sum_c (b[j] - pivot)[c] R[i, c] + (t + pivot)[i] for vertex j moved by piece p is row j of a
+        # sparse (N x 4P) matrix, [b - pivot, 1] at columns 4p .. 4p + 3, times the (4P, 3) stack of the
+        # per-piece [c, i] blocks of _transforms: one product per frame, 4 values per vertex, each output
+        # coordinate accumulated over c = 0, 1, 2, then the translation, in float64
+        pieces = mover[moved]
+        values = np.empty((moved.size, 4))
+        np.subtract(base[moved], self._pivots[pieces], out=values[:, :3])
+        values[:, 3] = 1.0
+        columns = np.multiply(pieces, 4, dtype=np.int32)[:, None] + np.arange(4, dtype=np.int32)
+        row_starts = np.zeros(base.shape[0] + 1, dtype=np.int32)
+        np.cumsum(np.where(mover >= 0, np.int32(4), np.int32(0)), dtype=np.int32, out=row_starts[1:])
+        self._moves = sp.csr_matrix((values.ravel(), columns.ravel(), row_starts), shape=(base.shape[0], 4 * p))
 
     def _transforms(self, pieces: np.ndarray, values: np.ndarray) -> np.ndarray:
         """float64 ``(k, 4, 3)`` per key: ``[c, i] = R[i, c]`` for c < 3, then ``t + pivot``.
@@ -103,7 +100,7 @@ class WindowDecoder:
         """float64 ``(N, 3)``: vertices moved by the per-piece ``transforms`` (0 for the others)."""
         if not self._moved_count:
             return np.zeros((self.base.shape[0], 3))
-        return (self._moves @ transforms.ravel()).reshape(-1, 3)
+        return self._moves @ transforms.reshape(-1, 3)
 
     def _with_small(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
         # finite float64 transforms and steps can still overflow float32, and exact small

@@ -210,10 +210,11 @@ def test_memory_is_bounded_by_the_window(tau):
     vertex_count = 500
     base = rng.normal(size=(vertex_count, 3))
     faces = np.stack([np.arange(vertex_count - 2) + k for k in range(3)], axis=1)
-    frame = base + 0.1
+    frame = (base + 0.1).astype(np.float32)  # decoded frames are float32: so is the state
     smoother = StreamingSmoother(base, faces, sigma=1, tau=tau, frame_count=None)
     assert smoother.buffered_frame_count == 2 * tau + 1
     assert smoother._slots.shape == (2 * tau + 1, vertex_count, 3)  # the only per-frame buffer
+    assert smoother._slots.dtype == np.float32
     tracemalloc.start()
     try:
         for _ in range(20):
@@ -225,8 +226,25 @@ def test_memory_is_bounded_by_the_window(tau):
     finally:
         tracemalloc.stop()
     assert later - settled < vertex_count * 3 * 8  # less than one more frame of float64
-    assert smoother.buffered_frame_count == 2 * tau + 1
+    assert smoother.buffered_frame_count == 2 * tau + 1 and smoother._slots.dtype == np.float32
     assert len(smoother.finish()) == tau
+
+
+def test_float64_frames_are_kept_in_float64():
+    """A frame that float32 cannot hold exactly turns the state to float64, frames held so far included."""
+    rng = np.random.default_rng(5)
+    base = rng.normal(size=(4, 3))
+    frames = base + rng.normal(size=(6, 4, 3))
+    mixed = [f.astype(np.float32) if k < 3 else f for k, f in enumerate(frames)]
+    smoother = StreamingSmoother(base, STRIP_FACES, sigma=1, tau=2, frame_count=None)
+    out = []
+    for k, frame in enumerate(mixed):
+        out.extend(smoother.push(frame))
+        assert smoother._slots.dtype == (np.float32 if k < 3 else np.float64)
+    out.extend(smoother.finish())
+    np.testing.assert_array_equal(np.stack(out), smooth_all(np.stack(mixed), base, STRIP_FACES, sigma=1, tau=2))
+    for index in range(6):
+        np.testing.assert_array_equal(out[index], smooth_frame(mixed.__getitem__, index, 6, base, ring_mean_matrix(STRIP_FACES, 4, 1), 2))
 
 
 def test_chicken_streaming_matches_cumsum_formula():

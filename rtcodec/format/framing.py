@@ -358,11 +358,15 @@ class ChunkParser:
         return self._consumed + self._position
 
     def feed(self, data: bytes) -> None:
+        self._compact()
+        self._buffer += data
+
+    def _compact(self) -> None:
+        """Drop the bytes already parsed once they are at least half the buffer (amortised O(1) a byte)."""
         if self._position and self._position * 2 >= len(self._buffer):
             del self._buffer[: self._position]
             self._consumed += self._position
             self._position = 0
-        self._buffer += data
 
     def _available(self) -> int:
         return len(self._buffer) - self._position
@@ -385,12 +389,14 @@ class ChunkParser:
         header = parse_chunk_header(self._buffer[start : start + CHUNK_HEADER_SIZE], self.offset, self.limits)
         if self._available() < header.total_size:
             return None
-        extension = bytes(self._buffer[start + CHUNK_HEADER_SIZE : start + header.header_size])
-        stored = bytes(self._buffer[start + header.header_size : start + header.total_size])
+        with memoryview(self._buffer) as view:  # one copy of the payload, not a bytearray slice and then bytes
+            extension = bytes(view[start + CHUNK_HEADER_SIZE : start + header.header_size])
+            stored = bytes(view[start + header.header_size : start + header.total_size])
         self.decoded_total_size += header.decoded_size
         self.limits.check("decoded bytes of the stream", self.decoded_total_size, "max_total_decoded_size", chunk=header.name, offset=header.offset)
         chunk = _check_and_decode(header, extension, stored)
         self._position += header.total_size
+        self._compact()  # the chunk holds its bytes now: drop the buffer's copy while it is the larger part
         if header.tag == TAG_END:
             self.end_seen = True
         return chunk

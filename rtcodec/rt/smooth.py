@@ -17,33 +17,35 @@ ring ``{j}`` (it is not smoothed in space).
 ``sigma = 0`` or ``tau = 0`` turns that part off; with both 0 the output is
 the input frame cast to float32, bit for bit.
 
-Both means are linear and separable: per frame, one sparse product
-``S[k] = R @ d[k]`` with ``R = ring_mean_matrix(...)``, then a sum of ``S``
-over the window divided by its length, all in float64.
+Both means are linear, so they commute: the reference decoder takes the
+temporal mean of the frames first, then one sparse product ``R @ ...`` with
+``R = ring_mean_matrix(...)`` per output frame, all in float64.
 
 Summation order (what makes random access exact)
 ------------------------------------------------
 A running sum (add the new frame, subtract the old one) would drift with the
 stream position, so a frame decoded at random would differ in its last bits
-from the same frame decoded in sequence. Instead the window sum depends only
-on the window's own frames, in a fixed order. Frames are cut into blocks of
-``W = 2 tau + 1`` aligned at 0 (block ``q`` = frames ``qW .. qW + W - 1``)::
+from the same frame decoded in sequence. Instead each output depends only on
+its window's own frames, combined in a fixed order::
 
-    P[k] = S[start(k)] + ... + S[k]      prefix in k's block, summed left to right
-    Q[k] = S[k] + (... + S[end(k)])      suffix in k's block, summed right to left
     lo, hi = max(0, i - tau), min(M - 1, i + tau)
-    T[i] = Q[lo] + P[hi]                 lo and hi in different blocks
-         = P[hi]                         same block, lo = its start
-         = Q[lo]                         same block, hi = its end
-         = S[lo] + ... + S[hi]           otherwise, left to right (only the last
-                                         tau frames when M - 1 is inside a block)
-    u'[i] = float32(b + T[i] / (hi - lo + 1))
+    U[i]  = u[lo] + u[lo + 1] + ... + u[hi]    float64, left to right (u as float64)
+    D[i]  = U[i] / (hi - lo + 1) - b           float64
+    u'[i] = float32(b + R @ D[i])              (R left out when sigma = 0)
 
-A window spans at most two blocks, so the streaming smoother costs, per frame,
-one sparse product and about three ``(N, 3)`` additions whatever ``tau`` is,
-and keeps ``W`` frames. :class:`StreamingSmoother`, :func:`smooth_frame` and
-:func:`smooth_all` perform exactly these float64 operations, so their results
-are **bit-identical** (given a deterministic sparse product, which scipy's CSR
+``R @ D`` is the CSR product: per output coordinate, the row's terms
+``R[j, l] * D[l]`` added in increasing ``l`` to 0.0. Mathematically
+``b + R (mean_k u[k] - b) = b + mean_k R (u[k] - b)``, the definition above;
+in float64 it stays far inside float32 rounding of it.
+
+The streaming smoother keeps the last ``W = 2 tau + 1`` pushed frames as they
+came (float32 for float32 input, else float64: summing a float32 copy in
+float64 is summing the frame), so its state is ``W`` float32 frames plus one
+float64 ``(N, 3)`` accumulator; per output frame it costs ``hi - lo``
+float64 additions of ``(N, 3)`` arrays and one sparse product.
+:class:`StreamingSmoother`, :func:`smooth_frame` and :func:`smooth_all`
+perform exactly these float64 operations, so their results are
+**bit-identical** (given a deterministic sparse product, which scipy's CSR
 product is). NaN or inf in one decoded frame reaches only the windows that
 contain it.
 """
@@ -177,53 +179,18 @@ def ring_mean_matrix(
     return reach
 
 
-def _spatial(frame: np.ndarray, base: np.ndarray, ring: sp.csr_matrix | None,
-             scratch: np.ndarray | None = None) -> np.ndarray:
-    """``S = ring @ (frame - base)`` in float64 (``ring is None``: no spatial mean)."""
-    disp = np.empty(base.shape) if scratch is None else scratch
-    disp[...] = frame
-    np.subtract(disp, base, out=disp)
-    return disp if ring is None else ring @ disp
-
-
-# --- temporal part: the block rule ---------------------------------------------------
-
-
-def _window_sum(spatial: Callable[[int], np.ndarray], lo: int, hi: int, block_size: int) -> np.ndarray:
-    """``T`` for the window ``lo..hi`` by the block rule, from ``S[k] = spatial(k)``."""
-    lo_block, hi_block = lo // block_size, hi // block_size
-    lo_end = lo_block * block_size + block_size - 1
-    hi_start = hi_block * block_size
-    if lo_block != hi_block:
-        total = _suffix(spatial, lo, lo_end)
-        np.add(total, _prefix(spatial, hi_start, hi), out=total)
-        return total
-    if lo == hi_start:
-        return _prefix(spatial, lo, hi)
-    if hi == lo_end:
-        return _suffix(spatial, lo, hi)
-    return _prefix(spatial, lo, hi)  # left to right from lo
-
-
-def _prefix(spatial: Callable[[int], np.ndarray], first: int, last: int) -> np.ndarray:
-    total = np.array(spatial(first), dtype=np.float64, copy=True)
-    for k in range(first + 1, last + 1):
-        np.add(total, spatial(k), out=total)
-    return total
-
-
-def _suffix(spatial: Callable[[int], np.ndarray], first: int, last: int) -> np.ndarray:
-    total = np.array(spatial(last), dtype=np.float64, copy=True)
-    for k in range(last - 1, first - 1, -1):
-        np.add(total, spatial(k), out=total)  # = S[k] + total (addition commutes exactly)
-    return total
-
-
-def _finish_frame(total: np.ndarray, count: int, base: np.ndarray) -> np.ndarray:
-    """``float32(base + total / count)``; overwrites ``total``."""
+def _finish_frame(total: np.ndarray, count: int, base: np.ndarray, ring: sp.csr_matrix | None) -> np.ndarray:
+    """``float32(b + R @ (total / count - b))`` (``ring is None``: no ``R``); overwrites ``total``."""
     np.divide(total, count, out=total)
-    np.add(total, base, out=total)
-    return total.astype(np.float32)
+    np.subtract(total, base, out=total)
+    spatial = total if ring is None else ring @ total
+    np.add(spatial, base, out=spatial)
+    return spatial.astype(np.float32)
+
+
+def _storage_dtype(frame: np.ndarray) -> type:
+    """float32 when ``frame`` converts to it exactly (so the float64 sums see the same values), else float64."""
+    return np.float32 if np.can_cast(frame.dtype, np.float32) else np.float64
 
 
 # --- streaming -----------------------------------------------------------------------------
@@ -232,12 +199,13 @@ def _finish_frame(total: np.ndarray, count: int, base: np.ndarray) -> np.ndarray
 class StreamingSmoother:
     """Push decoded frames in order, get smoothed frames out with a look-ahead of tau frames.
 
-    Memory O(tau * N); never O(frame_count * N): a buffer of ``2 tau + 1``
-    spatially smoothed frames (:attr:`buffered_frame_count`) plus three
-    ``(N, 3)`` work arrays. Frame ``i`` is returned by the :meth:`push` of
-    frame ``i + tau``, or by the push of the last frame when ``frame_count``
-    is known, else by :meth:`finish`. Outputs are new float32 ``(N, 3)`` arrays,
-    bit-identical to :func:`smooth_frame` and :func:`smooth_all`.
+    Memory O(tau * N); never O(frame_count * N): the last ``2 tau + 1`` pushed
+    frames (:attr:`buffered_frame_count`; float32 while every frame pushed converts
+    to float32 exactly, else float64) plus one float64 ``(N, 3)`` accumulator.
+    Frame ``i`` is returned by the :meth:`push` of frame ``i + tau``, or by the push
+    of the last frame when ``frame_count`` is known, else by :meth:`finish`.
+    Outputs are new float32 ``(N, 3)`` arrays, bit-identical to :func:`smooth_frame`
+    and :func:`smooth_all`.
     """
 
     def __init__(self, base: object, faces: object, *, sigma: int, tau: int,
@@ -251,13 +219,10 @@ class StreamingSmoother:
         self._frame_count = frame_count
         self._ring = ring_mean_matrix(faces, vertex_count, self._sigma) if self._sigma else None
         self._identity = self._sigma == 0 and self._tau == 0
-        self._block_size = 2 * self._tau + 1
-        # slot k % W holds S[k] for frames of the newest block, Q[k] for the block before
-        buffer_frames = 0 if self._identity else self._block_size
-        self._slots = np.zeros((buffer_frames, vertex_count, 3))
-        self._prefix = np.zeros((vertex_count, 3))  # P[newest frame]
-        self._total = np.zeros((vertex_count, 3))
-        self._scratch = np.zeros((vertex_count, 3))
+        self._window_size = 2 * self._tau + 1
+        # slot k % W holds pushed frame k; float64 from the first frame that float32 cannot hold exactly
+        self._slots = np.zeros((0 if self._identity else self._window_size, vertex_count, 3), dtype=np.float32)
+        self._total = np.zeros((vertex_count, 3) if not self._identity else (0, 3))
         self._pushed_count = 0
         self._emitted_count = 0
         self._finished = False
@@ -294,21 +259,12 @@ class StreamingSmoother:
         if self._identity:
             self._emitted_count += 1
             return [np.array(frame, dtype=np.float32, copy=True)]
-
-        w = self._block_size
-        slot = self._slots[index % w]
-        slot[...] = _spatial(frame, self._base, self._ring, self._scratch)
-        if index % w == 0:
-            self._prefix[...] = slot
-        else:
-            np.add(self._prefix, slot, out=self._prefix)
-
+        if self._slots.dtype != np.float64 and _storage_dtype(frame) == np.float64:
+            self._slots = self._slots.astype(np.float64)  # exact: the float32 frames held so far
+        self._slots[index % self._window_size] = frame
         out = []
         if index >= self._tau:
             out.append(self._emit(index - self._tau, index))
-        if index % w == w - 1:
-            for m in range(w - 2, -1, -1):  # the block is complete: S -> Q in place
-                np.add(self._slots[m], self._slots[m + 1], out=self._slots[m])
         if self._frame_count is not None and self._pushed_count == self._frame_count:
             out.extend(self._flush())
         return out
@@ -335,23 +291,14 @@ class StreamingSmoother:
 
     def _emit(self, index: int, hi: int) -> np.ndarray:
         """Smoothed frame ``index`` whose window ends at the newest frame ``hi``."""
-        w = self._block_size
+        w = self._window_size
         lo = max(0, index - self._tau)
-        lo_block, hi_block = lo // w, hi // w
-        hi_start = hi_block * w
         total = self._total
-        if lo_block != hi_block:
-            np.add(self._slots[lo % w], self._prefix, out=total)
-        elif lo == hi_start:
-            total[...] = self._prefix
-        elif hi == lo_block * w + w - 1:
-            total[...] = self._slots[lo % w]  # already converted to Q
-        else:
-            total[...] = self._slots[lo % w]
-            for k in range(lo + 1, hi + 1):
-                np.add(total, self._slots[k % w], out=total)
+        total[...] = self._slots[lo % w]
+        for k in range(lo + 1, hi + 1):
+            np.add(total, self._slots[k % w], out=total)
         self._emitted_count = index + 1
-        return _finish_frame(total, hi - lo + 1, self._base)
+        return _finish_frame(total, hi - lo + 1, self._base, self._ring)
 
 
 # --- random access and whole arrays ------------------------------------------------------------
@@ -387,11 +334,10 @@ def smooth_frame(
     if ring is None and tau == 0:
         return np.array(_check_frame(get_frame(index), vertex_count, index), dtype=np.float32, copy=True)
     lo, hi = max(0, index - tau), min(frame_count - 1, index + tau)
-    spatial = {
-        k: _spatial(_check_frame(get_frame(k), vertex_count, k), base, ring) for k in range(lo, hi + 1)
-    }
-    total = _window_sum(spatial.__getitem__, lo, hi, 2 * tau + 1)
-    return _finish_frame(total, hi - lo + 1, base)
+    total = np.array(_check_frame(get_frame(lo), vertex_count, lo), dtype=np.float64, copy=True)
+    for k in range(lo + 1, hi + 1):
+        np.add(total, _check_frame(get_frame(k), vertex_count, k), out=total)
+    return _finish_frame(total, hi - lo + 1, base, ring)
 
 
 def smooth_all(frames: object, base: object, faces: object, *, sigma: int, tau: int) -> np.ndarray:
@@ -415,40 +361,21 @@ def smooth_all(frames: object, base: object, faces: object, *, sigma: int, tau: 
     if (sigma == 0 and tau == 0) or frame_count == 0:
         return np.array(frames, dtype=np.float32, copy=True)
 
-    disp = frames.astype(np.float64)
-    np.subtract(disp, base, out=disp)
-    w = 2 * tau + 1
-    block_count = -(-frame_count // w)
-    spatial = np.zeros((block_count * w, vertex_count, 3))
-    if ring is None:
-        spatial[:frame_count] = disp
-    else:
-        # one product for all frames: column (k, axis) of the (N, 3M) operand is frame k's axis;
-        # CSR products accumulate each output entry over the row in the same order either way
-        stacked = np.ascontiguousarray(disp.transpose(1, 0, 2)).reshape(vertex_count, 3 * frame_count)
-        spatial[:frame_count] = (ring @ stacked).reshape(vertex_count, frame_count, 3).transpose(1, 0, 2)
-    blocks = spatial.reshape(block_count, w, vertex_count, 3)
-    prefix = np.cumsum(blocks, axis=1).reshape(-1, vertex_count, 3)
-    suffix = np.cumsum(blocks[:, ::-1], axis=1)[:, ::-1].reshape(-1, vertex_count, 3)
-
     index = np.arange(frame_count)
     lo = np.maximum(0, index - tau)
     hi = np.minimum(frame_count - 1, index + tau)
-    lo_block, hi_block = lo // w, hi // w
-    two_blocks = lo_block != hi_block
-    from_start = ~two_blocks & (lo == hi_block * w)
-    to_end = ~two_blocks & ~from_start & (hi == lo_block * w + w - 1)
-    inside = ~(two_blocks | from_start | to_end)
-
-    total = np.empty((frame_count, vertex_count, 3))
-    total[two_blocks] = suffix[lo[two_blocks]] + prefix[hi[two_blocks]]
-    total[from_start] = prefix[hi[from_start]]
-    total[to_end] = suffix[lo[to_end]]
-    for i in np.flatnonzero(inside):
-        total[i] = _prefix(spatial.__getitem__, int(lo[i]), int(hi[i]))
+    total = frames[lo].astype(np.float64)
+    for offset in range(1, 2 * tau + 1):  # frame lo + offset, for the windows that reach it
+        inside = np.flatnonzero(lo + offset <= hi)
+        total[inside] += frames[lo[inside] + offset]
     np.divide(total, (hi - lo + 1)[:, None, None].astype(np.float64), out=total)
-    np.add(total, base, out=total)
-    return total.astype(np.float32)
+    np.subtract(total, base, out=total)
+    if ring is not None:
+        # one product for all frames: column (i, axis) of the (N, 3M) operand is frame i's axis;
+        # CSR products accumulate each output entry over the row in the same order either way
+        stacked = np.ascontiguousarray(total.transpose(1, 0, 2)).reshape(vertex_count, 3 * frame_count)
+        total = (ring @ stacked).reshape(vertex_count, frame_count, 3).transpose(1, 0, 2)
+    return (total + base).astype(np.float32)
 
 
 def smooth_iter(frames: Iterable[object], base: object, faces: object, *, sigma: int, tau: int,

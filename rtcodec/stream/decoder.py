@@ -234,6 +234,15 @@ class Decoder:
         self._label = self._table = None
         self._windows.append(window)
 
+    def read_info(self) -> StreamInfo | None:
+        """Parse the bytes fed so far up to the base mesh (no further); :attr:`info`, or None if they stop short."""
+        while self.info is None:
+            chunk = self._parser.next_chunk()
+            if chunk is None:
+                break
+            self._handle(chunk)
+        return self.info
+
     def _pump(self, *, everything: bool = False) -> None:
         """Parse buffered chunks until a window is ready to read out (memory: one window's tables)."""
         while everything or not self._windows:

@@ -36,7 +36,7 @@ from .window import WindowDecoder
 
 __all__ = ["Reader", "READ_BLOCK_SIZE"]
 
-READ_BLOCK_SIZE = 1 << 16
+READ_BLOCK_SIZE = 1 << 14
 _CACHED_WINDOW_COUNT = 3
 
 
@@ -83,10 +83,11 @@ class Reader:
             if not block:
                 decoder.close()  # raises TruncatedError
                 raise CorruptDataError("stream has no base mesh")
-            self._prefix += block
+            if not self._seekable:
+                self._prefix += block
             decoder.feed(block)
-            for _ in decoder:
-                break  # reading frames is not the point; info is set by the pump
+            del block
+            decoder.read_info()
         self.info: StreamInfo = decoder.info
         if self._seekable:
             self._prefix = bytearray()
@@ -224,6 +225,7 @@ class Reader:
             if not block:
                 break
             decoder.feed(block)
+            del block  # the parser holds what it needs
             yield from decoder
         decoder.close()
         yield from decoder

@@ -1,17 +1,18 @@
 """Decode speed and memory on a real animation, beside per-frame Draco decoding.
 
-    python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01] [--repeats 5]
+    python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01] [--repeats 5] [--rss-runs 3]
 
 Prints a markdown table: frames/s (median of repeats) for rtcodec unsmoothed,
 smoothed (sigma 1, tau 3), random access, and DracoPy decoding each frame of
 the same animation (14-bit positions), and the ratios. Then peak RSS of a
-streaming decode in a fresh process against that process's baseline.
+streaming decode in fresh processes against their baseline (medians of --rss-runs).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -27,9 +28,16 @@ DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/c
 _RSS_CHILD = r"""
 import sys, json, tracemalloc
 import numpy as np, rtcodec
-def rss():  # current resident set, bytes (ru_maxrss would carry the parent's high-water mark across exec)
+def rss(field="VmRSS:"):  # bytes (ru_maxrss would carry the parent's high-water mark across exec)
     with open("/proc/self/status") as f:
-        return next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmRSS:"))
+        return next(int(line.split()[1]) * 1024 for line in f if line.startswith(field))
+def reset_high_water_mark():  # Linux >= 4.0: VmHWM restarts from the current RSS
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
 cold = rss()
 # a player has the decoder's code loaded: decode a 3-vertex stream once, so the warm baseline holds it
 tiny = rtcodec.Animation(np.random.default_rng(0).normal(size=(4, 3, 3)).astype(np.float32), np.array([[0, 1, 2]]))
@@ -37,7 +45,10 @@ for _ in rtcodec.decode(rtcodec.encode(tiny, tol=0.01), sigma=1, tau=3):
     pass
 warm = rss()
 peak = warm
-tracemalloc.start()
+traced = sys.argv[3] == "1"  # tracemalloc's own tables take RSS: RSS is measured in runs without it
+hwm_reset = reset_high_water_mark()
+if traced:
+    tracemalloc.start()
 with rtcodec.open(sys.argv[1], smooth=sys.argv[2] == "1", sigma=1, tau=3) as reader:
     after_header = rss()
     open_traced, open_peak = tracemalloc.get_traced_memory()
@@ -47,7 +58,8 @@ with rtcodec.open(sys.argv[1], smooth=sys.argv[2] == "1", sigma=1, tau=3) as rea
         count += 1
         peak = max(peak, rss())
 frames_peak = tracemalloc.get_traced_memory()[1]
-print(json.dumps(dict(cold=cold, warm=warm, after_header=after_header, peak=peak, open_peak=open_peak, frames_peak=frames_peak, frames=count)))
+high_water = rss("VmHWM:") if hwm_reset else None  # includes opening and every moment between two frames
+print(json.dumps(dict(cold=cold, warm=warm, after_header=after_header, peak=peak, high_water=high_water, open_peak=open_peak, frames_peak=frames_peak, frames=count)))
 """
 
 
@@ -67,6 +79,7 @@ def main(argv=None) -> int:
     parser.add_argument("--window", type=int, default=None)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--mesh-codec", default=None, help="raw or valence (default: valence)")
+    parser.add_argument("--rss-runs", type=int, default=3, help="fresh processes per memory row (median of each column)")
     args = parser.parse_args(argv)
     data = np.load(args.input)
     animation = rtcodec.Animation(data["vertices"], data["faces"])
@@ -120,16 +133,25 @@ def main(argv=None) -> int:
     frame_size = n * 3 * 4
     budget = (n * 3 * 8 + animation.faces.size * 4 + 3 * 7 * frame_size) / mib
     print("Peak RSS of a streaming decode (`rtcodec.open`, iteration) in a fresh process. cold: after `import rtcodec`; "
-          "warm: after decoding a 3-vertex stream once (the decoder's code loaded, as in a player). traced: Python "
+          "warm: after decoding a 3-vertex stream once (the decoder's code loaded, as in a player). peak: RSS sampled at "
+          "every frame; high water: the kernel's VmHWM, reset at warm, so opening and the moments between frames count (both "
+          f"medians of {args.rss_runs} processes without tracemalloc). traced: Python "
           "allocations (tracemalloc) while opening (header, base mesh, smoothing rings) and while reading the frames. "
           f"budget: base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames = {budget:.2f} MiB.\n")
-    print("| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | high water - warm MiB | peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    child_env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(rtcodec.__file__).parents[1]), os.environ.get("PYTHONPATH")])))
     for smooth in ("0", "1"):
-        out = subprocess.run([sys.executable, "-c", _RSS_CHILD, str(path), smooth], capture_output=True, text=True, check=True)
-        r = json.loads(out.stdout)
+        def child(traced):
+            # -P and PYTHONPATH: the child imports the rtcodec this process imported, whatever the working directory
+            return json.loads(subprocess.run([sys.executable, "-P", "-c", _RSS_CHILD, str(path), smooth, traced], env=child_env, capture_output=True, text=True, check=True).stdout)
+
+        runs = [child("0") for _ in range(args.rss_runs)]
+        r = {key: None if runs[0][key] is None else statistics.median(run[key] for run in runs) for key in runs[0]}
+        r.update({key: value for key, value in child("1").items() if key in ("open_peak", "frames_peak")})
         label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
-        print(f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['warm']) / mib:.1f} | {(r['peak'] - r['cold']) / mib:.1f} | "
+        high_water = "n/a" if r["high_water"] is None else f"{(r['high_water'] - r['warm']) / mib:.2f}"
+        print(f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['warm']) / mib:.2f} | {high_water} | {(r['peak'] - r['cold']) / mib:.1f} | "
               f"{r['open_peak'] / mib:.2f} | {r['frames_peak'] / mib:.2f} | {budget:.2f} |")
     return 0
 

@@ -453,6 +453,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     else:
         if conn_size or tg_vertex_count or tg_face_count:
             raise _corrupt("connectivity without components", "connectivity", HEADER_SIZE)
+        res = None
         is_dummy = np.zeros(0, bool)
         add_faces = np.zeros((0, 3), np.int64)
     add_to_real = np.where(is_dummy, -1, np.cumsum(~is_dummy) - 1)
@@ -497,12 +498,15 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     tg_real = add_faces[real_faces_mask]
     tg_canonical = real_to_canonical[add_to_real[tg_real]] if len(tg_real) else np.zeros((0, 3), np.int64)
     welded_faces = np.concatenate([tg_canonical.reshape(-1, 3), rem_flat.reshape(-1, 3)])
+    coded_faces = add_to_real[add_faces]
+    del res, add_faces, tg_real, tg_canonical, rem_flat, rem_delta  # (F, 3) tables: not kept while coordinates decode
 
     # Geometry.
     geo_copy = np.concatenate([copy_of, np.full(extra_count, -1, np.int64)])
     geo_data, geo_off = sections["geometry"]
-    coords = decode_coordinates(geo_data, offset=geo_off, faces=add_to_real[add_faces], copy_of=geo_copy,
+    coords = decode_coordinates(geo_data, offset=geo_off, faces=coded_faces, copy_of=geo_copy,
                                 value_bits=coordinate_bits)
+    del coded_faces
     coords = coords[geo_copy < 0]
     if lossless:
         positions = ordered_to_float32(coords).astype(np.float64)

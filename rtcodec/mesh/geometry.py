@@ -116,12 +116,23 @@ def _opposite_tips(faces: np.ndarray, vertex_count: int):
     z = np.roll(faces, -2, axis=1).ravel()
     if not len(x):
         return x, y, z, x.copy()
-    key = (y + 1) * n + (z + 1)
-    twin = (z + 1) * n + (y + 1)
+    # in place and freed early: at most six (3T,) int64 tables live at once (the decoder's memory peak)
+    key = y + 1
+    key *= n
+    key += z + 1  # (y + 1) n + (z + 1)
     order = np.argsort(key, kind="stable")
     sorted_key = key[order]
-    pos = np.minimum(np.searchsorted(sorted_key, twin), len(key) - 1)
-    c = np.where(sorted_key[pos] == twin, x[order][pos], -1)
+    del key
+    twin = z + 1
+    twin *= n
+    twin += y + 1  # (z + 1) n + (y + 1)
+    pos = np.searchsorted(sorted_key, twin)
+    np.minimum(pos, len(x) - 1, out=pos)
+    found = sorted_key[pos] == twin
+    del sorted_key, twin
+    tips = x[order]
+    del order
+    c = np.where(found, tips[pos], -1)
     return x, y, z, c
 
 
@@ -133,12 +144,17 @@ def build_predictors(faces: np.ndarray, vertex_count: int) -> Predictors:
     x, y, z, c = _opposite_tips(faces, vertex_count)
     ok = (x >= 0) & (y >= 0) & (z >= 0) & (c >= 0) & (y < x) & (z < x) & (c < x)
     par_start, (par_y, par_z, par_c) = _csr(x[ok], vertex_count, y[ok], z[ok], c[ok])
-    # Earlier neighbours: both directions of every edge between two coded vertices, deduplicated.
+    del z, c, ok
+    # Earlier neighbours: both directions of every edge between two coded vertices, deduplicated and
+    # sorted by (a, b) as one key a * V + b (0 <= b < a < V)
     a = np.concatenate([x, y])
     b = np.concatenate([y, x])
+    del x, y
     keep = (a >= 0) & (b >= 0) & (b < a)
-    pairs = np.unique(np.stack([a[keep], b[keep]], axis=1), axis=0) if keep.any() else np.zeros((0, 2), np.int64)
-    nb_start, (nb,) = _csr(pairs[:, 0], vertex_count, pairs[:, 1])
+    pairs = np.unique(a[keep] * np.int64(max(vertex_count, 1)) + b[keep])
+    del a, b, keep
+    first, second = np.divmod(pairs, np.int64(max(vertex_count, 1)))
+    nb_start, (nb,) = _csr(first, vertex_count, second)
     return Predictors(par_start, par_y, par_z, par_c, nb_start, nb)
 
 
@@ -160,11 +176,12 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     start = _int64_array(start)
     corners = _int64_array(corner_index[by_vertex])
     flat = _int64_array(faces.ravel())
+    del x, c, real, corner_index, corner_vertex, by_vertex  # the loop reads the array('q') tables only
     copy_list = np.asarray(copy_of, np.int64).tolist()
-    copies: list = [[] for _ in range(vertex_count)]
+    copies: dict = {}  # primary -> its copies, in increasing order
     for v, primary in enumerate(copy_list):
         if primary >= 0:
-            copies[primary].append(v)
+            copies.setdefault(primary, []).append(v)
     coded = [False] * vertex_count
     degree = [0] * vertex_count
     many: list = []  # two or more parallelograms available
@@ -212,7 +229,7 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
         if copy_list[v] >= 0:
             v = copy_list[v]
         visit(v)
-        for w in copies[v]:
+        for w in copies.get(v, ()):
             visit(w)
     return np.asarray(out, np.int64)
 

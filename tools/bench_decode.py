@@ -147,11 +147,15 @@ def main(argv=None) -> int:
             return json.loads(subprocess.run([sys.executable, "-P", "-c", _RSS_CHILD, str(path), smooth, traced], env=child_env, capture_output=True, text=True, check=True).stdout)
 
         runs = [child("0") for _ in range(args.rss_runs)]
+        for run in runs:  # differences within each process, then medians
+            run["above_warm"] = run["peak"] - run["warm"]
+            run["high_water_above_warm"] = None if run["high_water"] is None else run["high_water"] - run["warm"]
+            run["above_cold"] = run["peak"] - run["cold"]
         r = {key: None if runs[0][key] is None else statistics.median(run[key] for run in runs) for key in runs[0]}
         r.update({key: value for key, value in child("1").items() if key in ("open_peak", "frames_peak")})
         label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
-        high_water = "n/a" if r["high_water"] is None else f"{(r['high_water'] - r['warm']) / mib:.2f}"
-        print(f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {(r['peak'] - r['warm']) / mib:.2f} | {high_water} | {(r['peak'] - r['cold']) / mib:.1f} | "
+        high_water = "n/a" if r["high_water_above_warm"] is None else f"{r['high_water_above_warm'] / mib:.2f}"
+        print(f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {r['above_warm'] / mib:.2f} | {high_water} | {r['above_cold'] / mib:.1f} | "
               f"{r['open_peak'] / mib:.2f} | {r['frames_peak'] / mib:.2f} | {budget:.2f} |")
     return 0
 

@@ -293,10 +293,13 @@ class StreamingSmoother:
         """Smoothed frame ``index`` whose window ends at the newest frame ``hi``."""
         w = self._window_size
         lo = max(0, index - self._tau)
-        total = self._total
-        total[...] = self._slots[lo % w]
-        for k in range(lo + 1, hi + 1):
-            np.add(total, self._slots[k % w], out=total)
+        total, slots = self._total, self._slots
+        if hi == lo:
+            total[...] = slots[lo % w]
+        else:  # float64(u[lo]) + float64(u[lo + 1]) in one call, then the others
+            np.add(slots[lo % w], slots[(lo + 1) % w], out=total, dtype=np.float64)
+        for k in range(lo + 2, hi + 1):
+            np.add(total, slots[k % w], out=total)
         self._emitted_count = index + 1
         return _finish_frame(total, hi - lo + 1, self._base, self._ring)
 

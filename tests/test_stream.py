@@ -260,3 +260,23 @@ def test_windows_of_several_rttb_blocks_stream_as_random_access_does(monkeypatch
     assert metrics.max_error(animation.vertices, streamed) <= 0.03
     first = rtcodec.inspect(data)["windows"][0]
     assert first["keys"] > 3 * first["pieces"] and first["small_vertices"] > 0  # keys in every block, a SMAL too
+
+
+def test_decoder_state_per_vertex_is_small(animation, encoded):
+    """A window's per-frame product holds 4 float64 values and 4 int32 columns a moved vertex, and the
+    smoother keeps its 2 tau + 1 frames in float32: what bounds the streaming decoder's memory."""
+    from rtcodec.stream.decoder import Decoder
+
+    decoder = Decoder(smooth=True, sigma=1, tau=2)
+    decoder.feed(encoded)
+    decoder._pump()  # up to the first complete window
+    window = decoder._windows[0]
+    moved = int(np.count_nonzero(np.diff(window._moves.indptr)))
+    assert moved > 0
+    assert window._moves.shape == (animation.vertex_count, 4 * window._piece_count)
+    assert window._moves.nnz == 4 * moved and window._moves.data.dtype == np.float64
+    assert window._moves.indices.dtype == np.int32
+    frames = list(decoder)
+    assert decoder._smoother._slots.dtype == np.float32 and decoder._smoother._slots.shape[0] == 5
+    decoder.close()
+    assert len(frames) == animation.frame_count

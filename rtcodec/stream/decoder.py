@@ -234,14 +234,17 @@ class Decoder:
         self._label = self._table = None
         self._windows.append(window)
 
-    def read_info(self) -> StreamInfo | None:
-        """Parse the bytes fed so far up to the base mesh (no further); :attr:`info`, or None if they stop short."""
-        while self.info is None:
+    def read_info(self) -> bool:
+        """Parse the bytes fed so far up to the first window's LABL (or END), building no window.
+
+        True once that far: :attr:`info` is set and holds the metadata of every META before the first
+        window. False when the bytes stop short (``info`` may already be set)."""
+        while not (self.info is not None and (self._label is not None or self._windows or self.end is not None)):
             chunk = self._parser.next_chunk()
             if chunk is None:
-                break
+                return False
             self._handle(chunk)
-        return self.info
+        return True
 
     def _pump(self, *, everything: bool = False) -> None:
         """Parse buffered chunks until a window is ready to read out (memory: one window's tables)."""

@@ -76,18 +76,19 @@ class Reader:
     # -- set-up -----------------------------------------------------------------
 
     def _read_info(self, decoder: Decoder) -> None:
-        """Read up to the base mesh; keep the bytes read only when the input cannot seek back."""
+        """Read up to the first window (base mesh and metadata); keep the bytes read only when the input cannot seek back."""
         self._prefix = bytearray()
-        while decoder.info is None:
+        while not decoder.read_info():
             block = self._file.read(READ_BLOCK_SIZE)
             if not block:
+                if decoder.info is not None:
+                    break  # cut short after the base mesh: iterating reports it
                 decoder.close()  # raises TruncatedError
                 raise CorruptDataError("stream has no base mesh")
             if not self._seekable:
                 self._prefix += block
             decoder.feed(block)
             del block
-            decoder.read_info()
         self.info: StreamInfo = decoder.info
         if self._seekable:
             self._prefix = bytearray()

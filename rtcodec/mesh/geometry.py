@@ -166,17 +166,23 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     Exact rules: spec/base-mesh.md section 7.1. Runs in time linear in the face count."""
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     real = np.repeat((faces >= 0).all(axis=1), 3) if len(faces) else np.zeros(0, bool)
-    x, _, _, c = _opposite_tips(faces, vertex_count)
+    # each (3T,) table is dropped once used: the loop below reads the array('q') tables only
+    tips = _opposite_tips(faces, vertex_count)
+    x, c = tips[0], tips[3]
+    del tips
     opp = _int64_array(np.where(real, c, -1))
+    del c
     corner_index = np.flatnonzero(real)
     corner_vertex = x[real]
+    del x, real
     by_vertex = np.argsort(corner_vertex, kind="stable")
     start = np.zeros(vertex_count + 1, np.int64)
     np.cumsum(np.bincount(corner_vertex, minlength=vertex_count), out=start[1:])
+    del corner_vertex
     start = _int64_array(start)
     corners = _int64_array(corner_index[by_vertex])
+    del corner_index, by_vertex
     flat = _int64_array(faces.ravel())
-    del x, c, real, corner_index, corner_vertex, by_vertex  # the loop reads the array('q') tables only
     copy_list = np.asarray(copy_of, np.int64).tolist()
     copies: dict = {}  # primary -> its copies, in increasing order
     for v, primary in enumerate(copy_list):

@@ -36,7 +36,7 @@ from .window import WindowDecoder
 
 __all__ = ["Reader", "READ_BLOCK_SIZE"]
 
-READ_BLOCK_SIZE = 1 << 16
+READ_BLOCK_SIZE = 1 << 14
 _CACHED_WINDOW_COUNT = 3
 
 
@@ -76,17 +76,19 @@ class Reader:
     # -- set-up -----------------------------------------------------------------
 
     def _read_info(self, decoder: Decoder) -> None:
-        """Read up to the base mesh; keep the bytes read only when the input cannot seek back."""
+        """Read up to the first window (base mesh and metadata); keep the bytes read only when the input cannot seek back."""
         self._prefix = bytearray()
-        while decoder.info is None:
+        while not decoder.read_info():
             block = self._file.read(READ_BLOCK_SIZE)
             if not block:
+                if decoder.info is not None:
+                    break  # cut short after the base mesh: iterating reports it
                 decoder.close()  # raises TruncatedError
                 raise CorruptDataError("stream has no base mesh")
-            self._prefix += block
+            if not self._seekable:
+                self._prefix += block
             decoder.feed(block)
-            for _ in decoder:
-                break  # reading frames is not the point; info is set by the pump
+            del block
         self.info: StreamInfo = decoder.info
         if self._seekable:
             self._prefix = bytearray()
@@ -224,6 +226,7 @@ class Reader:
             if not block:
                 break
             decoder.feed(block)
+            del block  # the parser holds what it needs
             yield from decoder
         decoder.close()
         yield from decoder

@@ -70,31 +70,35 @@ class WindowDecoder:
             self._values_offset = reader.position
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
-        # vertices moved by a piece: the piece's own, small vertices with a reference piece, and those
-        # blended between two pieces (once per piece, each weighted; spec 4.6)
+        # (vertex, piece, weight) for each piece moving a vertex: its own; a small vertex's reference piece;
+        # for a blended small vertex also its second piece, the two weighted w and 1 - w (spec 4.6)
         moved = np.flatnonzero(labels >= 0)
-        moved_pieces = labels[moved]
-        moved_weights = np.ones(moved.size)
+        pieces = labels[moved]
+        weights_of = np.ones(moved.size)
         if self._small.size:
             referenced, blended = references >= 0, second >= 0
             share = np.where(blended, weights / BLEND_STEPS, 1.0)
             moved = np.concatenate([moved, self._small[referenced], self._small[blended]])
-            moved_pieces = np.concatenate([moved_pieces, references[referenced], second[blended]])
-            moved_weights = np.concatenate([moved_weights, share[referenced], 1.0 - share[blended]])
+            pieces = np.concatenate([pieces, references[referenced], second[blended]])
+            weights_of = np.concatenate([weights_of, share[referenced], 1.0 - share[blended]])
             # a small vertex without a reference piece starts from its base position
             self._small_origin = np.where(referenced[:, None], 0.0, base[self._small])
+            by_vertex = np.argsort(moved, kind="stable")
+            moved, pieces, weights_of = moved[by_vertex], pieces[by_vertex], weights_of[by_vertex]
         self._moved_count = moved.size
-        relative = base[moved] - self._pivots[moved_pieces]
-        # out[j, i] = sum_c R[p, i, c] rel[j, c] + (t + c)[p, i] for vertex j moved by piece p is linear in
-        # the per-piece 12-vector [c, i] of _transforms: one sparse (3N x 12P) product per frame, 12 values
-        # per vertex (4x faster than gathering per vertex with numpy)
-        # entry (moved vertex j, coordinate i, c): row 3 j + i, column 12 piece + 3 c + i
-        rows = np.broadcast_to(3 * moved[:, None, None] + np.arange(3)[None, :, None], (moved.size, 3, 4))
-        columns = 12 * moved_pieces[:, None, None] + 3 * np.arange(4)[None, None, :] + np.arange(3)[None, :, None]
-        values = np.empty((moved.size, 3, 4))
-        values[:, :, :3] = (relative * moved_weights[:, None])[:, None, :]
-        values[:, :, 3] = moved_weights[:, None]
-        self._moves = sp.csr_matrix((values.ravel(), (rows.ravel(), columns.ravel())), shape=(3 * base.shape[0], 12 * p))
+        # out[j, i] = sum_c (b[j] - pivot)[c] R[i, c] + (t + pivot)[i] for vertex j moved by piece p is row j of a
+        # sparse (N x 4P) matrix, [b - pivot, 1] at columns 4p .. 4p + 3, times the (4P, 3) stack of the
+        # per-piece [c, i] blocks of _transforms: one product per frame, 4 values per vertex and moving piece
+        # (each scaled by the piece's weight), each output coordinate accumulated over c = 0, 1, 2, then the
+        # translation, in float64
+        values = np.empty((moved.size, 4))
+        np.subtract(base[moved], self._pivots[pieces], out=values[:, :3])
+        values[:, 3] = 1.0
+        values *= weights_of[:, None]
+        columns = np.multiply(pieces, 4, dtype=np.int32)[:, None] + np.arange(4, dtype=np.int32)
+        row_starts = np.zeros(base.shape[0] + 1, dtype=np.int32)
+        np.cumsum(4 * np.bincount(moved, minlength=base.shape[0]).astype(np.int32), dtype=np.int32, out=row_starts[1:])
+        self._moves = sp.csr_matrix((values.ravel(), columns.ravel(), row_starts), shape=(base.shape[0], 4 * p))
 
     def _transforms(self, pieces: np.ndarray, values: np.ndarray) -> np.ndarray:
         """float64 ``(k, 4, 3)`` per key: ``[c, i] = R[i, c]`` for c < 3, then ``t + pivot``.
@@ -116,7 +120,7 @@ class WindowDecoder:
         """float64 ``(N, 3)``: vertices moved by the per-piece ``transforms`` (0 for the others)."""
         if not self._moved_count:
             return np.zeros((self.base.shape[0], 3))
-        return (self._moves @ transforms.ravel()).reshape(-1, 3)
+        return self._moves @ transforms.reshape(-1, 3)
 
     def _with_small(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
         # finite float64 transforms and steps can still overflow float32, and exact small

@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import InvalidArgumentError
 
-__all__ = ["RigidBasis", "rotation_matrices", "rotation_vectors"]
+__all__ = ["RigidBasis", "nearest_equivalent", "rotation_matrices", "rotation_vectors"]
 
 
 def rotation_matrices(rotvecs: np.ndarray) -> np.ndarray:
@@ -74,6 +74,24 @@ def rotation_vectors(matrices: np.ndarray) -> np.ndarray:
     if flat.shape[0] == 0:
         return np.zeros(m.shape[:-2] + (3,))
     return Rotation.from_matrix(flat).as_rotvec().reshape(m.shape[:-2] + (3,))
+
+
+def nearest_equivalent(rotvecs: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """``(n, 3)``: each rotation vector replaced by the one of the same rotation nearest ``previous``.
+
+    ``r`` and ``(|r| + 2 pi k) r / |r|`` (any integer ``k``) are the same rotation; choosing by
+    ``previous`` keeps a sequence continuous through any number of turns. A null ``r`` takes the
+    direction of ``previous``.
+    """
+    angle = np.linalg.norm(rotvecs, axis=1)
+    null = angle < 1e-12
+    axis = np.where(null[:, None], previous, rotvecs)
+    length = np.linalg.norm(axis, axis=1)
+    axis = axis / np.where(length > 0, length, 1.0)[:, None]
+    angle = np.where(null, 0.0, angle)
+    along = np.einsum("ni,ni->n", previous, axis)  # the previous vector's component along this axis
+    turns = np.rint((along - angle) / (2.0 * np.pi))
+    return axis * (angle + 2.0 * np.pi * turns)[:, None]
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .aggregate import frames_fit
-from .basis import RigidBasis, rotation_matrices, rotation_vectors
+from .basis import RigidBasis, nearest_equivalent, rotation_matrices, rotation_vectors
 from .kabsch import fit_rigid
 
 __all__ = ["linear_keys"]
@@ -45,17 +45,12 @@ the work grows with its square; a key every 32 frames costs a 173-frame window a
 
 
 def _unwrap(rotvecs: np.ndarray) -> np.ndarray:
-    """Per piece along axis 0 (frames): each rotation vector ``r`` replaced by the equivalent
-    ``(|r| + 2 pi k) r / |r|`` nearest the previous frame's, so a piece spinning past pi keeps a
-    continuous rotation vector and interpolation between keys takes the short way."""
+    """Per piece along axis 0 (frames): each rotation vector replaced by the equivalent one nearest
+    the previous frame's (:func:`~rtcodec.rt.basis.nearest_equivalent`), so a piece spinning past pi
+    keeps a continuous rotation vector and interpolation between keys takes the short way."""
     out = rotvecs.copy()
     for f in range(1, out.shape[0]):
-        r = out[f]
-        angle = np.linalg.norm(r, axis=-1)
-        axis = r / np.maximum(angle, 1e-300)[:, None]
-        along = np.einsum("pi,pi->p", out[f - 1], axis)  # the previous vector's component along this axis
-        turns = np.where(angle > 1e-12, np.rint((along - angle) / (2.0 * np.pi)), 0.0)
-        out[f] = axis * (angle + 2.0 * np.pi * turns)[:, None]
+        out[f] = nearest_equivalent(out[f], out[f - 1])
     return out
 
 

@@ -164,24 +164,16 @@ class QuantisedBasis:
 
 
 def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
-    """Replace each key's rotation vector by the equivalent one nearest the previous key's.
+    """Replace each key's rotation vector by the equivalent one nearest the previous key's
+    (:func:`~rtcodec.rt.basis.nearest_equivalent`), so per-piece differences stay small through
+    the angle-pi wrap and whole turns. Vectorised over pieces, one step per key position."""
+    from .basis import nearest_equivalent
 
-    ``r`` and ``r - 2 pi r/|r|`` are the same rotation; choosing the nearer keeps
-    per-piece differences small across the angle-pi wrap.
-    """
     out = rotvecs.copy()
-    first = np.zeros(len(out), dtype=bool)
-    first[key_offsets[:-1]] = True
-    for k in range(1, len(out)):
-        if first[k]:
-            continue
-        r = out[k]
-        angle = np.linalg.norm(r)
-        if angle < 1e-12:
-            continue
-        alternative = r * (1.0 - 2.0 * np.pi / angle)
-        if np.linalg.norm(alternative - out[k - 1]) < np.linalg.norm(r - out[k - 1]):
-            out[k] = alternative
+    counts = np.diff(key_offsets)
+    for position in range(1, int(counts.max(initial=0))):
+        keys = key_offsets[:-1][counts > position] + position
+        out[keys] = nearest_equivalent(out[keys], out[keys - 1])
     return out
 
 

@@ -19,6 +19,7 @@ EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
     "small-vertices",
+    "blended-skin",
     "lossless",
     "two-windows",
     "l2",

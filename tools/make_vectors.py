@@ -91,6 +91,22 @@ def noisy_sheet(frame_count: int, seed: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
+def bending_strip(frame_count: int) -> rtcodec.Animation:
+    """A 2 x 11 strip (22 vertices, 20 faces): its ends turn apart as two rigid bars; the vertices
+    between follow both in proportion (skin over a joint), so they are small vertices blended
+    between the two bars' motions."""
+    xs = np.arange(11, dtype=np.float64)
+    base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
+    faces = [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)]
+    share = np.clip((base[:, 0] - 3) / 4, 0, 1)[:, None]
+    frames = []
+    for f in range(frame_count):
+        left = base @ _rotation_z(0.03 * f).T
+        right = (base - [10.0, 0, 0]) @ _rotation_z(-0.03 * f).T + [10.0, 0, 0]
+        frames.append((1 - share) * left + share * right)
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+
 def single_triangle() -> rtcodec.Animation:
     vertices = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]], dtype=np.float32)
     return rtcodec.Animation(vertices, np.array([[0, 1, 2]], dtype=np.int32), fps=30.0)
@@ -131,6 +147,8 @@ def vectors() -> list[Vector]:
                expect={("HEAD", "metric"): 1}),
         Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
                expect={("MESH", "mesh_codec"): 1}),
+        Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights) between linear keys", bending_strip(12), 0.002, raw,
+               expect={("LABL", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTB", "key_interpolation"): 1}),
         Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
                expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3}),
     ]
@@ -216,7 +234,7 @@ _HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<
                 ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
 _FIXED_PREFIXES = {
     b"LABL": [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")],
-    b"RTTB": [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d")],
+    b"RTTB": [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")],
     b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
     b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],
     b"HEAD": _HEAD_FIELDS,

@@ -59,7 +59,7 @@ def test_a_blended_small_vertex_decodes_as_the_spec_says():
     window = WindowDecoder(LabelRecord(0, 1, labels, 2), parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True)),
                            parse_chunk(build_chunk(TAG_SMAL, small.to_payload(), critical=True)), base)
     frame = np.stack(list(window.iter_frames()))[0]
-    pivot_a, pivot_b = base[:3].mean(axis=0), base[3:6].mean(axis=0)
+    pivot_a = base[:3].mean(axis=0)
     moved_a = rotation_matrices(np.array([0, 0, 0.3])) @ (base[6] - pivot_a) + pivot_a
     moved_b = base[6] + np.array([0, 2.0, 0])
     expected = 5 / 16 * moved_a + 11 / 16 * moved_b + 0.125 * np.array([1, 2, 3])

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .aggregate import frames_fit
 from .basis import RigidBasis, nearest_equivalent, rotation_matrices, rotation_vectors
 from .kabsch import fit_rigid
 

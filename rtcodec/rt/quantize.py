@@ -158,9 +158,9 @@ class QuantisedBasis:
     small_step: float
     small_references: np.ndarray  # int32 (S,): piece whose motion predicts the small vertex, -1: none
     small_ints: np.ndarray  # int64 (F, S, 3)
-    linear: bool = False
+    linear: bool = False  # keys interpolated linearly (RTTB key_interpolation 1), else held
     small_second_references: np.ndarray | None = None  # int32 (S,): second piece of a blend, -1: none
-    small_blend_weights: np.ndarray | None = None  # (S,): weight of small_references in 1/BLEND_STEPS, 0: no blend  # keys interpolated linearly (RTTB key_interpolation 1), else held
+    small_blend_weights: np.ndarray | None = None  # (S,): weight of small_references in 1/BLEND_STEPS, 0: no blend
 
 
 def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
@@ -218,9 +218,11 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
     Candidates are the pieces with a vertex within ``ring_count`` edges of the small vertex. The
     cost of a prediction is the total variation over frames of the residual ``v - prediction``
     (what the frame-delta coder pays for). Competing: no piece (the base position), each candidate
-    alone, and each pair of candidates blended with weights ``k / BLEND_STEPS``, ``k = 1 ..
-    BLEND_STEPS - 1`` (linear blend skinning of two pieces: skin between two rigid parts follows
-    both). Ties go to the simpler prediction, then to the earlier candidates.
+    alone, and the vertex's best single candidate blended with each other candidate at weights
+    ``k / BLEND_STEPS``, ``k = 1 .. BLEND_STEPS - 1`` (linear blend skinning of two pieces: skin
+    between two rigid parts follows both; pairing every two candidates instead was 1.5% smaller on
+    the chicken's small tables and twice as slow). Ties go to the simpler prediction, then to the
+    earlier candidates.
     """
     small = basis.small_vertices
     none = np.full(small.size, -1, dtype=np.int32)

@@ -28,7 +28,6 @@ class _RandomAccess:
     offsets: np.ndarray  # (P + 1,) first key of each piece
     change_mask: np.ndarray  # bool (P, F - 1)
     key_interpolation: int
-    pieces: np.ndarray  # (K,)
     key_frames: np.ndarray  # (K,)
     values: np.ndarray  # int64 (K, 6)
 
@@ -242,7 +241,7 @@ class WindowDecoder:
             offsets, key_frames = key_frames_from_mask(table.change_mask)
             pieces = np.repeat(np.arange(self._piece_count), np.diff(offsets))
             values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
-            self._random_access = _RandomAccess(self._transforms(pieces, values), offsets, table.change_mask, table.key_interpolation, pieces, key_frames.astype(np.int64), values)
+            self._random_access = _RandomAccess(self._transforms(pieces, values), offsets, table.change_mask, table.key_interpolation, key_frames.astype(np.int64), values)
         keys_of = self._random_access
         keys = keys_of.offsets[:-1] + keys_of.change_mask[:, :index].sum(axis=1)
         transforms = keys_of.transforms[keys]

@@ -15,7 +15,7 @@ from rtcodec.errors import CorruptDataError, InvalidArgumentError, UnsupportedVe
 from rtcodec.format.chunks import LabelRecord, TransformTable
 from rtcodec.format.constants import KEYS_HELD, KEYS_LINEAR, TAG_RTTB
 from rtcodec.format.framing import build_chunk, parse_chunk
-from rtcodec.rt.basis import RigidBasis
+from rtcodec.rt.basis import RigidBasis, rotation_matrices
 from rtcodec.rt.interpolate import MAX_SPAN_FRAME_COUNT, linear_keys
 from rtcodec.rt.quantize import key_frames_from_mask, piece_pivots
 from rtcodec.stream.window import WindowDecoder
@@ -169,3 +169,32 @@ def test_encoder_picks_linear_keys_for_smooth_motion_and_keeps_the_bound():
             np.testing.assert_array_equal(reader.frame(index), decoded[index])
     held = rtcodec.encode(animation, tol=0.01, mesh_codec="raw", jobs=1)
     assert held == data  # deterministic
+
+
+def test_keys_chosen_on_sentinel_vertices_are_checked_on_every_vertex():
+    """A 49-vertex plate spinning steadily; 8 vertices jump off at frame 10 and 12 others (less, so not
+    among the 8 worst) at frame 20. The search sees only each piece's worst and outermost vertices, so
+    frame 20 is found by the check on every vertex, which splits the segment there."""
+    from rtcodec.rt.basis import rotation_vectors
+    from rtcodec.rt.kabsch import fit_rigid
+    from synthetic import grid_mesh
+
+    base, _ = grid_mesh(7, 7)
+    centre = base.mean(axis=0)
+    frames = np.stack([(base - centre) @ rotation_matrices(np.array([0, 0, 0.02 * i])).T + centre for i in range(40)])
+    inner = np.flatnonzero((np.abs(base[:, 0] - 3) <= 2) & (np.abs(base[:, 1] - 3) <= 2))  # 25 vertices away from the rim
+    big, small = inner[:8], inner[8:20]
+    frames[10, big, 2] += 3e-3
+    frames[20, small, 2] += 2e-3
+    rotations, source, target = fit_rigid(base, frames)
+    pivot = base.mean(axis=0, keepdims=True)
+    basis = RigidBasis(base=base, frame_count=40, labels=np.zeros(49, dtype=np.int32), pivots=pivot, key_offsets=np.array([0, 40]),
+                       key_frames=np.arange(40, dtype=np.int32), rotvecs=rotation_vectors(rotations),
+                       translations=np.einsum("fij,fj->fi", rotations, pivot - source) + target - pivot,
+                       small_vertices=np.zeros(0, dtype=np.int32), small_displacements=np.zeros((40, 0, 3)))
+    tol = 1e-3
+    linear = linear_keys(basis, frames, tol_squared=tol**2, metric="max", block_frame_count=16)
+    errors = np.linalg.norm(linear.reconstruct() - frames, axis=2).max(axis=1)
+    between = np.setdiff1d(np.arange(40), linear.key_frames)
+    assert 20 in linear.key_frames and 10 in linear.key_frames
+    assert errors[between].max() <= tol

@@ -16,8 +16,12 @@ is also placed at the last frame of the block after ``a``'s, or :data:`MAX_SPAN_
 frames after ``a`` if that comes first. After the last key a
 piece holds, so a piece that holds to the window's end takes no final key.
 
-Every key therefore meets the criterion on every frame up to its successor (before
-quantisation; the encoder's decode check covers the rest).
+With the max metric the search tests only each piece's sentinels (:data:`SENTINEL_COUNT`
+worst-fitting and outermost vertices); then every vertex is checked at every frame between
+keys, and a segment that misses somewhere gets a key at its first such frame (its candidate
+value), until all meet it or :data:`_VALIDATION_ROUNDS` rounds have passed. Every frame between
+keys therefore meets the criterion (before quantisation; the encoder's decode check, against
+the whole tolerance, covers the rest).
 """
 
 from __future__ import annotations
@@ -38,6 +42,11 @@ rose more than the size fell (chicken frames 0-172, tol 0.01 / 0.02 / 0.05: held
 2.62; half of it 15487 / 7467 / 3601 at KG 0.329 / 0.579 / 1.30, smaller than held at equal KG
 at every point)."""
 _VERTEX_TESTS_PER_BATCH = 1 << 17
+SENTINEL_COUNT = 8
+"""With the max metric, keys are chosen on each piece's 8 worst-fitting and 8 outermost vertices
+(then every vertex is checked, and a segment that misses is split): the search tests every
+frame of a growing span each frame, and on all vertices it was most of the encode time."""
+_VALIDATION_ROUNDS = 8
 MAX_SPAN_FRAME_COUNT = 32
 """Longest gap between two keys of a piece: each frame re-tests the frames of a growing span, so
 the work grows with its square; a key every 32 frames costs a 173-frame window a few keys."""
@@ -56,9 +65,9 @@ def _unwrap(rotvecs: np.ndarray) -> np.ndarray:
 class _Pieces:
     """Big vertices grouped by piece, for batched error tests of per-piece transforms."""
 
-    def __init__(self, basis: RigidBasis, frames: np.ndarray, tol_squared: float, metric: str):
+    def __init__(self, basis: RigidBasis, frames: np.ndarray, tol_squared: float, metric: str, vertices: np.ndarray | None = None):
         labels = basis.labels
-        self.vertices = np.flatnonzero(labels >= 0)
+        self.vertices = np.flatnonzero(labels >= 0) if vertices is None else np.asarray(vertices, dtype=np.int64)
         self.vertices = self.vertices[np.argsort(labels[self.vertices], kind="stable")]
         self.piece_of_vertex = labels[self.vertices].astype(np.int64)
         self.sizes = np.bincount(self.piece_of_vertex, minlength=basis.piece_count)
@@ -81,9 +90,9 @@ class _Pieces:
             return np.concatenate([self._meet(pieces[a:b], frame_of[a:b], rotvecs[a:b], translations[a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
         return self._meet(pieces, frame_of, rotvecs, translations)
 
-    def _meet(self, pieces, frame_of, rotvecs, translations) -> np.ndarray:
-        if pieces.size == 0:
-            return np.zeros(0, dtype=bool)
+    def squared_errors(self, pieces, frame_of, rotvecs, translations) -> tuple[np.ndarray, np.ndarray]:
+        """``(slots, squared)``: for each test's vertices in turn, its position in :attr:`vertices`
+        and its squared error."""
         counts = self.sizes[pieces]
         test = np.repeat(np.arange(pieces.size), counts)
         first = np.repeat(self.starts[pieces] - (np.cumsum(counts) - counts), counts)
@@ -91,15 +100,22 @@ class _Pieces:
         rotations = rotation_matrices(rotvecs)
         moved = np.einsum("tij,tj->ti", rotations[test], self.relative[slot]) + (self.pivots[pieces] + translations)[test]
         diff = moved - self.targets[slot * self.frame_count + frame_of[test]]
-        squared = np.einsum("ti,ti->t", diff, diff)
+        return slot, np.einsum("ti,ti->t", diff, diff)
+
+    def _meet(self, pieces, frame_of, rotvecs, translations) -> np.ndarray:
+        if pieces.size == 0:
+            return np.zeros(0, dtype=bool)
+        counts = self.sizes[pieces]
+        _, squared = self.squared_errors(pieces, frame_of, rotvecs, translations)
         bounds = np.cumsum(counts) - counts
         if self.metric == "max":
             return np.maximum.reduceat(squared, bounds) <= self.tol_squared
         return np.add.reduceat(squared, bounds) <= counts * self.tol_squared
 
 
-def _candidates(basis: RigidBasis, frames: np.ndarray, pieces: _Pieces) -> tuple[np.ndarray, np.ndarray]:
-    """float64 ``(F, P, 3)`` rotation vectors (unwrapped over frames) and translations about the pivots."""
+def _candidates(basis: RigidBasis, frames: np.ndarray, pieces: _Pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 ``(F, P, 3)`` rotation vectors (unwrapped over frames) and translations about the
+    pivots, and per vertex of ``pieces`` the largest squared error of its piece's least-squares fits."""
     f, p = basis.frame_count, basis.piece_count
     rotvecs = np.empty((f, p, 3))
     translations = np.empty((f, p, 3))
@@ -110,12 +126,45 @@ def _candidates(basis: RigidBasis, frames: np.ndarray, pieces: _Pieces) -> tuple
         rotvecs[:, piece] = rotation_vectors(rotations)
         translations[:, piece] = np.einsum("fij,fj->fi", rotations, pivot - source_centres) + target_centres - pivot
     held_rotvecs, held_translations = basis.frame_transforms()
-    grid_pieces = np.broadcast_to(np.arange(p), (f, p)).ravel()
-    grid_frames = np.repeat(np.arange(f), p)
-    fitted = pieces.meet(grid_pieces, grid_frames, rotvecs.reshape(-1, 3), translations.reshape(-1, 3)).reshape(f, p)
+    fitted, worst = _fits_and_worst(pieces, rotvecs, translations)
     rotvecs = np.where(fitted[..., None], rotvecs, held_rotvecs)
     translations = np.where(fitted[..., None], translations, held_translations)
-    return _unwrap(rotvecs), translations
+    return _unwrap(rotvecs), translations, worst
+
+
+def _fits_and_worst(pieces: _Pieces, rotvecs: np.ndarray, translations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """With each piece moved by ``rotvecs``/``translations`` ``(F, P, 3)``: bool ``(F, P)``, does
+    it meet the criterion there, and per vertex of ``pieces`` (its order) the largest squared error
+    over the frames. A few frames at a time."""
+    f, p = rotvecs.shape[:2]
+    meets = np.empty((f, p), dtype=bool)
+    worst = np.zeros(pieces.vertices.size)
+    step = max(1, _VERTEX_TESTS_PER_BATCH // max(pieces.vertices.size, 1))
+    bounds = pieces.starts
+    for first in range(0, f, step):
+        frames_here = np.arange(first, min(first + step, f))
+        tests = np.tile(np.arange(p), frames_here.size)
+        _, squared = pieces.squared_errors(tests, np.repeat(frames_here, p), rotvecs[frames_here].reshape(-1, 3), translations[frames_here].reshape(-1, 3))
+        squared = squared.reshape(frames_here.size, -1)  # (frames, vertices in piece order)
+        np.maximum(worst, squared.max(axis=0), out=worst)
+        if p:
+            if pieces.metric == "max":
+                meets[frames_here] = np.maximum.reduceat(squared, bounds, axis=1) <= pieces.tol_squared
+            else:
+                meets[frames_here] = np.add.reduceat(squared, bounds, axis=1) <= pieces.sizes * pieces.tol_squared
+    return meets, worst
+
+
+def _sentinels(pieces: _Pieces, worst: np.ndarray) -> np.ndarray:
+    """Per piece the :data:`SENTINEL_COUNT` vertices with the largest ``worst`` error and the
+    :data:`SENTINEL_COUNT` farthest from the pivot (rotation errors grow with the distance)."""
+    radius = np.einsum("vi,vi->v", pieces.relative, pieces.relative)
+    chosen = []
+    for score in (worst, radius):
+        order = np.lexsort((-score, pieces.piece_of_vertex))  # by piece, largest score first
+        rank = np.arange(order.size) - np.repeat(pieces.starts, pieces.sizes)
+        chosen.append(pieces.vertices[order[rank < SENTINEL_COUNT]])
+    return np.unique(np.concatenate(chosen))
 
 
 def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, metric: str, block_frame_count: int) -> RigidBasis:
@@ -128,8 +177,11 @@ def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, me
     f, p = basis.frame_count, basis.piece_count
     if p == 0 or f < 2:
         return RigidBasis(**{**basis.__dict__, "linear": True})
-    pieces = _Pieces(basis, frames, tol_squared, metric)
-    rotvecs, translations = _candidates(basis, frames, pieces)
+    every_vertex = _Pieces(basis, frames, tol_squared, metric)
+    rotvecs, translations, worst = _candidates(basis, frames, every_vertex)
+    pieces = every_vertex
+    if metric == "max":  # l2 sums over all of a piece's vertices: no subset stands for it
+        pieces = _Pieces(basis, frames, tol_squared, metric, _sentinels(every_vertex, worst))
     is_key = np.zeros((f, p), dtype=bool)
     is_key[0] = True
     key_rotvecs = rotvecs.copy()  # where is_key: the key's value
@@ -177,11 +229,34 @@ def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, me
     ends = np.flatnonzero(~holding & (start < f - 1))
     place(ends, np.full(ends.size, f - 1), rotvecs[f - 1, ends], translations[f - 1, ends])
     _drop_trailing_repeats(is_key, key_rotvecs, key_translations)
+    checked = np.arange(p) if pieces is not every_vertex else np.zeros(0, dtype=np.int64)
+    for _round in range(_VALIDATION_ROUNDS):
+        if not checked.size:
+            break
+        # every vertex, every frame between keys: split a segment at its first frame that misses;
+        # then check again the pieces that were split
+        linear = _basis_of(basis, is_key, key_rotvecs, key_translations)
+        now_rotvecs, now_translations = linear.frame_transforms(checked)
+        grid_pieces = np.tile(checked, f)
+        meets = every_vertex.meet(grid_pieces, np.repeat(np.arange(f), checked.size), now_rotvecs.reshape(-1, 3), now_translations.reshape(-1, 3))
+        misses = ~meets.reshape(f, checked.size) & ~is_key[:, checked]
+        segment = linear.key_index_per_frame()[:, checked]
+        frame_of_miss, column = np.nonzero(misses)
+        _, first = np.unique(segment[frame_of_miss, column], return_index=True)  # row-major: earliest frame first
+        where, which = frame_of_miss[first], checked[column[first]]
+        is_key[where, which] = True
+        key_rotvecs[where, which], key_translations[where, which] = rotvecs[where, which], translations[where, which]
+        checked = np.unique(which)
+    return _basis_of(basis, is_key, key_rotvecs, key_translations)
+
+
+def _basis_of(basis: RigidBasis, is_key: np.ndarray, key_rotvecs: np.ndarray, key_translations: np.ndarray) -> RigidBasis:
+    """``basis``'s pieces with linear keys where ``is_key`` ``(F, P)``, of the values ``(F, P, 3)`` there."""
     key_pieces, key_frames = np.nonzero(is_key.T)  # piece-major, frames ascending
-    counts = np.bincount(key_pieces, minlength=p)
+    counts = np.bincount(key_pieces, minlength=basis.piece_count)
     return RigidBasis(
         base=basis.base,
-        frame_count=f,
+        frame_count=basis.frame_count,
         labels=basis.labels,
         pivots=basis.pivots,
         key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),

@@ -207,19 +207,17 @@ class WindowDecoder:
             pieces, frames, values = pieces[order], frames[order], values[order]
             following = np.append(pieces[1:] == pieces[:-1], False)  # key k + 1 is the piece's next key
             first_frame, frame_count = block.first_frame, block.frame_count
-            # in_force[p, j]: index of piece p's key in force at the block's frame j
-            grid = np.full((p, frame_count), -1, dtype=np.int64)
-            inside = np.flatnonzero((frames >= first_frame) & (frames < first_frame + frame_count))
-            grid[pieces[inside], frames[inside] - first_frame] = inside
-            run_starts = np.flatnonzero(np.append(True, pieces[1:] != pieces[:-1])) if pieces.size else np.zeros(0, dtype=np.int64)
-            grid[:, 0] = np.maximum(grid[:, 0], run_starts)
-            in_force = np.maximum.accumulate(grid, axis=1)
-            moving = following[in_force]
-            ending = np.where(moving, in_force + 1, in_force)
+            # the key in force of piece q at frame f: the last key with (piece, frame) <= (q, f), found
+            # by bisection in a batch of frames at a time (no piece x frame table for the whole block)
+            stride = self.frame_count + 1
+            ordered = pieces * stride + frames
+            every_piece = np.arange(p) * stride
             for j in range(0, frame_count, batch):
                 count = min(batch, frame_count - j)
-                a, b, m = (x[:, j : j + count].T.ravel() for x in (in_force, ending, moving))
                 at = np.repeat(np.arange(first_frame + j, first_frame + j + count), p)
+                a = np.searchsorted(ordered, np.tile(every_piece, count) + at, side="right") - 1
+                m = following[a]
+                b = np.where(m, a + 1, a)
                 values_now = self._interpolated(at, frames[a], values[a], frames[b], values[b], m)
                 transforms = self._transforms(np.tile(np.arange(p), count), values_now).reshape(count, p, 4, 3)
                 for offset in range(count):
@@ -227,7 +225,8 @@ class WindowDecoder:
                     if small_reader is not None:
                         SmallTable.read_row(small_reader, self._small.size, first_frame + j + offset, running)
                     yield self._with_small(rigid, running)
-            carried_frames, carried_values = frames[in_force[:, -1]], values[in_force[:, -1]]
+            last = np.searchsorted(ordered, every_piece + first_frame + frame_count - 1, side="right") - 1
+            carried_frames, carried_values = frames[last], values[last]
             block, upcoming = upcoming, next(blocks, None)
         if small_reader is not None:
             small_reader.close()

@@ -36,7 +36,7 @@ class WindowDecoder:
     """The frames of one window: ``iter_frames()`` in order or ``frame(f)`` by random access.
 
     Output is float32 ``(N, 3)``, computed in float64 as spec/rtb-v1.md section 5 says.
-    ``iter_frames`` streams both tables: it holds one RTTB block's keys and one SMAL
+    ``iter_frames`` streams both tables: it holds one RTTB block's keys (two with linear keys) and one SMAL
     row at a time. ``frame`` parses the window's whole RTTB once and keeps its keys.
     The RTTB's fixed part and the SMAL header are checked on construction.
     """

@@ -215,12 +215,17 @@ class RigidBasis:
         out = np.empty((frame_range.size, self.vertex_count, 3))
         big = self.labels >= 0
         if self.piece_count:
-            rotvecs, translations = self.frame_transforms()
-            rot = rotation_matrices(rotvecs[frame_range])  # (F', P, 3, 3)
             lab = self.labels[big]
             rel = self.base[big] - self.pivots[lab]  # (nb, 3)
-            moved = np.einsum("fvij,vj->fvi", rot[:, lab], rel)
-            out[:, big] = moved + self.pivots[lab][None] + translations[frame_range][:, lab]
+            if self.linear:
+                rotvecs, translations = self.frame_transforms()
+                rot = rotation_matrices(rotvecs[frame_range])[:, lab]  # (F', nb, 3, 3)
+                shift = translations[frame_range][:, lab]
+            else:  # held keys: Rodrigues once per key (the segmenter calls this per block of frames)
+                keys = self.key_index_per_frame()[frame_range][:, lab]  # (F', nb)
+                rot = rotation_matrices(self.rotvecs)[keys]
+                shift = self.translations[keys]
+            out[:, big] = np.einsum("fvij,vj->fvi", rot, rel) + self.pivots[lab][None] + shift
         if self.small_vertex_count:
             disp = self.small_displacements if frames is None else self.small_displacements[frames]
             out[:, self.small_vertices] = self.base[self.small_vertices][None] + disp

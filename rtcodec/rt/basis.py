@@ -209,23 +209,29 @@ class RigidBasis:
             translations = translations + (self.translations[nxt] - translations) * weight
         return rotvecs, translations
 
+    def moved(self, vertices: np.ndarray, pieces: np.ndarray, frames: slice | None = None) -> np.ndarray:
+        """float64 ``(F', n, 3)``: ``vertices`` moved by ``pieces`` (one per vertex, each >= 0) at
+        window frames ``frames`` (default all), held or interpolated as the keys say."""
+        frame_range = np.arange(self.frame_count)[frames if frames is not None else slice(None)]
+        relative = self.base[vertices] - self.pivots[pieces]
+        if self.linear:
+            used, which = np.unique(pieces, return_inverse=True)  # Rodrigues once per used piece and frame
+            rotvecs, translations = self.frame_transforms(used)
+            rotations = rotation_matrices(rotvecs[frame_range])[:, which]
+            shift = translations[frame_range][:, which]
+        else:  # held keys: Rodrigues once per key (the segmenter calls reconstruct per block of frames)
+            keys = self.key_index_per_frame()[frame_range][:, pieces]  # (F', n)
+            rotations = rotation_matrices(self.rotvecs)[keys]
+            shift = self.translations[keys]
+        return np.einsum("fvij,vj->fvi", rotations, relative) + self.pivots[pieces][None] + shift
+
     def reconstruct(self, frames: slice | None = None) -> np.ndarray:
         """float64 ``(F', N, 3)``: the unsmoothed approximation for window frames ``frames``."""
         frame_range = np.arange(self.frame_count)[frames if frames is not None else slice(None)]
         out = np.empty((frame_range.size, self.vertex_count, 3))
-        big = self.labels >= 0
+        big = np.flatnonzero(self.labels >= 0)
         if self.piece_count:
-            lab = self.labels[big]
-            rel = self.base[big] - self.pivots[lab]  # (nb, 3)
-            if self.linear:
-                rotvecs, translations = self.frame_transforms()
-                rot = rotation_matrices(rotvecs[frame_range])[:, lab]  # (F', nb, 3, 3)
-                shift = translations[frame_range][:, lab]
-            else:  # held keys: Rodrigues once per key (the segmenter calls this per block of frames)
-                keys = self.key_index_per_frame()[frame_range][:, lab]  # (F', nb)
-                rot = rotation_matrices(self.rotvecs)[keys]
-                shift = self.translations[keys]
-            out[:, big] = np.einsum("fvij,vj->fvi", rot, rel) + self.pivots[lab][None] + shift
+            out[:, big] = self.moved(big, self.labels[big], frames)
         if self.small_vertex_count:
             disp = self.small_displacements if frames is None else self.small_displacements[frames]
             out[:, self.small_vertices] = self.base[self.small_vertices][None] + disp

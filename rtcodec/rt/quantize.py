@@ -192,18 +192,12 @@ def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.
 
 
 def _moved_by(basis: RigidBasis, vertices: np.ndarray, pieces: np.ndarray) -> np.ndarray:
+    """float64 ``(F, n, 3)``: ``vertices`` moved by ``pieces``, at their base position where the piece is -1."""
     base = basis.base
     out = np.repeat(base[vertices][None], basis.frame_count, axis=0)
     has = pieces >= 0
     if has.any():
-        from .basis import rotation_matrices
-
-        moving = pieces[has]
-        used, which = np.unique(moving, return_inverse=True)  # Rodrigues once per piece and frame
-        rotvecs, translations = basis.frame_transforms(used)  # (F, u, 3)
-        rotations = rotation_matrices(rotvecs)
-        relative = base[vertices[has]] - basis.pivots[moving]
-        out[:, has] = np.einsum("fmij,mj->fmi", rotations[:, which], relative) + basis.pivots[moving] + translations[:, which]
+        out[:, has] = basis.moved(vertices[has], pieces[has])
     return out
 
 

@@ -24,10 +24,9 @@ _KEY_BATCH = 1024
 class _RandomAccess:
     """A window's whole RTTB, parsed once for :meth:`WindowDecoder.frame`; keys piece-major."""
 
-    transforms: np.ndarray  # float64 (K, 4, 3), as WindowDecoder._transforms
+    transforms: np.ndarray | None  # float64 (K, 4, 3), as WindowDecoder._transforms; None with linear keys
     offsets: np.ndarray  # (P + 1,) first key of each piece
     change_mask: np.ndarray  # bool (P, F - 1)
-    key_interpolation: int
     key_frames: np.ndarray  # (K,)
     values: np.ndarray  # int64 (K, 6)
 
@@ -238,13 +237,16 @@ class WindowDecoder:
         if self._random_access is None:
             table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count)
             offsets, key_frames = key_frames_from_mask(table.change_mask)
-            pieces = np.repeat(np.arange(self._piece_count), np.diff(offsets))
             values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
-            self._random_access = _RandomAccess(self._transforms(pieces, values), offsets, table.change_mask, table.key_interpolation, key_frames.astype(np.int64), values)
+            held = None
+            if table.key_interpolation != KEYS_LINEAR:  # linear keys are evaluated per frame instead
+                held = self._transforms(np.repeat(np.arange(self._piece_count), np.diff(offsets)), values)
+            self._random_access = _RandomAccess(held, offsets, table.change_mask, key_frames.astype(np.int64), values)
         keys_of = self._random_access
         keys = keys_of.offsets[:-1] + keys_of.change_mask[:, :index].sum(axis=1)
-        transforms = keys_of.transforms[keys]
-        if keys_of.key_interpolation == KEYS_LINEAR:
+        if keys_of.transforms is not None:
+            transforms = keys_of.transforms[keys]
+        else:
             moving = keys + 1 < keys_of.offsets[1:]
             ending = np.where(moving, keys + 1, keys)
             values_now = self._interpolated(np.full(keys.size, index), keys_of.key_frames[keys], keys_of.values[keys], keys_of.key_frames[ending], keys_of.values[ending], moving)

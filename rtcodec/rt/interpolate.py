@@ -90,9 +90,9 @@ class _Pieces:
             return np.concatenate([self._meet(pieces[a:b], frame_of[a:b], rotvecs[a:b], translations[a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
         return self._meet(pieces, frame_of, rotvecs, translations)
 
-    def squared_errors(self, pieces, frame_of, rotvecs, translations) -> tuple[np.ndarray, np.ndarray]:
-        """``(slots, squared)``: for each test's vertices in turn, its position in :attr:`vertices`
-        and its squared error."""
+    def squared_errors(self, pieces, frame_of, rotvecs, translations) -> np.ndarray:
+        """Squared error of each test's vertices in turn (tests in order, each piece's vertices in
+        :attr:`vertices` order)."""
         counts = self.sizes[pieces]
         test = np.repeat(np.arange(pieces.size), counts)
         first = np.repeat(self.starts[pieces] - (np.cumsum(counts) - counts), counts)
@@ -100,17 +100,20 @@ class _Pieces:
         rotations = rotation_matrices(rotvecs)
         moved = np.einsum("tij,tj->ti", rotations[test], self.relative[slot]) + (self.pivots[pieces] + translations)[test]
         diff = moved - self.targets[slot * self.frame_count + frame_of[test]]
-        return slot, np.einsum("ti,ti->t", diff, diff)
+        return np.einsum("ti,ti->t", diff, diff)
+
+    def criterion(self, squared: np.ndarray, counts: np.ndarray, axis: int = -1) -> np.ndarray:
+        """bool per run of ``counts`` consecutive vertices along ``axis`` of ``squared``: does that set
+        meet the criterion (max: every squared error <= tol^2; l2: their sum <= count tol^2)?"""
+        bounds = np.cumsum(counts) - counts
+        if self.metric == "max":
+            return np.maximum.reduceat(squared, bounds, axis=axis) <= self.tol_squared
+        return np.add.reduceat(squared, bounds, axis=axis) <= counts * self.tol_squared
 
     def _meet(self, pieces, frame_of, rotvecs, translations) -> np.ndarray:
         if pieces.size == 0:
             return np.zeros(0, dtype=bool)
-        counts = self.sizes[pieces]
-        _, squared = self.squared_errors(pieces, frame_of, rotvecs, translations)
-        bounds = np.cumsum(counts) - counts
-        if self.metric == "max":
-            return np.maximum.reduceat(squared, bounds) <= self.tol_squared
-        return np.add.reduceat(squared, bounds) <= counts * self.tol_squared
+        return self.criterion(self.squared_errors(pieces, frame_of, rotvecs, translations), self.sizes[pieces])
 
 
 def _candidates(basis: RigidBasis, frames: np.ndarray, pieces: _Pieces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -140,18 +143,14 @@ def _fits_and_worst(pieces: _Pieces, rotvecs: np.ndarray, translations: np.ndarr
     meets = np.empty((f, p), dtype=bool)
     worst = np.zeros(pieces.vertices.size)
     step = max(1, _VERTEX_TESTS_PER_BATCH // max(pieces.vertices.size, 1))
-    bounds = pieces.starts
     for first in range(0, f, step):
         frames_here = np.arange(first, min(first + step, f))
         tests = np.tile(np.arange(p), frames_here.size)
-        _, squared = pieces.squared_errors(tests, np.repeat(frames_here, p), rotvecs[frames_here].reshape(-1, 3), translations[frames_here].reshape(-1, 3))
+        squared = pieces.squared_errors(tests, np.repeat(frames_here, p), rotvecs[frames_here].reshape(-1, 3), translations[frames_here].reshape(-1, 3))
         squared = squared.reshape(frames_here.size, -1)  # (frames, vertices in piece order)
         np.maximum(worst, squared.max(axis=0), out=worst)
         if p:
-            if pieces.metric == "max":
-                meets[frames_here] = np.maximum.reduceat(squared, bounds, axis=1) <= pieces.tol_squared
-            else:
-                meets[frames_here] = np.add.reduceat(squared, bounds, axis=1) <= pieces.sizes * pieces.tol_squared
+            meets[frames_here] = pieces.criterion(squared, pieces.sizes, axis=1)
     return meets, worst
 
 

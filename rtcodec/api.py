@@ -59,7 +59,7 @@ def encode(source: Animation | FrameSource, *, tol: float, **options) -> bytes:
 
     ``tol`` is the tolerance in the animation's units (0: lossless); other
     options are :class:`~rtcodec.stream.encoder.Encoder`'s (``metric``,
-    ``window``, ``segmenter``, ``keep_order``, ...).
+    ``window``, ``segmenter``, ``order``, ...).
     """
     import io
 

@@ -81,7 +81,7 @@ def test_relative_tolerance_uses_the_base_frame_diagonal(npz_path, tmp_path, ani
 
 def test_options_reach_the_encoder(npz_path, tmp_path):
     out = tmp_path / "o.rtb"
-    argv = [str(npz_path), "-o", str(out), "--tol", str(TOL), "--metric", "l2", "--window", "3", "--segmenter", "paper", "--canonical-order", "-q"]
+    argv = [str(npz_path), "-o", str(out), "--tol", str(TOL), "--metric", "l2", "--window", "3", "--segmenter", "paper", "--order", "canonical", "-q"]
     assert rtenc.main(argv) == 0
     info = inspect(out)
     assert info["metric"] == "l2"
@@ -182,7 +182,8 @@ def test_nan_late_in_a_stream_leaves_no_output(tmp_path, animation, capsys):
         ["IN", "-o", "OUT", "--tol", "abc"],
         ["IN", "-o", "OUT", "--tol", "0.1", "--metric", "rms"],
         ["IN", "-o", "OUT", "--tol", "0.1", "--jobs", "0"],
-        ["IN", "-o", "OUT", "--tol", "0.1", "--canonical-order", "--mesh-codec", "raw"],
+        ["IN", "-o", "OUT", "--tol", "0.1", "--order", "canonical", "--mesh-codec", "raw"],
+        ["IN", "-o", "OUT", "--tol", "0.1", "--order", "faces"],
         [],
     ],
 )

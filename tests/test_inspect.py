@@ -45,7 +45,18 @@ def test_header_fields(encoded):
     assert info["tol"] == TOL
     assert info["metric"] == "max"
     assert info["mesh_codec"] == "valence"
+    assert info["face_order"] == "input"
     assert info["metadata"]["window"] == 4
+
+
+@pytest.mark.parametrize("order, mesh_codec, face_order",
+                         [("vertices", "valence", "coder"), ("canonical", "valence", "coder"), ("input", "raw", "input")])
+def test_face_order_is_read_from_the_base_mesh_flags(order, mesh_codec, face_order):
+    animation = sample_animation(3, ring_count=6, side_count=5)
+    shuffled = Animation(animation.vertices, animation.faces[::-1].copy(), animation.fps)
+    data = rtcodec.encode(shuffled, tol=TOL, order=order, mesh_codec=mesh_codec)
+    assert inspect(data)["face_order"] == face_order
+    assert (rtcodec.decode(data).faces.tolist() == shuffled.faces.tolist()) == (face_order == "input")
 
 
 def test_totals_match_encoder_stats(encoded):

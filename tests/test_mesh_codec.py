@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rtcodec.errors import InvalidArgumentError
-from rtcodec.mesh import decode_base_mesh, encode_base_mesh
+from rtcodec.mesh import ORDERS, decode_base_mesh, encode_base_mesh
 
 
 def _normalised(faces: np.ndarray) -> np.ndarray:
@@ -28,11 +28,12 @@ def _normalised(faces: np.ndarray) -> np.ndarray:
     return best[np.lexsort(best.T[::-1])]
 
 
-def check_round_trip(vertices, faces, step, keep_order):
+def check_round_trip(vertices, faces, step, order):
     """Encode, decode, and check every promise of the contract; returns the encoding."""
     vertices = np.asarray(vertices)
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
-    enc = encode_base_mesh(vertices, faces, step=step, keep_order=keep_order)
+    order_mode = order
+    enc = encode_base_mesh(vertices, faces, step=step, order=order_mode)
     positions, out_faces = decode_base_mesh(enc.payload, max_vertex_count=len(vertices),
                                             max_face_count=len(faces))
     assert positions.dtype == np.float64 and out_faces.dtype == np.int32
@@ -40,10 +41,12 @@ def check_round_trip(vertices, faces, step, keep_order):
     np.testing.assert_array_equal(out_faces, enc.faces)
     order = enc.vertex_order
     assert sorted(order.tolist()) == list(range(len(vertices)))
-    if keep_order:
+    if order_mode == "input":
         np.testing.assert_array_equal(order, np.arange(len(vertices)))
         np.testing.assert_array_equal(out_faces, faces)
     else:
+        if order_mode == "vertices":
+            np.testing.assert_array_equal(order, np.arange(len(vertices)))
         np.testing.assert_array_equal(_normalised(order[out_faces]), _normalised(faces))
     source = vertices[order]
     if step is None:
@@ -86,9 +89,10 @@ STATIC_NAMES = [
 @pytest.mark.parametrize("name", STATIC_NAMES)
 def test_shared_static_mesh_round_trips(name):
     vertices, faces = _load_static(shared_path("static", *name.split("/")))
-    check_round_trip(vertices, faces, _step(vertices, 11), True)
+    check_round_trip(vertices, faces, _step(vertices, 11), "input")
     if len(vertices) <= 5000:  # the canonical order on the small ones (keeps the suite fast)
-        check_round_trip(vertices, faces, _step(vertices, 8), False)
+        check_round_trip(vertices, faces, _step(vertices, 8), "canonical")
+        check_round_trip(vertices, faces, _step(vertices, 8), "vertices")
 
 
 def test_static_list_covers_the_shared_folder():
@@ -101,8 +105,8 @@ def test_shared_animation_base_meshes_round_trip_lossless_and_quantised():
     for path in sorted(shared_path("anim").glob("*/*.npz")):
         with np.load(path) as npz:
             vertices, faces = npz["vertices"][0], npz["faces"]
-        check_round_trip(vertices, faces, None, True)
-        check_round_trip(vertices, faces, _step(vertices, 14), False)
+        check_round_trip(vertices, faces, None, "input")
+        check_round_trip(vertices, faces, _step(vertices, 14), "canonical")
 
 
 def test_shared_gltf_characters_with_uv_seams_round_trip():
@@ -110,12 +114,12 @@ def test_shared_gltf_characters_with_uv_seams_round_trip():
         scene = trimesh.load(shared_path("anim", *name.split("/")), process=False)
         for mesh in scene.dump():
             vertices = np.asarray(mesh.vertices)
-            check_round_trip(vertices, mesh.faces, _step(vertices, 11), True)
+            check_round_trip(vertices, mesh.faces, _step(vertices, 11), "input")
 
 
 def test_manifold_primitives_cost_little_connectivity():
     sphere = trimesh.creation.icosphere(subdivisions=4)
-    enc = check_round_trip(sphere.vertices, sphere.faces, 1e-3, False)
+    enc = check_round_trip(sphere.vertices, sphere.faces, 1e-3, "canonical")
     # Regular mesh: almost every valence is 6; the whole connectivity is a few dozen bytes.
     assert enc.connectivity_size * 8 / len(sphere.vertices) < 0.5
 
@@ -126,16 +130,18 @@ def test_genus_and_components():
     vertices = np.concatenate([torus.vertices, box.vertices + 5, torus.vertices + 10])
     faces = np.concatenate([torus.faces, box.faces + len(torus.vertices),
                             torus.faces + len(torus.vertices) + len(box.vertices)])
-    for keep_order in (True, False):
-        check_round_trip(vertices, faces, 1e-3, keep_order)
+    for order in ORDERS:
+        check_round_trip(vertices, faces, 1e-3, order)
 
 
 def test_zero_faces_and_unreferenced_vertices():
     vertices = np.random.default_rng(1).normal(size=(7, 3))
-    check_round_trip(vertices, np.zeros((0, 3), np.int64), 0.01, True)
-    check_round_trip(vertices, np.zeros((0, 3), np.int64), None, False)
-    check_round_trip(vertices[:1], np.zeros((0, 3), np.int64), 0.01, True)
-    check_round_trip(vertices, [[0, 1, 2]], 0.01, True)
+    check_round_trip(vertices, np.zeros((0, 3), np.int64), 0.01, "input")
+    check_round_trip(vertices, np.zeros((0, 3), np.int64), None, "canonical")
+    check_round_trip(vertices, np.zeros((0, 3), np.int64), None, "vertices")
+    check_round_trip(vertices[:1], np.zeros((0, 3), np.int64), 0.01, "input")
+    check_round_trip(vertices, [[0, 1, 2]], 0.01, "input")
+    check_round_trip(vertices, [[0, 1, 2]], 0.01, "vertices")
 
 
 def test_welded_duplicates_keep_their_identity():
@@ -143,17 +149,33 @@ def test_welded_duplicates_keep_their_identity():
     sphere = trimesh.creation.icosphere(subdivisions=2)
     vertices = sphere.vertices[sphere.faces.ravel()]
     faces = np.arange(len(vertices)).reshape(-1, 3)
-    welded = check_round_trip(vertices, faces, 1e-3, True)
-    check_round_trip(vertices, faces, 1e-3, False)
+    welded = check_round_trip(vertices, faces, 1e-3, "input")
+    check_round_trip(vertices, faces, 1e-3, "canonical")
+    check_round_trip(vertices, faces, 1e-3, "vertices")
     plain = encode_base_mesh(vertices[: len(vertices)] + np.arange(len(vertices))[:, None] * 1e-9,
-                             faces, step=1e-3, keep_order=True)
+                             faces, step=1e-3, order="input")
     assert len(welded.payload) < len(plain.payload)
+
+
+def test_a_few_duplicate_positions_are_not_welded():
+    import struct
+
+    from rtcodec.mesh.codec import WELD_MIN_SHARE
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    vertices = np.concatenate([sphere.vertices, sphere.vertices[:1]])  # vertex 0 twice: its corners move to the copy
+    faces = np.asarray(sphere.faces).copy()
+    faces[faces == 0] = len(vertices) - 1
+    assert 1 < WELD_MIN_SHARE * len(vertices)
+    enc = check_round_trip(vertices, faces, 1e-3, "input")
+    (welded_count,) = struct.unpack_from("<I", enc.payload, 12)
+    assert welded_count == len(vertices)
 
 
 def test_lossless_keeps_special_float_bit_patterns():
     vertices = np.array([[0.0, -0.0, 1.5], [np.inf, -np.inf, 3.0], [np.nan, 1e-45, -2.0], [1.0, 2.0, 3.0]],
                         np.float32)
-    check_round_trip(vertices, [[0, 1, 2], [0, 2, 3]], None, True)
+    check_round_trip(vertices, [[0, 1, 2], [0, 2, 3]], None, "input")
 
 
 def test_bad_arguments_raise_invalid_argument():
@@ -212,10 +234,10 @@ def triangulations(draw):
     return vertices, faces.reshape(-1, 3)
 
 
-@given(triangulations(), st.sampled_from([None, 1e-3, 0.05]), st.booleans())
-def test_generated_triangulations_round_trip(mesh, step, keep_order):
+@given(triangulations(), st.sampled_from([None, 1e-3, 0.05]), st.sampled_from(ORDERS))
+def test_generated_triangulations_round_trip(mesh, step, order):
     vertices, faces = mesh
-    check_round_trip(vertices, faces, step, keep_order)
+    check_round_trip(vertices, faces, step, order)
 
 
 # Payloads written by the encoder of format version 1; decoding them must keep giving the same
@@ -312,3 +334,36 @@ def test_geometry_mode_byte_is_checked():
         decode_coordinates(b"", offset=0, faces=faces, copy_of=copy_of, value_bits=12)
     with pytest.raises(InvalidArgumentError):
         encode_coordinates(coords, faces, copy_of, mode=3)
+
+
+def test_vertex_order_alone_costs_less_than_the_input_order_and_its_flags_are_checked():
+    from rtcodec.errors import CorruptDataError
+    from rtcodec.mesh.codec import _ORDER_HEADER, FLAG_CANONICAL_FACES, FLAG_KEEP_ORDER, HEADER_SIZE
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    rng = np.random.default_rng(5)
+    faces = np.asarray(sphere.faces)[rng.permutation(len(sphere.faces))]
+    sizes = {order: check_round_trip(sphere.vertices, faces, 1e-3, order) for order in ORDERS}
+    assert sizes["canonical"].order_size == 0
+    assert 0 < sizes["vertices"].order_size < 0.5 * sizes["input"].order_size
+    payload = bytearray(sizes["vertices"].payload)
+    assert payload[1] & FLAG_CANONICAL_FACES and payload[1] & FLAG_KEEP_ORDER
+    limits = dict(max_vertex_count=len(sphere.vertices), max_face_count=len(faces))
+
+    no_keep = bytearray(payload)
+    no_keep[1] &= ~FLAG_KEEP_ORDER
+    with pytest.raises(CorruptDataError, match="canonical_faces flag without keep_order"):
+        decode_base_mesh(bytes(no_keep), **limits)
+    order_offset = len(payload) - sizes["vertices"].order_size
+    face_size, vertex_size, rotation_size = _ORDER_HEADER.unpack_from(payload, order_offset)
+    assert face_size == rotation_size == 0 and vertex_size > 0
+    claimed = bytearray(payload)
+    _ORDER_HEADER.pack_into(claimed, order_offset, 1, vertex_size - 1, 0)
+    with pytest.raises(CorruptDataError, match="face or rotation part with canonical faces"):
+        decode_base_mesh(bytes(claimed), **limits)
+    assert HEADER_SIZE < order_offset
+
+
+def test_unknown_order_is_an_invalid_argument():
+    with pytest.raises(InvalidArgumentError, match="order"):
+        encode_base_mesh(np.eye(3), [[0, 1, 2]], step=0.1, order="faces")

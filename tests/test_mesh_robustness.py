@@ -40,9 +40,10 @@ def _payloads():
     soup_faces = np.arange(len(soup_vertices)).reshape(-1, 3)
     extra = np.concatenate([faces, faces[:3], [[0, 0, 1]]])
     return [
-        encode_base_mesh(torus.vertices, extra, step=0.01, keep_order=True).payload,
-        encode_base_mesh(torus.vertices, faces, step=None, keep_order=False).payload,
-        encode_base_mesh(soup_vertices, soup_faces, step=0.01, keep_order=True).payload,
+        encode_base_mesh(torus.vertices, extra, step=0.01, order="input").payload,
+        encode_base_mesh(torus.vertices, faces, step=None, order="canonical").payload,
+        encode_base_mesh(soup_vertices, soup_faces, step=0.01, order="input").payload,
+        encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices").payload,
     ]
 
 

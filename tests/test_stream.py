@@ -134,6 +134,7 @@ def test_encoder_rejects_bad_arguments(animation):
         (dict(tol=float("nan")), "tol"),
         (dict(tol=0.1, metric="l3"), "metric"),
         (dict(tol=0.1, segmenter="magic"), "segmenter"),
+        (dict(tol=0.1, order="faces"), "order"),
         (dict(tol=0.1, window=0), "window"),
         (dict(tol=0.1, window=4, base_frame_index=6), "base frame"),
     ]:
@@ -145,6 +146,37 @@ def test_encoder_rejects_bad_arguments(animation):
         encoder.finish()
     with pytest.raises(InvalidAnimationError, match="wrong shape"):
         Encoder(faces, n, tol=0.1).push(animation.vertices[0, :-1])
+
+
+def _triangles(faces):
+    """Faces as a sorted set of oriented triangles (each rotated to start at its smallest id)."""
+    faces = np.asarray(faces)
+    rolled = np.stack([np.roll(faces, -k, axis=1) for k in range(3)], axis=1)
+    best = rolled[np.arange(len(faces)), np.argmin(rolled[:, :, 0], axis=1)]
+    return sorted(map(tuple, best.tolist()))
+
+
+@pytest.mark.parametrize("order", ["input", "vertices", "canonical"])
+def test_order_modes_decode_the_same_triangles(order):
+    animation = rigid_bodies(3, 6, noise=0.002, seed=4)
+    shuffled = animation.faces[np.random.default_rng(0).permutation(len(animation.faces))]
+    animation = rtcodec.Animation(animation.vertices, shuffled, animation.fps)
+    data = rtcodec.encode(animation, tol=0.05, order=order)
+    decoded = rtcodec.decode(data, smooth=False)
+    if order == "canonical":
+        # The stream's vertices are the coder's: match them back through the base frame.
+        permutation = [int(np.argmin(np.abs(animation.vertices[0] - v).sum(axis=1))) for v in decoded.vertices[0]]
+        assert sorted(permutation) == list(range(animation.vertex_count))
+        vertices = animation.vertices[:, permutation]
+        faces = np.asarray(permutation)[decoded.faces]
+    else:
+        vertices, faces = animation.vertices, decoded.faces
+    assert metrics.max_error(vertices, decoded.vertices) <= 0.05
+    assert _triangles(faces) == _triangles(animation.faces)
+    if order == "input":
+        np.testing.assert_array_equal(decoded.faces, animation.faces)
+    else:
+        assert not np.array_equal(decoded.faces, animation.faces)
 
 
 def test_metadata_round_trips(animation):

@@ -24,6 +24,7 @@ EXPECTED_NAMES = {
     "two-windows",
     "l2",
     "valence-mesh",
+    "valence-vertex-order",
     "streamed-unknown-count",
 }
 

@@ -12,11 +12,11 @@ every DATA/anim/*/*.npz and the meshes of DATA/anim/*/*.glb (bind pose). Columns
   DracoPy reports no breakdown, and the 1-bit geometry costs almost nothing);
 - ``geo B``: our geometry at B bits, ``step = max extent / (2**B - 1)``; ``draco geo B``: Draco's
   size at B bits minus its 1-bit size;
-- ``order``: our cost of keeping the user's vertex and face order (keep_order=True minus False);
+- ``order``: our cost of keeping the user's vertex and face order (order="input" minus "canonical");
   ``draco order``: Draco ``preserve_order=True`` size minus its default size, at 11 bits;
 - ``ours KB`` / ``draco KB``: whole payload at 11 bits with the user's order kept (Draco:
   preserve_order=True); ``zstd idx KB``: zstd -19 of the int32 face index array alone;
-- ``enc`` / ``dec``: our median encode / decode seconds at 11 bits, keep_order=True.
+- ``enc`` / ``dec``: our median encode / decode seconds at 11 bits, order="input".
 """
 
 from __future__ import annotations
@@ -119,8 +119,8 @@ def main(argv=None) -> int:
     for name, v, f in meshes:
         n = len(v)
         per_v = 8.0 / n
-        canon = {b: encode_base_mesh(v, f, step=step_for(v, b), keep_order=False) for b in BITS}
-        kept, enc_s = timed(lambda v=v, f=f: encode_base_mesh(v, f, step=step_for(v, 11), keep_order=True),
+        canon = {b: encode_base_mesh(v, f, step=step_for(v, b), order="canonical") for b in BITS}
+        kept, enc_s = timed(lambda v=v, f=f: encode_base_mesh(v, f, step=step_for(v, 11), order="input"),
                             args.repeat)
         (pos, faces), dec_s = timed(lambda kept=kept, n=n, f=f: decode_base_mesh(
             kept.payload, max_vertex_count=n, max_face_count=len(f)), args.repeat)

@@ -107,6 +107,11 @@ def bending_strip(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
+def reversed_faces(animation: rtcodec.Animation) -> rtcodec.Animation:
+    """The same animation with its face list in reverse order."""
+    return rtcodec.Animation(animation.vertices, animation.faces[::-1].copy(), fps=animation.fps)
+
+
 def single_triangle() -> rtcodec.Animation:
     vertices = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]], dtype=np.float32)
     return rtcodec.Animation(vertices, np.array([[0, 1, 2]], dtype=np.int32), fps=30.0)
@@ -147,6 +152,9 @@ def vectors() -> list[Vector]:
                expect={("HEAD", "metric"): 1}),
         Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
                expect={("MESH", "mesh_codec"): 1}),
+        Vector("valence-vertex-order", "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh flags keep_order | canonical_faces)",
+               reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
+               expect={("MESH", "mesh_flags"): 5}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights) between linear keys", bending_strip(12), 0.002, raw,
                expect={("LABL", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTB", "key_interpolation"): 1}),
         Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
@@ -196,6 +204,8 @@ def chunk_fields(data: bytes) -> list[tuple[str, dict]]:
             position += struct.calcsize(fmt)
         if chunk.tag == b"MESH":
             fields["mesh_codec"] = payload[0]
+            if payload[0] == 1:  # valence: the base-mesh payload's flags byte (spec/base-mesh.md 2)
+                fields["mesh_flags"] = payload[2]
         out.append((chunk.header.name, fields))
     parser.finish()
     return out
@@ -208,6 +218,15 @@ def check_structure(vector: Vector, data: bytes) -> None:
         found = [fields[name] for chunk_tag, fields in chunks if chunk_tag == tag]
         if not found or any(v != value for v in found):
             raise SystemExit(f"{vector.name}: expected every {tag!r} chunk to have {name} = {value}, found {found}")
+
+
+def sorted_triangles(faces: np.ndarray) -> list[tuple[int, int, int]]:
+    """Oriented triangles, each rotated to start at its smallest index, sorted."""
+    rows = []
+    for face in np.asarray(faces).tolist():
+        k = face.index(min(face))
+        rows.append(tuple(face[k:] + face[:k]))
+    return sorted(rows)
 
 
 def check_tolerance(vector: Vector, decoded: np.ndarray) -> float:
@@ -352,8 +371,10 @@ def build_all() -> dict[str, bytes]:
         smoothed = decode_all_ways(data, smooth=True)
         error = check_tolerance(vector, plain.vertices)
         check_structure(vector, data)
-        if not np.array_equal(plain.faces, vector.animation.faces) and vector.options.get("mesh_codec") == "raw":
-            raise SystemExit(f"{vector.name}: raw mesh codec changed the faces")
+        if not np.array_equal(plain.faces, vector.animation.faces) and vector.options.get("order", "input") == "input":
+            raise SystemExit(f"{vector.name}: the faces changed although their order was to be kept")
+        if sorted_triangles(plain.faces) != sorted_triangles(vector.animation.faces):
+            raise SystemExit(f"{vector.name}: decoded triangles differ from the input's")
         files[f"{vector.name}.rtb"] = data
         files[f"{vector.name}.npz"] = npz_bytes(
             {"vertices": plain.vertices, "smoothed_vertices": smoothed.vertices, "faces": plain.faces, "fps": np.float64(plain.fps)}

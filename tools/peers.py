@@ -126,9 +126,12 @@ def rtcodec_available() -> bool:
     return hasattr(rtcodec, "encode") and hasattr(rtcodec, "decode")
 
 
-def sweep_rtcodec(animation, quick: bool, tols) -> Iterator[Point | Notice]:
+def sweep_rtcodec(animation, quick: bool, tols, *, order: str = "input", label: str = "rtcodec",
+                  unsmoothed: bool = True) -> Iterator[Point | Notice]:
+    """rtcodec at each tolerance (max metric), encoded with ``order``; points named ``label``, each
+    with its unsmoothed decode too when ``unsmoothed``."""
     if not rtcodec_available():
-        yield Notice("rtcodec", "not run: rtcodec.encode / rtcodec.decode do not exist yet")
+        yield Notice(label, "not run: rtcodec.encode / rtcodec.decode do not exist yet")
         return
     import io
 
@@ -140,14 +143,14 @@ def sweep_rtcodec(animation, quick: bool, tols) -> Iterator[Point | Notice]:
         try:
             if hasattr(rtcodec, "encode_to"):  # same bytes as encode(), plus the encoder's stats
                 sink = io.BytesIO()
-                encoder, encode_s = _timed(rtcodec.encode_to, animation, sink, tol=tol, metric="max")
+                encoder, encode_s = _timed(rtcodec.encode_to, animation, sink, tol=tol, metric="max", order=order)
                 data = sink.getvalue()
             else:
-                data, encode_s = _timed(rtcodec.encode, animation, tol=tol, metric="max")
+                data, encode_s = _timed(rtcodec.encode, animation, tol=tol, metric="max", order=order)
             smoothed, decode_s = _timed(rtcodec.decode, data)
-            unsmoothed = rtcodec.decode(data, smooth=False)
+            raw = rtcodec.decode(data, smooth=False) if unsmoothed else None
         except Exception as error:  # noqa: BLE001  report, keep sweeping: a failed point is a result too
-            yield Notice("rtcodec", f"tol {tol:g} failed: {type(error).__name__}: {error}")
+            yield Notice(label, f"tol {tol:g} failed: {type(error).__name__}: {error}")
             continue
         stats = {"tol": tol}
         windows = getattr(getattr(encoder, "stats", None), "windows", None)
@@ -162,13 +165,13 @@ def sweep_rtcodec(animation, quick: bool, tols) -> Iterator[Point | Notice]:
             stats["table_size"] = sum(w.table_size for w in windows)
             stats["small_size"] = sum(w.small_size for w in windows)
         yield Point(
-            "rtcodec",
+            label,
             f"tol {tol:g}",
             len(data),
             np.asarray(getattr(smoothed, "vertices", smoothed)),
             encode_s,
             decode_s,
-            unsmoothed=np.asarray(getattr(unsmoothed, "vertices", unsmoothed)),
+            unsmoothed=None if raw is None else np.asarray(getattr(raw, "vertices", raw)),
             stats=stats,
         )
 

@@ -70,6 +70,7 @@ class Measured:
     encode_s: float
     decode_fps: float
     stats: dict
+    faces_size: int = 0  # bytes charged for the faces (peers in NEEDS_FACES), included in size_bytes
 
 
 def load(name: str) -> Animation | str:
@@ -94,15 +95,24 @@ NEEDS_FACES = frozenset({"raw-f32+zstd", "quant+zstd", "meshopt-delta", "pca", "
 """Peers whose streams hold no connectivity: a file of theirs is charged for the faces (see below)."""
 
 
-def connectivity_size(animation: Animation) -> int:
-    """Bytes the faces take, in the user's vertex and face order, with rtcodec's own mesh coder
-    (Touma-Gotsman connectivity plus the order it restores): what a peer without connectivity must
-    add to be a self-contained file, as rtcodec is."""
+ORDER = "vertices"
+"""What every file of the main comparison keeps of the user's order: the vertex order (which an
+animation cache needs) but not the face order, as Draco does; rtcodec is encoded with this
+``order`` and the peers without connectivity are charged for faces coded the same way."""
+STRICT_ORDER = "input"
+"""The strict comparison: the user's face order kept too (rtcodec encoded again with it)."""
+STRICT_LABEL = "rtcodec (input order)"
+
+
+def connectivity_size(animation: Animation, order: str = ORDER) -> int:
+    """Bytes the faces take, with the user's vertex order and, as ``order`` says, face order, with
+    rtcodec's own mesh coder (Touma-Gotsman connectivity plus the order it restores): what a peer
+    without connectivity must add to be a self-contained file, as rtcodec is."""
     from rtcodec.mesh import encode_base_mesh
 
     if len(animation.faces) == 0:
         return 0
-    encoded = encode_base_mesh(animation.vertices[0], animation.faces, step=None, keep_order=True)
+    encoded = encode_base_mesh(animation.vertices[0], animation.faces, step=None, order=order)
     return encoded.connectivity_size + encoded.order_size
 
 
@@ -110,7 +120,8 @@ def measure(animation: Animation, codec: str, point: peers.Point, decoded: np.nd
     """One point; codecs in :data:`NEEDS_FACES` are charged ``faces_size`` bytes."""
     original = animation.vertices
     frames, vertices = animation.frame_count, animation.vertex_count
-    size = point.size_bytes + (faces_size if codec in NEEDS_FACES else 0)
+    charged = faces_size if codec in NEEDS_FACES else 0
+    size = point.size_bytes + charged
     return Measured(
         codec=codec,
         parameter=point.parameter,
@@ -124,6 +135,7 @@ def measure(animation: Animation, codec: str, point: peers.Point, decoded: np.nd
         encode_s=point.encode_s,
         decode_fps=frames / point.decode_s if point.decode_s > 0 else math.inf,
         stats=dict(point.stats),
+        faces_size=charged,
     )
 
 
@@ -138,10 +150,13 @@ def evaluate(name: str, animation: Animation, codec_names: list[str], quick: boo
     """Run the sweeps named in ``codec_names`` (peers and/or ``"rtcodec"``) and measure every point."""
     results, notices = [], []
     faces_size = connectivity_size(animation)
-    notices.append(f"{name}: peers without connectivity are charged {faces_size} bytes for the faces")
+    notices.append(f"{name}: peers without connectivity are charged {faces_size} bytes for the faces "
+                   f"({connectivity_size(animation, STRICT_ORDER)} with the user's face order)")
     sweeps = [(peer, peers.PEER_SWEEPS[peer]) for peer in codec_names if peer in peers.PEER_SWEEPS]
     if "rtcodec" in codec_names:
-        sweeps.append(("rtcodec", lambda a, q: peers.sweep_rtcodec(a, q, tolerances(name, a, q))))
+        sweeps.append(("rtcodec", lambda a, q: peers.sweep_rtcodec(a, q, tolerances(name, a, q), order=ORDER)))
+        sweeps.append((STRICT_LABEL, lambda a, q: peers.sweep_rtcodec(
+            a, q, tolerances(name, a, q), order=STRICT_ORDER, label=STRICT_LABEL, unsmoothed=False)))
     for label, sweep in sweeps:
         start = time.perf_counter()
         count = 0
@@ -187,7 +202,36 @@ def kg_ratio_rows(results: list[Measured]):
     """Rows of :func:`rate_ratios` for rtcodec (smoothed and unsmoothed) against all peers."""
     by_codec = curves(results)
     peer_curves = peer_families(results)
-    return {c: rate_ratios(by_codec[c], peer_curves, DEFAULT_KG_TARGETS) for c in by_codec if c.startswith("rtcodec")}
+    return {c: rate_ratios(by_codec[c], peer_curves, DEFAULT_KG_TARGETS) for c in by_codec if _is_main_rtcodec(c)}
+
+
+def _is_main_rtcodec(codec: str) -> bool:
+    return codec.startswith("rtcodec") and codec != STRICT_LABEL
+
+
+def recharged(results: list[Measured], animation: Animation, faces_size: int) -> list[Measured]:
+    """The peers' points with ``faces_size`` charged for the faces instead of what they carry."""
+    out = []
+    for r in results:
+        if r.codec.startswith("rtcodec") or r.codec not in NEEDS_FACES:
+            out.append(r)
+            continue
+        size = r.size_bytes - r.faces_size + faces_size
+        out.append(Measured(**{**r.__dict__, "size_bytes": size, "faces_size": faces_size,
+                               "bpvf": metrics.bits_per_vertex_frame(size, animation.vertex_count, animation.frame_count)}))
+    return out
+
+
+def strict_ratio_table(name: str, animation: Animation, results: list[Measured]) -> list[list]:
+    """Ratios with the user's face order kept by all: rtcodec encoded with it, peers charged for it."""
+    strict = [r for r in results if r.codec == STRICT_LABEL]
+    if not strict or not any(r.codec in NEEDS_FACES and r.faces_size for r in results):
+        return []
+    peer_results = recharged([r for r in results if not r.codec.startswith("rtcodec")], animation,
+                             connectivity_size(animation, STRICT_ORDER))
+    rows = rate_ratios(curves(strict)[STRICT_LABEL], peer_families(peer_results), DEFAULT_KG_TARGETS)
+    return [[name, row.distortion, row.rate, row.best_peer, row.best_peer_rate, row.ratio,
+             ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-"] for row in rows]
 
 
 # ---------------------------------------------------------------- output
@@ -263,7 +307,7 @@ def front_table(results: list[Measured]) -> str:
 def cheapest_table(results: list[Measured]) -> str:
     from rtcodec.baselines.rd import rate_at
 
-    by_codec = {**{c: p for c, p in curves(results).items() if c.startswith("rtcodec")}, **peer_families(results)}
+    by_codec = {**{c: p for c, p in curves(results).items() if _is_main_rtcodec(c)}, **peer_families(results)}
     rows = []
     for target in DEFAULT_KG_TARGETS:
         # drop unreached (nan) before sorting: nan breaks the order of everything around it
@@ -301,7 +345,7 @@ def plot(name: str, animation: Animation, results: list[Measured], path: Path) -
 
     figure, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.2), dpi=80)
     colours = plt.get_cmap("tab10")
-    for index, codec in enumerate(dict.fromkeys(r.codec for r in results)):
+    for index, codec in enumerate(dict.fromkeys(r.codec for r in results if r.codec != STRICT_LABEL)):
         mine = [r for r in results if r.codec == codec and r.kg > 0 and math.isfinite(r.snr_db)]
         if not mine:
             continue
@@ -337,18 +381,27 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     kind = "QUICK smoke run: few points" if quick else "full sweep"
     lines = [BEGIN, "", f"Generated {when} by `{command}` ({kind}, {elapsed_s:.0f} s on this machine).", ""]
-    ratio_rows = []
+    ratio_rows, strict_rows = [], []
     for name, animation, results in per_sequence:
         ratio_rows += ratio_table(name, results)
+        strict_rows += strict_ratio_table(name, animation, results)
     lines += ["### Target: rtcodec bpvf / best peer bpvf at equal KG error (target <= 0.5)", "",
-              ("Rates read off each codec's Pareto front by log-log interpolation (`rtcodec.baselines.rd`; PCA as one curve per motion mode); "
+              (f"Every file keeps the user's vertex order; faces come back as the same oriented triangles in the coder's order "
+               f"(rtcodec `order=\"{ORDER}\"`, as Draco does). Peers without connectivity are charged what rtcodec's mesh coder "
+               f"takes for the faces coded that way (see the notices). "
+               "Rates read off each codec's Pareto front by log-log interpolation (`rtcodec.baselines.rd`; PCA as one curve per motion mode); "
                "`bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
                "`unreached`: finer than the codec's finest point. "
-               "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk "
-               "with the faces in the user's order, headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
+               "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk, "
+               "headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
                "above 0.5 the target cannot be met with the base mesh coded as it is."), "",
               table(["sequence", "codec", "KG %", "bpvf", "how", "best peer", "peer bpvf", "how", "ratio", "<= 0.5", "floor"], ratio_rows)
               if ratio_rows else "rtcodec was not run (see notices).", ""]
+    if strict_rows:
+        lines += ["### The same with the user's face order kept", "",
+                  (f"rtcodec encoded again with `order=\"{STRICT_ORDER}\"` (faces in the user's order, corner rotation included); "
+                   "the peers without connectivity charged for faces coded that way; Draco's points unchanged (it reorders faces). "),
+                  "", table(["sequence", "KG %", "bpvf", "best peer", "peer bpvf", "ratio", "<= 0.5"], strict_rows), ""]
     for name, animation, results in per_sequence:
         if name == "chicken":
             lines += ["### Chicken beside the paper's table 1", "",

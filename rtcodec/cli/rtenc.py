@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scheduler", metavar="ADDRESS", help="encode windows as tasks on a Dask cluster (e.g. tcp://10.0.0.5:8786); needs pip install rtcodec[dask]")
     parser.add_argument("--base-frame", type=_non_negative_int, default=0, metavar="K", help="frame used as the base mesh (default 0; must lie in the first window)")
     parser.add_argument("--segmenter", choices=("grow", "paper"), default="grow", help="grow: region growing (default); paper: the paper's shrinking sets")
-    parser.add_argument("--canonical-order", action="store_true", help="store vertices in the base-mesh coder's order (smaller; decoded order differs from the input)")
+    parser.add_argument("--order", choices=("input", "vertices", "canonical"), default="input", help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither (smallest; decoded vertex order differs from the input)")
     parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
     parser.add_argument("--mesh", metavar="BASE", help="base mesh file with the faces, for .pc2 and .mdd inputs")
     parser.add_argument("--clip", metavar="NAME", help="glTF clip to bake: name or index (default: the first)")
@@ -196,8 +196,8 @@ def encode_main(args: argparse.Namespace) -> int:
         raise UsageError("the following arguments are required: -o/--output")
     if args.tol is None:
         raise UsageError("the following arguments are required: --tol")
-    if args.canonical_order and args.mesh_codec == "raw":
-        raise UsageError("--canonical-order needs the valence mesh codec")
+    if args.order == "canonical" and args.mesh_codec == "raw":
+        raise UsageError("--order canonical needs the valence mesh codec")
     check_output_free(args.output, args.force)
 
     started = time.perf_counter()
@@ -216,7 +216,7 @@ def encode_main(args: argparse.Namespace) -> int:
         window=args.window,
         base_frame_index=args.base_frame,
         segmenter=args.segmenter,
-        keep_order=not args.canonical_order,
+        order=args.order,
         mesh_codec=args.mesh_codec,
     )
     from ..api import encode_to

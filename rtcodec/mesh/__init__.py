@@ -5,6 +5,6 @@ unreferenced vertices) and its positions into self-contained bytes and back; the
 ``spec/base-mesh.md``. Arrays only: this package knows nothing of files or chunks.
 """
 
-from rtcodec.mesh.codec import EncodedBaseMesh, decode_base_mesh, encode_base_mesh
+from rtcodec.mesh.codec import ORDERS, EncodedBaseMesh, decode_base_mesh, encode_base_mesh
 
-__all__ = ["EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
+__all__ = ["ORDERS", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]

@@ -43,6 +43,12 @@ __all__ = ["FORMAT_VERSION", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh
 FORMAT_VERSION = 1
 FLAG_KEEP_ORDER = 1
 FLAG_LOSSLESS = 2
+FLAG_CANONICAL_FACES = 4
+ORDERS = ("input", "vertices", "canonical")
+"""What :func:`encode_base_mesh` keeps of the input's order: ``input`` vertices and faces (corner
+rotation included); ``vertices`` the vertex order, faces in the coder's order (each still the same
+oriented triangle, its corners possibly rotated) or in the input's, whichever costs less;
+``canonical`` neither."""
 # version, flags, coordinate_bits, reserved; 8 u32 counts; origin xyz + step (f64); 6 u32 section sizes
 _HEADER = struct.Struct("<BBBB8I4d6I")
 HEADER_SIZE = _HEADER.size
@@ -57,8 +63,8 @@ class EncodedBaseMesh:
 
     ``vertex_order[i]`` is the input vertex of decoded vertex ``i`` (identity when the order is kept).
     Sizes are bytes of ``payload``'s parts: ``connectivity_size`` = valence stream + copies +
-    remainder faces + welds, ``geometry_size`` = coordinates, ``order_size`` = the keep_order part
-    (0 without it); the 92-byte header is in none of them.
+    remainder faces + welds, ``geometry_size`` = coordinates, ``order_size`` = the order section
+    (0 with ``order="canonical"``); the 92-byte header is in none of them.
     """
 
     payload: bytes
@@ -200,19 +206,26 @@ def _code_weld_symbols(corner_welded, corner_copy, split_count) -> bytes:
 
 
 _WELD_CONTEXTS = 6
+WELD_MIN_SHARE = 0.01
+"""Below this share of merged vertices welding is not tried: its welds section costs more than it
+saves (the chicken and the cow each have one duplicate position; welded, their payloads were 26 and
+48 bytes larger) and trying it costs a second encode."""
 
 
 def _weld_context(used: int, split: int) -> int:
     return (min(2, used)) + (3 if used >= split else 0)
 
 
-def encode_base_mesh(positions, faces, *, step: float | None, keep_order: bool = True) -> EncodedBaseMesh:
+def encode_base_mesh(positions, faces, *, step: float | None, order: str = "input") -> EncodedBaseMesh:
     """Code one triangle mesh. ``step=None``: positions lossless as float32; else every coordinate
-    within ``step / 2`` of the input (grid origin = per-axis minimum). Every face round-trips exactly.
+    within ``step / 2`` of the input (grid origin = per-axis minimum). Every face round-trips
+    exactly, in the input's order or, as ``order`` (one of :data:`ORDERS`) allows, the coder's.
 
     Vertices at bit-identical positions are welded for coding when that makes the payload smaller
-    (both are tried when the mesh has such vertices).
+    (both are tried when welding merges at least :data:`WELD_MIN_SHARE` of the vertices).
     """
+    if order not in ORDERS:
+        raise InvalidArgumentError(describe("order", expected=" or ".join(ORDERS), found=order))
     pos, in_faces = _check_inputs(positions, faces, step)
     if pos.shape[0] > _U32_MAX or len(in_faces) > _U32_MAX:
         raise InvalidArgumentError(describe("vertex or face count", expected=f"<= {_U32_MAX}",
@@ -222,15 +235,16 @@ def encode_base_mesh(positions, faces, *, step: float | None, keep_order: bool =
     # Weld vertices at bit-identical input positions (float32 bits when lossless).
     weld_key = coords if step is None else np.ascontiguousarray(pos, dtype=np.float64).view(np.int64)
     weld_of_input, welded_rep = _weld(weld_key)
-    welded = _encode(pos, in_faces, step, keep_order, quantised, weld_of_input, welded_rep)
-    if len(welded_rep) == pos.shape[0]:
-        return welded
     identity = np.arange(pos.shape[0], dtype=np.int64)
-    plain = _encode(pos, in_faces, step, keep_order, quantised, identity, identity)
+    merged_count = pos.shape[0] - len(welded_rep)
+    if merged_count == 0 or merged_count < WELD_MIN_SHARE * pos.shape[0]:
+        return _encode(pos, in_faces, step, order, quantised, identity, identity)
+    welded = _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep)
+    plain = _encode(pos, in_faces, step, order, quantised, identity, identity)
     return welded if len(welded.payload) <= len(plain.payload) else plain
 
 
-def _encode(pos, in_faces, step, keep_order, quantised, weld_of_input, welded_rep) -> EncodedBaseMesh:
+def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) -> EncodedBaseMesh:
     vertex_count = pos.shape[0]
     face_count = len(in_faces)
     coords, origin, step_value, coordinate_bits, dequantised = quantised
@@ -325,31 +339,29 @@ def _encode(pos, in_faces, step, keep_order, quantised, weld_of_input, welded_re
         weld_bytes = struct.pack("<I", len(counts)) + counts + symbols
 
     order_bytes = b""
-    if keep_order:
-        user_order_canon = canonical_faces[face_perm]
-        rank = _first_appearance_rank(user_order_canon, vertex_count)
-        ranks_by_user = rank[input_to_canonical]
-        mapped = canonical_to_input[user_order_canon]
-        m, _ = _lexmin_rotation(mapped)
-        r = np.full(face_count, -1, np.int64)
-        for k in (2, 1, 0):
-            r = np.where((np.roll(mapped, -k, axis=1) == in_faces).all(axis=1), k, r)
-        if face_count and r.min() < 0:
-            raise RuntimeError("face permutation lost a face (bug)")
-        face_part = pack_uints_best(zigzag(np.diff(face_perm, prepend=-1) - 1))
-        vertex_part = pack_uints_best(zigzag(np.diff(ranks_by_user, prepend=-1) - 1))
-        rotation_part = _code_rotations((r - m) % 3) if face_count else b""
-        order_bytes = (_ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part))
-                       + face_part + vertex_part + rotation_part)
-        out_positions = dequantised
-        out_faces = in_faces.astype(np.int32)
-        vertex_order = np.arange(vertex_count, dtype=np.int64)
-    else:
+    faces_in_coder_order = False
+    if order == "canonical":
         out_positions = dequantised[canonical_to_input]
         out_faces = canonical_faces.astype(np.int32)
         vertex_order = canonical_to_input
+    else:
+        order_bytes = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces)
+        out_faces = in_faces.astype(np.int32)
+        if order == "vertices":
+            # The user's vertex order often follows the user's face order (exporters number vertices
+            # by first use): then restoring the face order too can cost less than the vertex order alone.
+            rank = _first_appearance_rank(canonical_faces, vertex_count)
+            vertex_part = pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
+            vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
+            if len(vertices_only) < len(order_bytes):
+                order_bytes = vertices_only
+                out_faces = canonical_to_input[canonical_faces].astype(np.int32)
+                faces_in_coder_order = True
+        out_positions = dequantised
+        vertex_order = np.arange(vertex_count, dtype=np.int64)
 
-    flags = (FLAG_KEEP_ORDER if keep_order else 0) | (FLAG_LOSSLESS if step is None else 0)
+    flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
+             | (FLAG_LOSSLESS if step is None else 0))
     header = _HEADER.pack(
         FORMAT_VERSION, flags, coordinate_bits, 0,
         vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
@@ -379,6 +391,24 @@ def _corrupt(what: str, field: str, offset: int, expected=None, found=None) -> C
     return CorruptDataError(describe(what, expected=expected, found=found, field=field, offset=offset))
 
 
+def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces) -> bytes:
+    """Section 9 restoring the input's vertex and face order (corner rotation included)."""
+    face_count, vertex_count = len(in_faces), len(canonical_to_input)
+    user_order_canon = canonical_faces[face_perm]
+    rank = _first_appearance_rank(user_order_canon, vertex_count)
+    mapped = canonical_to_input[user_order_canon]
+    m, _ = _lexmin_rotation(mapped)
+    r = np.full(face_count, -1, np.int64)
+    for k in (2, 1, 0):
+        r = np.where((np.roll(mapped, -k, axis=1) == in_faces).all(axis=1), k, r)
+    if face_count and r.min() < 0:
+        raise RuntimeError("face permutation lost a face (bug)")
+    face_part = pack_uints_best(zigzag(np.diff(face_perm, prepend=-1) - 1))
+    vertex_part = pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
+    rotation_part = _code_rotations((r - m) % 3) if face_count else b""
+    return _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
+
+
 def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: int) -> tuple[np.ndarray, np.ndarray]:
     """Decode a payload of :func:`encode_base_mesh`: (positions float64 (N, 3), faces int32 (F, 3)).
 
@@ -395,9 +425,12 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     if version != FORMAT_VERSION:
         raise UnsupportedVersionError(describe("base-mesh version", expected=FORMAT_VERSION, found=version,
                                                field="version", offset=0))
-    if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS) or reserved:
+    if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES) or reserved:
         raise _corrupt("unknown flag bits", "flags", 1, found=flags)
     keep_order = bool(flags & FLAG_KEEP_ORDER)
+    canonical_faces_flag = bool(flags & FLAG_CANONICAL_FACES)
+    if canonical_faces_flag and not keep_order:
+        raise _corrupt("canonical_faces flag without keep_order", "flags", 1, found=flags)
     lossless = bool(flags & FLAG_LOSSLESS)
     if vertex_count < 1:
         raise _corrupt("vertex count", "vertex_count", 4, expected=">= 1", found=0)
@@ -539,10 +572,16 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     face_part = order_data[p:p + face_size]
     vertex_part = order_data[p + face_size:p + face_size + vertex_size]
     rotation_part = order_data[p + face_size + vertex_size:]
-    face_perm = np.cumsum(unzigzag(unpack_uints_best(face_part, face_count, field="order.faces",
-                                                offset=order_off + p)) + 1) - 1
-    if face_count and not _is_permutation(face_perm, face_count):
-        raise _corrupt("face permutation", "order.faces", order_off + p)
+    if canonical_faces_flag:
+        if face_size or rotation_size:
+            raise _corrupt("face or rotation part with canonical faces", "order", order_off,
+                           expected="0 and 0", found=(face_size, rotation_size))
+        face_perm = np.arange(face_count, dtype=np.int64)
+    else:
+        face_perm = np.cumsum(unzigzag(unpack_uints_best(face_part, face_count, field="order.faces",
+                                                    offset=order_off + p)) + 1) - 1
+        if face_count and not _is_permutation(face_perm, face_count):
+            raise _corrupt("face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
     rank = _first_appearance_rank(user_order_canon, vertex_count)
     ranks_by_user = np.cumsum(unzigzag(unpack_uints_best(vertex_part, vertex_count, field="order.vertices",
@@ -556,7 +595,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     user_of_canonical[canonical_of_user] = np.arange(vertex_count)
     mapped = user_of_canonical[user_order_canon]
     rot_off = order_off + p + face_size + vertex_size
-    if face_count:
+    if face_count and not canonical_faces_flag:
         shifts = _decode_rotations(rotation_part, face_count, rot_off)
         m, _ = _lexmin_rotation(mapped)
         faces_out = _roll_rows(mapped, (shifts + m) % 3)

@@ -51,6 +51,7 @@ from ..format.constants import (
 )
 from ..format.framing import build_chunk, build_file_header, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
+from ..mesh.codec import ORDERS
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
@@ -335,8 +336,10 @@ class Encoder:
         base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``,
             which must lie in the first window.
         segmenter: ``"grow"`` (default) or ``"paper"``.
-        keep_order: decoded vertex order equals the input order (else the
-            base-mesh coder's canonical order; see ``vertex_order``).
+        order: what the decoded base mesh keeps of the input's order
+            (:data:`rtcodec.mesh.ORDERS`): ``"input"`` (default) vertices and faces;
+            ``"vertices"`` the vertex order, faces in the coder's order (smaller);
+            ``"canonical"`` neither (smallest; HEAD's ``vertex_order`` says so).
         mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
@@ -361,7 +364,7 @@ class Encoder:
         base=None,
         base_frame_index: int = 0,
         segmenter: str = "grow",
-        keep_order: bool = True,
+        order: str = "input",
         mesh_codec: str | None = None,
         metadata: dict | None = None,
         memory_budget_size: int = DEFAULT_MEMORY_BUDGET_SIZE,
@@ -375,6 +378,8 @@ class Encoder:
         self.vertex_count = int(vertex_count)
         self.faces = validate_faces(faces, self.vertex_count)
         split_budget(tol, metric, 1.0)  # validates tol and metric early
+        if order not in ORDERS:
+            raise InvalidArgumentError(describe("unknown order", expected=" or ".join(map(repr, ORDERS)), found=order))
         if segmenter not in ("grow", "paper"):
             raise InvalidArgumentError(describe("unknown segmenter", expected="'grow' or 'paper'", found=segmenter))
         if not math.isfinite(fps) or fps <= 0:
@@ -397,7 +402,7 @@ class Encoder:
         self.frame_count = frame_count
         self.window = int(window)
         self.segmenter = segmenter
-        self.keep_order = keep_order
+        self.order = order
         self.mesh_codec = mesh_codec
         self.metadata = dict(metadata or {})
         self.zstd_level = zstd_level
@@ -441,14 +446,14 @@ class Encoder:
         if codec == "valence":
             from ..mesh import encode_base_mesh
 
-            encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, keep_order=self.keep_order)
+            encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order)
             mesh = MeshRecord(MESH_CODEC_VALENCE, encoded.payload)
             self._base = np.asarray(encoded.positions, dtype=np.float64)
-            self._stream_order = None if self.keep_order else np.asarray(encoded.vertex_order)
+            self._stream_order = np.asarray(encoded.vertex_order) if self.order == "canonical" else None
             stream_faces = encoded.faces
         elif codec == "raw":
-            if not self.keep_order:
-                raise InvalidArgumentError("keep_order=False needs the valence mesh codec")
+            if self.order == "canonical":
+                raise InvalidArgumentError("order='canonical' needs the valence mesh codec")
             mesh = MeshRecord(MESH_CODEC_RAW, MeshRecord.raw_body(base, self.faces))
             self._base = base.astype(np.float32).astype(np.float64)
             stream_faces = self.faces

@@ -44,7 +44,23 @@ def _payloads():
         encode_base_mesh(torus.vertices, faces, step=None, order="canonical").payload,
         encode_base_mesh(soup_vertices, soup_faces, step=0.01, order="input").payload,
         encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices").payload,
+        _walk_payload(),
     ]
+
+
+def _walk_payload() -> bytes:
+    """order='vertices' on a sphere numbered along a walk and its faces shuffled: a walk-coded vertex part."""
+    from rtcodec.mesh.codec import _ORDER_HEADER, VERTEX_CODING_WALK
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    order = np.asarray(trimesh.graph.traversals(sphere.edges_unique, mode="bfs")[0])
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    faces = rank[sphere.faces][np.random.default_rng(2).permutation(len(sphere.faces))]
+    encoded = encode_base_mesh(sphere.vertices[order], faces, step=0.01, order="vertices")
+    face_size, _, _ = _ORDER_HEADER.unpack_from(encoded.payload, len(encoded.payload) - encoded.order_size)
+    assert face_size == 0 and encoded.payload[len(encoded.payload) - encoded.order_size + 12] == VERTEX_CODING_WALK
+    return encoded.payload
 
 
 PAYLOADS = _payloads()

@@ -474,6 +474,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: {animation.vertex_count} vertices x {animation.frame_count} frames", flush=True)
         if saved is not None:
             kept = [Measured(**point) for point in saved[name]]
+            if all("faces_size" in point for point in saved[name]):
+                # the mesh coder may have changed since the dump: charge today's bytes for the faces
+                kept = recharged(kept, animation, connectivity_size(animation))
+            else:
+                notices.append(f"{name}: peers' face charges kept from {args.from_json} (it does not record them)")
             # codec labels of a sweep: "rtcodec" also owns "rtcodec (unsmoothed)"; peers own theirs
             results = [m for m in kept if not any(m.codec.startswith(_label(c)) for c in rerun)]
             fresh, sequence_notices = evaluate(name, animation, rerun, args.quick, lambda m: print(m, flush=True))

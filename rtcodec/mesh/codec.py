@@ -37,6 +37,7 @@ from rtcodec.mesh.rangecoder import (
     small_uint_model,
 )
 from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
+from rtcodec.mesh.vertex_walk import decode_walk, encode_walk
 
 __all__ = ["FORMAT_VERSION", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
 
@@ -44,6 +45,8 @@ FORMAT_VERSION = 1
 FLAG_KEEP_ORDER = 1
 FLAG_LOSSLESS = 2
 FLAG_CANONICAL_FACES = 4
+VERTEX_CODING_RANKS = 0
+VERTEX_CODING_WALK = 1
 ORDERS = ("input", "vertices", "canonical")
 """What :func:`encode_base_mesh` keeps of the input's order: ``input`` vertices and faces (corner
 rotation included); ``vertices`` the vertex order, faces in the coder's order (each still the same
@@ -351,7 +354,9 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
             # The user's vertex order often follows the user's face order (exporters number vertices
             # by first use): then restoring the face order too can cost less than the vertex order alone.
             rank = _first_appearance_rank(canonical_faces, vertex_count)
-            vertex_part = pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
+            ranks = bytes((VERTEX_CODING_RANKS,)) + pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
+            walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(input_to_canonical, canonical_faces)
+            vertex_part = walk if len(walk) < len(ranks) else ranks
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
             if len(vertices_only) < len(order_bytes):
                 order_bytes = vertices_only
@@ -583,14 +588,27 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         if face_count and not _is_permutation(face_perm, face_count):
             raise _corrupt("face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
-    rank = _first_appearance_rank(user_order_canon, vertex_count)
-    ranks_by_user = np.cumsum(unzigzag(unpack_uints_best(vertex_part, vertex_count, field="order.vertices",
-                                                    offset=order_off + p + face_size)) + 1) - 1
-    if not _is_permutation(ranks_by_user, vertex_count):
-        raise _corrupt("vertex permutation", "order.vertices", order_off + p + face_size)
-    canonical_of_rank = np.empty(vertex_count, np.int64)
-    canonical_of_rank[rank] = np.arange(vertex_count)
-    canonical_of_user = canonical_of_rank[ranks_by_user]
+    vertex_off = order_off + p + face_size
+    coding = VERTEX_CODING_RANKS
+    if canonical_faces_flag:
+        if not vertex_part:
+            raise TruncatedError(describe("vertex coding byte", expected="1 byte", found="0 bytes",
+                                          field="order.vertices", offset=vertex_off))
+        coding, vertex_part, vertex_off = vertex_part[0], vertex_part[1:], vertex_off + 1
+        if coding not in (VERTEX_CODING_RANKS, VERTEX_CODING_WALK):
+            raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
+    if coding == VERTEX_CODING_WALK:
+        canonical_of_user = decode_walk(vertex_part, canonical_faces, vertex_count, field="order.vertices",
+                                        offset=vertex_off)
+    else:
+        rank = _first_appearance_rank(user_order_canon, vertex_count)
+        ranks_by_user = np.cumsum(unzigzag(unpack_uints_best(vertex_part, vertex_count, field="order.vertices",
+                                                        offset=vertex_off)) + 1) - 1
+        if not _is_permutation(ranks_by_user, vertex_count):
+            raise _corrupt("vertex permutation", "order.vertices", vertex_off)
+        canonical_of_rank = np.empty(vertex_count, np.int64)
+        canonical_of_rank[rank] = np.arange(vertex_count)
+        canonical_of_user = canonical_of_rank[ranks_by_user]
     user_of_canonical = np.empty(vertex_count, np.int64)
     user_of_canonical[canonical_of_user] = np.arange(vertex_count)
     mapped = user_of_canonical[user_order_canon]

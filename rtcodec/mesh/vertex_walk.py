@@ -1,0 +1,135 @@
+"""The user's vertex order as a walk over the decoded mesh (spec/base-mesh.md, section 9.1).
+
+Exporters number vertices along a walk over the surface: on the horse 75% of consecutive vertices
+share an edge. Coding each vertex as "the j-th not yet placed neighbour of the vertex placed just
+before" (or of one placed up to :data:`BACK_COUNT` + 1 steps before), and only the rest as a jump,
+takes 42% fewer bytes than ranks on the horse and the cow, 28% on the chicken.
+
+``sequence[u]`` is the canonical vertex that becomes output vertex ``u``; :func:`encode_walk` and
+:func:`decode_walk` turn it into a range-coded stream and back, given the canonical faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtcodec.errors import CorruptDataError, describe
+from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
+
+__all__ = ["BACK_COUNT", "CANDIDATE_COUNT", "decode_walk", "encode_walk", "neighbour_lists"]
+
+CANDIDATE_COUNT = 16
+"""Candidates of one step: the first (smallest canonical ids) not yet placed neighbours."""
+BACK_COUNT = 32
+"""Back symbols 0..31 name the vertex placed k = 2..33 steps before; symbol 32 is a jump."""
+_JUMP_CONTEXTS = 20
+
+
+def neighbour_lists(faces: np.ndarray, vertex_count: int) -> tuple[list[int], list[int]]:
+    """CSR ``(start, neighbours)``: the distinct other vertices sharing a face with ``v`` are
+    ``neighbours[start[v]:start[v + 1]]``, in increasing order."""
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2], faces[:, 1], faces[:, 2], faces[:, 0]])
+    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0], faces[:, 0], faces[:, 1], faces[:, 2]])
+    keep = a != b
+    pairs = np.unique(a[keep] * vertex_count + b[keep])
+    start = np.searchsorted(pairs // vertex_count, np.arange(vertex_count + 1))
+    return start.tolist(), (pairs % vertex_count).tolist()
+
+
+class _Models:
+    def __init__(self) -> None:
+        self.hit = [AdaptiveModel(2) for _ in range(3)]
+        self.index = [AdaptiveModel(max(m, 1)) for m in range(CANDIDATE_COUNT + 1)]
+        self.back = AdaptiveModel(BACK_COUNT + 1)
+        self.jump = [small_uint_model() for _ in range(_JUMP_CONTEXTS)]
+
+
+def _open(start, neighbours, placed, v) -> list[int]:
+    """The first :data:`CANDIDATE_COUNT` neighbours of ``v`` not yet placed."""
+    out = []
+    for w in neighbours[start[v]:start[v + 1]]:
+        if not placed[w]:
+            out.append(w)
+            if len(out) == CANDIDATE_COUNT:
+                break
+    return out
+
+
+def encode_walk(sequence: np.ndarray, faces: np.ndarray) -> bytes:
+    """Code the permutation ``sequence`` (output vertex -> canonical vertex) over ``faces``."""
+    sequence = [int(c) for c in sequence]
+    vertex_count = len(sequence)
+    start, neighbours = neighbour_lists(faces, vertex_count)
+    placed = [False] * vertex_count
+    models = _Models()
+    enc = RangeEncoder()
+    jump_ctx = 0
+    for u, c in enumerate(sequence):
+        if u:
+            candidates = _open(start, neighbours, placed, sequence[u - 1])
+            if candidates:
+                hit_model = models.hit[min(len(candidates), 3) - 1]
+                if c in candidates:
+                    enc.encode(hit_model, 1)
+                    enc.encode(models.index[len(candidates)], candidates.index(c))
+                    placed[c] = True
+                    continue
+                enc.encode(hit_model, 0)
+        back_symbol = BACK_COUNT
+        for k in range(2, min(u, BACK_COUNT + 1) + 1):
+            candidates = _open(start, neighbours, placed, sequence[u - k])
+            if c in candidates:
+                back_symbol = k - 2
+                break
+        enc.encode(models.back, back_symbol)
+        if back_symbol < BACK_COUNT:
+            enc.encode(models.index[len(candidates)], candidates.index(c))
+        else:
+            delta = c - (sequence[u - 1] if u else 0)
+            z = 2 * delta if delta >= 0 else -2 * delta - 1
+            enc.encode_small_uint(models.jump[jump_ctx], z)
+            jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
+        placed[c] = True
+    return enc.finish()
+
+
+def decode_walk(data: bytes, faces: np.ndarray, vertex_count: int, *, field: str, offset: int) -> np.ndarray:
+    """Inverse of :func:`encode_walk`; raises CorruptDataError (or TruncatedError) on bad bytes."""
+    start, neighbours = neighbour_lists(faces, vertex_count)
+    placed = [False] * vertex_count
+    models = _Models()
+    dec = RangeDecoder(data, field=field, offset=offset)
+    sequence = [0] * vertex_count
+    jump_ctx = 0
+
+    def corrupt(what: str, u: int) -> CorruptDataError:
+        return CorruptDataError(describe(what, field=field, offset=offset + dec.pos, found=f"output vertex {u}"))
+
+    for u in range(vertex_count):
+        c = -1
+        if u:
+            candidates = _open(start, neighbours, placed, sequence[u - 1])
+            if candidates and dec.decode(models.hit[min(len(candidates), 3) - 1]):
+                c = candidates[dec.decode(models.index[len(candidates)])]
+        if c < 0:
+            back_symbol = dec.decode(models.back)
+            if back_symbol < BACK_COUNT:
+                k = back_symbol + 2
+                if k > u:
+                    raise corrupt("walk steps back before the first vertex", u)
+                candidates = _open(start, neighbours, placed, sequence[u - k])
+                if not candidates:
+                    raise corrupt("walk steps back to a vertex without open neighbours", u)
+                c = candidates[dec.decode(models.index[len(candidates)])]
+            else:
+                z = dec.decode_small_uint(models.jump[jump_ctx])
+                jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
+                c = (sequence[u - 1] if u else 0) + ((z >> 1) ^ -(z & 1))
+                if not 0 <= c < vertex_count or placed[c]:
+                    raise corrupt("walk jumps outside the mesh or to a placed vertex", u)
+        placed[c] = True
+        sequence[u] = c
+    if dec.consumed_size != len(data):
+        raise CorruptDataError(describe("vertex walk has unread bytes", field=field, offset=offset))
+    return np.asarray(sequence, np.int64)

@@ -463,7 +463,8 @@ def main(argv: list[str] | None = None) -> int:
         notices.append("rtcodec: rtcodec.encode / rtcodec.decode do not exist yet; only peers were measured")
     saved = json.loads(Path(args.from_json).read_text()) if args.from_json else None
     if saved is not None:
-        notices = list(saved.get("_notices", []))
+        # the face charges are measured again below (the mesh coder may have changed)
+        notices = [n for n in saved.get("_notices", []) if "peers without connectivity are charged" not in n]
         names = [n for n in names if n in saved]
     for name in names:
         animation = load(name)

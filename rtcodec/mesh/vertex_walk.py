@@ -32,9 +32,10 @@ def neighbour_lists(faces: np.ndarray, vertex_count: int) -> tuple[list[int], li
     a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2], faces[:, 1], faces[:, 2], faces[:, 0]])
     b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0], faces[:, 0], faces[:, 1], faces[:, 2]])
     keep = a != b
-    pairs = np.unique(a[keep] * vertex_count + b[keep])
-    start = np.searchsorted(pairs // vertex_count, np.arange(vertex_count + 1))
-    return start.tolist(), (pairs % vertex_count).tolist()
+    n = np.uint64(vertex_count)  # a * n + b < 2**64 for any u32 vertex count
+    pairs = np.unique(a[keep].astype(np.uint64) * n + b[keep].astype(np.uint64))
+    start = np.searchsorted(pairs // n, np.arange(vertex_count + 1, dtype=np.uint64))
+    return start.tolist(), (pairs % n).tolist()
 
 
 class _Models:

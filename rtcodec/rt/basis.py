@@ -214,16 +214,27 @@ class RigidBasis:
         window frames ``frames`` (default all), held or interpolated as the keys say."""
         frame_range = np.arange(self.frame_count)[frames if frames is not None else slice(None)]
         relative = self.base[vertices] - self.pivots[pieces]
-        if self.linear:
-            used, which = np.unique(pieces, return_inverse=True)  # Rodrigues once per used piece and frame
+        used, which = np.unique(pieces, return_inverse=True)
+        if self.linear:  # Rodrigues once per used piece and frame
             rotvecs, translations = self.frame_transforms(used)
-            rotations = rotation_matrices(rotvecs[frame_range])[:, which]
-            shift = translations[frame_range][:, which]
+            rotations = rotation_matrices(rotvecs[frame_range])
+            shift = translations[frame_range]
         else:  # held keys: Rodrigues once per key (the segmenter calls reconstruct per block of frames)
-            keys = self.key_index_per_frame()[frame_range][:, pieces]  # (F', n)
+            keys = self.key_index_per_frame()[frame_range][:, used]  # (F', U)
             rotations = rotation_matrices(self.rotvecs)[keys]
             shift = self.translations[keys]
-        return np.einsum("fvij,vj->fvi", rotations, relative) + self.pivots[pieces][None] + shift
+        shift = shift + self.pivots[used][None]
+        # One piece at a time: gathering a (F', n, 3, 3) matrix per vertex cost more than the products.
+        out = np.empty((frame_range.size, len(relative), 3))
+        order = np.argsort(which, kind="stable")
+        bounds = np.searchsorted(which[order], np.arange(len(used) + 1))
+        for u in range(len(used)):
+            members = order[bounds[u]:bounds[u + 1]]
+            rel = relative[members]  # (n_u, 3)
+            rot = rotations[:, u]  # (F', 3, 3)
+            out[:, members] = (rot[:, None, :, 0] * rel[None, :, 0, None] + rot[:, None, :, 1] * rel[None, :, 1, None]
+                               + rot[:, None, :, 2] * rel[None, :, 2, None]) + shift[:, u, None]
+        return out
 
     def reconstruct(self, frames: slice | None = None) -> np.ndarray:
         """float64 ``(F', N, 3)``: the unsmoothed approximation for window frames ``frames``."""

@@ -90,7 +90,8 @@ def test_head_round_trip(header):
         ({"vertex_order": 2}, UnsupportedVersionError),
         ({"base_frame_index": 5}, CorruptDataError),  # frame_count 5
         ({"vertex_count": (1 << 24) + 1}, LimitExceededError),
-        ({"frame_count": (1 << 24) + 1}, LimitExceededError),
+        ({"frame_count": (1 << 20) + 1}, LimitExceededError),
+        ({"frame_count": 1 << 20, "vertex_count": 342}, LimitExceededError),  # output 4.0 GiB + 16 MiB
     ],
 )
 def test_head_rejects_bad_fields(changes, error):
@@ -169,6 +170,13 @@ def test_label_rejects_inconsistent_labels(labels, piece_count):
     record = LabelRecord(0, 2, labels.astype(np.int32), piece_count=piece_count)
     with pytest.raises(CorruptDataError):
         LabelRecord.from_payload(record.to_payload(), 4, DEFAULT_LIMITS)
+
+
+def test_label_window_end_is_checked_against_the_output_limit():
+    record = LabelRecord(1000, 24, np.zeros(4, np.int32), piece_count=1)
+    LabelRecord.from_payload(record.to_payload(), 4, Limits(max_output_size=1024 * 4 * 12))
+    with pytest.raises(LimitExceededError, match="decoded output"):
+        LabelRecord.from_payload(record.to_payload(), 4, Limits(max_output_size=1024 * 4 * 12 - 1))
 
 
 def test_label_small_count_must_match():

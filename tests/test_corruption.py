@@ -169,7 +169,8 @@ def _with_head(data: bytes, **changes) -> bytes:
     return _replace_chunk(data, TAG_HEAD, head)
 
 
-HUGE_LIMITS = Limits(max_vertex_count=1 << 32, max_face_count=1 << 32, max_chunk_size=1 << 41, max_total_decoded_size=1 << 42)
+HUGE_LIMITS = Limits(max_vertex_count=1 << 32, max_face_count=1 << 32, max_chunk_size=1 << 41, max_total_decoded_size=1 << 42,
+                     max_output_size=1 << 50)
 
 
 @pytest.mark.parametrize("name", ["two-bodies-rigid", "valence-mesh"])

@@ -124,6 +124,7 @@ class StreamHeader:
         frame_count = None if raw.frame_count == UNKNOWN_FRAME_COUNT else raw.frame_count
         if frame_count is not None:
             limits.check("frame_count", frame_count, "max_frame_count", chunk=name, field="frame_count")
+            limits.check_output(frame_count, raw.vertex_count, chunk=name, field="frame_count")
         _finite_positive(raw.fps, name, "fps")
         _finite_positive(raw.tol, name, "tol", allow_zero=True)
         metrics = {code: metric for metric, code in METRIC_CODES.items()}
@@ -248,6 +249,7 @@ class LabelRecord:
             raise CorruptDataError(describe("window without frames", expected=">= 1", found=0, chunk=name, field="frame_count"))
         limits.check("window frame_count", raw.frame_count, "max_frame_count", chunk=name, field="frame_count")
         limits.check("window end frame", raw.first_frame + raw.frame_count, "max_frame_count", chunk=name, field="first_frame")
+        limits.check_output(raw.first_frame + raw.frame_count, vertex_count, chunk=name, field="frame_count")
         if raw.piece_count > vertex_count or raw.small_count > vertex_count:
             raise CorruptDataError(describe("more pieces or small vertices than vertices", expected=f"<= {vertex_count}", found=f"{raw.piece_count} pieces, {raw.small_count} small", chunk=name, field="piece_count"))
         stored, used = unpack_uints(data, _LABL.sizeof(), vertex_count, chunk=name, field="labels")

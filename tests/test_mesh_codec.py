@@ -367,3 +367,23 @@ def test_vertex_order_alone_costs_less_than_the_input_order_and_its_flags_are_ch
 def test_unknown_order_is_an_invalid_argument():
     with pytest.raises(InvalidArgumentError, match="order"):
         encode_base_mesh(np.eye(3), [[0, 1, 2]], step=0.1, order="faces")
+
+
+def test_faces_in_a_surface_walk_order_are_coded_as_a_walk_and_its_flag_is_checked():
+    from rtcodec.errors import CorruptDataError
+    from rtcodec.mesh.codec import FLAG_CANONICAL_FACES, FLAG_FACE_WALK, FLAG_KEEP_ORDER
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    faces = np.asarray(sphere.faces)
+    order = np.asarray(trimesh.graph.traversals(sphere.face_adjacency, mode="dfs")[0])
+    walked = check_round_trip(sphere.vertices, faces[order], 1e-3, "input")
+    assert walked.payload[1] & FLAG_FACE_WALK
+    shuffled = check_round_trip(sphere.vertices, faces[np.random.default_rng(1).permutation(len(faces))], 1e-3, "input")
+    assert not shuffled.payload[1] & FLAG_FACE_WALK  # a random order: its deltas are shorter
+    assert walked.order_size < 0.8 * shuffled.order_size
+    limits = dict(max_vertex_count=len(sphere.vertices), max_face_count=len(faces))
+    for flags in (walked.payload[1] & ~FLAG_KEEP_ORDER, walked.payload[1] | FLAG_CANONICAL_FACES):
+        bad = bytearray(walked.payload)
+        bad[1] = flags
+        with pytest.raises(CorruptDataError):
+            decode_base_mesh(bytes(bad), **limits)

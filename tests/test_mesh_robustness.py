@@ -45,7 +45,19 @@ def _payloads():
         encode_base_mesh(soup_vertices, soup_faces, step=0.01, order="input").payload,
         encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices").payload,
         _walk_payload(),
+        _face_walk_payload(),
     ]
+
+
+def _face_walk_payload() -> bytes:
+    """order='input' on a sphere whose faces come in a depth-first order: a walk-coded face part."""
+    from rtcodec.mesh.codec import FLAG_FACE_WALK
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    order = np.asarray(trimesh.graph.traversals(sphere.face_adjacency, mode="dfs")[0])
+    payload = encode_base_mesh(sphere.vertices, sphere.faces[order], step=0.01, order="input").payload
+    assert payload[1] & FLAG_FACE_WALK
+    return payload
 
 
 def _walk_payload() -> bytes:

@@ -37,7 +37,7 @@ from rtcodec.mesh.rangecoder import (
     small_uint_model,
 )
 from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
-from rtcodec.mesh.vertex_walk import decode_walk, encode_walk
+from rtcodec.mesh.walk import decode_walk, encode_walk, face_neighbours, vertex_neighbours
 
 __all__ = ["FORMAT_VERSION", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
 
@@ -47,6 +47,7 @@ FLAG_LOSSLESS = 2
 FLAG_CANONICAL_FACES = 4
 VERTEX_CODING_RANKS = 0
 VERTEX_CODING_WALK = 1
+FLAG_FACE_WALK = 8
 ORDERS = ("input", "vertices", "canonical")
 """What :func:`encode_base_mesh` keeps of the input's order: ``input`` vertices and faces (corner
 rotation included); ``vertices`` the vertex order, faces in the coder's order (each still the same
@@ -342,31 +343,31 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         weld_bytes = struct.pack("<I", len(counts)) + counts + symbols
 
     order_bytes = b""
-    faces_in_coder_order = False
+    faces_in_coder_order = face_walk = False
     if order == "canonical":
         out_positions = dequantised[canonical_to_input]
         out_faces = canonical_faces.astype(np.int32)
         vertex_order = canonical_to_input
     else:
-        order_bytes = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces)
+        order_bytes, face_walk = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces)
         out_faces = in_faces.astype(np.int32)
         if order == "vertices":
             # The user's vertex order often follows the user's face order (exporters number vertices
             # by first use): then restoring the face order too can cost less than the vertex order alone.
             rank = _first_appearance_rank(canonical_faces, vertex_count)
             ranks = bytes((VERTEX_CODING_RANKS,)) + pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
-            walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(input_to_canonical, canonical_faces)
+            walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count))
             vertex_part = walk if len(walk) < len(ranks) else ranks
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
             if len(vertices_only) < len(order_bytes):
                 order_bytes = vertices_only
                 out_faces = canonical_to_input[canonical_faces].astype(np.int32)
-                faces_in_coder_order = True
+                faces_in_coder_order, face_walk = True, False
         out_positions = dequantised
         vertex_order = np.arange(vertex_count, dtype=np.int64)
 
     flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
-             | (FLAG_LOSSLESS if step is None else 0))
+             | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0))
     header = _HEADER.pack(
         FORMAT_VERSION, flags, coordinate_bits, 0,
         vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
@@ -396,8 +397,9 @@ def _corrupt(what: str, field: str, offset: int, expected=None, found=None) -> C
     return CorruptDataError(describe(what, expected=expected, found=found, field=field, offset=offset))
 
 
-def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces) -> bytes:
-    """Section 9 restoring the input's vertex and face order (corner rotation included)."""
+def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces) -> tuple[bytes, bool]:
+    """Section 9 restoring the input's vertex and face order (corner rotation included), and
+    whether its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter."""
     face_count, vertex_count = len(in_faces), len(canonical_to_input)
     user_order_canon = canonical_faces[face_perm]
     rank = _first_appearance_rank(user_order_canon, vertex_count)
@@ -409,9 +411,15 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
     if face_count and r.min() < 0:
         raise RuntimeError("face permutation lost a face (bug)")
     face_part = pack_uints_best(zigzag(np.diff(face_perm, prepend=-1) - 1))
+    face_walk = False
+    if face_count:
+        walk = encode_walk(face_perm, face_neighbours(canonical_faces))
+        face_walk = len(walk) < len(face_part)
+        face_part = walk if face_walk else face_part
     vertex_part = pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
     rotation_part = _code_rotations((r - m) % 3) if face_count else b""
-    return _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
+    section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
+    return section, face_walk
 
 
 def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -430,12 +438,15 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     if version != FORMAT_VERSION:
         raise UnsupportedVersionError(describe("base-mesh version", expected=FORMAT_VERSION, found=version,
                                                field="version", offset=0))
-    if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES) or reserved:
+    if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK) or reserved:
         raise _corrupt("unknown flag bits", "flags", 1, found=flags)
     keep_order = bool(flags & FLAG_KEEP_ORDER)
     canonical_faces_flag = bool(flags & FLAG_CANONICAL_FACES)
+    face_walk = bool(flags & FLAG_FACE_WALK)
     if canonical_faces_flag and not keep_order:
         raise _corrupt("canonical_faces flag without keep_order", "flags", 1, found=flags)
+    if face_walk and (not keep_order or canonical_faces_flag or face_count == 0):
+        raise _corrupt("face_walk flag without a face part", "flags", 1, found=flags)
     lossless = bool(flags & FLAG_LOSSLESS)
     if vertex_count < 1:
         raise _corrupt("vertex count", "vertex_count", 4, expected=">= 1", found=0)
@@ -582,6 +593,9 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             raise _corrupt("face or rotation part with canonical faces", "order", order_off,
                            expected="0 and 0", found=(face_size, rotation_size))
         face_perm = np.arange(face_count, dtype=np.int64)
+    elif face_walk:
+        face_perm = decode_walk(face_part, face_neighbours(canonical_faces), face_count, field="order.faces",
+                                offset=order_off + p)
     else:
         face_perm = np.cumsum(unzigzag(unpack_uints_best(face_part, face_count, field="order.faces",
                                                     offset=order_off + p)) + 1) - 1
@@ -598,8 +612,8 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         if coding not in (VERTEX_CODING_RANKS, VERTEX_CODING_WALK):
             raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
     if coding == VERTEX_CODING_WALK:
-        canonical_of_user = decode_walk(vertex_part, canonical_faces, vertex_count, field="order.vertices",
-                                        offset=vertex_off)
+        canonical_of_user = decode_walk(vertex_part, vertex_neighbours(canonical_faces, vertex_count), vertex_count,
+                                        field="order.vertices", offset=vertex_off)
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
         ranks_by_user = np.cumsum(unzigzag(unpack_uints_best(vertex_part, vertex_count, field="order.vertices",

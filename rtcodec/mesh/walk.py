@@ -87,10 +87,12 @@ def encode_walk(sequence: np.ndarray, lists: tuple[list[int], list[int]]) -> byt
     sequence = [int(c) for c in sequence]
     start, neighbours = lists
     placed = [False] * len(sequence)
+    position = [-1] * len(sequence)  # where each placed item was placed
     models = _Models()
     enc = RangeEncoder()
     jump_ctx = 0
     for u, c in enumerate(sequence):
+        position[c] = u
         if u:
             candidates = _open(start, neighbours, placed, sequence[u - 1])
             if candidates:
@@ -102,7 +104,11 @@ def encode_walk(sequence: np.ndarray, lists: tuple[list[int], list[int]]) -> byt
                     continue
                 enc.encode(hit_model, 0)
         back_symbol = BACK_COUNT
-        for k in range(2, min(u, BACK_COUNT + 1) + 1):
+        # Only c's placed neighbours can list c (neighbour lists are symmetric): try them by step.
+        steps = sorted(u - position[w] for w in neighbours[start[c]:start[c + 1]] if 0 <= position[w] < u - 1)
+        for k in steps:
+            if k > BACK_COUNT + 1:
+                break
             candidates = _open(start, neighbours, placed, sequence[u - k])
             if c in candidates:
                 back_symbol = k - 2

@@ -355,7 +355,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
             # The user's vertex order often follows the user's face order (exporters number vertices
             # by first use): then restoring the face order too can cost less than the vertex order alone.
             rank = _first_appearance_rank(canonical_faces, vertex_count)
-            ranks = bytes((VERTEX_CODING_RANKS,)) + pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
+            ranks = bytes((VERTEX_CODING_RANKS,)) + _pack_permutation(rank[input_to_canonical])
             walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count))
             vertex_part = walk if len(walk) < len(ranks) else ranks
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
@@ -397,6 +397,19 @@ def _corrupt(what: str, field: str, offset: int, expected=None, found=None) -> C
     return CorruptDataError(describe(what, expected=expected, found=found, field=field, offset=offset))
 
 
+def _pack_permutation(values: np.ndarray) -> bytes:
+    """An ``ints`` part of section 9: ``zigzag(values[i] - values[i - 1] - 1)`` with ``values[-1] = -1``."""
+    return pack_uints_best(zigzag(np.diff(values, prepend=-1) - 1))
+
+
+def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: int) -> np.ndarray:
+    """Inverse of :func:`_pack_permutation`; the values MUST be a permutation of ``0 .. count - 1``."""
+    values = np.cumsum(unzigzag(unpack_uints_best(data, count, field=field, offset=offset)) + 1) - 1
+    if count and not _is_permutation(values, count):
+        raise _corrupt(what, field, offset)
+    return values
+
+
 def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces) -> tuple[bytes, bool]:
     """Section 9 restoring the input's vertex and face order (corner rotation included), and
     whether its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter."""
@@ -410,13 +423,13 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
         r = np.where((np.roll(mapped, -k, axis=1) == in_faces).all(axis=1), k, r)
     if face_count and r.min() < 0:
         raise RuntimeError("face permutation lost a face (bug)")
-    face_part = pack_uints_best(zigzag(np.diff(face_perm, prepend=-1) - 1))
+    face_part = _pack_permutation(face_perm)
     face_walk = False
     if face_count:
         walk = encode_walk(face_perm, face_neighbours(canonical_faces))
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
-    vertex_part = pack_uints_best(zigzag(np.diff(rank[input_to_canonical], prepend=-1) - 1))
+    vertex_part = _pack_permutation(rank[input_to_canonical])
     rotation_part = _code_rotations((r - m) % 3) if face_count else b""
     section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
     return section, face_walk
@@ -597,10 +610,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         face_perm = decode_walk(face_part, face_neighbours(canonical_faces), face_count, field="order.faces",
                                 offset=order_off + p)
     else:
-        face_perm = np.cumsum(unzigzag(unpack_uints_best(face_part, face_count, field="order.faces",
-                                                    offset=order_off + p)) + 1) - 1
-        if face_count and not _is_permutation(face_perm, face_count):
-            raise _corrupt("face permutation", "order.faces", order_off + p)
+        face_perm = _unpack_permutation(face_part, face_count, "face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
     vertex_off = order_off + p + face_size
     coding = VERTEX_CODING_RANKS
@@ -616,10 +626,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
                                         field="order.vertices", offset=vertex_off)
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
-        ranks_by_user = np.cumsum(unzigzag(unpack_uints_best(vertex_part, vertex_count, field="order.vertices",
-                                                        offset=vertex_off)) + 1) - 1
-        if not _is_permutation(ranks_by_user, vertex_count):
-            raise _corrupt("vertex permutation", "order.vertices", vertex_off)
+        ranks_by_user = _unpack_permutation(vertex_part, vertex_count, "vertex permutation", "order.vertices", vertex_off)
         canonical_of_rank = np.empty(vertex_count, np.int64)
         canonical_of_rank[rank] = np.arange(vertex_count)
         canonical_of_user = canonical_of_rank[ranks_by_user]

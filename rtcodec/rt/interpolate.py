@@ -26,6 +26,8 @@ the whole tolerance, covers the rest).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .basis import RigidBasis, nearest_equivalent, rotation_matrices, rotation_vectors
@@ -175,7 +177,7 @@ def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, me
     """
     f, p = basis.frame_count, basis.piece_count
     if p == 0 or f < 2:
-        return RigidBasis(**{**basis.__dict__, "linear": True})
+        return replace(basis, linear=True)
     every_vertex = _Pieces(basis, frames, tol_squared, metric)
     rotvecs, translations, worst = _candidates(basis, frames, every_vertex)
     pieces = every_vertex
@@ -253,19 +255,8 @@ def _basis_of(basis: RigidBasis, is_key: np.ndarray, key_rotvecs: np.ndarray, ke
     """``basis``'s pieces with linear keys where ``is_key`` ``(F, P)``, of the values ``(F, P, 3)`` there."""
     key_pieces, key_frames = np.nonzero(is_key.T)  # piece-major, frames ascending
     counts = np.bincount(key_pieces, minlength=basis.piece_count)
-    return RigidBasis(
-        base=basis.base,
-        frame_count=basis.frame_count,
-        labels=basis.labels,
-        pivots=basis.pivots,
-        key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-        key_frames=key_frames.astype(np.int32),
-        rotvecs=key_rotvecs[key_frames, key_pieces],
-        translations=key_translations[key_frames, key_pieces],
-        small_vertices=basis.small_vertices,
-        small_displacements=basis.small_displacements,
-        linear=True,
-    )
+    return replace(basis, key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), key_frames=key_frames.astype(np.int32),
+                   rotvecs=key_rotvecs[key_frames, key_pieces], translations=key_translations[key_frames, key_pieces], linear=True)
 
 
 def _drop_trailing_repeats(is_key: np.ndarray, rotvecs: np.ndarray, translations: np.ndarray) -> None:

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import InvalidArgumentError, describe
 from ..format.constants import BLEND_STEPS
-from .basis import RigidBasis
+from .basis import RigidBasis, nearest_equivalent
 
 __all__ = [
     "ErrorBudget",
@@ -167,8 +167,6 @@ def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
     """Replace each key's rotation vector by the equivalent one nearest the previous key's
     (:func:`~rtcodec.rt.basis.nearest_equivalent`), so per-piece differences stay small through
     the angle-pi wrap and whole turns. Vectorised over pieces, one step per key position."""
-    from .basis import nearest_equivalent
-
     out = rotvecs.copy()
     counts = np.diff(key_offsets)
     for position in range(1, int(counts.max(initial=0))):

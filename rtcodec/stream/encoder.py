@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -127,59 +127,33 @@ def _segment(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: Er
 
 def _canonical_pieces(basis: RigidBasis) -> RigidBasis:
     """Renumber pieces in order of their first vertex (labels then read as runs)."""
-    p = basis.piece_count
-    if p == 0:
+    if basis.piece_count == 0:
         return basis
     big = np.flatnonzero(basis.labels >= 0)
     _, first = np.unique(basis.labels[big], return_index=True)
-    order = np.argsort(big[first], kind="stable")  # old piece ids sorted by first vertex
-    new_of_old = np.empty(p, dtype=np.int32)
-    new_of_old[order] = np.arange(p, dtype=np.int32)
-    labels = np.where(basis.labels >= 0, new_of_old[np.maximum(basis.labels, 0)], -1).astype(np.int32)
-    counts = np.diff(basis.key_offsets)[order]
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    take = np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in order])
-    return RigidBasis(
-        base=basis.base,
-        frame_count=basis.frame_count,
-        labels=labels,
-        pivots=basis.pivots[order],
-        key_offsets=offsets,
-        key_frames=basis.key_frames[take],
-        rotvecs=basis.rotvecs[take],
-        translations=basis.translations[take],
-        small_vertices=basis.small_vertices,
-        small_displacements=basis.small_displacements,
-        linear=basis.linear,
-    )
+    return _keep_pieces(basis, np.argsort(big[first], kind="stable"), basis.labels)  # old ids by first vertex
 
 
 def _demote_to_small(basis: RigidBasis, frames: np.ndarray, vertices: np.ndarray) -> RigidBasis:
     """Make ``vertices`` small (exact displacements); drop pieces left with fewer than 1 vertex."""
     labels = basis.labels.copy()
     labels[vertices] = -1
-    keep = np.zeros(basis.piece_count, dtype=bool)
-    keep[np.unique(labels[labels >= 0])] = True
-    old = np.flatnonzero(keep)
+    small = np.flatnonzero(labels < 0).astype(np.int32)
+    return _keep_pieces(basis, np.unique(labels[labels >= 0]), labels,
+                        small_vertices=small, small_displacements=frames[:, small] - basis.base[small][None])
+
+
+def _keep_pieces(basis: RigidBasis, old: np.ndarray, labels: np.ndarray, **changes) -> RigidBasis:
+    """``basis`` with the pieces ``old`` only, renumbered (new piece ``i`` is old piece ``old[i]``),
+    their pivots and keys carried along; ``labels`` in the old numbering (-1: small) become the
+    new labels; ``changes``: other fields replaced."""
     new_of_old = np.full(basis.piece_count, -1, dtype=np.int32)
-    new_of_old[old] = np.arange(old.size, dtype=np.int32)
+    new_of_old[old] = np.arange(len(old), dtype=np.int32)
     labels = np.where(labels >= 0, new_of_old[np.maximum(labels, 0)], -1).astype(np.int32)
     counts = np.diff(basis.key_offsets)[old]
-    take = np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in old]) if old.size else np.zeros(0, np.int64)
-    small = np.flatnonzero(labels < 0).astype(np.int32)
-    return RigidBasis(
-        base=basis.base,
-        frame_count=basis.frame_count,
-        labels=labels,
-        pivots=basis.pivots[old],
-        key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-        key_frames=basis.key_frames[take],
-        rotvecs=basis.rotvecs[take],
-        translations=basis.translations[take],
-        small_vertices=small,
-        small_displacements=frames[:, small] - basis.base[small][None],
-        linear=basis.linear,
-    )
+    take = np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in old]) if len(old) else np.zeros(0, np.int64)
+    return replace(basis, labels=labels, pivots=basis.pivots[old], key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+                   key_frames=basis.key_frames[take], rotvecs=basis.rotvecs[take], translations=basis.translations[take], **changes)
 
 
 @dataclass(frozen=True)

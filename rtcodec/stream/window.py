@@ -24,11 +24,11 @@ _KEY_BATCH = 1024
 class _RandomAccess:
     """A window's whole RTTB, parsed once for :meth:`WindowDecoder.frame`; keys piece-major."""
 
-    transforms: np.ndarray | None  # float64 (K, 4, 3), as WindowDecoder._transforms; None with linear keys
     offsets: np.ndarray  # (P + 1,) first key of each piece
     change_mask: np.ndarray  # bool (P, F - 1)
-    key_frames: np.ndarray  # (K,)
-    values: np.ndarray  # int64 (K, 6)
+    transforms: np.ndarray | None  # held keys: float64 (K, 4, 3), as WindowDecoder._transforms; else None
+    key_frames: np.ndarray | None  # linear keys: (K,) and the key values, interpolated per frame; else None
+    values: np.ndarray | None  # int64 (K, 6)
 
 
 class WindowDecoder:
@@ -238,10 +238,11 @@ class WindowDecoder:
             table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count)
             offsets, key_frames = key_frames_from_mask(table.change_mask)
             values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
-            held = None
-            if table.key_interpolation != KEYS_LINEAR:  # linear keys are evaluated per frame instead
+            if table.key_interpolation == KEYS_LINEAR:  # evaluated per frame
+                self._random_access = _RandomAccess(offsets, table.change_mask, None, key_frames.astype(np.int64), values)
+            else:
                 held = self._transforms(np.repeat(np.arange(self._piece_count), np.diff(offsets)), values)
-            self._random_access = _RandomAccess(held, offsets, table.change_mask, key_frames.astype(np.int64), values)
+                self._random_access = _RandomAccess(offsets, table.change_mask, held, None, None)
         keys_of = self._random_access
         keys = keys_of.offsets[:-1] + keys_of.change_mask[:, :index].sum(axis=1)
         if keys_of.transforms is not None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.csgraph  # noqa: F401  (sp.csgraph)
 
 import rtcodec
 from rtcodec import metrics
@@ -100,3 +102,36 @@ def test_encoder_blends_skin_between_two_rigid_parts():
     assert size(q.small_ints, q.small_second_references, q.small_blend_weights) < size(single_ints, None, None)
     data = rtcodec.encode(rtcodec.Animation(frames.astype(np.float32), faces), tol=0.002)
     assert metrics.max_error(frames, rtcodec.decode(data, smooth=False).vertices) <= 0.002
+
+
+def test_references_survive_a_batch_of_small_vertices_with_no_piece_nearby(monkeypatch):
+    """A strip whose one piece sits at its left end: small vertices more than 4 edge rings away have
+    no candidate; with batches of one vertex, such a batch holds no candidate at all (it once raised
+    IndexError) and those vertices keep no reference, while the piece's neighbours take it."""
+    from rtcodec.rt import quantize
+    from rtcodec.rt.basis import RigidBasis
+
+    xs = np.arange(11, dtype=np.float64)
+    base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
+    faces = np.array([[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)], dtype=np.int32)
+    frame_count = 4
+    shift = np.zeros((frame_count, 1, 3))
+    shift[:, 0, 1] = np.arange(frame_count) * 0.5
+    frames = base[None] + shift
+    labels = np.full(22, -1, dtype=np.int32)
+    labels[:3] = 0
+    small = np.flatnonzero(labels < 0).astype(np.int32)
+    basis = RigidBasis(base=base, frame_count=frame_count, labels=labels, pivots=base[:3].mean(axis=0, keepdims=True),
+                       key_offsets=np.array([0, frame_count]), key_frames=np.arange(frame_count, dtype=np.int32),
+                       rotvecs=np.zeros((frame_count, 3)), translations=shift[:, 0], small_vertices=small,
+                       small_displacements=frames[:, small] - base[small][None])
+    monkeypatch.setattr(quantize, "_CANDIDATE_BATCH_SIZE", 1)
+    references, second, weights = quantize.choose_references(basis, frames, faces)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(22, 22))
+    hops = sp.csgraph.shortest_path(graph, directed=False, unweighted=True, indices=[0, 1, 2]).min(axis=0)
+    near = hops[small] <= 4  # the candidates: pieces with a vertex within 4 edges
+    assert near.any() and not near.all()
+    np.testing.assert_array_equal(references[near], 0)
+    np.testing.assert_array_equal(references[~near], -1)
+    assert (second == -1).all() and (weights == 0).all()

@@ -256,7 +256,8 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
         anchor = np.zeros(last - first, dtype=np.int64)  # per vertex its cheapest single candidate (first on ties)
         order = np.lexsort((np.arange(single.size), single, local))
         anchor[has] = order[starts[has]]
-        wins = has & (single[anchor] < best)
+        wins = has.copy()  # a batch may hold no candidate at all
+        wins[has] = single[anchor[has]] < best[has]
         best[wins] = single[anchor[wins]]
         references[first:last][wins] = candidates[anchor[wins], 1]
         # blends of the anchor with each other candidate of its vertex: residual step dD - w dE, dD = target - b, dE = a - b

@@ -90,6 +90,27 @@ def test_options_reach_the_encoder(npz_path, tmp_path):
     assert info["vertex_order"] == "canonical"
 
 
+def test_no_skinning_reaches_the_encoder(tmp_path):
+    """A soft-bending tube, where the encoder keeps a bone basis: --no-skinning writes the pieces-only file."""
+    from test_skinning import _soft_tube
+
+    base, faces, frames = _soft_tube(40)
+    source = tmp_path / "soft.npz"
+    np.savez(source, vertices=frames.astype(np.float32), faces=faces)
+    tol = 0.005 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+    pieces = {}
+    for flag, skinning in ((["--no-skinning"], False), ([], True)):
+        out = tmp_path / f"{skinning}.rtb"
+        assert rtenc.main([str(source), "-o", str(out), "--tol", repr(tol), "-q", *flag]) == 0
+        pieces[skinning] = inspect(out)["big_pieces"]
+        direct = Encoder(faces, frames.shape[1], tol=tol, skinning=skinning, frame_count=len(frames))
+        for frame in frames.astype(np.float32):
+            direct.push(frame)
+        direct.finish()
+        assert pieces[skinning] == sum(w.piece_count for w in direct.stats.windows)
+    assert pieces[True] < pieces[False]
+
+
 def test_parallel_jobs_give_the_same_bytes(npz_path, tmp_path):
     one, two = tmp_path / "one.rtb", tmp_path / "two.rtb"
     assert rtenc.main([str(npz_path), "-o", str(one), "--tol", str(TOL), "--window", "3", "-q"]) == 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-import scipy.sparse.csgraph  # noqa: F401  (sp.csgraph)
+from scipy.sparse import csgraph
 
 import rtcodec
 from rtcodec import metrics
@@ -129,7 +129,7 @@ def test_references_survive_a_batch_of_small_vertices_with_no_piece_nearby(monke
     references, second, weights = quantize.choose_references(basis, frames, faces)
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(22, 22))
-    hops = sp.csgraph.shortest_path(graph, directed=False, unweighted=True, indices=[0, 1, 2]).min(axis=0)
+    hops = csgraph.shortest_path(graph, directed=False, unweighted=True, indices=[0, 1, 2]).min(axis=0)
     near = hops[small] <= 4  # the candidates: pieces with a vertex within 4 edges
     assert near.any() and not near.all()
     np.testing.assert_array_equal(references[near], 0)

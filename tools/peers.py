@@ -90,7 +90,7 @@ def sweep_pca(animation, quick: bool) -> Iterator[Point | Notice]:
     faces = animation.faces if len(animation.faces) else None  # mesh prediction of mean and basis
     motions = ("centroid", "affine") if quick else ("centroid", "rigid", "affine")
     counts = (4, 16, 48) if quick else (2, 4, 8, 12, 16, 24, 32, 48, 64, 96, 128)
-    ratios = (0.5,) if quick else (0.35, 0.7)
+    ratios = (0.5,) if quick else (0.35, 0.7, 1.0, 1.4, 2.0)  # quantisation error / truncation error
     for motion in motions:
         fitted, fit_s = _timed(pca.fit, animation.vertices, motion=motion, faces=faces)
         for components in sorted({min(c, rank) for c in counts}):
@@ -109,14 +109,14 @@ def sweep_dembones(animation, quick: bool) -> Iterator[Point | Notice]:
         yield Notice("dembones", "not run: Dem Bones needs faces to initialise bones")
         return
     diagonal = _diagonal(animation)
-    bone_counts = (8,) if quick else (4, 8, 16, 32)
+    bone_counts = (8,) if quick else (4, 6, 8, 12, 16, 24, 32)
     for bones in sorted({min(b, animation.vertex_count) for b in bone_counts}):
         try:
             (weights, transforms), solve_s = _timed(dembones.solve, animation.vertices, animation.faces, bones=bones, iterations=10 if quick else 20)
         except Exception as error:  # noqa: BLE001  the native solver's failures are its own types
             yield Notice("dembones", f"{bones} bones failed: {type(error).__name__}: {error}")
             continue
-        for divisor in (4096,) if quick else (1024, 8192):
+        for divisor in (4096,) if quick else (64, 128, 256, 1024, 8192):
             data, encode_s = _timed(dembones.encode_solution, animation.vertices, weights, transforms, step=diagonal / divisor, faces=animation.faces)
             decoded, decode_s = _timed(dembones.decode, data, faces=animation.faces)
             yield Point("dembones", f"B={weights.shape[0]} step diag/{divisor}", len(data), decoded, encode_s + solve_s, decode_s)

@@ -309,10 +309,16 @@ def quantise_small(frames: np.ndarray, prediction: np.ndarray, small_vertices: n
     return SMALL_CODING_QUANTISED, step, ints
 
 
-def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(translation_step, rotation_steps, change_mask, rotation_ints, translation_ints)``."""
+def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reach: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(translation_step, rotation_steps, change_mask, rotation_ints, translation_ints)``.
+
+    ``reach``: ``(vertices, pieces)`` that the pieces also move (small vertices predicted by them):
+    a piece's rotation step is fine enough for the farthest of its members and of these."""
     p, f = basis.piece_count, basis.frame_count
     radii = piece_radii(basis.base, basis.labels, pivots)
+    if reach is not None and len(reach[0]):
+        np.maximum.at(radii, reach[1], np.linalg.norm(basis.base[reach[0]] - pivots[reach[1]], axis=1))
     translation_step = budget.transform_quantisation / SQRT3 if p else 1.0
     # a piece whose vertices all sit on its pivot has any rotation step; cap it at 1 radian
     rotation_steps = np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0)
@@ -360,14 +366,22 @@ def _rigid_part(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
     )
 
 
-def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces: np.ndarray | None = None) -> QuantisedBasis:
+def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces: np.ndarray | None = None,
+                   references: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> QuantisedBasis:
     """Quantise ``basis`` (fitted on ``frames`` against ``basis.base``) within ``budget``.
 
     With ``faces``, small vertices are predicted by a neighbouring piece's motion
-    (see :func:`choose_references`) and only the residual is quantised.
+    (see :func:`choose_references`) and only the residual is quantised. ``references``
+    (as :func:`choose_references` returns them) fix those predictions instead, and the pieces'
+    rotation steps then also serve the small vertices they predict.
     """
     pivots = piece_pivots(basis.base, basis.labels, basis.piece_count)
-    translation_step, rotation_steps, change_mask, rotation_ints, translation_ints = _transforms(basis, pivots, budget)
+    reach = None
+    if references is not None:
+        first, second = references[0], references[1]
+        vertices = np.concatenate([basis.small_vertices[first >= 0], basis.small_vertices[second >= 0]])
+        reach = (vertices, np.concatenate([first[first >= 0], second[second >= 0]]))
+    translation_step, rotation_steps, change_mask, rotation_ints, translation_ints = _transforms(basis, pivots, budget, reach)
     q = QuantisedBasis(
         labels=basis.labels,
         frame_count=basis.frame_count,
@@ -384,7 +398,12 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
     )
     rigid = _rigid_part(q, basis.base)
     none = np.full(basis.small_vertex_count, -1, dtype=np.int32)
-    references, second, weights = (none, none, np.zeros_like(none)) if budget.exact else choose_references(rigid, frames, faces)
+    if budget.exact:
+        references, second, weights = none, none, np.zeros_like(none)
+    elif references is not None:
+        references, second, weights = (np.asarray(x, dtype=np.int32) for x in references)
+    else:
+        references, second, weights = choose_references(rigid, frames, faces)
     prediction = reference_positions(rigid, basis.small_vertices, references, second, weights)
     coding, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
     return replace(q, small_coding=coding, small_step=float(small_step), small_references=references, small_ints=small_ints,

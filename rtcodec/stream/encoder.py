@@ -56,6 +56,7 @@ from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
+from ..rt.skinning import bone_basis, fit_bones
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
 
@@ -213,13 +214,15 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
 
 
 def encode_window(
-    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
+    skinning: bool = True,
 ) -> EncodedWindow:
     """Segment, quantise, write and verify one window.
 
     The check decodes the chunk bytes with the real decoder. With metric max,
     vertices past ``tol`` (the bound leaves room, so this is a safety net) become
     small vertices, whose error the quantiser controls directly; with l2, all do.
+    With ``skinning`` (metric max), bone bases (:func:`_bone_window`) compete with the pieces.
     """
     frames = np.asarray(frames, dtype=np.float64)
     max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
@@ -237,9 +240,55 @@ def encode_window(
             done = e2 <= tol
             over = np.flatnonzero(basis.labels >= 0)
         if done:
-            return EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames), decoded)
+            best = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames), decoded)
+            if skinning and metric == "max" and not budget.exact:
+                best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best)
+            return best
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
+
+
+BONE_COUNTS = (8, 16, 32, 64)
+"""Bone counts a window's bone basis tries, in this order (see :func:`_bone_window`)."""
+BONE_MIN_KEY_SHARE = 0.7
+"""Bones are tried only when the pieces change key at this share of their frames or more: soft
+motion. The chicken at tol 0.1 (51% of piece-frames keyed) gained 4% from bones at twice the encode
+time; the cow at 4% of its diagonal (87%) lost half its size."""
+
+
+def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, first_frame: int, zstd_level: int,
+                 best: EncodedWindow) -> EncodedWindow:
+    """``best`` or, when smaller and within tol, a bone basis of the window (:mod:`rtcodec.rt.skinning`):
+    a few pieces with a key every frame, most vertices small and blended between two of them.
+
+    Tried when the pieces key at least :data:`BONE_MIN_KEY_SHARE` of their frames; bone counts from
+    :data:`BONE_COUNTS` while their keys (one per bone and frame) are no more than the pieces' and
+    each one is smaller than the one before. Same chunks, same decoder: only the encoder chooses
+    differently."""
+    frame_count, vertex_count = frames.shape[:2]
+    piece_key_count = best.key_count
+    if piece_key_count < BONE_MIN_KEY_SHARE * best.piece_count * frame_count:
+        return best
+    previous = None
+    for bone_count in BONE_COUNTS:
+        if bone_count * frame_count > piece_key_count or bone_count > vertex_count // 4:
+            break
+        basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
+        quantised = quantise_basis(basis, frames, budget, faces, references=references)
+        chunks = window_chunks(quantised, first_frame, zstd_level, faces)
+        size = sum(map(len, chunks))
+        if previous is not None and size >= previous:
+            break
+        previous = size
+        if size >= best.size:
+            continue
+        decoded = decode_window_chunks(chunks, base, vertex_count)
+        errors = _window_errors(decoded, frames)
+        if errors.max() <= budget.tol:
+            e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+            best = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
+                                 first_frame, frame_count, decoded)
+    return best
 
 
 def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
@@ -263,7 +312,7 @@ MIN_AUTO_WINDOW = 16
 
 def encode_block(
     frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
-    adaptive: bool = False,
+    adaptive: bool = False, skinning: bool = True,
 ) -> list[EncodedWindow]:
     """A block of frames as one window or, with ``adaptive``, as the windows that make it smallest.
 
@@ -273,7 +322,7 @@ def encode_block(
     the sizes decide, so boundaries follow where the motion changes enough to matter.
     """
     arguments = (base, faces, tol, metric, segmenter)
-    whole = encode_window(frames, *arguments, first_frame, zstd_level)
+    whole = encode_window(frames, *arguments, first_frame, zstd_level, skinning)
     if not adaptive:
         return [whole]
 
@@ -281,8 +330,8 @@ def encode_block(
         if len(block) < 2 * MIN_AUTO_WINDOW:
             return [encoded]
         half = len(block) // 2
-        left = encode_window(block[:half], *arguments, first, zstd_level)
-        right = encode_window(block[half:], *arguments, first + half, zstd_level)
+        left = encode_window(block[:half], *arguments, first, zstd_level, skinning)
+        right = encode_window(block[half:], *arguments, first + half, zstd_level, skinning)
         if left.size + right.size >= encoded.size:
             return [encoded]
         return split(block[:half], left, first) + split(block[half:], right, first + half)
@@ -310,6 +359,8 @@ class Encoder:
         base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``,
             which must lie in the first window.
         segmenter: ``"grow"`` (default) or ``"paper"``.
+        skinning: with metric max, also try bone bases for each window (a few pieces, most
+            vertices blended between two; :mod:`rtcodec.rt.skinning`) and keep them where smaller.
         order: what the decoded base mesh keeps of the input's order
             (:data:`rtcodec.mesh.ORDERS`): ``"input"`` (default) vertices and faces;
             ``"vertices"`` the vertex order, faces in the coder's order (smaller);
@@ -338,6 +389,7 @@ class Encoder:
         base=None,
         base_frame_index: int = 0,
         segmenter: str = "grow",
+        skinning: bool = True,
         order: str = "input",
         mesh_codec: str | None = None,
         metadata: dict | None = None,
@@ -376,6 +428,7 @@ class Encoder:
         self.frame_count = frame_count
         self.window = int(window)
         self.segmenter = segmenter
+        self.skinning = bool(skinning)
         self.order = order
         self.mesh_codec = mesh_codec
         self.metadata = dict(metadata or {})
@@ -473,7 +526,7 @@ class Encoder:
         stacked = np.stack(frames).astype(np.float64)
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
-        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level, self.adaptive_windows)
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level, self.adaptive_windows, self.skinning)
 
     def _write_block(self, block_first: int, frames: np.ndarray, windows: list[EncodedWindow]) -> bytes:
         """Write a block's windows; ``frames`` are the block's originals (for the smoothing check)."""

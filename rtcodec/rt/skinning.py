@@ -1,0 +1,269 @@
+"""Bone bases: a few rigid bones, most vertices blended between two of them (linear blend skinning).
+
+The rigid segmenter (:mod:`.segment`) gives every vertex one rigid piece; skin that bends softly
+everywhere (the cow) then needs hundreds of pieces changing transform every frame. The container
+can also say "this small vertex moves as ``w`` times piece ``a``'s motion plus ``1 - w`` times piece
+``b``'s" (spec/rtb-v1.md 4.6, ``w = k / 16``), which is linear blend skinning with two influences.
+:func:`fit_bones` finds such a skin for a window, in the manner of smooth skinning decomposition
+(Le & Deng 2012) restricted to what the format stores:
+
+1. **Start**: ``bone_count`` clusters of vertices that move together (k-means on the vertices'
+   positions at a few probe frames, seeded by farthest points, so deterministic), each fitted with
+   one rigid transform per frame (weighted Kabsch, :func:`.kabsch.fit_rigid`).
+2. **Weights**, transforms held: each vertex takes the prediction ``w P_a + (1 - w) P_b`` (``P_x``
+   the vertex moved by bone ``x``; ``w`` in steps of 1/16, ``w = 1``: bone ``a`` alone) with the
+   least squared error summed over the frames, ``a`` and ``b`` among its four best single bones.
+3. **Transforms**, weights held: each bone's transform per frame is the weighted Kabsch fit that
+   best explains what the vertices it influences still need: for a vertex of weight ``w`` on the bone,
+   target ``(v - (1 - w) P_other) / w`` with weight ``w^2``, which is the least-squares optimum for
+   that bone alone.
+4. Steps 2 and 3 repeat ``iterations`` times.
+
+:func:`bone_basis` turns the fit into a :class:`~.basis.RigidBasis` the quantiser and writer take
+as they are: vertices that follow one bone within the fit tolerance become that piece's members
+(no per-frame data), the others small vertices predicted by their blend (only the residual past the
+tolerance is stored). A piece needs a member: each bone is pinned to an anchor vertex it then moves
+exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..format.constants import BLEND_STEPS
+from .basis import RigidBasis, rotation_vectors
+from .kabsch import fit_rigid
+
+__all__ = ["BoneFit", "bone_basis", "fit_bones"]
+
+_PROBE_FRAME_COUNT = 12
+_KMEANS_ROUNDS = 12
+_CANDIDATE_COUNT = 4
+
+
+@dataclass(frozen=True)
+class BoneFit:
+    """Bones' transforms and each vertex's two influences.
+
+    Bone ``x`` moves base point ``b`` at window frame ``f`` to ``rotations[f, x] @ b + translations[f, x]``.
+    Vertex ``j`` is predicted as ``w P_first + (1 - w) P_second`` with ``w = steps[j] / BLEND_STEPS``;
+    ``steps[j] == BLEND_STEPS`` means ``first`` alone (``second`` is then -1).
+    """
+
+    rotations: np.ndarray  # (F, B, 3, 3)
+    translations: np.ndarray  # (F, B, 3)
+    first: np.ndarray  # int (N,)
+    second: np.ndarray  # int (N,), -1: none
+    steps: np.ndarray  # int (N,), 1 .. BLEND_STEPS
+
+    @property
+    def bone_count(self) -> int:
+        return self.rotations.shape[1]
+
+    def predict(self, base: np.ndarray) -> np.ndarray:
+        """float64 ``(F, N, 3)``: every vertex's blended prediction."""
+        out = _moved(self, base, np.arange(base.shape[0]), self.first)
+        blended = np.flatnonzero(self.second >= 0)
+        if blended.size:
+            w = (self.steps[blended] / BLEND_STEPS)[None, :, None]
+            out[:, blended] = w * out[:, blended] + (1 - w) * _moved(self, base, blended, self.second[blended])
+        return out
+
+
+def _moved(fit: BoneFit, base: np.ndarray, vertices: np.ndarray, bones: np.ndarray) -> np.ndarray:
+    """``(F, n, 3)``: ``vertices`` moved by ``bones`` (one each), one bone at a time (no per-vertex
+    ``(F, n, 3, 3)`` gather of rotations)."""
+    out = np.empty((fit.rotations.shape[0], len(vertices), 3))
+    for bone in np.unique(bones):
+        which = np.flatnonzero(bones == bone)
+        out[:, which] = np.einsum("fij,nj->fni", fit.rotations[:, bone], base[vertices[which]]) + fit.translations[:, bone, None]
+    return out
+
+
+def _farthest_point_clusters(features: np.ndarray, count: int) -> np.ndarray:
+    """Labels ``(N,)`` of ``count`` k-means clusters of ``features`` ``(N, d)``, seeded by farthest points."""
+    n = features.shape[0]
+    centres = [int(np.argmin(np.sum((features - features.mean(axis=0)) ** 2, axis=1)))]
+    distance = np.sum((features - features[centres[0]]) ** 2, axis=1)
+    for _ in range(1, count):
+        centres.append(int(np.argmax(distance)))
+        distance = np.minimum(distance, np.sum((features - features[centres[-1]]) ** 2, axis=1))
+    means = features[centres].copy()
+    labels = np.zeros(n, dtype=np.int64)
+    for _ in range(_KMEANS_ROUNDS):
+        # |x - m|^2 = |x|^2 - 2 x.m + |m|^2; |x|^2 is the same for every cluster of a point
+        labels = np.argmin(np.sum(means**2, axis=1)[None] - 2.0 * features @ means.T, axis=1)
+        counts = np.bincount(labels, minlength=count)
+        sums = np.stack([np.bincount(labels, weights=features[:, d], minlength=count) for d in range(features.shape[1])], axis=1)
+        filled = counts > 0
+        means[filled] = sums[filled] / counts[filled, None]
+    return labels
+
+
+def _fit_clusters(frames: np.ndarray, base: np.ndarray, labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each cluster's rigid transform per frame, as ``(rotations (F, B, 3, 3), translations (F, B, 3))``."""
+    f = frames.shape[0]
+    rotations = np.tile(np.eye(3), (f, count, 1, 1))
+    translations = np.zeros((f, count, 3))
+    for bone in range(count):
+        members = np.flatnonzero(labels == bone)
+        if members.size:
+            r, cs, ct = fit_rigid(base[members], frames[:, members])
+            rotations[:, bone] = r
+            translations[:, bone] = ct - np.einsum("fij,fj->fi", r, cs)
+    return rotations, translations
+
+
+def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray, allowed: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step 2: ``(first, second, steps, single)`` per vertex, bones limited to ``allowed``; ``single``
+    ``(N, B')`` is each vertex's squared error summed over frames under each allowed bone alone.
+
+    Every sum over frames is taken in closed form, with no per-frame prediction formed:
+    with ``P_a = R_a b + t_a`` (per frame), ``sum_f P_a . v = b . (sum_f R_a^T v) + sum_f t_a . v``
+    (two matrix products over all vertices) and ``sum_f P_a . P_c = b^T K_ac b + b . (m_ac + m_ca) + s_ac``
+    with ``K_ac = sum_f R_a^T R_c``, ``m_ac = sum_f R_a^T t_c``, ``s_ac = sum_f t_a . t_c`` (per bone pair).
+    A blend ``x P_a + (1 - x) P_c`` then errs by ``x^2 dd - 2 x de + ee`` with ``d = P_a - P_c``,
+    ``e = v - P_c``, and the blend step nearest ``de / dd`` is the best one.
+    """
+    f, n = frames.shape[:2]
+    bones = np.flatnonzero(allowed)
+    r, t = rotations[:, bones], translations[:, bones]  # (F, B, 3, 3), (F, B, 3)
+    by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
+    moved_dot = (by_vertex @ np.transpose(r, (0, 2, 1, 3)).reshape(3 * f, -1)).reshape(n, bones.size, 3)  # [j, a, k] = sum_f (R_a^T v_f)_k
+    pv = np.einsum("nak,nk->na", moved_dot, base) + by_vertex @ np.swapaxes(t, 1, 2).reshape(3 * f, -1)  # sum_f P_a . v
+    k_pairs = np.einsum("faik,fcil->ackl", r, r)  # (B, B, 3, 3)
+    m_pairs = np.einsum("faik,fci->ack", r, t)  # (B, B, 3)
+    s_pairs = np.einsum("fai,fci->ac", t, t)  # (B, B)
+    vv = np.sum(frames**2, axis=(0, 2))
+
+    def pp(j, a, c):  # sum_f P_a . P_c for vertices j and bone indices a, c (into ``bones``)
+        b = base[j]
+        return (np.einsum("ni,nik,nk->n", b, k_pairs[a, c], b) + np.sum(b * (m_pairs[a, c] + m_pairs[c, a]), axis=1) + s_pairs[a, c])
+
+    everyone = np.arange(n)
+    own = np.stack([pp(everyone, np.full(n, a), np.full(n, a)) for a in range(bones.size)], axis=1)  # (N, B)
+    single = own - 2 * pv + vv[:, None]
+    candidate_count = min(_CANDIDATE_COUNT, bones.size)
+    best = np.argsort(single, axis=1, kind="stable")[:, :candidate_count]
+    first, second = best[:, 0].copy(), np.full(n, -1)
+    steps, error = np.full(n, BLEND_STEPS), single[everyone, best[:, 0]]
+    for i in range(candidate_count):
+        for k in range(i + 1, candidate_count):
+            a, c = best[:, i], best[:, k]
+            cross = pp(everyone, a, c)
+            dd = own[everyone, a] - 2 * cross + own[everyone, c]
+            de = pv[everyone, a] - pv[everyone, c] - cross + own[everyone, c]
+            ee = single[everyone, c]
+            level = np.clip(np.rint(BLEND_STEPS * de / np.where(dd > 0, dd, 1.0)), 1, BLEND_STEPS - 1)
+            x = level / BLEND_STEPS
+            err = x * x * dd - 2 * x * de + ee
+            better = err < error
+            first[better], second[better] = a[better], c[better]
+            steps[better], error[better] = level[better].astype(np.int64), err[better]
+    second = np.where(second >= 0, bones[np.maximum(second, 0)], -1)
+    return bones[first], second, steps, single
+
+
+def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3: new ``(rotations, translations)`` for the ``allowed`` bones, weights held."""
+    rotations, translations = fit.rotations.copy(), fit.translations.copy()
+    w_first = fit.steps / BLEND_STEPS
+    for bone in np.flatnonzero(allowed):
+        as_first = np.flatnonzero(fit.first == bone)
+        as_second = np.flatnonzero(fit.second == bone)
+        vertices = np.concatenate([as_first, as_second])
+        if vertices.size == 0:
+            continue
+        weight = np.concatenate([w_first[as_first], 1 - w_first[as_second]])
+        other = np.concatenate([fit.second[as_first], fit.first[as_second]])
+        target = frames[:, vertices].copy()
+        blended = other >= 0
+        if blended.any():
+            rest = _moved(fit, base, vertices[blended], other[blended])
+            target[:, blended] = (target[:, blended] - (1 - weight[blended])[None, :, None] * rest) / weight[blended][None, :, None]
+        r, cs, ct = fit_rigid(base[vertices], target, weight**2)
+        rotations[:, bone] = r
+        translations[:, bone] = ct - np.einsum("fij,fj->fi", r, cs)
+    return rotations, translations
+
+
+def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iterations: int = 6) -> BoneFit:
+    """A two-influence linear blend skin of ``frames`` ``(F, N, 3)`` over ``base`` with ``bone_count`` bones (see the module doc)."""
+    frames = np.asarray(frames, dtype=np.float64)
+    base = np.asarray(base, dtype=np.float64)
+    f, n = frames.shape[:2]
+    bone_count = int(min(bone_count, n))
+    probes = np.unique(np.linspace(0, f - 1, min(_PROBE_FRAME_COUNT, f)).round().astype(np.int64))
+    features = np.concatenate([base] + [frames[p] for p in probes], axis=1)
+    labels = _farthest_point_clusters(features, bone_count)
+    rotations, translations = _fit_clusters(frames, base, labels, bone_count)
+    allowed = np.ones(bone_count, dtype=bool)
+    first, second, steps, _ = _assign(frames, base, rotations, translations, allowed)
+    fit = BoneFit(rotations, translations, first, second, steps)
+    for _ in range(iterations):
+        rotations, translations = _refit(frames, base, fit, allowed)
+        first, second, steps, _ = _assign(frames, base, rotations, translations, allowed)
+        fit = BoneFit(rotations, translations, first, second, steps)
+    return fit
+
+
+def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: float) -> tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The fit as a window basis and its small vertices' predictions ``(references, second_references,
+    blend_weights)`` (as :func:`.quantize.choose_references` returns them).
+
+    A piece needs a member vertex, which has no per-frame data of its own: each bone takes as its
+    *anchor* the vertex it moves best (least squared error over the frames), distinct for each bone, and its
+    translation is shifted frame by frame so that the anchor follows exactly. The vertices are then
+    weighed again; members are the anchors and the vertices predicted by one bone alone within
+    ``fit_tol`` at every frame; the others are small vertices. Pieces are numbered in order of their
+    first member (labels then read as runs).
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    f, n = frames.shape[:2]
+    everyone = np.arange(n)
+    every_bone = np.ones(fit.bone_count, dtype=bool)
+    single = _assign(frames, base, fit.rotations, fit.translations, every_bone)[3]
+    anchors = np.full(fit.bone_count, -1, dtype=np.int64)
+    for bone in range(fit.bone_count):
+        errors = single[:, bone].copy()
+        errors[anchors[:bone]] = np.inf
+        anchors[bone] = int(np.argmin(errors))
+    translations = fit.translations + frames[:, anchors] - _moved(fit, base, anchors, np.arange(fit.bone_count))
+    first, second, steps, _ = _assign(frames, base, fit.rotations, translations, every_bone)
+    first[anchors], second[anchors], steps[anchors] = np.arange(fit.bone_count), -1, BLEND_STEPS
+    fit = BoneFit(fit.rotations, translations, first, second, steps)
+    worst_single = np.max(np.sum((_moved(fit, base, everyone, first) - frames) ** 2, axis=2), axis=0)
+    members = np.where((second < 0) & (worst_single <= fit_tol * fit_tol), first, -1)
+    members[anchors] = np.arange(fit.bone_count)
+    first_member = np.array([np.flatnonzero(members == bone)[0] for bone in range(fit.bone_count)])
+    order = np.argsort(first_member, kind="stable")
+    piece_of_bone = np.empty(fit.bone_count, dtype=np.int64)
+    piece_of_bone[order] = np.arange(fit.bone_count)
+    labels = np.where(members >= 0, piece_of_bone[np.maximum(members, 0)], -1).astype(np.int32)
+    p = fit.bone_count
+    is_member = labels >= 0
+    counts = np.bincount(labels[is_member], minlength=p)
+    pivots = np.stack([np.bincount(labels[is_member], weights=base[is_member, d], minlength=p) for d in range(3)], axis=1) / counts[:, None]
+    rotations = fit.rotations[:, order]  # (F, P, 3, 3)
+    # R b + t = R (b - c) + c + t' with t' = R c + t - c
+    piece_translations = np.einsum("fpij,pj->fpi", rotations, pivots) + translations[:, order] - pivots[None]
+    small = np.flatnonzero(~is_member).astype(np.int32)
+    basis = RigidBasis(
+        base=base,
+        frame_count=f,
+        labels=labels,
+        pivots=pivots,
+        key_offsets=(np.arange(p + 1) * f).astype(np.int64),
+        key_frames=np.tile(np.arange(f, dtype=np.int32), p),
+        rotvecs=rotation_vectors(np.swapaxes(rotations, 0, 1).reshape(-1, 3, 3)),
+        translations=np.swapaxes(piece_translations, 0, 1).reshape(-1, 3),
+        small_vertices=small,
+        small_displacements=frames[:, small] - base[small][None],
+    )
+    references = piece_of_bone[first[small]].astype(np.int32)
+    second_references = np.where(second[small] >= 0, piece_of_bone[np.maximum(second[small], 0)], -1).astype(np.int32)
+    weights = np.where(second_references >= 0, steps[small], 0).astype(np.int32)
+    return basis, (references, second_references, weights)

@@ -1,0 +1,148 @@
+"""Bone bases (rtcodec.rt.skinning): the blend fit, its mapping to pieces and small vertices, and the
+encoder keeping them where they are smaller."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+import rtcodec
+from rtcodec import metrics
+from rtcodec.format.constants import BLEND_STEPS
+from rtcodec.rt.basis import rotation_matrices
+from rtcodec.rt.quantize import quantise_basis, split_budget
+from rtcodec.rt.skinning import BoneFit, _assign, bone_basis, fit_bones
+from rtcodec.samples import _tube
+from rtcodec.stream.encoder import decode_window_chunks, window_chunks
+
+
+def _soft_tube(frame_count: int = 40):
+    """A tube along z skinned to three bones whose weights fade smoothly along it (no part rigid
+    but the ends), the middle and top bones swinging about x and y: soft motion everywhere."""
+    base, faces = _tube(ring_count=30, side_count=12)
+    length = base[:, 2].max()
+    centres = np.array([0.0, 0.5, 1.0]) * length
+    weights = np.exp(-(((base[:, 2, None] - centres[None]) / (0.22 * length)) ** 2))
+    weights /= weights.sum(axis=1, keepdims=True)
+    phase = np.linspace(0.0, 2.0 * np.pi, frame_count)
+    frames = []
+    for t in phase:
+        moved = []
+        for bone, (ax, ay) in enumerate([(0.0, 0.0), (0.35 * np.sin(t), 0.2 * np.cos(t)), (0.7 * np.sin(t), -0.4 * np.sin(2 * t))]):
+            rotation = rotation_matrices(np.array([ax, ay, 0.0]))
+            pivot = np.array([0.0, 0.0, centres[bone] - 0.25 * length * (bone > 0)])
+            moved.append((base - pivot) @ rotation.T + pivot + [0.0, 0.05 * np.sin(t) * bone, 0.0])
+        frames.append(np.einsum("nb,bni->ni", weights, np.array(moved)))
+    return base, faces, np.array(frames)
+
+
+def _brute_force_assign(frames, base, fit_rotations, fit_translations):
+    """Best (first, second, steps) per vertex by trying every bone and every pair at every step."""
+    moved = np.einsum("fbij,nj->fnbi", fit_rotations, base) + fit_translations[:, None]
+    f, n, b, _ = moved.shape
+    best = []
+    for j in range(n):
+        options = []
+        for a in range(b):
+            options.append((np.sum((moved[:, j, a] - frames[:, j]) ** 2), a, -1, BLEND_STEPS))
+            for c in range(b):
+                if c != a:
+                    for k in range(1, BLEND_STEPS):
+                        x = k / BLEND_STEPS
+                        options.append((np.sum((x * moved[:, j, a] + (1 - x) * moved[:, j, c] - frames[:, j]) ** 2), a, c, k))
+        best.append(min(options, key=lambda o: o[0]))
+    return best
+
+
+def test_closed_form_weights_match_brute_force():
+    """The closed-form sums pick the blend a search over every bone pair and step picks (the
+    candidates are each vertex's four best bones, all of them with four bones), at the same error."""
+    rng = np.random.default_rng(5)
+    base = rng.normal(size=(12, 3))
+    rotations = rotation_matrices(rng.normal(scale=0.3, size=(6, 4, 3)))
+    translations = rng.normal(scale=0.2, size=(6, 4, 3))
+    share = rng.uniform(size=12)
+    moved = np.einsum("fbij,nj->fnbi", rotations, base) + translations[:, None]
+    frames = share[None, :, None] * moved[:, :, 0] + (1 - share[None, :, None]) * moved[:, :, 2] + rng.normal(scale=0.01, size=(6, 12, 3))
+    first, second, steps, single = _assign(frames, base, rotations, translations, np.ones(4, dtype=bool))
+    fit = BoneFit(rotations, translations, first, second, steps)
+    errors = np.sum((fit.predict(base) - frames) ** 2, axis=(0, 2))
+    expected = _brute_force_assign(frames, base, rotations, translations)
+    np.testing.assert_allclose(errors, [e[0] for e in expected], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(single, np.sum((moved - frames[:, :, None]) ** 2, axis=(0, 3)), rtol=1e-9)
+
+
+def test_fit_recovers_a_soft_skin():
+    """Three bones of smooth weights: a three-bone fit explains the motion far better than one rigid
+    transform, and a larger fit no worse."""
+    base, _, frames = _soft_tube()
+    one = fit_bones(frames, base, 1)
+    three = fit_bones(frames, base, 3)
+    six = fit_bones(frames, base, 6)
+    error = lambda fit: float(np.sqrt(np.mean(np.sum((fit.predict(base) - frames) ** 2, axis=2))))
+    assert error(three) < 0.25 * error(one)
+    assert error(six) <= error(three) * 1.01
+    blended = six.second >= 0
+    assert blended.any()
+    assert np.all((six.steps[blended] >= 1) & (six.steps[blended] < BLEND_STEPS))
+    assert np.all(six.second[blended] != six.first[blended])
+    assert np.all(six.steps[~blended] == BLEND_STEPS)
+
+
+def test_fit_is_deterministic():
+    base, _, frames = _soft_tube(12)
+    a, b = fit_bones(frames, base, 4), fit_bones(frames, base, 4)
+    np.testing.assert_array_equal(a.rotations, b.rotations)
+    np.testing.assert_array_equal(a.first, b.first)
+
+
+def test_bone_basis_makes_valid_pieces_and_predictions():
+    base, faces, frames = _soft_tube()
+    tol = 0.01 * metrics.bbox_diagonal(base)
+    budget = split_budget(tol, "max", float(np.abs(frames).max()))
+    basis, (references, second, weights) = bone_basis(fit_bones(frames, base, 6), frames, base, budget.fit)
+    basis.check()
+    assert basis.piece_count == 6
+    assert np.all(np.bincount(basis.labels[basis.labels >= 0], minlength=6) >= 1)  # every bone keeps a member
+    members = np.flatnonzero(basis.labels >= 0)
+    assert np.all(np.diff([members[basis.labels[members] == p][0] for p in range(6)]) > 0)  # pieces by first member
+    # members follow their piece within the fit tolerance at every frame
+    moved = basis.moved(members, basis.labels[members])
+    assert np.sqrt(np.sum((moved - frames[:, members]) ** 2, axis=2)).max() <= budget.fit * (1 + 1e-9)
+    assert references.shape == second.shape == weights.shape == (basis.small_vertex_count,)
+    assert np.all(references >= 0)
+    blended = second >= 0
+    assert np.all(second[blended] != references[blended])
+    assert np.all((weights[blended] >= 1) & (weights[blended] < BLEND_STEPS)) and np.all(weights[~blended] == 0)
+    # the written window decodes within tol (small residuals make up the rest)
+    q = quantise_basis(basis, frames, budget, faces, references=(references, second, weights))
+    decoded = decode_window_chunks(window_chunks(q, 0, 19, faces), base, base.shape[0])
+    assert metrics.max_error(frames, decoded) <= tol
+
+
+def _encode(animation, tol, skinning):
+    sink = io.BytesIO()
+    encoder = rtcodec.encode_to(animation, sink, tol=tol, skinning=skinning)
+    return sink.getvalue(), encoder
+
+
+def test_encoder_keeps_bones_where_smaller_and_stays_within_tol():
+    base, faces, frames = _soft_tube()
+    animation = rtcodec.Animation(frames.astype(np.float32), faces)
+    tol = 0.005 * metrics.bbox_diagonal(base)
+    with_bones, encoder = _encode(animation, tol, True)
+    pieces_only, rigid_encoder = _encode(animation, tol, False)
+    assert len(with_bones) < 0.8 * len(pieces_only)
+    assert encoder.stats.windows[0].piece_count < rigid_encoder.stats.windows[0].piece_count
+    decoded = rtcodec.decode(with_bones, smooth=False).vertices
+    assert metrics.max_error(frames, decoded) <= tol
+
+
+@pytest.mark.parametrize("tol", [0.05, 0.2])
+def test_rigid_motion_keeps_its_pieces(tol):
+    """The sample animation moves in rigid parts: few keys, so no bone basis is even tried and the
+    bytes are those of the pieces alone."""
+    animation = rtcodec.samples.sample_animation(24, ring_count=24, side_count=8)
+    assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]

@@ -129,15 +129,23 @@ def _encode(animation, tol, skinning):
 
 
 def test_encoder_keeps_bones_where_smaller_and_stays_within_tol():
-    base, faces, frames = _soft_tube()
+    """80 frames of the soft tube at 0.2% of its diagonal: 36 pieces keyed at most frames, against 8
+    bones 39% smaller for an e2 33% higher (a smaller size x e2), and a better point than the
+    pieces at twice the tol (larger and less accurate)."""
+    base, faces, frames = _soft_tube(80)
     animation = rtcodec.Animation(frames.astype(np.float32), faces)
-    tol = 0.005 * metrics.bbox_diagonal(base)
+    tol = 0.002 * metrics.bbox_diagonal(base)
     with_bones, encoder = _encode(animation, tol, True)
     pieces_only, rigid_encoder = _encode(animation, tol, False)
+    coarser, _ = _encode(animation, 2 * tol, False)
     assert len(with_bones) < 0.8 * len(pieces_only)
-    assert encoder.stats.windows[0].piece_count < rigid_encoder.stats.windows[0].piece_count
+    bones, pieces = encoder.stats.windows[0], rigid_encoder.stats.windows[0]
+    assert bones.piece_count < pieces.piece_count
+    assert (bones.label_size + bones.table_size + bones.small_size) * bones.e2 < (pieces.label_size + pieces.table_size + pieces.small_size) * pieces.e2
     decoded = rtcodec.decode(with_bones, smooth=False).vertices
     assert metrics.max_error(frames, decoded) <= tol
+    assert len(with_bones) < len(coarser)
+    assert metrics.kg_error(frames, decoded) < metrics.kg_error(frames, rtcodec.decode(coarser, smooth=False).vertices)
 
 
 @pytest.mark.parametrize("tol", [0.05, 0.2])
@@ -146,3 +154,30 @@ def test_rigid_motion_keeps_its_pieces(tol):
     bytes are those of the pieces alone."""
     animation = rtcodec.samples.sample_animation(24, ring_count=24, side_count=8)
     assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
+
+
+def test_bone_counts_climb_past_an_accepted_bone_window(monkeypatch):
+    """Once a bone window beats the pieces, the next bone count is still tried (the limits come from
+    the pieces, not from the window that replaced them), and counts climb while each one's size x e2
+    is smaller; the window kept is the one with the least."""
+    import rtcodec.stream.encoder as encoder_module
+    from rtcodec.stream.encoder import BONE_COUNTS, EncodedWindow, _bone_window, rate_distortion
+
+    base, faces, frames = _soft_tube(24)
+    tried = []
+    real_fit = encoder_module.fit_bones
+    monkeypatch.setattr(encoder_module, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
+    budget = split_budget(0.002 * metrics.bbox_diagonal(base), "max", float(np.abs(frames).max()))
+    pieces = EncodedWindow(b"x" * 10**7, b"", b"", 200, 0, 200 * len(frames), 0.0, 1.0, 0, len(frames))  # 200 pieces, every frame keyed
+    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces)
+    assert chosen is not pieces and chosen.piece_count in tried
+    assert tried[:2] == [8, 16]
+    merits = {}
+    for count in tried:
+        basis, references = bone_basis(real_fit(frames, base, count), frames, base, budget.fit)
+        chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), 0, 19, faces)
+        errors = np.sqrt(np.sum((decode_window_chunks(chunks, base, base.shape[0]) - frames) ** 2, axis=2))
+        merits[count] = sum(map(len, chunks)) * float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+    assert all(merits[a] > merits[b] for a, b in zip(tried[:-2], tried[1:-1]))  # each but the last improved
+    assert len(tried) == len(BONE_COUNTS) or merits[tried[-1]] >= merits[tried[-2]]  # the last did not
+    assert rate_distortion(chosen) == pytest.approx(min(merits.values()), rel=1e-6)

@@ -251,44 +251,57 @@ def encode_window(
 BONE_COUNTS = (8, 16, 32, 64)
 """Bone counts a window's bone basis tries, in this order (see :func:`_bone_window`)."""
 BONE_MIN_KEY_SHARE = 0.7
-"""Bones are tried only when the pieces change key at this share of their frames or more: soft
-motion. The chicken at tol 0.1 (51% of piece-frames keyed) gained 4% from bones at twice the encode
-time; the cow at 4% of its diagonal (87%) lost half its size."""
+"""Bones are tried only when the pieces change key at this share of their frames or more (soft
+motion), and only fewer than a quarter as many bones as pieces. Without these rules the chicken at
+tol 0.1 was 4% smaller at twice the encode time (one window of 51 pieces, 50% keyed, went to 16
+bones), and its last window (32 pieces, 81% keyed) tried 8 and 16 bones for nothing; the cow at 4%
+of its diagonal (90 pieces, 86% keyed) is half the size with 16 bones."""
 
 
 def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, first_frame: int, zstd_level: int,
                  best: EncodedWindow) -> EncodedWindow:
-    """``best`` or, when smaller and within tol, a bone basis of the window (:mod:`rtcodec.rt.skinning`):
-    a few pieces with a key every frame, most vertices small and blended between two of them.
+    """``best`` or a bone basis of the window (:mod:`rtcodec.rt.skinning`: a few pieces with a key
+    every frame, most vertices small and blended between two of them) that decodes within tol and
+    has a smaller :func:`rate_distortion` product.
 
     Tried when the pieces key at least :data:`BONE_MIN_KEY_SHARE` of their frames; bone counts from
-    :data:`BONE_COUNTS` while their keys (one per bone and frame) are no more than the pieces' and
-    each one is smaller than the one before. Same chunks, same decoder: only the encoder chooses
-    differently."""
+    :data:`BONE_COUNTS` while fewer than a quarter of the pieces, their keys (one per bone and
+    frame) no more than the pieces', and each one's product smaller than the one before. Same
+    chunks, same decoder: only the encoder chooses differently."""
     frame_count, vertex_count = frames.shape[:2]
-    piece_key_count = best.key_count
-    if piece_key_count < BONE_MIN_KEY_SHARE * best.piece_count * frame_count:
+    piece_count, piece_key_count = best.piece_count, best.key_count  # of the pieces: best may become a bone window
+    if piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
-    previous = None
+    previous = math.inf
     for bone_count in BONE_COUNTS:
-        if bone_count * frame_count > piece_key_count or bone_count > vertex_count // 4:
+        if bone_count * frame_count > piece_key_count or 4 * bone_count >= piece_count or bone_count > vertex_count // 4:
             break
         basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
         quantised = quantise_basis(basis, frames, budget, faces, references=references)
         chunks = window_chunks(quantised, first_frame, zstd_level, faces)
-        size = sum(map(len, chunks))
-        if previous is not None and size >= previous:
-            break
-        previous = size
-        if size >= best.size:
-            continue
         decoded = decode_window_chunks(chunks, base, vertex_count)
         errors = _window_errors(decoded, frames)
-        if errors.max() <= budget.tol:
-            e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
-            best = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
-                                 first_frame, frame_count, decoded)
+        e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+        window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
+                               first_frame, frame_count, decoded)
+        merit = rate_distortion(window)
+        if merit >= previous:
+            break
+        previous = merit
+        if errors.max() <= budget.tol and merit < rate_distortion(best):
+            best = window
     return best
+
+
+def rate_distortion(window: EncodedWindow) -> float:
+    """``size * e2``: what the encoder minimises between windows that all keep tol (pieces or bones).
+
+    Bytes alone would prefer bone windows a few percent smaller whose small vertices drift up to tol
+    before each correction (the chicken at tol 0.02: 3% smaller, KG error 0.79 -> 1.15). Rate
+    times distortion weighs both as the codecs' curves do near these points, where rate falls about
+    as fast as the error rises (log-log slope about -1: the cow's pieces from tol 0.0927 to 0.0463,
+    the chicken's from 0.05 to 0.02)."""
+    return window.size * max(window.e2, 1e-300)
 
 
 def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:

@@ -66,7 +66,7 @@ def test_closed_form_weights_match_brute_force():
     share = rng.uniform(size=12)
     moved = np.einsum("fbij,nj->fnbi", rotations, base) + translations[:, None]
     frames = share[None, :, None] * moved[:, :, 0] + (1 - share[None, :, None]) * moved[:, :, 2] + rng.normal(scale=0.01, size=(6, 12, 3))
-    first, second, steps, single = _assign(frames, base, rotations, translations, np.ones(4, dtype=bool))
+    first, second, steps, single = _assign(frames, base, rotations, translations)
     fit = BoneFit(rotations, translations, first, second, steps)
     errors = np.sum((fit.predict(base) - frames) ** 2, axis=(0, 2))
     expected = _brute_force_assign(frames, base, rotations, translations)

@@ -116,10 +116,10 @@ def _fit_clusters(frames: np.ndarray, base: np.ndarray, labels: np.ndarray, coun
     return rotations, translations
 
 
-def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray, allowed: np.ndarray
+def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Step 2: ``(first, second, steps, single)`` per vertex, bones limited to ``allowed``; ``single``
-    ``(N, B')`` is each vertex's squared error summed over frames under each allowed bone alone.
+    """Step 2: ``(first, second, steps, single)`` per vertex; ``single`` ``(N, B)`` is each vertex's
+    squared error summed over frames under each bone alone.
 
     Every sum over frames is taken in closed form, with no per-frame prediction formed:
     with ``P_a = R_a b + t_a`` (per frame), ``sum_f P_a . v = b . (sum_f R_a^T v) + sum_f t_a . v``
@@ -129,24 +129,24 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
     ``e = v - P_c``, and the blend step nearest ``de / dd`` is the best one.
     """
     f, n = frames.shape[:2]
-    bones = np.flatnonzero(allowed)
-    r, t = rotations[:, bones], translations[:, bones]  # (F, B, 3, 3), (F, B, 3)
+    bone_count = rotations.shape[1]
+    r, t = rotations, translations  # (F, B, 3, 3), (F, B, 3)
     by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
-    moved_dot = (by_vertex @ np.transpose(r, (0, 2, 1, 3)).reshape(3 * f, -1)).reshape(n, bones.size, 3)  # [j, a, k] = sum_f (R_a^T v_f)_k
+    moved_dot = (by_vertex @ np.transpose(r, (0, 2, 1, 3)).reshape(3 * f, -1)).reshape(n, bone_count, 3)  # [j, a, k] = sum_f (R_a^T v_f)_k
     pv = np.einsum("nak,nk->na", moved_dot, base) + by_vertex @ np.swapaxes(t, 1, 2).reshape(3 * f, -1)  # sum_f P_a . v
     k_pairs = np.einsum("faik,fcil->ackl", r, r)  # (B, B, 3, 3)
     m_pairs = np.einsum("faik,fci->ack", r, t)  # (B, B, 3)
     s_pairs = np.einsum("fai,fci->ac", t, t)  # (B, B)
     vv = np.sum(frames**2, axis=(0, 2))
 
-    def pp(j, a, c):  # sum_f P_a . P_c for vertices j and bone indices a, c (into ``bones``)
+    def pp(j, a, c):  # sum_f P_a . P_c for vertices j and bones a, c
         b = base[j]
         return (np.einsum("ni,nik,nk->n", b, k_pairs[a, c], b) + np.sum(b * (m_pairs[a, c] + m_pairs[c, a]), axis=1) + s_pairs[a, c])
 
     everyone = np.arange(n)
-    own = np.stack([pp(everyone, np.full(n, a), np.full(n, a)) for a in range(bones.size)], axis=1)  # (N, B)
+    own = np.stack([pp(everyone, np.full(n, a), np.full(n, a)) for a in range(bone_count)], axis=1)  # (N, B)
     single = own - 2 * pv + vv[:, None]
-    candidate_count = min(_CANDIDATE_COUNT, bones.size)
+    candidate_count = min(_CANDIDATE_COUNT, bone_count)
     best = np.argsort(single, axis=1, kind="stable")[:, :candidate_count]
     first, second = best[:, 0].copy(), np.full(n, -1)
     steps, error = np.full(n, BLEND_STEPS), single[everyone, best[:, 0]]
@@ -163,15 +163,14 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
             better = err < error
             first[better], second[better] = a[better], c[better]
             steps[better], error[better] = level[better].astype(np.int64), err[better]
-    second = np.where(second >= 0, bones[np.maximum(second, 0)], -1)
-    return bones[first], second, steps, single
+    return first, second, steps, single
 
 
-def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Step 3: new ``(rotations, translations)`` for the ``allowed`` bones, weights held."""
+def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3: new ``(rotations, translations)``, weights held."""
     rotations, translations = fit.rotations.copy(), fit.translations.copy()
     w_first = fit.steps / BLEND_STEPS
-    for bone in np.flatnonzero(allowed):
+    for bone in range(fit.bone_count):
         as_first = np.flatnonzero(fit.first == bone)
         as_second = np.flatnonzero(fit.second == bone)
         vertices = np.concatenate([as_first, as_second])
@@ -200,12 +199,11 @@ def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iteratio
     features = np.concatenate([base] + [frames[p] for p in probes], axis=1)
     labels = _farthest_point_clusters(features, bone_count)
     rotations, translations = _fit_clusters(frames, base, labels, bone_count)
-    allowed = np.ones(bone_count, dtype=bool)
-    first, second, steps, _ = _assign(frames, base, rotations, translations, allowed)
+    first, second, steps, _ = _assign(frames, base, rotations, translations)
     fit = BoneFit(rotations, translations, first, second, steps)
     for _ in range(iterations):
-        rotations, translations = _refit(frames, base, fit, allowed)
-        first, second, steps, _ = _assign(frames, base, rotations, translations, allowed)
+        rotations, translations = _refit(frames, base, fit)
+        first, second, steps, _ = _assign(frames, base, rotations, translations)
         fit = BoneFit(rotations, translations, first, second, steps)
     return fit
 
@@ -224,15 +222,14 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     frames = np.asarray(frames, dtype=np.float64)
     f, n = frames.shape[:2]
     everyone = np.arange(n)
-    every_bone = np.ones(fit.bone_count, dtype=bool)
-    single = _assign(frames, base, fit.rotations, fit.translations, every_bone)[3]
+    single = _assign(frames, base, fit.rotations, fit.translations)[3]
     anchors = np.full(fit.bone_count, -1, dtype=np.int64)
     for bone in range(fit.bone_count):
         errors = single[:, bone].copy()
         errors[anchors[:bone]] = np.inf
         anchors[bone] = int(np.argmin(errors))
     translations = fit.translations + frames[:, anchors] - _moved(fit, base, anchors, np.arange(fit.bone_count))
-    first, second, steps, _ = _assign(frames, base, fit.rotations, translations, every_bone)
+    first, second, steps, _ = _assign(frames, base, fit.rotations, translations)
     first[anchors], second[anchors], steps[anchors] = np.arange(fit.bone_count), -1, BLEND_STEPS
     fit = BoneFit(fit.rotations, translations, first, second, steps)
     worst_single = np.max(np.sum((_moved(fit, base, everyone, first) - frames) ** 2, axis=2), axis=0)

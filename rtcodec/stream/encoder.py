@@ -270,7 +270,7 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     chunks, same decoder: only the encoder chooses differently."""
     frame_count, vertex_count = frames.shape[:2]
     piece_count, piece_key_count = best.piece_count, best.key_count  # of the pieces: best may become a bone window
-    if piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
+    if frame_count < 2 or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
     previous = math.inf
     for bone_count in BONE_COUNTS:

@@ -181,3 +181,33 @@ def test_bone_counts_climb_past_an_accepted_bone_window(monkeypatch):
     assert all(merits[a] > merits[b] for a, b in zip(tried[:-2], tried[1:-1]))  # each but the last improved
     assert len(tried) == len(BONE_COUNTS) or merits[tried[-1]] >= merits[tried[-2]]  # the last did not
     assert rate_distortion(chosen) == pytest.approx(min(merits.values()), rel=1e-6)
+
+
+def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():
+    """Each bone's new transform equals the weighted Kabsch fit (rtcodec.rt.kabsch.fit_rigid) of its
+    vertices' base positions to the targets y = (v - (1 - w) P_other) / w with weights w^2."""
+    from rtcodec.rt.kabsch import fit_rigid
+    from rtcodec.rt.skinning import _moved, _refit
+
+    rng = np.random.default_rng(7)
+    base = rng.normal(size=(30, 3))
+    rotations = rotation_matrices(rng.normal(scale=0.4, size=(5, 3, 3)))
+    translations = rng.normal(scale=0.3, size=(5, 3, 3))
+    frames = rng.normal(size=(5, 30, 3))
+    first = rng.integers(0, 3, size=30)
+    second = np.where(rng.uniform(size=30) < 0.6, (first + 1 + rng.integers(0, 2, size=30)) % 3, -1)
+    steps = np.where(second >= 0, rng.integers(1, BLEND_STEPS, size=30), BLEND_STEPS)
+    fit = BoneFit(rotations, translations, first, second, steps)
+    new_rotations, new_translations = _refit(frames, base, fit)
+    w_first = steps / BLEND_STEPS
+    for bone in range(3):
+        a, b = np.flatnonzero(first == bone), np.flatnonzero(second == bone)
+        vertices = np.concatenate([a, b])
+        weight = np.concatenate([w_first[a], 1 - w_first[b]])
+        other = np.concatenate([second[a], first[b]])
+        target = frames[:, vertices].copy()
+        blended = other >= 0
+        target[:, blended] = (target[:, blended] - (1 - weight[blended])[None, :, None] * _moved(fit, base, vertices[blended], other[blended])) / weight[blended][None, :, None]
+        r, cs, ct = fit_rigid(base[vertices], target, weight**2)
+        np.testing.assert_allclose(new_rotations[:, bone], r, atol=1e-9)
+        np.testing.assert_allclose(new_translations[:, bone], ct - np.einsum("fij,fj->fi", r, cs), atol=1e-9)

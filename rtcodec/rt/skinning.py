@@ -34,7 +34,7 @@ import numpy as np
 
 from ..format.constants import BLEND_STEPS
 from .basis import RigidBasis, rotation_vectors
-from .kabsch import fit_rigid
+from .kabsch import fit_rigid, proper_rotations
 
 __all__ = ["BoneFit", "bone_basis", "fit_bones"]
 
@@ -132,11 +132,13 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
     bone_count = rotations.shape[1]
     r, t = rotations, translations  # (F, B, 3, 3), (F, B, 3)
     by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
-    moved_dot = (by_vertex @ np.transpose(r, (0, 2, 1, 3)).reshape(3 * f, -1)).reshape(n, bone_count, 3)  # [j, a, k] = sum_f (R_a^T v_f)_k
-    pv = np.einsum("nak,nk->na", moved_dot, base) + by_vertex @ np.swapaxes(t, 1, 2).reshape(3 * f, -1)  # sum_f P_a . v
-    k_pairs = np.einsum("faik,fcil->ackl", r, r)  # (B, B, 3, 3)
-    m_pairs = np.einsum("faik,fci->ack", r, t)  # (B, B, 3)
-    s_pairs = np.einsum("fai,fci->ac", t, t)  # (B, B)
+    r_stack = np.transpose(r, (0, 2, 1, 3)).reshape(3 * f, 3 * bone_count)  # [(f, i), (a, k)] = R_a[i, k] at frame f
+    t_stack = np.swapaxes(t, 1, 2).reshape(3 * f, bone_count)  # [(f, i), a] = t_a[i] at frame f
+    moved_dot = (by_vertex @ r_stack).reshape(n, bone_count, 3)  # [j, a, k] = sum_f (R_a^T v_f)_k
+    pv = np.einsum("nak,nk->na", moved_dot, base) + by_vertex @ t_stack  # sum_f P_a . v
+    k_pairs = (r_stack.T @ r_stack).reshape(bone_count, 3, bone_count, 3).transpose(0, 2, 1, 3)  # (B, B, 3, 3)
+    m_pairs = (r_stack.T @ t_stack).reshape(bone_count, 3, bone_count).transpose(0, 2, 1)  # (B, B, 3)
+    s_pairs = t_stack.T @ t_stack  # (B, B)
     vv = np.sum(frames**2, axis=(0, 2))
 
     def pp(j, a, c):  # sum_f P_a . P_c for vertices j and bones a, c
@@ -144,7 +146,9 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
         return (np.einsum("ni,nik,nk->n", b, k_pairs[a, c], b) + np.sum(b * (m_pairs[a, c] + m_pairs[c, a]), axis=1) + s_pairs[a, c])
 
     everyone = np.arange(n)
-    own = np.stack([pp(everyone, np.full(n, a), np.full(n, a)) for a in range(bone_count)], axis=1)  # (N, B)
+    diagonal = np.arange(bone_count)
+    # sum_f |P_a|^2 = F |b|^2 + 2 b . m_aa + s_aa, since R_a^T R_a = I
+    own = f * np.sum(base**2, axis=1)[:, None] + 2.0 * base @ m_pairs[diagonal, diagonal].T + s_pairs[diagonal, diagonal][None]  # (N, B)
     single = own - 2 * pv + vv[:, None]
     candidate_count = min(_CANDIDATE_COUNT, bone_count)
     best = np.argsort(single, axis=1, kind="stable")[:, :candidate_count]
@@ -167,8 +171,19 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
 
 
 def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarray, np.ndarray]:
-    """Step 3: new ``(rotations, translations)``, weights held."""
+    """Step 3: new ``(rotations, translations)``, weights held.
+
+    Bone ``x``'s vertices ``j`` (weight ``w_j`` on it, other bone ``o_j`` or none) want targets
+    ``y_j = (v_j - (1 - w_j) P_o(b_j)) / w_j`` with least-squares weights ``W_j = w_j^2``: the
+    weighted Kabsch fit (:mod:`.kabsch`) of ``b -> y``. Its sums are linear in the frames and in the
+    other bones' transforms, so they are taken without forming ``y``: with ``c = sum W b / sum W``,
+    ``H_f = sum_j w_j (b_j - c) v_fj^T - sum_o (M_o R_of^T + m_o t_of^T)`` where ``M_o``, ``m_o`` sum
+    ``w_j (1 - w_j) (b_j - c) b_j^T`` and ``w_j (1 - w_j) (b_j - c)`` over the vertices whose other
+    bone is ``o``; the target centroid likewise.
+    """
+    f, n = frames.shape[:2]
     rotations, translations = fit.rotations.copy(), fit.translations.copy()
+    by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
     w_first = fit.steps / BLEND_STEPS
     for bone in range(fit.bone_count):
         as_first = np.flatnonzero(fit.first == bone)
@@ -178,14 +193,30 @@ def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarr
             continue
         weight = np.concatenate([w_first[as_first], 1 - w_first[as_second]])
         other = np.concatenate([fit.second[as_first], fit.first[as_second]])
-        target = frames[:, vertices].copy()
-        blended = other >= 0
-        if blended.any():
-            rest = _moved(fit, base, vertices[blended], other[blended])
-            target[:, blended] = (target[:, blended] - (1 - weight[blended])[None, :, None] * rest) / weight[blended][None, :, None]
-        r, cs, ct = fit_rigid(base[vertices], target, weight**2)
-        rotations[:, bone] = r
-        translations[:, bone] = ct - np.einsum("fij,fj->fi", r, cs)
+        points = base[vertices]
+        total = float(np.sum(weight**2))
+        centre = (weight**2) @ points / total
+        cross = ((weight[:, None] * (points - centre)).T @ by_vertex[vertices]).reshape(3, f, 3).transpose(1, 0, 2)  # (F, 3, 3)
+        target_centre = (weight @ by_vertex[vertices]).reshape(f, 3)
+        blended = np.flatnonzero(other >= 0)
+        if blended.size:
+            share = weight[blended] * (1 - weight[blended])
+            others, group = np.unique(other[blended], return_inverse=True)
+            offset = points[blended] - centre
+            m_outer = np.zeros((others.size, 3, 3))
+            np.add.at(m_outer, group, share[:, None, None] * offset[:, :, None] * points[blended][:, None, :])
+            m_offset = np.zeros((others.size, 3))
+            np.add.at(m_offset, group, share[:, None] * offset)
+            moved_sum = np.zeros((others.size, 3))
+            np.add.at(moved_sum, group, share[:, None] * points[blended])
+            share_sum = np.bincount(group, weights=share, minlength=others.size)
+            r_other, t_other = fit.rotations[:, others], fit.translations[:, others]  # (F, O, 3, 3), (F, O, 3)
+            cross -= np.einsum("okl,foil->fki", m_outer, r_other) + np.einsum("ok,foi->fki", m_offset, t_other)
+            target_centre -= np.einsum("foij,oj->fi", r_other, moved_sum) + np.einsum("o,foi->fi", share_sum, t_other)
+        target_centre /= total
+        rotation = proper_rotations(cross)
+        rotations[:, bone] = rotation
+        translations[:, bone] = target_centre - rotation @ centre
     return rotations, translations
 
 

@@ -156,31 +156,34 @@ def test_rigid_motion_keeps_its_pieces(tol):
     assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
 
 
-def test_bone_counts_climb_past_an_accepted_bone_window(monkeypatch):
-    """Once a bone window beats the pieces, the next bone count is still tried (the limits come from
-    the pieces, not from the window that replaced them), and counts climb while each one's size x e2
-    is smaller; the window kept is the one with the least."""
+def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch):
+    """Against a window of 200 pieces (every frame keyed) the counts allowed are 8, 16 and 32 (64 is
+    not below a quarter of the pieces): 32 is tried first, then smaller counts while each one's
+    size x e2 beats the window kept so far (the limits come from the pieces, not from the bone
+    window that replaced them); the window kept has the least product of those tried but the last."""
     import rtcodec.stream.encoder as encoder_module
-    from rtcodec.stream.encoder import BONE_COUNTS, EncodedWindow, _bone_window, rate_distortion
+    from rtcodec.stream.encoder import EncodedWindow, _bone_window, rate_distortion
 
     base, faces, frames = _soft_tube(24)
     tried = []
     real_fit = encoder_module.fit_bones
     monkeypatch.setattr(encoder_module, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
     budget = split_budget(0.002 * metrics.bbox_diagonal(base), "max", float(np.abs(frames).max()))
-    pieces = EncodedWindow(b"x" * 10**7, b"", b"", 200, 0, 200 * len(frames), 0.0, 1.0, 0, len(frames))  # 200 pieces, every frame keyed
+    pieces = EncodedWindow(b"x" * 10**7, b"", b"", 200, 0, 200 * len(frames), 0.0, 1.0, 0, len(frames))
     chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces)
-    assert chosen is not pieces and chosen.piece_count in tried
-    assert tried[:2] == [8, 16]
+    assert tried[:2] == [32, 16]  # 32 beat the (huge) pieces, so 16 was tried too
+    assert tried == sorted(tried, reverse=True)
     merits = {}
     for count in tried:
         basis, references = bone_basis(real_fit(frames, base, count), frames, base, budget.fit)
         chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), 0, 19, faces)
         errors = np.sqrt(np.sum((decode_window_chunks(chunks, base, base.shape[0]) - frames) ** 2, axis=2))
         merits[count] = sum(map(len, chunks)) * float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
-    assert all(merits[a] > merits[b] for a, b in zip(tried[:-2], tried[1:-1]))  # each but the last improved
-    assert len(tried) == len(BONE_COUNTS) or merits[tried[-1]] >= merits[tried[-2]]  # the last did not
-    assert rate_distortion(chosen) == pytest.approx(min(merits.values()), rel=1e-6)
+    kept = tried if len(tried) == 3 and merits[8] < merits[16] else tried[:-1]
+    assert all(merits[a] > merits[b] for a, b in zip(kept, kept[1:]))  # each kept count improved on the one before
+    assert rate_distortion(chosen) == pytest.approx(merits[kept[-1]], rel=1e-6)
+    if kept != tried:
+        assert merits[tried[-1]] >= merits[kept[-1]]  # the last tried did not
 
 
 def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():

@@ -17,7 +17,7 @@ can also say "this small vertex moves as ``w`` times piece ``a``'s motion plus `
    best explains what the vertices it influences still need: for a vertex of weight ``w`` on the bone,
    target ``(v - (1 - w) P_other) / w`` with weight ``w^2``, which is the least-squares optimum for
    that bone alone.
-4. Steps 2 and 3 repeat ``iterations`` times.
+4. Steps 2 and 3 repeat ``iterations`` times (4: with 6 or 12 the files changed by under 1%).
 
 :func:`bone_basis` turns the fit into a :class:`~.basis.RigidBasis` the quantiser and writer take
 as they are: vertices that follow one bone within the fit tolerance become that piece's members
@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..format.constants import BLEND_STEPS
 from .basis import RigidBasis, rotation_vectors
@@ -57,6 +58,7 @@ class BoneFit:
     first: np.ndarray  # int (N,)
     second: np.ndarray  # int (N,), -1: none
     steps: np.ndarray  # int (N,), 1 .. BLEND_STEPS
+    single_errors: np.ndarray | None = None  # (N, B): squared error over the frames under each bone alone
 
     @property
     def bone_count(self) -> int:
@@ -139,7 +141,7 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
     k_pairs = (r_stack.T @ r_stack).reshape(bone_count, 3, bone_count, 3).transpose(0, 2, 1, 3)  # (B, B, 3, 3)
     m_pairs = (r_stack.T @ t_stack).reshape(bone_count, 3, bone_count).transpose(0, 2, 1)  # (B, B, 3)
     s_pairs = t_stack.T @ t_stack  # (B, B)
-    vv = np.sum(frames**2, axis=(0, 2))
+    vv = np.einsum("ij,ij->i", by_vertex, by_vertex)  # sum_f |v|^2
 
     def pp(j, a, c):  # sum_f P_a . P_c for vertices j and bones a, c
         b = base[j]
@@ -176,51 +178,57 @@ def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarr
     Bone ``x``'s vertices ``j`` (weight ``w_j`` on it, other bone ``o_j`` or none) want targets
     ``y_j = (v_j - (1 - w_j) P_o(b_j)) / w_j`` with least-squares weights ``W_j = w_j^2``: the
     weighted Kabsch fit (:mod:`.kabsch`) of ``b -> y``. Its sums are linear in the frames and in the
-    other bones' transforms, so they are taken without forming ``y``: with ``c = sum W b / sum W``,
-    ``H_f = sum_j w_j (b_j - c) v_fj^T - sum_o (M_o R_of^T + m_o t_of^T)`` where ``M_o``, ``m_o`` sum
-    ``w_j (1 - w_j) (b_j - c) b_j^T`` and ``w_j (1 - w_j) (b_j - c)`` over the vertices whose other
-    bone is ``o``; the target centroid likewise.
+    other bones' transforms, so they are taken for all bones at once without forming ``y``: with
+    ``c = sum W b / sum W``, ``H_f = sum_j w_j (b_j - c) v_fj^T - sum_o (M_o R_of^T + m_o t_of^T)``
+    where ``M_o``, ``m_o`` sum ``w_j (1 - w_j) (b_j - c) b_j^T`` and ``w_j (1 - w_j) (b_j - c)`` over
+    the vertices whose other bone is ``o``; the target centroid likewise. Bones that move no vertex
+    keep their transforms.
     """
     f, n = frames.shape[:2]
-    rotations, translations = fit.rotations.copy(), fit.translations.copy()
+    bone_count = fit.bone_count
     by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
+    # one row per (vertex, bone moving it): the first bone, weight w; the second, weight 1 - w
     w_first = fit.steps / BLEND_STEPS
-    for bone in range(fit.bone_count):
-        as_first = np.flatnonzero(fit.first == bone)
-        as_second = np.flatnonzero(fit.second == bone)
-        vertices = np.concatenate([as_first, as_second])
-        if vertices.size == 0:
-            continue
-        weight = np.concatenate([w_first[as_first], 1 - w_first[as_second]])
-        other = np.concatenate([fit.second[as_first], fit.first[as_second]])
-        points = base[vertices]
-        total = float(np.sum(weight**2))
-        centre = (weight**2) @ points / total
-        cross = ((weight[:, None] * (points - centre)).T @ by_vertex[vertices]).reshape(3, f, 3).transpose(1, 0, 2)  # (F, 3, 3)
-        target_centre = (weight @ by_vertex[vertices]).reshape(f, 3)
-        blended = np.flatnonzero(other >= 0)
-        if blended.size:
-            share = weight[blended] * (1 - weight[blended])
-            others, group = np.unique(other[blended], return_inverse=True)
-            offset = points[blended] - centre
-            m_outer = np.zeros((others.size, 3, 3))
-            np.add.at(m_outer, group, share[:, None, None] * offset[:, :, None] * points[blended][:, None, :])
-            m_offset = np.zeros((others.size, 3))
-            np.add.at(m_offset, group, share[:, None] * offset)
-            moved_sum = np.zeros((others.size, 3))
-            np.add.at(moved_sum, group, share[:, None] * points[blended])
-            share_sum = np.bincount(group, weights=share, minlength=others.size)
-            r_other, t_other = fit.rotations[:, others], fit.translations[:, others]  # (F, O, 3, 3), (F, O, 3)
-            cross -= np.einsum("okl,foil->fki", m_outer, r_other) + np.einsum("ok,foi->fki", m_offset, t_other)
-            target_centre -= np.einsum("foij,oj->fi", r_other, moved_sum) + np.einsum("o,foi->fi", share_sum, t_other)
-        target_centre /= total
-        rotation = proper_rotations(cross)
-        rotations[:, bone] = rotation
-        translations[:, bone] = target_centre - rotation @ centre
+    blended = np.flatnonzero(fit.second >= 0)
+    vertex = np.concatenate([np.arange(n), blended])
+    bone = np.concatenate([fit.first, fit.second[blended]])
+    other = np.concatenate([fit.second, fit.first[blended]])
+    weight = np.concatenate([w_first, 1 - w_first[blended]])
+    total = np.bincount(bone, weights=weight**2, minlength=bone_count)
+    moving = total > 0
+    points = base[vertex]
+    centre = np.stack([np.bincount(bone, weights=weight**2 * points[:, d], minlength=bone_count) for d in range(3)], axis=1)
+    centre /= np.where(moving, total, 1.0)[:, None]
+    offset = points - centre[bone]
+    spread = sp.csr_matrix(((weight[:, None] * offset).ravel(), ((3 * bone)[:, None] + np.arange(3)).ravel(), np.arange(0, 3 * vertex.size + 1, 3)),
+                           shape=(vertex.size, 3 * bone_count))  # row m: w (b - c) in bone m's three columns
+    cross = (spread.T @ sp.csr_matrix((np.ones(vertex.size), (np.arange(vertex.size), vertex)), shape=(vertex.size, n)) @ by_vertex)
+    cross = np.asarray(cross).reshape(bone_count, 3, f, 3).transpose(0, 2, 1, 3)  # (B, F, 3, 3): [x, f, k, i]
+    target_centre = np.asarray(sp.csr_matrix((weight, (bone, vertex)), shape=(bone_count, n)) @ by_vertex).reshape(bone_count, f, 3)
+    pair = np.flatnonzero(other >= 0)
+    if pair.size:
+        share = weight[pair] * (1 - weight[pair])
+        index = (bone[pair], other[pair])
+        outer = np.zeros((bone_count, bone_count, 3, 3))
+        np.add.at(outer, index, share[:, None, None] * offset[pair][:, :, None] * points[pair][:, None, :])
+        offsets = np.zeros((bone_count, bone_count, 3))
+        np.add.at(offsets, index, share[:, None] * offset[pair])
+        moved = np.zeros((bone_count, bone_count, 3))
+        np.add.at(moved, index, share[:, None] * points[pair])
+        shares = np.zeros((bone_count, bone_count))
+        np.add.at(shares, index, share)
+        r, t = fit.rotations, fit.translations  # (F, B, 3, 3), (F, B, 3)
+        cross -= np.einsum("xokl,foil->xfki", outer, r) + np.einsum("xok,foi->xfki", offsets, t)
+        target_centre -= np.einsum("foij,xoj->xfi", r, moved) + np.einsum("xo,foi->xfi", shares, t)
+    target_centre /= np.where(moving, total, 1.0)[:, None, None]
+    rotation = proper_rotations(cross[moving])  # (B', F, 3, 3)
+    rotations, translations = fit.rotations.copy(), fit.translations.copy()
+    rotations[:, moving] = np.swapaxes(rotation, 0, 1)
+    translations[:, moving] = np.swapaxes(target_centre[moving] - np.einsum("xfij,xj->xfi", rotation, centre[moving]), 0, 1)
     return rotations, translations
 
 
-def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iterations: int = 6) -> BoneFit:
+def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iterations: int = 4) -> BoneFit:
     """A two-influence linear blend skin of ``frames`` ``(F, N, 3)`` over ``base`` with ``bone_count`` bones (see the module doc)."""
     frames = np.asarray(frames, dtype=np.float64)
     base = np.asarray(base, dtype=np.float64)
@@ -230,12 +238,10 @@ def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iteratio
     features = np.concatenate([base] + [frames[p] for p in probes], axis=1)
     labels = _farthest_point_clusters(features, bone_count)
     rotations, translations = _fit_clusters(frames, base, labels, bone_count)
-    first, second, steps, _ = _assign(frames, base, rotations, translations)
-    fit = BoneFit(rotations, translations, first, second, steps)
+    fit = BoneFit(rotations, translations, *_assign(frames, base, rotations, translations))
     for _ in range(iterations):
         rotations, translations = _refit(frames, base, fit)
-        first, second, steps, _ = _assign(frames, base, rotations, translations)
-        fit = BoneFit(rotations, translations, first, second, steps)
+        fit = BoneFit(rotations, translations, *_assign(frames, base, rotations, translations))
     return fit
 
 
@@ -253,7 +259,7 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     frames = np.asarray(frames, dtype=np.float64)
     f, n = frames.shape[:2]
     everyone = np.arange(n)
-    single = _assign(frames, base, fit.rotations, fit.translations)[3]
+    single = fit.single_errors if fit.single_errors is not None else _assign(frames, base, fit.rotations, fit.translations)[3]
     anchors = np.full(fit.bone_count, -1, dtype=np.int64)
     for bone in range(fit.bone_count):
         errors = single[:, bone].copy()

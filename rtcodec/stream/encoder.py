@@ -264,18 +264,17 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     every frame, most vertices small and blended between two of them) that decodes within tol and
     has a smaller :func:`rate_distortion` product.
 
-    Tried when the pieces key at least :data:`BONE_MIN_KEY_SHARE` of their frames; bone counts from
-    :data:`BONE_COUNTS` while fewer than a quarter of the pieces, their keys (one per bone and
-    frame) no more than the pieces', and each one's product smaller than the one before. Same
-    chunks, same decoder: only the encoder chooses differently."""
+    Tried when the pieces key at least :data:`BONE_MIN_KEY_SHARE` of their frames, with the bone
+    counts of :data:`BONE_COUNTS` below a quarter of the pieces whose keys (one per bone and frame)
+    are no more than the pieces': the largest first (it won wherever bones won on the chicken and
+    the cow), then smaller ones while each beats the window kept so far. Same chunks, same decoder:
+    only the encoder chooses differently."""
     frame_count, vertex_count = frames.shape[:2]
-    piece_count, piece_key_count = best.piece_count, best.key_count  # of the pieces: best may become a bone window
+    piece_count, piece_key_count = best.piece_count, best.key_count
     if frame_count < 2 or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
-    previous = math.inf
-    for bone_count in BONE_COUNTS:
-        if bone_count * frame_count > piece_key_count or 4 * bone_count >= piece_count or bone_count > vertex_count // 4:
-            break
+    counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
+    for bone_count in reversed(counts):
         basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
         quantised = quantise_basis(basis, frames, budget, faces, references=references)
         chunks = window_chunks(quantised, first_frame, zstd_level, faces)
@@ -284,12 +283,9 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
         e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
         window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
                                first_frame, frame_count, decoded)
-        merit = rate_distortion(window)
-        if merit >= previous:
+        if errors.max() > budget.tol or rate_distortion(window) >= rate_distortion(best):
             break
-        previous = merit
-        if errors.max() <= budget.tol and merit < rate_distortion(best):
-            best = window
+        best = window
     return best
 
 

@@ -94,10 +94,10 @@ def test_no_skinning_reaches_the_encoder(tmp_path):
     """A soft-bending tube, where the encoder keeps a bone basis: --no-skinning writes the pieces-only file."""
     from test_skinning import _soft_tube
 
-    base, faces, frames = _soft_tube(80)
+    base, faces, frames = _soft_tube(120)
     source = tmp_path / "soft.npz"
     np.savez(source, vertices=frames.astype(np.float32), faces=faces)
-    tol = 0.002 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+    tol = 0.003 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
     pieces = {}
     for flag, skinning in ((["--no-skinning"], False), ([], True)):
         out = tmp_path / f"{skinning}.rtb"

@@ -129,12 +129,12 @@ def _encode(animation, tol, skinning):
 
 
 def test_encoder_keeps_bones_where_smaller_and_stays_within_tol():
-    """80 frames of the soft tube at 0.2% of its diagonal: 36 pieces keyed at most frames, against 8
-    bones 39% smaller for an e2 33% higher (a smaller size x e2), and a better point than the
-    pieces at twice the tol (larger and less accurate)."""
-    base, faces, frames = _soft_tube(80)
+    """120 frames of the soft tube at 0.3% of its diagonal: 38 pieces keyed at 72% of their frames,
+    against 8 bones whose window is 44% smaller for an e2 28% higher (a smaller size x e2), and a
+    better point than the pieces at twice the tol (larger and less accurate)."""
+    base, faces, frames = _soft_tube(120)
     animation = rtcodec.Animation(frames.astype(np.float32), faces)
-    tol = 0.002 * metrics.bbox_diagonal(base)
+    tol = 0.003 * metrics.bbox_diagonal(base)
     with_bones, encoder = _encode(animation, tol, True)
     pieces_only, rigid_encoder = _encode(animation, tol, False)
     coarser, _ = _encode(animation, 2 * tol, False)
@@ -152,7 +152,7 @@ def test_encoder_keeps_bones_where_smaller_and_stays_within_tol():
 def test_rigid_motion_keeps_its_pieces(tol):
     """The sample animation moves in rigid parts: few keys, so no bone basis is even tried and the
     bytes are those of the pieces alone."""
-    animation = rtcodec.samples.sample_animation(24, ring_count=24, side_count=8)
+    animation = rtcodec.samples.sample_animation(72, ring_count=24, side_count=8)
     assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
 
 
@@ -164,7 +164,7 @@ def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch):
     import rtcodec.stream.encoder as encoder_module
     from rtcodec.stream.encoder import EncodedWindow, _bone_window, rate_distortion
 
-    base, faces, frames = _soft_tube(24)
+    base, faces, frames = _soft_tube(64)
     tried = []
     real_fit = encoder_module.fit_bones
     monkeypatch.setattr(encoder_module, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
@@ -214,3 +214,15 @@ def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():
         r, cs, ct = fit_rigid(base[vertices], target, weight**2)
         np.testing.assert_allclose(new_rotations[:, bone], r, atol=1e-9)
         np.testing.assert_allclose(new_translations[:, bone], ct - np.einsum("fij,fj->fi", r, cs), atol=1e-9)
+
+
+def test_short_windows_keep_their_pieces():
+    """Fewer than BONE_MIN_FRAMES frames: no bone basis is tried, whatever the motion."""
+    from rtcodec.stream.encoder import BONE_MIN_FRAMES
+
+    base, faces, frames = _soft_tube(BONE_MIN_FRAMES - 1)
+    animation = rtcodec.Animation(frames.astype(np.float32), faces)
+    tol = 0.003 * metrics.bbox_diagonal(base)
+    assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
+    longer = rtcodec.Animation(_soft_tube(120)[2].astype(np.float32), faces)
+    assert len(_encode(longer, tol, True)[0]) < len(_encode(longer, tol, False)[0])

@@ -17,7 +17,8 @@ can also say "this small vertex moves as ``w`` times piece ``a``'s motion plus `
    best explains what the vertices it influences still need: for a vertex of weight ``w`` on the bone,
    target ``(v - (1 - w) P_other) / w`` with weight ``w^2``, which is the least-squares optimum for
    that bone alone.
-4. Steps 2 and 3 repeat ``iterations`` times (4: with 6 or 12 the files changed by under 1%).
+4. Steps 2 and 3 repeat ``iterations`` times (3: with 6, the chicken's file at tol 0.01 was 1.1%
+   smaller and the cow's at 0.0463 0.6% larger, for twice the fitting time).
 
 :func:`bone_basis` turns the fit into a :class:`~.basis.RigidBasis` the quantiser and writer take
 as they are: vertices that follow one bone within the fit tolerance become that piece's members
@@ -228,7 +229,7 @@ def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarr
     return rotations, translations
 
 
-def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iterations: int = 4) -> BoneFit:
+def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iterations: int = 3) -> BoneFit:
     """A two-influence linear blend skin of ``frames`` ``(F, N, 3)`` over ``base`` with ``bone_count`` bones (see the module doc)."""
     frames = np.asarray(frames, dtype=np.float64)
     base = np.asarray(base, dtype=np.float64)

@@ -250,6 +250,11 @@ def encode_window(
 
 BONE_COUNTS = (8, 16, 32, 64)
 """Bone counts a window's bone basis tries, in this order (see :func:`_bone_window`)."""
+BONE_MIN_FRAMES = 64
+"""Bones are tried only in windows of this many frames or more: a bone window pays every small
+vertex's prediction once per window, and over short windows that did not pay. The chicken's last
+54 frames at tol 0.01 kept their pieces after 32 bones were tried; the cow's first 54 frames at
+tol 0.0463 took 16 bones, 21.9 KB at KG 2.00, where its pieces at tol 0.0695 give 21.2 KB at KG 2.05."""
 BONE_MIN_KEY_SHARE = 0.7
 """Bones are tried only when the pieces change key at this share of their frames or more (soft
 motion), and only fewer than a quarter as many bones as pieces. Without these rules the chicken at
@@ -264,14 +269,15 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     every frame, most vertices small and blended between two of them) that decodes within tol and
     has a smaller :func:`rate_distortion` product.
 
-    Tried when the pieces key at least :data:`BONE_MIN_KEY_SHARE` of their frames, with the bone
+    Tried in windows of :data:`BONE_MIN_FRAMES` or more whose pieces key at least
+    :data:`BONE_MIN_KEY_SHARE` of their frames, with the bone
     counts of :data:`BONE_COUNTS` below a quarter of the pieces whose keys (one per bone and frame)
     are no more than the pieces': the largest first (it won wherever bones won on the chicken and
     the cow), then smaller ones while each beats the window kept so far. Same chunks, same decoder:
     only the encoder chooses differently."""
     frame_count, vertex_count = frames.shape[:2]
     piece_count, piece_key_count = best.piece_count, best.key_count
-    if frame_count < 2 or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
+    if frame_count < BONE_MIN_FRAMES or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
     counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
     for bone_count in reversed(counts):

@@ -13,7 +13,7 @@ from rtcodec import metrics
 from rtcodec.format.constants import BLEND_STEPS
 from rtcodec.rt.basis import rotation_matrices
 from rtcodec.rt.quantize import quantise_basis, split_budget
-from rtcodec.rt.skinning import BoneFit, _assign, bone_basis, fit_bones
+from rtcodec.rt.skinning import BoneFit, _assign, _by_vertex, bone_basis, fit_bones
 from rtcodec.samples import _tube
 from rtcodec.stream.encoder import decode_window_chunks, window_chunks
 
@@ -66,7 +66,7 @@ def test_closed_form_weights_match_brute_force():
     share = rng.uniform(size=12)
     moved = np.einsum("fbij,nj->fnbi", rotations, base) + translations[:, None]
     frames = share[None, :, None] * moved[:, :, 0] + (1 - share[None, :, None]) * moved[:, :, 2] + rng.normal(scale=0.01, size=(6, 12, 3))
-    first, second, steps, single = _assign(frames, base, rotations, translations)
+    first, second, steps, single = _assign(_by_vertex(frames), base, rotations, translations)
     fit = BoneFit(rotations, translations, first, second, steps)
     errors = np.sum((fit.predict(base) - frames) ** 2, axis=(0, 2))
     expected = _brute_force_assign(frames, base, rotations, translations)
@@ -201,7 +201,7 @@ def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():
     second = np.where(rng.uniform(size=30) < 0.6, (first + 1 + rng.integers(0, 2, size=30)) % 3, -1)
     steps = np.where(second >= 0, rng.integers(1, BLEND_STEPS, size=30), BLEND_STEPS)
     fit = BoneFit(rotations, translations, first, second, steps)
-    new_rotations, new_translations = _refit(frames, base, fit)
+    new_rotations, new_translations = _refit(_by_vertex(frames), base, fit)
     w_first = steps / BLEND_STEPS
     for bone in range(3):
         a, b = np.flatnonzero(first == bone), np.flatnonzero(second == bone)

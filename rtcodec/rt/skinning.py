@@ -37,6 +37,7 @@ import scipy.sparse as sp
 from ..format.constants import BLEND_STEPS
 from .basis import RigidBasis, rotation_vectors
 from .kabsch import fit_rigid, proper_rotations
+from .quantize import piece_pivots
 
 __all__ = ["BoneFit", "bone_basis", "fit_bones"]
 
@@ -119,10 +120,17 @@ def _fit_clusters(frames: np.ndarray, base: np.ndarray, labels: np.ndarray, coun
     return rotations, translations
 
 
-def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray
+def _by_vertex(frames: np.ndarray) -> np.ndarray:
+    """``(N, 3F)``: ``[j, (f, i)] = frames[f, j, i]``, the frames as one row per vertex, for the
+    closed-form sums of :func:`_assign` and :func:`_refit` (matrix products over all frames)."""
+    f, n = frames.shape[:2]
+    return np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))
+
+
+def _assign(by_vertex: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Step 2: ``(first, second, steps, single)`` per vertex; ``single`` ``(N, B)`` is each vertex's
-    squared error summed over frames under each bone alone.
+    """Step 2: ``(first, second, steps, single)`` per vertex (frames as :func:`_by_vertex` gives
+    them); ``single`` ``(N, B)`` is each vertex's squared error summed over frames under each bone alone.
 
     Every sum over frames is taken in closed form, with no per-frame prediction formed:
     with ``P_a = R_a b + t_a`` (per frame), ``sum_f P_a . v = b . (sum_f R_a^T v) + sum_f t_a . v``
@@ -131,10 +139,9 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
     A blend ``x P_a + (1 - x) P_c`` then errs by ``x^2 dd - 2 x de + ee`` with ``d = P_a - P_c``,
     ``e = v - P_c``, and the blend step nearest ``de / dd`` is the best one.
     """
-    f, n = frames.shape[:2]
-    bone_count = rotations.shape[1]
+    f, bone_count = rotations.shape[:2]
+    n = by_vertex.shape[0]
     r, t = rotations, translations  # (F, B, 3, 3), (F, B, 3)
-    by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
     r_stack = np.transpose(r, (0, 2, 1, 3)).reshape(3 * f, 3 * bone_count)  # [(f, i), (a, k)] = R_a[i, k] at frame f
     t_stack = np.swapaxes(t, 1, 2).reshape(3 * f, bone_count)  # [(f, i), a] = t_a[i] at frame f
     moved_dot = (by_vertex @ r_stack).reshape(n, bone_count, 3)  # [j, a, k] = sum_f (R_a^T v_f)_k
@@ -173,8 +180,8 @@ def _assign(frames: np.ndarray, base: np.ndarray, rotations: np.ndarray, transla
     return first, second, steps, single
 
 
-def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarray, np.ndarray]:
-    """Step 3: new ``(rotations, translations)``, weights held.
+def _refit(by_vertex: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3: new ``(rotations, translations)``, weights held (frames as :func:`_by_vertex` gives them).
 
     Bone ``x``'s vertices ``j`` (weight ``w_j`` on it, other bone ``o_j`` or none) want targets
     ``y_j = (v_j - (1 - w_j) P_o(b_j)) / w_j`` with least-squares weights ``W_j = w_j^2``: the
@@ -185,9 +192,8 @@ def _refit(frames: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.ndarr
     the vertices whose other bone is ``o``; the target centroid likewise. Bones that move no vertex
     keep their transforms.
     """
-    f, n = frames.shape[:2]
-    bone_count = fit.bone_count
-    by_vertex = np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))  # [j, (f, i)] = v_fji
+    f, bone_count = fit.rotations.shape[:2]
+    n = by_vertex.shape[0]
     # one row per (vertex, bone moving it): the first bone, weight w; the second, weight 1 - w
     w_first = fit.steps / BLEND_STEPS
     blended = np.flatnonzero(fit.second >= 0)
@@ -239,10 +245,11 @@ def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iteratio
     features = np.concatenate([base] + [frames[p] for p in probes], axis=1)
     labels = _farthest_point_clusters(features, bone_count)
     rotations, translations = _fit_clusters(frames, base, labels, bone_count)
-    fit = BoneFit(rotations, translations, *_assign(frames, base, rotations, translations))
+    by_vertex = _by_vertex(frames)
+    fit = BoneFit(rotations, translations, *_assign(by_vertex, base, rotations, translations))
     for _ in range(iterations):
-        rotations, translations = _refit(frames, base, fit)
-        fit = BoneFit(rotations, translations, *_assign(frames, base, rotations, translations))
+        rotations, translations = _refit(by_vertex, base, fit)
+        fit = BoneFit(rotations, translations, *_assign(by_vertex, base, rotations, translations))
     return fit
 
 
@@ -260,14 +267,15 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     frames = np.asarray(frames, dtype=np.float64)
     f, n = frames.shape[:2]
     everyone = np.arange(n)
-    single = fit.single_errors if fit.single_errors is not None else _assign(frames, base, fit.rotations, fit.translations)[3]
+    by_vertex = _by_vertex(frames)
+    single = fit.single_errors if fit.single_errors is not None else _assign(by_vertex, base, fit.rotations, fit.translations)[3]
     anchors = np.full(fit.bone_count, -1, dtype=np.int64)
     for bone in range(fit.bone_count):
         errors = single[:, bone].copy()
         errors[anchors[:bone]] = np.inf
         anchors[bone] = int(np.argmin(errors))
     translations = fit.translations + frames[:, anchors] - _moved(fit, base, anchors, np.arange(fit.bone_count))
-    first, second, steps, _ = _assign(frames, base, fit.rotations, translations)
+    first, second, steps, _ = _assign(by_vertex, base, fit.rotations, translations)
     first[anchors], second[anchors], steps[anchors] = np.arange(fit.bone_count), -1, BLEND_STEPS
     fit = BoneFit(fit.rotations, translations, first, second, steps)
     worst_single = np.max(np.sum((_moved(fit, base, everyone, first) - frames) ** 2, axis=2), axis=0)
@@ -280,8 +288,7 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     labels = np.where(members >= 0, piece_of_bone[np.maximum(members, 0)], -1).astype(np.int32)
     p = fit.bone_count
     is_member = labels >= 0
-    counts = np.bincount(labels[is_member], minlength=p)
-    pivots = np.stack([np.bincount(labels[is_member], weights=base[is_member, d], minlength=p) for d in range(3)], axis=1) / counts[:, None]
+    pivots = piece_pivots(base, labels, p)
     rotations = fit.rotations[:, order]  # (F, P, 3, 3)
     # R b + t = R (b - c) + c + t' with t' = R c + t - c
     piece_translations = np.einsum("fpij,pj->fpi", rotations, pivots) + translations[:, order] - pivots[None]

@@ -229,23 +229,31 @@ def encode_window(
     budget = split_budget(tol, metric, max_abs)
     basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
     for _attempt in range(3):
-        chunks = _smaller_keys(basis, frames, budget, faces, first_frame, zstd_level)
-        decoded = decode_window_chunks(chunks, base, base.shape[0])
-        errors = _window_errors(decoded, frames)
-        e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+        best, errors = _verified(_smaller_keys(basis, frames, budget, faces, first_frame, zstd_level), basis, frames, base, first_frame)
         if metric == "max":
-            done = errors.max() <= tol
+            done = best.max_error <= tol
             over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0))
         else:
-            done = e2 <= tol
+            done = best.e2 <= tol
             over = np.flatnonzero(basis.labels >= 0)
         if done:
-            best = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2, first_frame, len(frames), decoded)
             if skinning and metric == "max" and not budget.exact:
                 best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best)
             return best
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
-    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=float(errors.max())))
+    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=best.max_error))
+
+
+def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.ndarray, base: np.ndarray, first_frame: int
+              ) -> tuple[EncodedWindow, np.ndarray]:
+    """The window of ``chunks`` (written from ``basis``) as the real decoder rebuilds it, with its
+    errors against ``frames`` ``(F, N)``."""
+    decoded = decode_window_chunks(chunks, base, base.shape[0])
+    errors = _window_errors(decoded, frames)
+    e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+    window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
+                           first_frame, len(frames), decoded)
+    return window, errors
 
 
 BONE_COUNTS = (8, 16, 32, 64)
@@ -282,14 +290,9 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
     for bone_count in reversed(counts):
         basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
-        quantised = quantise_basis(basis, frames, budget, faces, references=references)
-        chunks = window_chunks(quantised, first_frame, zstd_level, faces)
-        decoded = decode_window_chunks(chunks, base, vertex_count)
-        errors = _window_errors(decoded, frames)
-        e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
-        window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
-                               first_frame, frame_count, decoded)
-        if errors.max() > budget.tol or rate_distortion(window) >= rate_distortion(best):
+        chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), first_frame, zstd_level, faces)
+        window, _ = _verified(chunks, basis, frames, base, first_frame)
+        if window.max_error > budget.tol or rate_distortion(window) >= rate_distortion(best):
             break
         best = window
     return best

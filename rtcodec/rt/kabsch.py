@@ -65,14 +65,24 @@ def fit_rigid(
 
 
 def proper_rotations(cross: np.ndarray) -> np.ndarray:
-    """``R = V diag(1, 1, d) U^T`` for ``H = U S V^T``, with ``d`` making ``det R = +1``."""
+    """``R = V diag(1, 1, d) U^T`` for ``H = U S V^T``, with ``d`` making ``det R = +1``.
+
+    Computed as ``V U^T`` and, where that is a reflection, ``V U^T - 2 v_3 u_3^T`` (the same
+    matrix); the determinant is written out, not a batched LU.
+    """
     u, _, vt = np.linalg.svd(cross)
-    v = np.swapaxes(vt, -1, -2)
-    ut = np.swapaxes(u, -1, -2)
-    det = np.linalg.det(v @ ut)
-    v = v.copy()
-    v[..., :, 2] *= np.where(det < 0, -1.0, 1.0)[..., None]
-    return v @ ut
+    rotations = np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)
+    reflected = _determinants(rotations) < 0
+    if reflected.any():
+        rotations[reflected] -= 2.0 * vt[reflected][:, 2, :, None] * u[reflected][:, None, :, 2]
+    return rotations
+
+
+def _determinants(m: np.ndarray) -> np.ndarray:
+    """``det`` of ``(..., 3, 3)`` matrices by cofactors."""
+    return (m[..., 0, 0] * (m[..., 1, 1] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 1])
+            - m[..., 0, 1] * (m[..., 1, 0] * m[..., 2, 2] - m[..., 1, 2] * m[..., 2, 0])
+            + m[..., 0, 2] * (m[..., 1, 0] * m[..., 2, 1] - m[..., 1, 1] * m[..., 2, 0]))
 
 
 def apply_rigid(

@@ -268,7 +268,12 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
             ia = anchor[o]
             step_rest = step_target[:, o] - step_moved[:, ib]
             step_between = step_moved[:, ia] - step_moved[:, ib]
-            costs = np.linalg.norm(step_rest[None] - steps[:, None, None, None] * step_between[None], axis=3).sum(axis=1)  # (k, pairs)
+            # |r - s e|^2 = |r|^2 - 2 s r.e + s^2 |e|^2, summed over frames for every step s at once
+            rr = np.einsum("fpi,fpi->fp", step_rest, step_rest)
+            re = np.einsum("fpi,fpi->fp", step_rest, step_between)
+            ee = np.einsum("fpi,fpi->fp", step_between, step_between)
+            squared = rr[None] - (2.0 * steps)[:, None, None] * re[None] + (steps * steps)[:, None, None] * ee[None]
+            costs = np.sqrt(np.maximum(squared, 0.0)).sum(axis=1)  # (k, pairs)
             k = np.argmin(costs, axis=0)
             cost = costs[k, np.arange(o.size)]
             for pair in np.flatnonzero(cost < best[o]):  # few: a blend must beat the best single of its vertex

@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fuzz_rtb import fix_crcs
 
 from rtcodec.format.chunks import EndRecord, FrameIndex
-from rtcodec.format.constants import TAG_END, TAG_FIDX, TAG_LABL
+from rtcodec.format.constants import LABEL_TAGS, TAG_END, TAG_FIDX
 from rtcodec.format.framing import ChunkParser, build_chunk
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,7 +47,7 @@ def rebuild(data: bytes, *, zstd_level: int | None, keep_index: bool = True) -> 
     for chunk in chunks:
         if chunk.tag in (TAG_FIDX, TAG_END):
             continue
-        if chunk.tag == TAG_LABL:
+        if chunk.tag in LABEL_TAGS:
             labels.append(len(out))
         out += build_chunk(chunk.tag, chunk.data(), critical=chunk.header.critical, zstd_level=zstd_level)
     old_index = next((FrameIndex.from_payload(c.data(), EndRecord.from_payload(chunks[-1].data()).frame_count, None) for c in chunks if c.tag == TAG_FIDX), None)

@@ -59,7 +59,7 @@ def test_table(rtb_path, encoded, capsys):
     assert f"pieces         {pieces} big, {small} small vertices (sums over 3 windows)" in text
     assert f"size           {len(data)} bytes" in text
     assert "window  first  frames  pieces  small  keys  between  % RTs  bytes" in text
-    chunk_lines = [line for line in text.splitlines() if line.startswith(("HEAD ", "MESH ", "LABL ", "END ")) and len(line.split()) >= 7]
+    chunk_lines = [line for line in text.splitlines() if line.startswith(("HEAD ", "MESH ", "LABL ", "LABM ", "END ")) and len(line.split()) >= 7]
     assert chunk_lines and all(line.rstrip().endswith("ok") for line in chunk_lines)
 
 

@@ -33,6 +33,7 @@ from rtcodec.format.chunks import (
     TransformTable,
 )
 from rtcodec.format.constants import (
+    LABEL_TAGS,
     CHUNK_HEADER_SIZE,
     CODEC_RAW,
     CODEC_ZSTD,
@@ -287,8 +288,8 @@ def test_end_round_trip():
 
 def test_file_header_round_trip():
     header = build_file_header()
-    assert header == MAGIC + b"\x01\x00\x00\x00" and len(header) == FILE_HEADER_SIZE
-    assert parse_file_header(header) == (1, 0)
+    assert header == MAGIC + b"\x01\x00\x01\x00" and len(header) == FILE_HEADER_SIZE
+    assert parse_file_header(header) == (1, 1)
     assert parse_file_header(build_file_header(1, 7)) == (1, 7)
     with pytest.raises(UnsupportedVersionError):
         parse_file_header(build_file_header(2, 0))
@@ -321,11 +322,12 @@ def _rebuild_with(tag: bytes, payload: bytes, *, critical: bool, insert_before: 
     parser = ChunkParser()
     parser.feed(data)
     out = bytearray(data[:FILE_HEADER_SIZE])
-    labels, index = [], None
+    labels, index, inserted = [], None, False
     while (chunk := parser.next_chunk()) is not None:
         if chunk.tag == insert_before:
             out += extra
-        if chunk.tag == b"LABL":
+            inserted = True
+        if chunk.tag in LABEL_TAGS:
             labels.append(len(out))
         if chunk.tag == TAG_FIDX:
             old = FrameIndex.from_payload(chunk.data(), 8, None)
@@ -336,18 +338,19 @@ def _rebuild_with(tag: bytes, payload: bytes, *, critical: bool, insert_before: 
             out += build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, index).to_payload(), critical=True, zstd_level=None)
         else:
             out += data[chunk.header.offset : chunk.header.offset + chunk.header.total_size]
+    assert inserted, f"no {insert_before!r} chunk in the vector"
     return bytes(out)
 
 
 def test_unknown_ancillary_chunk_is_skipped():
     expected = rtcodec.decode(VECTOR.read_bytes(), smooth=False).vertices
-    for before in (b"MESH", b"LABL", TAG_FIDX, TAG_END):
+    for before in (b"MESH", b"LABM", TAG_FIDX, TAG_END):
         data = _rebuild_with(b"zzZZ", b"private data", critical=False, insert_before=before)
         np.testing.assert_array_equal(rtcodec.decode(data, smooth=False).vertices, expected)
 
 
 def test_unknown_ancillary_chunk_inside_a_window_group_is_out_of_order():
-    """spec 3.1: ancillary chunks may appear anywhere after HEAD except between LABL, RTTB and SMAL."""
+    """spec 3.1: ancillary chunks may appear anywhere after HEAD except between a window's label chunk, RTTB and SMAL."""
     data = _rebuild_with(b"zzZZ", b"private data", critical=False, insert_before=b"RTTB")
     with pytest.raises(CorruptDataError, match="out of order"):
         rtcodec.decode(data)
@@ -355,7 +358,7 @@ def test_unknown_ancillary_chunk_inside_a_window_group_is_out_of_order():
         np.testing.assert_array_equal(np.stack([reader.frame(i) for i in range(len(reader))]), rtcodec.decode(VECTOR.read_bytes()).vertices)
 
 
-@pytest.mark.parametrize("before", [b"MESH", b"LABL", TAG_FIDX, TAG_END])
+@pytest.mark.parametrize("before", [b"MESH", b"LABM", TAG_FIDX, TAG_END])
 def test_unknown_critical_chunk_is_unsupported(before):
     data = _rebuild_with(b"ZZZZ", b"must understand", critical=True, insert_before=before)
     with pytest.raises(UnsupportedVersionError):

@@ -198,7 +198,7 @@ def _with_payload_size(data: bytes, tag: bytes, payload_size: int) -> bytes:
     raise LookupError(tag)
 
 
-@pytest.mark.parametrize("tag", [b"MESH", b"LABL", TAG_END])
+@pytest.mark.parametrize("tag", [b"MESH", b"LABM", TAG_END])
 def test_two_to_the_40_byte_payload_is_rejected_before_allocating(tag, tmp_path):
     data = _with_payload_size((VECTOR_DIR / "two-windows.rtb").read_bytes(), tag, 1 << 40)
     peak, error = _peak_size(lambda: rtcodec.decode(data))

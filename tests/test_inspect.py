@@ -37,7 +37,7 @@ def encoded():
 def test_header_fields(encoded):
     animation, _, data = encoded
     info = inspect(data)
-    assert info["format_version"] == "1.0"
+    assert info["format_version"] == "1.1"
     assert info["vertex_count"] == animation.vertex_count
     assert info["face_count"] == animation.faces.shape[0]
     assert info["frame_count"] == animation.frame_count
@@ -94,7 +94,8 @@ def test_chunk_table_tiles_the_file(encoded):
     tags = [c["tag"] for c in info["chunks"]]
     assert tags[:3] == ["HEAD", "MESH", "META"] and tags[-2:] == ["FIDX", "END "]
     window_tags = [t for t in tags[3:-2] if t != "SMAL"]
-    assert window_tags == ["LABL", "RTTB"] * 3
+    assert window_tags[1::2] == ["RTTB"] * 3 and set(window_tags[::2]) <= {"LABL", "LABM"}
+    assert window_tags[::2] == [w.label_tag for w in encoder.stats.windows]
     assert tags.count("SMAL") == sum(1 for w in encoder.stats.windows if w.small_vertex_count)
     assert info["crc_ok"] and info["problems"] == []
     json.dumps(info)  # JSON-serialisable as is
@@ -166,7 +167,7 @@ def test_every_single_byte_flip_is_caught():
         damaged = bytearray(data)
         damaged[position] ^= 0x01
         if position in (10, 11):
-            assert inspect(bytes(damaged))["format_version"] != "1.0"
+            assert inspect(bytes(damaged))["format_version"] != "1.1"
             continue
         with pytest.raises(RtbFormatError):
             inspect(bytes(damaged))
@@ -211,7 +212,7 @@ def test_every_truncation_raises():
 def test_list_chunks_survives_a_payload_that_no_longer_parses(encoded):
     _, _, data = encoded
     info = inspect(data)
-    label = next(c for c in info["chunks"] if c["tag"] == "LABL")
+    label = next(c for c in info["chunks"] if c["tag"] in ("LABL", "LABM"))
     damaged = bytearray(data)
     damaged[label["offset"] + label["header_size"] : label["offset"] + label["size"]] = bytes(label["payload_size"])
     with pytest.raises(ChecksumError):

@@ -1,6 +1,7 @@
 """The golden vectors in spec/vectors/ decode to their .npz, every way a stream can be read.
 
-The vectors are written only by ``tools/make_vectors.py``; these tests only read them.
+The vectors are written only by ``tools/make_vectors.py``; these tests only read them. Those of
+``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), frozen: they decode too.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import rtcodec
 
 VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
 VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb"))
+V1_0_PATHS = sorted((VECTOR_DIR / "v1.0").glob("*.rtb"))
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
@@ -25,6 +27,7 @@ EXPECTED_NAMES = {
     "l2",
     "valence-mesh",
     "valence-vertex-order",
+    "flat-shaded-twins",
     "streamed-unknown-count",
 }
 
@@ -38,9 +41,21 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
+    assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins"}
+    assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS)
 
 
-@pytest.fixture(params=VECTOR_PATHS, ids=lambda p: p.stem)
+def test_versions_and_label_chunks():
+    """The current vectors are 1.1 and use LABM where it is smaller; the frozen ones are 1.0 with LABL only."""
+    current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
+    assert {info["format_version"] for info in current} == {"1.1"}
+    assert any("LABM" in info["bytes_per_tag"] for info in current)
+    for path in V1_0_PATHS:
+        info = rtcodec.inspect(path)
+        assert info["format_version"] == "1.0" and "LABM" not in info["bytes_per_tag"] and "LABL" in info["bytes_per_tag"]
+
+
+@pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def vector(request) -> tuple[Path, bytes, dict]:
     path = request.param
     return path, path.read_bytes(), _expected(path)
@@ -113,8 +128,9 @@ def test_reader_without_frame_index_walks_the_chunks(vector):
             np.testing.assert_array_equal(reader.frame(i), expected["vertices"][i])
 
 
-def test_hex_dump_names_every_header_field(vector):
-    path, data, _ = vector
+@pytest.mark.parametrize("path", VECTOR_PATHS, ids=lambda p: p.stem)
+def test_hex_dump_names_every_header_field(path):
+    data = path.read_bytes()
     text = path.with_name(path.stem + ".hex.txt").read_text()
     assert text.count(" tag  = ") == text.count("# chunk ")
     for name in ("magic", "major", "minor", "header_size", "payload_size", "decoded_size", "crc32"):

@@ -107,6 +107,17 @@ def bending_strip(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
+def flat_shaded_cubes(frame_count: int) -> rtcodec.Animation:
+    """Two cubes with a vertex per face corner (48 vertices, 24 faces, as flat-shaded exports
+    split them): no two faces share a vertex, so only the twin links of spec 4.4.1 (vertices at
+    bit-identical base positions) join a cube's faces into one piece for LABM."""
+    animation = two_bodies(frame_count)
+    quads = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+    corners = np.array([[cube * 8 + q for q in quad] for cube in (0, 1) for quad in quads]).reshape(-1)  # (48,)
+    faces = np.arange(48, dtype=np.int32).reshape(12, 4)[:, [0, 1, 2, 0, 2, 3]].reshape(24, 3)
+    return rtcodec.Animation(animation.vertices[:, corners], faces, fps=animation.fps)
+
+
 def reversed_faces(animation: rtcodec.Animation) -> rtcodec.Animation:
     """The same animation with its face list in reverse order."""
     return rtcodec.Animation(animation.vertices, animation.faces[::-1].copy(), fps=animation.fps)
@@ -139,15 +150,15 @@ def vectors() -> list[Vector]:
     raw = {"mesh_codec": "raw"}
     return [
         Vector("single-triangle-static", "the smallest stream: 3 vertices, 1 face, 1 frame, one rigid piece", single_triangle(), 1e-3, raw,
-               expect={("LABL", "piece_count"): 1, ("LABL", "small_count"): 0, ("END ", "window_count"): 1}),
+               expect={("LABL|LABM", "piece_count"): 1, ("LABL|LABM", "small_count"): 0, ("END ", "window_count"): 1}),
         Vector("two-bodies-rigid", "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTB differences", two_bodies(10), 0.01, raw,
-               expect={("LABL", "piece_count"): 2, ("LABL", "small_count"): 0, ("HEAD", "metric"): 0}),
+               expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0, ("HEAD", "metric"): 0}),
         Vector("small-vertices", "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)", noisy_sheet(6, seed=7), 0.01, raw,
-               expect={("LABL", "small_count"): 3, ("SMAL", "coding"): 0}),
+               expect={("LABL|LABM", "small_count"): 3, ("SMAL", "coding"): 0}),
         Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
-               expect={("LABL", "piece_count"): 0, ("LABL", "small_count"): 16, ("SMAL", "coding"): 1}),
-        Vector("two-windows", "window=4 over 8 frames: two LABL/RTTB windows, FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
-               expect={("LABL", "frame_count"): 4, ("END ", "window_count"): 2}),
+               expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1}),
+        Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTB), FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
+               expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
         Vector("l2", "metric l2 (HEAD metric 1): e2 within tol", noisy_sheet(6, seed=11), 0.02, dict(raw, metric="l2"),
                expect={("HEAD", "metric"): 1}),
         Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk (base-mesh flags keep_order | face_walk)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
@@ -156,7 +167,9 @@ def vectors() -> list[Vector]:
                reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
                expect={("MESH", "mesh_flags"): 5}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights) between linear keys", bending_strip(12), 0.002, raw,
-               expect={("LABL", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTB", "key_interpolation"): 1}),
+               expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTB", "key_interpolation"): 1}),
+        Vector("flat-shaded-twins", "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)", flat_shaded_cubes(6), 0.01, raw,
+               expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
         Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
                expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3}),
     ]
@@ -215,7 +228,7 @@ def check_structure(vector: Vector, data: bytes) -> None:
     """Every chunk named in ``vector.expect`` holds the expected field values (and one exists)."""
     chunks = chunk_fields(data)
     for (tag, name), value in vector.expect.items():
-        found = [fields[name] for chunk_tag, fields in chunks if chunk_tag == tag]
+        found = [fields[name] for chunk_tag, fields in chunks if chunk_tag in tag.split("|")]
         if not found or any(v != value for v in found):
             raise SystemExit(f"{vector.name}: expected every {tag!r} chunk to have {name} = {value}, found {found}")
 
@@ -253,6 +266,7 @@ _HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<
                 ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
 _FIXED_PREFIXES = {
     b"LABL": [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")],
+    b"LABM": [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")],
     b"RTTB": [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")],
     b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
     b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],
@@ -306,6 +320,8 @@ def hex_dump(data: bytes) -> str:
                 what = f"mesh_codec {payload[0]}, then that codec's body"
             elif header.tag == b"META":
                 what = f"JSON {payload.decode('utf-8')}"
+            elif header.tag == b"LABM":
+                what = "range-coded labels (spec/rtb-v1.md section 4.4.1)"
             else:
                 what = "packed arrays (spec/rtb-v1.md section 4)"
             lines.append(f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}")
@@ -353,7 +369,8 @@ The source animations are formulas (cubes rotated and slid, a grid with seeded n
 (error within tol for the vector's metric) and that `rtcodec.decode`, the push decoder fed one
 byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly.
 `tests/test_vectors.py` decodes them; `tests/test_corruption.py` truncates and bit-flips them;
-`fuzz/corpus/rtb/` is seeded from them.
+`fuzz/corpus/rtb/` is seeded from them. `v1.0/` holds the same vectors as the version 1.0 writer
+wrote them (LABL labels, minor version 0), frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

@@ -6,7 +6,7 @@ MAGIC = b"\x89RTB\r\n\x1a\n"
 """8 bytes: a non-ASCII first byte, the name, CR LF, ^Z, LF (the PNG trick: text-mode damage shows)."""
 
 VERSION_MAJOR = 1
-VERSION_MINOR = 0
+VERSION_MINOR = 1
 FILE_HEADER_SIZE = 12  # magic (8) + major u16 + minor u16
 
 CHUNK_HEADER_SIZE = 28
@@ -23,7 +23,9 @@ KNOWN_CODECS = (CODEC_RAW, CODEC_ZSTD)
 TAG_HEAD = b"HEAD"  # stream header (critical, first)
 TAG_MESH = b"MESH"  # base mesh (critical, second)
 TAG_META = b"META"  # JSON metadata (ancillary, optional)
-TAG_LABL = b"LABL"  # window header + piece label per vertex (critical)
+TAG_LABL = b"LABL"  # window header + piece label per vertex, packed (critical)
+TAG_LABM = b"LABM"  # window header + piece labels coded over the base mesh (critical; since 1.1)
+LABEL_TAGS = (TAG_LABL, TAG_LABM)
 TAG_RTTB = b"RTTB"  # the window's quantised rigid transforms (critical)
 TAG_SMAL = b"SMAL"  # the window's small-vertex displacements (critical)
 TAG_FIDX = b"FIDX"  # frame index for seeking (ancillary)

@@ -29,18 +29,20 @@ from ..format.constants import (
     TAG_END,
     TAG_FIDX,
     TAG_HEAD,
-    TAG_LABL,
+    LABEL_TAGS,
     TAG_MESH,
     TAG_META,
     TAG_RTTB,
     TAG_SMAL,
 )
 from ..format.framing import Chunk, ChunkParser
-
-_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, TAG_LABL, TAG_RTTB, TAG_SMAL, TAG_FIDX, TAG_END))
 from ..format.limits import DEFAULT_LIMITS, Limits
+from ..mesh.labels import LabelGraph
 from ..rt.smooth import StreamingSmoother
+from .labels import read_label_chunk
 from .window import WindowDecoder
+
+_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, *LABEL_TAGS, TAG_RTTB, TAG_SMAL, TAG_FIDX, TAG_END))
 
 __all__ = ["Decoder", "StreamInfo", "decode_mesh", "resolve_smoothing"]
 
@@ -53,6 +55,13 @@ class StreamInfo:
     base: np.ndarray  # float64 (N, 3), the decoded base mesh
     faces: np.ndarray  # int32 (F, 3)
     metadata: dict = field(default_factory=dict)
+    _label_graph: LabelGraph | None = field(default=None, init=False, repr=False, compare=False)
+
+    def label_graph(self) -> LabelGraph:
+        """The base mesh's graph for LABM labels (built at the first call, then kept)."""
+        if self._label_graph is None:
+            self._label_graph = LabelGraph(self.base, self.faces)
+        return self._label_graph
 
     @property
     def vertex_count(self) -> int:
@@ -181,20 +190,21 @@ class Decoder:
             return
         if tag == TAG_META:
             return self._read_metadata(chunk)
-        if tag == TAG_LABL:
+        if tag in LABEL_TAGS:
             if self._label is not None:
-                self._expect(chunk, "'RTTB' after 'LABL'")
-            label = LabelRecord.from_payload(chunk.data(), self._header.vertex_count, self._limits)
+                self._expect(chunk, "'RTTB' after the window's labels")
+            label = read_label_chunk(chunk, self._header.vertex_count, self._limits, self.info.label_graph)
+            where = dict(chunk=chunk.header.name, offset=chunk.header.offset)
             if label.first_frame != self._next_first_frame:
-                raise CorruptDataError(describe("window does not follow the previous one", expected=f"first_frame {self._next_first_frame}", found=label.first_frame, chunk="LABL", offset=chunk.header.offset))
+                raise CorruptDataError(describe("window does not follow the previous one", expected=f"first_frame {self._next_first_frame}", found=label.first_frame, **where))
             total = label.first_frame + label.frame_count
             if self._header.frame_count is not None and total > self._header.frame_count:
-                raise CorruptDataError(describe("window runs past the stream's frame_count", expected=f"<= {self._header.frame_count}", found=total, chunk="LABL", offset=chunk.header.offset))
+                raise CorruptDataError(describe("window runs past the stream's frame_count", expected=f"<= {self._header.frame_count}", found=total, **where))
             self._label = label
             return
         if tag == TAG_RTTB:
             if self._label is None or self._table is not None:
-                self._expect(chunk, "'RTTB' right after 'LABL'")
+                self._expect(chunk, "'RTTB' right after 'LABL' or 'LABM'")
             self._table = chunk
             if self._label.small_count == 0:
                 self._close_window(None)

@@ -8,8 +8,8 @@
             f.write(encoder.push(frame))
         f.write(encoder.finish())
 
-Chunk order written: file header, HEAD, MESH, META, then per window LABL,
-RTTB, SMAL (only when the window has small vertices), then FIDX and END.
+Chunk order written: file header, HEAD, MESH, META, then per window LABL or
+LABM (whichever is smaller), RTTB, SMAL (only when the window has small vertices), then FIDX and END.
 Windows are segmented independently against the fixed base mesh.
 """
 
@@ -41,7 +41,6 @@ from ..format.constants import (
     TAG_END,
     TAG_FIDX,
     TAG_HEAD,
-    TAG_LABL,
     TAG_MESH,
     TAG_META,
     TAG_RTTB,
@@ -52,11 +51,13 @@ from ..format.constants import (
 from ..format.framing import build_chunk, build_file_header, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
 from ..mesh.codec import ORDERS
+from ..mesh.labels import LabelGraph
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
 from ..rt.skinning import bone_basis, fit_bones
+from .labels import label_chunk, read_label_chunk
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
 
@@ -79,6 +80,7 @@ class WindowStats:
     small_size: int
     max_error: float
     e2: float
+    label_tag: str = "LABL"  # the label chunk written: "LABL" or "LABM"
 
     @property
     def rts_kept_percent(self) -> float:
@@ -189,33 +191,36 @@ def piece_pairs(labels: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
     return np.unique(pairs, axis=0)
 
 
-def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None) -> tuple[bytes, bytes, bytes]:
-    """The LABL, RTTB and SMAL chunks of one quantised window (SMAL empty when no small vertex).
+def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None, label_graph: LabelGraph | None = None
+                  ) -> tuple[bytes, bytes, bytes]:
+    """The label (LABL or LABM), RTTB and SMAL chunks of one quantised window (SMAL empty when no
+    small vertex).
 
-    ``faces`` give the pieces' neighbours, candidates for translation references (spec 4.5)."""
+    ``faces`` give the pieces' neighbours, candidates for translation references (spec 4.5);
+    ``label_graph`` (the base mesh's) allows LABM where it is smaller than LABL."""
     label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
     table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints, piece_pairs=piece_pairs(q.labels, faces),
                            key_interpolation=KEYS_LINEAR if q.linear else KEYS_HELD)
-    label_chunk = build_chunk(TAG_LABL, label.to_payload(), critical=True, zstd_level=zstd_level)
+    labels_chunk = label_chunk(label, label_graph, zstd_level)
     table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
     if label.small_count:
         small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)
         small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
-    return label_chunk, table_chunk, small_chunk
+    return labels_chunk, table_chunk, small_chunk
 
 
-def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, vertex_count: int) -> np.ndarray:
+def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, vertex_count: int, label_graph: LabelGraph | None = None) -> np.ndarray:
     """float32 ``(F, N, 3)``: what the decoder makes of one window's chunk bytes, unsmoothed."""
-    label_chunk, table_chunk, small_chunk = chunks
-    label = LabelRecord.from_payload(parse_chunk(label_chunk).data(), vertex_count, DEFAULT_LIMITS)
+    labels_chunk, table_chunk, small_chunk = chunks
+    label = read_label_chunk(parse_chunk(labels_chunk), vertex_count, DEFAULT_LIMITS, lambda: label_graph)
     window = WindowDecoder(label, parse_chunk(table_chunk), parse_chunk(small_chunk) if small_chunk else None, base)
     return np.stack(list(window.iter_frames()))
 
 
 def encode_window(
     frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
-    skinning: bool = True,
+    skinning: bool = True, label_graph: LabelGraph | None = None,
 ) -> EncodedWindow:
     """Segment, quantise, write and verify one window.
 
@@ -223,13 +228,14 @@ def encode_window(
     vertices past ``tol`` (the bound leaves room, so this is a safety net) become
     small vertices, whose error the quantiser controls directly; with l2, all do.
     With ``skinning`` (metric max), bone bases (:func:`_bone_window`) compete with the pieces.
+    ``label_graph``: the base mesh's (:class:`~rtcodec.mesh.labels.LabelGraph`), for LABM chunks.
     """
     frames = np.asarray(frames, dtype=np.float64)
     max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
     budget = split_budget(tol, metric, max_abs)
     basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
     for _attempt in range(3):
-        best, errors = _verified(_smaller_keys(basis, frames, budget, faces, first_frame, zstd_level), basis, frames, base, first_frame)
+        best, errors = _verified(_smaller_keys(basis, frames, budget, faces, first_frame, zstd_level, label_graph), basis, frames, base, first_frame, label_graph)
         if metric == "max":
             done = best.max_error <= tol
             over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0))
@@ -238,17 +244,17 @@ def encode_window(
             over = np.flatnonzero(basis.labels >= 0)
         if done:
             if skinning and metric == "max" and not budget.exact:
-                best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best)
+                best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best, label_graph)
             return best
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=best.max_error))
 
 
-def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.ndarray, base: np.ndarray, first_frame: int
-              ) -> tuple[EncodedWindow, np.ndarray]:
+def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.ndarray, base: np.ndarray, first_frame: int,
+              label_graph: LabelGraph | None) -> tuple[EncodedWindow, np.ndarray]:
     """The window of ``chunks`` (written from ``basis``) as the real decoder rebuilds it, with its
     errors against ``frames`` ``(F, N)``."""
-    decoded = decode_window_chunks(chunks, base, base.shape[0])
+    decoded = decode_window_chunks(chunks, base, base.shape[0], label_graph)
     errors = _window_errors(decoded, frames)
     e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
     window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
@@ -272,7 +278,7 @@ of its diagonal (90 pieces, 86% keyed) is half the size with 16 bones."""
 
 
 def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, first_frame: int, zstd_level: int,
-                 best: EncodedWindow) -> EncodedWindow:
+                 best: EncodedWindow, label_graph: LabelGraph | None) -> EncodedWindow:
     """``best`` or a bone basis of the window (:mod:`rtcodec.rt.skinning`: a few pieces with a key
     every frame, most vertices small and blended between two of them) that decodes within tol and
     has a smaller :func:`rate_distortion` product.
@@ -290,8 +296,8 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
     for bone_count in reversed(counts):
         basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
-        chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), first_frame, zstd_level, faces)
-        window, _ = _verified(chunks, basis, frames, base, first_frame)
+        chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), first_frame, zstd_level, faces, label_graph)
+        window, _ = _verified(chunks, basis, frames, base, first_frame, label_graph)
         if window.max_error > budget.tol or rate_distortion(window) >= rate_distortion(best):
             break
         best = window
@@ -309,14 +315,15 @@ def rate_distortion(window: EncodedWindow) -> float:
     return window.size * max(window.e2, 1e-300)
 
 
-def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int) -> tuple[bytes, bytes, bytes]:
+def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int,
+                  label_graph: LabelGraph | None) -> tuple[bytes, bytes, bytes]:
     """The window's chunks with held keys or linear keys (:mod:`rtcodec.rt.interpolate`, fitted within
     :data:`~rtcodec.rt.interpolate.LINEAR_FIT_SHARE` of the fit tolerance), whichever are smaller."""
-    held = window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces)
+    held = window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph)
     if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
         return held
     linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
-    linear = window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces)
+    linear = window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph)
     return linear if sum(map(len, linear)) < sum(map(len, held)) else held
 
 
@@ -330,7 +337,7 @@ MIN_AUTO_WINDOW = 16
 
 def encode_block(
     frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
-    adaptive: bool = False, skinning: bool = True,
+    adaptive: bool = False, skinning: bool = True, label_graph: LabelGraph | None = None,
 ) -> list[EncodedWindow]:
     """A block of frames as one window or, with ``adaptive``, as the windows that make it smallest.
 
@@ -340,7 +347,7 @@ def encode_block(
     the sizes decide, so boundaries follow where the motion changes enough to matter.
     """
     arguments = (base, faces, tol, metric, segmenter)
-    whole = encode_window(frames, *arguments, first_frame, zstd_level, skinning)
+    whole = encode_window(frames, *arguments, first_frame, zstd_level, skinning, label_graph)
     if not adaptive:
         return [whole]
 
@@ -348,8 +355,8 @@ def encode_block(
         if len(block) < 2 * MIN_AUTO_WINDOW:
             return [encoded]
         half = len(block) // 2
-        left = encode_window(block[:half], *arguments, first, zstd_level, skinning)
-        right = encode_window(block[half:], *arguments, first + half, zstd_level, skinning)
+        left = encode_window(block[:half], *arguments, first, zstd_level, skinning, label_graph)
+        right = encode_window(block[half:], *arguments, first + half, zstd_level, skinning, label_graph)
         if left.size + right.size >= encoded.size:
             return [encoded]
         return split(block[:half], left, first) + split(block[half:], right, first + half)
@@ -505,6 +512,7 @@ class Encoder:
         else:
             raise InvalidArgumentError(describe("unknown mesh_codec", expected="'raw' or 'valence'", found=codec))
         self._stream_faces = stream_faces
+        self._label_graph = LabelGraph(self._base, stream_faces)
         self._smoothing_check = SmoothingCheck(self._base, stream_faces, self.tol, self.metric)
         self._mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
 
@@ -544,7 +552,8 @@ class Encoder:
         stacked = np.stack(frames).astype(np.float64)
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
-        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level, self.adaptive_windows, self.skinning)
+        return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level, self.adaptive_windows, self.skinning,
+                self._label_graph)
 
     def _write_block(self, block_first: int, frames: np.ndarray, windows: list[EncodedWindow]) -> bytes:
         """Write a block's windows; ``frames`` are the block's originals (for the smoothing check)."""
@@ -573,6 +582,7 @@ class Encoder:
                 small_size=len(window.small_chunk),
                 max_error=window.max_error,
                 e2=window.e2,
+                label_tag=window.label_chunk[:4].decode("ascii"),
             )
         )
         return self._emit([header, window.label_chunk, window.table_chunk, window.small_chunk])

@@ -61,7 +61,9 @@ from ..errors import (
 )
 from ..format.chunks import (
     EndRecord,
+    LABEL_HEAD_SIZE,
     FrameIndex,
+    LabelHead,
     LabelRecord,
     MeshRecord,
     MetadataRecord,
@@ -75,6 +77,7 @@ from ..format.constants import (
     CODEC_ZSTD,
     FILE_HEADER_SIZE,
     KEYS_LINEAR,
+    LABEL_TAGS,
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     TAG_END,
@@ -184,15 +187,19 @@ def _parse_metadata(chunk: Chunk, limits: Limits) -> dict:
     return MetadataRecord.from_payload(chunk.data(), limits).values
 
 
-def _parse_label(chunk: Chunk, vertex_count: int, limits: Limits) -> LabelRecord:
-    return LabelRecord.from_payload(chunk.data(), vertex_count, limits)
+def _parse_label(chunk: Chunk, vertex_count: int, limits: Limits) -> LabelHead:
+    """LABL: the whole record, checked; LABM: its head (the labels need the decoded base mesh,
+    which inspecting does not build: decoding checks them)."""
+    if chunk.tag == TAG_LABL:
+        return LabelRecord.from_payload(chunk.data(), vertex_count, limits).head
+    return LabelHead.from_payload(chunk.reader().read_exact(LABEL_HEAD_SIZE), vertex_count, limits, name="LABM")
 
 
-def _parse_table(chunk: Chunk, label: LabelRecord) -> TransformTable:
+def _parse_table(chunk: Chunk, label: LabelHead) -> TransformTable:
     return TransformTable.from_payload(chunk.data(), label.piece_count, label.frame_count)
 
 
-def _check_small_header(chunk: Chunk, label: LabelRecord) -> None:
+def _check_small_header(chunk: Chunk, label: LabelHead) -> None:
     """The SMAL fixed header against the window's shape and the payload size; values are not decoded."""
     SmallTable.parse_header(chunk.reader().read_exact(SmallTable.HEADER_SIZE), chunk.header.decoded_size, label.small_count, label.frame_count)
 
@@ -293,7 +300,7 @@ class _Walker:
         mesh_codec: str | None = None
         face_order = "input"
         metadata: dict = {}
-        label: LabelRecord | None = None
+        label: LabelHead | None = None
         table: TransformTable | None = None
         window_start = 0
         index: FrameIndex | None = None
@@ -317,9 +324,9 @@ class _Walker:
                 raise CorruptDataError(describe("chunk out of order", expected="'MESH' after 'HEAD'", found=chunk.header.name, **where))
             elif tag == TAG_META:
                 metadata.update(self._interpret(chunk, _parse_metadata, self.limits))
-            elif tag == TAG_LABL:
+            elif tag in LABEL_TAGS:
                 if label is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' after 'LABL'", found="'LABL'", **where))
+                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' after the window's labels", found=chunk.header.name, **where))
                 label = self._interpret(chunk, _parse_label, header.vertex_count, self.limits)
                 expected_first = sum(w["frame_count"] for w in self.windows)
                 if label.first_frame != expected_first:
@@ -328,7 +335,7 @@ class _Walker:
                 window_start = len(self.chunks) - 1
             elif tag == TAG_RTTB:
                 if label is None or table is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' right after 'LABL'", found="'RTTB'", **where))
+                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' right after 'LABL' or 'LABM'", found="'RTTB'", **where))
                 table = self._interpret(chunk, _parse_table, label)
                 if label.small_count == 0:
                     self._close_window(label, table, window_start)
@@ -355,7 +362,7 @@ class _Walker:
             raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
         return self._summary(f"{major}.{minor}", header, mesh_codec, face_order, metadata, end)
 
-    def _close_window(self, label: LabelRecord, table: TransformTable, first_chunk: int) -> None:
+    def _close_window(self, label: LabelHead, table: TransformTable, first_chunk: int) -> None:
         cells = label.piece_count * label.frame_count
         self.windows.append(
             dict(

@@ -26,12 +26,13 @@ from typing import BinaryIO
 import numpy as np
 
 from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, TruncatedError, describe
-from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelRecord
-from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, TAG_END, TAG_FIDX, TAG_LABL, TAG_RTTB, TAG_SMAL
+from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelHead
+from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, LABEL_TAGS, TAG_END, TAG_FIDX, TAG_RTTB, TAG_SMAL
 from ..format.framing import parse_chunk_header, read_chunk_at, read_exact
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..rt.smooth import ring_mean_matrix, smooth_frame
 from .decoder import Decoder, StreamInfo, resolve_smoothing
+from .labels import read_label_chunk
 from .window import WindowDecoder
 
 __all__ = ["Reader", "READ_BLOCK_SIZE"]
@@ -124,7 +125,7 @@ class Reader:
             raise CorruptDataError(describe("frame index window count differs from END", expected=self._end.window_count, found=len(self._index.entries), chunk="FIDX"))
 
     def _walk_index(self, end_offset: int) -> FrameIndex:
-        """Rebuild the frame index from the LABL chunks' headers (FIDX missing)."""
+        """Rebuild the frame index from the windows' label chunks (LABL or LABM; FIDX missing)."""
         f = self._file
         offset = self._start + FILE_HEADER_SIZE
         firsts, counts, offsets = [], [], []
@@ -133,8 +134,8 @@ class Reader:
                 break
             f.seek(offset)
             header = parse_chunk_header(read_exact(f, CHUNK_HEADER_SIZE, "a chunk header", offset - self._start), offset - self._start, self._limits)
-            if header.tag == TAG_LABL:
-                label = LabelRecord.from_payload(read_chunk_at(f, offset, limits=self._limits).data(), self.info.vertex_count, self._limits)
+            if header.tag in LABEL_TAGS:
+                label = LabelHead.from_payload(read_chunk_at(f, offset, limits=self._limits).data(), self.info.vertex_count, self._limits, name=header.name)
                 firsts.append(label.first_frame)
                 counts.append(label.frame_count)
                 offsets.append(offset - self._start)
@@ -162,15 +163,15 @@ class Reader:
         entry = self._index.entries[number]
         offset = self._start + int(entry["offset"])
         label_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
-        if label_chunk.tag != TAG_LABL:
-            raise CorruptDataError(describe("frame index points at the wrong chunk", expected="'LABL'", found=label_chunk.header.name, offset=offset))
-        label = LabelRecord.from_payload(label_chunk.data(), self.info.vertex_count, self._limits)
+        if label_chunk.tag not in LABEL_TAGS:
+            raise CorruptDataError(describe("frame index points at the wrong chunk", expected="'LABL' or 'LABM'", found=label_chunk.header.name, offset=offset))
+        label = read_label_chunk(label_chunk, self.info.vertex_count, self._limits, self.info.label_graph)
         if label.first_frame != entry["first_frame"] or label.frame_count != entry["frame_count"]:
-            raise CorruptDataError(describe("LABL differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk="LABL", offset=offset))
+            raise CorruptDataError(describe("window differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk=label_chunk.header.name, offset=offset))
         offset += label_chunk.header.total_size
         table_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
         if table_chunk.tag != TAG_RTTB:
-            raise CorruptDataError(describe("LABL not followed by RTTB", expected="'RTTB'", found=table_chunk.header.name, offset=offset))
+            raise CorruptDataError(describe("window labels not followed by RTTB", expected="'RTTB'", found=table_chunk.header.name, offset=offset))
         small_chunk = None
         if label.small_count:
             offset += table_chunk.header.total_size

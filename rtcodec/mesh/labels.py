@@ -1,0 +1,161 @@
+"""Per-vertex piece labels coded over the base mesh's graph (the LABM chunk, spec/rtb-v1.md 4.4.1).
+
+A window's label of vertex ``j`` is stored as ``s[j] = label[j] + 1`` (0: small vertex, else
+piece ``s - 1``), ``0 <= s <= P``. Pieces are connected patches of the mesh, so a vertex almost
+always has the label most of its already-coded neighbours have. :class:`LabelGraph` fixes the
+coding order (breadth first over the mesh edges and the *twins*, vertices at bit-identical base
+positions: split seams and flat-shaded meshes); each vertex then codes the rank of its label among
+its coded neighbours' labels (most frequent first), or an escape and the label in raw bits.
+
+The graph depends on the base mesh alone, so a stream builds it once for all its windows.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
+from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder
+
+__all__ = ["LabelGraph", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "CONTEXT_COUNT"]
+
+RANK_SYMBOL_COUNT = 4
+"""Symbols of a rank model: ranks 0, 1, 2 among the coded neighbours' labels, and 3 = escape."""
+_ESCAPE = RANK_SYMBOL_COUNT - 1
+CONTEXT_COUNT = 3
+"""Rank contexts: one label among the coded neighbours; a strict majority; a tie for the most."""
+
+
+class LabelGraph:
+    """The coding order of a base mesh's vertices and, per vertex, its neighbours coded before it.
+
+    Neighbours of ``v``: the distinct vertices other than ``v`` sharing a face edge with it, plus
+    its twins' chain links (the vertices at ``v``'s bit-identical position, in increasing index,
+    each linked to the next). ``order``: breadth first, neighbours in increasing index, each
+    unvisited vertex of lowest index starting the next component. ``prior[i]`` (a CSR slice
+    ``prior_indices[prior_offsets[i]:prior_offsets[i + 1]]``) lists the neighbours of ``order[i]``
+    that come earlier in ``order``.
+    """
+
+    __slots__ = ("vertex_count", "order", "prior_offsets", "prior_indices")
+
+    def __init__(self, positions: np.ndarray, faces: np.ndarray) -> None:
+        positions = np.ascontiguousarray(positions, dtype=np.float64)
+        n = self.vertex_count = int(positions.shape[0])
+        offsets, neighbours = _neighbours(positions, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+        self.order = _breadth_first(n, offsets, neighbours)
+        position_of = np.empty(n, dtype=np.int64)
+        position_of[self.order] = np.arange(n)
+        # the CSR rows of order[0], order[1], ... kept where the neighbour is coded earlier
+        rows = np.repeat(position_of, np.diff(offsets))
+        earlier = position_of[neighbours] < rows
+        by_position = np.argsort(rows[earlier], kind="stable")
+        self.prior_indices = neighbours[earlier][by_position]
+        self.prior_offsets = np.searchsorted(rows[earlier][by_position], np.arange(n + 1))
+
+
+def _neighbours(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(offsets, neighbours)``: face edges and twin links, distinct, increasing per vertex."""
+    n = positions.shape[0]
+    pairs = [faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]
+    if n > 1:
+        bits = positions.view(np.uint64).reshape(n, 3)
+        by_position = np.lexsort((np.arange(n), bits[:, 2], bits[:, 1], bits[:, 0]))
+        sorted_bits = bits[by_position]
+        same = (sorted_bits[1:] == sorted_bits[:-1]).all(axis=1)
+        pairs.append(np.stack([by_position[:-1][same], by_position[1:][same]], axis=1))
+    edges = np.concatenate(pairs)
+    edges = edges[edges[:, 0] != edges[:, 1]]
+    both = np.concatenate([edges, edges[:, ::-1]])
+    both = np.unique(both, axis=0) if both.size else both.reshape(0, 2)
+    offsets = np.searchsorted(both[:, 0], np.arange(n + 1))
+    return offsets, both[:, 1].copy()
+
+
+def _breadth_first(n: int, offsets: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    visited = bytearray(n)
+    order: list[int] = []
+    starts = offsets.tolist()
+    ends = starts[1:]
+    adjacent = neighbours.tolist()
+    for root in range(n):
+        if visited[root]:
+            continue
+        visited[root] = 1
+        queue = deque((root,))
+        while queue:
+            v = queue.popleft()
+            order.append(v)
+            for u in adjacent[starts[v] : ends[v]]:
+                if not visited[u]:
+                    visited[u] = 1
+                    queue.append(u)
+    return np.asarray(order, dtype=np.int64)
+
+
+def _candidates(labels: list[int]) -> tuple[list[int], int]:
+    """The distinct labels of ``labels`` by count descending then value ascending, and the context."""
+    first = labels[0]
+    if all(label == first for label in labels):
+        return [first], 0
+    counts: dict[int, int] = {}
+    for label in labels:
+        counts[label] = counts.get(label, 0) + 1
+    ranked = sorted(counts, key=lambda label: (-counts[label], label))
+    return ranked, (1 if counts[ranked[0]] > counts[ranked[1]] else 2)
+
+
+def encode_labels(stored: np.ndarray, piece_count: int, graph: LabelGraph) -> bytes:
+    """The range-coded stream of ``stored`` (``(N,)`` ints in ``[0, piece_count]``) over ``graph``."""
+    values = np.asarray(stored, dtype=np.int64)
+    if values.shape != (graph.vertex_count,) or (values.size and (values.min() < 0 or values.max() > piece_count)):
+        raise InvalidArgumentError(describe("labels do not fit the graph", expected=f"{graph.vertex_count} values in [0, {piece_count}]", found=f"shape {values.shape}"))
+    raw_bits = int(piece_count).bit_length()
+    encoder = RangeEncoder()
+    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(CONTEXT_COUNT)]
+    by_position = values[graph.order].tolist()
+    prior_labels = values[graph.prior_indices].tolist()
+    offsets = graph.prior_offsets.tolist()
+    for i, label in enumerate(by_position):
+        start, end = offsets[i], offsets[i + 1]
+        if start == end:
+            encoder.encode_bits(label, raw_bits)
+            continue
+        ranked, context = _candidates(prior_labels[start:end])
+        rank = ranked.index(label) if label in ranked[:_ESCAPE] else _ESCAPE
+        encoder.encode(models[context], rank)
+        if rank == _ESCAPE:
+            encoder.encode_bits(label, raw_bits)
+    return encoder.finish()
+
+
+def decode_labels(data: bytes, piece_count: int, graph: LabelGraph, *, chunk: str, offset: int) -> np.ndarray:
+    """``(N,)`` int64 stored labels from the stream ``data``; raises CorruptData or Truncated on a bad stream."""
+    raw_bits = int(piece_count).bit_length()
+    decoder = RangeDecoder(data, field="labels", offset=offset)
+    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(CONTEXT_COUNT)]
+    order = graph.order.tolist()
+    prior = graph.prior_indices.tolist()
+    offsets = graph.prior_offsets.tolist()
+    labels = [0] * graph.vertex_count
+    for i, v in enumerate(order):
+        start, end = offsets[i], offsets[i + 1]
+        if start == end:
+            label = decoder.decode_bits(raw_bits)
+        else:
+            ranked, context = _candidates([labels[u] for u in prior[start:end]])
+            rank = decoder.decode(models[context])
+            if rank == _ESCAPE:
+                label = decoder.decode_bits(raw_bits)
+            elif rank < len(ranked):
+                label = ranked[rank]
+            else:
+                raise CorruptDataError(describe("label rank past the neighbours' labels", expected=f"< {len(ranked)}", found=rank, chunk=chunk, field="labels", offset=offset))
+        if label > piece_count:
+            raise CorruptDataError(describe("label out of range", expected=f"<= {piece_count}", found=label, chunk=chunk, field="labels", offset=offset))
+        labels[v] = label
+    if decoder.consumed_size != len(data):
+        raise CorruptDataError(describe("bytes after the labels' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", chunk=chunk, field="labels", offset=offset))
+    return np.asarray(labels, dtype=np.int64)

@@ -1,0 +1,240 @@
+"""LABM: labels range-coded over the base mesh's graph (spec/rtb-v1.md 4.4.1, rtcodec.mesh.labels)."""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+import pytest
+
+import rtcodec
+from rtcodec.errors import CorruptDataError, RtbFormatError, TruncatedError
+from rtcodec.format.chunks import LabelRecord
+from rtcodec.format.framing import parse_chunk, parse_chunk_header
+from rtcodec.mesh.labels import LabelGraph, decode_labels, encode_labels
+from rtcodec.stream.labels import label_chunk, read_label_chunk
+from rtcodec.format.limits import DEFAULT_LIMITS
+
+
+def grid_mesh(side: int) -> tuple[np.ndarray, np.ndarray]:
+    xs, ys = np.meshgrid(np.arange(side, dtype=np.float64), np.arange(side, dtype=np.float64))
+    positions = np.stack([xs.ravel(), ys.ravel(), np.zeros(side * side)], axis=1)
+    faces = []
+    for y in range(side - 1):
+        for x in range(side - 1):
+            i = y * side + x
+            faces += [[i, i + 1, i + side + 1], [i, i + side + 1, i + side]]
+    return positions, np.array(faces, dtype=np.int64)
+
+
+def patch_labels(positions: np.ndarray, piece_count: int, seed: int) -> np.ndarray:
+    """Stored labels of nearest-seed patches (0 = small for a few scattered vertices)."""
+    rng = np.random.default_rng(seed)
+    seeds = positions[rng.choice(len(positions), piece_count, replace=False)]
+    stored = np.argmin(((positions[:, None] - seeds[None]) ** 2).sum(axis=2), axis=1) + 1
+    stored[rng.random(len(positions)) < 0.05] = 0
+    return stored
+
+
+def spec_graph(positions: np.ndarray, faces: np.ndarray) -> tuple[list[int], list[list[int]]]:
+    """The spec's order and, per vertex of it, the earlier neighbours, written from the text alone."""
+    n = len(positions)
+    neighbours = [set() for _ in range(n)]
+    for face in faces.tolist():
+        for a, b in ((face[0], face[1]), (face[1], face[2]), (face[2], face[0])):
+            if a != b:
+                neighbours[a].add(b)
+                neighbours[b].add(a)
+    groups: dict[bytes, list[int]] = {}
+    for j in range(n):
+        groups.setdefault(positions[j].tobytes(), []).append(j)
+    for members in groups.values():
+        for a, b in zip(members, members[1:]):
+            neighbours[a].add(b)
+            neighbours[b].add(a)
+    visited, order = [False] * n, []
+    for root in range(n):
+        if visited[root]:
+            continue
+        visited[root] = True
+        queue = [root]
+        while queue:
+            v = queue.pop(0)
+            order.append(v)
+            for u in sorted(neighbours[v]):
+                if not visited[u]:
+                    visited[u] = True
+                    queue.append(u)
+    position = {v: i for i, v in enumerate(order)}
+    return order, [sorted(u for u in neighbours[v] if position[u] < position[v]) for v in order]
+
+
+def soup_with_twins(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles that share vertices, triangles that share only positions (twins), a lone vertex,
+    a degenerate face and a few components."""
+    rng = np.random.default_rng(seed)
+    positions, faces = grid_mesh(5)
+    split = positions[faces[:6].ravel()]  # 6 faces again, each with its own 3 corners: twins of grid vertices
+    lone = np.array([[9.0, 9.0, 9.0]])
+    positions = np.concatenate([positions, split, lone, positions[:3] + 100.0])
+    faces = np.concatenate([faces, 25 + np.arange(18).reshape(6, 3), [[44, 45, 46], [44, 44, 45]]])
+    order = rng.permutation(len(positions))  # scramble the vertex numbering
+    inverse = np.argsort(order)
+    return positions[order], inverse[faces]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_graph_follows_the_spec(seed):
+    positions, faces = soup_with_twins(seed)
+    graph = LabelGraph(positions, faces)
+    order, prior = spec_graph(positions, faces)
+    assert graph.order.tolist() == order
+    assert [graph.prior_indices[graph.prior_offsets[i] : graph.prior_offsets[i + 1]].tolist() for i in range(len(order))] == prior
+
+
+def test_twins_are_bit_identical_positions_only():
+    positions = np.array([[0.0, 0.0, 0.0], [-0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    graph = LabelGraph(positions, np.zeros((0, 3), dtype=np.int64))
+    # 0 and 2 are twins; -0.0 differs from 0.0 by its bits, so 1 starts its own component
+    assert graph.order.tolist() == [0, 2, 1, 3]
+
+
+@pytest.mark.parametrize("piece_count", [0, 1, 3, 17, 300])
+def test_round_trip(piece_count):
+    positions, faces = grid_mesh(20)
+    graph = LabelGraph(positions, faces)
+    stored = patch_labels(positions, piece_count, seed=piece_count) if piece_count else np.zeros(len(positions), dtype=np.int64)
+    data = encode_labels(stored, piece_count, graph)
+    np.testing.assert_array_equal(decode_labels(data, piece_count, graph, chunk="LABM", offset=0), stored)
+
+
+def test_round_trip_of_labels_that_ignore_the_mesh():
+    """Random labels (and more than 16 raw bits each: P >= 2^16) still round-trip, by escapes."""
+    positions, faces = grid_mesh(12)
+    graph = LabelGraph(positions, faces)
+    stored = np.random.default_rng(3).integers(0, 70_000, size=len(positions))
+    data = encode_labels(stored, 70_000, graph)
+    np.testing.assert_array_equal(decode_labels(data, 70_000, graph, chunk="LABM", offset=0), stored)
+
+
+def test_patches_cost_only_their_boundaries():
+    """1600 vertices in 12 patches: LABM pays about where patches meet, whatever the vertex order;
+    LABL's zstd finds the rows of a row-major grid but not a scrambled order."""
+    positions, faces = grid_mesh(40)
+    stored = patch_labels(positions, 12, seed=1)
+    stored[stored == 0] = 1
+    scramble = np.random.default_rng(0).permutation(len(positions))
+    inverse = np.argsort(scramble)
+    sizes = {}
+    for name, (p, f, s) in {"rows": (positions, faces, stored), "scrambled": (positions[scramble], inverse[faces], stored[scramble])}.items():
+        coded = len(encode_labels(s, 12, LabelGraph(p, f)))
+        packed = len(label_chunk(LabelRecord(0, 1, (s - 1).astype(np.int32), 12), None, 19)) - 28 - 16
+        sizes[name] = coded, packed
+    assert all(coded < 0.12 * len(positions) for coded, _ in sizes.values())
+    assert sizes["rows"][0] < sizes["rows"][1] and sizes["scrambled"][0] < sizes["scrambled"][1] / 3, sizes
+
+
+def test_bad_streams_raise_format_errors():
+    positions, faces = grid_mesh(6)
+    graph = LabelGraph(positions, faces)
+    stored = patch_labels(positions, 3, seed=2)
+    data = encode_labels(stored, 3, graph)
+    with pytest.raises(CorruptDataError, match="bytes after"):
+        decode_labels(data + b"\x00", 3, graph, chunk="LABM", offset=0)
+    with pytest.raises(TruncatedError):
+        decode_labels(data[:3], 3, graph, chunk="LABM", offset=0)
+    with pytest.raises(CorruptDataError, match="out of range"):
+        decode_labels(encode_labels(np.full(len(positions), 3), 3, graph), 2, graph, chunk="LABM", offset=0)  # same raw width
+    for position in range(len(data)):  # every flipped bit: a format error or other labels, never another exception
+        for bit in range(8):
+            damaged = bytearray(data)
+            damaged[position] ^= 1 << bit
+            try:
+                decode_labels(bytes(damaged), 3, graph, chunk="LABM", offset=0)
+            except RtbFormatError:
+                pass
+
+
+def test_rank_past_the_neighbours_labels_is_corrupt():
+    """Two vertices joined by an edge: the second has one candidate, so rank 1 is invalid."""
+    from rtcodec.mesh.labels import CONTEXT_COUNT, RANK_SYMBOL_COUNT
+    from rtcodec.mesh.rangecoder import AdaptiveModel, RangeEncoder
+
+    graph = LabelGraph(np.array([[0.0, 0, 0], [1.0, 0, 0], [0.0, 1, 0]]), np.array([[0, 1, 2]]))
+    encoder = RangeEncoder()
+    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(CONTEXT_COUNT)]
+    encoder.encode_bits(1, 2)  # vertex 0: no coded neighbour, raw label 1 of P = 2
+    encoder.encode(models[0], 1)  # vertex 1: one candidate, rank 1
+    with pytest.raises(CorruptDataError, match="rank"):
+        decode_labels(encoder.finish(), 2, graph, chunk="LABM", offset=0)
+
+
+def test_writer_keeps_the_smaller_chunk_and_the_reader_takes_both():
+    positions, faces = grid_mesh(20)
+    graph = LabelGraph(positions, faces)
+    stored = patch_labels(positions, 5, seed=4)
+    record = LabelRecord(0, 10, (stored - 1).astype(np.int32), 5)
+    packed = label_chunk(record, None, 19)
+    chosen = label_chunk(record, graph, 19)
+    assert packed[:4] == b"LABL" and chosen[:4] == b"LABM" and len(chosen) < len(packed)
+    for chunk in (packed, chosen):
+        back = read_label_chunk(parse_chunk(chunk), len(positions), DEFAULT_LIMITS, lambda: graph)
+        np.testing.assert_array_equal(back.labels, record.labels)
+        assert (back.first_frame, back.frame_count, back.piece_count) == (0, 10, 5)
+    tiny = LabelRecord(0, 1, np.zeros(3, dtype=np.int32), 1)  # 3 vertices: LABM is no smaller, LABL stays
+    tiny_graph = LabelGraph(positions[:3], np.array([[0, 1, 2]]))
+    assert label_chunk(tiny, tiny_graph, 19)[:4] == b"LABL"
+
+
+def test_labm_record_rules_are_labl_rules():
+    """A LABM whose labels disagree with its head (small count, empty piece) is corrupt, as for LABL."""
+    from rtcodec.format.chunks import LabelHead
+    from rtcodec.format.constants import TAG_LABM
+    from rtcodec.format.framing import build_chunk
+
+    positions, faces = grid_mesh(4)
+    graph = LabelGraph(positions, faces)
+    stored = np.ones(16, dtype=np.int64)
+    for head, message in ((LabelHead(0, 1, 1, 2), "small vertex count"), (LabelHead(0, 1, 2, 0), "no vertex")):
+        chunk = build_chunk(TAG_LABM, head.to_payload() + encode_labels(stored, head.piece_count, graph), critical=True, zstd_level=None)
+        with pytest.raises(CorruptDataError, match=message):
+            read_label_chunk(parse_chunk(chunk), 16, DEFAULT_LIMITS, lambda: graph)
+
+
+def test_encoder_graph_matches_the_decoders():
+    """The encoder builds its graph from its own copy of the decoded base mesh: it must be the
+    decoder's (bit-identical positions decide the twins)."""
+    from rtcodec.stream.decoder import Decoder
+    from rtcodec.samples import sample_animation
+
+    animation = sample_animation(6, ring_count=6, side_count=5)
+    for options in ({}, {"order": "vertices"}, {"order": "canonical"}, {"mesh_codec": "raw"}):
+        encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=0.01, **options)
+        data = b"".join(encoder.push(frame) for frame in animation.vertices) + encoder.finish()
+        decoder = Decoder()
+        decoder.feed(data)
+        assert decoder.read_info()
+        ours, theirs = encoder._label_graph, decoder.info.label_graph()
+        assert ours.order.tolist() == theirs.order.tolist() and ours.prior_indices.tolist() == theirs.prior_indices.tolist(), options
+        assert "LABM" in rtcodec.inspect(data)["bytes_per_tag"], options
+
+
+def test_flipped_labm_payload_with_fixed_crc_raises_only_format_errors():
+    """Bytes of a real LABM payload flipped and the CRC recomputed (past the checksum): decoding
+    raises RtbFormatError or yields frames, nothing else."""
+    from rtcodec.format.constants import CHUNK_HEADER_SIZE
+    from rtcodec.samples import sample_animation
+
+    data = rtcodec.encode(sample_animation(4, ring_count=5, side_count=4), tol=0.01)
+    start = data.index(b"LABM")
+    header = parse_chunk_header(data[start : start + CHUNK_HEADER_SIZE], start, DEFAULT_LIMITS)
+    payload_start = start + header.header_size
+    for position in range(payload_start + 16, payload_start + header.payload_size):
+        damaged = bytearray(data)
+        damaged[position] ^= 0x5A
+        crc = zlib.crc32(bytes(damaged[payload_start : payload_start + header.payload_size]), zlib.crc32(bytes(damaged[start : start + 24])))
+        damaged[start + 24 : start + CHUNK_HEADER_SIZE] = crc.to_bytes(4, "little")
+        try:
+            rtcodec.decode(bytes(damaged))
+        except RtbFormatError:
+            pass

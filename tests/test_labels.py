@@ -155,18 +155,46 @@ def test_bad_streams_raise_format_errors():
                 pass
 
 
-def test_rank_past_the_neighbours_labels_is_corrupt():
-    """Two vertices joined by an edge: the second has one candidate, so rank 1 is invalid."""
-    from rtcodec.mesh.labels import CONTEXT_COUNT, RANK_SYMBOL_COUNT
-    from rtcodec.mesh.rangecoder import AdaptiveModel, RangeEncoder
+def _hand_coded(steps) -> bytes:
+    """A stream of ``("raw", value, bits)``, ``("run", value)``, ``("rank", model, rank)`` steps."""
+    from rtcodec.mesh.labels import RANK_MODEL_COUNT, RANK_SYMBOL_COUNT
+    from rtcodec.mesh.rangecoder import AdaptiveModel, RangeEncoder, uint_model
 
-    graph = LabelGraph(np.array([[0.0, 0, 0], [1.0, 0, 0], [0.0, 1, 0]]), np.array([[0, 1, 2]]))
     encoder = RangeEncoder()
-    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(CONTEXT_COUNT)]
-    encoder.encode_bits(1, 2)  # vertex 0: no coded neighbour, raw label 1 of P = 2
-    encoder.encode(models[0], 1)  # vertex 1: one candidate, rank 1
+    run_model, models = uint_model(), [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(RANK_MODEL_COUNT)]
+    for step in steps:
+        if step[0] == "raw":
+            encoder.encode_bits(step[1], step[2])
+        elif step[0] == "run":
+            encoder.encode_uint(run_model, step[1])
+        else:
+            encoder.encode(models[step[1]], step[2])
+    return encoder.finish()
+
+
+TRIANGLE = LabelGraph(np.array([[0.0, 0, 0], [1.0, 0, 0], [0.0, 1, 0]]), np.array([[0, 1, 2]]))
+
+
+def test_hand_coded_stream_decodes_as_the_spec_says():
+    """One triangle, P = 2: vertex 0 raw 1; vertex 1 (neighbour labels {1}) a run of 0, so raw 2;
+    vertex 2 (neighbours' labels {1, 2}, a tie: rank model 1) rank 1, the larger label."""
+    data = _hand_coded([("raw", 1, 2), ("run", 0), ("raw", 2, 2), ("rank", 1, 1)])
+    assert decode_labels(data, 2, TRIANGLE, chunk="LABM", offset=0).tolist() == [1, 2, 2]
+    data = _hand_coded([("raw", 1, 2), ("run", 2)])  # a run of two: both take label 1
+    assert decode_labels(data, 2, TRIANGLE, chunk="LABM", offset=0).tolist() == [1, 1, 1]
+
+
+def test_rank_past_the_neighbours_labels_is_corrupt():
+    """Vertex 2's coded neighbours hold two labels, so rank 2 is invalid."""
+    data = _hand_coded([("raw", 1, 2), ("run", 0), ("raw", 2, 2), ("rank", 1, 2)])
     with pytest.raises(CorruptDataError, match="rank"):
-        decode_labels(encoder.finish(), 2, graph, chunk="LABM", offset=0)
+        decode_labels(data, 2, TRIANGLE, chunk="LABM", offset=0)
+
+
+def test_run_past_the_last_vertex_is_corrupt():
+    data = _hand_coded([("raw", 1, 2), ("run", 5)])
+    with pytest.raises(CorruptDataError, match="run of labels past"):
+        decode_labels(data, 2, TRIANGLE, chunk="LABM", offset=0)
 
 
 def test_writer_keeps_the_smaller_chunk_and_the_reader_takes_both():

@@ -17,15 +17,16 @@ from collections import deque
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
-from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder
+from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, uint_model
 
-__all__ = ["LabelGraph", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "CONTEXT_COUNT"]
+__all__ = ["LabelGraph", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "RANK_MODEL_COUNT"]
 
 RANK_SYMBOL_COUNT = 4
 """Symbols of a rank model: ranks 0, 1, 2 among the coded neighbours' labels, and 3 = escape."""
 _ESCAPE = RANK_SYMBOL_COUNT - 1
-CONTEXT_COUNT = 3
-"""Rank contexts: one label among the coded neighbours; a strict majority; a tie for the most."""
+RANK_MODEL_COUNT = 2
+"""Rank models, for vertices whose coded neighbours hold two labels or more: a strict majority; a
+tie for the most. Vertices whose coded neighbours hold one label (most of them) code runs instead."""
 
 
 class LabelGraph:
@@ -39,7 +40,7 @@ class LabelGraph:
     that come earlier in ``order``.
     """
 
-    __slots__ = ("vertex_count", "order", "prior_offsets", "prior_indices")
+    __slots__ = ("vertex_count", "order", "prior_offsets", "prior_indices", "_prior_lists")
 
     def __init__(self, positions: np.ndarray, faces: np.ndarray) -> None:
         positions = np.ascontiguousarray(positions, dtype=np.float64)
@@ -54,6 +55,13 @@ class LabelGraph:
         by_position = np.argsort(rows[earlier], kind="stable")
         self.prior_indices = neighbours[earlier][by_position]
         self.prior_offsets = np.searchsorted(rows[earlier][by_position], np.arange(n + 1))
+        self._prior_lists: list[list[int]] | None = None
+
+    def prior_lists(self) -> list[list[int]]:
+        """``prior`` as Python lists, one per position (built once: the decoder's loop reads them)."""
+        if self._prior_lists is None:
+            self._prior_lists = [part.tolist() for part in np.split(self.prior_indices, self.prior_offsets[1:-1])] if self.vertex_count else []
+        return self._prior_lists
 
 
 def _neighbours(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,10 +76,9 @@ def _neighbours(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
         pairs.append(np.stack([by_position[:-1][same], by_position[1:][same]], axis=1))
     edges = np.concatenate(pairs)
     edges = edges[edges[:, 0] != edges[:, 1]]
-    both = np.concatenate([edges, edges[:, ::-1]])
-    both = np.unique(both, axis=0) if both.size else both.reshape(0, 2)
-    offsets = np.searchsorted(both[:, 0], np.arange(n + 1))
-    return offsets, both[:, 1].copy()
+    keys = np.unique(np.concatenate([edges[:, 0] * n + edges[:, 1], edges[:, 1] * n + edges[:, 0]]))  # (from, to), sorted
+    offsets = np.searchsorted(keys // n if n else keys, np.arange(n + 1))
+    return offsets, keys % n if n else keys
 
 
 def _breadth_first(n: int, offsets: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
@@ -95,16 +102,14 @@ def _breadth_first(n: int, offsets: np.ndarray, neighbours: np.ndarray) -> np.nd
     return np.asarray(order, dtype=np.int64)
 
 
-def _candidates(labels: list[int]) -> tuple[list[int], int]:
-    """The distinct labels of ``labels`` by count descending then value ascending, and the context."""
-    first = labels[0]
-    if all(label == first for label in labels):
-        return [first], 0
+def _ranked(labels: list[int]) -> tuple[list[int], int]:
+    """Labels holding two values or more: the distinct ones by count descending then value
+    ascending, and the rank model (0: a strict majority, 1: a tie for the most)."""
     counts: dict[int, int] = {}
     for label in labels:
         counts[label] = counts.get(label, 0) + 1
     ranked = sorted(counts, key=lambda label: (-counts[label], label))
-    return ranked, (1 if counts[ranked[0]] > counts[ranked[1]] else 2)
+    return ranked, (0 if counts[ranked[0]] > counts[ranked[1]] else 1)
 
 
 def encode_labels(stored: np.ndarray, piece_count: int, graph: LabelGraph) -> bytes:
@@ -113,21 +118,53 @@ def encode_labels(stored: np.ndarray, piece_count: int, graph: LabelGraph) -> by
     if values.shape != (graph.vertex_count,) or (values.size and (values.min() < 0 or values.max() > piece_count)):
         raise InvalidArgumentError(describe("labels do not fit the graph", expected=f"{graph.vertex_count} values in [0, {piece_count}]", found=f"shape {values.shape}"))
     raw_bits = int(piece_count).bit_length()
-    encoder = RangeEncoder()
-    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(CONTEXT_COUNT)]
     by_position = values[graph.order].tolist()
     prior_labels = values[graph.prior_indices].tolist()
     offsets = graph.prior_offsets.tolist()
+    # what each vertex codes: None (no coded neighbour), True / False (one label among them: that
+    # label or not), or (rank model, rank) where they hold two labels or more
+    steps: list = []
     for i, label in enumerate(by_position):
-        start, end = offsets[i], offsets[i + 1]
-        if start == end:
+        neighbours = prior_labels[offsets[i] : offsets[i + 1]]
+        if not neighbours:
+            steps.append(None)
+        elif neighbours.count(neighbours[0]) == len(neighbours):
+            steps.append(label == neighbours[0])
+        else:
+            ranked, model = _ranked(neighbours)
+            steps.append((model, ranked.index(label) if label in ranked[:_ESCAPE] else _ESCAPE))
+    # each run: the one-label vertices that take that label, up to the next that does not
+    run_lengths: list[int] = []
+    length = 0
+    for step in steps:
+        if step is True:
+            length += 1
+        elif step is False:
+            run_lengths.append(length)
+            length = 0
+    run_lengths.append(length)
+    encoder = RangeEncoder()
+    run_model = uint_model()
+    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(RANK_MODEL_COUNT)]
+    runs = iter(run_lengths)
+    left = -1  # one-label vertices still to take their label; -1: the next run not coded yet
+    for label, step in zip(by_position, steps):
+        if step is None:
             encoder.encode_bits(label, raw_bits)
-            continue
-        ranked, context = _candidates(prior_labels[start:end])
-        rank = ranked.index(label) if label in ranked[:_ESCAPE] else _ESCAPE
-        encoder.encode(models[context], rank)
-        if rank == _ESCAPE:
-            encoder.encode_bits(label, raw_bits)
+        elif step is True or step is False:
+            if left < 0:
+                left = next(runs)
+                encoder.encode_uint(run_model, left)
+            if left:
+                left -= 1
+            else:
+                encoder.encode_bits(label, raw_bits)
+                left = -1
+        else:
+            model, rank = step
+            encoder.encode(models[model], rank)
+            if rank == _ESCAPE:
+                encoder.encode_bits(label, raw_bits)
     return encoder.finish()
 
 
@@ -135,27 +172,39 @@ def decode_labels(data: bytes, piece_count: int, graph: LabelGraph, *, chunk: st
     """``(N,)`` int64 stored labels from the stream ``data``; raises CorruptData or Truncated on a bad stream."""
     raw_bits = int(piece_count).bit_length()
     decoder = RangeDecoder(data, field="labels", offset=offset)
-    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(CONTEXT_COUNT)]
-    order = graph.order.tolist()
-    prior = graph.prior_indices.tolist()
-    offsets = graph.prior_offsets.tolist()
+    run_model = uint_model()
+    models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(RANK_MODEL_COUNT)]
     labels = [0] * graph.vertex_count
-    for i, v in enumerate(order):
-        start, end = offsets[i], offsets[i + 1]
-        if start == end:
+    left = -1
+    where = dict(chunk=chunk, field="labels", offset=offset)
+    for v, neighbours in zip(graph.order.tolist(), graph.prior_lists()):
+        if not neighbours:
             label = decoder.decode_bits(raw_bits)
         else:
-            ranked, context = _candidates([labels[u] for u in prior[start:end]])
-            rank = decoder.decode(models[context])
-            if rank == _ESCAPE:
+            first = labels[neighbours[0]]
+            if len(neighbours) == 1 or [labels[u] for u in neighbours].count(first) == len(neighbours):
+                if left < 0:
+                    left = decoder.decode_uint(run_model)
+                if left:
+                    left -= 1
+                    labels[v] = first
+                    continue
                 label = decoder.decode_bits(raw_bits)
-            elif rank < len(ranked):
-                label = ranked[rank]
+                left = -1
             else:
-                raise CorruptDataError(describe("label rank past the neighbours' labels", expected=f"< {len(ranked)}", found=rank, chunk=chunk, field="labels", offset=offset))
+                ranked, model = _ranked([labels[u] for u in neighbours])
+                rank = decoder.decode(models[model])
+                if rank == _ESCAPE:
+                    label = decoder.decode_bits(raw_bits)
+                elif rank < len(ranked):
+                    label = ranked[rank]
+                else:
+                    raise CorruptDataError(describe("label rank past the neighbours' labels", expected=f"< {len(ranked)}", found=rank, **where))
         if label > piece_count:
-            raise CorruptDataError(describe("label out of range", expected=f"<= {piece_count}", found=label, chunk=chunk, field="labels", offset=offset))
+            raise CorruptDataError(describe("label out of range", expected=f"<= {piece_count}", found=label, **where))
         labels[v] = label
+    if left > 0:
+        raise CorruptDataError(describe("run of labels past the last vertex", expected="0 left", found=f"{left} left", **where))
     if decoder.consumed_size != len(data):
-        raise CorruptDataError(describe("bytes after the labels' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", chunk=chunk, field="labels", offset=offset))
+        raise CorruptDataError(describe("bytes after the labels' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", **where))
     return np.asarray(labels, dtype=np.int64)

@@ -17,7 +17,8 @@ consumer that must not act on partial data should use :func:`rtcodec.decode`.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,13 +56,14 @@ class StreamInfo:
     base: np.ndarray  # float64 (N, 3), the decoded base mesh
     faces: np.ndarray  # int32 (F, 3)
     metadata: dict = field(default_factory=dict)
-    _label_graph: LabelGraph | None = field(default=None, init=False, repr=False, compare=False)
+    _label_graph: Callable[[], LabelGraph] | None = field(default=None, repr=False, compare=False)
 
     def label_graph(self) -> LabelGraph:
-        """The base mesh's graph for LABM labels (built at the first call, then kept)."""
+        """The base mesh's graph for LABM labels (built at the first call, then kept, also by the
+        decoders that share this base mesh through a Reader)."""
         if self._label_graph is None:
-            self._label_graph = LabelGraph(self.base, self.faces)
-        return self._label_graph
+            self._label_graph = functools.cache(functools.partial(LabelGraph, self.base, self.faces))
+        return self._label_graph()
 
     @property
     def vertex_count(self) -> int:
@@ -174,9 +176,10 @@ class Decoder:
             if tag == TAG_MESH:
                 key = (chunk.header.offset, chunk.header.crc32, chunk.header.payload_size)
                 if key not in self._mesh_cache:
-                    self._mesh_cache[key] = decode_mesh(chunk, self._header, self._limits)
-                base, faces = self._mesh_cache[key]
-                self.info = StreamInfo(self._header, base, faces, self._metadata)
+                    base, faces = decode_mesh(chunk, self._header, self._limits)
+                    self._mesh_cache[key] = base, faces, functools.cache(functools.partial(LabelGraph, base, faces))
+                base, faces, label_graph = self._mesh_cache[key]
+                self.info = StreamInfo(self._header, base, faces, self._metadata, label_graph)
                 sigma, tau = resolve_smoothing(self._header, *self._smooth)
                 if sigma or tau:
                     self._smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=self._header.frame_count)

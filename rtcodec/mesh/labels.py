@@ -4,22 +4,26 @@ A window's label of vertex ``j`` is stored as ``s[j] = label[j] + 1`` (0: small 
 piece ``s - 1``), ``0 <= s <= P``. Pieces are connected patches of the mesh, so a vertex almost
 always has the label most of its already-coded neighbours have. :class:`LabelGraph` fixes the
 coding order (breadth first over the mesh edges and the *twins*, vertices at bit-identical base
-positions: split seams and flat-shaded meshes); each vertex then codes the rank of its label among
-its coded neighbours' labels (most frequent first), or an escape and the label in raw bits.
+positions: split seams and flat-shaded meshes). A vertex whose coded neighbours hold one label
+takes it or not, and these outcomes are coded as runs (how many in a row take it); a vertex whose
+coded neighbours hold several codes the rank of its label among them (most frequent first) or an
+escape; escaped labels, and those of vertices with no coded neighbour, are raw bits.
 
 The graph depends on the base mesh alone, so a stream builds it once for all its windows.
 """
 
 from __future__ import annotations
 
+import functools
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, uint_model
 
-__all__ = ["LabelGraph", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "RANK_MODEL_COUNT"]
+__all__ = ["LabelGraph", "lazy_label_graph", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "RANK_MODEL_COUNT"]
 
 RANK_SYMBOL_COUNT = 4
 """Symbols of a rank model: ranks 0, 1, 2 among the coded neighbours' labels, and 3 = escape."""
@@ -60,25 +64,26 @@ class LabelGraph:
     def prior_lists(self) -> list[list[int]]:
         """``prior`` as Python lists, one per position (built once: the decoder's loop reads them)."""
         if self._prior_lists is None:
-            self._prior_lists = [part.tolist() for part in np.split(self.prior_indices, self.prior_offsets[1:-1])] if self.vertex_count else []
+            self._prior_lists = [part.tolist() for part in np.split(self.prior_indices, self.prior_offsets[1:-1])]
         return self._prior_lists
 
 
+def lazy_label_graph(positions: np.ndarray, faces: np.ndarray) -> Callable[[], LabelGraph]:
+    """A function that builds the :class:`LabelGraph` at its first call and returns that one after."""
+    return functools.cache(functools.partial(LabelGraph, positions, faces))
+
+
 def _neighbours(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR ``(offsets, neighbours)``: face edges and twin links, distinct, increasing per vertex."""
+    """CSR ``(offsets, neighbours)`` of ``n >= 1`` vertices: face edges and twin links, distinct,
+    increasing per vertex."""
     n = positions.shape[0]
-    pairs = [faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]
-    if n > 1:
-        bits = positions.view(np.uint64).reshape(n, 3)
-        by_position = np.lexsort((np.arange(n), bits[:, 2], bits[:, 1], bits[:, 0]))
-        sorted_bits = bits[by_position]
-        same = (sorted_bits[1:] == sorted_bits[:-1]).all(axis=1)
-        pairs.append(np.stack([by_position[:-1][same], by_position[1:][same]], axis=1))
-    edges = np.concatenate(pairs)
+    bits = positions.view(np.uint64).reshape(n, 3)
+    by_position = np.lexsort((np.arange(n), bits[:, 2], bits[:, 1], bits[:, 0]))
+    twins = (bits[by_position[1:]] == bits[by_position[:-1]]).all(axis=1)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]], np.stack([by_position[:-1][twins], by_position[1:][twins]], axis=1)])
     edges = edges[edges[:, 0] != edges[:, 1]]
-    keys = np.unique(np.concatenate([edges[:, 0] * n + edges[:, 1], edges[:, 1] * n + edges[:, 0]]))  # (from, to), sorted
-    offsets = np.searchsorted(keys // n if n else keys, np.arange(n + 1))
-    return offsets, keys % n if n else keys
+    keys = np.unique(np.concatenate([edges[:, 0] * n + edges[:, 1], edges[:, 1] * n + edges[:, 0]]))  # from * n + to, sorted
+    return np.searchsorted(keys // n, np.arange(n + 1)), keys % n
 
 
 def _breadth_first(n: int, offsets: np.ndarray, neighbours: np.ndarray) -> np.ndarray:

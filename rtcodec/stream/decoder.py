@@ -17,7 +17,6 @@ consumer that must not act on partial data should use :func:`rtcodec.decode`.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -38,7 +37,7 @@ from ..format.constants import (
 )
 from ..format.framing import Chunk, ChunkParser
 from ..format.limits import DEFAULT_LIMITS, Limits
-from ..mesh.labels import LabelGraph
+from ..mesh.labels import LabelGraph, lazy_label_graph
 from ..rt.smooth import StreamingSmoother
 from .labels import read_label_chunk
 from .window import WindowDecoder
@@ -62,7 +61,7 @@ class StreamInfo:
         """The base mesh's graph for LABM labels (built at the first call, then kept, also by the
         decoders that share this base mesh through a Reader)."""
         if self._label_graph is None:
-            self._label_graph = functools.cache(functools.partial(LabelGraph, self.base, self.faces))
+            self._label_graph = lazy_label_graph(self.base, self.faces)
         return self._label_graph()
 
     @property
@@ -177,7 +176,7 @@ class Decoder:
                 key = (chunk.header.offset, chunk.header.crc32, chunk.header.payload_size)
                 if key not in self._mesh_cache:
                     base, faces = decode_mesh(chunk, self._header, self._limits)
-                    self._mesh_cache[key] = base, faces, functools.cache(functools.partial(LabelGraph, base, faces))
+                    self._mesh_cache[key] = base, faces, lazy_label_graph(base, faces)
                 base, faces, label_graph = self._mesh_cache[key]
                 self.info = StreamInfo(self._header, base, faces, self._metadata, label_graph)
                 sigma, tau = resolve_smoothing(self._header, *self._smooth)

@@ -46,7 +46,7 @@ SEQUENCES = {
 }
 CHICKEN_TOLS = (1.0, 0.5, 0.3, 0.2, 0.14, 0.1, 0.07, 0.05, 0.03, 0.02, 0.01)
 CHICKEN_TOLS_QUICK = (1.0, 0.5, 0.1)
-RELATIVE_TOLS = (0.4, 0.2, 0.14, 0.1, 0.07, 0.04, 0.03, 0.02, 0.014, 0.01, 0.004)
+RELATIVE_TOLS = (0.4, 0.2, 0.14, 0.1, 0.07, 0.05, 0.04, 0.03, 0.025, 0.02, 0.014, 0.01, 0.004)
 RELATIVE_TOLS_QUICK = (0.2, 0.04, 0.01)
 PAPER_CHICKEN = {  # ALGORITHM.md, table 1: tol -> (max err, SNR dB, big, small, % RTs, size K)
     1.0: (0.853, 12.4, 6, 0, 13.4, 37.2),

@@ -311,3 +311,16 @@ def test_decoder_state_per_vertex_is_small(animation, encoded):
     assert decoder._smoother._slots.dtype == np.float32 and decoder._smoother._slots.shape[0] == 5
     decoder.close()
     assert len(frames) == animation.frame_count
+
+
+def test_frame_index_only_with_two_windows_or_more(animation):
+    """One window needs no FIDX (48 bytes): END says none, and the reader still seeks; two windows get one."""
+    single = rtcodec.encode(animation, tol=0.05, mesh_codec="raw")
+    double = rtcodec.encode(animation, tol=0.05, window=7, mesh_codec="raw")
+    single_info, double_info = rtcodec.inspect(single), rtcodec.inspect(double)
+    assert single_info["windows"] and len(single_info["windows"]) == 1 and "FIDX" not in single_info["bytes_per_tag"]
+    assert len(double_info["windows"]) == 2 and "FIDX" in double_info["bytes_per_tag"]
+    expected = rtcodec.decode(single, smooth=False).vertices
+    with rtcodec.open(io.BytesIO(single), smooth=False) as reader:
+        for i in (5, 0, len(reader) - 1):
+            np.testing.assert_array_equal(reader.frame(i), expected[i])

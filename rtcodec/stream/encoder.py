@@ -9,7 +9,8 @@
         f.write(encoder.finish())
 
 Chunk order written: file header, HEAD, MESH, META, then per window LABL or
-LABM (whichever is smaller), RTTB, SMAL (only when the window has small vertices), then FIDX and END.
+LABM (whichever is smaller), RTTB, SMAL (only when the window has small vertices), then FIDX
+(with two windows or more) and END.
 Windows are segmented independently against the fixed base mesh.
 """
 
@@ -622,7 +623,8 @@ class Encoder:
         return out
 
     def finish(self) -> bytes:
-        """Encode what is left and write FIDX and END. The encoder is closed after."""
+        """Encode what is left and write FIDX (with two windows or more: one window needs no index,
+        a reader finds it after MESH) and END. The encoder is closed after."""
         if self._finished:
             raise InvalidArgumentError("finish() called twice")
         if self._frames_seen == 0:
@@ -634,10 +636,11 @@ class Encoder:
         out = self._flush_window(drain=True)
         self.final_smoothing = self._smoothing or self._smoothing_check.finish()
         self.stats.smoothing = self.final_smoothing
-        firsts, counts, offsets = zip(*self._index)
-        index = FrameIndex.build(firsts, counts, offsets)
-        index_offset = self._written_size  # _flush_window already counted its bytes
-        index_chunk = build_chunk(TAG_FIDX, index.to_payload(), critical=False, zstd_level=self.zstd_level)
+        index_chunk, index_offset = b"", 0
+        if len(self._index) > 1:
+            firsts, counts, offsets = zip(*self._index)
+            index_offset = self._written_size  # _flush_window already counted its bytes
+            index_chunk = build_chunk(TAG_FIDX, FrameIndex.build(firsts, counts, offsets).to_payload(), critical=False, zstd_level=self.zstd_level)
         end = EndRecord(self._frames_seen, len(self._index), index_offset)
         end_chunk = build_chunk(TAG_END, end.to_payload(), critical=True, zstd_level=None)
         self.stats.index_size = len(index_chunk) + len(end_chunk)

@@ -198,3 +198,28 @@ def test_keys_chosen_on_sentinel_vertices_are_checked_on_every_vertex():
     between = np.setdiff1d(np.arange(40), linear.key_frames)
     assert 20 in linear.key_frames and 10 in linear.key_frames
     assert errors[between].max() <= tol
+
+
+@pytest.mark.parametrize("first_frame, tol", [(0, 0.2), (100, 0.1)])
+def test_held_or_linear_keeps_the_smaller_size_times_e2_within_tol(first_frame, tol):
+    """The encoder decodes both candidates and keeps, of those within tol, the one with the least
+    bytes x e2 (the rule of bone bases), not the fewer bytes. On these 40 chicken frames linear keys
+    cost more bytes than held keys but lower e2 by more: they are kept."""
+    from conftest import shared_path
+    from rtcodec.format.chunks import block_frame_count_for
+    from rtcodec.rt.interpolate import LINEAR_FIT_SHARE
+    from rtcodec.rt.quantize import quantise_basis, split_budget
+    from rtcodec.stream.encoder import _held_or_linear, _segment, _verified, rate_distortion, window_chunks
+
+    with np.load(shared_path("anim", "chicken-crossing", "chickenCrossing.npz")) as archive:
+        frames = archive["vertices"][first_frame : first_frame + 40].astype(np.float64)
+        base, faces = archive["vertices"][0].astype(np.float64), archive["faces"]
+    budget = split_budget(tol, "max", float(np.abs(frames).max()))
+    basis = _segment(frames, base, faces, budget, "grow")
+    linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric="max", block_frame_count=block_frame_count_for(basis.piece_count))
+    held, linear = (_verified(window_chunks(quantise_basis(b, frames, budget, faces), 0, 19, faces), b, frames, base, 0, None)[0] for b in (basis, linear_basis))
+    assert held.max_error <= tol and linear.max_error <= tol
+    assert linear.size > held.size and rate_distortion(linear) < rate_distortion(held)  # the two rules disagree here
+    chosen, errors = _held_or_linear(basis, frames, base, budget, faces, 0, 19, None)
+    assert (chosen.label_chunk, chosen.table_chunk, chosen.small_chunk) == (linear.label_chunk, linear.table_chunk, linear.small_chunk)
+    assert chosen.key_count == linear_basis.key_count and errors.max() == chosen.max_error

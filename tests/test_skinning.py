@@ -170,7 +170,7 @@ def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch):
     monkeypatch.setattr(encoder_module, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
     budget = split_budget(0.002 * metrics.bbox_diagonal(base), "max", float(np.abs(frames).max()))
     pieces = EncodedWindow(b"x" * 10**7, b"", b"", 200, 0, 200 * len(frames), 0.0, 1.0, 0, len(frames))
-    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, None)
+    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None)
     assert tried[:2] == [32, 16]  # 32 beat the (huge) pieces, so 16 was tried too
     assert tried == sorted(tried, reverse=True)
     merits = {}

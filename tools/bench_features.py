@@ -24,8 +24,9 @@ import rtcodec.stream.encoder as encoder
 DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/chicken-crossing/chickenCrossing.npz"
 
 
-def _held_keys_only(basis, frames, budget, faces, first_frame, zstd_level):
-    return encoder.window_chunks(quantize.quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces)
+def _held_keys_only(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph):
+    chunks = encoder.window_chunks(quantize.quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph)
+    return encoder._verified(chunks, basis, frames, base, first_frame, label_graph)
 
 
 def _touching_piece_only(choose):
@@ -43,21 +44,21 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     with np.load(args.input) as archive:
         animation = rtcodec.Animation(archive["vertices"], archive["faces"])
-    smaller_keys, choose = encoder._smaller_keys, quantize.choose_references
+    held_or_linear, choose = encoder._held_or_linear, quantize.choose_references
     rows = [
         ("held keys, small vertices by one touching piece", _held_keys_only, _touching_piece_only(choose)),
-        ("+ linear keys where smaller", smaller_keys, _touching_piece_only(choose)),
-        ("+ small vertices by one or two pieces within 4 edges", smaller_keys, choose),
+        ("+ linear keys where they are the better point (size x e2)", held_or_linear, _touching_piece_only(choose)),
+        ("+ small vertices by one or two pieces within 4 edges", held_or_linear, choose),
     ]
     print("| encoder | " + " | ".join(f"tol {t:g}" for t in args.tols) + " |")
     print("|---|" + "---|" * len(args.tols))
     try:
         for name, keys, predictions in rows:
-            encoder._smaller_keys, quantize.choose_references = keys, predictions
+            encoder._held_or_linear, quantize.choose_references = keys, predictions
             sizes = [len(rtcodec.encode(animation, tol=tol, jobs=1)) for tol in args.tols]
             print(f"| {name} | " + " | ".join(str(size) for size in sizes) + " |", flush=True)
     finally:
-        encoder._smaller_keys, quantize.choose_references = smaller_keys, choose
+        encoder._held_or_linear, quantize.choose_references = held_or_linear, choose
     return 0
 
 

@@ -236,7 +236,7 @@ def encode_window(
     budget = split_budget(tol, metric, max_abs)
     basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
     for _attempt in range(3):
-        best, errors = _verified(_smaller_keys(basis, frames, budget, faces, first_frame, zstd_level, label_graph), basis, frames, base, first_frame, label_graph)
+        best, errors = _held_or_linear(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
         if metric == "max":
             done = best.max_error <= tol
             over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0))
@@ -245,7 +245,7 @@ def encode_window(
             over = np.flatnonzero(basis.labels >= 0)
         if done:
             if skinning and metric == "max" and not budget.exact:
-                best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best, label_graph)
+                best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best, basis.key_count, label_graph)
             return best
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=best.max_error))
@@ -279,7 +279,7 @@ of its diagonal (90 pieces, 86% keyed) is half the size with 16 bones."""
 
 
 def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, first_frame: int, zstd_level: int,
-                 best: EncodedWindow, label_graph: LabelGraph | None) -> EncodedWindow:
+                 best: EncodedWindow, piece_key_count: int, label_graph: LabelGraph | None) -> EncodedWindow:
     """``best`` or a bone basis of the window (:mod:`rtcodec.rt.skinning`: a few pieces with a key
     every frame, most vertices small and blended between two of them) that decodes within tol and
     has a smaller :func:`rate_distortion` product.
@@ -289,9 +289,10 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     counts of :data:`BONE_COUNTS` below a quarter of the pieces whose keys (one per bone and frame)
     are no more than the pieces': the largest first (it won wherever bones won on the chicken and
     the cow), then smaller ones while each beats the window kept so far. Same chunks, same decoder:
-    only the encoder chooses differently."""
+    only the encoder chooses differently. ``piece_key_count``: the pieces' keys when held (``best``
+    may hold linear keys, fewer)."""
     frame_count, vertex_count = frames.shape[:2]
-    piece_count, piece_key_count = best.piece_count, best.key_count
+    piece_count = best.piece_count
     if frame_count < BONE_MIN_FRAMES or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
     counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
@@ -316,16 +317,26 @@ def rate_distortion(window: EncodedWindow) -> float:
     return window.size * max(window.e2, 1e-300)
 
 
-def _smaller_keys(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int,
-                  label_graph: LabelGraph | None) -> tuple[bytes, bytes, bytes]:
-    """The window's chunks with held keys or linear keys (:mod:`rtcodec.rt.interpolate`, fitted within
-    :data:`~rtcodec.rt.interpolate.LINEAR_FIT_SHARE` of the fit tolerance), whichever are smaller."""
-    held = window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph)
+def _held_or_linear(basis: RigidBasis, frames: np.ndarray, base: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int,
+                    label_graph: LabelGraph | None) -> tuple[EncodedWindow, np.ndarray]:
+    """The window with held keys or with linear keys (:mod:`rtcodec.rt.interpolate`, fitted within
+    :data:`~rtcodec.rt.interpolate.LINEAR_FIT_SHARE` of the fit tolerance), each decoded, and its
+    errors: of those within tol, the one with the smaller :func:`rate_distortion` (of both when
+    neither is). Choosing by bytes alone took the chicken at tol 0.2 to a point 10% larger than the
+    pieces' curve at its KG error (at tol 0.1: 5%), where size x e2 lies on it."""
+    held = _verified(window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph),
+                     basis, frames, base, first_frame, label_graph)
     if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
         return held
     linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
-    linear = window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph)
-    return linear if sum(map(len, linear)) < sum(map(len, held)) else held
+    linear = _verified(window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph),
+                       linear_basis, frames, base, first_frame, label_graph)
+    candidates = [c for c in (held, linear) if _within_tol(c[0], budget)] or [held, linear]
+    return min(candidates, key=lambda candidate: rate_distortion(candidate[0]))
+
+
+def _within_tol(window: EncodedWindow, budget: ErrorBudget) -> bool:
+    return (window.max_error if budget.metric == "max" else window.e2) <= budget.tol
 
 
 def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:

@@ -340,7 +340,8 @@ def _within_tol(window: EncodedWindow, budget: ErrorBudget) -> bool:
 
 
 def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))
+    difference = decoded.astype(np.float64) - frames
+    return np.sqrt(np.einsum("fni,fni->fn", difference, difference))
 
 
 MIN_AUTO_WINDOW = 16

@@ -324,3 +324,22 @@ def test_frame_index_only_with_two_windows_or_more(animation):
     with rtcodec.open(io.BytesIO(single), smooth=False) as reader:
         for i in (5, 0, len(reader) - 1):
             np.testing.assert_array_equal(reader.frame(i), expected[i])
+
+
+def test_a_short_last_window_joins_the_one_before(animation):
+    """Default windows with a known frame count: fewer than a quarter window left after a full one
+    join it; a quarter or more make their own window; an explicit window or an unknown count never
+    merges. (The memory budget here makes the default window 8 frames.)"""
+    budget = animation.vertex_count * 3 * 8 * 8 * 8
+
+    def window_frames(count, **options):
+        encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, mesh_codec="raw", memory_budget_size=budget, **options)
+        data = b"".join(encoder.push(frame) for frame in animation.vertices[:count]) + encoder.finish()
+        decoded = rtcodec.decode(data, smooth=False).vertices
+        assert metrics.max_error(animation.vertices[:count], decoded) <= 0.05
+        return [w.frame_count for w in encoder.stats.windows]
+
+    assert window_frames(9, frame_count=9) == [9]  # 1 frame left < 8 / 4
+    assert window_frames(10, frame_count=10) == [8, 2]  # 2 frames left: a quarter window
+    assert window_frames(9) == [8, 1]  # frame count unknown
+    assert window_frames(9, frame_count=9, window=8) == [8, 1]  # the caller's window

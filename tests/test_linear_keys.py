@@ -208,8 +208,8 @@ def test_held_or_linear_keeps_the_smaller_size_times_e2_within_tol(first_frame, 
     from conftest import shared_path
     from rtcodec.format.chunks import block_frame_count_for
     from rtcodec.rt.interpolate import LINEAR_FIT_SHARE
-    from rtcodec.rt.quantize import quantise_basis, split_budget
-    from rtcodec.stream.encoder import _held_or_linear, _segment, _verified, rate_distortion, window_chunks
+    from rtcodec.rt.quantize import split_budget
+    from rtcodec.stream.encoder import _held_or_linear, _segment, _written, rate_distortion
 
     with np.load(shared_path("anim", "chicken-crossing", "chickenCrossing.npz")) as archive:
         frames = archive["vertices"][first_frame : first_frame + 40].astype(np.float64)
@@ -217,7 +217,7 @@ def test_held_or_linear_keeps_the_smaller_size_times_e2_within_tol(first_frame, 
     budget = split_budget(tol, "max", float(np.abs(frames).max()))
     basis = _segment(frames, base, faces, budget, "grow")
     linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric="max", block_frame_count=block_frame_count_for(basis.piece_count))
-    held, linear = (_verified(window_chunks(quantise_basis(b, frames, budget, faces), 0, 19, faces), b, frames, base, 0, None)[0] for b in (basis, linear_basis))
+    held, linear = (_written(b, frames, base, budget, faces, 0, 19, None)[0] for b in (basis, linear_basis))
     assert held.max_error <= tol and linear.max_error <= tol
     assert linear.size > held.size and rate_distortion(linear) < rate_distortion(held)  # the two rules disagree here
     chosen, errors = _held_or_linear(basis, frames, base, budget, faces, 0, 19, None)

@@ -25,8 +25,7 @@ DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/c
 
 
 def _held_keys_only(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph):
-    chunks = encoder.window_chunks(quantize.quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph)
-    return encoder._verified(chunks, basis, frames, base, first_frame, label_graph)
+    return encoder._written(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
 
 
 def _touching_piece_only(choose):

@@ -264,9 +264,10 @@ _CHUNK_FIELDS = [("tag", 0, 4, None), ("header_size", 4, 2, "<H"), ("flags", 6, 
                  ("payload_size", 8, 8, "<Q"), ("decoded_size", 16, 8, "<Q"), ("crc32", 24, 4, "<I")]
 _HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<I"), ("fps", "<d"), ("tol", "<d"),
                 ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
+_LABEL_HEAD_FIELDS = [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")]
 _FIXED_PREFIXES = {
-    b"LABL": [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")],
-    b"LABM": [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")],
+    b"LABL": _LABEL_HEAD_FIELDS,
+    b"LABM": _LABEL_HEAD_FIELDS,
     b"RTTB": [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")],
     b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
     b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],

@@ -237,18 +237,21 @@ def encode_window(
     basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
     for _attempt in range(3):
         best, errors = _held_or_linear(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
-        if metric == "max":
-            done = best.max_error <= tol
-            over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0))
-        else:
-            done = best.e2 <= tol
-            over = np.flatnonzero(basis.labels >= 0)
-        if done:
+        if _within_tol(best, budget):
             if skinning and metric == "max" and not budget.exact:
                 best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best, basis.key_count, label_graph)
             return best
+        over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0)) if metric == "max" else np.flatnonzero(basis.labels >= 0)
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=best.max_error))
+
+
+def _written(basis: RigidBasis, frames: np.ndarray, base: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int,
+             label_graph: LabelGraph | None, references: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[EncodedWindow, np.ndarray]:
+    """``basis`` quantised (:func:`~rtcodec.rt.quantize.quantise_basis`, with ``references`` for its
+    small vertices if given), written as chunks and checked by :func:`_verified`."""
+    chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), first_frame, zstd_level, faces, label_graph)
+    return _verified(chunks, basis, frames, base, first_frame, label_graph)
 
 
 def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.ndarray, base: np.ndarray, first_frame: int,
@@ -298,9 +301,8 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
     counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
     for bone_count in reversed(counts):
         basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
-        chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), first_frame, zstd_level, faces, label_graph)
-        window, _ = _verified(chunks, basis, frames, base, first_frame, label_graph)
-        if window.max_error > budget.tol or rate_distortion(window) >= rate_distortion(best):
+        window, _ = _written(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph, references)
+        if not _within_tol(window, budget) or rate_distortion(window) >= rate_distortion(best):
             break
         best = window
     return best
@@ -324,18 +326,17 @@ def _held_or_linear(basis: RigidBasis, frames: np.ndarray, base: np.ndarray, bud
     errors: of those within tol, the one with the smaller :func:`rate_distortion` (of both when
     neither is). Choosing by bytes alone took the chicken at tol 0.2 to a point 10% larger than the
     pieces' curve at its KG error (at tol 0.1: 5%), where size x e2 lies on it."""
-    held = _verified(window_chunks(quantise_basis(basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph),
-                     basis, frames, base, first_frame, label_graph)
+    held = _written(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
     if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
         return held
     linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
-    linear = _verified(window_chunks(quantise_basis(linear_basis, frames, budget, faces), first_frame, zstd_level, faces, label_graph),
-                       linear_basis, frames, base, first_frame, label_graph)
+    linear = _written(linear_basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
     candidates = [c for c in (held, linear) if _within_tol(c[0], budget)] or [held, linear]
     return min(candidates, key=lambda candidate: rate_distortion(candidate[0]))
 
 
 def _within_tol(window: EncodedWindow, budget: ErrorBudget) -> bool:
+    """Does ``window`` keep the promise: max metric, every error within tol; l2, e2 within tol."""
     return (window.max_error if budget.metric == "max" else window.e2) <= budget.tol
 
 

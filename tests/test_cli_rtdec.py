@@ -159,7 +159,7 @@ def test_missing_input_is_exit_1(tmp_path, capsys):
     assert os.listdir(tmp_path) == []
 
 
-@pytest.mark.parametrize("where", ["MESH", "RTTB", "SMAL", "END "])
+@pytest.mark.parametrize("where", ["MESH", "RTTC", "SMAL", "END "])
 @pytest.mark.parametrize("output", ["o.npz", "o.pc2", "frames"])
 def test_corrupted_file_is_exit_1_and_leaves_no_output(tmp_path, rtb_bytes, capsys, where, output):
     chunk = next(c for c in inspect(rtb_bytes)["chunks"] if c["tag"] == where)

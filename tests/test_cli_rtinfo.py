@@ -74,14 +74,14 @@ def test_bad_crc_is_shown_and_exit_1(tmp_path, encoded, capsys, flip):
     """A flip in the payload's middle breaks its parse; one in the CRC field leaves it readable: both are shown."""
     data = bytearray(encoded[2])
     info = inspect(bytes(data))
-    chunk = next(c for c in info["chunks"] if c["tag"] == "RTTB")
+    chunk = next(c for c in info["chunks"] if c["tag"] == "RTTC")
     position = chunk["offset"] + chunk["header_size"] + 3 if flip > 0 else chunk["offset"] + 24
     data[position] ^= 0xFF
     path = tmp_path / "bad.rtb"
     path.write_bytes(bytes(data))
     assert rtinfo.main([str(path)]) == 1
     captured = capsys.readouterr()
-    assert any(line.startswith("RTTB ") and line.rstrip().endswith("BAD") for line in captured.out.splitlines())
+    assert any(line.startswith("RTTC ") and line.rstrip().endswith("BAD") for line in captured.out.splitlines())
     (line,) = captured.err.strip().splitlines()
     assert line.startswith("rtinfo: error: chunk CRC-32 mismatch")
 

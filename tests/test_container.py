@@ -288,8 +288,8 @@ def test_end_round_trip():
 
 def test_file_header_round_trip():
     header = build_file_header()
-    assert header == MAGIC + b"\x01\x00\x01\x00" and len(header) == FILE_HEADER_SIZE
-    assert parse_file_header(header) == (1, 1)
+    assert header == MAGIC + b"\x01\x00\x02\x00" and len(header) == FILE_HEADER_SIZE
+    assert parse_file_header(header) == (1, 2)
     assert parse_file_header(build_file_header(1, 7)) == (1, 7)
     with pytest.raises(UnsupportedVersionError):
         parse_file_header(build_file_header(2, 0))
@@ -350,8 +350,8 @@ def test_unknown_ancillary_chunk_is_skipped():
 
 
 def test_unknown_ancillary_chunk_inside_a_window_group_is_out_of_order():
-    """spec 3.1: ancillary chunks may appear anywhere after HEAD except between a window's label chunk, RTTB and SMAL."""
-    data = _rebuild_with(b"zzZZ", b"private data", critical=False, insert_before=b"RTTB")
+    """spec 3.1: ancillary chunks may appear anywhere after HEAD except between a window's label chunk, RTTC and SMAL."""
+    data = _rebuild_with(b"zzZZ", b"private data", critical=False, insert_before=b"RTTC")
     with pytest.raises(CorruptDataError, match="out of order"):
         rtcodec.decode(data)
     with rtcodec.open(io.BytesIO(_rebuild_with(b"zzZZ", b"x" * 100, critical=False))) as reader:

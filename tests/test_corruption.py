@@ -370,7 +370,7 @@ def _with_payload(data: bytes, tag: bytes, edit) -> bytes:
 
 
 def _set_translation_step(payload: bytearray) -> bytes:
-    payload[8:16] = np.float64(1e300).tobytes()  # RTTB: piece_count u32, key_count u32, translation_step f64
+    payload[8:16] = np.float64(1e300).tobytes()  # RTTB and RTTC: piece_count u32, key_count u32, translation_step f64
     return bytes(payload)
 
 
@@ -384,7 +384,8 @@ def _nan_small_vertex(payload: bytearray) -> bytes:
     return SmallTable(table.coding, table.step, table.references, ints).to_payload()
 
 
-@pytest.mark.parametrize("name, tag, edit", [("two-bodies-rigid", b"RTTB", _set_translation_step), ("lossless", b"SMAL", _nan_small_vertex)])
+@pytest.mark.parametrize("name, tag, edit", [("two-bodies-rigid", b"RTTC", _set_translation_step), ("v1.1/two-bodies-rigid", b"RTTB", _set_translation_step),
+                                             ("lossless", b"SMAL", _nan_small_vertex)])
 def test_frames_that_are_not_finite_are_corrupt_data(name, tag, edit):
     """Finite float64 transforms can overflow float32, exact small vertices can be NaN: both are errors."""
     data = _with_payload((VECTOR_DIR / f"{name}.rtb").read_bytes(), tag, edit)

@@ -37,7 +37,7 @@ def encoded():
 def test_header_fields(encoded):
     animation, _, data = encoded
     info = inspect(data)
-    assert info["format_version"] == "1.1"
+    assert info["format_version"] == "1.2"
     assert info["vertex_count"] == animation.vertex_count
     assert info["face_count"] == animation.faces.shape[0]
     assert info["frame_count"] == animation.frame_count
@@ -94,7 +94,7 @@ def test_chunk_table_tiles_the_file(encoded):
     tags = [c["tag"] for c in info["chunks"]]
     assert tags[:3] == ["HEAD", "MESH", "META"] and tags[-2:] == ["FIDX", "END "]
     window_tags = [t for t in tags[3:-2] if t != "SMAL"]
-    assert window_tags[1::2] == ["RTTB"] * 3 and set(window_tags[::2]) <= {"LABL", "LABM"}
+    assert window_tags[1::2] == ["RTTC"] * 3 and set(window_tags[::2]) <= {"LABL", "LABM"}
     assert window_tags[::2] == [w.label_tag for w in encoder.stats.windows]
     assert tags.count("SMAL") == sum(1 for w in encoder.stats.windows if w.small_vertex_count)
     assert info["crc_ok"] and info["problems"] == []
@@ -146,16 +146,16 @@ def test_flipped_payload_byte_is_a_checksum_error(encoded):
     _, _, data = encoded
     info = inspect(data)
     damaged = bytearray(data)
-    damaged[_payload_middle(info, "RTTB")] ^= 0x10
-    with pytest.raises(ChecksumError, match="RTTB"):
+    damaged[_payload_middle(info, "RTTC")] ^= 0x10
+    with pytest.raises(ChecksumError, match="RTTC"):
         inspect(bytes(damaged))
     # lenient mode reports a mismatch when the bytes still parse: damage the stored CRC itself
     damaged = bytearray(data)
-    rttb = next(c for c in info["chunks"] if c["tag"] == "RTTB")
+    rttb = next(c for c in info["chunks"] if c["tag"] == "RTTC")
     damaged[rttb["offset"] + 24] ^= 0x10
     lenient = inspect(bytes(damaged), strict=False)
     bad = [c for c in lenient["chunks"] if not c["crc_ok"]]
-    assert [c["tag"] for c in bad] == ["RTTB"]
+    assert [c["tag"] for c in bad] == ["RTTC"]
     assert not lenient["crc_ok"] and len(lenient["problems"]) == 1
 
 

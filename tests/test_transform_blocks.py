@@ -1,4 +1,4 @@
-"""RTTB blocks (spec 4.5): byte layout, round trips for any block size, and the streaming parse."""
+"""RTTB and RTTC blocks (spec 4.5, 4.5.1): byte layout, round trips for any block size, and the streaming parse."""
 
 from __future__ import annotations
 
@@ -10,8 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from rtcodec.errors import CorruptDataError, RtbFormatError
-from rtcodec.format.chunks import TransformReader, TransformTable
-from rtcodec.format.constants import TAG_RTTB
+from rtcodec.format.chunks import TransformReader, TransformTable, representable_rotation_steps
 from rtcodec.format.framing import build_chunk, parse_chunk
 from rtcodec.format.intcode import ByteCursor
 
@@ -57,7 +56,11 @@ def tables(draw):
     else:  # let the encoder choose among random mesh neighbours; correlated translations make it pick some
         pairs = rng.integers(0, max(piece_count, 1), size=(2 * piece_count, 2))
         ints[:, 3:] = ints[:1, 3:] + rng.integers(-3, 3, size=(key_count, 3)) if key_count else ints[:, 3:]
-    table = TransformTable(1e-3, rng.uniform(1e-5, 1e-3, piece_count), mask, ints[:, :3], ints[:, 3:], order, block, references, pairs)
+    steps = rng.uniform(1e-5, 1e-3, piece_count)
+    compact = draw(st.booleans())  # RTTC (spec 4.5.1): the steps on its codes' grid
+    if compact:
+        steps = representable_rotation_steps(steps, 1e-3)
+    table = TransformTable(1e-3, steps, mask, ints[:, :3], ints[:, 3:], order, block, references, pairs, compact_steps=compact)
     return table, frame_count
 
 
@@ -67,22 +70,23 @@ def _assert_same(parsed: TransformTable, table: TransformTable) -> None:
     np.testing.assert_array_equal(parsed.translation_ints, table.translation_ints)
     np.testing.assert_array_equal(parsed.rotation_steps, table.rotation_steps)
     assert parsed.block_frame_count == table.block_frame_count
+    assert parsed.tag == table.tag
 
 
 @given(tables())
 def test_round_trip_for_any_block_size(case):
     table, frame_count = case
     payload = table.to_payload()
-    _assert_same(TransformTable.from_payload(payload, table.piece_count, frame_count), table)
+    _assert_same(TransformTable.from_payload(payload, table.piece_count, frame_count, table.tag), table)
 
 
 @given(tables())
 def test_streaming_blocks_from_a_zstd_chunk_equal_the_table(case):
     """Blocks read from the compressed chunk, one at a time, hold exactly the keys starting in them."""
     table, frame_count = case
-    chunk = parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True))
+    chunk = parse_chunk(build_chunk(table.tag, table.to_payload(), critical=True))
     reader = chunk.reader()
-    stream = TransformReader(reader, chunk.header.decoded_size, table.piece_count, frame_count)
+    stream = TransformReader(reader, chunk.header.decoded_size, table.piece_count, frame_count, chunk.tag)
     offsets = table.key_offsets()
     values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
     seen = 0

@@ -1,7 +1,8 @@
 """The golden vectors in spec/vectors/ decode to their .npz, every way a stream can be read.
 
 The vectors are written only by ``tools/make_vectors.py``; these tests only read them. Those of
-``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), frozen: they decode too.
+``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), ``v1.1/`` the 1.1 writer's
+(RTTB tables), frozen: they decode too.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import rtcodec
 VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
 VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb"))
 V1_0_PATHS = sorted((VECTOR_DIR / "v1.0").glob("*.rtb"))
+V1_1_PATHS = sorted((VECTOR_DIR / "v1.1").glob("*.rtb"))
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
@@ -42,20 +44,26 @@ def test_every_vector_is_present():
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
     assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins"}
-    assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS)
+    assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES
+    assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS + V1_1_PATHS)
 
 
-def test_versions_and_label_chunks():
-    """The current vectors are 1.1 and use LABM where it is smaller; the frozen ones are 1.0 with LABL only."""
+def test_versions_and_chunk_kinds():
+    """The current vectors are 1.2, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only and 1.1 with RTTB only."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.1"}
+    assert {info["format_version"] for info in current} == {"1.2"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
+    assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
         info = rtcodec.inspect(path)
         assert info["format_version"] == "1.0" and "LABM" not in info["bytes_per_tag"] and "LABL" in info["bytes_per_tag"]
+    for path in V1_1_PATHS:
+        info = rtcodec.inspect(path)
+        assert info["format_version"] == "1.1" and "RTTC" not in info["bytes_per_tag"] and "RTTB" in info["bytes_per_tag"]
 
 
-@pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS + V1_1_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def vector(request) -> tuple[Path, bytes, dict]:
     path = request.param
     return path, path.read_bytes(), _expected(path)

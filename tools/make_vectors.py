@@ -151,13 +151,13 @@ def vectors() -> list[Vector]:
     return [
         Vector("single-triangle-static", "the smallest stream: 3 vertices, 1 face, 1 frame, one rigid piece", single_triangle(), 1e-3, raw,
                expect={("LABL|LABM", "piece_count"): 1, ("LABL|LABM", "small_count"): 0, ("END ", "window_count"): 1}),
-        Vector("two-bodies-rigid", "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTB differences, linear keys (key_interpolation 1)", two_bodies(10), 0.01, raw,
-               expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0, ("HEAD", "metric"): 0, ("RTTB", "key_interpolation"): 1}),
+        Vector("two-bodies-rigid", "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTC (2-byte rotation step codes) differences, linear keys (key_interpolation 1)", two_bodies(10), 0.01, raw,
+               expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0, ("HEAD", "metric"): 0, ("RTTC", "key_interpolation"): 1}),
         Vector("small-vertices", "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)", noisy_sheet(6, seed=7), 0.01, raw,
                expect={("LABL|LABM", "small_count"): 3, ("SMAL", "coding"): 0}),
         Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
                expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1}),
-        Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTB), FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
+        Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
                expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
         Vector("l2", "metric l2 (HEAD metric 1): e2 within tol", noisy_sheet(6, seed=11), 0.02, dict(raw, metric="l2"),
                expect={("HEAD", "metric"): 1}),
@@ -167,7 +167,7 @@ def vectors() -> list[Vector]:
                reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
                expect={("MESH", "mesh_flags"): 5}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
-               expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTB", "key_interpolation"): 0}),
+               expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
         Vector("flat-shaded-twins", "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)", flat_shaded_cubes(6), 0.01, raw,
                expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
         Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
@@ -265,10 +265,12 @@ _CHUNK_FIELDS = [("tag", 0, 4, None), ("header_size", 4, 2, "<H"), ("flags", 6, 
 _HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<I"), ("fps", "<d"), ("tol", "<d"),
                 ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
 _LABEL_HEAD_FIELDS = [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")]
+_TABLE_HEAD_FIELDS = [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")]
 _FIXED_PREFIXES = {
     b"LABL": _LABEL_HEAD_FIELDS,
     b"LABM": _LABEL_HEAD_FIELDS,
-    b"RTTB": [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")],
+    b"RTTB": _TABLE_HEAD_FIELDS,
+    b"RTTC": _TABLE_HEAD_FIELDS,
     b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
     b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],
     b"HEAD": _HEAD_FIELDS,
@@ -371,7 +373,8 @@ The source animations are formulas (cubes rotated and slid, a grid with seeded n
 byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly.
 `tests/test_vectors.py` decodes them; `tests/test_corruption.py` truncates and bit-flips them;
 `fuzz/corpus/rtb/` is seeded from them. `v1.0/` holds the same vectors as the version 1.0 writer
-wrote them (LABL labels, minor version 0), frozen.
+wrote them (LABL labels, minor version 0), `v1.1/` as the 1.1 writer did (LABM where smaller, RTTB
+tables with float64 rotation steps), both frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

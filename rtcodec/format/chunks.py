@@ -11,6 +11,7 @@ here must agree.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -28,6 +29,8 @@ from .constants import (
     METRIC_CODES,
     SMALL_CODING_EXACT,
     SMALL_CODING_QUANTISED,
+    TAG_RTTB,
+    TAG_RTTC,
     UNKNOWN_FRAME_COUNT,
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
@@ -44,6 +47,10 @@ __all__ = [
     "TransformTable",
     "TransformReader",
     "TransformBlock",
+    "rotation_step_codes",
+    "decode_rotation_step_codes",
+    "representable_rotation_steps",
+    "steps_have_codes",
     "SmallTable",
     "FrameIndex",
     "EndRecord",
@@ -319,6 +326,53 @@ streaming decoder holds at most ``max(16 P, 2048 + P)`` keys (twice that with li
 (16-frame blocks made a 5-piece synthetic animation's RT tables 20% larger)."""
 
 
+STEP_CODE_EXPONENT_BIAS = 136
+"""RTTC rotation step codes (spec 4.5.1): code ``c`` (u16) gives ``qr = qt * ldexp(256 + (c & 255), (c >> 8) - 136)``,
+a factor ``(1 + m / 256) * 2**(e - 128)`` that float64 holds exactly, so one rounding (the product)."""
+
+
+def decode_rotation_step_codes(codes: np.ndarray, translation_step: float) -> np.ndarray:
+    """float64 rotation steps of RTTC step ``codes`` (spec 4.5.1)."""
+    codes = np.asarray(codes, dtype=np.int64)
+    factors = np.ldexp((256 + (codes & 255)).astype(np.float64), ((codes >> 8) - STEP_CODE_EXPONENT_BIAS).astype(np.int32))
+    return np.float64(translation_step) * factors
+
+
+def rotation_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarray | None:
+    """uint16 codes of the largest RTTC steps ``<= steps`` (each within 1/256 of its step), or None
+    when a step is out of the codes' range (factor ``steps / translation_step`` outside about
+    ``[2**-128, 2**128]``) or not finite and positive."""
+    steps = np.asarray(steps, dtype=np.float64)
+    if not (math.isfinite(translation_step) and translation_step > 0) or not np.all(np.isfinite(steps) & (steps > 0)):
+        return None
+    if not steps.size:
+        return np.zeros(0, dtype=np.uint16)
+    with np.errstate(over="ignore", under="ignore"):
+        factors = steps / translation_step
+    if not np.all(np.isfinite(factors)):
+        return None
+    mantissa, exponent = np.frexp(factors)  # factor = mantissa * 2**exponent, mantissa in [0.5, 1)
+    codes = (exponent.astype(np.int64) + 127) * 256 + np.floor((2 * mantissa - 1) * 256).astype(np.int64)
+    with np.errstate(over="ignore"):  # the quotient's rounding can put the estimate one code off either way
+        codes += decode_rotation_step_codes(np.clip(codes + 1, 0, 65535), translation_step) <= steps
+        codes -= decode_rotation_step_codes(np.clip(codes, 0, 65535), translation_step) > steps
+    if codes.min() < 0 or codes.max() > 65535:
+        return None
+    return codes.astype(np.uint16)
+
+
+def steps_have_codes(steps: np.ndarray, translation_step: float) -> bool:
+    """Whether RTTC can store ``steps`` exactly (as :func:`representable_rotation_steps` makes them)."""
+    codes = rotation_step_codes(steps, translation_step)
+    return codes is not None and np.array_equal(decode_rotation_step_codes(codes, translation_step), steps)
+
+
+def representable_rotation_steps(steps: np.ndarray, translation_step: float) -> np.ndarray:
+    """``steps`` rounded down to RTTC's codes, or unchanged where they have none (then RTTB stores them)."""
+    codes = rotation_step_codes(steps, translation_step)
+    return np.asarray(steps, dtype=np.float64) if codes is None else decode_rotation_step_codes(codes, translation_step)
+
+
 def block_frame_count_for(piece_count: int) -> int:
     """The encoder's RTTB block length for a window of ``piece_count`` pieces (see :data:`BLOCK_KEY_BUDGET`)."""
     return int(min(65535, max(MIN_BLOCK_FRAME_COUNT, -(-BLOCK_KEY_BUDGET // max(piece_count, 1)))))
@@ -438,14 +492,16 @@ class TransformReader:
     :meth:`blocks` one at a time, so a decoder holds one block's keys, not the window's.
 
     ``source`` has ``read_exact(n)`` and ``read_varints(count, field=)``: a
-    :class:`~rtcodec.format.intcode.ByteCursor` or a chunk's ``PayloadReader``.
+    :class:`~rtcodec.format.intcode.ByteCursor` or a chunk's ``PayloadReader``. ``tag``: RTTB
+    (float64 rotation steps) or RTTC (2-byte step codes, spec 4.5.1).
     """
 
-    def __init__(self, source, payload_size: int, piece_count: int, frame_count: int):
-        name = "RTTB"
+    def __init__(self, source, payload_size: int, piece_count: int, frame_count: int, tag: bytes = TAG_RTTB):
+        name = tag.decode("ascii")
+        step_size = 2 if tag == TAG_RTTC else 8
         raw = _parse_fixed(_RTTB, source.read_exact(min(_RTTB.sizeof(), payload_size)), name)
         if raw.piece_count != piece_count:
-            raise CorruptDataError(describe("RTTB piece_count differs from LABL", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
+            raise CorruptDataError(describe(f"{name} piece_count differs from the window's labels", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
         _finite_positive(raw.translation_step, name, "translation_step")
         if raw.predictor_order not in (1, 2):
             raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
@@ -453,12 +509,16 @@ class TransformReader:
             raise CorruptDataError(describe("RTTB block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
         if raw.key_interpolation not in (KEYS_HELD, KEYS_LINEAR):
             raise UnsupportedVersionError(describe("unknown key_interpolation", expected=f"{KEYS_HELD} or {KEYS_LINEAR}", found=raw.key_interpolation, chunk=name, field="key_interpolation"))
-        smallest = _RTTB.sizeof() + 8 * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
+        smallest = _RTTB.sizeof() + step_size * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
         if payload_size < smallest:
-            raise CorruptDataError(describe("RTTB too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
-        steps = np.frombuffer(source.read_exact(8 * piece_count), dtype="<f8").astype(np.float64)
+            raise CorruptDataError(describe(f"{name} too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
+        if step_size == 2:
+            with np.errstate(over="ignore"):
+                steps = decode_rotation_step_codes(np.frombuffer(source.read_exact(2 * piece_count), dtype="<u2"), raw.translation_step)
+        else:
+            steps = np.frombuffer(source.read_exact(8 * piece_count), dtype="<f8").astype(np.float64)
         if piece_count and (not np.isfinite(steps).all() or steps.min() <= 0):
-            raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_steps"))
+            raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_step_codes" if step_size == 2 else "rotation_steps"))
         stored = read_packed_uints(source.read_exact, piece_count, chunk=name, field="references")
         if stored.size and int(stored.max()) > piece_count:
             raise CorruptDataError(describe("translation reference out of range", expected=f"<= {piece_count}", found=int(stored.max()), chunk=name, field="references"))
@@ -472,6 +532,7 @@ class TransformReader:
         self._depths = depths
         self._max_depth = int(depths.max(initial=0))
         self._source = source
+        self.name = name
         self.piece_count = piece_count
         self.frame_count = frame_count
         self.key_count = raw.key_count
@@ -500,12 +561,12 @@ class TransformReader:
             pieces, offsets = np.nonzero(starts_here)
             total += pieces.size
             if total > self.key_count:
-                raise CorruptDataError(describe("RTTB change masks hold more keys than key_count", expected=self.key_count, found=f"> {total - pieces.size}", chunk="RTTB", field=f"block {number} mask"))
+                raise CorruptDataError(describe(f"{self.name} change masks hold more keys than key_count", expected=self.key_count, found=f"> {total - pieces.size}", chunk=self.name, field=f"block {number} mask"))
             if self.key_interpolation == KEYS_LINEAR and pieces.size:
                 late = last_block[pieces] < number - 1
                 if late.any():
                     piece = int(pieces[np.argmax(late)])
-                    raise CorruptDataError(describe("linear keys: a piece's next key lies more than one block ahead", expected=f"a key of piece {piece} in block {number - 1} or none after block {int(last_block[piece])}", found=f"a key in block {number}", chunk="RTTB", field=f"block {number} mask"))
+                    raise CorruptDataError(describe("linear keys: a piece's next key lies more than one block ahead", expected=f"a key of piece {piece} in block {number - 1} or none after block {int(last_block[piece])}", found=f"a key in block {number}", chunk=self.name, field=f"block {number} mask"))
                 last_block[pieces] = number
             values = np.empty((pieces.size, 6), dtype=np.int64)
             if pieces.size:
@@ -520,7 +581,7 @@ class TransformReader:
                 keys_seen[pieces[layout.starts]] += layout.lengths
             yield TransformBlock(start, end - start, pieces.astype(np.int64), offsets.astype(np.int64) + start, values)
         if total != self.key_count:
-            raise CorruptDataError(describe("RTTB key_count differs from the change masks", expected=total, found=self.key_count, chunk="RTTB", field="key_count"))
+            raise CorruptDataError(describe(f"{self.name} key_count differs from the change masks", expected=total, found=self.key_count, chunk=self.name, field="key_count"))
 
     def _reference_levels(self, pieces, key_frames, first_frame, frame_count) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per reference depth 1, 2, ...: (keys predicted by a reference key, those reference keys)."""
@@ -592,7 +653,9 @@ class TransformTable:
     the residuals of the keys starting in it, one component plane after another,
     as zigzag varints. Values = ints * step. ``key_interpolation`` says how a decoder
     fills the frames between keys: held (KEYS_HELD) or linear (KEYS_LINEAR; a piece's
-    next key then lies in the same block or the next).
+    next key then lies in the same block or the next). ``compact_steps``: written as RTTC,
+    the rotation steps as 2-byte codes (spec 4.5.1; the steps must be exactly what their
+    codes give, see :func:`representable_rotation_steps`), else RTTB's float64.
     """
 
     translation_step: float
@@ -605,10 +668,23 @@ class TransformTable:
     references: np.ndarray | None = None  # int32 (P,): translation reference piece, -1 none; None: choose
     piece_pairs: np.ndarray | None = None  # (E, 2) pieces adjacent on the mesh, candidates when choosing
     key_interpolation: int = KEYS_HELD  # KEYS_LINEAR: linear between a piece's keys (spec 4.5)
+    compact_steps: bool = False  # True: RTTC (spec 4.5.1)
+
+    @property
+    def tag(self) -> bytes:
+        return TAG_RTTC if self.compact_steps else TAG_RTTB
 
     @property
     def piece_count(self) -> int:
         return int(self.rotation_steps.shape[0])
+
+    def _step_bytes(self) -> bytes:
+        steps = np.asarray(self.rotation_steps, dtype=np.float64)
+        if not self.compact_steps:
+            return steps.astype("<f8").tobytes()
+        if not steps_have_codes(steps, self.translation_step):
+            raise InvalidArgumentError(describe("RTTC rotation steps must be exactly what their codes give", expected="representable_rotation_steps(steps, translation_step)", found=steps[:4]))
+        return rotation_step_codes(steps, self.translation_step).astype("<u2").tobytes()
 
     @property
     def key_count(self) -> int:
@@ -642,7 +718,7 @@ class TransformTable:
         stored = residual.copy()
         stored[predicted, 3:] -= residual[reference_keys[predicted], 3:]
         residual = stored
-        parts = [head, np.asarray(self.rotation_steps, dtype="<f8").tobytes(), pack_uints(references + 1)]
+        parts = [head, self._step_bytes(), pack_uints(references + 1)]
         for start, end in _block_ranges(frame_count, block_frame_count):
             parts.append(np.packbits(starts_at[:, max(start, 1) : end].astype(np.uint8).ravel(), bitorder="little").tobytes())
             in_block = (key_frames >= start) & (key_frames < end)
@@ -657,11 +733,12 @@ class TransformTable:
         return candidates[int(np.argmin(sizes))]
 
     @classmethod
-    def from_payload(cls, data: bytes, piece_count: int, frame_count: int) -> "TransformTable":
-        cursor = ByteCursor(data, "RTTB")
-        reader = TransformReader(cursor, len(data), piece_count, frame_count)
+    def from_payload(cls, data: bytes, piece_count: int, frame_count: int, tag: bytes = TAG_RTTB) -> "TransformTable":
+        name = tag.decode("ascii")
+        cursor = ByteCursor(data, name)
+        reader = TransformReader(cursor, len(data), piece_count, frame_count, tag)
         blocks = list(reader.blocks())
-        _exact_length(data, cursor.position, "RTTB")
+        _exact_length(data, cursor.position, name)
         pieces = np.concatenate([b.pieces for b in blocks]) if blocks else np.zeros(0, dtype=np.int64)
         key_frames = np.concatenate([b.key_frames for b in blocks]) if blocks else np.zeros(0, dtype=np.int64)
         values = np.concatenate([b.values for b in blocks]) if blocks else np.zeros((0, 6), dtype=np.int64)
@@ -671,7 +748,7 @@ class TransformTable:
         mask[pieces[later], key_frames[later] - 1] = True
         values = values[order]
         return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count, reader.references,
-                   key_interpolation=reader.key_interpolation)
+                   key_interpolation=reader.key_interpolation, compact_steps=tag == TAG_RTTC)
 
 
 # --- SMAL ---------------------------------------------------------------------

@@ -6,7 +6,7 @@ MAGIC = b"\x89RTB\r\n\x1a\n"
 """8 bytes: a non-ASCII first byte, the name, CR LF, ^Z, LF (the PNG trick: text-mode damage shows)."""
 
 VERSION_MAJOR = 1
-VERSION_MINOR = 1
+VERSION_MINOR = 2
 FILE_HEADER_SIZE = 12  # magic (8) + major u16 + minor u16
 
 CHUNK_HEADER_SIZE = 28
@@ -27,6 +27,8 @@ TAG_LABL = b"LABL"  # window header + piece label per vertex, packed (critical)
 TAG_LABM = b"LABM"  # window header + piece labels coded over the base mesh (critical; since 1.1)
 LABEL_TAGS = (TAG_LABL, TAG_LABM)
 TAG_RTTB = b"RTTB"  # the window's quantised rigid transforms (critical)
+TAG_RTTC = b"RTTC"  # the same with 2-byte rotation step codes (critical; since 1.2)
+TABLE_TAGS = (TAG_RTTB, TAG_RTTC)
 TAG_SMAL = b"SMAL"  # the window's small-vertex displacements (critical)
 TAG_FIDX = b"FIDX"  # frame index for seeking (ancillary)
 TAG_END = b"END "  # end chunk (critical, last)

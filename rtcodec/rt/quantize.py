@@ -12,9 +12,9 @@ The budget (max metric; per vertex, Euclidean)::
   rotation vector moves by at most sqrt(3)/2 * rotation_step, and the exponential
   map is 1-Lipschitz, so a vertex at distance rho from its piece's pivot moves
   by at most sqrt(3)/2 * (rotation_step * rho + translation_step).
-  ``rotation_step_p = translation_step / rho_p`` and
-  ``translation_step = transform_quantisation / sqrt(3)`` make that <= the share
-  (adaptive Q per piece: big pieces get finer rotation steps).
+  ``rotation_step_p = translation_step / rho_p`` (rounded down to a 2-byte code,
+  spec 4.5.1) and ``translation_step = transform_quantisation / sqrt(3)`` make that
+  <= the share (adaptive Q per piece: big pieces get finer rotation steps).
 * ``fit`` is what the segmenter may use. It fits against the *quantised* base
   mesh, so the base mesh's own quantisation error is inside ``fit``; the base
   step keeps that error at ``base_share * tol``.
@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import InvalidArgumentError, describe
+from ..format.chunks import representable_rotation_steps
 from ..format.constants import BLEND_STEPS
 from .basis import RigidBasis, nearest_equivalent
 
@@ -326,7 +327,8 @@ def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reac
         np.maximum.at(radii, reach[1], np.linalg.norm(basis.base[reach[0]] - pivots[reach[1]], axis=1))
     translation_step = budget.transform_quantisation / SQRT3 if p else 1.0
     # a piece whose vertices all sit on its pivot has any rotation step; cap it at 1 radian
-    rotation_steps = np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0)
+    # rounded down to RTTC's 2-byte codes (spec 4.5.1): finer by at most 1/256, so still within the share
+    rotation_steps = representable_rotation_steps(np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0), translation_step)
     change_mask = np.zeros((p, max(f - 1, 0)), dtype=bool)
     if not p:
         empty = np.zeros((0, 3), dtype=np.int64)

@@ -32,7 +32,7 @@ from ..format.constants import (
     LABEL_TAGS,
     TAG_MESH,
     TAG_META,
-    TAG_RTTB,
+    TABLE_TAGS,
     TAG_SMAL,
 )
 from ..format.framing import Chunk, ChunkParser
@@ -42,7 +42,7 @@ from ..rt.smooth import StreamingSmoother
 from .labels import read_label_chunk
 from .window import WindowDecoder
 
-_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, *LABEL_TAGS, TAG_RTTB, TAG_SMAL, TAG_FIDX, TAG_END))
+_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, *LABEL_TAGS, *TABLE_TAGS, TAG_SMAL, TAG_FIDX, TAG_END))
 
 __all__ = ["Decoder", "StreamInfo", "decode_mesh", "resolve_smoothing"]
 
@@ -194,7 +194,7 @@ class Decoder:
             return self._read_metadata(chunk)
         if tag in LABEL_TAGS:
             if self._label is not None:
-                self._expect(chunk, "'RTTB' after the window's labels")
+                self._expect(chunk, "'RTTB' or 'RTTC' after the window's labels")
             label = read_label_chunk(chunk, self._header.vertex_count, self._limits, self.info.label_graph)
             where = dict(chunk=chunk.header.name, offset=chunk.header.offset)
             if label.first_frame != self._next_first_frame:
@@ -204,21 +204,21 @@ class Decoder:
                 raise CorruptDataError(describe("window runs past the stream's frame_count", expected=f"<= {self._header.frame_count}", found=total, **where))
             self._label = label
             return
-        if tag == TAG_RTTB:
+        if tag in TABLE_TAGS:
             if self._label is None or self._table is not None:
-                self._expect(chunk, "'RTTB' right after 'LABL' or 'LABM'")
+                self._expect(chunk, f"'{chunk.header.name}' right after 'LABL' or 'LABM'")
             self._table = chunk
             if self._label.small_count == 0:
                 self._close_window(None)
             return
         if tag == TAG_SMAL:
             if self._table is None:
-                self._expect(chunk, "'SMAL' right after 'RTTB'")
+                self._expect(chunk, "'SMAL' right after 'RTTB' or 'RTTC'")
             self._close_window(chunk)
             return
         if tag == TAG_END:
             if self._label is not None:
-                raise TruncatedError(describe("stream ended inside a window", expected="'RTTB' and 'SMAL'", found="'END '", chunk="END ", offset=chunk.header.offset))
+                raise TruncatedError(describe("stream ended inside a window", expected="'RTTB' or 'RTTC', and 'SMAL'", found="'END '", chunk="END ", offset=chunk.header.offset))
             end = EndRecord.from_payload(chunk.data())
             if end.frame_count != self._next_first_frame or end.window_count != self._window_count:
                 raise CorruptDataError(
@@ -232,7 +232,7 @@ class Decoder:
             return
         if tag == TAG_FIDX or not chunk.header.critical:
             if self._label is not None:  # spec 3.1: nothing else between the chunks of one window group
-                self._expect(chunk, "'RTTB' or 'SMAL' inside a window group")
+                self._expect(chunk, "'RTTB', 'RTTC' or 'SMAL' inside a window group")
             return
         raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
 

@@ -33,6 +33,7 @@ from ..format.chunks import (
     SmallTable,
     StreamHeader,
     TransformTable,
+    steps_have_codes,
 )
 from ..format.constants import (
     KEYS_HELD,
@@ -44,7 +45,6 @@ from ..format.constants import (
     TAG_HEAD,
     TAG_MESH,
     TAG_META,
-    TAG_RTTB,
     TAG_SMAL,
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
@@ -201,9 +201,10 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
     ``label_graph`` (the base mesh's) allows LABM where it is smaller than LABL."""
     label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
     table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints, piece_pairs=piece_pairs(q.labels, faces),
-                           key_interpolation=KEYS_LINEAR if q.linear else KEYS_HELD)
+                           key_interpolation=KEYS_LINEAR if q.linear else KEYS_HELD,
+                           compact_steps=steps_have_codes(q.rotation_steps, q.translation_step))
     labels_chunk = label_chunk(label, label_graph, zstd_level)
-    table_chunk = build_chunk(TAG_RTTB, table.to_payload(), critical=True, zstd_level=zstd_level)
+    table_chunk = build_chunk(table.tag, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
     if label.small_count:
         small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)

@@ -2,7 +2,8 @@
 
 :func:`inspect` walks every chunk from the file header to the end chunk,
 checks each chunk's CRC-32 with the framing code, parses the records that
-describe the stream (HEAD, META, LABL, RTTB, the SMAL header, FIDX, END) and
+describe the stream (HEAD, META, LABL or LABM's head, RTTB or RTTC, the SMAL header,
+FIDX, END) and
 sums up pieces, keys and bytes. It never decodes a frame, the base mesh or the
 small-vertex values, so it is fast on any file and memory stays at one chunk.
 
@@ -17,8 +18,8 @@ Keys of the returned dict (JSON-serialisable)::
     window_count
     windows               per window: first_frame, frame_count, pieces,
                           small_vertices, keys, rts_kept_percent, size (bytes
-                          of its LABL + RTTB + SMAL chunks), block_frames,
-                          referenced_pieces and keys_between (RTTB: block
+                          of its label, table and SMAL chunks), block_frames,
+                          referenced_pieces and keys_between (table: block
                           length, pieces whose translations refer to another
                           piece, "held" or "linear")
     big_pieces            sum over windows of the window's pieces
@@ -86,7 +87,7 @@ from ..format.constants import (
     TAG_LABL,
     TAG_MESH,
     TAG_META,
-    TAG_RTTB,
+    TABLE_TAGS,
     TAG_SMAL,
     VERTEX_ORDER_CANONICAL,
 )
@@ -196,7 +197,7 @@ def _parse_label(chunk: Chunk, vertex_count: int, limits: Limits) -> LabelHead:
 
 
 def _parse_table(chunk: Chunk, label: LabelHead) -> TransformTable:
-    return TransformTable.from_payload(chunk.data(), label.piece_count, label.frame_count)
+    return TransformTable.from_payload(chunk.data(), label.piece_count, label.frame_count, chunk.tag)
 
 
 def _check_small_header(chunk: Chunk, label: LabelHead) -> None:
@@ -326,28 +327,28 @@ class _Walker:
                 metadata.update(self._interpret(chunk, _parse_metadata, self.limits))
             elif tag in LABEL_TAGS:
                 if label is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' after the window's labels", found=chunk.header.name, **where))
+                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' or 'RTTC' after the window's labels", found=chunk.header.name, **where))
                 label = self._interpret(chunk, _parse_label, header.vertex_count, self.limits)
                 expected_first = sum(w["frame_count"] for w in self.windows)
                 if label.first_frame != expected_first:
                     raise CorruptDataError(describe("window does not follow the previous one", expected=f"first_frame {expected_first}", found=label.first_frame, **where))
                 self.label_offsets.append(offset)
                 window_start = len(self.chunks) - 1
-            elif tag == TAG_RTTB:
+            elif tag in TABLE_TAGS:
                 if label is None or table is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' right after 'LABL' or 'LABM'", found="'RTTB'", **where))
+                    raise CorruptDataError(describe("chunk out of order", expected=f"'{chunk.header.name}' right after 'LABL' or 'LABM'", found=chunk.header.name, **where))
                 table = self._interpret(chunk, _parse_table, label)
                 if label.small_count == 0:
                     self._close_window(label, table, window_start)
                     label = table = None
             elif tag == TAG_SMAL:
                 if table is None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'SMAL' right after 'RTTB'", found="'SMAL'", **where))
+                    raise CorruptDataError(describe("chunk out of order", expected="'SMAL' right after 'RTTB' or 'RTTC'", found="'SMAL'", **where))
                 self._interpret(chunk, _check_small_header, label)
                 self._close_window(label, table, window_start)
                 label = table = None
             elif label is not None:
-                raise CorruptDataError(describe("window interrupted", expected="'RTTB' or 'SMAL'", found=chunk.header.name, **where))
+                raise CorruptDataError(describe("window interrupted", expected="'RTTB', 'RTTC' or 'SMAL'", found=chunk.header.name, **where))
             elif tag == TAG_FIDX:
                 frame_total = sum(w["frame_count"] for w in self.windows)
                 index = self._interpret(chunk, _parse_index, frame_total, self.size)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, TruncatedError, describe
 from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelHead
-from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, LABEL_TAGS, TAG_END, TAG_FIDX, TAG_RTTB, TAG_SMAL
+from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, LABEL_TAGS, TABLE_TAGS, TAG_END, TAG_FIDX, TAG_SMAL
 from ..format.framing import parse_chunk_header, read_chunk_at, read_exact
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..rt.smooth import ring_mean_matrix, smooth_frame
@@ -170,8 +170,8 @@ class Reader:
             raise CorruptDataError(describe("window differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk=label_chunk.header.name, offset=offset))
         offset += label_chunk.header.total_size
         table_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
-        if table_chunk.tag != TAG_RTTB:
-            raise CorruptDataError(describe("window labels not followed by RTTB", expected="'RTTB'", found=table_chunk.header.name, offset=offset))
+        if table_chunk.tag not in TABLE_TAGS:
+            raise CorruptDataError(describe("window labels not followed by RTTB or RTTC", expected="'RTTB' or 'RTTC'", found=table_chunk.header.name, offset=offset))
         small_chunk = None
         if label.small_count:
             offset += table_chunk.header.total_size

@@ -50,7 +50,7 @@ class WindowDecoder:
         self._small = np.flatnonzero(labels < 0)
         self._pivots = piece_pivots(base, labels, p)
         self._table_chunk = table_chunk
-        fixed = TransformReader(table_chunk.reader(), table_chunk.header.decoded_size, p, self.frame_count)
+        fixed = TransformReader(table_chunk.reader(), table_chunk.header.decoded_size, p, self.frame_count, table_chunk.tag)
         self._translation_step = fixed.translation_step
         self._rotation_steps = fixed.rotation_steps
         self._random_access: _RandomAccess | None = None
@@ -159,7 +159,7 @@ class WindowDecoder:
     def iter_frames(self) -> Iterator[np.ndarray]:
         """Yield the window's frames in order, reading RTTB one block and SMAL one row at a time."""
         table_reader = self._table_chunk.reader()
-        table = TransformReader(table_reader, self._table_chunk.header.decoded_size, self._piece_count, self.frame_count)
+        table = TransformReader(table_reader, self._table_chunk.header.decoded_size, self._piece_count, self.frame_count, self._table_chunk.tag)
         if table.key_interpolation == KEYS_LINEAR:
             yield from self._iter_linear(table)
             table_reader.close()
@@ -235,7 +235,7 @@ class WindowDecoder:
         if not 0 <= index < self.frame_count:
             raise IndexError(index)
         if self._random_access is None:
-            table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count)
+            table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count, self._table_chunk.tag)
             offsets, key_frames = key_frames_from_mask(table.change_mask)
             values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
             if table.key_interpolation == KEYS_LINEAR:  # evaluated per frame

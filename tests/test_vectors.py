@@ -30,6 +30,7 @@ EXPECTED_NAMES = {
     "valence-mesh",
     "valence-vertex-order",
     "flat-shaded-twins",
+    "translation-references",
     "streamed-unknown-count",
 }
 
@@ -43,8 +44,8 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
-    assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins"}
-    assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES
+    assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins", "translation-references"}
+    assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES - {"translation-references"}
     assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS + V1_1_PATHS)
 
 
@@ -61,6 +62,12 @@ def test_versions_and_chunk_kinds():
     for path in V1_1_PATHS:
         info = rtcodec.inspect(path)
         assert info["format_version"] == "1.1" and "RTTC" not in info["bytes_per_tag"] and "RTTB" in info["bytes_per_tag"]
+
+
+def test_a_vector_stores_translation_references():
+    """spec 4.5's references have a golden file: one piece's translations refer to the other's."""
+    windows = rtcodec.inspect(VECTOR_DIR / "translation-references.rtb")["windows"]
+    assert [w["referenced_pieces"] for w in windows] == [1] and windows[0]["pieces"] == 2
 
 
 @pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS + V1_1_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")

@@ -107,6 +107,23 @@ def bending_strip(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
+def hinged_bars(frame_count: int, seed: int = 3) -> rtcodec.Animation:
+    """The 2 x 11 strip cut into two rigid bars that turn apart while both follow one seeded random
+    walk: their translation residuals agree, so the right bar's are stored as differences to the
+    left bar's (RTTC translation references, spec 4.5)."""
+    xs = np.arange(11, dtype=np.float64)
+    base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
+    faces = [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)]
+    right = base[:, 0] >= 5.5
+    walk = np.cumsum(np.random.default_rng(seed).normal(0, 0.3, size=(frame_count, 3)), axis=0)
+    frames = []
+    for f in range(frame_count):
+        moved = base @ _rotation_z(0.02 * f).T
+        moved[right] = (base[right] - [10.0, 0, 0]) @ _rotation_z(-0.04 * f).T + [10.0, 0, 0]
+        frames.append(moved + walk[f])
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+
 def flat_shaded_cubes(frame_count: int) -> rtcodec.Animation:
     """Two cubes with a vertex per face corner (48 vertices, 24 faces, as flat-shaded exports
     split them): no two faces share a vertex, so only the twin links of spec 4.4.1 (vertices at
@@ -170,6 +187,8 @@ def vectors() -> list[Vector]:
                expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
         Vector("flat-shaded-twins", "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)", flat_shaded_cubes(6), 0.01, raw,
                expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
+        Vector("translation-references", "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",
+               hinged_bars(8), 0.01, raw, expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0}),
         Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
                expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3}),
     ]

@@ -506,7 +506,7 @@ class TransformReader:
         if raw.predictor_order not in (1, 2):
             raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
         if raw.block_frame_count < 1:
-            raise CorruptDataError(describe("RTTB block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
+            raise CorruptDataError(describe(f"{name} block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
         if raw.key_interpolation not in (KEYS_HELD, KEYS_LINEAR):
             raise UnsupportedVersionError(describe("unknown key_interpolation", expected=f"{KEYS_HELD} or {KEYS_LINEAR}", found=raw.key_interpolation, chunk=name, field="key_interpolation"))
         smallest = _RTTB.sizeof() + step_size * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count

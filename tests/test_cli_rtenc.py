@@ -101,14 +101,45 @@ def test_no_skinning_reaches_the_encoder(tmp_path):
     pieces = {}
     for flag, skinning in ((["--no-skinning"], False), ([], True)):
         out = tmp_path / f"{skinning}.rtb"
-        assert rtenc.main([str(source), "-o", str(out), "--tol", repr(tol), "-q", *flag]) == 0
+        assert rtenc.main([str(source), "-o", str(out), "--tol", repr(tol), "-q", "--no-fit-search", *flag]) == 0
         pieces[skinning] = inspect(out)["big_pieces"]
-        direct = Encoder(faces, frames.shape[1], tol=tol, skinning=skinning, frame_count=len(frames))
+        direct = Encoder(faces, frames.shape[1], tol=tol, skinning=skinning, frame_count=len(frames), fit_search=False)
         for frame in frames.astype(np.float32):
             direct.push(frame)
         direct.finish()
         assert pieces[skinning] == sum(w.piece_count for w in direct.stats.windows)
     assert pieces[True] < pieces[False]
+
+
+def _without_metadata(data: bytes) -> list[tuple[bytes, bytes]]:
+    """The stream's chunks as (tag, decoded payload), META left out (the CLI records the source path)."""
+    from rtcodec.format.framing import ChunkParser
+
+    parser = ChunkParser()
+    parser.feed(data)
+    chunks = []
+    while (chunk := parser.next_chunk()) is not None:
+        if chunk.tag != b"META":
+            chunks.append((chunk.tag, chunk.data()))
+    return chunks
+
+
+def test_fit_search_flags_reach_the_encoder(tmp_path):
+    """--fit-search / --no-fit-search / neither give the files Encoder(fit_search=True / False / None) writes."""
+    from test_skinning import _soft_tube
+
+    base, faces, frames = _soft_tube(40)
+    source = tmp_path / "soft.npz"
+    np.savez(source, vertices=frames.astype(np.float32), faces=faces)
+    tol = 0.003 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+    written = {}
+    for flag, fit_search in ((["--no-fit-search"], False), (["--fit-search"], True), ([], None)):
+        out = tmp_path / f"{fit_search}.rtb"
+        assert rtenc.main([str(source), "-o", str(out), "--tol", repr(tol), "-q", *flag]) == 0
+        direct = rtcodec.encode(rtcodec.Animation(frames.astype(np.float32), faces), tol=tol, fit_search=fit_search)
+        assert _without_metadata(out.read_bytes()) == _without_metadata(direct)
+        written[fit_search] = out.read_bytes()
+    assert _without_metadata(written[None]) == _without_metadata(written[True]) != _without_metadata(written[False])  # a short stream: searched by default
 
 
 def test_parallel_jobs_give_the_same_bytes(npz_path, tmp_path):

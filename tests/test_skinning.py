@@ -124,7 +124,7 @@ def test_bone_basis_makes_valid_pieces_and_predictions():
 
 def _encode(animation, tol, skinning):
     sink = io.BytesIO()
-    encoder = rtcodec.encode_to(animation, sink, tol=tol, skinning=skinning)
+    encoder = rtcodec.encode_to(animation, sink, tol=tol, skinning=skinning, fit_search=False)  # bones against one segmentation
     return sink.getvalue(), encoder
 
 
@@ -226,3 +226,22 @@ def test_short_windows_keep_their_pieces():
     assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
     longer = rtcodec.Animation(_soft_tube(120)[2].astype(np.float32), faces)
     assert len(_encode(longer, tol, True)[0]) < len(_encode(longer, tol, False)[0])
+
+
+def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
+    """encode_window with ``fixed_size`` also segments within FINE_FIT_SCALE of the fit: it keeps the
+    fine window only where ``(fixed + size) x e2`` is smaller, so a huge fixed size buys the lower
+    error, and no fixed size keeps the one segmentation."""
+    from rtcodec.stream.encoder import encode_window
+
+    base, faces, frames = _soft_tube(40)
+    tol = 0.003 * metrics.bbox_diagonal(base)
+    plain = encode_window(frames.astype(np.float64), base, faces, tol, "max", "grow")
+    for fixed in (0.0, 1e3, 1e9):
+        searched = encode_window(frames.astype(np.float64), base, faces, tol, "max", "grow", fixed_size=fixed)
+        assert searched.max_error <= tol
+        assert (fixed + searched.size) * searched.e2 <= (fixed + plain.size) * plain.e2
+        if fixed == 1e9:
+            assert searched.e2 < plain.e2  # the finer fit's error is lower, and at this price it wins
+        if searched.table_chunk == plain.table_chunk:
+            assert searched.size == plain.size

@@ -256,7 +256,7 @@ def test_automatic_split_recursion(monkeypatch):
     import rtcodec.stream.encoder as encoder_module
     from rtcodec.stream.encoder import EncodedWindow, encode_block
 
-    def fake_encode_window(frames, base, faces, tol, metric, segmenter, first_frame, zstd_level, skinning, label_graph):
+    def fake_encode_window(frames, base, faces, tol, metric, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size):
         # windows inside frames 0-63 are cheap when short; any window reaching past frame 64 is not
         count = len(frames)
         size = count + (100 if first_frame < 64 else 0) if first_frame + count <= 64 or first_frame >= 64 else 10 * count

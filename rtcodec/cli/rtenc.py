@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--base-frame", type=_non_negative_int, default=0, metavar="K", help="frame used as the base mesh (default 0; must lie in the first window)")
     parser.add_argument("--segmenter", choices=("grow", "paper"), default="grow", help="grow: region growing (default); paper: the paper's shrinking sets")
     parser.add_argument("--no-skinning", dest="skinning", action="store_false", help="pieces only: do not try bone bases (a few pieces, most vertices blended between two), which suit soft motion")
+    parser.add_argument("--fit-search", dest="fit_search", action="store_const", const=True, default=None,
+                        help="also segment every window within half the fit tolerance and keep the better (twice the time); default: only for short streams")
+    parser.add_argument("--no-fit-search", dest="fit_search", action="store_const", const=False, help="one segmentation per window, whatever the stream's size")
     parser.add_argument("--order", choices=("input", "vertices", "canonical"), default="input", help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither (smallest; decoded vertex order differs from the input)")
     parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
     parser.add_argument("--mesh", metavar="BASE", help="base mesh file with the faces, for .pc2 and .mdd inputs")
@@ -218,6 +221,7 @@ def encode_main(args: argparse.Namespace) -> int:
         base_frame_index=args.base_frame,
         segmenter=args.segmenter,
         skinning=args.skinning,
+        fit_search=args.fit_search,
         order=args.order,
         mesh_codec=args.mesh_codec,
     )

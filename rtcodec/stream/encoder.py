@@ -220,31 +220,63 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
     return np.stack(list(window.iter_frames()))
 
 
+FINE_FIT_SCALE = 0.5
+"""With a fit search (:func:`encode_window`'s ``fixed_size``), the pieces are also segmented within
+this share of the fit tolerance: more pieces, a lower error. On short clips, whose base mesh is
+most of the file, that costs few bytes (docs/RESULTS.md, "Session 7"); 0.7 gained less."""
+FIT_SEARCH_MAX_WORK = 1 << 20
+"""The encoder searches the fit (:data:`FINE_FIT_SCALE`) only in streams of at most this many
+vertex-frames with a known frame count: it segments each window twice. The cow (2904 vertices x
+204 frames) is searched; the chicken (3030 x 400) keeps one segmentation, and its encode time."""
+
+
+def _pieces_window(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: ErrorBudget, segmenter: str, first_frame: int, zstd_level: int,
+                   label_graph: LabelGraph | None, fit_scale: float = 1.0) -> tuple[EncodedWindow, int]:
+    """Pieces segmented within ``fit_scale`` of the fit tolerance, keys held or linear, verified:
+    ``(window, the pieces' held key count)``. Vertices past tol after decoding (the bound leaves
+    room, so this is a safety net) become small vertices, up to three times; with l2, all do."""
+    fit_budget = budget if fit_scale == 1.0 else replace(budget, fit=budget.fit * fit_scale)
+    basis = _canonical_pieces(_segment(frames, base, faces, fit_budget, segmenter))
+    for _attempt in range(3):
+        best, errors = _held_or_linear(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
+        if _within_tol(best, budget):
+            return best, basis.key_count
+        over = np.flatnonzero((errors.max(axis=0) > budget.tol) & (basis.labels >= 0)) if budget.metric == "max" else np.flatnonzero(basis.labels >= 0)
+        basis = _canonical_pieces(_demote_to_small(basis, frames, over))
+    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {budget.tol}", found=best.max_error))
+
+
 def encode_window(
     frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
-    skinning: bool = True, label_graph: LabelGraph | None = None,
+    skinning: bool = True, label_graph: LabelGraph | None = None, fixed_size: float | None = None,
 ) -> EncodedWindow:
     """Segment, quantise, write and verify one window.
 
-    The check decodes the chunk bytes with the real decoder. With metric max,
-    vertices past ``tol`` (the bound leaves room, so this is a safety net) become
-    small vertices, whose error the quantiser controls directly; with l2, all do.
+    The check decodes the chunk bytes with the real decoder (:func:`_pieces_window`).
     With ``skinning`` (metric max), bone bases (:func:`_bone_window`) compete with the pieces.
+    ``fixed_size`` (bytes: the window's share of the stream's base mesh), when given, searches the
+    fit: the pieces are also segmented within :data:`FINE_FIT_SCALE` of the fit tolerance (bones
+    competing with them too: finer pieces key more often, which lets bones be tried), and of the
+    two windows the one with the smaller ``(fixed_size + size) x e2`` is kept: the file's rate
+    times the error, so that a stream whose base mesh is most of the file buys error cheaply.
     ``label_graph``: the base mesh's (:class:`~rtcodec.mesh.labels.LabelGraph`), for LABM chunks.
     """
     frames = np.asarray(frames, dtype=np.float64)
     max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
     budget = split_budget(tol, metric, max_abs)
-    basis = _canonical_pieces(_segment(frames, base, faces, budget, segmenter))
-    for _attempt in range(3):
-        best, errors = _held_or_linear(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
-        if _within_tol(best, budget):
-            if skinning and metric == "max" and not budget.exact:
-                best = _bone_window(frames, base, faces, budget, first_frame, zstd_level, best, basis.key_count, label_graph)
-            return best
-        over = np.flatnonzero((errors.max(axis=0) > tol) & (basis.labels >= 0)) if metric == "max" else np.flatnonzero(basis.labels >= 0)
-        basis = _canonical_pieces(_demote_to_small(basis, frames, over))
-    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {tol}", found=best.max_error))
+
+    def candidate(fit_scale: float) -> EncodedWindow:
+        window, piece_key_count = _pieces_window(frames, base, faces, budget, segmenter, first_frame, zstd_level, label_graph, fit_scale)
+        if skinning and metric == "max" and not budget.exact:
+            window = _bone_window(frames, base, faces, budget, first_frame, zstd_level, window, piece_key_count, label_graph)
+        return window
+
+    best = candidate(1.0)
+    if fixed_size is not None and not budget.exact:
+        fine = candidate(FINE_FIT_SCALE)
+        if (fixed_size + fine.size) * fine.e2 < (fixed_size + best.size) * best.e2:
+            best = fine
+    return best
 
 
 def _written(basis: RigidBasis, frames: np.ndarray, base: np.ndarray, budget: ErrorBudget, faces, first_frame: int, zstd_level: int,
@@ -352,7 +384,7 @@ MIN_AUTO_WINDOW = 16
 
 def encode_block(
     frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
-    adaptive: bool = False, skinning: bool = True, label_graph: LabelGraph | None = None,
+    adaptive: bool = False, skinning: bool = True, label_graph: LabelGraph | None = None, fixed_size_per_frame: float | None = None,
 ) -> list[EncodedWindow]:
     """A block of frames as one window or, with ``adaptive``, as the windows that make it smallest.
 
@@ -360,9 +392,16 @@ def encode_block(
     (each half then considered again), down to :data:`MIN_AUTO_WINDOW` frames. Short windows let
     pieces be rigid over less time (fewer small vertices, fewer keys) but pay labels per window;
     the sizes decide, so boundaries follow where the motion changes enough to matter.
+    ``fixed_size_per_frame``: the stream's fixed bytes per frame, for a fit search in each window
+    (:func:`encode_window`'s ``fixed_size``); None: no search.
     """
     arguments = (base, faces, tol, metric, segmenter)
-    whole = encode_window(frames, *arguments, first_frame, zstd_level, skinning, label_graph)
+
+    def window(block: np.ndarray, first: int) -> EncodedWindow:
+        fixed = None if fixed_size_per_frame is None else fixed_size_per_frame * len(block)
+        return encode_window(block, *arguments, first, zstd_level, skinning, label_graph, fixed)
+
+    whole = window(frames, first_frame)
     if not adaptive:
         return [whole]
 
@@ -370,8 +409,8 @@ def encode_block(
         if len(block) < 2 * MIN_AUTO_WINDOW:
             return [encoded]
         half = len(block) // 2
-        left = encode_window(block[:half], *arguments, first, zstd_level, skinning, label_graph)
-        right = encode_window(block[half:], *arguments, first + half, zstd_level, skinning, label_graph)
+        left = window(block[:half], first)
+        right = window(block[half:], first + half)
         if left.size + right.size >= encoded.size:
             return [encoded]
         return split(block[:half], left, first) + split(block[half:], right, first + half)
@@ -403,6 +442,10 @@ class Encoder:
         segmenter: ``"grow"`` (default) or ``"paper"``.
         skinning: with metric max, also try bone bases for each window (a few pieces, most
             vertices blended between two; :mod:`rtcodec.rt.skinning`) and keep them where smaller.
+        fit_search: also segment each window within :data:`FINE_FIT_SCALE` of the fit tolerance
+            and keep the better (:func:`encode_window`); twice the segmentation time. ``None``
+            (default): only in streams of a known frame count and at most
+            :data:`FIT_SEARCH_MAX_WORK` vertex-frames.
         order: what the decoded base mesh keeps of the input's order
             (:data:`rtcodec.mesh.ORDERS`): ``"input"`` (default) vertices and faces;
             ``"vertices"`` the vertex order, faces in the coder's order (smaller);
@@ -432,6 +475,7 @@ class Encoder:
         base_frame_index: int = 0,
         segmenter: str = "grow",
         skinning: bool = True,
+        fit_search: bool | None = None,
         order: str = "input",
         mesh_codec: str | None = None,
         metadata: dict | None = None,
@@ -472,6 +516,7 @@ class Encoder:
         self.window = int(window)
         self.segmenter = segmenter
         self.skinning = bool(skinning)
+        self.fit_search = None if fit_search is None else bool(fit_search)
         self.order = order
         self.mesh_codec = mesh_codec
         self.metadata = dict(metadata or {})
@@ -571,7 +616,16 @@ class Encoder:
         if self._stream_order is not None:
             stacked = stacked[:, self._stream_order]
         return (stacked, self._base, self._stream_faces, self.tol, self.metric, self.segmenter, self._first_frame_of_pending, self.zstd_level, self.adaptive_windows, self.skinning,
-                self._label_graph)
+                self._label_graph, self._fixed_size_per_frame())
+
+    def _fixed_size_per_frame(self) -> float | None:
+        """The base mesh chunk's bytes per frame of the stream (of a window when the frame count is
+        unknown) if the windows search the fit (``fit_search``), else None."""
+        if self.fit_search is False:
+            return None
+        if self.fit_search is None and (self.frame_count is None or self.frame_count * self.vertex_count > FIT_SEARCH_MAX_WORK):
+            return None
+        return len(self._mesh_chunk) / (self.frame_count or self.window)
 
     def _write_block(self, block_first: int, frames: np.ndarray, windows: list[EncodedWindow]) -> bytes:
         """Write a block's windows; ``frames`` are the block's originals (for the smoothing check)."""

@@ -230,8 +230,8 @@ def test_short_windows_keep_their_pieces():
 
 def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
     """encode_window with ``fixed_size`` also segments within FINE_FIT_SCALE of the fit: it keeps the
-    fine window only where ``(fixed + size) x e2`` is smaller, so a huge fixed size buys the lower
-    error, and no fixed size keeps the one segmentation."""
+    fine window only where ``(fixed + size) x sqrt(e2)`` is smaller, so a huge fixed size buys the
+    lower error."""
     from rtcodec.stream.encoder import encode_window
 
     base, faces, frames = _soft_tube(40)
@@ -240,7 +240,7 @@ def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
     for fixed in (0.0, 1e3, 1e9):
         searched = encode_window(frames.astype(np.float64), base, faces, tol, "max", "grow", fixed_size=fixed)
         assert searched.max_error <= tol
-        assert (fixed + searched.size) * searched.e2 <= (fixed + plain.size) * plain.e2
+        assert (fixed + searched.size) * np.sqrt(searched.e2) <= (fixed + plain.size) * np.sqrt(plain.e2)
         if fixed == 1e9:
             assert searched.e2 < plain.e2  # the finer fit's error is lower, and at this price it wins
         if searched.table_chunk == plain.table_chunk:

@@ -257,8 +257,10 @@ def encode_window(
     ``fixed_size`` (bytes: the window's share of the stream's base mesh), when given, searches the
     fit: the pieces are also segmented within :data:`FINE_FIT_SCALE` of the fit tolerance (bones
     competing with them too: finer pieces key more often, which lets bones be tried), and of the
-    two windows the one with the smaller ``(fixed_size + size) x e2`` is kept: the file's rate
-    times the error, so that a stream whose base mesh is most of the file buys error cheaply.
+    two windows the one with the smaller ``(fixed_size + size) x sqrt(e2)`` is kept: the file's
+    rate, so that a stream whose base mesh is most of the file buys error cheaply, against the
+    error weighed as these curves trade it where the search runs (log-log slope about -0.5, not
+    the -1 of :func:`rate_distortion`: with size x e2 the fox's rate at KG 1 rose by 15%).
     ``label_graph``: the base mesh's (:class:`~rtcodec.mesh.labels.LabelGraph`), for LABM chunks.
     """
     frames = np.asarray(frames, dtype=np.float64)
@@ -274,7 +276,7 @@ def encode_window(
     best = candidate(1.0)
     if fixed_size is not None and not budget.exact:
         fine = candidate(FINE_FIT_SCALE)
-        if (fixed_size + fine.size) * fine.e2 < (fixed_size + best.size) * best.e2:
+        if (fixed_size + fine.size) * math.sqrt(fine.e2) < (fixed_size + best.size) * math.sqrt(best.e2):
             best = fine
     return best
 

@@ -90,14 +90,19 @@ def test_options_reach_the_encoder(npz_path, tmp_path):
     assert info["vertex_order"] == "canonical"
 
 
-def test_no_skinning_reaches_the_encoder(tmp_path):
-    """A soft-bending tube, where the encoder keeps a bone basis: --no-skinning writes the pieces-only file."""
+def _soft_tube_file(tmp_path, frame_count: int):
+    """``(npz path, faces, frames, tol)``: test_skinning's soft-bending tube, saved, at 0.3% of its diagonal."""
     from test_skinning import _soft_tube
 
-    base, faces, frames = _soft_tube(120)
+    base, faces, frames = _soft_tube(frame_count)
     source = tmp_path / "soft.npz"
     np.savez(source, vertices=frames.astype(np.float32), faces=faces)
-    tol = 0.003 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+    return source, faces, frames, 0.003 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+
+
+def test_no_skinning_reaches_the_encoder(tmp_path):
+    """A soft-bending tube, where the encoder keeps a bone basis: --no-skinning writes the pieces-only file."""
+    source, faces, frames, tol = _soft_tube_file(tmp_path, 120)
     pieces = {}
     for flag, skinning in ((["--no-skinning"], False), ([], True)):
         out = tmp_path / f"{skinning}.rtb"
@@ -126,12 +131,7 @@ def _without_metadata(data: bytes) -> list[tuple[bytes, bytes]]:
 
 def test_fit_search_flags_reach_the_encoder(tmp_path):
     """--fit-search / --no-fit-search / neither give the files Encoder(fit_search=True / False / None) writes."""
-    from test_skinning import _soft_tube
-
-    base, faces, frames = _soft_tube(40)
-    source = tmp_path / "soft.npz"
-    np.savez(source, vertices=frames.astype(np.float32), faces=faces)
-    tol = 0.003 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
+    source, faces, frames, tol = _soft_tube_file(tmp_path, 40)
     written = {}
     for flag, fit_search in ((["--no-fit-search"], False), (["--fit-search"], True), ([], None)):
         out = tmp_path / f"{fit_search}.rtb"

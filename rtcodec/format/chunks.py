@@ -351,8 +351,10 @@ def rotation_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarra
         factors = steps / translation_step
     if not np.all(np.isfinite(factors)):
         return None
-    mantissa, exponent = np.frexp(factors)  # factor = mantissa * 2**exponent, mantissa in [0.5, 1)
-    codes = (exponent.astype(np.int64) + 127) * 256 + np.floor((2 * mantissa - 1) * 256).astype(np.int64)
+    # factor = mantissa * 2**exponent, mantissa in [0.5, 1), is (512 mantissa) * 2**(exponent - 9):
+    # 256 + m = 512 mantissa (rounded down) and e - bias = exponent - 9
+    mantissa, exponent = np.frexp(factors)
+    codes = (exponent.astype(np.int64) - 9 + STEP_CODE_EXPONENT_BIAS) * 256 + np.floor(512 * mantissa - 256).astype(np.int64)
     with np.errstate(over="ignore"):  # the quotient's rounding can put the estimate one code off either way
         codes += decode_rotation_step_codes(np.clip(codes + 1, 0, 65535), translation_step) <= steps
         codes -= decode_rotation_step_codes(np.clip(codes, 0, 65535), translation_step) > steps
@@ -361,10 +363,15 @@ def rotation_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarra
     return codes.astype(np.uint16)
 
 
+def _exact_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarray | None:
+    """The codes of ``steps`` if they give exactly ``steps``, else None."""
+    codes = rotation_step_codes(steps, translation_step)
+    return codes if codes is not None and np.array_equal(decode_rotation_step_codes(codes, translation_step), steps) else None
+
+
 def steps_have_codes(steps: np.ndarray, translation_step: float) -> bool:
     """Whether RTTC can store ``steps`` exactly (as :func:`representable_rotation_steps` makes them)."""
-    codes = rotation_step_codes(steps, translation_step)
-    return codes is not None and np.array_equal(decode_rotation_step_codes(codes, translation_step), steps)
+    return _exact_step_codes(steps, translation_step) is not None
 
 
 def representable_rotation_steps(steps: np.ndarray, translation_step: float) -> np.ndarray:
@@ -682,9 +689,10 @@ class TransformTable:
         steps = np.asarray(self.rotation_steps, dtype=np.float64)
         if not self.compact_steps:
             return steps.astype("<f8").tobytes()
-        if not steps_have_codes(steps, self.translation_step):
+        codes = _exact_step_codes(steps, self.translation_step)
+        if codes is None:
             raise InvalidArgumentError(describe("RTTC rotation steps must be exactly what their codes give", expected="representable_rotation_steps(steps, translation_step)", found=steps[:4]))
-        return rotation_step_codes(steps, self.translation_step).astype("<u2").tobytes()
+        return codes.astype("<u2").tobytes()
 
     @property
     def key_count(self) -> int:

@@ -9,8 +9,8 @@
         f.write(encoder.finish())
 
 Chunk order written: file header, HEAD, MESH, META, then per window LABL or
-LABM (whichever is smaller), RTTB, SMAL (only when the window has small vertices), then FIDX
-(with two windows or more) and END.
+LABM (whichever is smaller), RTTC (RTTB when a rotation step has no 2-byte code), SMAL (only when
+the window has small vertices), then FIDX (with two windows or more) and END.
 Windows are segmented independently against the fixed base mesh.
 """
 

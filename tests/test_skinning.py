@@ -156,34 +156,70 @@ def test_rigid_motion_keeps_its_pieces(tol):
     assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
 
 
-def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch):
-    """Against a window of 200 pieces (every frame keyed) the counts allowed are 8, 16 and 32 (64 is
-    not below a quarter of the pieces): 32 is tried first, then smaller counts while each one's
-    size x e2 beats the window kept so far (the limits come from the pieces, not from the bone
-    window that replaced them); the window kept has the least product of those tried but the last."""
+@pytest.mark.parametrize("thorough", [False, True])
+def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch, thorough):
+    """Against a window of 200 pieces (every frame keyed) the counts allowed are those of the search
+    below its share of the pieces (8 to 32, or 8 to 64 in the thorough search): the largest is tried
+    first, then smaller counts while each one's window beats the window kept so far by size x e2
+    (the limits come from the pieces, not from the bone window that replaced them). A count's window
+    is its fit quantised at the search's scales in turn while each improves on the one before; the
+    window kept has the least product of those tried but the last."""
     import rtcodec.stream.encoder as encoder_module
-    from rtcodec.stream.encoder import EncodedWindow, _bone_window, rate_distortion
+    from rtcodec.rt.quantize import coarser_transforms
+    from rtcodec.stream.encoder import BONE_SEARCH, BONE_SEARCH_THOROUGH, EncodedWindow, _bone_window, rate_distortion
 
+    search = BONE_SEARCH_THOROUGH if thorough else BONE_SEARCH
     base, faces, frames = _soft_tube(64)
     tried = []
     real_fit = encoder_module.fit_bones
     monkeypatch.setattr(encoder_module, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
     budget = split_budget(0.002 * metrics.bbox_diagonal(base), "max", float(np.abs(frames).max()))
     pieces = EncodedWindow(b"x" * 10**7, b"", b"", 200, 0, 200 * len(frames), 0.0, 1.0, 0, len(frames))
-    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None)
-    assert tried[:2] == [32, 16]  # 32 beat the (huge) pieces, so 16 was tried too
-    assert tried == sorted(tried, reverse=True)
-    merits = {}
+    cache = {}
+    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None, search, cache)
+    allowed = [b for b in search.counts if search.pieces_per_bone * b < 200]
+    assert allowed[-1] == (64 if thorough else 32)
+    assert tried == allowed[::-1][: len(tried)] and len(tried) >= 2  # the largest beat the (huge) pieces
+    assert sorted(cache) == sorted(tried)
+    merits, scales_kept = {}, {}
     for count in tried:
-        basis, references = bone_basis(real_fit(frames, base, count), frames, base, budget.fit)
-        chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), 0, 19, faces)
-        errors = np.sqrt(np.sum((decode_window_chunks(chunks, base, base.shape[0]) - frames) ** 2, axis=2))
-        merits[count] = sum(map(len, chunks)) * float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
-    kept = tried if len(tried) == 3 and merits[8] < merits[16] else tried[:-1]
+        products = []
+        for scale in search.scales:
+            scaled = coarser_transforms(budget, scale)
+            basis, references = bone_basis(real_fit(frames, base, count), frames, base, scaled.fit)
+            chunks = window_chunks(quantise_basis(basis, frames, scaled, faces, references=references), 0, 19, faces)
+            errors = np.sqrt(np.sum((decode_window_chunks(chunks, base, base.shape[0]) - frames) ** 2, axis=2))
+            product = sum(map(len, chunks)) * float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+            if errors.max() > budget.tol or (products and product >= products[-1]):
+                break
+            products.append(product)
+        merits[count], scales_kept[count] = products[-1], len(products)
+    kept = tried if len(tried) == len(allowed) and merits[tried[-1]] < merits[tried[-2]] else tried[:-1]
     assert all(merits[a] > merits[b] for a, b in zip(kept, kept[1:]))  # each kept count improved on the one before
     assert rate_distortion(chosen) == pytest.approx(merits[kept[-1]], rel=1e-6)
     if kept != tried:
         assert merits[tried[-1]] >= merits[kept[-1]]  # the last tried did not
+    if thorough:
+        assert max(scales_kept.values()) > 1  # a coarser quantisation won somewhere
+    tried.clear()
+    assert _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None, search, cache) is chosen and tried == []  # reused
+
+
+def test_coarser_transforms_keep_the_sum():
+    """The transform quantisation grows by the scale, the fit shrinks by as much; no fit left, or the
+    l2 metric, is refused."""
+    from rtcodec.errors import InvalidArgumentError
+    from rtcodec.rt.quantize import coarser_transforms
+
+    budget = split_budget(1.0, "max", 10.0)
+    coarse = coarser_transforms(budget, 3.0)
+    assert coarse.transform_quantisation == pytest.approx(3 * budget.transform_quantisation)
+    assert coarse.fit + coarse.transform_quantisation + coarse.output_rounding == pytest.approx(budget.tol)
+    assert (coarse.small_threshold, coarse.small_step, coarse.base_step) == (budget.small_threshold, budget.small_step, budget.base_step)
+    with pytest.raises(InvalidArgumentError, match="fit > 0"):
+        coarser_transforms(budget, 1 + budget.fit / budget.transform_quantisation)
+    with pytest.raises(InvalidArgumentError, match="metric"):
+        coarser_transforms(split_budget(1.0, "l2", 10.0), 2.0)
 
 
 def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():

@@ -135,3 +135,31 @@ def test_references_survive_a_batch_of_small_vertices_with_no_piece_nearby(monke
     np.testing.assert_array_equal(references[near], 0)
     np.testing.assert_array_equal(references[~near], -1)
     assert (second == -1).all() and (weights == 0).all()
+
+
+def test_rotation_steps_serve_blended_vertices_by_their_weight():
+    """With fixed references, a piece's rotation step is fine enough for its members and for each
+    small vertex it predicts at w times that vertex's distance (w its share of the blend):
+    qr = qt / max(member radius, w d), rounded down to a 2-byte code."""
+    from rtcodec.format.chunks import representable_rotation_steps
+    from rtcodec.rt.basis import RigidBasis
+    from rtcodec.rt.quantize import piece_pivots, quantise_basis, split_budget
+
+    base = np.array([[0.0, 0, 0], [0.1, 0, 0], [10.0, 0, 0], [10.1, 0, 0], [4.0, 0, 0], [2.0, 0, 0]])
+    labels = np.array([0, 0, 1, 1, -1, -1], dtype=np.int32)
+    frame_count = 3
+    frames = np.repeat(base[None], frame_count, axis=0)
+    small = np.array([4, 5], dtype=np.int32)
+    basis = RigidBasis(base=base, frame_count=frame_count, labels=labels, pivots=piece_pivots(base, labels, 2),
+                       key_offsets=np.array([0, frame_count, 2 * frame_count]), key_frames=np.tile(np.arange(frame_count, dtype=np.int32), 2),
+                       rotvecs=np.zeros((2 * frame_count, 3)), translations=np.zeros((2 * frame_count, 3)), small_vertices=small,
+                       small_displacements=np.zeros((frame_count, 2, 3)))
+    budget = split_budget(0.05, "max", 10.1)
+    # vertex 4: a quarter piece 0, three quarters piece 1; vertex 5: piece 0 alone
+    references = (np.array([0, 0], dtype=np.int32), np.array([1, -1], dtype=np.int32), np.array([4, 0], dtype=np.int32))
+    q = quantise_basis(basis, frames, budget, references=references)
+    pivots = piece_pivots(base, labels, 2)
+    reach = np.array([max(0.05, 0.25 * 3.95, 1.0 * 1.95), max(0.05, 0.75 * 6.05)])
+    expected = representable_rotation_steps(q.translation_step / reach, q.translation_step)
+    assert np.allclose(pivots[:, 0], [0.05, 10.05])
+    np.testing.assert_array_equal(q.rotation_steps, expected)

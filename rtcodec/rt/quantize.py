@@ -42,6 +42,7 @@ from .basis import RigidBasis, nearest_equivalent
 __all__ = [
     "ErrorBudget",
     "split_budget",
+    "coarser_transforms",
     "QuantisedBasis",
     "quantise_basis",
     "quantise_small",
@@ -109,6 +110,18 @@ def split_budget(
     small_step = small_step_share * 2.0 * threshold / SQRT3
     tol = float(tol)
     return ErrorBudget(tol, metric, output, transform, fit, base_step, threshold, small_step)
+
+
+def coarser_transforms(budget: ErrorBudget, scale: float) -> ErrorBudget:
+    """``budget`` (max metric) with ``scale`` times its transform quantisation, the difference taken
+    from the fit, so that ``tol = fit + transform_quantisation + output_rounding`` still holds.
+
+    For bases whose members are few and whose small vertices, predicted by the pieces' quantised
+    motion, correct what coarser steps add (bone bases). The fit must stay > 0."""
+    extra = (scale - 1.0) * budget.transform_quantisation
+    if budget.metric != "max" or not budget.fit - extra > 0:
+        raise InvalidArgumentError(describe("cannot coarsen these transforms", expected="metric 'max', fit > 0 left", found=(budget.metric, budget.fit - extra)))
+    return replace(budget, transform_quantisation=budget.transform_quantisation + extra, fit=budget.fit - extra)
 
 
 def piece_pivots(base: np.ndarray, labels: np.ndarray, piece_count: int) -> np.ndarray:
@@ -315,16 +328,21 @@ def quantise_small(frames: np.ndarray, prediction: np.ndarray, small_vertices: n
     return SMALL_CODING_QUANTISED, step, ints
 
 
-def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reach: tuple[np.ndarray, np.ndarray] | None = None
+def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reach: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(translation_step, rotation_steps, change_mask, rotation_ints, translation_ints)``.
 
-    ``reach``: ``(vertices, pieces)`` that the pieces also move (small vertices predicted by them):
-    a piece's rotation step is fine enough for the farthest of its members and of these."""
+    ``reach``: ``(vertices, pieces, weights)``: small vertices the pieces also move, each by its
+    blend weight ``w`` (1 unblended): a piece's rotation step is fine enough for the farthest of its
+    members and for these at ``w`` times their distance, the most of the rotation error ``w``
+    passes on. Blended vertices may then take up to 1.5 times the quantisation share; they are small
+    vertices, whose residuals are quantised against the quantised motion (closed loop), so tol
+    holds. With unweighted distances the cow's bone windows were 5-10% larger at equal tol."""
     p, f = basis.piece_count, basis.frame_count
     radii = piece_radii(basis.base, basis.labels, pivots)
     if reach is not None and len(reach[0]):
-        np.maximum.at(radii, reach[1], np.linalg.norm(basis.base[reach[0]] - pivots[reach[1]], axis=1))
+        vertices, pieces, weights = reach
+        np.maximum.at(radii, pieces, weights * np.linalg.norm(basis.base[vertices] - pivots[pieces], axis=1))
     translation_step = budget.transform_quantisation / SQRT3 if p else 1.0
     # a piece whose vertices all sit on its pivot has any rotation step; cap it at 1 radian
     # rounded down to RTTC's 2-byte codes (spec 4.5.1): finer by at most 1/256, so still within the share
@@ -387,7 +405,8 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
     if references is not None:
         first, second = references[0], references[1]
         vertices = np.concatenate([basis.small_vertices[first >= 0], basis.small_vertices[second >= 0]])
-        reach = (vertices, np.concatenate([first[first >= 0], second[second >= 0]]))
+        share = np.where(second >= 0, np.asarray(references[2]) / BLEND_STEPS, 1.0)  # of the first reference
+        reach = (vertices, np.concatenate([first[first >= 0], second[second >= 0]]), np.concatenate([share[first >= 0], 1.0 - share[second >= 0]]))
     translation_step, rotation_steps, change_mask, rotation_ints, translation_ints = _transforms(basis, pivots, budget, reach)
     q = QuantisedBasis(
         labels=basis.labels,

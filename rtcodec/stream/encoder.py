@@ -56,7 +56,7 @@ from ..mesh.labels import LabelGraph
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
-from ..rt.quantize import ErrorBudget, QuantisedBasis, quantise_basis, split_budget
+from ..rt.quantize import ErrorBudget, QuantisedBasis, coarser_transforms, quantise_basis, split_budget
 from ..rt.skinning import bone_basis, fit_bones
 from .labels import label_chunk, read_label_chunk
 from .smoothing_check import SmoothingCheck
@@ -260,17 +260,22 @@ def encode_window(
     two windows the one with the smaller ``(fixed_size + size) x sqrt(e2)`` is kept: the file's
     rate, so that a stream whose base mesh is most of the file buys error cheaply, against the
     error weighed as these curves trade it where the search runs (log-log slope about -0.5, not
-    the -1 of :func:`rate_distortion`: with size x e2 the fox's rate at KG 1 rose by 15%).
+    the -1 of :func:`rate_distortion`: with size x e2 the fox's rate at KG 1 rose by 15%); bones
+    are then tried as :data:`BONE_SEARCH_THOROUGH` says, else as :data:`BONE_SEARCH`.
     ``label_graph``: the base mesh's (:class:`~rtcodec.mesh.labels.LabelGraph`), for LABM chunks.
     """
     frames = np.asarray(frames, dtype=np.float64)
     max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
     budget = split_budget(tol, metric, max_abs)
 
+    bone_windows: dict[int, EncodedWindow | None] = {}
+    bone_search = BONE_SEARCH if fixed_size is None else BONE_SEARCH_THOROUGH
+
     def candidate(fit_scale: float) -> EncodedWindow:
         window, piece_key_count = _pieces_window(frames, base, faces, budget, segmenter, first_frame, zstd_level, label_graph, fit_scale)
         if skinning and metric == "max" and not budget.exact:
-            window = _bone_window(frames, base, faces, budget, first_frame, zstd_level, window, piece_key_count, label_graph)
+            window = _bone_window(frames, base, faces, budget, first_frame, zstd_level, window, piece_key_count, label_graph,
+                                  bone_search, bone_windows)
         return window
 
     best = candidate(1.0)
@@ -301,8 +306,28 @@ def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.
     return window, errors
 
 
-BONE_COUNTS = (8, 16, 32, 64)
-"""Bone counts a window's bone basis tries, in this order (see :func:`_bone_window`)."""
+@dataclass(frozen=True)
+class BoneSearch:
+    """Which bone bases a window tries (:func:`_bone_window`): the bone counts, largest first, those
+    below ``1 / pieces_per_bone`` of the pieces; each count's fit quantised at ``scales`` times the
+    transform quantisation in turn (:func:`~rtcodec.rt.quantize.coarser_transforms`), while each
+    scale improves on the one before."""
+
+    counts: tuple[int, ...]
+    pieces_per_bone: int
+    scales: tuple[float, ...]
+
+
+BONE_SEARCH = BoneSearch(counts=(8, 16, 32, 64), pieces_per_bone=4, scales=(1.0,))
+"""The bones of every stream. Fewer than a quarter as many bones as pieces: without that rule (and
+:data:`BONE_MIN_KEY_SHARE`) the chicken at tol 0.1 was 4% smaller at twice the encode time."""
+BONE_SEARCH_THOROUGH = BoneSearch(counts=(8, 12, 16, 24, 32, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0))
+"""The bones of a window whose fit is searched (short streams, :func:`encode_window`'s
+``fixed_size``). Bone transforms, keyed every frame, are most of a bone window, and the small
+vertices they predict correct what coarser steps add: on the cow (`/tmp/rd_s28.json` against
+`/tmp/rd_s25.json`) the rates at KG 1 / 2 / 5 fell by 20 / 12 / 12%. The chicken at tol 0.01 would
+be 6.6% smaller for 30-40% more encode time (12 bones won its first window), which its encode-time
+target does not allow."""
 BONE_MIN_FRAMES = 64
 """Bones are tried only in windows of this many frames or more: a bone window pays every small
 vertex's prediction once per window, and over short windows that did not pay. The chicken's last
@@ -310,34 +335,56 @@ vertex's prediction once per window, and over short windows that did not pay. Th
 tol 0.0463 took 16 bones, 21.9 KB at KG 2.00, where its pieces at tol 0.0695 give 21.2 KB at KG 2.05."""
 BONE_MIN_KEY_SHARE = 0.7
 """Bones are tried only when the pieces change key at this share of their frames or more (soft
-motion), and only fewer than a quarter as many bones as pieces. Without these rules the chicken at
-tol 0.1 was 4% smaller at twice the encode time (one window of 51 pieces, 50% keyed, went to 16
-bones), and its last window (32 pieces, 81% keyed) tried 8 and 16 bones for nothing; the cow at 4%
-of its diagonal (90 pieces, 86% keyed) is half the size with 16 bones."""
+motion). Without this rule the chicken at tol 0.1 was 4% smaller at twice the encode time (one
+window of 51 pieces, 50% keyed, went to 16 bones), and its last window (32 pieces, 81% keyed)
+tried 8 and 16 bones for nothing; the cow at 4% of its diagonal (90 pieces, 86% keyed) is half the
+size with 16 bones."""
 
 
 def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, first_frame: int, zstd_level: int,
-                 best: EncodedWindow, piece_key_count: int, label_graph: LabelGraph | None) -> EncodedWindow:
+                 best: EncodedWindow, piece_key_count: int, label_graph: LabelGraph | None,
+                 search: BoneSearch = BONE_SEARCH, tried: dict[int, EncodedWindow | None] | None = None) -> EncodedWindow:
     """``best`` or a bone basis of the window (:mod:`rtcodec.rt.skinning`: a few pieces with a key
     every frame, most vertices small and blended between two of them) that decodes within tol and
     has a smaller :func:`rate_distortion` product.
 
     Tried in windows of :data:`BONE_MIN_FRAMES` or more whose pieces key at least
-    :data:`BONE_MIN_KEY_SHARE` of their frames, with the bone
-    counts of :data:`BONE_COUNTS` below a quarter of the pieces whose keys (one per bone and frame)
-    are no more than the pieces': the largest first (it won wherever bones won on the chicken and
-    the cow), then smaller ones while each beats the window kept so far. Same chunks, same decoder:
-    only the encoder chooses differently. ``piece_key_count``: the pieces' keys when held (``best``
-    may hold linear keys, fewer)."""
+    :data:`BONE_MIN_KEY_SHARE` of their frames, with the counts of ``search`` (:class:`BoneSearch`)
+    whose keys (one per bone and frame) are no more than the pieces': the largest first (it won
+    wherever bones won on the chicken and the cow), then smaller ones while each beats the window
+    kept so far. Same chunks, same decoder: only the encoder chooses differently.
+    ``piece_key_count``: the pieces' keys when held (``best`` may hold linear keys, fewer).
+    ``tried``: bone windows by count, filled and reused (they do not depend on the pieces, so a fit
+    search's two candidates share them)."""
     frame_count, vertex_count = frames.shape[:2]
     piece_count = best.piece_count
     if frame_count < BONE_MIN_FRAMES or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
-    counts = [b for b in BONE_COUNTS if b * frame_count <= piece_key_count and 4 * b < piece_count and b <= vertex_count // 4]
+    tried = {} if tried is None else tried
+    counts = [b for b in search.counts
+              if b * frame_count <= piece_key_count and search.pieces_per_bone * b < piece_count and b <= vertex_count // 4]
     for bone_count in reversed(counts):
-        basis, references = bone_basis(fit_bones(frames, base, bone_count), frames, base, budget.fit)
-        window, _ = _written(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph, references)
-        if not _within_tol(window, budget) or rate_distortion(window) >= rate_distortion(best):
+        if bone_count not in tried:
+            tried[bone_count] = _bones(frames, base, faces, budget, first_frame, zstd_level, label_graph, bone_count, search.scales)
+        window = tried[bone_count]
+        if window is None or rate_distortion(window) >= rate_distortion(best):
+            break
+        best = window
+    return best
+
+
+def _bones(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, first_frame: int, zstd_level: int,
+           label_graph: LabelGraph | None, bone_count: int, scales: tuple[float, ...]) -> EncodedWindow | None:
+    """The window of ``bone_count`` bones quantised at ``scales`` in turn, while each is within tol
+    and has a smaller :func:`rate_distortion` than the one before: the last of those, or None if
+    the first is not within tol."""
+    fit = fit_bones(frames, base, bone_count)
+    best = None
+    for scale in scales:
+        bone_budget = coarser_transforms(budget, scale)
+        basis, references = bone_basis(fit, frames, base, bone_budget.fit)
+        window, _ = _written(basis, frames, base, bone_budget, faces, first_frame, zstd_level, label_graph, references)
+        if not _within_tol(window, budget) or (best is not None and rate_distortion(window) >= rate_distortion(best)):
             break
         best = window
     return best

@@ -324,8 +324,8 @@ BONE_SEARCH = BoneSearch(counts=(8, 16, 32, 64), pieces_per_bone=4, scales=(1.0,
 BONE_SEARCH_THOROUGH = BoneSearch(counts=(8, 12, 16, 24, 32, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0))
 """The bones of a window whose fit is searched (short streams, :func:`encode_window`'s
 ``fixed_size``). Bone transforms, keyed every frame, are most of a bone window, and the small
-vertices they predict correct what coarser steps add: on the cow (`/tmp/rd_s28.json` against
-`/tmp/rd_s25.json`) the rates at KG 1 / 2 / 5 fell by 20 / 12 / 12%. The chicken at tol 0.01 would
+vertices they predict correct what coarser steps add: on the cow the rates at KG 1 / 2 / 5 fell
+by 20 / 12 / 12% (docs/RESULTS.md, "Session 8"). The chicken at tol 0.01 would
 be 6.6% smaller for 30-40% more encode time (12 bones won its first window), which its encode-time
 target does not allow."""
 BONE_MIN_FRAMES = 64

@@ -4,6 +4,7 @@ encoder keeping them where they are smaller."""
 from __future__ import annotations
 
 import io
+import struct
 
 import numpy as np
 import pytest
@@ -281,3 +282,25 @@ def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
             assert searched.e2 < plain.e2  # the finer fit's error is lower, and at this price it wins
         if searched.table_chunk == plain.table_chunk:
             assert searched.size == plain.size
+
+
+def test_a_searched_window_may_keep_coarser_bone_transforms():
+    """With a fit search (``fixed_size``), encode_window keeps a bone window whose transforms are
+    quantised at a coarser scale of BONE_SEARCH_THOROUGH where that wins (the soft tube at 0.2% of its
+    diagonal); its translation step is that scale times the budget's, its decode within tol. Without
+    the search the step is the budget's."""
+    from rtcodec.format.framing import parse_chunk
+    from rtcodec.rt.quantize import SQRT3
+    from rtcodec.stream.encoder import BONE_SEARCH_THOROUGH, encode_window
+
+    base, faces, frames = _soft_tube(64)
+    tol = 0.002 * metrics.bbox_diagonal(base)
+    budget = split_budget(tol, "max", float(np.abs(frames).max()))
+    steps = {}
+    for fixed_size in (None, 0.0):
+        window = encode_window(frames, base, faces, tol, "max", "grow", fixed_size=fixed_size)
+        assert window.max_error <= tol
+        qt = struct.unpack_from("<d", parse_chunk(window.table_chunk).data(), 8)[0]
+        steps[fixed_size] = qt / (budget.transform_quantisation / SQRT3)
+    assert steps[None] == pytest.approx(1.0)
+    assert any(steps[0.0] == pytest.approx(scale) for scale in BONE_SEARCH_THOROUGH.scales[1:])

@@ -8,6 +8,8 @@ import struct
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import rtcodec
 from rtcodec import metrics
@@ -19,19 +21,20 @@ from rtcodec.samples import _tube
 from rtcodec.stream.encoder import decode_window_chunks, window_chunks
 
 
-def _soft_tube(frame_count: int = 40):
+def _soft_tube(frame_count: int = 40, ring_count: int = 30, side_count: int = 12, amplitude: float = 1.0, falloff: float = 0.22):
     """A tube along z skinned to three bones whose weights fade smoothly along it (no part rigid
     but the ends), the middle and top bones swinging about x and y: soft motion everywhere."""
-    base, faces = _tube(ring_count=30, side_count=12)
+    base, faces = _tube(ring_count=ring_count, side_count=side_count)
     length = base[:, 2].max()
     centres = np.array([0.0, 0.5, 1.0]) * length
-    weights = np.exp(-(((base[:, 2, None] - centres[None]) / (0.22 * length)) ** 2))
+    weights = np.exp(-(((base[:, 2, None] - centres[None]) / (falloff * length)) ** 2))
     weights /= weights.sum(axis=1, keepdims=True)
     phase = np.linspace(0.0, 2.0 * np.pi, frame_count)
     frames = []
     for t in phase:
         moved = []
-        for bone, (ax, ay) in enumerate([(0.0, 0.0), (0.35 * np.sin(t), 0.2 * np.cos(t)), (0.7 * np.sin(t), -0.4 * np.sin(2 * t))]):
+        swings = amplitude * np.array([(0.0, 0.0), (0.35 * np.sin(t), 0.2 * np.cos(t)), (0.7 * np.sin(t), -0.4 * np.sin(2 * t))])
+        for bone, (ax, ay) in enumerate(swings):
             rotation = rotation_matrices(np.array([ax, ay, 0.0]))
             pivot = np.array([0.0, 0.0, centres[bone] - 0.25 * length * (bone > 0)])
             moved.append((base - pivot) @ rotation.T + pivot + [0.0, 0.05 * np.sin(t) * bone, 0.0])
@@ -304,3 +307,28 @@ def test_a_searched_window_may_keep_coarser_bone_transforms():
         steps[fixed_size] = qt / (budget.transform_quantisation / SQRT3)
     assert steps[None] == pytest.approx(1.0)
     assert any(steps[0.0] == pytest.approx(scale) for scale in BONE_SEARCH_THOROUGH.scales[1:])
+
+
+@settings(max_examples=max(5, settings().max_examples // 2))
+@given(
+    rings=st.integers(8, 20), sides=st.integers(5, 10), frame_count=st.integers(64, 70),
+    amplitude=st.floats(0.1, 1.5), falloff=st.floats(0.1, 0.4), noise=st.sampled_from([0.0, 1e-4, 3e-3]),
+    relative_tol=st.sampled_from([1e-3, 3e-3, 1e-2, 3e-2]), seed=st.integers(0, 2**16),
+)
+def test_thorough_bone_windows_keep_tol(rings, sides, frame_count, amplitude, falloff, noise, relative_tol, seed):
+    """Random soft bending, the thorough bone search forced (against a huge window of 400 pieces,
+    so every count up to a quarter of the vertices is tried, at every scale): whatever it keeps
+    decodes within tol at every vertex of every frame (recomputed here from its chunks)."""
+    from rtcodec.stream.encoder import BONE_SEARCH_THOROUGH, EncodedWindow, _bone_window
+
+    base, faces, frames = _soft_tube(frame_count, rings, sides, amplitude, falloff)
+    frames = frames + np.random.default_rng(seed).normal(size=frames.shape) * noise * base[:, 2].max()
+    tol = relative_tol * metrics.bbox_diagonal(base)
+    budget = split_budget(tol, "max", float(np.abs(frames).max()))
+    pieces = EncodedWindow(b"x" * 10**7, b"", b"", 400, 0, 400 * frame_count, 0.0, 1.0, 0, frame_count)
+    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None, BONE_SEARCH_THOROUGH)
+    assert chosen is not pieces  # a 10 MB window always loses
+    decoded = decode_window_chunks((chosen.label_chunk, chosen.table_chunk, chosen.small_chunk), base, base.shape[0])
+    errors = np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))
+    assert errors.max() <= tol
+    assert chosen.max_error == pytest.approx(float(errors.max()), rel=1e-6, abs=1e-12)

@@ -91,13 +91,18 @@ def noisy_sheet(frame_count: int, seed: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
+def _strip() -> tuple[np.ndarray, list[list[int]]]:
+    """A flat 2 x 11 strip along x: vertices ``2 i`` (y = 0) and ``2 i + 1`` (y = 1) at x = i, 20 faces."""
+    xs = np.arange(11, dtype=np.float64)
+    base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
+    return base, [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)]
+
+
 def bending_strip(frame_count: int) -> rtcodec.Animation:
     """A 2 x 11 strip (22 vertices, 20 faces): its ends turn apart as two rigid bars; the vertices
     between follow both in proportion (skin over a joint), so they are small vertices blended
     between the two bars' motions."""
-    xs = np.arange(11, dtype=np.float64)
-    base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
-    faces = [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)]
+    base, faces = _strip()
     share = np.clip((base[:, 0] - 3) / 4, 0, 1)[:, None]
     frames = []
     for f in range(frame_count):
@@ -111,9 +116,7 @@ def hinged_bars(frame_count: int, seed: int = 3) -> rtcodec.Animation:
     """The 2 x 11 strip cut into two rigid bars that turn apart while both follow one seeded random
     walk: their translation residuals agree, so the right bar's are stored as differences to the
     left bar's (RTTC translation references, spec 4.5)."""
-    xs = np.arange(11, dtype=np.float64)
-    base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
-    faces = [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)]
+    base, faces = _strip()
     right = base[:, 0] >= 5.5
     walk = np.cumsum(np.random.default_rng(seed).normal(0, 0.3, size=(frame_count, 3)), axis=0)
     frames = []

@@ -29,6 +29,7 @@ exactly.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,7 @@ from .basis import RigidBasis, rotation_vectors
 from .kabsch import fit_rigid, proper_rotations
 from .quantize import piece_pivots
 
-__all__ = ["BoneFit", "bone_basis", "fit_bones"]
+__all__ = ["BoneFit", "bone_basis", "bone_bases", "fit_bones"]
 
 _PROBE_FRAME_COUNT = 12
 _KMEANS_ROUNDS = 12
@@ -264,9 +265,15 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     ``fit_tol`` at every frame; the others are small vertices. Pieces are numbered in order of their
     first member (labels then read as runs).
     """
+    return next(bone_bases(fit, frames, base, (fit_tol,)))
+
+
+def bone_bases(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tols: Iterable[float]
+               ) -> Iterator[tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    """:func:`bone_basis` for each of ``fit_tols`` in turn, lazily: the anchors and the weighing
+    again, which do not depend on the tolerance, are done once."""
     frames = np.asarray(frames, dtype=np.float64)
-    f, n = frames.shape[:2]
-    everyone = np.arange(n)
+    n = frames.shape[1]
     by_vertex = _by_vertex(frames)
     single = fit.single_errors if fit.single_errors is not None else _assign(by_vertex, base, fit.rotations, fit.translations)[3]
     anchors = np.full(fit.bone_count, -1, dtype=np.int64)
@@ -278,7 +285,17 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     first, second, steps, _ = _assign(by_vertex, base, fit.rotations, translations)
     first[anchors], second[anchors], steps[anchors] = np.arange(fit.bone_count), -1, BLEND_STEPS
     fit = BoneFit(fit.rotations, translations, first, second, steps)
-    worst_single = np.max(np.sum((_moved(fit, base, everyone, first) - frames) ** 2, axis=2), axis=0)
+    worst_single = np.max(np.sum((_moved(fit, base, np.arange(n), first) - frames) ** 2, axis=2), axis=0)
+    for fit_tol in fit_tols:
+        yield _split_members(fit, frames, base, anchors, worst_single, fit_tol)
+
+
+def _split_members(fit: BoneFit, frames: np.ndarray, base: np.ndarray, anchors: np.ndarray, worst_single: np.ndarray, fit_tol: float
+                   ) -> tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The anchored ``fit`` as :func:`bone_basis` returns it, members within ``fit_tol``
+    (``worst_single``: each vertex's largest squared error under its first bone alone)."""
+    f = frames.shape[0]
+    first, second, steps = fit.first, fit.second, fit.steps
     members = np.where((second < 0) & (worst_single <= fit_tol * fit_tol), first, -1)
     members[anchors] = np.arange(fit.bone_count)
     first_member = np.array([np.flatnonzero(members == bone)[0] for bone in range(fit.bone_count)])
@@ -291,7 +308,7 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     pivots = piece_pivots(base, labels, p)
     rotations = fit.rotations[:, order]  # (F, P, 3, 3)
     # R b + t = R (b - c) + c + t' with t' = R c + t - c
-    piece_translations = np.einsum("fpij,pj->fpi", rotations, pivots) + translations[:, order] - pivots[None]
+    piece_translations = np.einsum("fpij,pj->fpi", rotations, pivots) + fit.translations[:, order] - pivots[None]
     small = np.flatnonzero(~is_member).astype(np.int32)
     basis = RigidBasis(
         base=base,

@@ -57,7 +57,7 @@ from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, coarser_transforms, quantise_basis, split_budget
-from ..rt.skinning import bone_basis, fit_bones
+from ..rt.skinning import bone_bases, fit_bones
 from .labels import label_chunk, read_label_chunk
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
@@ -378,11 +378,10 @@ def _bones(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudget, fir
     """The window of ``bone_count`` bones quantised at ``scales`` in turn, while each is within tol
     and has a smaller :func:`rate_distortion` than the one before: the last of those, or None if
     the first is not within tol."""
-    fit = fit_bones(frames, base, bone_count)
+    bone_budgets = [coarser_transforms(budget, scale) for scale in scales]
+    bases = bone_bases(fit_bones(frames, base, bone_count), frames, base, [b.fit for b in bone_budgets])
     best = None
-    for scale in scales:
-        bone_budget = coarser_transforms(budget, scale)
-        basis, references = bone_basis(fit, frames, base, bone_budget.fit)
+    for bone_budget, (basis, references) in zip(bone_budgets, bases):
         window, _ = _written(basis, frames, base, bone_budget, faces, first_frame, zstd_level, label_graph, references)
         if not _within_tol(window, budget) or (best is not None and rate_distortion(window) >= rate_distortion(best)):
             break

@@ -184,16 +184,40 @@ def test_metadata_round_trips(animation):
     assert rtcodec.decode(data).metadata["name"] == "bodies"
 
 
-def test_recommended_smoothing_keeps_tol(animation):
-    """HEAD's recommendation is measured over every frame: default decoding stays within tol."""
+def _recommendation_checked(animation, data, tol):
+    """HEAD's (sigma, tau), checked against every candidate decoded here: within tol, and the
+    least squared error of those within tol (no smoothing among them)."""
+    from rtcodec.stream.smoothing_check import SMOOTHING_CANDIDATES
+
+    header = rtcodec.open(io.BytesIO(data)).info.header
+    errors = {}
+    for sigma, tau in ((0, 0),) + SMOOTHING_CANDIDATES:
+        decoded = rtcodec.decode(data, sigma=sigma, tau=tau) if tau or sigma else rtcodec.decode(data, smooth=False)
+        diff = decoded.vertices.astype(np.float64) - animation.vertices
+        if metrics.max_error(animation.vertices, decoded.vertices) <= tol:
+            errors[(sigma, tau)] = float(np.sum(diff * diff))
+    chosen = (header.sigma, header.tau)
+    assert chosen in errors  # within tol
+    assert errors[chosen] <= min(errors.values()) * (1 + 1e-9)
+    assert metrics.max_error(animation.vertices, rtcodec.decode(data).vertices) <= tol  # the default decode
+    return chosen
+
+
+def test_recommended_smoothing_keeps_tol_and_is_the_closest(animation):
+    """HEAD's recommendation is measured over every frame: default decoding stays within tol, and
+    no other candidate that keeps tol is nearer the input."""
     for tol in (0.05, 0.5):
         data = rtcodec.encode(animation, tol=tol, mesh_codec="raw", window=4)  # several windows
-        header = rtcodec.open(io.BytesIO(data)).info.header
-        smoothed = rtcodec.decode(data).vertices  # smoothing as HEAD recommends
-        assert metrics.max_error(animation.vertices, smoothed) <= tol
-        if tol == 0.5:
-            assert header.tau > 0  # coarse: there is room to smooth
+        _recommendation_checked(animation, data, tol)
 
+
+def test_recommended_smoothing_is_chosen_where_it_brings_frames_nearer():
+    from rtcodec.samples import sample_animation
+
+    sample = sample_animation()
+    tol = 0.1 * metrics.bbox_diagonal(sample.vertices[0])
+    data = rtcodec.encode(sample, tol=tol, window=64)  # two windows: smoothed across their border
+    assert _recommendation_checked(sample, data, tol) != (0, 0)
 
 
 def test_small_vertices_predicted_by_reference_pieces():

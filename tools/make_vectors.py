@@ -192,8 +192,10 @@ def vectors() -> list[Vector]:
                expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
         Vector("translation-references", "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",
                hinged_bars(8), 0.01, raw, expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0}),
-        Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window", two_bodies(7), 0.01, dict(raw, window=3), streamed=True,
-               expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3}),
+        Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window; "
+               "HEAD recommends sigma 1, tau 7 (set by the writer, not measured), so smoothed_vertices are smoothed across window borders and at the stream's end",
+               two_bodies(7), 0.01, dict(raw, window=3, smoothing=(1, 7)), streamed=True,
+               expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3, ("HEAD", "sigma"): 1, ("HEAD", "tau"): 7}),
     ]
 
 

@@ -118,7 +118,7 @@ def demo_main(args: argparse.Namespace) -> int:
         ("tolerance", f"{result['tol']:.6g} ({args.metric})" + (f" = {100 * tol:g}% of the diagonal" if relative else "")),
         (f"{'max' if args.metric == 'max' else 'L2 (e2)'} error, unsmoothed", f"{measured:.6g}   {verdict}"),
         ("max error, default decode", f"{result['smoothed_max_error']:.6g}   (smoothing sigma {result['smoothing'][0]}, tau {result['smoothing'][1]}: "
-         "the strongest the encoder measured to keep tol)"),
+         "the encoder's pick: within tol and nearest the input)"),
         ("pieces", f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% of RTs kept"),
         ("encode time", f"{result['encode_seconds']:.2f} s"),
         ("decode speed", f"{result['decode_frames_per_second']:.0f} frames/s (unsmoothed, whole file: base mesh included)"),

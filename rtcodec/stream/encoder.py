@@ -504,8 +504,9 @@ class Encoder:
         smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then
             every candidate is checked on the decoded stream (see
             :mod:`.smoothing_check`): HEAD, written with the first window, holds
-            the strongest candidate not failed by then; ``final_smoothing`` after
-            :meth:`finish` is the one that held over the whole stream, and
+            the candidate nearest the input among those not failed by then;
+            ``final_smoothing`` after :meth:`finish` is the nearest of those that
+            held over the whole stream, and
             :func:`rtcodec.encode_to` rewrites HEAD with it when the sink can seek.
     """
 

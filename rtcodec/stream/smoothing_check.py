@@ -1,12 +1,18 @@
-"""Which smoothing keeps the error promise: checked on the decoded stream as it is written.
+"""Which smoothing to recommend: checked on the decoded stream as it is written.
 
 The encoder pushes every decoded frame (exactly what a decoder outputs, unsmoothed)
 and the matching original frame. One :class:`~rtcodec.rt.smooth.StreamingSmoother`
 per candidate (sigma, tau) smooths the decoded stream as a decoder would, across
 window borders, and each smoothed frame is compared with its original. A
 candidate fails at the first frame beyond ``tol`` (metric max) or, for l2, when
-the mean over all frames of the per-frame RMSE exceeds ``tol``. Memory: each
-candidate keeps ``2 tau + 1`` frames; originals are kept for the largest tau.
+the mean over all frames of the per-frame RMSE exceeds ``tol``. Of the candidates
+that keep ``tol``, and no smoothing (0, 0), which the encoder's bound already
+keeps, the recommendation is the one whose output is closest to the original: the
+least sum over frames and vertices of the squared error (the quantity behind the
+KG error and the SNR). Stronger smoothing hides piece seams but shrinks the mesh
+and lags its motion; it is chosen only where it also brings the frames nearer the
+input. Memory: each candidate keeps ``2 tau + 1`` frames; originals are kept for
+the largest tau.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ from ..rt.smooth import StreamingSmoother
 __all__ = ["SMOOTHING_CANDIDATES", "SmoothingCheck"]
 
 SMOOTHING_CANDIDATES = ((1, 7), (1, 5), (1, 3), (1, 2), (1, 1), (0, 3), (0, 1))
-"""(sigma, tau) pairs tried for HEAD's recommendation, strongest first."""
+"""(sigma, tau) pairs tried for HEAD's recommendation besides none, strongest first."""
+
+NO_SMOOTHING = (0, 0)
 
 
 class SmoothingCheck:
@@ -27,23 +35,26 @@ class SmoothingCheck:
         self.metric = metric
         enabled = tol > 0
         self._candidates = [
-            dict(smoothing=pair, smoother=StreamingSmoother(base, faces, sigma=pair[0], tau=pair[1], frame_count=None), ok=enabled, emitted=0, rmse_sum=0.0)
+            dict(smoothing=pair, smoother=StreamingSmoother(base, faces, sigma=pair[0], tau=pair[1], frame_count=None),
+                 ok=enabled, emitted=0, rmse_sum=0.0, squared_sum=0.0)
             for pair in SMOOTHING_CANDIDATES
         ] if enabled else []
+        self._unsmoothed_squared_sum = 0.0
         self._originals: dict[int, np.ndarray] = {}
         self._pushed = 0
 
     def _compare(self, candidate: dict, smoothed: list[np.ndarray]) -> None:
         for frame in smoothed:
             original = self._originals[candidate["emitted"]]
-            errors = np.sqrt(np.sum((frame.astype(np.float64) - original) ** 2, axis=1))
+            squared = np.sum((frame.astype(np.float64) - original) ** 2, axis=1)
             candidate["emitted"] += 1
+            candidate["squared_sum"] += float(squared.sum())
             if self.metric == "max":
-                if errors.max() > self.tol:
+                if np.sqrt(squared.max()) > self.tol:
                     candidate["ok"] = False
                     return
             else:
-                candidate["rmse_sum"] += float(np.sqrt(np.mean(errors**2)))
+                candidate["rmse_sum"] += float(np.sqrt(np.mean(squared)))
 
     def _forget_old_originals(self) -> None:
         live = [c["emitted"] for c in self._candidates if c["ok"]]
@@ -53,29 +64,36 @@ class SmoothingCheck:
 
     def push(self, decoded: np.ndarray, original: np.ndarray) -> None:
         """The next decoded frame (float32, unsmoothed) and its original."""
-        self._originals[self._pushed] = np.asarray(original, dtype=np.float64)
+        original = np.asarray(original, dtype=np.float64)
+        self._originals[self._pushed] = original
         self._pushed += 1
+        if self._candidates:
+            self._unsmoothed_squared_sum += float(np.sum((decoded.astype(np.float64) - original) ** 2))
         for candidate in self._candidates:
             if candidate["ok"]:
                 self._compare(candidate, candidate["smoother"].push(decoded))
         self._forget_old_originals()
 
+    def _closest(self, candidates: list[dict]) -> tuple[int, int]:
+        """The smoothing with the least squared error per frame checked, no smoothing on ties."""
+        best, best_error = NO_SMOOTHING, self._unsmoothed_squared_sum / max(self._pushed, 1)
+        for candidate in candidates:
+            error = candidate["squared_sum"] / max(candidate["emitted"], 1)
+            if error < best_error:
+                best, best_error = candidate["smoothing"], error
+        return best
+
     def provisional(self) -> tuple[int, int]:
-        """The strongest candidate not failed by the frames pushed so far (its last tau frames unchecked)."""
-        for candidate in self._candidates:
-            if candidate["ok"] and (self.metric == "max" or candidate["rmse_sum"] <= self.tol * max(candidate["emitted"], 1)):
-                return candidate["smoothing"]
-        return 0, 0
+        """The closest candidate not failed by the frames pushed so far (its last tau frames unchecked)."""
+        return self._closest([c for c in self._candidates if c["ok"] and c["emitted"] > 0 and (
+            self.metric == "max" or c["rmse_sum"] <= self.tol * c["emitted"])])
 
     def finish(self) -> tuple[int, int]:
-        """Flush every candidate; return the strongest that kept ``tol`` over the whole stream."""
+        """Flush every candidate; return the closest of those that kept ``tol`` over the whole stream."""
         for candidate in self._candidates:
             if candidate["ok"]:
                 self._compare(candidate, candidate["smoother"].finish())
                 if self.metric == "l2" and candidate["rmse_sum"] / max(candidate["emitted"], 1) > self.tol:
                     candidate["ok"] = False
         self._originals.clear()
-        for candidate in self._candidates:
-            if candidate["ok"]:
-                return candidate["smoothing"]
-        return 0, 0
+        return self._closest([c for c in self._candidates if c["ok"]])

@@ -184,22 +184,23 @@ def test_metadata_round_trips(animation):
     assert rtcodec.decode(data).metadata["name"] == "bodies"
 
 
-def _recommendation_checked(animation, data, tol):
-    """HEAD's (sigma, tau), checked against every candidate decoded here: within tol, and the
-    least squared error of those within tol (no smoothing among them)."""
+def _recommendation_checked(animation, data, tol, metric="max"):
+    """HEAD's (sigma, tau), checked against every candidate decoded here: within tol (for
+    ``metric``), and the least squared error of those within tol (no smoothing among them)."""
     from rtcodec.stream.smoothing_check import SMOOTHING_CANDIDATES
 
+    error_of = metrics.max_error if metric == "max" else metrics.e2_error
     header = rtcodec.open(io.BytesIO(data)).info.header
     errors = {}
     for sigma, tau in ((0, 0),) + SMOOTHING_CANDIDATES:
         decoded = rtcodec.decode(data, sigma=sigma, tau=tau) if tau or sigma else rtcodec.decode(data, smooth=False)
         diff = decoded.vertices.astype(np.float64) - animation.vertices
-        if metrics.max_error(animation.vertices, decoded.vertices) <= tol:
+        if error_of(animation.vertices, decoded.vertices) <= tol:
             errors[(sigma, tau)] = float(np.sum(diff * diff))
     chosen = (header.sigma, header.tau)
     assert chosen in errors  # within tol
     assert errors[chosen] <= min(errors.values()) * (1 + 1e-9)
-    assert metrics.max_error(animation.vertices, rtcodec.decode(data).vertices) <= tol  # the default decode
+    assert error_of(animation.vertices, rtcodec.decode(data).vertices) <= tol  # the default decode
     return chosen
 
 
@@ -211,13 +212,14 @@ def test_recommended_smoothing_keeps_tol_and_is_the_closest(animation):
         _recommendation_checked(animation, data, tol)
 
 
-def test_recommended_smoothing_is_chosen_where_it_brings_frames_nearer():
+@pytest.mark.parametrize("metric", ["max", "l2"])
+def test_recommended_smoothing_is_chosen_where_it_brings_frames_nearer(metric):
     from rtcodec.samples import sample_animation
 
     sample = sample_animation()
     tol = 0.1 * metrics.bbox_diagonal(sample.vertices[0])
-    data = rtcodec.encode(sample, tol=tol, window=64)  # two windows: smoothed across their border
-    assert _recommendation_checked(sample, data, tol) != (0, 0)
+    data = rtcodec.encode(sample, tol=tol, metric=metric, window=64)  # two windows: smoothed across their border
+    assert _recommendation_checked(sample, data, tol, metric) != (0, 0)
 
 
 def test_small_vertices_predicted_by_reference_pieces():

@@ -224,7 +224,7 @@ def test_transform_table_without_pieces():
     assert parsed.piece_count == 0 and parsed.key_count == 0
 
 
-@pytest.mark.parametrize("coding, step, references", [(0, 0.001, [1, -1, 0]), (1, 0.0, [-1, -1, -1])])
+@pytest.mark.parametrize("coding, step, references", [(0, 0.001, [1, -1, 0]), (1, 0.0, [-1, -1, -1]), (2, 0.001, [1, -1, 0])])
 def test_small_table_round_trip(coding, step, references):
     rng = np.random.default_rng(2)
     ints = rng.integers(-300, 300, size=(4, 3, 3))
@@ -255,6 +255,57 @@ def test_small_table_rows_are_a_changed_bitmap_then_varints():
     row1 = bytes([0b100]) + bytes([0, 0, 6])  # vertex 2: z delta 3
     assert payload == head + row0 + row1
     np.testing.assert_array_equal(SmallTable.from_payload(payload, 3, 2, 1).ints, ints)
+
+
+def _sections_payload(predictors: bytes, bitmaps: bytes, deltas: bytes, small_count: int, frame_count: int, step: float = 0.5) -> bytes:
+    """A SMAL coding 2 payload built by hand (spec 4.6.1) from the three sections' decoded bytes."""
+    import struct
+
+    import zstandard
+
+    frames = [zstandard.ZstdCompressor(write_content_size=True).compress(part) for part in (predictors, bitmaps, deltas)]
+    return struct.pack("<BIId", 2, small_count, frame_count, step) + struct.pack("<III", *map(len, frames)) + b"".join(frames)
+
+
+_SECTIONS_EXAMPLE = dict(  # the values of the bitmap-then-varints example above
+    predictors=bytes([1, 0, 1, 0]) + bytes([1, 0, 0, 0]) + bytes([1, 0, 0, 0]),
+    bitmaps=bytes([0b101, 0b100]),
+    deltas=bytes([2, 0, 0, 1, 0, 4]) + bytes([0, 0, 6]),
+)
+
+
+def test_small_table_sections_hold_the_same_rows_in_three_zstd_frames():
+    """spec 4.6.1: coding 2 is coding 0's predictors, bitmaps and deltas, each kind in its own zstd frame."""
+    ints = np.array([[[1, 0, 0], [0, 0, 0], [0, -1, 2]], [[1, 0, 0], [0, 0, 0], [0, -1, 5]]])
+    by_hand = _sections_payload(**_SECTIONS_EXAMPLE, small_count=3, frame_count=2)
+    parsed = SmallTable.from_payload(by_hand, 3, 2, 1)
+    assert parsed.coding == 2
+    np.testing.assert_array_equal(parsed.ints, ints)
+    np.testing.assert_array_equal(parsed.references, [-1, 0, -1])
+    written = SmallTable(2, 0.5, np.array([-1, 0, -1], dtype=np.int32), ints).to_payload()
+    np.testing.assert_array_equal(SmallTable.from_payload(written, 3, 2, 1).ints, ints)
+
+
+@pytest.mark.parametrize("damage", ["bitmaps short", "bitmaps long", "deltas left over", "deltas short", "predictors short", "sizes", "not zstd"])
+def test_small_table_sections_are_checked(damage):
+    parts = dict(_SECTIONS_EXAMPLE)
+    if damage == "bitmaps short":
+        parts["bitmaps"] = parts["bitmaps"][:1]
+    elif damage == "bitmaps long":
+        parts["bitmaps"] += b"\x00"
+    elif damage == "deltas left over":
+        parts["deltas"] += b"\x00"
+    elif damage == "deltas short":
+        parts["deltas"] = parts["deltas"][:-1]
+    elif damage == "predictors short":
+        parts["predictors"] = parts["predictors"][:-1]
+    payload = _sections_payload(**parts, small_count=3, frame_count=2)
+    if damage == "sizes":
+        payload = payload[:17] + (int.from_bytes(payload[17:21], "little") + 1).to_bytes(4, "little") + payload[21:]
+    elif damage == "not zstd":
+        payload = payload[:29] + b"\x00" * (len(payload) - 29)
+    with pytest.raises(CorruptDataError):
+        SmallTable.from_payload(payload, 3, 2, 1)
 
 
 def test_exact_small_vertices_have_no_reference_piece():
@@ -288,8 +339,8 @@ def test_end_round_trip():
 
 def test_file_header_round_trip():
     header = build_file_header()
-    assert header == MAGIC + b"\x01\x00\x02\x00" and len(header) == FILE_HEADER_SIZE
-    assert parse_file_header(header) == (1, 2)
+    assert header == MAGIC + b"\x01\x00\x03\x00" and len(header) == FILE_HEADER_SIZE
+    assert parse_file_header(header) == (1, 3)
     assert parse_file_header(build_file_header(1, 7)) == (1, 7)
     with pytest.raises(UnsupportedVersionError):
         parse_file_header(build_file_header(2, 0))

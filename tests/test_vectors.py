@@ -2,7 +2,7 @@
 
 The vectors are written only by ``tools/make_vectors.py``; these tests only read them. Those of
 ``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), ``v1.1/`` the 1.1 writer's
-(RTTB tables), frozen: they decode too.
+(RTTB tables), ``v1.2/`` the 1.2 writer's (SMAL coding 0 only), frozen: they decode too.
 """
 
 from __future__ import annotations
@@ -19,10 +19,12 @@ VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
 VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb"))
 V1_0_PATHS = sorted((VECTOR_DIR / "v1.0").glob("*.rtb"))
 V1_1_PATHS = sorted((VECTOR_DIR / "v1.1").glob("*.rtb"))
+V1_2_PATHS = sorted((VECTOR_DIR / "v1.2").glob("*.rtb"))
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
     "small-vertices",
+    "small-vertices-sections",
     "blended-skin",
     "lossless",
     "two-windows",
@@ -44,16 +46,17 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
-    assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins", "translation-references"}
-    assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES - {"translation-references"}
-    assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS + V1_1_PATHS)
+    assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
+    assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES - {"translation-references", "small-vertices-sections"}
+    assert {p.stem for p in V1_2_PATHS} == EXPECTED_NAMES - {"small-vertices-sections"}
+    assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS + V1_1_PATHS + V1_2_PATHS)
 
 
 def test_versions_and_chunk_kinds():
-    """The current vectors are 1.2, use LABM where it is smaller and RTTC tables; the frozen ones
-    are 1.0 with LABL only and 1.1 with RTTB only."""
+    """The current vectors are 1.3, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only, 1.1 with RTTB only and 1.2 with RTTC and SMAL coding 0 or 1."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.2"}
+    assert {info["format_version"] for info in current} == {"1.3"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
@@ -62,6 +65,9 @@ def test_versions_and_chunk_kinds():
     for path in V1_1_PATHS:
         info = rtcodec.inspect(path)
         assert info["format_version"] == "1.1" and "RTTC" not in info["bytes_per_tag"] and "RTTB" in info["bytes_per_tag"]
+    for path in V1_2_PATHS:
+        info = rtcodec.inspect(path)
+        assert info["format_version"] == "1.2" and "RTTC" in info["bytes_per_tag"]
 
 
 def test_a_vector_stores_translation_references():
@@ -70,7 +76,7 @@ def test_a_vector_stores_translation_references():
     assert [w["referenced_pieces"] for w in windows] == [1] and windows[0]["pieces"] == 2
 
 
-@pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS + V1_1_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS + V1_1_PATHS + V1_2_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def vector(request) -> tuple[Path, bytes, dict]:
     path = request.param
     return path, path.read_bytes(), _expected(path)

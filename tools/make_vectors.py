@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 import rtcodec
-from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE
+from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE, SMALL_CODING_SECTIONS
 from rtcodec.format.framing import ChunkParser
 from rtcodec.metrics import e2_error
 
@@ -71,6 +71,28 @@ def two_bodies(frame_count: int) -> rtcodec.Animation:
         moved_b = (b - cb) @ _rotation_x(0.1 * f).T + cb + np.array([0.05 * f, 0.0, 0.02 * f])
         frames.append(np.concatenate([moved_a, moved_b]))
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.concatenate([fa, fb]), fps=24.0)
+
+
+def wandering_sheet(side: int, frame_count: int, wanderer_count: int, seed: int) -> rtcodec.Animation:
+    """A ``side`` x ``side`` grid that rotates rigidly while ``wanderer_count`` of its vertices
+    (seeded) drift away on random walks: many small vertices over many frames."""
+    grid = np.array([[x, y, 0.0] for y in range(side) for x in range(side)], dtype=np.float64)
+    faces = []
+    for y in range(side - 1):
+        for x in range(side - 1):
+            i = side * y + x
+            faces += [[i, i + 1, i + side + 1], [i, i + side + 1, i + side]]
+    rng = np.random.default_rng(seed)
+    wanderers = rng.choice(side * side, wanderer_count, replace=False)
+    drift = np.zeros((wanderer_count, 3))
+    centre = grid.mean(axis=0)
+    frames = []
+    for f in range(frame_count):
+        frame = (grid - centre) @ _rotation_z(0.08 * f).T + centre
+        drift += rng.normal(scale=0.05, size=drift.shape)
+        frame[wanderers] += drift
+        frames.append(frame)
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
 def noisy_sheet(frame_count: int, seed: int) -> rtcodec.Animation:
@@ -175,6 +197,8 @@ def vectors() -> list[Vector]:
                expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0, ("HEAD", "metric"): 0, ("RTTC", "key_interpolation"): 1}),
         Vector("small-vertices", "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)", noisy_sheet(6, seed=7), 0.01, raw,
                expect={("LABL|LABM", "small_count"): 3, ("SMAL", "coding"): 0}),
+        Vector("small-vertices-sections", "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 2, the predictors, bitmaps and deltas in zstd frames of their own (spec 4.6.1)",
+               wandering_sheet(6, 24, 12, seed=3), 0.01, raw, expect={("SMAL", "coding"): 2}),
         Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
                expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1}),
         Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
@@ -290,6 +314,7 @@ _HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<
                 ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
 _LABEL_HEAD_FIELDS = [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")]
 _TABLE_HEAD_FIELDS = [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")]
+_SMAL_SECTION_FIELDS = [("predictors_size", "<I"), ("bitmaps_size", "<I"), ("deltas_size", "<I")]  # coding 2
 _FIXED_PREFIXES = {
     b"LABL": _LABEL_HEAD_FIELDS,
     b"LABM": _LABEL_HEAD_FIELDS,
@@ -331,6 +356,8 @@ def hex_dump(data: bytes) -> str:
         payload_offset = offset + header.header_size
         payload = chunk.data()
         fields = _FIXED_PREFIXES.get(header.tag, [])
+        if header.tag == b"SMAL" and payload[0] == SMALL_CODING_SECTIONS:
+            fields = fields + _SMAL_SECTION_FIELDS
         position = 0
         for name, fmt in fields:
             size = struct.calcsize(fmt)
@@ -349,6 +376,8 @@ def hex_dump(data: bytes) -> str:
                 what = f"JSON {payload.decode('utf-8')}"
             elif header.tag == b"LABM":
                 what = "range-coded labels (spec/rtb-v1.md section 4.4.1)"
+            elif header.tag == b"SMAL" and payload[0] == SMALL_CODING_SECTIONS:
+                what = "three zstd frames: predictors, bitmaps, deltas (spec/rtb-v1.md section 4.6.1)"
             else:
                 what = "packed arrays (spec/rtb-v1.md section 4)"
             lines.append(f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}")
@@ -398,7 +427,8 @@ byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly
 `tests/test_vectors.py` decodes them; `tests/test_corruption.py` truncates and bit-flips them;
 `fuzz/corpus/rtb/` is seeded from them. `v1.0/` holds the same vectors as the version 1.0 writer
 wrote them (LABL labels, minor version 0), `v1.1/` as the 1.1 writer did (LABM where smaller, RTTB
-tables with float64 rotation steps), both frozen.
+tables with float64 rotation steps), `v1.2/` as the 1.2 writer did (RTTC tables, SMAL coding 0 or
+1 only), all frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

@@ -27,14 +27,19 @@ from .constants import (
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     METRIC_CODES,
+    CODEC_RAW,
+    CODEC_ZSTD,
     SMALL_CODING_EXACT,
     SMALL_CODING_QUANTISED,
+    SMALL_CODING_SECTIONS,
     TAG_RTTB,
+    TAG_SMAL,
     TAG_RTTC,
     UNKNOWN_FRAME_COUNT,
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
+from .framing import Chunk, ChunkHeader, PayloadReader
 from .intcode import ByteCursor, pack_uints, pack_varints, read_packed_uints, unpack_uints
 from .limits import Limits
 
@@ -762,6 +767,8 @@ class TransformTable:
 # --- SMAL ---------------------------------------------------------------------
 
 _SMAL = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l)
+_SMAL_SECTIONS = cs.Struct("predictors_size" / cs.Int32ul, "bitmaps_size" / cs.Int32ul, "deltas_size" / cs.Int32ul)
+SMALL_CODINGS = (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT, SMALL_CODING_SECTIONS)
 
 
 @dataclass(frozen=True, eq=False)
@@ -776,7 +783,9 @@ class SmallTable:
     (exact; no references). Stored as frame deltas
     (frame 0 against 0), one row per frame: a bitmap of the small vertices whose
     value changed, then their deltas, so frames decode one at a time and a held
-    vertex costs one bit.
+    vertex costs one bit. coding 2: as coding 0, with the predictors, all the
+    bitmaps and all the deltas in three zstd frames of their own (zstd codes each
+    kind much better alone than interleaved), read side by side.
     """
 
     coding: int
@@ -787,29 +796,26 @@ class SmallTable:
     blend_weights: np.ndarray | None = None  # (S,): weight of references[s] in 1/BLEND_STEPS, 0 without a second
 
     HEADER_SIZE = _SMAL.sizeof()
+    SECTIONS_SIZE = _SMAL_SECTIONS.sizeof()
 
-    def to_payload(self) -> bytes:
+    def to_payload(self, zstd_level: int = 19) -> bytes:
+        """The payload; ``zstd_level`` compresses coding 2's three sections (its chunk is stored raw)."""
         f, s, _ = self.ints.shape
         head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
         delta = self.ints.copy()
         delta[1:] -= self.ints[:-1]
         second = np.full(s, -1, dtype=np.int64) if self.second_references is None else np.asarray(self.second_references, dtype=np.int64)
         weights = np.zeros(s, dtype=np.int64) if self.blend_weights is None else np.asarray(self.blend_weights, dtype=np.int64)
-        parts = [head, pack_uints(np.asarray(self.references, dtype=np.int64) + 1), pack_uints(second + 1), pack_uints(weights)]
-        for row in delta:
-            changed = np.any(row != 0, axis=1)
-            parts.append(np.packbits(changed, bitorder="little").tobytes())
-            parts.append(pack_varints(row[changed].T.ravel()))
-        return b"".join(parts)
-
-    @staticmethod
-    def read_row(source, small_count: int, frame: int, out: np.ndarray) -> None:
-        """Add window frame ``frame``'s deltas to ``out`` (int64 ``(S, 3)``), reading from ``source``
-        (``read_exact``, ``read_varints``: a :class:`ByteCursor` or a chunk's ``PayloadReader``)."""
-        bits = np.unpackbits(np.frombuffer(source.read_exact((small_count + 7) // 8), dtype=np.uint8), bitorder="little", count=small_count)
-        changed = np.flatnonzero(bits)
-        if changed.size:
-            out[changed] += source.read_varints(3 * changed.size, field=f"frame {frame}").reshape(3, -1).T
+        predictors = pack_uints(np.asarray(self.references, dtype=np.int64) + 1) + pack_uints(second + 1) + pack_uints(weights)
+        changed = np.any(delta != 0, axis=2)
+        bitmaps = [np.packbits(row_changed, bitorder="little").tobytes() for row_changed in changed]
+        deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed)]
+        if self.coding != SMALL_CODING_SECTIONS:
+            return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
+        compressor = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True)
+        sections = [compressor.compress(part) for part in (predictors, b"".join(bitmaps), b"".join(deltas))]
+        sizes = _SMAL_SECTIONS.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
+        return b"".join([head, sizes, *sections])
 
     @classmethod
     def parse_header(cls, head: bytes, payload_size: int, small_count: int, frame_count: int) -> tuple[int, float]:
@@ -817,17 +823,20 @@ class SmallTable:
         window's shape and the payload's size bounds; return ``(coding, step)``."""
         name = "SMAL"
         raw = _parse_fixed(_SMAL, head, name)
-        if raw.coding not in (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT):
-            raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0 or 1", found=raw.coding, chunk=name, field="coding"))
+        if raw.coding not in SMALL_CODINGS:
+            raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0, 1 or 2", found=raw.coding, chunk=name, field="coding"))
         if raw.small_count != small_count or raw.frame_count != frame_count:
             raise CorruptDataError(
                 describe("SMAL shape differs from LABL", expected=f"{small_count} small x {frame_count} frames", found=f"{raw.small_count} x {raw.frame_count}", chunk=name, field="small_count")
             )
-        if raw.coding == SMALL_CODING_QUANTISED:
+        if raw.coding != SMALL_CODING_EXACT:
             _finite_positive(raw.step, name, "step")
-        bitmap = (small_count + 7) // 8
-        low = _SMAL.sizeof() + 3 * (1 + small_count) + frame_count * bitmap
-        high = _SMAL.sizeof() + 3 * (1 + 8 * small_count) + frame_count * (bitmap + 30 * small_count)
+        if raw.coding == SMALL_CODING_SECTIONS:
+            low, high = _SMAL.sizeof() + _SMAL_SECTIONS.sizeof(), math.inf  # the sections' sizes are checked as they are opened
+        else:
+            bitmap = (small_count + 7) // 8
+            low = _SMAL.sizeof() + 3 * (1 + small_count) + frame_count * bitmap
+            high = _SMAL.sizeof() + 3 * (1 + 8 * small_count) + frame_count * (bitmap + 30 * small_count)
         if not low <= payload_size <= high:
             raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
         return raw.coding, raw.step
@@ -854,17 +863,96 @@ class SmallTable:
 
     @classmethod
     def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int) -> "SmallTable":
-        coding, step = cls.parse_header(bytes(data[: cls.HEADER_SIZE]), len(data), small_count, frame_count)
-        cursor = ByteCursor(data, "SMAL")
-        cursor.read_exact(cls.HEADER_SIZE)
-        references, second, weights = cls.read_predictors(cursor.read_exact, small_count, piece_count, coding)
-        ints = np.empty((frame_count, small_count, 3), dtype=np.int64)
-        running = np.zeros((small_count, 3), dtype=np.int64)
-        for f in range(frame_count):
-            cls.read_row(cursor, small_count, f, running)
+        reader = SmallReader(_raw_chunk(TAG_SMAL, data, None), small_count, frame_count, piece_count)
+        return cls(reader.coding, reader.step, reader.references, reader.all_ints(), reader.second_references, reader.blend_weights)
+
+
+def _raw_chunk(tag: bytes, data: bytes | memoryview, offset: int | None) -> Chunk:
+    """``data`` as the payload of a raw chunk (no CRC: it is read, never written)."""
+    return Chunk(ChunkHeader(tag, 0, 0, CODEC_RAW, len(data), len(data), 0, offset), data)
+
+
+class SmallRows:
+    """A SMAL chunk's rows in frame order: ``read(frame, out)`` adds the frame's deltas to ``out``
+    (int64 ``(S, 3)``); ``close()`` checks that the values were read to their end. ``bitmaps`` and
+    ``deltas`` are sequential readers (``read_exact``, ``read_varints``): one reader for coding 0,
+    whose rows interleave the two, or coding 2's two sections."""
+
+    def __init__(self, bitmaps, deltas, small_count: int):
+        self._bitmaps, self._deltas, self._small_count = bitmaps, deltas, small_count
+
+    def read(self, frame: int, out: np.ndarray) -> None:
+        bits = np.unpackbits(np.frombuffer(self._bitmaps.read_exact((self._small_count + 7) // 8), dtype=np.uint8), bitorder="little", count=self._small_count)
+        changed = np.flatnonzero(bits)
+        if changed.size:
+            out[changed] += self._deltas.read_varints(3 * changed.size, field=f"frame {frame}").reshape(3, -1).T
+
+    def close(self) -> None:
+        self._bitmaps.close()
+        if self._deltas is not self._bitmaps:
+            self._deltas.close()
+
+
+class SmallReader:
+    """A SMAL chunk opened for reading (spec 4.6): the header and the predictors are read and
+    checked on opening; :meth:`rows` starts a :class:`SmallRows` at frame 0 (each call anew).
+
+    Coding 2's sections are zstd frames read as streams: each frame's declared content size is
+    checked against what the window's shape allows before anything is read from it."""
+
+    def __init__(self, chunk: Chunk, small_count: int, frame_count: int, piece_count: int):
+        self._chunk = chunk
+        self._small_count = small_count
+        self._frame_count = frame_count
+        size = chunk.header.decoded_size
+        reader = chunk.reader()
+        self.coding, self.step = SmallTable.parse_header(reader.read_exact(min(SmallTable.HEADER_SIZE, size)), size, small_count, frame_count)
+        if self.coding == SMALL_CODING_SECTIONS:
+            sizes = _SMAL_SECTIONS.parse(reader.read_exact(SmallTable.SECTIONS_SIZE))
+            start = SmallTable.HEADER_SIZE + SmallTable.SECTIONS_SIZE
+            stored = (sizes.predictors_size, sizes.bitmaps_size, sizes.deltas_size)
+            if start + sum(stored) != size:
+                raise CorruptDataError(describe("SMAL section sizes do not add up to the payload", expected=size - start, found=sum(stored), chunk="SMAL", field="predictors_size", offset=chunk.header.offset))
+            self._section_bounds = np.cumsum((start,) + stored)
+            predictors = self._section(0, 3 * (1 + small_count), 3 * (1 + 8 * small_count))
+            self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(predictors.read_exact, small_count, piece_count, self.coding)
+            predictors.close()
+        else:
+            self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(reader.read_exact, small_count, piece_count, self.coding)
+            self._values_offset = reader.position
+
+    def _section(self, index: int, low: int, high: int) -> PayloadReader:
+        """Coding 2's section ``index`` (0 predictors, 1 bitmaps, 2 deltas) as a stream, its
+        declared content size checked to lie in ``[low, high]``."""
+        names = ("predictors", "bitmaps", "deltas")
+        where = dict(chunk="SMAL", field=f"{names[index]} section", offset=self._chunk.header.offset)
+        payload = memoryview(self._chunk.data())[self._section_bounds[index] : self._section_bounds[index + 1]]
+        try:
+            declared = zstandard.get_frame_parameters(payload).content_size
+        except zstandard.ZstdError as exc:
+            raise CorruptDataError(describe(f"zstd frame header unreadable ({exc})", **where)) from None
+        if not low <= declared <= high:
+            raise CorruptDataError(describe("SMAL section size does not fit the window's shape", expected=f"{low} to {high} bytes", found=declared, **where))
+        return PayloadReader(Chunk(ChunkHeader(TAG_SMAL, 0, 0, CODEC_ZSTD, len(payload), declared, 0, self._chunk.header.offset), payload))
+
+    def all_ints(self) -> np.ndarray:
+        """int64 ``(F, S, 3)``: every frame's values (the running sums of the rows), read to the end."""
+        ints = np.empty((self._frame_count, self._small_count, 3), dtype=np.int64)
+        running = np.zeros((self._small_count, 3), dtype=np.int64)
+        rows = self.rows()
+        for f in range(self._frame_count):
+            rows.read(f, running)
             ints[f] = running
-        _exact_length(data, cursor.position, "SMAL")
-        return cls(coding, step, references, ints, second, weights)
+        rows.close()
+        return ints
+
+    def rows(self) -> SmallRows:
+        if self.coding != SMALL_CODING_SECTIONS:
+            reader = self._chunk.reader()
+            reader.read_exact(self._values_offset)
+            return SmallRows(reader, reader, self._small_count)
+        bitmap_size = self._frame_count * ((self._small_count + 7) // 8)
+        return SmallRows(self._section(1, bitmap_size, bitmap_size), self._section(2, 0, 30 * self._small_count * self._frame_count), self._small_count)
 
 
 # --- FIDX and END -------------------------------------------------------------

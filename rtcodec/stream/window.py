@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import CorruptDataError, describe
-from ..format.chunks import LabelRecord, SmallTable, TransformReader, TransformTable
+from ..format.chunks import LabelRecord, SmallReader, SmallRows, TransformReader, TransformTable
 from ..format.constants import BLEND_STEPS, KEYS_LINEAR, SMALL_CODING_EXACT
 from ..format.framing import Chunk
 from ..rt.basis import rotation_matrices
@@ -61,11 +61,9 @@ class WindowDecoder:
         if self._small.size:
             if small_chunk is None:
                 raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
-            reader = small_chunk.reader()
-            head = reader.read_exact(min(SmallTable.HEADER_SIZE, small_chunk.header.decoded_size))
-            self._small_header = SmallTable.parse_header(head, small_chunk.header.decoded_size, self._small.size, self.frame_count)
-            references, second, weights = SmallTable.read_predictors(reader.read_exact, self._small.size, p, self._small_header[0])
-            self._values_offset = reader.position
+            self._small_reader = SmallReader(small_chunk, self._small.size, self.frame_count, p)
+            self._small_header = (self._small_reader.coding, self._small_reader.step)
+            references, second, weights = self._small_reader.references, self._small_reader.second_references, self._small_reader.blend_weights
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
         # (vertex, piece, weight) for each piece moving a vertex: its own; a small vertex's reference piece;
@@ -139,13 +137,11 @@ class WindowDecoder:
             rigid[self._small] += self._small_origin + ints * step
         return rigid.astype(np.float32)
 
-    def _small_rows(self) -> tuple[object, np.ndarray | None]:
-        """A reader positioned at the SMAL rows, and the running ints they add to (None, None without small vertices)."""
+    def _small_rows(self) -> tuple[SmallRows | None, np.ndarray | None]:
+        """The SMAL rows from frame 0, and the running ints they add to (None, None without small vertices)."""
         if not self._small.size:
             return None, None
-        small_reader = self._small_chunk.reader()
-        small_reader.read_exact(self._values_offset)
-        return small_reader, np.zeros((self._small.size, 3), dtype=np.int64)
+        return self._small_reader.rows(), np.zeros((self._small.size, 3), dtype=np.int64)
 
     @staticmethod
     def _interpolated(frame, start_frames, start_values, end_frames, end_values, moving) -> np.ndarray:
@@ -178,7 +174,7 @@ class WindowDecoder:
                 in_force[pieces[starting]] = transforms[starting]
                 rigid = self._rigid(in_force)
                 if small_reader is not None:
-                    SmallTable.read_row(small_reader, self._small.size, first_frame + f, running)
+                    small_reader.read(first_frame + f, running)
                 yield self._with_small(rigid, running)
             del transforms
         table_reader.close()
@@ -222,7 +218,7 @@ class WindowDecoder:
                 for offset in range(count):
                     rigid = self._rigid(transforms[offset])
                     if small_reader is not None:
-                        SmallTable.read_row(small_reader, self._small.size, first_frame + j + offset, running)
+                        small_reader.read(first_frame + j + offset, running)
                     yield self._with_small(rigid, running)
             last = np.searchsorted(ordered, every_piece + first_frame + frame_count - 1, side="right") - 1
             carried_frames, carried_values = frames[last], values[last]
@@ -255,7 +251,6 @@ class WindowDecoder:
         ints = None
         if self._small.size:
             if self._small_ints is None:
-                table = SmallTable.from_payload(self._small_chunk.data(), self._small.size, self.frame_count, self._piece_count)
-                self._small_ints = table.ints
+                self._small_ints = self._small_reader.all_ints()
             ints = self._small_ints[index]
         return self._with_small(self._rigid(transforms), ints)

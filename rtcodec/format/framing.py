@@ -154,6 +154,9 @@ class Chunk:
         return PayloadReader(self)
 
 
+_READ_AHEAD_SIZE = 4096  # decoded bytes a PayloadReader pulls from zstd at least, when it must pull
+
+
 class PayloadReader:
     """Sequential reads of a chunk's decoded payload: ``read_exact(n)``, then ``close()`` checks the end."""
 
@@ -199,7 +202,11 @@ class PayloadReader:
             out = self._pending[:size]
             self._pending = self._pending[size:]
             if len(out) < size:
-                out += self._pull(size - len(out))
+                # pull ahead as read_varints does: a zstd read per small read (a SMAL bitmap row) is slow
+                more = self._pull(max(size - len(out), _READ_AHEAD_SIZE))
+                need = size - len(out)
+                out += more[:need]
+                self._pending = more[need:]
             if len(out) < size:
                 raise CorruptDataError(describe("zstd payload ended early", expected=f"{size} bytes", found=len(out), field="payload", **self._where))
         self._position = end
@@ -215,7 +222,7 @@ class PayloadReader:
         buffered = self._pending
         found = _terminator_count(buffered)
         while found < count and len(buffered) < left:
-            more = self._pull(min(left - len(buffered), max(count - found, 4096)))
+            more = self._pull(min(left - len(buffered), max(count - found, _READ_AHEAD_SIZE)))
             if not more:
                 break
             buffered += more
@@ -230,6 +237,8 @@ class PayloadReader:
         if self._position != self._chunk.header.decoded_size:
             raise CorruptDataError(describe("payload longer than its content", expected=f"{self._position} bytes", found=self._chunk.header.decoded_size, field="payload", **self._where))
         if self._stream is not None:
+            if self._pending:
+                raise CorruptDataError(describe("zstd frame longer than decoded_size", field="payload", **self._where))
             try:
                 extra = self._stream.read(1)
             except zstandard.ZstdError as exc:

@@ -73,44 +73,49 @@ def two_bodies(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.concatenate([fa, fb]), fps=24.0)
 
 
-def wandering_sheet(side: int, frame_count: int, wanderer_count: int, seed: int) -> rtcodec.Animation:
-    """A ``side`` x ``side`` grid that rotates rigidly while ``wanderer_count`` of its vertices
-    (seeded) drift away on random walks: many small vertices over many frames."""
+def _sheet(side: int) -> tuple[np.ndarray, np.ndarray]:
+    """A flat ``side`` x ``side`` grid of unit squares, two triangles each: ``(vertices, faces)``."""
     grid = np.array([[x, y, 0.0] for y in range(side) for x in range(side)], dtype=np.float64)
-    faces = []
-    for y in range(side - 1):
-        for x in range(side - 1):
-            i = side * y + x
-            faces += [[i, i + 1, i + side + 1], [i, i + side + 1, i + side]]
+    corners = np.array([side * y + x for y in range(side - 1) for x in range(side - 1)])[:, None]
+    faces = np.stack([corners + [0, 1, side + 1], corners + [0, side + 1, side]], axis=1).reshape(-1, 3)
+    return grid, faces.astype(np.int32)
+
+
+def _turning_sheet(side: int, frame_count: int, move) -> rtcodec.Animation:
+    """The sheet turning rigidly about z (0.08 rad a frame); ``move(frame)`` then displaces some
+    of its vertices in place."""
+    grid, faces = _sheet(side)
+    centre = grid.mean(axis=0)
+    frames = []
+    for f in range(frame_count):
+        frame = (grid - centre) @ _rotation_z(0.08 * f).T + centre
+        move(frame)
+        frames.append(frame)
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), faces, fps=30.0)
+
+
+def wandering_sheet(side: int, frame_count: int, wanderer_count: int, seed: int) -> rtcodec.Animation:
+    """A turning ``side`` x ``side`` sheet while ``wanderer_count`` of its vertices (seeded) drift
+    away on random walks: many small vertices over many frames."""
     rng = np.random.default_rng(seed)
     wanderers = rng.choice(side * side, wanderer_count, replace=False)
     drift = np.zeros((wanderer_count, 3))
-    centre = grid.mean(axis=0)
-    frames = []
-    for f in range(frame_count):
-        frame = (grid - centre) @ _rotation_z(0.08 * f).T + centre
-        drift += rng.normal(scale=0.05, size=drift.shape)
+
+    def move(frame):
+        drift[:] += rng.normal(scale=0.05, size=drift.shape)
         frame[wanderers] += drift
-        frames.append(frame)
-    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+    return _turning_sheet(side, frame_count, move)
 
 
 def noisy_sheet(frame_count: int, seed: int) -> rtcodec.Animation:
-    """A 4x4 grid (16 vertices, 18 faces) that rotates rigidly while 3 vertices jitter (seeded)."""
-    grid = np.array([[x, y, 0.0] for y in range(4) for x in range(4)], dtype=np.float64)
-    faces = []
-    for y in range(3):
-        for x in range(3):
-            i = 4 * y + x
-            faces += [[i, i + 1, i + 5], [i, i + 5, i + 4]]
+    """A turning 4x4 sheet (16 vertices, 18 faces) while 3 vertices jitter (seeded)."""
     rng = np.random.default_rng(seed)
-    centre = grid.mean(axis=0)
-    frames = []
-    for f in range(frame_count):
-        frame = (grid - centre) @ _rotation_z(0.08 * f).T + centre
+
+    def move(frame):
         frame[[5, 6, 10]] += rng.normal(scale=0.2, size=(3, 3))
-        frames.append(frame)
-    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+    return _turning_sheet(4, frame_count, move)
 
 
 def _strip() -> tuple[np.ndarray, list[list[int]]]:

@@ -800,8 +800,16 @@ class SmallTable:
 
     def to_payload(self, zstd_level: int = 19) -> bytes:
         """The payload; ``zstd_level`` compresses coding 2's three sections (its chunk is stored raw)."""
-        f, s, _ = self.ints.shape
-        head = _SMAL.build(dict(coding=self.coding, small_count=s, frame_count=f, step=self.step))
+        return self._payload(self.coding, self._parts(), zstd_level)
+
+    def grid_payloads(self, zstd_level: int = 19) -> tuple[bytes, bytes]:
+        """Coding 0's payload and coding 2's of the same grid residuals, packed once."""
+        parts = self._parts()
+        return self._payload(SMALL_CODING_QUANTISED, parts, zstd_level), self._payload(SMALL_CODING_SECTIONS, parts, zstd_level)
+
+    def _parts(self) -> tuple[bytes, list[bytes], list[bytes]]:
+        """``(predictors, bitmaps, deltas)``: the packed arrays, and each row's changed bitmap and deltas."""
+        s = self.ints.shape[1]
         delta = self.ints.copy()
         delta[1:] -= self.ints[:-1]
         second = np.full(s, -1, dtype=np.int64) if self.second_references is None else np.asarray(self.second_references, dtype=np.int64)
@@ -810,7 +818,13 @@ class SmallTable:
         changed = np.any(delta != 0, axis=2)
         bitmaps = [np.packbits(row_changed, bitorder="little").tobytes() for row_changed in changed]
         deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed)]
-        if self.coding != SMALL_CODING_SECTIONS:
+        return predictors, bitmaps, deltas
+
+    def _payload(self, coding: int, parts: tuple[bytes, list[bytes], list[bytes]], zstd_level: int) -> bytes:
+        f, s, _ = self.ints.shape
+        head = _SMAL.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
+        predictors, bitmaps, deltas = parts
+        if coding != SMALL_CODING_SECTIONS:
             return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
         compressor = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True)
         sections = [compressor.compress(part) for part in (predictors, b"".join(bitmaps), b"".join(deltas))]
@@ -914,6 +928,7 @@ class SmallReader:
             if start + sum(stored) != size:
                 raise CorruptDataError(describe("SMAL section sizes do not add up to the payload", expected=size - start, found=sum(stored), chunk="SMAL", field="predictors_size", offset=chunk.header.offset))
             self._section_bounds = np.cumsum((start,) + stored)
+            self._payload = memoryview(chunk.data())  # decoded once (a raw chunk: its stored bytes)
             predictors = self._section(0, 3 * (1 + small_count), 3 * (1 + 8 * small_count))
             self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(predictors.read_exact, small_count, piece_count, self.coding)
             predictors.close()
@@ -926,7 +941,7 @@ class SmallReader:
         declared content size checked to lie in ``[low, high]``."""
         names = ("predictors", "bitmaps", "deltas")
         where = dict(chunk="SMAL", field=f"{names[index]} section", offset=self._chunk.header.offset)
-        payload = memoryview(self._chunk.data())[self._section_bounds[index] : self._section_bounds[index + 1]]
+        payload = self._payload[self._section_bounds[index] : self._section_bounds[index + 1]]
         try:
             declared = zstandard.get_frame_parameters(payload).content_size
         except zstandard.ZstdError as exc:

@@ -41,7 +41,6 @@ from ..format.constants import (
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     SMALL_CODING_QUANTISED,
-    SMALL_CODING_SECTIONS,
     TAG_END,
     TAG_FIDX,
     TAG_HEAD,
@@ -210,14 +209,14 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
     small_chunk = b""
     if label.small_count:
         small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)
-        small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
         if small.coding == SMALL_CODING_QUANTISED and zstd_level is not None:
-            # the same values with their three kinds of bytes in zstd frames of their own: 7-10%
-            # smaller on the chicken and the cow at fine tolerances, larger for small tables
-            sections = replace(small, coding=SMALL_CODING_SECTIONS)
-            sections_chunk = build_chunk(TAG_SMAL, sections.to_payload(zstd_level), critical=True, zstd_level=None)
-            if len(sections_chunk) < len(small_chunk):
-                small_chunk = sections_chunk
+            # also coding 2, the three kinds of bytes in zstd frames of their own: 7-10% smaller
+            # on the chicken and the cow at fine tolerances, larger for small tables
+            plain, sections = small.grid_payloads(zstd_level)
+            small_chunk = min(build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level),
+                              build_chunk(TAG_SMAL, sections, critical=True, zstd_level=None), key=len)
+        else:
+            small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
     return labels_chunk, table_chunk, small_chunk
 
 

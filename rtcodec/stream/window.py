@@ -55,14 +55,13 @@ class WindowDecoder:
         self._rotation_steps = fixed.rotation_steps
         self._random_access: _RandomAccess | None = None
         self._small_chunk = small_chunk
-        self._small_header = None
+        self._small_reader: SmallReader | None = None
         self._small_ints: np.ndarray | None = None  # cumulative ints for random access, on demand
         references = second = np.zeros(0, dtype=np.int32)
         if self._small.size:
             if small_chunk is None:
                 raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
             self._small_reader = SmallReader(small_chunk, self._small.size, self.frame_count, p)
-            self._small_header = (self._small_reader.coding, self._small_reader.step)
             references, second, weights = self._small_reader.references, self._small_reader.second_references, self._small_reader.blend_weights
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
@@ -129,7 +128,7 @@ class WindowDecoder:
 
     def _compose(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
         if ints is not None:
-            coding, step = self._small_header
+            coding, step = self._small_reader.coding, self._small_reader.step
             if coding == SMALL_CODING_EXACT:
                 frame = rigid.astype(np.float32)
                 frame[self._small] = (ints & 0xFFFFFFFF).astype(np.uint32).view(np.float32)

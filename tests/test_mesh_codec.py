@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import trimesh
@@ -371,7 +373,7 @@ def test_unknown_order_is_an_invalid_argument():
 
 def test_faces_in_a_surface_walk_order_are_coded_as_a_walk_and_its_flag_is_checked():
     from rtcodec.errors import CorruptDataError
-    from rtcodec.mesh.codec import FLAG_CANONICAL_FACES, FLAG_FACE_WALK, FLAG_KEEP_ORDER
+    from rtcodec.mesh.codec import _ORDER_HEADER, FLAG_CANONICAL_FACES, FLAG_FACE_WALK, FLAG_KEEP_ORDER
 
     sphere = trimesh.creation.icosphere(subdivisions=3)
     faces = np.asarray(sphere.faces)
@@ -379,7 +381,9 @@ def test_faces_in_a_surface_walk_order_are_coded_as_a_walk_and_its_flag_is_check
     walked = check_round_trip(sphere.vertices, faces[order], 1e-3, "input")
     assert walked.payload[1] & FLAG_FACE_WALK
     shuffled = check_round_trip(sphere.vertices, faces[np.random.default_rng(1).permutation(len(faces))], 1e-3, "input")
-    assert not shuffled.payload[1] & FLAG_FACE_WALK  # a random order: its deltas are shorter
+    # a random order: a version-2 walk jumps by rank among the faces not placed, within 25% of log2(F!) bits
+    face_size = _ORDER_HEADER.unpack_from(shuffled.payload, len(shuffled.payload) - shuffled.order_size)[0]
+    assert face_size < 1.25 * math.lgamma(len(faces) + 1) / math.log(2) / 8
     assert walked.order_size < 0.8 * shuffled.order_size
     limits = dict(max_vertex_count=len(sphere.vertices), max_face_count=len(faces))
     for flags in (walked.payload[1] & ~FLAG_KEEP_ORDER, walked.payload[1] | FLAG_CANONICAL_FACES):
@@ -387,3 +391,18 @@ def test_faces_in_a_surface_walk_order_are_coded_as_a_walk_and_its_flag_is_check
         bad[1] = flags
         with pytest.raises(CorruptDataError):
             decode_base_mesh(bytes(bad), **limits)
+
+
+def test_payloads_keeping_an_order_are_version_2_the_others_version_1_and_other_versions_unsupported():
+    from rtcodec.errors import UnsupportedVersionError
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    limits = dict(max_vertex_count=len(sphere.vertices), max_face_count=len(sphere.faces))
+    for order, version in (("input", 2), ("vertices", 2), ("canonical", 1)):
+        encoded = check_round_trip(sphere.vertices, sphere.faces, 1e-3, order)
+        assert encoded.payload[0] == version, order
+        for other in (0, 3, 255):
+            bad = bytearray(encoded.payload)
+            bad[0] = other
+            with pytest.raises(UnsupportedVersionError, match="base-mesh version"):
+                decode_base_mesh(bytes(bad), **limits)

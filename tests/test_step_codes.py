@@ -91,7 +91,7 @@ def test_the_encoder_writes_rttc_with_its_steps_on_the_grid():
     animation = sample_animation(12, ring_count=12, side_count=8)
     data = rtcodec.encode(animation, tol=0.01)
     info = rtcodec.inspect(data)
-    assert "RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] and info["format_version"] == "1.3"
+    assert "RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] and info["format_version"] == "1.4"
     decoded = rtcodec.decode(data, smooth=False).vertices
     assert np.linalg.norm(decoded - animation.vertices, axis=2).max() <= 0.01
 
@@ -101,11 +101,12 @@ def test_the_encoder_falls_back_to_rttb_for_steps_without_codes(monkeypatch):
     import rtcodec.rt.quantize as quantize
 
     animation = sample_animation(12, ring_count=12, side_count=8)
-    compact = rtcodec.encode(animation, tol=0.01)
+    # without the fit search, whose choice of window weighs bytes against error, the pieces are the same
+    compact = rtcodec.encode(animation, tol=0.01, fit_search=False)
     monkeypatch.setattr(quantize, "representable_rotation_steps", lambda steps, translation_step: steps * (1 - 2.0**-20))
-    plain = rtcodec.encode(animation, tol=0.01)
+    plain = rtcodec.encode(animation, tol=0.01, fit_search=False)
     info = rtcodec.inspect(plain)
     assert "RTTB" in info["bytes_per_tag"] and "RTTC" not in info["bytes_per_tag"]
-    assert len(plain) > len(compact)
+    assert info["bytes_per_tag"]["RTTB"] > rtcodec.inspect(compact)["bytes_per_tag"]["RTTC"]
     decoded = rtcodec.decode(plain, smooth=False).vertices
     assert np.linalg.norm(decoded - animation.vertices, axis=2).max() <= 0.01

@@ -2,7 +2,8 @@
 
 The vectors are written only by ``tools/make_vectors.py``; these tests only read them. Those of
 ``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), ``v1.1/`` the 1.1 writer's
-(RTTB tables), ``v1.2/`` the 1.2 writer's (SMAL coding 0 only), frozen: they decode too.
+(RTTB tables), ``v1.2/`` the 1.2 writer's (SMAL coding 0 only), ``v1.3/`` the 1.3 writer's
+(base-mesh version 1, walks of version 1), frozen: they decode too.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb"))
 V1_0_PATHS = sorted((VECTOR_DIR / "v1.0").glob("*.rtb"))
 V1_1_PATHS = sorted((VECTOR_DIR / "v1.1").glob("*.rtb"))
 V1_2_PATHS = sorted((VECTOR_DIR / "v1.2").glob("*.rtb"))
+V1_3_PATHS = sorted((VECTOR_DIR / "v1.3").glob("*.rtb"))
+FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
@@ -49,14 +52,15 @@ def test_every_vector_is_present():
     assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
     assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES - {"translation-references", "small-vertices-sections"}
     assert {p.stem for p in V1_2_PATHS} == EXPECTED_NAMES - {"small-vertices-sections"}
-    assert all(p.with_suffix(".npz").exists() for p in V1_0_PATHS + V1_1_PATHS + V1_2_PATHS)
+    assert {p.stem for p in V1_3_PATHS} == EXPECTED_NAMES
+    assert all(p.with_suffix(".npz").exists() for p in FROZEN_PATHS)
 
 
 def test_versions_and_chunk_kinds():
-    """The current vectors are 1.3, use LABM where it is smaller and RTTC tables; the frozen ones
-    are 1.0 with LABL only, 1.1 with RTTB only and 1.2 with RTTC and SMAL coding 0 or 1."""
+    """The current vectors are 1.4, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, and 1.3."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.3"}
+    assert {info["format_version"] for info in current} == {"1.4"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
@@ -68,6 +72,7 @@ def test_versions_and_chunk_kinds():
     for path in V1_2_PATHS:
         info = rtcodec.inspect(path)
         assert info["format_version"] == "1.2" and "RTTC" in info["bytes_per_tag"]
+    assert {rtcodec.inspect(path)["format_version"] for path in V1_3_PATHS} == {"1.3"}
 
 
 def test_a_vector_stores_translation_references():
@@ -76,7 +81,7 @@ def test_a_vector_stores_translation_references():
     assert [w["referenced_pieces"] for w in windows] == [1] and windows[0]["pieces"] == 2
 
 
-@pytest.fixture(params=VECTOR_PATHS + V1_0_PATHS + V1_1_PATHS + V1_2_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.fixture(params=VECTOR_PATHS + FROZEN_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def vector(request) -> tuple[Path, bytes, dict]:
     path = request.param
     return path, path.read_bytes(), _expected(path)

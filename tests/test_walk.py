@@ -1,4 +1,5 @@
-"""The walk of spec/base-mesh.md 9.1 (vertex and face orders): round trips, its size on walk-like orders, bad streams."""
+"""The walks of spec/base-mesh.md 9.2 and 9.3 (vertex and face orders): round trips, their size on walk-like
+orders, bad streams."""
 
 from __future__ import annotations
 
@@ -11,7 +12,17 @@ from hypothesis import strategies as st
 from rtcodec.errors import CorruptDataError, RtcodecError, TruncatedError
 from rtcodec.mesh.packing import pack_uints_best, zigzag
 from rtcodec.mesh.rangecoder import RangeEncoder
-from rtcodec.mesh.walk import BACK_COUNT, _Models, decode_walk, encode_walk, face_neighbours, vertex_neighbours
+from rtcodec.mesh.walk import (
+    BACK_COUNT,
+    JUMP,
+    WALK_VERSIONS,
+    _Models,
+    _open_recent,
+    decode_walk,
+    encode_walk,
+    face_neighbours,
+    vertex_neighbours,
+)
 
 SPHERE = trimesh.creation.icosphere(subdivisions=3)
 FACES = np.asarray(SPHERE.faces, np.int64)
@@ -23,10 +34,10 @@ def _breadth_first(faces, n, seed=0):
     return _breadth_first_over(vertex_neighbours(faces, n), n, seed)
 
 
-def _round_trip(sequence, faces, n):
+def _round_trip(sequence, faces, n, version=2):
     lists = vertex_neighbours(faces, n)
-    data = encode_walk(sequence, lists)
-    np.testing.assert_array_equal(decode_walk(data, lists, n, field="walk", offset=0), sequence)
+    data = encode_walk(sequence, lists, version)
+    np.testing.assert_array_equal(decode_walk(data, lists, n, field="walk", offset=0, version=version), sequence)
     return data
 
 
@@ -45,75 +56,124 @@ def test_face_neighbours_link_faces_along_each_edge_in_a_chain():
     assert face_neighbours(np.zeros((0, 3), np.int64)) == ([0], [])
 
 
-def test_walk_orders_cost_far_less_than_ranks_and_random_orders_round_trip():
+@pytest.mark.parametrize("version", WALK_VERSIONS)
+def test_walk_orders_cost_far_less_than_ranks_and_random_orders_round_trip(version):
     walk = _breadth_first(FACES, N)
-    walk_size = len(_round_trip(walk, FACES, N))
+    walk_size = len(_round_trip(walk, FACES, N, version))
     ranks_size = len(pack_uints_best(zigzag(np.diff(np.argsort(walk), prepend=-1) - 1)))
     assert walk_size < 0.6 * ranks_size
-    _round_trip(np.random.default_rng(3).permutation(N), FACES, N)
-    _round_trip(np.arange(N), FACES, N)
+    _round_trip(np.random.default_rng(3).permutation(N), FACES, N, version)
+    _round_trip(np.arange(N), FACES, N, version)
 
 
 @settings(max_examples=25)
-@given(st.integers(1, 40), st.integers(0, 2**32 - 1))
-def test_any_permutation_round_trips_on_any_faces(n, seed):
+@given(st.integers(1, 40), st.integers(0, 2**32 - 1), st.sampled_from(WALK_VERSIONS))
+def test_any_permutation_round_trips_on_any_faces(n, seed, version):
     rng = np.random.default_rng(seed)
     faces = rng.integers(0, n, size=(rng.integers(0, 3 * n + 1), 3))
-    _round_trip(rng.permutation(n), faces, n)
+    _round_trip(rng.permutation(n), faces, n, version)
 
 
-def _stream(symbols):
-    """A walk stream from (model name, index, symbol) steps, coded with fresh models."""
-    models, enc = _Models(), RangeEncoder()
-    for name, index, symbol in symbols:
-        model = getattr(models, name)
-        model = model if index is None else model[index]
+def _stream(symbols, version):
+    """A walk stream from ``(model, arguments, symbol)`` steps, coded with fresh models of ``version``:
+    ``model`` is ``hit``, ``back`` or ``index`` (``_Models``' accessor) or ``jump`` (its list)."""
+    models, enc = _Models(version), RangeEncoder()
+    for name, arguments, symbol in symbols:
         if name == "jump":
-            enc.encode_small_uint(model, symbol)
+            enc.encode_small_uint(models.jump[arguments], symbol)
         else:
-            enc.encode(model, symbol)
+            enc.encode(getattr(models, f"{name}_model")(*arguments), symbol)
     return enc.finish()
 
 
-@pytest.mark.parametrize("symbols, message", [
-    ([("back", None, 0)], "steps back before the first item"),
-    ([("back", None, BACK_COUNT), ("jump", 0, 2 * 5000)], "jumps outside the mesh"),
+@pytest.mark.parametrize("version, symbols, message", [
+    (1, [("back", (JUMP,), 0)], "steps back before the first item"),
+    (2, [("back", (JUMP,), 0)], "steps back before the first item"),
+    (1, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 2 * 5000)], "jumps outside the mesh"),
+    (2, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 2 * N)], f"jumps to rank {N} of the {N} items not placed"),
+    (2, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 1)], f"jumps to rank -1 of the {N} items not placed"),
     # vertex 0, then a miss among its open neighbours and a jump of 0: back to vertex 0
-    ([("back", None, BACK_COUNT), ("jump", 0, 0), ("hit", 2, 0), ("back", None, BACK_COUNT), ("jump", 0, 0)],
-     "to a placed item"),
+    (1, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 0), ("hit", (JUMP, 3), 0), ("back", (JUMP,), BACK_COUNT),
+         ("jump", 0, 0)], "to a placed item"),
 ])
-def test_bad_walks_are_corrupt_data(symbols, message):
+def test_bad_walks_are_corrupt_data(version, symbols, message):
     with pytest.raises(CorruptDataError, match=message):
-        decode_walk(_stream(symbols), vertex_neighbours(FACES, N), N, field="order.vertices", offset=0)
+        decode_walk(_stream(symbols, version), vertex_neighbours(FACES, N), N, field="order.vertices", offset=0,
+                    version=version)
 
 
-def test_unread_bytes_and_cut_streams_are_errors():
+def test_version_2_jumps_step_in_rank_among_the_items_not_placed():
+    # spec 9.3 by hand: five items without neighbours, so every item is a back symbol 32 and a jump;
+    # rank deltas +2, -1, +1, -2, 0 from the rank of the item before (0 before the first)
+    deltas = [2, -1, 1, -2, 0]
+    symbols, jump_context = [], 0
+    for delta in deltas:
+        z = 2 * delta if delta >= 0 else -2 * delta - 1
+        symbols += [("back", (JUMP,), BACK_COUNT), ("jump", jump_context, z)]
+        jump_context = z.bit_length()
+    data = _stream(symbols, 2)
+    lists = vertex_neighbours(np.zeros((0, 3), np.int64), 5)
+    # not placed before each step: 01234 -> 2; 0134 (2 had rank 2) -> 1; 034 (1 had 1) -> 4; 03 (4 had 2) -> 0; 3
+    np.testing.assert_array_equal(decode_walk(data, lists, 5, field="walk", offset=0, version=2), [2, 1, 4, 0, 3])
+    assert encode_walk(np.array([2, 1, 4, 0, 3]), lists, 2) == data
+    # version 1 reads the same stream as steps in id: 2, 1, 2 (placed)
+    with pytest.raises(CorruptDataError, match="to a placed item"):
+        decode_walk(_stream(symbols, 1), lists, 5, field="walk", offset=0, version=1)
+
+
+def test_version_2_lists_open_neighbours_most_recently_touched_first():
+    # a fan around vertex 0: 1-2-3-4-5 on its rim
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]])
+    lists = vertex_neighbours(faces, 6)
+    position = [-1] * 6
+    position[0], position[3] = 0, 1  # 0 placed first, then 3
+    # open(0): 1, 2, 4, 5 not placed; 2 and 4 were touched by 3 (position 1), 1 and 5 only by 0 itself
+    assert _open_recent(*lists, position, 0) == [2, 4, 1, 5]
+    # open(3): 2 and 4, both touched by 0 (position 0), not counting 3 itself: ties by id
+    assert _open_recent(*lists, position, 3) == [2, 4]
+    position[5] = 2
+    assert _open_recent(*lists, position, 0) == [4, 2, 1]
+
+
+def test_version_2_walks_are_smaller_on_walk_like_orders():
+    vertex_lists, face_lists = vertex_neighbours(FACES, N), face_neighbours(FACES)
+    for lists, count in ((vertex_lists, N), (face_lists, len(FACES))):
+        walk = _depth_first_over(lists, count, seed=4)
+        sizes = [len(encode_walk(walk, lists, version)) for version in WALK_VERSIONS]
+        assert sizes[1] < sizes[0]
+
+
+@pytest.mark.parametrize("version", WALK_VERSIONS)
+def test_unread_bytes_and_cut_streams_are_errors(version):
     lists = vertex_neighbours(FACES, N)
-    data = encode_walk(_breadth_first(FACES, N), lists)
+    data = encode_walk(_breadth_first(FACES, N), lists, version)
     with pytest.raises(CorruptDataError, match="unread bytes"):
-        decode_walk(data + b"\0\0\0\0\0", lists, N, field="walk", offset=0)
+        decode_walk(data + b"\0\0\0\0\0", lists, N, field="walk", offset=0, version=version)
     with pytest.raises((TruncatedError, CorruptDataError)):
-        decode_walk(data[: len(data) // 2], lists, N, field="walk", offset=0)
+        decode_walk(data[: len(data) // 2], lists, N, field="walk", offset=0, version=version)
 
 
-def test_flipped_bytes_raise_only_rtcodec_errors():
+@pytest.mark.parametrize("version", WALK_VERSIONS)
+def test_flipped_bytes_raise_only_rtcodec_errors(version):
     lists = vertex_neighbours(FACES, N)
-    data = bytearray(encode_walk(_breadth_first(FACES, N, seed=1), lists))
+    data = bytearray(encode_walk(_breadth_first(FACES, N, seed=1), lists, version))
     rng = np.random.default_rng(0)
     for _ in range(200):
         mutated = bytearray(data)
         mutated[rng.integers(len(mutated))] ^= 1 << int(rng.integers(8))
         try:
-            decode_walk(bytes(mutated), lists, N, field="walk", offset=0)
+            decode_walk(bytes(mutated), lists, N, field="walk", offset=0, version=version)
         except RtcodecError:
             pass
 
 
-def test_face_orders_along_the_surface_cost_less_than_deltas_and_round_trip():
+@pytest.mark.parametrize("version", WALK_VERSIONS)
+def test_face_orders_along_the_surface_cost_less_than_deltas_and_round_trip(version):
     lists = face_neighbours(FACES)
     walk = _depth_first_over(lists, len(FACES))
-    data = encode_walk(walk, lists)
-    np.testing.assert_array_equal(decode_walk(data, lists, len(FACES), field="order.faces", offset=0), walk)
+    data = encode_walk(walk, lists, version)
+    np.testing.assert_array_equal(decode_walk(data, lists, len(FACES), field="order.faces", offset=0,
+                                              version=version), walk)
     deltas = pack_uints_best(zigzag(np.diff(walk, prepend=-1) - 1))
     assert len(data) < 0.6 * len(deltas)
 

@@ -210,11 +210,11 @@ def vectors() -> list[Vector]:
                expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
         Vector("l2", "metric l2 (HEAD metric 1): e2 within tol", noisy_sheet(6, seed=11), 0.02, dict(raw, metric="l2"),
                expect={("HEAD", "metric"): 1}),
-        Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk (base-mesh flags keep_order | face_walk)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_codec"): 1, ("MESH", "mesh_flags"): 9}),
-        Vector("valence-vertex-order", "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh flags keep_order | canonical_faces)",
+        Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk (base-mesh version 2, flags keep_order | face_walk)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_codec"): 1, ("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 9}),
+        Vector("valence-vertex-order", "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh version 2, flags keep_order | canonical_faces)",
                reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
-               expect={("MESH", "mesh_flags"): 5}),
+               expect={("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 5}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
                expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
         Vector("flat-shaded-twins", "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)", flat_shaded_cubes(6), 0.01, raw,
@@ -270,8 +270,8 @@ def chunk_fields(data: bytes) -> list[tuple[str, dict]]:
             position += struct.calcsize(fmt)
         if chunk.tag == b"MESH":
             fields["mesh_codec"] = payload[0]
-            if payload[0] == 1:  # valence: the base-mesh payload's flags byte (spec/base-mesh.md 2)
-                fields["mesh_flags"] = payload[2]
+            if payload[0] == 1:  # valence: the base-mesh payload's version and flags bytes (spec/base-mesh.md 2)
+                fields["mesh_version"], fields["mesh_flags"] = payload[1], payload[2]
         out.append((chunk.header.name, fields))
     parser.finish()
     return out
@@ -433,7 +433,7 @@ byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly
 `fuzz/corpus/rtb/` is seeded from them. `v1.0/` holds the same vectors as the version 1.0 writer
 wrote them (LABL labels, minor version 0), `v1.1/` as the 1.1 writer did (LABM where smaller, RTTB
 tables with float64 rotation steps), `v1.2/` as the 1.2 writer did (RTTC tables, SMAL coding 0 or
-1 only), all frozen.
+1 only), `v1.3/` as the 1.3 writer did (base-mesh version 1, its walks of version 1), all frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

@@ -39,9 +39,13 @@ from rtcodec.mesh.rangecoder import (
 from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
 from rtcodec.mesh.walk import decode_walk, encode_walk, face_neighbours, vertex_neighbours
 
-__all__ = ["FORMAT_VERSION", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
+__all__ = ["FORMAT_VERSION", "FORMAT_VERSIONS", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""The version written when the order is kept: its walks are version 2 (spec 9.3) and its vertex
+part always starts with a coding byte. Payloads without an order section are written as version
+1, which readers of format 1.3 and earlier also read."""
+FORMAT_VERSIONS = (1, 2)
 FLAG_KEEP_ORDER = 1
 FLAG_LOSSLESS = 2
 FLAG_CANONICAL_FACES = 4
@@ -349,15 +353,16 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         out_faces = canonical_faces.astype(np.int32)
         vertex_order = canonical_to_input
     else:
-        order_bytes, face_walk = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces)
+        vertex_walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(
+            input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), version=FORMAT_VERSION)
+        order_bytes, face_walk = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical,
+                                                      in_faces, vertex_walk)
         out_faces = in_faces.astype(np.int32)
         if order == "vertices":
             # The user's vertex order often follows the user's face order (exporters number vertices
             # by first use): then restoring the face order too can cost less than the vertex order alone.
             rank = _first_appearance_rank(canonical_faces, vertex_count)
-            ranks = bytes((VERTEX_CODING_RANKS,)) + _pack_permutation(rank[input_to_canonical])
-            walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count))
-            vertex_part = walk if len(walk) < len(ranks) else ranks
+            vertex_part = _vertex_part(rank[input_to_canonical], vertex_walk)
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
             if len(vertices_only) < len(order_bytes):
                 order_bytes = vertices_only
@@ -369,7 +374,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
     flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
              | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0))
     header = _HEADER.pack(
-        FORMAT_VERSION, flags, coordinate_bits, 0,
+        1 if order == "canonical" else FORMAT_VERSION, flags, coordinate_bits, 0,
         vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
         int(is_copy.sum()), len(remainder),
         float(origin[0]), float(origin[1]), float(origin[2]), step_value,
@@ -410,9 +415,18 @@ def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: 
     return values
 
 
-def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces) -> tuple[bytes, bool]:
+def _vertex_part(ranks: np.ndarray, walk: bytes) -> bytes:
+    """A vertex part of section 9.1: ``ranks`` (coding 0) or ``walk`` (coding 1, its byte included),
+    whichever is shorter."""
+    coded_ranks = bytes((VERTEX_CODING_RANKS,)) + _pack_permutation(ranks)
+    return walk if len(walk) < len(coded_ranks) else coded_ranks
+
+
+def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
+                         vertex_walk: bytes) -> tuple[bytes, bool]:
     """Section 9 restoring the input's vertex and face order (corner rotation included), and
-    whether its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter."""
+    whether its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter;
+    the vertex part is ranks or ``vertex_walk``, whichever is shorter."""
     face_count, vertex_count = len(in_faces), len(canonical_to_input)
     user_order_canon = canonical_faces[face_perm]
     rank = _first_appearance_rank(user_order_canon, vertex_count)
@@ -426,10 +440,10 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
     face_part = _pack_permutation(face_perm)
     face_walk = False
     if face_count:
-        walk = encode_walk(face_perm, face_neighbours(canonical_faces))
+        walk = encode_walk(face_perm, face_neighbours(canonical_faces), version=FORMAT_VERSION)
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
-    vertex_part = _pack_permutation(rank[input_to_canonical])
+    vertex_part = _vertex_part(rank[input_to_canonical], vertex_walk)
     rotation_part = _code_rotations((r - m) % 3) if face_count else b""
     section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
     return section, face_walk
@@ -448,8 +462,8 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     (version, flags, coordinate_bits, reserved, vertex_count, face_count, welded_count, tg_vertex_count,
      tg_face_count, component_count, copy_count, remainder_count, ox, oy, oz, step,
      conn_size, copies_size, remainder_size, geo_size, weld_size, order_size) = _HEADER.unpack_from(data, 0)
-    if version != FORMAT_VERSION:
-        raise UnsupportedVersionError(describe("base-mesh version", expected=FORMAT_VERSION, found=version,
+    if version not in FORMAT_VERSIONS:
+        raise UnsupportedVersionError(describe("base-mesh version", expected="1 or 2", found=version,
                                                field="version", offset=0))
     if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK) or reserved:
         raise _corrupt("unknown flag bits", "flags", 1, found=flags)
@@ -608,13 +622,13 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         face_perm = np.arange(face_count, dtype=np.int64)
     elif face_walk:
         face_perm = decode_walk(face_part, face_neighbours(canonical_faces), face_count, field="order.faces",
-                                offset=order_off + p)
+                                offset=order_off + p, version=version)
     else:
         face_perm = _unpack_permutation(face_part, face_count, "face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
     vertex_off = order_off + p + face_size
     coding = VERTEX_CODING_RANKS
-    if canonical_faces_flag:
+    if canonical_faces_flag or version == 2:
         if not vertex_part:
             raise TruncatedError(describe("vertex coding byte", expected="1 byte", found="0 bytes",
                                           field="order.vertices", offset=vertex_off))
@@ -623,7 +637,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
     if coding == VERTEX_CODING_WALK:
         canonical_of_user = decode_walk(vertex_part, vertex_neighbours(canonical_faces, vertex_count), vertex_count,
-                                        field="order.vertices", offset=vertex_off)
+                                        field="order.vertices", offset=vertex_off, version=version)
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
         ranks_by_user = _unpack_permutation(vertex_part, vertex_count, "vertex permutation", "order.vertices", vertex_off)

@@ -8,6 +8,11 @@ before), and only the rest as a jump, takes 42% fewer bytes than ranks for the h
 ``sequence[u]`` is the canonical item (vertex or face) that becomes output item ``u``;
 :func:`encode_walk` and :func:`decode_walk` turn it into a range-coded stream and back, given the
 items' neighbour lists (:func:`vertex_neighbours`, :func:`face_neighbours`).
+
+Version 2 (spec 9.3) codes the same symbols with two changes: an item's open neighbours are listed
+most recently touched first (by a placed neighbour of theirs other than the item itself), and a
+jump is a step in rank among the items not yet placed rather than in canonical id. On the shared
+animations that takes the vertex walks 2-13% and the face walks 6-10% below version 1.
 """
 
 from __future__ import annotations
@@ -17,13 +22,15 @@ import numpy as np
 from rtcodec.errors import CorruptDataError, describe
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
-__all__ = ["BACK_COUNT", "CANDIDATE_COUNT", "decode_walk", "encode_walk", "face_neighbours", "vertex_neighbours"]
+__all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk", "face_neighbours",
+           "vertex_neighbours"]
 
 CANDIDATE_COUNT = 16
 """Candidates of one step: the first (smallest canonical ids) not yet placed neighbours."""
 BACK_COUNT = 32
 """Back symbols 0..31 name the item placed k = 2..33 steps before; symbol 32 is a jump."""
 _JUMP_CONTEXTS = 20
+WALK_VERSIONS = (1, 2)
 
 
 def _csr(a: np.ndarray, b: np.ndarray, count: int) -> tuple[list[int], list[int]]:
@@ -63,16 +70,38 @@ def face_neighbours(faces: np.ndarray) -> tuple[list[int], list[int]]:
     return _csr(np.concatenate([a, b]), np.concatenate([b, a]), face_count)
 
 
+HIT, BACK, JUMP = 0, 1, 2
+"""How an item was coded: what version 2's models are chosen by (the item before the first is a JUMP)."""
+
+
 class _Models:
-    def __init__(self) -> None:
-        self.hit = [AdaptiveModel(2) for _ in range(3)]
-        self.index = [AdaptiveModel(max(m, 1)) for m in range(CANDIDATE_COUNT + 1)]
-        self.back = AdaptiveModel(BACK_COUNT + 1)
+    """Version 1: ``hit[min(m, 3) - 1]``, one ``back``, one set of ``index[m]``. Version 2 also
+    splits them by how the item before was coded (``last``): ``hit[3 last + min(m, 3) - 1]``,
+    ``back[last]``, and ``index`` sets 0 (a hit after a hit), 1 (a hit after a back step or jump)
+    and 2 (after a back symbol)."""
+
+    def __init__(self, version: int = 1) -> None:
+        contexts = 3 if version == 2 else 1
+        self.version = version
+        self.hit = [AdaptiveModel(2) for _ in range(3 * contexts)]
+        self.back = [AdaptiveModel(BACK_COUNT + 1) for _ in range(contexts)]
+        self.index = [[AdaptiveModel(max(m, 1)) for m in range(CANDIDATE_COUNT + 1)] for _ in range(contexts)]
         self.jump = [small_uint_model() for _ in range(_JUMP_CONTEXTS)]
+
+    def hit_model(self, last: int, candidate_count: int) -> AdaptiveModel:
+        return self.hit[(3 * last if self.version == 2 else 0) + min(candidate_count, 3) - 1]
+
+    def back_model(self, last: int) -> AdaptiveModel:
+        return self.back[last if self.version == 2 else 0]
+
+    def index_model(self, last: int, kind: int, candidate_count: int) -> AdaptiveModel:
+        if self.version == 1:
+            return self.index[0][candidate_count]
+        return self.index[2 if kind == BACK else 0 if last == HIT else 1][candidate_count]
 
 
 def _open(start, neighbours, placed, v) -> list[int]:
-    """The first :data:`CANDIDATE_COUNT` neighbours of ``v`` not yet placed."""
+    """Version 1: the first :data:`CANDIDATE_COUNT` neighbours of ``v`` not yet placed."""
     out = []
     for w in neighbours[start[v]:start[v + 1]]:
         if not placed[w]:
@@ -82,85 +111,177 @@ def _open(start, neighbours, placed, v) -> list[int]:
     return out
 
 
-def encode_walk(sequence: np.ndarray, lists: tuple[list[int], list[int]]) -> bytes:
-    """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour ``lists``."""
+def _open_recent(start, neighbours, position, v) -> list[int]:
+    """Version 2: the neighbours ``w`` of ``v`` not yet placed, by decreasing ``max(position[y])``
+    over ``w``'s neighbours ``y != v`` (``position`` is -1 for an item not placed), ties by
+    increasing id; the first :data:`CANDIDATE_COUNT`."""
+    keyed = []
+    for w in neighbours[start[v]:start[v + 1]]:
+        if position[w] < 0:
+            touched = -1
+            for y in neighbours[start[w]:start[w + 1]]:
+                if position[y] > touched and y != v:
+                    touched = position[y]
+            keyed.append((-touched, w))
+    keyed.sort()
+    return [w for _, w in keyed[:CANDIDATE_COUNT]]
+
+
+class _Unplaced:
+    """The items not yet placed, as a Fenwick tree of 0/1 counts: rank and select in O(log n)."""
+
+    __slots__ = ("left", "_size", "_top", "_tree")
+
+    def __init__(self, size: int) -> None:
+        self.left = self._size = size
+        self._tree = [i & -i for i in range(size + 1)]  # every item present
+        self._top = 1 << max(size.bit_length() - 1, 0)
+
+    def remove(self, item: int) -> None:
+        tree, size, i = self._tree, self._size, item + 1
+        while i <= size:
+            tree[i] -= 1
+            i += i & -i
+        self.left -= 1
+
+    def rank(self, item: int) -> int:
+        """How many items with an id below ``item`` are not placed."""
+        tree, i, total = self._tree, item, 0
+        while i > 0:
+            total += tree[i]
+            i -= i & -i
+        return total
+
+    def select(self, k: int) -> int:
+        """The not-placed item of rank ``k`` (0-based, by id); needs ``0 <= k < left``."""
+        tree, size, at, bit = self._tree, self._size, 0, self._top
+        while bit:
+            step = at + bit
+            if step <= size and tree[step] <= k:
+                at = step
+                k -= tree[step]
+            bit >>= 1
+        return at
+
+
+def _check_version(version: int) -> None:
+    if version not in WALK_VERSIONS:
+        raise ValueError(f"walk version must be one of {WALK_VERSIONS}, not {version!r}")
+
+
+def encode_walk(sequence: np.ndarray, lists: tuple[list[int], list[int]], version: int = 2) -> bytes:
+    """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour
+    ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3)."""
+    _check_version(version)
     sequence = [int(c) for c in sequence]
     start, neighbours = lists
     placed = [False] * len(sequence)
     position = [-1] * len(sequence)  # where each placed item was placed
-    models = _Models()
+    unplaced = _Unplaced(len(sequence)) if version == 2 else None
+
+    def open_list(v):
+        return _open(start, neighbours, placed, v) if unplaced is None else _open_recent(start, neighbours, position, v)
+
+    models = _Models(version)
     enc = RangeEncoder()
-    jump_ctx = 0
+    jump_ctx, last = 0, JUMP
     for u, c in enumerate(sequence):
-        position[c] = u
+        kind = JUMP
         if u:
-            candidates = _open(start, neighbours, placed, sequence[u - 1])
+            candidates = open_list(sequence[u - 1])
             if candidates:
-                hit_model = models.hit[min(len(candidates), 3) - 1]
+                hit = c in candidates
+                enc.encode(models.hit_model(last, len(candidates)), int(hit))
+                if hit:
+                    kind = HIT
+                    enc.encode(models.index_model(last, HIT, len(candidates)), candidates.index(c))
+        if kind != HIT:
+            back_symbol = BACK_COUNT
+            # Only c's placed neighbours can list c (neighbour lists are symmetric): try them by step.
+            steps = sorted(u - position[w] for w in neighbours[start[c]:start[c + 1]] if 0 <= position[w] < u - 1)
+            for k in steps:
+                if k > BACK_COUNT + 1:
+                    break
+                candidates = open_list(sequence[u - k])
                 if c in candidates:
-                    enc.encode(hit_model, 1)
-                    enc.encode(models.index[len(candidates)], candidates.index(c))
-                    placed[c] = True
-                    continue
-                enc.encode(hit_model, 0)
-        back_symbol = BACK_COUNT
-        # Only c's placed neighbours can list c (neighbour lists are symmetric): try them by step.
-        steps = sorted(u - position[w] for w in neighbours[start[c]:start[c + 1]] if 0 <= position[w] < u - 1)
-        for k in steps:
-            if k > BACK_COUNT + 1:
-                break
-            candidates = _open(start, neighbours, placed, sequence[u - k])
-            if c in candidates:
-                back_symbol = k - 2
-                break
-        enc.encode(models.back, back_symbol)
-        if back_symbol < BACK_COUNT:
-            enc.encode(models.index[len(candidates)], candidates.index(c))
-        else:
-            delta = c - (sequence[u - 1] if u else 0)
-            z = 2 * delta if delta >= 0 else -2 * delta - 1
-            enc.encode_small_uint(models.jump[jump_ctx], z)
-            jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
+                    back_symbol = k - 2
+                    break
+            enc.encode(models.back_model(last), back_symbol)
+            if back_symbol < BACK_COUNT:
+                kind = BACK
+                enc.encode(models.index_model(last, BACK, len(candidates)), candidates.index(c))
+            else:
+                previous = sequence[u - 1] if u else 0
+                delta = c - previous if unplaced is None else unplaced.rank(c) - unplaced.rank(previous)
+                z = 2 * delta if delta >= 0 else -2 * delta - 1
+                enc.encode_small_uint(models.jump[jump_ctx], z)
+                jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
+        last = kind
         placed[c] = True
+        position[c] = u
+        if unplaced is not None:
+            unplaced.remove(c)
     return enc.finish()
 
 
-def decode_walk(data: bytes, lists: tuple[list[int], list[int]], count: int, *, field: str, offset: int) -> np.ndarray:
+def decode_walk(data: bytes, lists: tuple[list[int], list[int]], count: int, *, field: str, offset: int,
+                version: int = 2) -> np.ndarray:
     """Inverse of :func:`encode_walk` for ``count`` items; raises CorruptDataError (or
     TruncatedError) on bad bytes."""
+    _check_version(version)
     start, neighbours = lists
     placed = [False] * count
-    models = _Models()
+    position = [-1] * count
+    unplaced = _Unplaced(count) if version == 2 else None
+
+    def open_list(v):
+        return _open(start, neighbours, placed, v) if unplaced is None else _open_recent(start, neighbours, position, v)
+
+    models = _Models(version)
     dec = RangeDecoder(data, field=field, offset=offset)
     sequence = [0] * count
-    jump_ctx = 0
+    jump_ctx, last = 0, JUMP
 
     def corrupt(what: str, u: int) -> CorruptDataError:
         return CorruptDataError(describe(what, field=field, offset=offset + dec.pos, found=f"output item {u}"))
 
     for u in range(count):
-        c = -1
+        kind = JUMP
         if u:
-            candidates = _open(start, neighbours, placed, sequence[u - 1])
-            if candidates and dec.decode(models.hit[min(len(candidates), 3) - 1]):
-                c = candidates[dec.decode(models.index[len(candidates)])]
-        if c < 0:
-            back_symbol = dec.decode(models.back)
+            candidates = open_list(sequence[u - 1])
+            if candidates and dec.decode(models.hit_model(last, len(candidates))):
+                kind = HIT
+                c = candidates[dec.decode(models.index_model(last, HIT, len(candidates)))]
+        if kind != HIT:
+            back_symbol = dec.decode(models.back_model(last))
             if back_symbol < BACK_COUNT:
+                kind = BACK
                 k = back_symbol + 2
                 if k > u:
                     raise corrupt("walk steps back before the first item", u)
-                candidates = _open(start, neighbours, placed, sequence[u - k])
+                candidates = open_list(sequence[u - k])
                 if not candidates:
                     raise corrupt("walk steps back to an item without open neighbours", u)
-                c = candidates[dec.decode(models.index[len(candidates)])]
+                c = candidates[dec.decode(models.index_model(last, BACK, len(candidates)))]
             else:
                 z = dec.decode_small_uint(models.jump[jump_ctx])
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
-                c = (sequence[u - 1] if u else 0) + ((z >> 1) ^ -(z & 1))
-                if not 0 <= c < count or placed[c]:
-                    raise corrupt("walk jumps outside the mesh or to a placed item", u)
+                delta = (z >> 1) ^ -(z & 1)
+                previous = sequence[u - 1] if u else 0
+                if unplaced is None:
+                    c = previous + delta
+                    if not 0 <= c < count or placed[c]:
+                        raise corrupt("walk jumps outside the mesh or to a placed item", u)
+                else:
+                    rank = unplaced.rank(previous) + delta
+                    if not 0 <= rank < unplaced.left:
+                        raise corrupt(f"walk jumps to rank {rank} of the {unplaced.left} items not placed", u)
+                    c = unplaced.select(rank)
+        last = kind
         placed[c] = True
+        position[c] = u
+        if unplaced is not None:
+            unplaced.remove(c)
         sequence[u] = c
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("walk has unread bytes", field=field, offset=offset))

@@ -118,23 +118,48 @@ def _first_appearance_rank(faces: np.ndarray, vertex_count: int) -> np.ndarray:
     return rank
 
 
-def _code_rotations(shifts: np.ndarray) -> bytes:
+_ROTATION_CONTEXTS = 64
+"""Version 2's rotation models per previous symbol: 8 patterns of corners shared with the face
+before times 8 patterns of corners already used by an earlier face (spec 9, step 3)."""
+
+
+def _rotation_contexts(faces: np.ndarray, lexmin: np.ndarray, vertex_count: int) -> np.ndarray:
+    """Version 2's context of each face's rotation symbol: ``shared + 8 * used``, bit ``k`` of each
+    for corner ``k`` counted from the lexicographically smallest rotation ``lexmin``: ``shared``,
+    its vertex is in the face before; ``used``, it is in some earlier face."""
+    count = len(faces)
+    rolled = _roll_rows(faces, lexmin)
+    before = np.vstack([np.full((min(count, 1), 3), -1, np.int64), rolled[:-1]])
+    shared = (rolled[:, :, None] == before[:, None, :]).any(axis=2)
+    first_face = np.full(vertex_count, count, np.int64)
+    np.minimum.at(first_face, rolled.ravel(), np.repeat(np.arange(count, dtype=np.int64), 3))
+    used = first_face[rolled] < np.arange(count)[:, None]
+    return shared @ np.array([1, 2, 4]) + 8 * (used @ np.array([1, 2, 4]))
+
+
+def _rotation_models(version: int) -> list[AdaptiveModel]:
+    return [AdaptiveModel(3) for _ in range(3 * (_ROTATION_CONTEXTS if version == 2 else 1))]
+
+
+def _code_rotations(shifts: np.ndarray, contexts: np.ndarray | None) -> bytes:
+    """The rotation part: version 1 (``contexts`` None) with models ``rot[previous symbol]``,
+    version 2 with ``rot[3 * context + previous symbol]``."""
     enc = RangeEncoder()
-    models = [AdaptiveModel(3) for _ in range(3)]
-    ctx = 0
-    for s in shifts.tolist():
-        enc.encode(models[ctx], s)
-        ctx = s
+    models = _rotation_models(1 if contexts is None else 2)
+    previous = 0
+    for i, s in enumerate(shifts.tolist()):
+        enc.encode(models[previous if contexts is None else 3 * int(contexts[i]) + previous], s)
+        previous = s
     return enc.finish()
 
 
-def _decode_rotations(data: bytes, count: int, offset: int) -> np.ndarray:
+def _decode_rotations(data: bytes, contexts: np.ndarray | None, count: int, offset: int) -> np.ndarray:
     dec = RangeDecoder(data, field="order.rotations", offset=offset)
-    models = [AdaptiveModel(3) for _ in range(3)]
+    models = _rotation_models(1 if contexts is None else 2)
     out = [0] * count
-    ctx = 0
+    previous = 0
     for i in range(count):
-        ctx = out[i] = dec.decode(models[ctx])
+        previous = out[i] = dec.decode(models[previous if contexts is None else 3 * int(contexts[i]) + previous])
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("rotation stream has unread bytes", field="order.rotations", offset=offset))
     return np.asarray(out, np.int64)
@@ -444,7 +469,7 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
     vertex_part = _vertex_part(rank[input_to_canonical], vertex_walk)
-    rotation_part = _code_rotations((r - m) % 3) if face_count else b""
+    rotation_part = _code_rotations((r - m) % 3, _rotation_contexts(mapped, m, vertex_count)) if face_count else b""
     section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
     return section, face_walk
 
@@ -649,8 +674,9 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     mapped = user_of_canonical[user_order_canon]
     rot_off = order_off + p + face_size + vertex_size
     if face_count and not canonical_faces_flag:
-        shifts = _decode_rotations(rotation_part, face_count, rot_off)
         m, _ = _lexmin_rotation(mapped)
+        contexts = _rotation_contexts(mapped, m, vertex_count) if version == 2 else None
+        shifts = _decode_rotations(rotation_part, contexts, face_count, rot_off)
         faces_out = _roll_rows(mapped, (shifts + m) % 3)
     else:
         if rotation_size:

@@ -1,4 +1,4 @@
-"""The user's vertex or face order as a walk over the decoded mesh (spec/base-mesh.md, section 9.1).
+"""The user's vertex or face order as a walk over the decoded mesh (spec/base-mesh.md, sections 9.2, 9.3).
 
 Exporters write vertices and faces along walks over the surface: on the horse 75% of consecutive
 vertices share an edge, and 51% of consecutive faces. Coding each item as "the j-th not yet placed
@@ -9,10 +9,12 @@ before), and only the rest as a jump, takes 42% fewer bytes than ranks for the h
 :func:`encode_walk` and :func:`decode_walk` turn it into a range-coded stream and back, given the
 items' neighbour lists (:func:`vertex_neighbours`, :func:`face_neighbours`).
 
-Version 2 (spec 9.3) codes the same symbols with two changes: an item's open neighbours are listed
-most recently touched first (by a placed neighbour of theirs other than the item itself), and a
-jump is a step in rank among the items not yet placed rather than in canonical id. On the shared
-animations that takes the vertex walks 2-13% and the face walks 6-10% below version 1.
+Version 2 (spec 9.3) codes the same kinds of symbol with three changes: an item's open neighbours
+are listed most recently touched first (by a placed neighbour of theirs other than the item
+itself); a jump is a step in rank among the items not yet placed rather than in canonical id; and
+the models are chosen by how the item before was coded. On the shared animations that takes the
+vertex walks 3-14% and the face walks 5-19% below version 1 (the horse's 4,438 -> 3,998 and
+12,475 -> 10,970 bytes).
 """
 
 from __future__ import annotations
@@ -22,11 +24,12 @@ import numpy as np
 from rtcodec.errors import CorruptDataError, describe
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
-__all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk", "face_neighbours",
-           "vertex_neighbours"]
+__all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk",
+           "face_neighbours", "vertex_neighbours"]
 
 CANDIDATE_COUNT = 16
-"""Candidates of one step: the first (smallest canonical ids) not yet placed neighbours."""
+"""Candidates of one step: the first of the not yet placed neighbours (version 1: by canonical id;
+version 2: most recently touched first)."""
 BACK_COUNT = 32
 """Back symbols 0..31 name the item placed k = 2..33 steps before; symbol 32 is a jump."""
 _JUMP_CONTEXTS = 20

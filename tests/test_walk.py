@@ -43,17 +43,21 @@ def _round_trip(sequence, faces, n, version=2):
 
 def test_neighbour_lists_are_sorted_distinct_and_skip_the_vertex_itself():
     start, neighbours = vertex_neighbours(np.array([[0, 1, 2], [2, 1, 3], [3, 3, 0]]), 5)
-    lists = [neighbours[start[v]:start[v + 1]] for v in range(5)]
+    lists = [list(neighbours[start[v]:start[v + 1]]) for v in range(5)]
     assert lists == [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2], []]
+    # ids of 2**16 and more take 64-bit pair keys
+    start, neighbours = vertex_neighbours(np.array([[0, 69_999, 65_536]]), 70_000)
+    assert [list(neighbours[start[v]:start[v + 1]]) for v in (0, 65_536, 69_999, 1)] == [
+        [65_536, 69_999], [0, 69_999], [0, 65_536], []]
 
 
 def test_face_neighbours_link_faces_along_each_edge_in_a_chain():
     # faces 0-3 share edge (0, 1); face 4 shares edge (1, 2) with face 0; face 5 touches no edge
     faces = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [1, 0, 5], [2, 1, 6], [7, 8, 9]])
     start, neighbours = face_neighbours(faces)
-    lists = [neighbours[start[f]:start[f + 1]] for f in range(6)]
+    lists = [list(neighbours[start[f]:start[f + 1]]) for f in range(6)]
     assert lists == [[1, 4], [0, 2], [1, 3], [2], [0], []]
-    assert face_neighbours(np.zeros((0, 3), np.int64)) == ([0], [])
+    assert [list(part) for part in face_neighbours(np.zeros((0, 3), np.int64))] == [[0], []]
 
 
 @pytest.mark.parametrize("version", WALK_VERSIONS)

@@ -19,6 +19,8 @@ vertex walks 3-14% and the face walks 5-19% below version 1 (the horse's 4,438 -
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, describe
@@ -36,16 +38,29 @@ _JUMP_CONTEXTS = 20
 WALK_VERSIONS = (1, 2)
 
 
-def _csr(a: np.ndarray, b: np.ndarray, count: int) -> tuple[list[int], list[int]]:
+Lists = tuple[array, array]
+"""CSR neighbour lists ``(start, neighbours)`` as ``array`` objects (int64 starts, uint32 ids): a
+decoder's walk reads them item by item from Python, and unlike lists of ints they cost 4-8 bytes
+an entry and leave no int objects behind."""
+
+
+def _array(typecode: str, values: np.ndarray) -> array:
+    out = array(typecode)
+    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=np.dtype(typecode))).cast("B"))  # same C type
+    return out
+
+
+def _csr(a: np.ndarray, b: np.ndarray, count: int) -> Lists:
     """CSR ``(start, neighbours)`` of the distinct pairs ``a -> b`` (``a != b``), each list increasing."""
     keep = a != b
-    n = np.uint64(count)  # a * n + b < 2**64 for any u32 count
-    pairs = np.unique(a[keep].astype(np.uint64) * n + b[keep].astype(np.uint64))
-    start = np.searchsorted(pairs // n, np.arange(count + 1, dtype=np.uint64))
-    return start.tolist(), (pairs % n).tolist()
+    key_type = np.uint32 if count < 1 << 16 else np.uint64  # a * n + b < 2**32 or 2**64
+    n = key_type(count)
+    pairs = np.unique(a[keep].astype(key_type) * n + b[keep].astype(key_type))
+    start = np.searchsorted(pairs // n, np.arange(count + 1, dtype=key_type))
+    return _array("q", start), _array("I", pairs % n)
 
 
-def vertex_neighbours(faces: np.ndarray, vertex_count: int) -> tuple[list[int], list[int]]:
+def vertex_neighbours(faces: np.ndarray, vertex_count: int) -> Lists:
     """CSR ``(start, neighbours)``: the distinct other vertices sharing a face with ``v`` are
     ``neighbours[start[v]:start[v + 1]]``, in increasing order."""
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
@@ -54,14 +69,14 @@ def vertex_neighbours(faces: np.ndarray, vertex_count: int) -> tuple[list[int], 
     return _csr(a, b, vertex_count)
 
 
-def face_neighbours(faces: np.ndarray) -> tuple[list[int], list[int]]:
+def face_neighbours(faces: np.ndarray) -> Lists:
     """CSR ``(start, neighbours)`` over faces: for each undirected edge, the faces holding it in
     increasing order, each linked to the one before and after it there (so a face has at most 6
     neighbours, however many faces share an edge); each list increasing, without the face itself."""
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     face_count = len(faces)
     if face_count == 0:
-        return [0], []
+        return _array("q", np.zeros(1)), _array("I", np.zeros(0))
     ends = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     lo, hi = ends.min(axis=1).astype(np.uint64), ends.max(axis=1).astype(np.uint64)
     edge = lo * np.uint64(int(faces.max()) + 1) + hi
@@ -137,7 +152,8 @@ class _Unplaced:
 
     def __init__(self, size: int) -> None:
         self.left = self._size = size
-        self._tree = [i & -i for i in range(size + 1)]  # every item present
+        ids = np.arange(size + 1, dtype=np.int64)
+        self._tree = _array("q", ids & -ids)  # every item present
         self._top = 1 << max(size.bit_length() - 1, 0)
 
     def remove(self, item: int) -> None:
@@ -172,14 +188,14 @@ def _check_version(version: int) -> None:
         raise ValueError(f"walk version must be one of {WALK_VERSIONS}, not {version!r}")
 
 
-def encode_walk(sequence: np.ndarray, lists: tuple[list[int], list[int]], version: int = 2) -> bytes:
+def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:
     """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour
     ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3)."""
     _check_version(version)
-    sequence = [int(c) for c in sequence]
+    sequence = np.asarray(sequence, dtype=np.int64).tolist()
     start, neighbours = lists
-    placed = [False] * len(sequence)
-    position = [-1] * len(sequence)  # where each placed item was placed
+    placed = bytearray(len(sequence))
+    position = array("q", [-1]) * len(sequence)  # where each placed item was placed
     unplaced = _Unplaced(len(sequence)) if version == 2 else None
 
     def open_list(v):
@@ -220,21 +236,20 @@ def encode_walk(sequence: np.ndarray, lists: tuple[list[int], list[int]], versio
                 enc.encode_small_uint(models.jump[jump_ctx], z)
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
         last = kind
-        placed[c] = True
+        placed[c] = 1
         position[c] = u
         if unplaced is not None:
             unplaced.remove(c)
     return enc.finish()
 
 
-def decode_walk(data: bytes, lists: tuple[list[int], list[int]], count: int, *, field: str, offset: int,
-                version: int = 2) -> np.ndarray:
+def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int = 2) -> np.ndarray:
     """Inverse of :func:`encode_walk` for ``count`` items; raises CorruptDataError (or
     TruncatedError) on bad bytes."""
     _check_version(version)
     start, neighbours = lists
-    placed = [False] * count
-    position = [-1] * count
+    placed = bytearray(count)
+    position = array("q", [-1]) * count
     unplaced = _Unplaced(count) if version == 2 else None
 
     def open_list(v):
@@ -242,7 +257,7 @@ def decode_walk(data: bytes, lists: tuple[list[int], list[int]], count: int, *, 
 
     models = _Models(version)
     dec = RangeDecoder(data, field=field, offset=offset)
-    sequence = [0] * count
+    sequence = array("q", bytes(8 * count))
     jump_ctx, last = 0, JUMP
 
     def corrupt(what: str, u: int) -> CorruptDataError:
@@ -281,11 +296,11 @@ def decode_walk(data: bytes, lists: tuple[list[int], list[int]], count: int, *, 
                         raise corrupt(f"walk jumps to rank {rank} of the {unplaced.left} items not placed", u)
                     c = unplaced.select(rank)
         last = kind
-        placed[c] = True
+        placed[c] = 1
         position[c] = u
         if unplaced is not None:
             unplaced.remove(c)
         sequence[u] = c
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("walk has unread bytes", field=field, offset=offset))
-    return np.asarray(sequence, np.int64)
+    return np.frombuffer(sequence, dtype=np.int64).copy()

@@ -17,7 +17,7 @@ from rtcodec.mesh.walk import (
     JUMP,
     WALK_VERSIONS,
     _Models,
-    _open_recent,
+    _State,
     decode_walk,
     encode_walk,
     face_neighbours,
@@ -128,15 +128,16 @@ def test_version_2_jumps_step_in_rank_among_the_items_not_placed():
 def test_version_2_lists_open_neighbours_most_recently_touched_first():
     # a fan around vertex 0: 1-2-3-4-5 on its rim
     faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5]])
-    lists = vertex_neighbours(faces, 6)
-    position = [-1] * 6
-    position[0], position[3] = 0, 1  # 0 placed first, then 3
+    state = _State(vertex_neighbours(faces, 6), 6, 2)
+    state.place(0, 0)
+    state.place(3, 1)
     # open(0): 1, 2, 4, 5 not placed; 2 and 4 were touched by 3 (position 1), 1 and 5 only by 0 itself
-    assert _open_recent(*lists, position, 0) == [2, 4, 1, 5]
+    assert state.open(0) == [2, 4, 1, 5]
     # open(3): 2 and 4, both touched by 0 (position 0), not counting 3 itself: ties by id
-    assert _open_recent(*lists, position, 3) == [2, 4]
-    position[5] = 2
-    assert _open_recent(*lists, position, 0) == [4, 2, 1]
+    assert state.open(3) == [2, 4]
+    state.place(5, 2)
+    assert state.open(0) == [4, 2, 1]
+    assert _State(vertex_neighbours(faces, 6), 6, 1).open(0) == [1, 2, 3, 4, 5]  # version 1: by id
 
 
 def test_version_2_walks_are_smaller_on_walk_like_orders():

@@ -118,33 +118,6 @@ class _Models:
         return self.index[2 if kind == BACK else 0 if last == HIT else 1][candidate_count]
 
 
-def _open(start, neighbours, placed, v) -> list[int]:
-    """Version 1: the first :data:`CANDIDATE_COUNT` neighbours of ``v`` not yet placed."""
-    out = []
-    for w in neighbours[start[v]:start[v + 1]]:
-        if not placed[w]:
-            out.append(w)
-            if len(out) == CANDIDATE_COUNT:
-                break
-    return out
-
-
-def _open_recent(start, neighbours, position, v) -> list[int]:
-    """Version 2: the neighbours ``w`` of ``v`` not yet placed, by decreasing ``max(position[y])``
-    over ``w``'s neighbours ``y != v`` (``position`` is -1 for an item not placed), ties by
-    increasing id; the first :data:`CANDIDATE_COUNT`."""
-    keyed = []
-    for w in neighbours[start[v]:start[v + 1]]:
-        if position[w] < 0:
-            touched = -1
-            for y in neighbours[start[w]:start[w + 1]]:
-                if position[y] > touched and y != v:
-                    touched = position[y]
-            keyed.append((-touched, w))
-    keyed.sort()
-    return [w for _, w in keyed[:CANDIDATE_COUNT]]
-
-
 class _Unplaced:
     """The items not yet placed, as a Fenwick tree of 0/1 counts: rank and select in O(log n)."""
 
@@ -183,6 +156,52 @@ class _Unplaced:
         return at
 
 
+class _State:
+    """What encoder and decoder both know of the items placed so far, and ``open`` (spec 9.2, 9.3).
+
+    Version 2 keeps, for every item, the positions of its two most recently placed neighbours
+    (and which neighbour the latest was), so that ``touch_x(w)`` costs O(1) per candidate.
+    """
+
+    def __init__(self, lists: Lists, count: int, version: int) -> None:
+        self.start, self.neighbours = lists
+        self.version = version
+        self.position = array("q", [-1]) * count  # where each item was placed; -1: not yet
+        if version == 2:
+            self.latest = array("q", [-1]) * count  # position of the item's latest placed neighbour
+            self.latest_item = array("q", [-1]) * count  # and which neighbour that is
+            self.second = array("q", [-1]) * count  # position of the one placed before it
+            self.unplaced = _Unplaced(count)
+
+    def open(self, v: int) -> list[int]:
+        """The first :data:`CANDIDATE_COUNT` neighbours of ``v`` not yet placed: by id (version 1);
+        by decreasing ``touch_v`` (the latest position of a placed neighbour other than ``v``, -1
+        if none), ties by id (version 2)."""
+        position, start = self.position, self.start
+        neighbours = self.neighbours[start[v]:start[v + 1]]
+        if self.version == 1:
+            out = []
+            for w in neighbours:
+                if position[w] < 0:
+                    out.append(w)
+                    if len(out) == CANDIDATE_COUNT:
+                        break
+            return out
+        latest, latest_item, second = self.latest, self.latest_item, self.second
+        keyed = sorted((-(second[w] if latest_item[w] == v else latest[w]), w) for w in neighbours if position[w] < 0)
+        return [w for _, w in keyed[:CANDIDATE_COUNT]]
+
+    def place(self, c: int, u: int) -> None:
+        self.position[c] = u
+        if self.version == 2:
+            latest, latest_item, second, start = self.latest, self.latest_item, self.second, self.start
+            for w in self.neighbours[start[c]:start[c + 1]]:
+                second[w] = latest[w]
+                latest[w] = u
+                latest_item[w] = c
+            self.unplaced.remove(c)
+
+
 def _check_version(version: int) -> None:
     if version not in WALK_VERSIONS:
         raise ValueError(f"walk version must be one of {WALK_VERSIONS}, not {version!r}")
@@ -194,20 +213,15 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:
     _check_version(version)
     sequence = np.asarray(sequence, dtype=np.int64).tolist()
     start, neighbours = lists
-    placed = bytearray(len(sequence))
-    position = array("q", [-1]) * len(sequence)  # where each placed item was placed
-    unplaced = _Unplaced(len(sequence)) if version == 2 else None
-
-    def open_list(v):
-        return _open(start, neighbours, placed, v) if unplaced is None else _open_recent(start, neighbours, position, v)
-
+    state = _State(lists, len(sequence), version)
+    position = state.position
     models = _Models(version)
     enc = RangeEncoder()
     jump_ctx, last = 0, JUMP
     for u, c in enumerate(sequence):
         kind = JUMP
         if u:
-            candidates = open_list(sequence[u - 1])
+            candidates = state.open(sequence[u - 1])
             if candidates:
                 hit = c in candidates
                 enc.encode(models.hit_model(last, len(candidates)), int(hit))
@@ -221,7 +235,7 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:
             for k in steps:
                 if k > BACK_COUNT + 1:
                     break
-                candidates = open_list(sequence[u - k])
+                candidates = state.open(sequence[u - k])
                 if c in candidates:
                     back_symbol = k - 2
                     break
@@ -231,15 +245,12 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:
                 enc.encode(models.index_model(last, BACK, len(candidates)), candidates.index(c))
             else:
                 previous = sequence[u - 1] if u else 0
-                delta = c - previous if unplaced is None else unplaced.rank(c) - unplaced.rank(previous)
+                delta = c - previous if version == 1 else state.unplaced.rank(c) - state.unplaced.rank(previous)
                 z = 2 * delta if delta >= 0 else -2 * delta - 1
                 enc.encode_small_uint(models.jump[jump_ctx], z)
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
         last = kind
-        placed[c] = 1
-        position[c] = u
-        if unplaced is not None:
-            unplaced.remove(c)
+        state.place(c, u)
     return enc.finish()
 
 
@@ -247,14 +258,8 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
     """Inverse of :func:`encode_walk` for ``count`` items; raises CorruptDataError (or
     TruncatedError) on bad bytes."""
     _check_version(version)
-    start, neighbours = lists
-    placed = bytearray(count)
-    position = array("q", [-1]) * count
-    unplaced = _Unplaced(count) if version == 2 else None
-
-    def open_list(v):
-        return _open(start, neighbours, placed, v) if unplaced is None else _open_recent(start, neighbours, position, v)
-
+    state = _State(lists, count, version)
+    position = state.position
     models = _Models(version)
     dec = RangeDecoder(data, field=field, offset=offset)
     sequence = array("q", bytes(8 * count))
@@ -266,7 +271,7 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
     for u in range(count):
         kind = JUMP
         if u:
-            candidates = open_list(sequence[u - 1])
+            candidates = state.open(sequence[u - 1])
             if candidates and dec.decode(models.hit_model(last, len(candidates))):
                 kind = HIT
                 c = candidates[dec.decode(models.index_model(last, HIT, len(candidates)))]
@@ -277,7 +282,7 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
                 k = back_symbol + 2
                 if k > u:
                     raise corrupt("walk steps back before the first item", u)
-                candidates = open_list(sequence[u - k])
+                candidates = state.open(sequence[u - k])
                 if not candidates:
                     raise corrupt("walk steps back to an item without open neighbours", u)
                 c = candidates[dec.decode(models.index_model(last, BACK, len(candidates)))]
@@ -286,20 +291,17 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
                 delta = (z >> 1) ^ -(z & 1)
                 previous = sequence[u - 1] if u else 0
-                if unplaced is None:
+                if version == 1:
                     c = previous + delta
-                    if not 0 <= c < count or placed[c]:
+                    if not 0 <= c < count or position[c] >= 0:
                         raise corrupt("walk jumps outside the mesh or to a placed item", u)
                 else:
-                    rank = unplaced.rank(previous) + delta
-                    if not 0 <= rank < unplaced.left:
-                        raise corrupt(f"walk jumps to rank {rank} of the {unplaced.left} items not placed", u)
-                    c = unplaced.select(rank)
+                    rank = state.unplaced.rank(previous) + delta
+                    if not 0 <= rank < state.unplaced.left:
+                        raise corrupt(f"walk jumps to rank {rank} of the {state.unplaced.left} items not placed", u)
+                    c = state.unplaced.select(rank)
         last = kind
-        placed[c] = 1
-        position[c] = u
-        if unplaced is not None:
-            unplaced.remove(c)
+        state.place(c, u)
         sequence[u] = c
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("walk has unread bytes", field=field, offset=offset))

@@ -218,3 +218,13 @@ def _depth_first_over(lists, count, seed=0):
             order.append(v)
             stack.extend(int(w) for w in rng.permutation(neighbours[start[v]:start[v + 1]]) if not seen[w])
     return np.asarray(order)
+
+
+def test_unknown_walk_versions_are_invalid_arguments():
+    from rtcodec.errors import InvalidArgumentError
+
+    lists = vertex_neighbours(FACES, N)
+    with pytest.raises(InvalidArgumentError, match="walk version"):
+        encode_walk(np.arange(N), lists, 3)
+    with pytest.raises(InvalidArgumentError, match="walk version"):
+        decode_walk(b"", lists, N, field="walk", offset=0, version=0)

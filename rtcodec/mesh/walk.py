@@ -23,7 +23,7 @@ from array import array
 
 import numpy as np
 
-from rtcodec.errors import CorruptDataError, describe
+from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk",
@@ -204,7 +204,7 @@ class _State:
 
 def _check_version(version: int) -> None:
     if version not in WALK_VERSIONS:
-        raise ValueError(f"walk version must be one of {WALK_VERSIONS}, not {version!r}")
+        raise InvalidArgumentError(describe("walk version", expected=" or ".join(map(str, WALK_VERSIONS)), found=version))
 
 
 def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:

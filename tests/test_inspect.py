@@ -49,13 +49,15 @@ def test_header_fields(encoded):
     assert info["metadata"]["window"] == 4
 
 
-@pytest.mark.parametrize("order, mesh_codec, face_order",
-                         [("vertices", "valence", "coder"), ("canonical", "valence", "coder"), ("input", "raw", "input")])
-def test_face_order_is_read_from_the_base_mesh_flags(order, mesh_codec, face_order):
+@pytest.mark.parametrize("order, mesh_codec, face_order, mesh_version",
+                         [("vertices", "valence", "coder", 2), ("canonical", "valence", "coder", 1),
+                          ("input", "valence", "input", 2), ("input", "raw", "input", None)])
+def test_face_order_and_base_mesh_version_are_read_from_the_base_mesh_header(order, mesh_codec, face_order, mesh_version):
     animation = sample_animation(3, ring_count=6, side_count=5)
     shuffled = Animation(animation.vertices, animation.faces[::-1].copy(), animation.fps)
     data = rtcodec.encode(shuffled, tol=TOL, order=order, mesh_codec=mesh_codec)
     assert inspect(data)["face_order"] == face_order
+    assert inspect(data)["mesh_version"] == mesh_version
     assert (rtcodec.decode(data).faces.tolist() == shuffled.faces.tolist()) == (face_order == "input")
 
 

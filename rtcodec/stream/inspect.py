@@ -14,6 +14,7 @@ Keys of the returned dict (JSON-serialisable)::
     sigma, tau, base_frame_index                      HEAD (frame_count from END)
     mesh_codec            "raw" or "valence"          MESH
     face_order            "input" or "coder"          MESH (base-mesh flags)
+    mesh_version          base-mesh version: 1 or 2   MESH (None with the raw codec)
     metadata              dict                        META
     window_count
     windows               per window: first_frame, frame_count, pieces,
@@ -171,17 +172,18 @@ def _parse_head(chunk: Chunk, limits: Limits) -> StreamHeader:
     return StreamHeader.from_payload(chunk.data(), limits)
 
 
-def _parse_mesh_codec(chunk: Chunk) -> tuple[int, str]:
-    """The codec byte and where the faces come back: ``"input"`` (the file's face order is the
+def _parse_mesh_codec(chunk: Chunk) -> tuple[int, str, int | None]:
+    """The codec byte, where the faces come back: ``"input"`` (the file's face order is the
     encoder's input's) or ``"coder"`` (base-mesh flags without ``keep_order`` or with
-    ``canonical_faces``: spec/base-mesh.md section 2). Reads at most 3 bytes of the chunk."""
+    ``canonical_faces``: spec/base-mesh.md section 2), and the base-mesh version (None for the raw
+    codec). Reads at most 3 bytes of the chunk."""
     reader = chunk.reader()
     code = MeshRecord.from_payload(reader.read_exact(1)).mesh_codec
     if code != MESH_CODEC_VALENCE:
-        return code, "input"
-    flags = reader.read_exact(2)[1]  # payload: version, flags, ...
+        return code, "input", None
+    version, flags = reader.read_exact(2)  # payload: version, flags, ...
     kept = flags & FLAG_KEEP_ORDER and not flags & FLAG_CANONICAL_FACES
-    return code, "input" if kept else "coder"
+    return code, "input" if kept else "coder", version
 
 
 def _parse_metadata(chunk: Chunk, limits: Limits) -> dict:
@@ -299,7 +301,7 @@ class _Walker:
         offset = FILE_HEADER_SIZE
         header: StreamHeader | None = None
         mesh_codec: str | None = None
-        face_order = "input"
+        face_order, mesh_version = "input", None
         metadata: dict = {}
         label: LabelHead | None = None
         table: TransformTable | None = None
@@ -319,7 +321,7 @@ class _Walker:
             elif tag == TAG_MESH:
                 if mesh_codec is not None:
                     raise CorruptDataError(describe("second 'MESH' chunk", **where))
-                code, face_order = self._interpret(chunk, _parse_mesh_codec)
+                code, face_order, mesh_version = self._interpret(chunk, _parse_mesh_codec)
                 mesh_codec = _MESH_CODEC_NAMES[code]
             elif mesh_codec is None and tag not in (TAG_META,) and chunk.header.critical:
                 raise CorruptDataError(describe("chunk out of order", expected="'MESH' after 'HEAD'", found=chunk.header.name, **where))
@@ -361,7 +363,7 @@ class _Walker:
             offset += chunk.header.total_size
         if offset != self.size:
             raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
-        return self._summary(f"{major}.{minor}", header, mesh_codec, face_order, metadata, end)
+        return self._summary(f"{major}.{minor}", header, mesh_codec, mesh_version, face_order, metadata, end)
 
     def _close_window(self, label: LabelHead, table: TransformTable, first_chunk: int) -> None:
         cells = label.piece_count * label.frame_count
@@ -395,7 +397,8 @@ class _Walker:
         if index is not None and [int(o) for o in index.entries["offset"]] != self.label_offsets:
             raise CorruptDataError(describe("frame index offsets differ from the windows' LABL chunks", expected=self.label_offsets[:8], found=[int(o) for o in index.entries["offset"][:8]], chunk="FIDX", offset=index_offset))
 
-    def _summary(self, version: str, header: StreamHeader, mesh_codec: str, face_order: str, metadata: dict, end: EndRecord) -> dict[str, Any]:
+    def _summary(self, version: str, header: StreamHeader, mesh_codec: str, mesh_version: int | None, face_order: str,
+                 metadata: dict, end: EndRecord) -> dict[str, Any]:
         pieces = [w["pieces"] for w in self.windows]
         smalls = [w["small_vertices"] for w in self.windows]
         key_count = sum(w["keys"] for w in self.windows)
@@ -414,6 +417,7 @@ class _Walker:
             tau=header.tau,
             base_frame_index=header.base_frame_index,
             mesh_codec=mesh_codec,
+            mesh_version=mesh_version,
             metadata=metadata,
             window_count=len(self.windows),
             windows=self.windows,

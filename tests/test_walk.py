@@ -58,6 +58,10 @@ def test_face_neighbours_link_faces_along_each_edge_in_a_chain():
     lists = [list(neighbours[start[f]:start[f + 1]]) for f in range(6)]
     assert lists == [[1, 4], [0, 2], [1, 3], [2], [0], []]
     assert [list(part) for part in face_neighbours(np.zeros((0, 3), np.int64))] == [[0], []]
+    # spec 9.2: corner pairs with equal ends count ({3, 3} links faces 0 and 1), and a face holding
+    # a pair twice (face 2: {5, 6} from (5, 6) and (6, 5)) is linked past itself, not to itself
+    start, neighbours = face_neighbours(np.array([[1, 3, 3], [4, 3, 3], [5, 6, 5], [6, 5, 7]]))
+    assert [list(neighbours[start[f]:start[f + 1]]) for f in range(4)] == [[1], [0], [3], [2]]
 
 
 @pytest.mark.parametrize("version", WALK_VERSIONS)

@@ -411,10 +411,11 @@ def test_payloads_keeping_an_order_are_version_2_the_others_version_1_and_other_
 def test_version_2_rotation_contexts_follow_the_corners_shared_and_used_before():
     from rtcodec.mesh.codec import _lexmin_rotation, _rotation_contexts
 
-    # spec 9 step 3, by hand: corners g_0..g_2 from each face's smallest rotation
-    faces = np.array([[5, 1, 2],   # g = 1 2 5; nothing before
-                      [2, 1, 3],   # g = 1 3 2; 1 and 2 in the face before and used: a = b = 0b101
-                      [4, 0, 3],   # g = 0 3 4; 3 in the face before and used: a = b = 0b010
-                      [0, 5, 4]])  # g = 0 5 4; 0, 4 in the face before; 0, 5, 4 used before
+    # spec 9 step 3, by hand: corners g_0..g_2 from each face's smallest rotation; state 2: in the
+    # face before, 1: in an earlier face only, 0: new; context = state_0 + 3 state_1 + 9 state_2
+    faces = np.array([[5, 1, 2],   # g = 1 2 5; all new
+                      [2, 1, 3],   # g = 1 3 2; 1 and 2 in the face before: 2 0 2
+                      [4, 0, 3],   # g = 0 3 4; 3 in the face before: 0 2 0
+                      [0, 5, 4]])  # g = 0 5 4; 0 and 4 in the face before, 5 in face 0: 2 1 2
     lexmin, _ = _lexmin_rotation(faces)
-    np.testing.assert_array_equal(_rotation_contexts(faces, lexmin, 6), [0, 5 + 8 * 5, 2 + 8 * 2, 5 + 8 * 7])
+    np.testing.assert_array_equal(_rotation_contexts(faces, lexmin, 6), [0, 2 + 9 * 2, 3 * 2, 2 + 3 + 9 * 2])

@@ -36,7 +36,7 @@ def _breadth_first(faces, n, seed=0):
 
 def _round_trip(sequence, faces, n, version=2):
     lists = vertex_neighbours(faces, n)
-    data = encode_walk(sequence, lists, version)
+    data = encode_walk(sequence, lists, version=version)
     np.testing.assert_array_equal(decode_walk(data, lists, n, field="walk", offset=0, version=version), sequence)
     return data
 
@@ -110,6 +110,18 @@ def test_bad_walks_are_corrupt_data(version, symbols, message):
                     version=version)
 
 
+@pytest.mark.parametrize("version", WALK_VERSIONS)
+def test_a_back_step_to_an_item_without_open_neighbours_is_corrupt_data(version):
+    # three items without neighbours: jumps to items 0 and 1 (version 1: a step of +1 in id; version 2:
+    # rank 0 of the items left), then a back step to item 0 (k = 2), whose open list is empty
+    second_jump = 2 if version == 1 else 0
+    symbols = [("back", (JUMP,), BACK_COUNT), ("jump", 0, 0), ("back", (JUMP,), BACK_COUNT), ("jump", 0, second_jump),
+               ("back", (JUMP,), 0)]
+    with pytest.raises(CorruptDataError, match="without open neighbours"):
+        decode_walk(_stream(symbols, version), vertex_neighbours(np.zeros((0, 3), np.int64), 3), 3, field="walk",
+                    offset=0, version=version)
+
+
 def test_version_2_jumps_step_in_rank_among_the_items_not_placed():
     # spec 9.3 by hand: five items without neighbours, so every item is a back symbol 32 and a jump;
     # rank deltas +2, -1, +1, -2, 0 from the rank of the item before (0 before the first)
@@ -123,7 +135,7 @@ def test_version_2_jumps_step_in_rank_among_the_items_not_placed():
     lists = vertex_neighbours(np.zeros((0, 3), np.int64), 5)
     # not placed before each step: 01234 -> 2; 0134 (2 had rank 2) -> 1; 034 (1 had 1) -> 4; 03 (4 had 2) -> 0; 3
     np.testing.assert_array_equal(decode_walk(data, lists, 5, field="walk", offset=0, version=2), [2, 1, 4, 0, 3])
-    assert encode_walk(np.array([2, 1, 4, 0, 3]), lists, 2) == data
+    assert encode_walk(np.array([2, 1, 4, 0, 3]), lists, version=2) == data
     # version 1 reads the same stream as steps in id: 2, 1, 2 (placed)
     with pytest.raises(CorruptDataError, match="to a placed item"):
         decode_walk(_stream(symbols, 1), lists, 5, field="walk", offset=0, version=1)
@@ -148,14 +160,14 @@ def test_version_2_walks_are_smaller_on_walk_like_orders():
     vertex_lists, face_lists = vertex_neighbours(FACES, N), face_neighbours(FACES)
     for lists, count in ((vertex_lists, N), (face_lists, len(FACES))):
         walk = _depth_first_over(lists, count, seed=4)
-        sizes = [len(encode_walk(walk, lists, version)) for version in WALK_VERSIONS]
+        sizes = [len(encode_walk(walk, lists, version=version)) for version in WALK_VERSIONS]
         assert sizes[1] < sizes[0]
 
 
 @pytest.mark.parametrize("version", WALK_VERSIONS)
 def test_unread_bytes_and_cut_streams_are_errors(version):
     lists = vertex_neighbours(FACES, N)
-    data = encode_walk(_breadth_first(FACES, N), lists, version)
+    data = encode_walk(_breadth_first(FACES, N), lists, version=version)
     with pytest.raises(CorruptDataError, match="unread bytes"):
         decode_walk(data + b"\0\0\0\0\0", lists, N, field="walk", offset=0, version=version)
     with pytest.raises((TruncatedError, CorruptDataError)):
@@ -165,7 +177,7 @@ def test_unread_bytes_and_cut_streams_are_errors(version):
 @pytest.mark.parametrize("version", WALK_VERSIONS)
 def test_flipped_bytes_raise_only_rtcodec_errors(version):
     lists = vertex_neighbours(FACES, N)
-    data = bytearray(encode_walk(_breadth_first(FACES, N, seed=1), lists, version))
+    data = bytearray(encode_walk(_breadth_first(FACES, N, seed=1), lists, version=version))
     rng = np.random.default_rng(0)
     for _ in range(200):
         mutated = bytearray(data)
@@ -180,7 +192,7 @@ def test_flipped_bytes_raise_only_rtcodec_errors(version):
 def test_face_orders_along_the_surface_cost_less_than_deltas_and_round_trip(version):
     lists = face_neighbours(FACES)
     walk = _depth_first_over(lists, len(FACES))
-    data = encode_walk(walk, lists, version)
+    data = encode_walk(walk, lists, version=version)
     np.testing.assert_array_equal(decode_walk(data, lists, len(FACES), field="order.faces", offset=0,
                                               version=version), walk)
     deltas = pack_uints_best(zigzag(np.diff(walk, prepend=-1) - 1))
@@ -229,6 +241,49 @@ def test_unknown_walk_versions_are_invalid_arguments():
 
     lists = vertex_neighbours(FACES, N)
     with pytest.raises(InvalidArgumentError, match="walk version"):
-        encode_walk(np.arange(N), lists, 3)
+        encode_walk(np.arange(N), lists, version=3)
     with pytest.raises(InvalidArgumentError, match="walk version"):
         decode_walk(b"", lists, N, field="walk", offset=0, version=0)
+
+
+def _golden_mesh():
+    """An icosphere, a fan of 40 faces round a hub vertex (open lists longer than 16) and two
+    degenerate faces sharing the pair {3, 3}."""
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    n = len(sphere.vertices)
+    rim = np.arange(40) + n + 1
+    hub = np.stack([np.full(40, n), rim, np.roll(rim, -1)], axis=1)
+    return np.concatenate([np.asarray(sphere.faces, np.int64), hub, [[3, 3, 5], [5, 3, 3]]]), n + 41
+
+
+# (items, order, version): (bytes, sha256 prefix) of encode_walk's stream. Each stream was decoded
+# to its sequence by an independent decoder written from spec/base-mesh.md 9.2 and 9.3 alone.
+GOLDEN_WALKS = {
+    ("vertices", "dfs", 1): (59, "7e2902925d462338"),
+    ("vertices", "dfs", 2): (57, "977fbe7c80edfb59"),
+    ("vertices", "bfs", 1): (150, "672040327388f580"),
+    ("vertices", "bfs", 2): (136, "88bae3ba64efc743"),
+    ("vertices", "random", 1): (261, "096accc4d466e9d4"),
+    ("vertices", "random", 2): (256, "91afe20336abe833"),
+    ("faces", "dfs", 1): (69, "b29dc7f377c5d0ff"),
+    ("faces", "dfs", 2): (61, "b543b93d74081342"),
+    ("faces", "bfs", 1): (232, "c50089d423d7795f"),
+    ("faces", "bfs", 2): (231, "e70e28a24fcb5369"),
+    ("faces", "random", 1): (466, "7b4daf346649af1d"),
+    ("faces", "random", 2): (444, "47f58ca9d2f243f6"),
+}
+
+
+@pytest.mark.parametrize("key", sorted(GOLDEN_WALKS), ids=lambda key: "-".join(map(str, key)))
+def test_walk_streams_are_the_golden_bytes(key):
+    import hashlib
+
+    items, order, version = key
+    faces, vertex_count = _golden_mesh()
+    lists = vertex_neighbours(faces, vertex_count) if items == "vertices" else face_neighbours(faces)
+    count = vertex_count if items == "vertices" else len(faces)
+    sequence = {"dfs": lambda: _depth_first_over(lists, count, seed=5), "bfs": lambda: _breadth_first_over(lists, count, seed=6),
+                "random": lambda: np.random.default_rng(8).permutation(count)}[order]()
+    data = encode_walk(sequence, lists, version=version)
+    assert (len(data), hashlib.sha256(data).hexdigest()[:16]) == GOLDEN_WALKS[key]
+    np.testing.assert_array_equal(decode_walk(data, lists, count, field="walk", offset=0, version=version), sequence)

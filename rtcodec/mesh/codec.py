@@ -118,23 +118,23 @@ def _first_appearance_rank(faces: np.ndarray, vertex_count: int) -> np.ndarray:
     return rank
 
 
-_ROTATION_CONTEXTS = 64
-"""Version 2's rotation models per previous symbol: 8 patterns of corners shared with the face
-before times 8 patterns of corners already used by an earlier face (spec 9, step 3)."""
+_ROTATION_CONTEXTS = 27
+"""Version 2's rotation models per previous symbol: each of a face's three corners is new, used by
+an earlier face, or in the face just before (spec 9, step 3)."""
 
 
 def _rotation_contexts(faces: np.ndarray, lexmin: np.ndarray, vertex_count: int) -> np.ndarray:
-    """Version 2's context of each face's rotation symbol: ``shared + 8 * used``, bit ``k`` of each
-    for corner ``k`` counted from the lexicographically smallest rotation ``lexmin``: ``shared``,
-    its vertex is in the face before; ``used``, it is in some earlier face."""
+    """Version 2's context of each face's rotation symbol, ``sum(state[k] * 3**k)`` over corner
+    ``k`` counted from the lexicographically smallest rotation ``lexmin``: state 2 when its vertex
+    is in the face before, 1 when it is in an earlier face only, 0 when it is new."""
     count = len(faces)
     rolled = _roll_rows(faces, lexmin)
     before = np.vstack([np.full((min(count, 1), 3), -1, np.int64), rolled[:-1]])
-    shared = (rolled[:, :, None] == before[:, None, :]).any(axis=2)
+    in_before = (rolled[:, :, None] == before[:, None, :]).any(axis=2)
     first_face = np.full(vertex_count, count, np.int64)
     np.minimum.at(first_face, rolled.ravel(), np.repeat(np.arange(count, dtype=np.int64), 3))
     used = first_face[rolled] < np.arange(count)[:, None]
-    return shared @ np.array([1, 2, 4]) + 8 * (used @ np.array([1, 2, 4]))
+    return (used.astype(np.int64) + in_before) @ np.array([1, 3, 9])
 
 
 def _rotation_models(version: int) -> list[AdaptiveModel]:

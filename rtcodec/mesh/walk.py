@@ -70,9 +70,10 @@ def vertex_neighbours(faces: np.ndarray, vertex_count: int) -> Lists:
 
 
 def face_neighbours(faces: np.ndarray) -> Lists:
-    """CSR ``(start, neighbours)`` over faces: for each undirected edge, the faces holding it in
-    increasing order, each linked to the one before and after it there (so a face has at most 6
-    neighbours, however many faces share an edge); each list increasing, without the face itself."""
+    """CSR ``(start, neighbours)`` over faces (spec 9.2): for each unordered corner pair (equal ends
+    included), the faces having it in increasing order, each linked to the one before and after it
+    there (so a face has at most 6 neighbours, however many faces share an edge); each list
+    increasing, without the face itself."""
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     face_count = len(faces)
     if face_count == 0:
@@ -95,10 +96,10 @@ HIT, BACK, JUMP = 0, 1, 2
 class _Models:
     """Version 1: ``hit[min(m, 3) - 1]``, one ``back``, one set of ``index[m]``. Version 2 also
     splits them by how the item before was coded (``last``): ``hit[3 last + min(m, 3) - 1]``,
-    ``back[last]``, and ``index`` sets 0 (a hit after a hit), 1 (a hit after a back step or jump)
-    and 2 (after a back symbol)."""
+    ``back[last]``, and three ``index`` sets: 0 for a hit when the item before was a hit, 1 for a
+    hit when it was a back step or a jump, 2 for the index of a back step."""
 
-    def __init__(self, version: int = 1) -> None:
+    def __init__(self, version: int) -> None:
         contexts = 3 if version == 2 else 1
         self.version = version
         self.hit = [AdaptiveModel(2) for _ in range(3 * contexts)]
@@ -207,7 +208,7 @@ def _check_version(version: int) -> None:
         raise InvalidArgumentError(describe("walk version", expected=" or ".join(map(str, WALK_VERSIONS)), found=version))
 
 
-def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:
+def encode_walk(sequence: np.ndarray, lists: Lists, version: int) -> bytes:
     """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour
     ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3)."""
     _check_version(version)
@@ -254,7 +255,7 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int = 2) -> bytes:
     return enc.finish()
 
 
-def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int = 2) -> np.ndarray:
+def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int) -> np.ndarray:
     """Inverse of :func:`encode_walk` for ``count`` items; raises CorruptDataError (or
     TruncatedError) on bad bytes."""
     _check_version(version)

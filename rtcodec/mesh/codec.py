@@ -137,29 +137,31 @@ def _rotation_contexts(faces: np.ndarray, lexmin: np.ndarray, vertex_count: int)
     return (used.astype(np.int64) + in_before) @ np.array([1, 3, 9])
 
 
-def _rotation_models(version: int) -> list[AdaptiveModel]:
-    return [AdaptiveModel(3) for _ in range(3 * (_ROTATION_CONTEXTS if version == 2 else 1))]
+def _rotation_models() -> list[AdaptiveModel]:
+    return [AdaptiveModel(3) for _ in range(3 * _ROTATION_CONTEXTS)]
 
 
-def _code_rotations(shifts: np.ndarray, contexts: np.ndarray | None) -> bytes:
-    """The rotation part: version 1 (``contexts`` None) with models ``rot[previous symbol]``,
-    version 2 with ``rot[3 * context + previous symbol]``."""
+def _code_rotations(shifts: np.ndarray, contexts: np.ndarray) -> bytes:
+    """The rotation part: each symbol coded with model ``rot[3 * context + previous symbol]``
+    (version 1 is ``contexts`` all 0: models ``rot[previous symbol]``)."""
     enc = RangeEncoder()
-    models = _rotation_models(1 if contexts is None else 2)
+    models = _rotation_models()
     previous = 0
-    for i, s in enumerate(shifts.tolist()):
-        enc.encode(models[previous if contexts is None else 3 * int(contexts[i]) + previous], s)
+    for s, context in zip(shifts.tolist(), contexts.tolist()):
+        enc.encode(models[3 * context + previous], s)
         previous = s
     return enc.finish()
 
 
-def _decode_rotations(data: bytes, contexts: np.ndarray | None, count: int, offset: int) -> np.ndarray:
+def _decode_rotations(data: bytes, contexts: np.ndarray, offset: int) -> np.ndarray:
+    """Inverse of :func:`_code_rotations` for ``len(contexts)`` faces."""
     dec = RangeDecoder(data, field="order.rotations", offset=offset)
-    models = _rotation_models(1 if contexts is None else 2)
-    out = [0] * count
+    models = _rotation_models()
+    out = []
     previous = 0
-    for i in range(count):
-        previous = out[i] = dec.decode(models[previous if contexts is None else 3 * int(contexts[i]) + previous])
+    for context in contexts.tolist():
+        previous = dec.decode(models[3 * context + previous])
+        out.append(previous)
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("rotation stream has unread bytes", field="order.rotations", offset=offset))
     return np.asarray(out, np.int64)
@@ -675,8 +677,8 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     rot_off = order_off + p + face_size + vertex_size
     if face_count and not canonical_faces_flag:
         m, _ = _lexmin_rotation(mapped)
-        contexts = _rotation_contexts(mapped, m, vertex_count) if version == 2 else None
-        shifts = _decode_rotations(rotation_part, contexts, face_count, rot_off)
+        contexts = _rotation_contexts(mapped, m, vertex_count) if version == 2 else np.zeros(face_count, np.int64)
+        shifts = _decode_rotations(rotation_part, contexts, rot_off)
         faces_out = _roll_rows(mapped, (shifts + m) % 3)
     else:
         if rotation_size:

@@ -3,7 +3,8 @@
 The vectors are written only by ``tools/make_vectors.py``; these tests only read them. Those of
 ``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), ``v1.1/`` the 1.1 writer's
 (RTTB tables), ``v1.2/`` the 1.2 writer's (SMAL coding 0 only), ``v1.3/`` the 1.3 writer's
-(base-mesh version 1, walks of version 1), frozen: they decode too.
+(base-mesh version 1, walks of version 1), ``v1.4/`` the 1.4 writer's (SMAL coding 2, not 3), frozen:
+they decode too.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ V1_0_PATHS = sorted((VECTOR_DIR / "v1.0").glob("*.rtb"))
 V1_1_PATHS = sorted((VECTOR_DIR / "v1.1").glob("*.rtb"))
 V1_2_PATHS = sorted((VECTOR_DIR / "v1.2").glob("*.rtb"))
 V1_3_PATHS = sorted((VECTOR_DIR / "v1.3").glob("*.rtb"))
-FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS
+V1_4_PATHS = sorted((VECTOR_DIR / "v1.4").glob("*.rtb"))
+FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
@@ -57,10 +59,10 @@ def test_every_vector_is_present():
 
 
 def test_versions_and_chunk_kinds():
-    """The current vectors are 1.4, use LABM where it is smaller and RTTC tables; the frozen ones
-    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, and 1.3."""
+    """The current vectors are 1.5, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3 and 1.4."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.4"}
+    assert {info["format_version"] for info in current} == {"1.5"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
@@ -73,6 +75,7 @@ def test_versions_and_chunk_kinds():
         info = rtcodec.inspect(path)
         assert info["format_version"] == "1.2" and "RTTC" in info["bytes_per_tag"]
     assert {rtcodec.inspect(path)["format_version"] for path in V1_3_PATHS} == {"1.3"}
+    assert {rtcodec.inspect(path)["format_version"] for path in V1_4_PATHS} == {"1.4"}
 
 
 def test_a_vector_stores_translation_references():

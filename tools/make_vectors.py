@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 import rtcodec
-from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE, SMALL_CODING_SECTIONS
+from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE, SMALL_CODING_GRAPH, SMALL_CODING_SECTIONS
 from rtcodec.format.framing import ChunkParser
 from rtcodec.metrics import e2_error
 
@@ -202,8 +202,9 @@ def vectors() -> list[Vector]:
                expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0, ("HEAD", "metric"): 0, ("RTTC", "key_interpolation"): 1}),
         Vector("small-vertices", "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)", noisy_sheet(6, seed=7), 0.01, raw,
                expect={("LABL|LABM", "small_count"): 3, ("SMAL", "coding"): 0}),
-        Vector("small-vertices-sections", "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 2, the predictors, bitmaps and deltas in zstd frames of their own (spec 4.6.1)",
-               wandering_sheet(6, 24, 12, seed=3), 0.01, raw, expect={("SMAL", "coding"): 2}),
+        Vector("small-vertices-sections", "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 3, the bitmaps and deltas in zstd frames of their own (spec 4.6.1), "
+               "the predictors range-coded over the base mesh's graph (4.6.2)",
+               wandering_sheet(6, 24, 12, seed=3), 0.01, raw, expect={("SMAL", "coding"): 3}),
         Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
                expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1}),
         Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
@@ -361,7 +362,7 @@ def hex_dump(data: bytes) -> str:
         payload_offset = offset + header.header_size
         payload = chunk.data()
         fields = _FIXED_PREFIXES.get(header.tag, [])
-        if header.tag == b"SMAL" and payload[0] == SMALL_CODING_SECTIONS:
+        if header.tag == b"SMAL" and payload[0] in (SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH):
             fields = fields + _SMAL_SECTION_FIELDS
         position = 0
         for name, fmt in fields:
@@ -383,6 +384,8 @@ def hex_dump(data: bytes) -> str:
                 what = "range-coded labels (spec/rtb-v1.md section 4.4.1)"
             elif header.tag == b"SMAL" and payload[0] == SMALL_CODING_SECTIONS:
                 what = "three zstd frames: predictors, bitmaps, deltas (spec/rtb-v1.md section 4.6.1)"
+            elif header.tag == b"SMAL" and payload[0] == SMALL_CODING_GRAPH:
+                what = "range-coded predictors, then two zstd frames: bitmaps, deltas (spec/rtb-v1.md sections 4.6.1, 4.6.2)"
             else:
                 what = "packed arrays (spec/rtb-v1.md section 4)"
             lines.append(f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}")
@@ -433,7 +436,8 @@ byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly
 `fuzz/corpus/rtb/` is seeded from them. `v1.0/` holds the same vectors as the version 1.0 writer
 wrote them (LABL labels, minor version 0), `v1.1/` as the 1.1 writer did (LABM where smaller, RTTB
 tables with float64 rotation steps), `v1.2/` as the 1.2 writer did (RTTC tables, SMAL coding 0 or
-1 only), `v1.3/` as the 1.3 writer did (base-mesh version 1, its walks of version 1), all frozen.
+1 only), `v1.3/` as the 1.3 writer did (base-mesh version 1, its walks of version 1), `v1.4/` as
+the 1.4 writer did (SMAL coding 2 where the 1.5 writer codes 3), all frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

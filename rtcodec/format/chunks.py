@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import construct as cs
@@ -30,6 +30,7 @@ from .constants import (
     MESH_CODEC_VALENCE,
     METRIC_CODES,
     SMALL_CODING_EXACT,
+    SMALL_CODING_GRAPH,
     SMALL_CODING_QUANTISED,
     SMALL_CODING_SECTIONS,
     TAG_RTTB,
@@ -766,9 +767,12 @@ class TransformTable:
 
 # --- SMAL ---------------------------------------------------------------------
 
+_PREDICTOR_FIELDS = ("references", "second references", "blend weights")
+
 _SMAL = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l)
 _SMAL_SECTIONS = cs.Struct("predictors_size" / cs.Int32ul, "bitmaps_size" / cs.Int32ul, "deltas_size" / cs.Int32ul)
-SMALL_CODINGS = (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT, SMALL_CODING_SECTIONS)
+SMALL_CODINGS = (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT, SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH)
+_SECTIONED = (SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH)
 
 
 @dataclass(frozen=True, eq=False)
@@ -785,7 +789,9 @@ class SmallTable:
     value changed, then their deltas, so frames decode one at a time and a held
     vertex costs one bit. coding 2: as coding 0, with the predictors, all the
     bitmaps and all the deltas in three zstd frames of their own (zstd codes each
-    kind much better alone than interleaved), read side by side.
+    kind much better alone than interleaved), read side by side. coding 3: as coding 2, with
+    the predictors section the range-coded stream ``coded_predictors`` (coded over the base
+    mesh's graph by the caller: :func:`rtcodec.mesh.predictors.encode_predictors`).
     """
 
     coding: int
@@ -794,6 +800,7 @@ class SmallTable:
     ints: np.ndarray  # int64 (F, S, 3)
     second_references: np.ndarray | None = None  # int32 (S,), -1: none; None: all -1
     blend_weights: np.ndarray | None = None  # (S,): weight of references[s] in 1/BLEND_STEPS, 0 without a second
+    coded_predictors: bytes | None = None  # coding 3's predictors section
 
     HEADER_SIZE = _SMAL.sizeof()
     SECTIONS_SIZE = _SMAL_SECTIONS.sizeof()
@@ -802,10 +809,12 @@ class SmallTable:
         """The payload; ``zstd_level`` compresses coding 2's three sections (its chunk is stored raw)."""
         return self._payload(self.coding, self._parts(), zstd_level)
 
-    def grid_payloads(self, zstd_level: int = 19) -> tuple[bytes, bytes]:
-        """Coding 0's payload and coding 2's of the same grid residuals, packed once."""
+    def grid_payloads(self, zstd_level: int = 19) -> list[bytes]:
+        """Coding 0's payload, coding 2's and (with ``coded_predictors``) coding 3's of the same
+        grid residuals, packed once."""
         parts = self._parts()
-        return self._payload(SMALL_CODING_QUANTISED, parts, zstd_level), self._payload(SMALL_CODING_SECTIONS, parts, zstd_level)
+        codings = [SMALL_CODING_QUANTISED, SMALL_CODING_SECTIONS] + ([SMALL_CODING_GRAPH] if self.coded_predictors is not None else [])
+        return [self._payload(coding, parts, zstd_level) for coding in codings]
 
     def _parts(self) -> tuple[bytes, list[bytes], list[bytes]]:
         """``(predictors, bitmaps, deltas)``: the packed arrays, and each row's changed bitmap and deltas."""
@@ -824,10 +833,14 @@ class SmallTable:
         f, s, _ = self.ints.shape
         head = _SMAL.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
         predictors, bitmaps, deltas = parts
-        if coding != SMALL_CODING_SECTIONS:
+        if coding not in _SECTIONED:
             return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
         compressor = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True)
         sections = [compressor.compress(part) for part in (predictors, b"".join(bitmaps), b"".join(deltas))]
+        if coding == SMALL_CODING_GRAPH:
+            if self.coded_predictors is None:
+                raise InvalidArgumentError(describe("SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"))
+            sections[0] = self.coded_predictors
         sizes = _SMAL_SECTIONS.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
         return b"".join([head, sizes, *sections])
 
@@ -838,14 +851,14 @@ class SmallTable:
         name = "SMAL"
         raw = _parse_fixed(_SMAL, head, name)
         if raw.coding not in SMALL_CODINGS:
-            raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0, 1 or 2", found=raw.coding, chunk=name, field="coding"))
+            raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0, 1, 2 or 3", found=raw.coding, chunk=name, field="coding"))
         if raw.small_count != small_count or raw.frame_count != frame_count:
             raise CorruptDataError(
                 describe("SMAL shape differs from LABL", expected=f"{small_count} small x {frame_count} frames", found=f"{raw.small_count} x {raw.frame_count}", chunk=name, field="small_count")
             )
         if raw.coding != SMALL_CODING_EXACT:
             _finite_positive(raw.step, name, "step")
-        if raw.coding == SMALL_CODING_SECTIONS:
+        if raw.coding in _SECTIONED:
             low, high = _SMAL.sizeof() + _SMAL_SECTIONS.sizeof(), math.inf  # the sections' sizes are checked as they are opened
         else:
             bitmap = (small_count + 7) // 8
@@ -859,8 +872,14 @@ class SmallTable:
     def read_predictors(read_exact, small_count: int, piece_count: int, coding: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The three packed arrays after the header (spec 4.6), checked: ``(references,
         second_references, blend_weights)``, int32 pieces or -1 and int32 weights."""
-        fields = ("references", "second references", "blend weights")
-        stored = [read_packed_uints(read_exact, small_count, chunk="SMAL", field=name) for name in fields]
+        stored = [read_packed_uints(read_exact, small_count, chunk="SMAL", field=name) for name in _PREDICTOR_FIELDS]
+        return SmallTable.checked_predictors(stored, piece_count, coding)
+
+    @staticmethod
+    def checked_predictors(stored: list[np.ndarray], piece_count: int, coding: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``stored`` (references + 1, second references + 1, blend weights) checked against the
+        rules of spec 4.6, as :meth:`read_predictors` returns them."""
+        fields = _PREDICTOR_FIELDS
         for name, values in zip(fields[:2], stored[:2]):
             if values.size and int(values.max()) > piece_count:
                 raise CorruptDataError(describe(f"small vertex {name[:-1]} piece out of range", expected=f"<= {piece_count}", found=int(values.max()), chunk="SMAL", field=name))
@@ -876,8 +895,9 @@ class SmallTable:
         return references, second, weights.astype(np.int32)
 
     @classmethod
-    def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int) -> "SmallTable":
-        reader = SmallReader(_raw_chunk(TAG_SMAL, data, None), small_count, frame_count, piece_count)
+    def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int,
+                     predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None) -> "SmallTable":
+        reader = SmallReader(_raw_chunk(TAG_SMAL, data, None), small_count, frame_count, piece_count, predictor_decoder)
         return cls(reader.coding, reader.step, reader.references, reader.all_ints(), reader.second_references, reader.blend_weights)
 
 
@@ -914,14 +934,17 @@ class SmallReader:
     Coding 2's sections are zstd frames read as streams: each frame's declared content size is
     checked against what the window's shape allows before anything is read from it."""
 
-    def __init__(self, chunk: Chunk, small_count: int, frame_count: int, piece_count: int):
+    def __init__(self, chunk: Chunk, small_count: int, frame_count: int, piece_count: int,
+                 predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None):
+        """``predictor_decoder(data, offset)`` decodes coding 3's predictors section (``data``, at
+        stream ``offset``) to the three stored arrays; without it coding 3 is UnsupportedVersion."""
         self._chunk = chunk
         self._small_count = small_count
         self._frame_count = frame_count
         size = chunk.header.decoded_size
         reader = chunk.reader()
         self.coding, self.step = SmallTable.parse_header(reader.read_exact(min(SmallTable.HEADER_SIZE, size)), size, small_count, frame_count)
-        if self.coding == SMALL_CODING_SECTIONS:
+        if self.coding in _SECTIONED:
             sizes = _SMAL_SECTIONS.parse(reader.read_exact(SmallTable.SECTIONS_SIZE))
             start = SmallTable.HEADER_SIZE + SmallTable.SECTIONS_SIZE
             stored = (sizes.predictors_size, sizes.bitmaps_size, sizes.deltas_size)
@@ -929,9 +952,16 @@ class SmallReader:
                 raise CorruptDataError(describe("SMAL section sizes do not add up to the payload", expected=size - start, found=sum(stored), chunk="SMAL", field="predictors_size", offset=chunk.header.offset))
             self._section_bounds = np.cumsum((start,) + stored)
             self._payload = memoryview(chunk.data())  # decoded once (a raw chunk: its stored bytes)
-            predictors = self._section(0, 3 * (1 + small_count), 3 * (1 + 8 * small_count))
-            self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(predictors.read_exact, small_count, piece_count, self.coding)
-            predictors.close()
+            if self.coding == SMALL_CODING_GRAPH:
+                if predictor_decoder is None:
+                    raise UnsupportedVersionError(describe("SMAL coding 3 needs the base mesh's graph to decode", chunk="SMAL", field="coding", offset=chunk.header.offset))
+                offset = None if chunk.header.offset is None else chunk.header.offset + chunk.header.header_size + start
+                stored_predictors = predictor_decoder(bytes(self._payload[start : self._section_bounds[1]]), offset)
+                self.references, self.second_references, self.blend_weights = SmallTable.checked_predictors(stored_predictors, piece_count, self.coding)
+            else:
+                predictors = self._section(0, 3 * (1 + small_count), 3 * (1 + 8 * small_count))
+                self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(predictors.read_exact, small_count, piece_count, self.coding)
+                predictors.close()
         else:
             self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(reader.read_exact, small_count, piece_count, self.coding)
             self._values_offset = reader.position
@@ -962,7 +992,7 @@ class SmallReader:
         return ints
 
     def rows(self) -> SmallRows:
-        if self.coding != SMALL_CODING_SECTIONS:
+        if self.coding not in _SECTIONED:
             reader = self._chunk.reader()
             reader.read_exact(self._values_offset)
             return SmallRows(reader, reader, self._small_count)

@@ -6,7 +6,7 @@ MAGIC = b"\x89RTB\r\n\x1a\n"
 """8 bytes: a non-ASCII first byte, the name, CR LF, ^Z, LF (the PNG trick: text-mode damage shows)."""
 
 VERSION_MAJOR = 1
-VERSION_MINOR = 4
+VERSION_MINOR = 5
 FILE_HEADER_SIZE = 12  # magic (8) + major u16 + minor u16
 
 CHUNK_HEADER_SIZE = 28
@@ -45,6 +45,7 @@ MESH_CODEC_VALENCE = 1  # Touma-Gotsman valence coder (spec/base-mesh.md)
 SMALL_CODING_QUANTISED = 0  # integer displacements on a grid, delta over frames
 SMALL_CODING_EXACT = 1  # float32 positions bit-exact (the lossless tol = 0 case)
 SMALL_CODING_SECTIONS = 2  # as 0, predictors, bitmaps and deltas as three zstd frames (since 1.3)
+SMALL_CODING_GRAPH = 3  # as 2, the predictors range-coded over the base mesh's graph (since 1.5)
 
 BLEND_STEPS = 16  # SMAL: a small vertex blended between two pieces' motions weighs the first k / 16
 

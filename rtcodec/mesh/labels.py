@@ -41,15 +41,17 @@ class LabelGraph:
     each linked to the next). ``order``: breadth first, neighbours in increasing index, each
     unvisited vertex of lowest index starting the next component. ``prior[i]`` (a CSR slice
     ``prior_indices[prior_offsets[i]:prior_offsets[i + 1]]``) lists the neighbours of ``order[i]``
-    that come earlier in ``order``.
+    that come earlier in ``order``; ``neighbour_offsets`` / ``neighbour_indices`` (CSR) list all
+    the neighbours of each vertex ``v``, in increasing index.
     """
 
-    __slots__ = ("vertex_count", "order", "prior_offsets", "prior_indices", "_prior_lists")
+    __slots__ = ("vertex_count", "order", "prior_offsets", "prior_indices", "neighbour_offsets", "neighbour_indices", "_prior_lists")
 
     def __init__(self, positions: np.ndarray, faces: np.ndarray) -> None:
         positions = np.ascontiguousarray(positions, dtype=np.float64)
         n = self.vertex_count = int(positions.shape[0])
         offsets, neighbours = _neighbours(positions, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+        self.neighbour_offsets, self.neighbour_indices = offsets, neighbours
         self.order = _breadth_first(n, offsets, neighbours)
         position_of = np.empty(n, dtype=np.int64)
         position_of[self.order] = np.arange(n)
@@ -66,6 +68,14 @@ class LabelGraph:
         if self._prior_lists is None:
             self._prior_lists = [part.tolist() for part in np.split(self.prior_indices, self.prior_offsets[1:-1])]
         return self._prior_lists
+
+    def neighbour_lists(self, vertices: np.ndarray) -> list[list[int]]:
+        """The neighbours of each of ``vertices`` (indices), in increasing index, as Python lists."""
+        vertices = np.asarray(vertices, dtype=np.int64)
+        starts, ends = self.neighbour_offsets[vertices], self.neighbour_offsets[vertices + 1]
+        counts = ends - starts
+        gathered = self.neighbour_indices[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
+        return [part.tolist() for part in np.split(gathered, np.cumsum(counts)[:-1])] if vertices.size else []
 
 
 def lazy_label_graph(positions: np.ndarray, faces: np.ndarray) -> Callable[[], LabelGraph]:

@@ -240,7 +240,7 @@ class Decoder:
         self._metadata.update(MetadataRecord.from_payload(chunk.data(), self._limits).values)
 
     def _close_window(self, small_chunk: Chunk | None) -> None:
-        window = WindowDecoder(self._label, self._table, small_chunk, self.info.base)
+        window = WindowDecoder(self._label, self._table, small_chunk, self.info.base, self.info.label_graph)
         self._next_first_frame += self._label.frame_count
         self._window_count += 1
         self._label = self._table = None

@@ -54,6 +54,7 @@ from ..format.framing import build_chunk, build_file_header, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
 from ..mesh.codec import ORDERS
 from ..mesh.labels import LabelGraph
+from ..mesh.predictors import encode_predictors
 from ..model import validate_faces, validate_frame
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
@@ -193,6 +194,14 @@ def piece_pairs(labels: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
     return np.unique(pairs, axis=0)
 
 
+def _small_predictors(q: QuantisedBasis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(references, second references, blend weights)`` of ``q``'s small vertices, -1 and 0 where absent."""
+    count = q.small_references.size
+    second = np.full(count, -1) if q.small_second_references is None else q.small_second_references
+    weights = np.zeros(count, dtype=np.int64) if q.small_blend_weights is None else q.small_blend_weights
+    return q.small_references, second, weights
+
+
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None, label_graph: LabelGraph | None = None
                   ) -> tuple[bytes, bytes, bytes]:
     """The label (LABL or LABM), RTTB and SMAL chunks of one quantised window (SMAL empty when no
@@ -211,10 +220,13 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
         small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)
         if small.coding == SMALL_CODING_QUANTISED and zstd_level is not None:
             # also coding 2, the three kinds of bytes in zstd frames of their own: 7-10% smaller
-            # on the chicken and the cow at fine tolerances, larger for small tables
-            plain, sections = small.grid_payloads(zstd_level)
-            small_chunk = min(build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level),
-                              build_chunk(TAG_SMAL, sections, critical=True, zstd_level=None), key=len)
+            # on the chicken and the cow at fine tolerances, larger for small tables; and, given
+            # the graph, coding 3, the predictors coded over it (about half their bytes)
+            if label_graph is not None:
+                small = replace(small, coded_predictors=encode_predictors(*_small_predictors(q), q.labels, label.piece_count, label_graph))
+            plain, *sectioned = small.grid_payloads(zstd_level)
+            small_chunk = min([build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level)]
+                              + [build_chunk(TAG_SMAL, payload, critical=True, zstd_level=None) for payload in sectioned], key=len)
         else:
             small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
     return labels_chunk, table_chunk, small_chunk
@@ -224,7 +236,8 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
     """float32 ``(F, N, 3)``: what the decoder makes of one window's chunk bytes, unsmoothed."""
     labels_chunk, table_chunk, small_chunk = chunks
     label = read_label_chunk(parse_chunk(labels_chunk), vertex_count, DEFAULT_LIMITS, lambda: label_graph)
-    window = WindowDecoder(label, parse_chunk(table_chunk), parse_chunk(small_chunk) if small_chunk else None, base)
+    window = WindowDecoder(label, parse_chunk(table_chunk), parse_chunk(small_chunk) if small_chunk else None, base,
+                           None if label_graph is None else lambda: label_graph)
     return np.stack(list(window.iter_frames()))
 
 

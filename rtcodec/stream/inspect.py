@@ -23,7 +23,8 @@ Keys of the returned dict (JSON-serialisable)::
                           of its label, table and SMAL chunks), block_frames,
                           referenced_pieces and keys_between (table: block
                           length, pieces whose translations refer to another
-                          piece, "held" or "linear")
+                          piece, "held" or "linear"), small_coding (SMAL
+                          coding 0-3, None without small vertices)
     big_pieces            sum over windows of the window's pieces
     big_pieces_per_window list
     small_pieces          sum over windows of the window's small vertices
@@ -203,9 +204,10 @@ def _parse_table(chunk: Chunk, label: LabelHead) -> TransformTable:
     return TransformTable.from_payload(chunk.data(), label.piece_count, label.frame_count, chunk.tag)
 
 
-def _check_small_header(chunk: Chunk, label: LabelHead) -> None:
-    """The SMAL fixed header against the window's shape and the payload size; values are not decoded."""
-    SmallTable.parse_header(chunk.reader().read_exact(SmallTable.HEADER_SIZE), chunk.header.decoded_size, label.small_count, label.frame_count)
+def _check_small_header(chunk: Chunk, label: LabelHead) -> int:
+    """The SMAL fixed header against the window's shape and the payload size (values are not
+    decoded): its coding."""
+    return SmallTable.parse_header(chunk.reader().read_exact(SmallTable.HEADER_SIZE), chunk.header.decoded_size, label.small_count, label.frame_count)[0]
 
 
 def _parse_index(chunk: Chunk, frame_count: int, stream_size: int) -> FrameIndex:
@@ -342,13 +344,13 @@ class _Walker:
                     raise CorruptDataError(describe("chunk out of order", expected=f"'{chunk.header.name}' right after 'LABL' or 'LABM'", found=chunk.header.name, **where))
                 table = self._interpret(chunk, _parse_table, label)
                 if label.small_count == 0:
-                    self._close_window(label, table, window_start)
+                    self._close_window(label, table, window_start, None)
                     label = table = None
             elif tag == TAG_SMAL:
                 if table is None:
                     raise CorruptDataError(describe("chunk out of order", expected="'SMAL' right after 'RTTB' or 'RTTC'", found="'SMAL'", **where))
-                self._interpret(chunk, _check_small_header, label)
-                self._close_window(label, table, window_start)
+                small_coding = self._interpret(chunk, _check_small_header, label)
+                self._close_window(label, table, window_start, small_coding)
                 label = table = None
             elif label is not None:
                 raise CorruptDataError(describe("window interrupted", expected="'RTTB', 'RTTC' or 'SMAL'", found=chunk.header.name, **where))
@@ -366,7 +368,7 @@ class _Walker:
             raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
         return self._summary(f"{major}.{minor}", header, mesh_codec, mesh_version, face_order, metadata, end)
 
-    def _close_window(self, label: LabelHead, table: TransformTable, first_chunk: int) -> None:
+    def _close_window(self, label: LabelHead, table: TransformTable, first_chunk: int, small_coding: int | None) -> None:
         cells = label.piece_count * label.frame_count
         self.windows.append(
             dict(
@@ -380,6 +382,7 @@ class _Walker:
                 block_frames=table.block_frame_count,
                 referenced_pieces=int((table.references >= 0).sum()),
                 keys_between="linear" if table.key_interpolation == KEYS_LINEAR else "held",
+                small_coding=small_coding,
             )
         )
 

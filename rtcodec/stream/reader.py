@@ -178,7 +178,7 @@ class Reader:
             small_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
             if small_chunk.tag != TAG_SMAL:
                 raise CorruptDataError(describe("window with small vertices lacks SMAL", expected="'SMAL'", found=small_chunk.header.name, offset=offset))
-        window = WindowDecoder(label, table_chunk, small_chunk, self.info.base)
+        window = WindowDecoder(label, table_chunk, small_chunk, self.info.base, self.info.label_graph)
         self._windows[number] = window
         if len(self._windows) > _CACHED_WINDOW_COUNT:
             self._windows.popitem(last=False)

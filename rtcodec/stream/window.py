@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +12,8 @@ from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallReader, SmallRows, TransformReader, TransformTable
 from ..format.constants import BLEND_STEPS, KEYS_LINEAR, SMALL_CODING_EXACT
 from ..format.framing import Chunk
+from ..mesh.labels import LabelGraph
+from ..mesh.predictors import decode_predictors
 from ..rt.basis import rotation_matrices
 from ..rt.quantize import key_frames_from_mask, piece_pivots
 
@@ -37,10 +39,12 @@ class WindowDecoder:
     Output is float32 ``(N, 3)``, computed in float64 as spec/rtb-v1.md section 5 says.
     ``iter_frames`` streams both tables: it holds one RTTB block's keys (two with linear keys) and one SMAL
     row at a time. ``frame`` parses the window's whole RTTB once and keeps its keys.
-    The RTTB's fixed part and the SMAL header are checked on construction.
+    The RTTB's fixed part and the SMAL header are checked on construction. ``label_graph()``
+    gives the base mesh's graph, which SMAL coding 3 needs (spec 4.6.2).
     """
 
-    def __init__(self, label: LabelRecord, table_chunk: Chunk, small_chunk: Chunk | None, base: np.ndarray):
+    def __init__(self, label: LabelRecord, table_chunk: Chunk, small_chunk: Chunk | None, base: np.ndarray,
+                 label_graph: Callable[[], LabelGraph] | None = None):
         self.first_frame = label.first_frame
         self.frame_count = label.frame_count
         self.base = base
@@ -61,7 +65,9 @@ class WindowDecoder:
         if self._small.size:
             if small_chunk is None:
                 raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
-            self._small_reader = SmallReader(small_chunk, self._small.size, self.frame_count, p)
+            decoder = None if label_graph is None else (
+                lambda data, offset: decode_predictors(data, labels, p, label_graph(), chunk="SMAL", offset=offset))
+            self._small_reader = SmallReader(small_chunk, self._small.size, self.frame_count, p, decoder)
             references, second, weights = self._small_reader.references, self._small_reader.second_references, self._small_reader.blend_weights
         elif small_chunk is not None:
             raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))

@@ -1,0 +1,178 @@
+"""Small vertices' predictors coded over the base mesh's graph (SMAL coding 3, spec/rtb-v1.md 4.6.2).
+
+A window's small vertex ``s`` is predicted by the motion of a reference piece ``ref[s]`` (-1: none),
+or blended between it and a second piece ``ref2[s]`` with weight ``k[s] / 16``. Skin that bends
+between two rigid parts sees the same pieces as its neighbours, so each reference is coded as its
+rank among the pieces the vertex's neighbours show (their labels, and the references of small
+neighbours coded before it), and each weight in the context of a coded neighbour blending the
+same pair. The coding order is the graph's (:class:`~rtcodec.mesh.labels.LabelGraph`), small
+vertices only. Models: ``first[c]`` (c = candidates, 0-4; 5 symbols: a rank, or 4 = raw),
+``second[5 c + f]`` (c = second candidates, f = the first symbol; 6 symbols: 0 = none, 1-4 a
+rank, 5 = raw), ``weight[w]`` (w = the neighbour's weight, 0 if none; 15 symbols, ``k - 1``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
+from rtcodec.format.constants import BLEND_STEPS
+from rtcodec.mesh.labels import LabelGraph
+from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder
+
+__all__ = ["encode_predictors", "decode_predictors", "CANDIDATE_COUNT"]
+
+CANDIDATE_COUNT = 4
+"""Pieces ranked per reference (most seen around the vertex first, ties by smaller piece)."""
+_FIRST_RAW = CANDIDATE_COUNT
+_SECOND_NONE = 0
+_SECOND_RAW = CANDIDATE_COUNT + 1
+
+
+def _ranked(values: list[int]) -> list[int]:
+    """The distinct ``values`` by count descending then value ascending, the first CANDIDATE_COUNT."""
+    counts: dict[int, int] = {}
+    for value in values:
+        counts[value] = counts.get(value, 0) + 1
+    return sorted(counts, key=lambda value: (-counts[value], value))[:CANDIDATE_COUNT]
+
+
+class _Context:
+    """What both sides know while coding small vertex after small vertex: the labels, and the
+    predictors of the small vertices coded so far (``done``)."""
+
+    __slots__ = ("labels", "position", "done", "first", "second", "weight")
+
+    def __init__(self, labels: np.ndarray) -> None:
+        small = np.flatnonzero(labels < 0)
+        position = np.full(labels.size, -1, dtype=np.int64)
+        position[small] = np.arange(small.size)
+        self.labels = labels.tolist()
+        self.position = position.tolist()
+        self.done = bytearray(small.size)
+        self.first = [-1] * small.size
+        self.second = [-1] * small.size
+        self.weight = [0] * small.size
+
+    def first_candidates(self, neighbours: list[int]) -> list[int]:
+        seen = []
+        for u in neighbours:
+            label = self.labels[u]
+            if label >= 0:
+                seen.append(label)
+            else:
+                t = self.position[u]
+                if self.done[t] and self.first[t] >= 0:
+                    seen.append(self.first[t])
+        return _ranked(seen)
+
+    def second_candidates(self, neighbours: list[int], first: int) -> list[int]:
+        seen = []
+        for u in neighbours:
+            label = self.labels[u]
+            if label >= 0:
+                if label != first:
+                    seen.append(label)
+            else:
+                t = self.position[u]
+                if self.done[t]:
+                    seen.extend(x for x in (self.first[t], self.second[t]) if x >= 0 and x != first)
+        return _ranked(seen)
+
+    def weight_context(self, neighbours: list[int], first: int, second: int) -> int:
+        for u in neighbours:
+            t = self.position[u]
+            if t >= 0 and self.done[t] and self.first[t] == first and self.second[t] == second:
+                return self.weight[t]
+        return 0
+
+    def set(self, s: int, first: int, second: int, weight: int) -> None:
+        self.first[s], self.second[s], self.weight[s] = first, second, weight
+        self.done[s] = 1
+
+
+class _Models:
+    __slots__ = ("first", "second", "weight")
+
+    def __init__(self) -> None:
+        self.first = [AdaptiveModel(CANDIDATE_COUNT + 1) for _ in range(CANDIDATE_COUNT + 1)]
+        self.second = [AdaptiveModel(CANDIDATE_COUNT + 2) for _ in range((CANDIDATE_COUNT + 1) ** 2)]
+        self.weight = [AdaptiveModel(BLEND_STEPS - 1) for _ in range(BLEND_STEPS)]
+
+
+def _coding_order(labels: np.ndarray, graph: LabelGraph) -> tuple[list[int], list[list[int]]]:
+    order = graph.order[labels[graph.order] < 0]
+    return order.tolist(), graph.neighbour_lists(order)
+
+
+def encode_predictors(references: np.ndarray, second_references: np.ndarray, blend_weights: np.ndarray, labels: np.ndarray,
+                      piece_count: int, graph: LabelGraph) -> bytes:
+    """The range-coded stream of one window's small-vertex predictors (``(S,)`` each, pieces or -1,
+    weights 0 or 1-15, as SMAL holds them) given the window's ``labels`` over ``graph``."""
+    labels = np.asarray(labels, dtype=np.int64)
+    references, second_references, blend_weights = (np.asarray(a, dtype=np.int64).tolist() for a in (references, second_references, blend_weights))
+    if labels.shape != (graph.vertex_count,) or not len(references) == len(second_references) == len(blend_weights) == int((labels < 0).sum()):
+        raise InvalidArgumentError(describe("predictors do not fit the labels", expected=f"{int((labels < 0).sum())} small vertices", found=len(references)))
+    raw_bits = int(piece_count).bit_length()
+    context, models, encoder = _Context(labels), _Models(), RangeEncoder()
+    for v, neighbours in zip(*_coding_order(labels, graph)):
+        s = context.position[v]
+        first, second, weight = references[s], second_references[s], blend_weights[s]
+        candidates = context.first_candidates(neighbours)
+        symbol = candidates.index(first) if first in candidates else _FIRST_RAW
+        encoder.encode(models.first[len(candidates)], symbol)
+        if symbol == _FIRST_RAW:
+            encoder.encode_bits(first + 1, raw_bits)
+        if first >= 0:
+            seconds = context.second_candidates(neighbours, first)
+            second_symbol = _SECOND_NONE if second < 0 else 1 + seconds.index(second) if second in seconds else _SECOND_RAW
+            encoder.encode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol], second_symbol)
+            if second_symbol == _SECOND_RAW:
+                encoder.encode_bits(second + 1, raw_bits)
+            if second >= 0:
+                encoder.encode(models.weight[context.weight_context(neighbours, first, second)], weight - 1)
+        context.set(s, first, second, weight)
+    return encoder.finish()
+
+
+def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: LabelGraph, *, chunk: str, offset: int | None
+                      ) -> list[np.ndarray]:
+    """``(stored references, stored second references, blend weights)``, int64 ``(S,)`` each
+    (stored = piece + 1, 0: none), from the stream ``data``, read exactly; the caller checks the
+    SMAL rules. Raises CorruptData or Truncated on a bad stream."""
+    labels = np.asarray(labels, dtype=np.int64)
+    raw_bits = int(piece_count).bit_length()
+    decoder = RangeDecoder(data, field="predictors", offset=offset or 0)
+    context, models = _Context(labels), _Models()
+    where = dict(chunk=chunk, field="predictors", offset=offset)
+    for v, neighbours in zip(*_coding_order(labels, graph)):
+        candidates = context.first_candidates(neighbours)
+        symbol = decoder.decode(models.first[len(candidates)])
+        if symbol == _FIRST_RAW:
+            first = decoder.decode_bits(raw_bits) - 1
+            if first >= piece_count:
+                raise CorruptDataError(describe("small vertex reference piece out of range", expected=f"<= {piece_count}", found=first + 1, **where))
+        elif symbol < len(candidates):
+            first = candidates[symbol]
+        else:
+            raise CorruptDataError(describe("reference rank past the candidates", expected=f"< {len(candidates)} or {_FIRST_RAW}", found=symbol, **where))
+        second, weight = -1, 0
+        if first >= 0:
+            seconds = context.second_candidates(neighbours, first)
+            second_symbol = decoder.decode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol])
+            if second_symbol == _SECOND_RAW:
+                second = decoder.decode_bits(raw_bits) - 1
+                if second >= piece_count:
+                    raise CorruptDataError(describe("small vertex second reference piece out of range", expected=f"<= {piece_count}", found=second + 1, **where))
+            elif second_symbol > len(seconds):
+                raise CorruptDataError(describe("second reference rank past the candidates", expected=f"<= {len(seconds)} or {_SECOND_RAW}", found=second_symbol, **where))
+            elif second_symbol != _SECOND_NONE:
+                second = seconds[second_symbol - 1]
+            if second == first:
+                raise CorruptDataError(describe("a second reference must differ from the first", found=f"both {first}", **where))
+            if second >= 0:
+                weight = decoder.decode(models.weight[context.weight_context(neighbours, first, second)]) + 1
+        context.set(context.position[v], first, second, weight)
+    if decoder.consumed_size != len(data):
+        raise CorruptDataError(describe("bytes after the predictors' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", **where))
+    return [np.asarray(context.first, dtype=np.int64) + 1, np.asarray(context.second, dtype=np.int64) + 1, np.asarray(context.weight, dtype=np.int64)]

@@ -42,6 +42,7 @@ def test_the_spec_example_decodes_as_the_text_says():
     encoder.encode(second[5 * 1 + 0], 1)  # candidate b_0 = 1
     encoder.encode(weight[12], 6)  # vertex 1 blends (0, 1) with k 12: k = 7
     stream = encoder.finish()
+    assert stream.hex(" ") == "30 81 21 46 f4 00"  # as the text prints it
     labels = np.array([0, -1, -1, 1])
     stored = decode_predictors(stream, labels, 2, path_graph(), chunk="SMAL", offset=0)
     np.testing.assert_array_equal(stored[0], [1, 1])

@@ -33,7 +33,7 @@ from __future__ import annotations
 from array import array
 
 import math
-from itertools import accumulate, combinations
+from itertools import combinations
 
 import numpy as np
 
@@ -251,11 +251,8 @@ MANTISSA_MODELLED_BITS = 2
 def _models():
     shared = []
     for _ in range(CONTEXT_COUNT):
-        model = small_uint_model()
-        model.freq[:SMALL_DIRECT] = RESIDUAL_PRIOR
-        model.total = sum(model.freq)
-        model.cum = [0, *accumulate(model.freq)]
-        shared.append(model)
+        symbol_count = len(small_uint_model().freq)
+        shared.append(AdaptiveModel(symbol_count, [*RESIDUAL_PRIOR, *[1] * (symbol_count - SMALL_DIRECT)]))
     return [shared, shared, shared]  # indexed [axis][context]; the axes share their models
 
 

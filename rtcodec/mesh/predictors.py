@@ -13,6 +13,8 @@ rank, 5 = raw), ``weight[w]`` (w = the neighbour's weight, 0 if none; 15 symbols
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
@@ -31,6 +33,10 @@ _SECOND_RAW = CANDIDATE_COUNT + 1
 
 def _ranked(values: list[int]) -> list[int]:
     """The distinct ``values`` by count descending then value ascending, the first CANDIDATE_COUNT."""
+    if not values:
+        return []
+    if values.count(values[0]) == len(values):  # most vertices: one piece around them
+        return values[:1]
     counts: dict[int, int] = {}
     for value in values:
         counts[value] = counts.get(value, 0) + 1
@@ -38,57 +44,70 @@ def _ranked(values: list[int]) -> list[int]:
 
 
 class _Context:
-    """What both sides know while coding small vertex after small vertex: the labels, and the
-    predictors of the small vertices coded so far (``done``)."""
+    """What both sides know while coding small vertex after small vertex: per coding step ``i``
+    (``order[i]``: the small index ``s``), the labels of its neighbours that are not small and the
+    small indices of its small neighbours coded before it (each in increasing vertex index, as
+    flat lists with offsets), and the predictors coded so far."""
 
-    __slots__ = ("labels", "position", "done", "first", "second", "weight")
+    __slots__ = ("order", "members", "member_offsets", "prior", "prior_offsets", "first", "second", "weight")
 
-    def __init__(self, labels: np.ndarray) -> None:
+    def __init__(self, labels: np.ndarray, graph: LabelGraph) -> None:
         small = np.flatnonzero(labels < 0)
+        count = small.size
         position = np.full(labels.size, -1, dtype=np.int64)
-        position[small] = np.arange(small.size)
-        self.labels = labels.tolist()
-        self.position = position.tolist()
-        self.done = bytearray(small.size)
-        self.first = [-1] * small.size
-        self.second = [-1] * small.size
-        self.weight = [0] * small.size
+        position[small] = np.arange(count)
+        order = graph.order[labels[graph.order] < 0]
+        step_of = np.full(labels.size, count, dtype=np.int64)
+        step_of[order] = np.arange(count)
+        starts = graph.neighbour_offsets[order]
+        counts = graph.neighbour_offsets[order + 1] - starts
+        steps = np.repeat(np.arange(count), counts)
+        neighbours = graph.neighbour_indices[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
+        member = labels[neighbours] >= 0
+        prior = ~member & (step_of[neighbours] < steps)
+        bounds = np.arange(count + 1)
+        # flat arrays, not lists of Python ints: a window's neighbourhoods would hold about 0.3 MiB
+        # more while it opens (the chicken at tol 0.01)
+        self.order = _packed(position[order])
+        self.members = _packed(labels[neighbours[member]])
+        self.member_offsets = _packed(np.searchsorted(steps[member], bounds))
+        self.prior = _packed(position[neighbours[prior]])
+        self.prior_offsets = _packed(np.searchsorted(steps[prior], bounds))
+        self.first = [-1] * count
+        self.second = [-1] * count
+        self.weight = [0] * count
 
-    def first_candidates(self, neighbours: list[int]) -> list[int]:
-        seen = []
-        for u in neighbours:
-            label = self.labels[u]
-            if label >= 0:
-                seen.append(label)
-            else:
-                t = self.position[u]
-                if self.done[t] and self.first[t] >= 0:
-                    seen.append(self.first[t])
+    def neighbourhood(self, step: int) -> tuple[list[int], list[int]]:
+        """``(labels of the members around, small indices of the coded small vertices around)``."""
+        return (self.members[self.member_offsets[step] : self.member_offsets[step + 1]].tolist(),
+                self.prior[self.prior_offsets[step] : self.prior_offsets[step + 1]].tolist())
+
+    def first_candidates(self, members: list[int], prior: list[int]) -> list[int]:
+        first = self.first
+        return _ranked(members + [first[t] for t in prior if first[t] >= 0] if prior else members)
+
+    def second_candidates(self, members: list[int], prior: list[int], reference: int) -> list[int]:
+        seen = [label for label in members if label != reference]
+        first, second = self.first, self.second
+        for t in prior:
+            if first[t] >= 0 and first[t] != reference:
+                seen.append(first[t])
+            if second[t] >= 0 and second[t] != reference:
+                seen.append(second[t])
         return _ranked(seen)
 
-    def second_candidates(self, neighbours: list[int], first: int) -> list[int]:
-        seen = []
-        for u in neighbours:
-            label = self.labels[u]
-            if label >= 0:
-                if label != first:
-                    seen.append(label)
-            else:
-                t = self.position[u]
-                if self.done[t]:
-                    seen.extend(x for x in (self.first[t], self.second[t]) if x >= 0 and x != first)
-        return _ranked(seen)
-
-    def weight_context(self, neighbours: list[int], first: int, second: int) -> int:
-        for u in neighbours:
-            t = self.position[u]
-            if t >= 0 and self.done[t] and self.first[t] == first and self.second[t] == second:
+    def weight_context(self, prior: list[int], first: int, second: int) -> int:
+        for t in prior:
+            if self.first[t] == first and self.second[t] == second:
                 return self.weight[t]
         return 0
 
     def set(self, s: int, first: int, second: int, weight: int) -> None:
         self.first[s], self.second[s], self.weight[s] = first, second, weight
-        self.done[s] = 1
+
+
+def _packed(values: np.ndarray) -> array:
+    return array("q", np.ascontiguousarray(values, dtype=np.int64).tobytes())
 
 
 class _Models:
@@ -100,11 +119,6 @@ class _Models:
         self.weight = [AdaptiveModel(BLEND_STEPS - 1) for _ in range(BLEND_STEPS)]
 
 
-def _coding_order(labels: np.ndarray, graph: LabelGraph) -> tuple[list[int], list[list[int]]]:
-    order = graph.order[labels[graph.order] < 0]
-    return order.tolist(), graph.neighbour_lists(order)
-
-
 def encode_predictors(references: np.ndarray, second_references: np.ndarray, blend_weights: np.ndarray, labels: np.ndarray,
                       piece_count: int, graph: LabelGraph) -> bytes:
     """The range-coded stream of one window's small-vertex predictors (``(S,)`` each, pieces or -1,
@@ -114,23 +128,23 @@ def encode_predictors(references: np.ndarray, second_references: np.ndarray, ble
     if labels.shape != (graph.vertex_count,) or not len(references) == len(second_references) == len(blend_weights) == int((labels < 0).sum()):
         raise InvalidArgumentError(describe("predictors do not fit the labels", expected=f"{int((labels < 0).sum())} small vertices", found=len(references)))
     raw_bits = int(piece_count).bit_length()
-    context, models, encoder = _Context(labels), _Models(), RangeEncoder()
-    for v, neighbours in zip(*_coding_order(labels, graph)):
-        s = context.position[v]
+    context, models, encoder = _Context(labels, graph), _Models(), RangeEncoder()
+    for step, s in enumerate(context.order):
+        members, prior = context.neighbourhood(step)
         first, second, weight = references[s], second_references[s], blend_weights[s]
-        candidates = context.first_candidates(neighbours)
+        candidates = context.first_candidates(members, prior)
         symbol = candidates.index(first) if first in candidates else _FIRST_RAW
         encoder.encode(models.first[len(candidates)], symbol)
         if symbol == _FIRST_RAW:
             encoder.encode_bits(first + 1, raw_bits)
         if first >= 0:
-            seconds = context.second_candidates(neighbours, first)
+            seconds = context.second_candidates(members, prior, first)
             second_symbol = _SECOND_NONE if second < 0 else 1 + seconds.index(second) if second in seconds else _SECOND_RAW
             encoder.encode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol], second_symbol)
             if second_symbol == _SECOND_RAW:
                 encoder.encode_bits(second + 1, raw_bits)
             if second >= 0:
-                encoder.encode(models.weight[context.weight_context(neighbours, first, second)], weight - 1)
+                encoder.encode(models.weight[context.weight_context(prior, first, second)], weight - 1)
         context.set(s, first, second, weight)
     return encoder.finish()
 
@@ -143,10 +157,11 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
     labels = np.asarray(labels, dtype=np.int64)
     raw_bits = int(piece_count).bit_length()
     decoder = RangeDecoder(data, field="predictors", offset=offset or 0)
-    context, models = _Context(labels), _Models()
+    context, models = _Context(labels, graph), _Models()
     where = dict(chunk=chunk, field="predictors", offset=offset)
-    for v, neighbours in zip(*_coding_order(labels, graph)):
-        candidates = context.first_candidates(neighbours)
+    for step, s in enumerate(context.order):
+        members, prior = context.neighbourhood(step)
+        candidates = context.first_candidates(members, prior)
         symbol = decoder.decode(models.first[len(candidates)])
         if symbol == _FIRST_RAW:
             first = decoder.decode_bits(raw_bits) - 1
@@ -158,7 +173,7 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
             raise CorruptDataError(describe("reference rank past the candidates", expected=f"< {len(candidates)} or {_FIRST_RAW}", found=symbol, **where))
         second, weight = -1, 0
         if first >= 0:
-            seconds = context.second_candidates(neighbours, first)
+            seconds = context.second_candidates(members, prior, first)
             second_symbol = decoder.decode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol])
             if second_symbol == _SECOND_RAW:
                 second = decoder.decode_bits(raw_bits) - 1
@@ -171,8 +186,8 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
             if second == first:
                 raise CorruptDataError(describe("a second reference must differ from the first", found=f"both {first}", **where))
             if second >= 0:
-                weight = decoder.decode(models.weight[context.weight_context(neighbours, first, second)]) + 1
-        context.set(context.position[v], first, second, weight)
+                weight = decoder.decode(models.weight[context.weight_context(prior, first, second)]) + 1
+        context.set(s, first, second, weight)
     if decoder.consumed_size != len(data):
         raise CorruptDataError(describe("bytes after the predictors' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", **where))
     return [np.asarray(context.first, dtype=np.int64) + 1, np.asarray(context.second, dtype=np.int64) + 1, np.asarray(context.weight, dtype=np.int64)]

@@ -69,14 +69,6 @@ class LabelGraph:
             self._prior_lists = [part.tolist() for part in np.split(self.prior_indices, self.prior_offsets[1:-1])]
         return self._prior_lists
 
-    def neighbour_lists(self, vertices: np.ndarray) -> list[list[int]]:
-        """The neighbours of each of ``vertices`` (indices), in increasing index, as Python lists."""
-        vertices = np.asarray(vertices, dtype=np.int64)
-        starts, ends = self.neighbour_offsets[vertices], self.neighbour_offsets[vertices + 1]
-        counts = ends - starts
-        gathered = self.neighbour_indices[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
-        return [part.tolist() for part in np.split(gathered, np.cumsum(counts)[:-1])] if vertices.size else []
-
 
 def lazy_label_graph(positions: np.ndarray, faces: np.ndarray) -> Callable[[], LabelGraph]:
     """A function that builds the :class:`LabelGraph` at its first call and returns that one after."""

@@ -180,7 +180,7 @@ def test_cut_extended_and_flipped_streams_raise_only_format_errors():
         SmallTable.checked_predictors(stored, piece_count, 0)  # what decodes keeps the rules or is refused here
 
 
-def bending_grid(columns: int = 41, frame_count: int = 24, seed: int = 0) -> rtcodec.Animation:
+def bending_grid(columns: int = 41, frame_count: int = 8, seed: int = 0) -> rtcodec.Animation:
     """A 12-row grid whose ends turn apart as two rigid bars; between them each vertex follows both
     in its own (noisy) proportion: skin that SMAL predicts by blends."""
     xs, ys = np.meshgrid(np.linspace(0, 10, columns), np.linspace(0, 2, columns // 4 + 2))
@@ -198,16 +198,20 @@ def bending_grid(columns: int = 41, frame_count: int = 24, seed: int = 0) -> rtc
 
 
 def test_the_encoder_writes_coding_3_where_it_is_smaller_and_every_reader_decodes_it(tmp_path):
+    """8 frames: the predictors are a large share of the small table, so coding 3 saves more than
+    the 2% the encoder asks of it (with 24 frames it saves less, and coding 2 is kept)."""
     animation = bending_grid()
     data = rtcodec.encode(animation, tol=0.002)
     windows = rtcodec.inspect(data)["windows"]
     assert [w["small_coding"] for w in windows] == [SMALL_CODING_GRAPH] and windows[0]["small_vertices"] > 100
+    longer = rtcodec.inspect(rtcodec.encode(bending_grid(frame_count=24), tol=0.002))["windows"]
+    assert [w["small_coding"] for w in longer] == [SMALL_CODING_SECTIONS]
     decoded = rtcodec.decode(data, smooth=False).vertices
     assert metrics.max_error(animation.vertices, decoded) <= 0.002
     path = tmp_path / "skin.rtb"
     path.write_bytes(data)
     with rtcodec.open(path) as reader:
-        np.testing.assert_array_equal(reader.frame(17), decoded[17])
+        np.testing.assert_array_equal(reader.frame(5), decoded[5])
     decoder = rtcodec.Decoder(smooth=False)
     frames = []
     for i in range(0, len(data), 997):

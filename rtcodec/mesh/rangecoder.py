@@ -203,8 +203,20 @@ class RangeDecoder:
             low += f
             symbol += 1
             f = freq[symbol]
-        self._normalise(code - r * low, r * f)
-        model.update(symbol)
+        # _normalise and AdaptiveModel.update inlined: this is the decoders' innermost call
+        code -= r * low
+        r *= f
+        if r < _TOP:
+            self._normalise(code, r)
+        else:
+            self.code = code
+            self.range = r
+        freq[symbol] = f + FREQ_INCREMENT
+        total += FREQ_INCREMENT
+        if total > FREQ_LIMIT:
+            model.freq = freq = [(x + 1) >> 1 for x in freq]
+            total = sum(freq)
+        model.total = total
         return symbol
 
     def decode_bits(self, bit_count: int) -> int:

@@ -194,6 +194,14 @@ def piece_pairs(labels: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
     return np.unique(pairs, axis=0)
 
 
+SMALL_GRAPH_CODING_SHARE = 0.98
+"""SMAL coding 3 is kept when its chunk is at most this share of the smaller of codings 0 and 2:
+its predictors decode in about 4 µs a small vertex, where zstd's take microseconds a window. At
+tol 0.01 the chicken's second window (2,413 small vertices) would save 1.7% for 11 ms of
+decoding, which took sequential decoding below 5,000 frames/s; its other windows save 11-20%, the
+cow's at tol 0.0579 12%."""
+
+
 def _small_predictors(q: QuantisedBasis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(references, second references, blend weights)`` of ``q``'s small vertices, -1 and 0 where absent."""
     count = q.small_references.size
@@ -224,9 +232,13 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
             # the graph, coding 3, the predictors coded over it (about half their bytes)
             if label_graph is not None:
                 small = replace(small, coded_predictors=encode_predictors(*_small_predictors(q), q.labels, label.piece_count, label_graph))
-            plain, *sectioned = small.grid_payloads(zstd_level)
-            small_chunk = min([build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level)]
-                              + [build_chunk(TAG_SMAL, payload, critical=True, zstd_level=None) for payload in sectioned], key=len)
+            plain, sections, *graph = small.grid_payloads(zstd_level)
+            small_chunk = min(build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level),
+                              build_chunk(TAG_SMAL, sections, critical=True, zstd_level=None), key=len)
+            if graph:
+                graph_chunk = build_chunk(TAG_SMAL, graph[0], critical=True, zstd_level=None)
+                if len(graph_chunk) <= SMALL_GRAPH_CODING_SHARE * len(small_chunk):
+                    small_chunk = graph_chunk
         else:
             small_chunk = build_chunk(TAG_SMAL, small.to_payload(), critical=True, zstd_level=zstd_level)
     return labels_chunk, table_chunk, small_chunk

@@ -816,14 +816,19 @@ class SmallTable:
         codings = [SMALL_CODING_QUANTISED, SMALL_CODING_SECTIONS] + ([SMALL_CODING_GRAPH] if self.coded_predictors is not None else [])
         return [self._payload(coding, parts, zstd_level) for coding in codings]
 
-    def _parts(self) -> tuple[bytes, list[bytes], list[bytes]]:
-        """``(predictors, bitmaps, deltas)``: the packed arrays, and each row's changed bitmap and deltas."""
+    def predictor_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """int64 ``(references, second references, blend weights)``, -1 and 0 where absent."""
         s = self.ints.shape[1]
-        delta = self.ints.copy()
-        delta[1:] -= self.ints[:-1]
         second = np.full(s, -1, dtype=np.int64) if self.second_references is None else np.asarray(self.second_references, dtype=np.int64)
         weights = np.zeros(s, dtype=np.int64) if self.blend_weights is None else np.asarray(self.blend_weights, dtype=np.int64)
-        predictors = pack_uints(np.asarray(self.references, dtype=np.int64) + 1) + pack_uints(second + 1) + pack_uints(weights)
+        return np.asarray(self.references, dtype=np.int64), second, weights
+
+    def _parts(self) -> tuple[bytes, list[bytes], list[bytes]]:
+        """``(predictors, bitmaps, deltas)``: the packed arrays, and each row's changed bitmap and deltas."""
+        delta = self.ints.copy()
+        delta[1:] -= self.ints[:-1]
+        references, second, weights = self.predictor_arrays()
+        predictors = pack_uints(references + 1) + pack_uints(second + 1) + pack_uints(weights)
         changed = np.any(delta != 0, axis=2)
         bitmaps = [np.packbits(row_changed, bitorder="little").tobytes() for row_changed in changed]
         deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed)]

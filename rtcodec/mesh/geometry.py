@@ -251,8 +251,7 @@ MANTISSA_MODELLED_BITS = 2
 def _models():
     shared = []
     for _ in range(CONTEXT_COUNT):
-        symbol_count = len(small_uint_model().freq)
-        shared.append(AdaptiveModel(symbol_count, [*RESIDUAL_PRIOR, *[1] * (symbol_count - SMALL_DIRECT)]))
+        shared.append(small_uint_model(RESIDUAL_PRIOR))
     return [shared, shared, shared]  # indexed [axis][context]; the axes share their models
 
 

@@ -137,9 +137,10 @@ SMALL_K0 = SMALL_DIRECT.bit_length()  # bit length of the smallest escaped value
 _SMALL_SYMBOLS = SMALL_DIRECT + 64 - SMALL_K0 + 1
 
 
-def small_uint_model() -> AdaptiveModel:
-    """A fresh model for :meth:`RangeEncoder.encode_small_uint` / :meth:`RangeDecoder.decode_small_uint`."""
-    return AdaptiveModel(_SMALL_SYMBOLS)
+def small_uint_model(prior: tuple[int, ...] = ()) -> AdaptiveModel:
+    """A fresh model for :meth:`RangeEncoder.encode_small_uint` / :meth:`RangeDecoder.decode_small_uint`;
+    ``prior`` gives the starting frequencies of its first symbols (the others start at 1)."""
+    return AdaptiveModel(_SMALL_SYMBOLS, [*prior, *[1] * (_SMALL_SYMBOLS - len(prior))])
 
 
 def uint_model() -> AdaptiveModel:

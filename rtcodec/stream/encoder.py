@@ -202,14 +202,6 @@ decoding, which took sequential decoding below 5,000 frames/s; its other windows
 cow's at tol 0.0579 12%."""
 
 
-def _small_predictors(q: QuantisedBasis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(references, second references, blend weights)`` of ``q``'s small vertices, -1 and 0 where absent."""
-    count = q.small_references.size
-    second = np.full(count, -1) if q.small_second_references is None else q.small_second_references
-    weights = np.zeros(count, dtype=np.int64) if q.small_blend_weights is None else q.small_blend_weights
-    return q.small_references, second, weights
-
-
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None, label_graph: LabelGraph | None = None
                   ) -> tuple[bytes, bytes, bytes]:
     """The label (LABL or LABM), RTTB and SMAL chunks of one quantised window (SMAL empty when no
@@ -231,7 +223,7 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
             # on the chicken and the cow at fine tolerances, larger for small tables; and, given
             # the graph, coding 3, the predictors coded over it (about half their bytes)
             if label_graph is not None:
-                small = replace(small, coded_predictors=encode_predictors(*_small_predictors(q), q.labels, label.piece_count, label_graph))
+                small = replace(small, coded_predictors=encode_predictors(*small.predictor_arrays(), q.labels, label.piece_count, label_graph))
             plain, sections, *graph = small.grid_payloads(zstd_level)
             small_chunk = min(build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level),
                               build_chunk(TAG_SMAL, sections, critical=True, zstd_level=None), key=len)

@@ -72,10 +72,13 @@ def random_predictors(rng: np.random.Generator, small_count: int, piece_count: i
 
 
 @settings(deadline=None)
-@given(side=st.integers(1, 7), piece_count=st.integers(0, 9), small_share=st.floats(0, 1), seed=st.integers(0, 2**32 - 1))
-def test_any_predictors_round_trip(side, piece_count, small_share, seed):
+@given(side=st.integers(1, 7), piece_count=st.integers(0, 9), small_share=st.floats(0, 1), seed=st.integers(0, 2**32 - 1),
+       twins=st.booleans())
+def test_any_predictors_round_trip(side, piece_count, small_share, seed, twins):
     rng = np.random.default_rng(seed)
     positions, faces = grid_graph(side)
+    if twins:  # vertices at one position: twin links (spec 4.4.1)
+        positions = np.floor(positions / 2)
     labels = rng.integers(0, piece_count, len(positions)) if piece_count else np.full(len(positions), -1)
     labels[rng.random(len(positions)) < small_share] = -1
     graph = LabelGraph(positions, faces.reshape(-1, 3))
@@ -127,6 +130,7 @@ def test_coding_3_round_trips_through_the_small_reader_and_needs_the_graph():
     for name in ("references", "second_references", "blend_weights", "ints"):
         np.testing.assert_array_equal(getattr(parsed, name), getattr(reference, name))
     np.testing.assert_array_equal(parsed.references, first)
+    assert parsed.to_payload() == coded  # what is read writes back the same bytes
     with pytest.raises(UnsupportedVersionError, match="coding 3 needs the base mesh's graph"):
         SmallTable.from_payload(coded, first.size, 6, piece_count)
 
@@ -136,6 +140,19 @@ def test_a_coding_3_payload_without_coded_predictors_is_refused():
     assert len(table.grid_payloads()) == 2
     with pytest.raises(rtcodec.errors.InvalidArgumentError, match="coded predictors"):
         SmallTable(SMALL_CODING_GRAPH, 0.1, np.zeros(1, dtype=np.int32), np.zeros((1, 1, 3), dtype=np.int64)).to_payload()
+
+
+@pytest.mark.parametrize("first, second, weights", [
+    ([0, 0], [1, 1], [0, 7]),  # a blend without a weight
+    ([0, 0], [1, 1], [16, 7]),  # a weight past 15
+    ([-1, 0], [1, 1], [5, 7]),  # a second piece without a first
+    ([0, 2], [1, -1], [5, 0]),  # piece 2 of P = 2
+    ([0, 0], [0, -1], [5, 0]),  # the same piece twice
+    ([0], [1], [5]),  # one small vertex short
+])
+def test_the_encoder_refuses_predictors_that_break_the_rules(first, second, weights):
+    with pytest.raises(rtcodec.errors.InvalidArgumentError):
+        encode_predictors(np.array(first), np.array(second), np.array(weights), np.array([0, -1, -1, 1]), 2, path_graph())
 
 
 def hand_stream(*steps) -> bytes:

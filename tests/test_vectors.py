@@ -31,6 +31,7 @@ EXPECTED_NAMES = {
     "small-vertices",
     "small-vertices-sections",
     "blended-skin",
+    "blended-skin-graph",
     "lossless",
     "two-windows",
     "l2",
@@ -51,10 +52,12 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
-    assert {p.stem for p in V1_0_PATHS} == EXPECTED_NAMES - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
-    assert {p.stem for p in V1_1_PATHS} == EXPECTED_NAMES - {"translation-references", "small-vertices-sections"}
-    assert {p.stem for p in V1_2_PATHS} == EXPECTED_NAMES - {"small-vertices-sections"}
-    assert {p.stem for p in V1_3_PATHS} == EXPECTED_NAMES
+    before_1_5 = EXPECTED_NAMES - {"blended-skin-graph"}
+    assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
+    assert {p.stem for p in V1_1_PATHS} == before_1_5 - {"translation-references", "small-vertices-sections"}
+    assert {p.stem for p in V1_2_PATHS} == before_1_5 - {"small-vertices-sections"}
+    assert {p.stem for p in V1_3_PATHS} == before_1_5
+    assert {p.stem for p in V1_4_PATHS} == before_1_5
     assert all(p.with_suffix(".npz").exists() for p in FROZEN_PATHS)
 
 
@@ -76,6 +79,15 @@ def test_versions_and_chunk_kinds():
         assert info["format_version"] == "1.2" and "RTTC" in info["bytes_per_tag"]
     assert {rtcodec.inspect(path)["format_version"] for path in V1_3_PATHS} == {"1.3"}
     assert {rtcodec.inspect(path)["format_version"] for path in V1_4_PATHS} == {"1.4"}
+
+
+def test_a_vector_codes_blended_predictors_over_the_mesh():
+    """spec 4.6.2 has a golden file whose predictors use ranks, blends and weight contexts, not only escapes."""
+    path = VECTOR_DIR / "blended-skin-graph.rtb"
+    assert [w["small_coding"] for w in rtcodec.inspect(path)["windows"]] == [3]
+    with rtcodec.open(path) as reader:
+        small = reader._window(0)._small_reader
+        assert (small.second_references >= 0).sum() >= 30 and len(set(small.blend_weights.tolist())) >= 5
 
 
 def test_a_vector_stores_translation_references():

@@ -139,6 +139,24 @@ def bending_strip(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
 
 
+def bending_grid(columns: int, frame_count: int, seed: int = 0) -> rtcodec.Animation:
+    """A grid 10 long (``columns`` x ``columns // 4 + 2`` vertices) whose ends turn apart as two
+    rigid bars; between them each vertex follows both in its own seeded proportion, plus a small
+    ripple: skin that SMAL predicts by blends, whose predictors coding 3 codes over the mesh."""
+    xs, ys = np.meshgrid(np.linspace(0, 10, columns), np.linspace(0, 2, columns // 4 + 2))
+    base = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+    rows, width = xs.shape
+    faces = [[y * width + x, y * width + x + 1, (y + 1) * width + x + 1] for y in range(rows - 1) for x in range(width - 1)]
+    faces += [[y * width + x, (y + 1) * width + x + 1, (y + 1) * width + x] for y in range(rows - 1) for x in range(width - 1)]
+    share = np.clip((base[:, 0] - 3) / 4 + 0.15 * np.random.default_rng(seed).random(len(base)), 0, 1)[:, None]
+    frames = []
+    for f in range(frame_count):
+        left = base @ _rotation_z(0.03 * f).T
+        right = (base - [10.0, 0, 0]) @ _rotation_z(-0.03 * f).T + [10.0, 0, 0]
+        frames.append((1 - share) * left + share * right + 0.002 * np.sin(0.3 * f + base[:, :1]))
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+
 def hinged_bars(frame_count: int, seed: int = 3) -> rtcodec.Animation:
     """The 2 x 11 strip cut into two rigid bars that turn apart while both follow one seeded random
     walk: their translation residuals agree, so the right bar's are stored as differences to the
@@ -218,6 +236,9 @@ def vectors() -> list[Vector]:
                expect={("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 5}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
                expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
+        Vector("blended-skin-graph", "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
+               "(their references ranked among the pieces around them, weights in neighbours' contexts: spec 4.6.2)",
+               bending_grid(25, 6), 0.002, raw, expect={("SMAL", "coding"): 3}),
         Vector("flat-shaded-twins", "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)", flat_shaded_cubes(6), 0.01, raw,
                expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
         Vector("translation-references", "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",

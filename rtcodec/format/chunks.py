@@ -903,7 +903,8 @@ class SmallTable:
     def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int,
                      predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None) -> "SmallTable":
         reader = SmallReader(_raw_chunk(TAG_SMAL, data, None), small_count, frame_count, piece_count, predictor_decoder)
-        return cls(reader.coding, reader.step, reader.references, reader.all_ints(), reader.second_references, reader.blend_weights)
+        return cls(reader.coding, reader.step, reader.references, reader.all_ints(), reader.second_references, reader.blend_weights,
+                   coded_predictors=reader.coded_predictors)
 
 
 def _raw_chunk(tag: bytes, data: bytes | memoryview, offset: int | None) -> Chunk:
@@ -946,6 +947,7 @@ class SmallReader:
         self._chunk = chunk
         self._small_count = small_count
         self._frame_count = frame_count
+        self.coded_predictors: bytes | None = None  # coding 3's predictors section
         size = chunk.header.decoded_size
         reader = chunk.reader()
         self.coding, self.step = SmallTable.parse_header(reader.read_exact(min(SmallTable.HEADER_SIZE, size)), size, small_count, frame_count)
@@ -961,7 +963,8 @@ class SmallReader:
                 if predictor_decoder is None:
                     raise UnsupportedVersionError(describe("SMAL coding 3 needs the base mesh's graph to decode", chunk="SMAL", field="coding", offset=chunk.header.offset))
                 offset = None if chunk.header.offset is None else chunk.header.offset + chunk.header.header_size + start
-                stored_predictors = predictor_decoder(bytes(self._payload[start : self._section_bounds[1]]), offset)
+                self.coded_predictors = bytes(self._payload[start : self._section_bounds[1]])
+                stored_predictors = predictor_decoder(self.coded_predictors, offset)
                 self.references, self.second_references, self.blend_weights = SmallTable.checked_predictors(stored_predictors, piece_count, self.coding)
             else:
                 predictors = self._section(0, 3 * (1 + small_count), 3 * (1 + 8 * small_count))

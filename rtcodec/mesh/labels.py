@@ -109,13 +109,19 @@ def _breadth_first(n: int, offsets: np.ndarray, neighbours: np.ndarray) -> np.nd
     return np.asarray(order, dtype=np.int64)
 
 
+def by_count(values: list[int]) -> tuple[list[int], dict[int, int]]:
+    """The distinct ``values`` by count descending then value ascending, and their counts (the
+    ranking of spec 4.4.1 step 3 and 4.6.2)."""
+    counts: dict[int, int] = {}
+    for value in values:
+        counts[value] = counts.get(value, 0) + 1
+    return sorted(counts, key=lambda value: (-counts[value], value)), counts
+
+
 def _ranked(labels: list[int]) -> tuple[list[int], int]:
     """Labels holding two values or more: the distinct ones by count descending then value
     ascending, and the rank model (0: a strict majority, 1: a tie for the most)."""
-    counts: dict[int, int] = {}
-    for label in labels:
-        counts[label] = counts.get(label, 0) + 1
-    ranked = sorted(counts, key=lambda label: (-counts[label], label))
+    ranked, counts = by_count(labels)
     return ranked, (0 if counts[ranked[0]] > counts[ranked[1]] else 1)
 
 

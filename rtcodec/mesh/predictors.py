@@ -19,7 +19,7 @@ import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.format.constants import BLEND_STEPS
-from rtcodec.mesh.labels import LabelGraph
+from rtcodec.mesh.labels import LabelGraph, by_count
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder
 
 __all__ = ["encode_predictors", "decode_predictors", "CANDIDATE_COUNT"]
@@ -37,10 +37,7 @@ def _ranked(values: list[int]) -> list[int]:
         return []
     if values.count(values[0]) == len(values):  # most vertices: one piece around them
         return values[:1]
-    counts: dict[int, int] = {}
-    for value in values:
-        counts[value] = counts.get(value, 0) + 1
-    return sorted(counts, key=lambda value: (-counts[value], value))[:CANDIDATE_COUNT]
+    return by_count(values)[0][:CANDIDATE_COUNT]
 
 
 class _Context:
@@ -49,7 +46,7 @@ class _Context:
     small indices of its small neighbours coded before it (each in increasing vertex index, as
     flat lists with offsets), and the predictors coded so far."""
 
-    __slots__ = ("order", "members", "member_offsets", "prior", "prior_offsets", "first", "second", "weight")
+    __slots__ = ("order", "members", "member_offsets", "coded", "coded_offsets", "refs", "refs2", "weights")
 
     def __init__(self, labels: np.ndarray, graph: LabelGraph) -> None:
         small = np.flatnonzero(labels < 0)
@@ -64,46 +61,46 @@ class _Context:
         steps = np.repeat(np.arange(count), counts)
         neighbours = graph.neighbour_indices[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
         member = labels[neighbours] >= 0
-        prior = ~member & (step_of[neighbours] < steps)
+        coded = ~member & (step_of[neighbours] < steps)
         bounds = np.arange(count + 1)
         # flat arrays, not lists of Python ints: a window's neighbourhoods would hold about 0.3 MiB
         # more while it opens (the chicken at tol 0.01)
         self.order = _packed(position[order])
         self.members = _packed(labels[neighbours[member]])
         self.member_offsets = _packed(np.searchsorted(steps[member], bounds))
-        self.prior = _packed(position[neighbours[prior]])
-        self.prior_offsets = _packed(np.searchsorted(steps[prior], bounds))
-        self.first = [-1] * count
-        self.second = [-1] * count
-        self.weight = [0] * count
+        self.coded = _packed(position[neighbours[coded]])
+        self.coded_offsets = _packed(np.searchsorted(steps[coded], bounds))
+        self.refs = [-1] * count
+        self.refs2 = [-1] * count
+        self.weights = [0] * count
 
     def neighbourhood(self, step: int) -> tuple[list[int], list[int]]:
         """``(labels of the members around, small indices of the coded small vertices around)``."""
         return (self.members[self.member_offsets[step] : self.member_offsets[step + 1]].tolist(),
-                self.prior[self.prior_offsets[step] : self.prior_offsets[step + 1]].tolist())
+                self.coded[self.coded_offsets[step] : self.coded_offsets[step + 1]].tolist())
 
-    def first_candidates(self, members: list[int], prior: list[int]) -> list[int]:
-        first = self.first
-        return _ranked(members + [first[t] for t in prior if first[t] >= 0] if prior else members)
+    def first_candidates(self, members: list[int], coded: list[int]) -> list[int]:
+        refs = self.refs
+        return _ranked(members + [refs[t] for t in coded if refs[t] >= 0] if coded else members)
 
-    def second_candidates(self, members: list[int], prior: list[int], reference: int) -> list[int]:
+    def second_candidates(self, members: list[int], coded: list[int], reference: int) -> list[int]:
         seen = [label for label in members if label != reference]
-        first, second = self.first, self.second
-        for t in prior:
-            if first[t] >= 0 and first[t] != reference:
-                seen.append(first[t])
-            if second[t] >= 0 and second[t] != reference:
-                seen.append(second[t])
+        refs, refs2 = self.refs, self.refs2
+        for t in coded:
+            if refs[t] >= 0 and refs[t] != reference:
+                seen.append(refs[t])
+            if refs2[t] >= 0 and refs2[t] != reference:
+                seen.append(refs2[t])
         return _ranked(seen)
 
-    def weight_context(self, prior: list[int], first: int, second: int) -> int:
-        for t in prior:
-            if self.first[t] == first and self.second[t] == second:
-                return self.weight[t]
+    def weight_context(self, coded: list[int], first: int, second: int) -> int:
+        for t in coded:
+            if self.refs[t] == first and self.refs2[t] == second:
+                return self.weights[t]
         return 0
 
     def set(self, s: int, first: int, second: int, weight: int) -> None:
-        self.first[s], self.second[s], self.weight[s] = first, second, weight
+        self.refs[s], self.refs2[s], self.weights[s] = first, second, weight
 
 
 def _packed(values: np.ndarray) -> array:
@@ -119,32 +116,46 @@ class _Models:
         self.weight = [AdaptiveModel(BLEND_STEPS - 1) for _ in range(BLEND_STEPS)]
 
 
+def _check_predictors(labels: np.ndarray, graph: LabelGraph, piece_count: int, references: np.ndarray, second: np.ndarray, weights: np.ndarray) -> None:
+    """InvalidArgumentError unless the arrays keep the SMAL rules (spec 4.6) for these labels."""
+    if labels.shape != (graph.vertex_count,):
+        raise InvalidArgumentError(describe("labels do not fit the graph", expected=f"{graph.vertex_count} labels", found=labels.shape))
+    small_count = int((labels < 0).sum())
+    if not references.shape == second.shape == weights.shape == (small_count,):
+        raise InvalidArgumentError(describe("predictors do not fit the labels", expected=f"{small_count} small vertices",
+                                            found=f"{references.shape}, {second.shape}, {weights.shape}"))
+    blended = second >= 0
+    if (references.size and (references.min() < -1 or references.max() >= piece_count or second.min() < -1 or second.max() >= piece_count)
+            or np.any(blended & ((references < 0) | (references == second)))
+            or np.any(blended & ((weights < 1) | (weights >= BLEND_STEPS))) or np.any(~blended & (weights != 0))):
+        raise InvalidArgumentError(describe("predictors break the SMAL rules", expected=f"pieces in [-1, {piece_count}), a second piece only after a different first, weights 1-{BLEND_STEPS - 1} exactly with a second"))
+
+
 def encode_predictors(references: np.ndarray, second_references: np.ndarray, blend_weights: np.ndarray, labels: np.ndarray,
                       piece_count: int, graph: LabelGraph) -> bytes:
     """The range-coded stream of one window's small-vertex predictors (``(S,)`` each, pieces or -1,
     weights 0 or 1-15, as SMAL holds them) given the window's ``labels`` over ``graph``."""
     labels = np.asarray(labels, dtype=np.int64)
+    _check_predictors(labels, graph, piece_count, *(np.asarray(a, dtype=np.int64) for a in (references, second_references, blend_weights)))
     references, second_references, blend_weights = (np.asarray(a, dtype=np.int64).tolist() for a in (references, second_references, blend_weights))
-    if labels.shape != (graph.vertex_count,) or not len(references) == len(second_references) == len(blend_weights) == int((labels < 0).sum()):
-        raise InvalidArgumentError(describe("predictors do not fit the labels", expected=f"{int((labels < 0).sum())} small vertices", found=len(references)))
     raw_bits = int(piece_count).bit_length()
     context, models, encoder = _Context(labels, graph), _Models(), RangeEncoder()
     for step, s in enumerate(context.order):
-        members, prior = context.neighbourhood(step)
+        members, coded = context.neighbourhood(step)
         first, second, weight = references[s], second_references[s], blend_weights[s]
-        candidates = context.first_candidates(members, prior)
+        candidates = context.first_candidates(members, coded)
         symbol = candidates.index(first) if first in candidates else _FIRST_RAW
         encoder.encode(models.first[len(candidates)], symbol)
         if symbol == _FIRST_RAW:
             encoder.encode_bits(first + 1, raw_bits)
         if first >= 0:
-            seconds = context.second_candidates(members, prior, first)
+            seconds = context.second_candidates(members, coded, first)
             second_symbol = _SECOND_NONE if second < 0 else 1 + seconds.index(second) if second in seconds else _SECOND_RAW
             encoder.encode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol], second_symbol)
             if second_symbol == _SECOND_RAW:
                 encoder.encode_bits(second + 1, raw_bits)
             if second >= 0:
-                encoder.encode(models.weight[context.weight_context(prior, first, second)], weight - 1)
+                encoder.encode(models.weight[context.weight_context(coded, first, second)], weight - 1)
         context.set(s, first, second, weight)
     return encoder.finish()
 
@@ -160,8 +171,8 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
     context, models = _Context(labels, graph), _Models()
     where = dict(chunk=chunk, field="predictors", offset=offset)
     for step, s in enumerate(context.order):
-        members, prior = context.neighbourhood(step)
-        candidates = context.first_candidates(members, prior)
+        members, coded = context.neighbourhood(step)
+        candidates = context.first_candidates(members, coded)
         symbol = decoder.decode(models.first[len(candidates)])
         if symbol == _FIRST_RAW:
             first = decoder.decode_bits(raw_bits) - 1
@@ -173,7 +184,7 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
             raise CorruptDataError(describe("reference rank past the candidates", expected=f"< {len(candidates)} or {_FIRST_RAW}", found=symbol, **where))
         second, weight = -1, 0
         if first >= 0:
-            seconds = context.second_candidates(members, prior, first)
+            seconds = context.second_candidates(members, coded, first)
             second_symbol = decoder.decode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol])
             if second_symbol == _SECOND_RAW:
                 second = decoder.decode_bits(raw_bits) - 1
@@ -186,8 +197,8 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
             if second == first:
                 raise CorruptDataError(describe("a second reference must differ from the first", found=f"both {first}", **where))
             if second >= 0:
-                weight = decoder.decode(models.weight[context.weight_context(prior, first, second)]) + 1
+                weight = decoder.decode(models.weight[context.weight_context(coded, first, second)]) + 1
         context.set(s, first, second, weight)
     if decoder.consumed_size != len(data):
         raise CorruptDataError(describe("bytes after the predictors' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", **where))
-    return [np.asarray(context.first, dtype=np.int64) + 1, np.asarray(context.second, dtype=np.int64) + 1, np.asarray(context.weight, dtype=np.int64)]
+    return [np.asarray(context.refs, dtype=np.int64) + 1, np.asarray(context.refs2, dtype=np.int64) + 1, np.asarray(context.weights, dtype=np.int64)]

@@ -19,7 +19,7 @@ adds ``FREQ_INCREMENT`` to its count; when the total exceeds ``FREQ_LIMIT`` ever
 
 from __future__ import annotations
 
-from rtcodec.errors import CorruptDataError, TruncatedError, describe
+from rtcodec.errors import CorruptDataError, InvalidArgumentError, TruncatedError, describe
 
 __all__ = [
     "FREQ_INCREMENT",
@@ -51,6 +51,8 @@ class AdaptiveModel:
 
     def __init__(self, symbol_count: int, frequencies: list[int] | None = None) -> None:
         self.freq = [1] * symbol_count if frequencies is None else list(frequencies)
+        if len(self.freq) != symbol_count or min(self.freq, default=1) < 1:
+            raise InvalidArgumentError(describe("model frequencies", expected=f"{symbol_count} values >= 1", found=self.freq[:8]))
         self.total = sum(self.freq)
 
     def update(self, symbol: int) -> None:
@@ -137,10 +139,10 @@ SMALL_K0 = SMALL_DIRECT.bit_length()  # bit length of the smallest escaped value
 _SMALL_SYMBOLS = SMALL_DIRECT + 64 - SMALL_K0 + 1
 
 
-def small_uint_model(prior: tuple[int, ...] = ()) -> AdaptiveModel:
+def small_uint_model(starting: tuple[int, ...] = ()) -> AdaptiveModel:
     """A fresh model for :meth:`RangeEncoder.encode_small_uint` / :meth:`RangeDecoder.decode_small_uint`;
-    ``prior`` gives the starting frequencies of its first symbols (the others start at 1)."""
-    return AdaptiveModel(_SMALL_SYMBOLS, [*prior, *[1] * (_SMALL_SYMBOLS - len(prior))])
+    ``starting`` gives the starting frequencies of its first symbols (the others start at 1)."""
+    return AdaptiveModel(_SMALL_SYMBOLS, [*starting, *[1] * max(0, _SMALL_SYMBOLS - len(starting))])
 
 
 def uint_model() -> AdaptiveModel:

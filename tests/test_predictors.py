@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -16,7 +19,9 @@ from rtcodec.format.constants import BLEND_STEPS, SMALL_CODING_GRAPH, SMALL_CODI
 from rtcodec.mesh.labels import LabelGraph
 from rtcodec.mesh.predictors import decode_predictors, encode_predictors
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeEncoder
-from rtcodec.rt.basis import rotation_matrices
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
+from make_vectors import bending_grid  # noqa: E402  (the golden vector's animation: skin between two bars)
 
 
 def path_graph() -> LabelGraph:
@@ -197,31 +202,14 @@ def test_cut_extended_and_flipped_streams_raise_only_format_errors():
         SmallTable.checked_predictors(stored, piece_count, 0)  # what decodes keeps the rules or is refused here
 
 
-def bending_grid(columns: int = 41, frame_count: int = 8, seed: int = 0) -> rtcodec.Animation:
-    """A 12-row grid whose ends turn apart as two rigid bars; between them each vertex follows both
-    in its own (noisy) proportion: skin that SMAL predicts by blends."""
-    xs, ys = np.meshgrid(np.linspace(0, 10, columns), np.linspace(0, 2, columns // 4 + 2))
-    base = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
-    rows, width = xs.shape
-    faces = [[y * width + x, y * width + x + 1, (y + 1) * width + x + 1] for y in range(rows - 1) for x in range(width - 1)]
-    faces += [[y * width + x, (y + 1) * width + x + 1, (y + 1) * width + x] for y in range(rows - 1) for x in range(width - 1)]
-    share = np.clip((base[:, 0] - 3) / 4 + 0.15 * np.random.default_rng(seed).random(len(base)), 0, 1)[:, None]
-    frames = []
-    for f in range(frame_count):
-        left = base @ rotation_matrices(np.array([0, 0, 0.03 * f])).T
-        right = (base - [10, 0, 0]) @ rotation_matrices(np.array([0, 0, -0.03 * f])).T + [10, 0, 0]
-        frames.append((1 - share) * left + share * right + 0.002 * np.sin(0.3 * f + base[:, :1]))
-    return rtcodec.Animation(np.array(frames, np.float32), np.array(faces, np.int32))
-
-
 def test_the_encoder_writes_coding_3_where_it_is_smaller_and_every_reader_decodes_it(tmp_path):
     """8 frames: the predictors are a large share of the small table, so coding 3 saves more than
     the 2% the encoder asks of it (with 24 frames it saves less, and coding 2 is kept)."""
-    animation = bending_grid()
+    animation = bending_grid(41, 8)
     data = rtcodec.encode(animation, tol=0.002)
     windows = rtcodec.inspect(data)["windows"]
     assert [w["small_coding"] for w in windows] == [SMALL_CODING_GRAPH] and windows[0]["small_vertices"] > 100
-    longer = rtcodec.inspect(rtcodec.encode(bending_grid(frame_count=24), tol=0.002))["windows"]
+    longer = rtcodec.inspect(rtcodec.encode(bending_grid(41, 24), tol=0.002))["windows"]
     assert [w["small_coding"] for w in longer] == [SMALL_CODING_SECTIONS]
     decoded = rtcodec.decode(data, smooth=False).vertices
     assert metrics.max_error(animation.vertices, decoded) <= 0.002

@@ -490,7 +490,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
      tg_face_count, component_count, copy_count, remainder_count, ox, oy, oz, step,
      conn_size, copies_size, remainder_size, geo_size, weld_size, order_size) = _HEADER.unpack_from(data, 0)
     if version not in FORMAT_VERSIONS:
-        raise UnsupportedVersionError(describe("base-mesh version", expected="1 or 2", found=version,
+        raise UnsupportedVersionError(describe("base-mesh version", expected=" or ".join(map(str, FORMAT_VERSIONS)), found=version,
                                                field="version", offset=0))
     if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK) or reserved:
         raise _corrupt("unknown flag bits", "flags", 1, found=flags)

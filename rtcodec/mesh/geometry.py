@@ -30,14 +30,13 @@ coordinates equal an earlier vertex's by construction) are skipped.
 
 from __future__ import annotations
 
-from array import array
-
 import math
 from itertools import combinations
 
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, TruncatedError, describe
+from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import SMALL_DIRECT, SMALL_K0, AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = [
@@ -93,17 +92,11 @@ class Predictors:
         self.nb = nb
 
 
-def _int64_array(values: np.ndarray) -> array:
-    """``values`` as an ``array('q')``: 8 bytes an entry for the per-vertex loops (a list of Python ints
-    takes about 36), indexed as fast."""
-    return array("q", np.ascontiguousarray(values, dtype=np.int64).tobytes())
-
-
 def _csr(keys: np.ndarray, count: int, *columns: np.ndarray):
     order = np.lexsort((*reversed(columns), keys)) if columns else np.argsort(keys, kind="stable")
     start = np.zeros(count + 1, np.int64)
     np.cumsum(np.bincount(keys, minlength=count), out=start[1:])
-    return _int64_array(start), [_int64_array(c[order]) for c in columns]
+    return int_array(start), [int_array(c[order]) for c in columns]
 
 
 def _opposite_tips(faces: np.ndarray, vertex_count: int):
@@ -170,7 +163,7 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     tips = _opposite_tips(faces, vertex_count)
     x, c = tips[0], tips[3]
     del tips
-    opp = _int64_array(np.where(real, c, -1))
+    opp = int_array(np.where(real, c, -1))
     del c
     corner_index = np.flatnonzero(real)
     corner_vertex = x[real]
@@ -179,10 +172,10 @@ def geometry_order(faces: np.ndarray, vertex_count: int, copy_of: np.ndarray) ->
     start = np.zeros(vertex_count + 1, np.int64)
     np.cumsum(np.bincount(corner_vertex, minlength=vertex_count), out=start[1:])
     del corner_vertex
-    start = _int64_array(start)
-    corners = _int64_array(corner_index[by_vertex])
+    start = int_array(start)
+    corners = int_array(corner_index[by_vertex])
     del corner_index, by_vertex
-    flat = _int64_array(faces.ravel())
+    flat = int_array(faces.ravel())
     copy_list = np.asarray(copy_of, np.int64).tolist()
     copies: dict = {}  # primary -> its copies, in increasing order
     for v, primary in enumerate(copy_list):

@@ -12,11 +12,20 @@ with :func:`zigzag` first). The frame must declare its content size, and it must
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 import zstandard
 
 from rtcodec.errors import CorruptDataError, TruncatedError, describe
 from rtcodec.mesh.rangecoder import RangeDecoder, RangeEncoder, small_uint_model
+
+
+def int_array(values: np.ndarray, typecode: str = "q") -> array:
+    """``values`` as an ``array`` of the same C type (``"q"`` int64, ``"I"`` uint32): 4-8 bytes an
+    entry for the loops that read them item by item from Python (a list of Python ints takes about
+    36, and leaves its int objects behind), indexed as fast."""
+    return array(typecode, np.ascontiguousarray(values, dtype=np.dtype(typecode)).tobytes())
 
 __all__ = ["pack_uints", "pack_uints_best", "unpack_uints", "unpack_uints_best", "unzigzag", "zigzag"]
 

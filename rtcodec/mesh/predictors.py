@@ -13,13 +13,13 @@ rank, 5 = raw), ``weight[w]`` (w = the neighbour's weight, 0 if none; 15 symbols
 
 from __future__ import annotations
 
-from array import array
-
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
-from rtcodec.format.constants import BLEND_STEPS
+from rtcodec.format.chunks import SmallTable
+from rtcodec.format.constants import BLEND_STEPS, SMALL_CODING_GRAPH
 from rtcodec.mesh.labels import LabelGraph, by_count
+from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder
 
 __all__ = ["encode_predictors", "decode_predictors", "CANDIDATE_COUNT"]
@@ -65,11 +65,11 @@ class _Context:
         bounds = np.arange(count + 1)
         # flat arrays, not lists of Python ints: a window's neighbourhoods would hold about 0.3 MiB
         # more while it opens (the chicken at tol 0.01)
-        self.order = _packed(position[order])
-        self.members = _packed(labels[neighbours[member]])
-        self.member_offsets = _packed(np.searchsorted(steps[member], bounds))
-        self.coded = _packed(position[neighbours[coded]])
-        self.coded_offsets = _packed(np.searchsorted(steps[coded], bounds))
+        self.order = int_array(position[order])
+        self.members = int_array(labels[neighbours[member]])
+        self.member_offsets = int_array(np.searchsorted(steps[member], bounds))
+        self.coded = int_array(position[neighbours[coded]])
+        self.coded_offsets = int_array(np.searchsorted(steps[coded], bounds))
         self.refs = [-1] * count
         self.refs2 = [-1] * count
         self.weights = [0] * count
@@ -103,10 +103,6 @@ class _Context:
         self.refs[s], self.refs2[s], self.weights[s] = first, second, weight
 
 
-def _packed(values: np.ndarray) -> array:
-    return array("q", np.ascontiguousarray(values, dtype=np.int64).tobytes())
-
-
 class _Models:
     __slots__ = ("first", "second", "weight")
 
@@ -124,11 +120,12 @@ def _check_predictors(labels: np.ndarray, graph: LabelGraph, piece_count: int, r
     if not references.shape == second.shape == weights.shape == (small_count,):
         raise InvalidArgumentError(describe("predictors do not fit the labels", expected=f"{small_count} small vertices",
                                             found=f"{references.shape}, {second.shape}, {weights.shape}"))
-    blended = second >= 0
-    if (references.size and (references.min() < -1 or references.max() >= piece_count or second.min() < -1 or second.max() >= piece_count)
-            or np.any(blended & ((references < 0) | (references == second)))
-            or np.any(blended & ((weights < 1) | (weights >= BLEND_STEPS))) or np.any(~blended & (weights != 0))):
-        raise InvalidArgumentError(describe("predictors break the SMAL rules", expected=f"pieces in [-1, {piece_count}), a second piece only after a different first, weights 1-{BLEND_STEPS - 1} exactly with a second"))
+    if references.size and min(references.min(), second.min()) < -1:
+        raise InvalidArgumentError(describe("predictors break the SMAL rules", expected="pieces >= -1", found=int(min(references.min(), second.min()))))
+    try:  # the rules a decoder checks (spec 4.6), on what the stream would store
+        SmallTable.checked_predictors([references + 1, second + 1, weights], piece_count, SMALL_CODING_GRAPH)
+    except CorruptDataError as error:
+        raise InvalidArgumentError(describe("predictors break the SMAL rules", found=str(error))) from None
 
 
 def encode_predictors(references: np.ndarray, second_references: np.ndarray, blend_weights: np.ndarray, labels: np.ndarray,

@@ -24,6 +24,7 @@ from array import array
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
+from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk",
@@ -44,12 +45,6 @@ decoder's walk reads them item by item from Python, and unlike lists of ints the
 an entry and leave no int objects behind."""
 
 
-def _array(typecode: str, values: np.ndarray) -> array:
-    out = array(typecode)
-    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=np.dtype(typecode))).cast("B"))  # same C type
-    return out
-
-
 def _csr(a: np.ndarray, b: np.ndarray, count: int) -> Lists:
     """CSR ``(start, neighbours)`` of the distinct pairs ``a -> b`` (``a != b``), each list increasing."""
     keep = a != b
@@ -57,7 +52,7 @@ def _csr(a: np.ndarray, b: np.ndarray, count: int) -> Lists:
     n = key_type(count)
     pairs = np.unique(a[keep].astype(key_type) * n + b[keep].astype(key_type))
     start = np.searchsorted(pairs // n, np.arange(count + 1, dtype=key_type))
-    return _array("q", start), _array("I", pairs % n)
+    return int_array(start), int_array(pairs % n, "I")
 
 
 def vertex_neighbours(faces: np.ndarray, vertex_count: int) -> Lists:
@@ -77,7 +72,7 @@ def face_neighbours(faces: np.ndarray) -> Lists:
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     face_count = len(faces)
     if face_count == 0:
-        return _array("q", np.zeros(1)), _array("I", np.zeros(0))
+        return int_array(np.zeros(1)), int_array(np.zeros(0), "I")
     ends = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     lo, hi = ends.min(axis=1).astype(np.uint64), ends.max(axis=1).astype(np.uint64)
     edge = lo * np.uint64(int(faces.max()) + 1) + hi
@@ -127,7 +122,7 @@ class _Unplaced:
     def __init__(self, size: int) -> None:
         self.left = self._size = size
         ids = np.arange(size + 1, dtype=np.int64)
-        self._tree = _array("q", ids & -ids)  # every item present
+        self._tree = int_array(ids & -ids)  # every item present
         self._top = 1 << max(size.bit_length() - 1, 0)
 
     def remove(self, item: int) -> None:

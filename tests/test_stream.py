@@ -39,6 +39,21 @@ def test_l2_metric_bound(animation):
     assert metrics.e2_error(animation.vertices, decoded.vertices) <= 0.05
 
 
+def test_l2_windows_use_their_room():
+    """Metric l2 bounds each window's e2, not each vertex: its windows are max windows at several
+    times tol (encode_window), so some vertex goes past tol, every window keeps e2 within it, and
+    the file is smaller than the max metric's at the same tol."""
+    noisy = rigid_bodies(3, 14, noise=0.02, seed=1)
+    tol, window = 0.05, 5
+    by_l2 = rtcodec.encode(noisy, tol=tol, metric="l2", window=window, mesh_codec="raw")
+    by_max = rtcodec.encode(noisy, tol=tol, window=window, mesh_codec="raw")
+    decoded = rtcodec.decode(by_l2, smooth=False).vertices
+    for first in range(0, len(decoded), window):
+        assert metrics.e2_error(noisy.vertices[first : first + window], decoded[first : first + window]) <= tol
+    assert metrics.max_error(noisy.vertices, decoded) > 1.5 * tol
+    assert len(by_l2) < 0.7 * len(by_max)
+
+
 @pytest.mark.parametrize("smooth", [False, True])
 def test_random_access_equals_sequential(encoded, smooth, tmp_path):
     path = tmp_path / "a.rtb"

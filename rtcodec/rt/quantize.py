@@ -81,9 +81,15 @@ def split_budget(
     *,
     quantisation_share: float = 0.2,
     base_share: float = 0.15,
+    l2_base_share: float = 0.25,
     small_step_share: float = 1.0,
 ) -> ErrorBudget:
     """Share ``tol`` between fitting, quantisation and float32 output.
+
+    The base mesh's grid step keeps its rounding within ``base_share * tol`` (metric max) or its
+    RMS, ``step / 2`` for a uniform rounding of three coordinates, at ``l2_base_share * tol``
+    (metric l2, whose windows are max windows at several times tol: see
+    :func:`rtcodec.stream.encoder.encode_window`).
 
     ``small_step_share``: the small-vertex grid step as a share of the largest
     step that keeps one rounding within ``small_threshold``.
@@ -105,7 +111,7 @@ def split_budget(
         )
     transform = quantisation_share * tol
     fit = tol - transform - output
-    base_step = 2.0 * base_share * tol / SQRT3
+    base_step = 2.0 * base_share * tol / SQRT3 if metric == "max" else 2.0 * l2_base_share * tol
     threshold = (tol - output) if metric == "max" else transform
     small_step = small_step_share * 2.0 * threshold / SQRT3
     tol = float(tol)

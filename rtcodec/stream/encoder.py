@@ -259,26 +259,81 @@ def _pieces_window(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budg
                    label_graph: LabelGraph | None, fit_scale: float = 1.0) -> tuple[EncodedWindow, int]:
     """Pieces segmented within ``fit_scale`` of the fit tolerance, keys held or linear, verified:
     ``(window, the pieces' held key count)``. Vertices past tol after decoding (the bound leaves
-    room, so this is a safety net) become small vertices, up to three times; with l2, all do."""
+    room, so this is a safety net) become small vertices, up to three times."""
     fit_budget = budget if fit_scale == 1.0 else replace(budget, fit=budget.fit * fit_scale)
     basis = _canonical_pieces(_segment(frames, base, faces, fit_budget, segmenter))
     for _attempt in range(3):
         best, errors = _held_or_linear(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
         if _within_tol(best, budget):
             return best, basis.key_count
-        over = np.flatnonzero((errors.max(axis=0) > budget.tol) & (basis.labels >= 0)) if budget.metric == "max" else np.flatnonzero(basis.labels >= 0)
+        over = np.flatnonzero((errors.max(axis=0) > budget.tol) & (basis.labels >= 0))
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
     raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {budget.tol}", found=best.max_error))
+
+
+L2_FIRST_SCALE = 4.0
+"""Metric l2 (:func:`encode_window`): the first max-metric tolerance tried is this many times tol.
+A max window's e2 lands 2-13 times below its tolerance on the shared sequences (docs/RESULTS.md,
+"Session 12")."""
+L2_SEARCH_STEPS = 3
+"""Metric l2: how many max-metric tolerances a window tries."""
+L2_AIM = 0.92
+"""Metric l2: each try aims e2 at this share of tol (e2 grows about as the tolerance, with a
+scatter of a few percent); a window whose e2 lies between this and tol ends the search."""
 
 
 def encode_window(
     frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, metric: str, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
     skinning: bool = True, label_graph: LabelGraph | None = None, fixed_size: float | None = None,
 ) -> EncodedWindow:
-    """Segment, quantise, write and verify one window.
+    """Segment, quantise, write and verify one window, within ``tol`` as ``metric`` measures.
+
+    Metric max: :func:`_max_window`. Metric l2 promises e2 <= tol in each window, and a max window
+    within a tolerance ``T`` keeps it whenever its measured e2 does, as it always does at
+    ``T = tol`` (every error within tol, so every frame's RMSE). So the window is encoded as max
+    windows at ``T = L2_FIRST_SCALE x tol``, then at ``T x L2_AIM x tol / e2``, bisected
+    (geometrically) between the largest ``T`` that kept e2 within tol and the smallest that did not
+    when the aim falls outside them, :data:`L2_SEARCH_STEPS` tries in all; the smallest that keeps
+    e2 within tol is kept, the max window at tol if none did. The paper's own l2 criterion (per
+    piece and frame, :func:`rtcodec.rt.segment.segment`) left e2 3-4 times below tol and tried no
+    bones: the cow's file at tol 0.0174 was 260,607 bytes, against 26,459 this way (docs/RESULTS.md,
+    "Session 12")."""
+    if metric != "l2" or tol == 0:
+        return _max_window(frames, base, faces, tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
+
+    def within(scale: float) -> EncodedWindow:
+        return _max_window(frames, base, faces, scale * tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
+
+    kept = []
+    passed, failed = 1.0, math.inf
+    scale = L2_FIRST_SCALE
+    for _try in range(L2_SEARCH_STEPS):
+        window = within(scale)
+        if window.e2 <= tol:
+            kept.append(window)
+            passed = scale
+            if window.e2 >= L2_AIM * tol:
+                break
+        else:
+            failed = scale
+        aimed = scale * L2_AIM * tol / max(window.e2, 1e-300)
+        if passed < aimed < failed:
+            scale = aimed
+        elif failed < math.inf:
+            scale = math.sqrt(passed * failed)
+        else:
+            break
+    return min(kept, key=lambda w: w.size) if kept else within(1.0)
+
+
+def _max_window(
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, tol: float, segmenter: str, first_frame: int = 0, zstd_level: int = 19,
+    skinning: bool = True, label_graph: LabelGraph | None = None, fixed_size: float | None = None,
+) -> EncodedWindow:
+    """One window with every error within ``tol``.
 
     The check decodes the chunk bytes with the real decoder (:func:`_pieces_window`).
-    With ``skinning`` (metric max), bone bases (:func:`_bone_window`) compete with the pieces.
+    With ``skinning``, bone bases (:func:`_bone_window`) compete with the pieces.
     ``fixed_size`` (bytes: the window's share of the stream's base mesh), when given, searches the
     fit: the pieces are also segmented within :data:`FINE_FIT_SCALE` of the fit tolerance (bones
     competing with them too: finer pieces key more often, which lets bones be tried), and of the
@@ -291,14 +346,14 @@ def encode_window(
     """
     frames = np.asarray(frames, dtype=np.float64)
     max_abs = max(float(np.abs(frames).max()), float(np.abs(base).max()))
-    budget = split_budget(tol, metric, max_abs)
+    budget = split_budget(tol, "max", max_abs)
 
     bone_windows: dict[int, EncodedWindow | None] = {}
     bone_search = BONE_SEARCH if fixed_size is None else BONE_SEARCH_THOROUGH
 
     def candidate(fit_scale: float) -> EncodedWindow:
         window, piece_key_count = _pieces_window(frames, base, faces, budget, segmenter, first_frame, zstd_level, label_graph, fit_scale)
-        if skinning and metric == "max" and not budget.exact:
+        if skinning and not budget.exact:
             window = _bone_window(frames, base, faces, budget, first_frame, zstd_level, window, piece_key_count, label_graph,
                                   bone_search, bone_windows)
         return window
@@ -442,8 +497,8 @@ def _held_or_linear(basis: RigidBasis, frames: np.ndarray, base: np.ndarray, bud
 
 
 def _within_tol(window: EncodedWindow, budget: ErrorBudget) -> bool:
-    """Does ``window`` keep the promise: max metric, every error within tol; l2, e2 within tol."""
-    return (window.max_error if budget.metric == "max" else window.e2) <= budget.tol
+    """Is every error of ``window`` within the tolerance of ``budget`` (metric max)?"""
+    return window.max_error <= budget.tol
 
 
 def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
@@ -503,7 +558,8 @@ class Encoder:
         vertex_count: vertices per frame.
         tol: the tolerance, in the animation's units; 0 is lossless.
         metric: ``"max"`` (every vertex of every frame within tol, unsmoothed)
-            or ``"l2"`` (the paper's e2 within tol, per window).
+            or ``"l2"`` (the paper's e2 within tol, per window; each window searched over max
+            windows at several times tol, about three times the encode time: :func:`encode_window`).
         fps: frames per second, stored in HEAD.
         frame_count: total frames if known (written to HEAD; checked at finish).
         window: frames per window; default from ``memory_budget_size`` (with ``frame_count``
@@ -513,7 +569,7 @@ class Encoder:
         base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``,
             which must lie in the first window.
         segmenter: ``"grow"`` (default) or ``"paper"``.
-        skinning: with metric max, also try bone bases for each window (a few pieces, most
+        skinning: also try bone bases for each window (a few pieces, most
             vertices blended between two; :mod:`rtcodec.rt.skinning`) and keep them where smaller.
         fit_search: also segment each window within :data:`FINE_FIT_SCALE` of the fit tolerance
             and keep the better (:func:`encode_window`); twice the segmentation time. ``None``

@@ -54,6 +54,48 @@ def test_l2_windows_use_their_room():
     assert len(by_l2) < 0.7 * len(by_max)
 
 
+def test_l2_recommended_smoothing_keeps_each_window():
+    """HEAD's smoothing, which decoders apply by default, keeps l2's promise window by window, not
+    only over the whole stream. 200 noisy frames, where temporal smoothing brings the frames
+    nearer, then a last window of one frame after a jump of 3 tol, which every candidate blurs past
+    tol: over the stream their e2 stays near 0.1 tol, so a stream-wide check would recommend one."""
+    from synthetic import grid_mesh
+
+    from rtcodec.rt.smooth import StreamingSmoother
+    from rtcodec.stream.smoothing_check import SmoothingCheck
+
+    base, faces = grid_mesh(3, 3)
+    tol = 0.1
+    rng = np.random.default_rng(5)
+    originals = np.repeat(base[None], 201, axis=0)
+    originals[200] += [3 * tol, 0.0, 0.0]
+    decoded = (originals + rng.normal(scale=0.3 * tol / np.sqrt(3), size=originals.shape)).astype(np.float32)
+    windows = [0] * 200 + [1]
+    check = SmoothingCheck(base, faces, tol, "l2")
+    for frame, original, window in zip(decoded, originals, windows):
+        check.push(frame, original, window)
+    sigma, tau = check.finish()
+    smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=None)
+    smoothed = np.stack([*(f for frame in decoded for f in smoother.push(frame)), *smoother.finish()])
+    assert metrics.e2_error(originals[:200], smoothed[:200]) <= tol
+    assert metrics.e2_error(originals[200:], smoothed[200:]) <= tol
+
+
+@pytest.mark.parametrize("mesh_codec", ["raw", "valence"])
+def test_l2_exact_windows(mesh_codec):
+    """A window that decodes exactly (e2 = 0) ends the l2 search instead of aiming at an unbounded
+    tolerance; static frames round-trip."""
+    from synthetic import grid_mesh
+
+    base, faces = grid_mesh(4, 5)
+    still = rtcodec.Animation(np.repeat(base[None].astype(np.float32), 6, axis=0), faces)
+    rising = np.concatenate([still.vertices, rigid_bodies(2, 6, seed=3).vertices[:, : len(base)]])
+    for frames in (still.vertices, rising):
+        animation = rtcodec.Animation(frames, faces)
+        data = rtcodec.encode(animation, tol=0.01, metric="l2", window=6, mesh_codec=mesh_codec)
+        assert metrics.e2_error(animation.vertices, rtcodec.decode(data, smooth=False).vertices) <= 0.01
+
+
 @pytest.mark.parametrize("smooth", [False, True])
 def test_random_access_equals_sequential(encoded, smooth, tmp_path):
     path = tmp_path / "a.rtb"

@@ -24,6 +24,8 @@ The budget (max metric; per vertex, Euclidean)::
 
 For the l2 metric the same shares bound e2 by Minkowski's inequality per frame:
 ``RMSE(fit + q) <= RMSE(fit) + max|q|``, so ``e2 <= e2_fit + transform_quantisation``.
+The stream encoder takes only the base step from an l2 budget: its l2 windows are max windows
+at several times tol, checked by their measured e2 (:func:`rtcodec.stream.encoder.encode_window`).
 """
 
 from __future__ import annotations

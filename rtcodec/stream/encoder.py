@@ -280,6 +280,9 @@ L2_SEARCH_STEPS = 3
 L2_AIM = 0.92
 """Metric l2: each try aims e2 at this share of tol (e2 grows about as the tolerance, with a
 scatter of a few percent); a window whose e2 lies between this and tol ends the search."""
+L2_MAX_GROWTH = 4.0
+"""Metric l2: a try's tolerance is at most this many times the one before (a window that decodes
+almost exactly would otherwise aim at an unbounded tolerance)."""
 
 
 def encode_window(
@@ -291,37 +294,44 @@ def encode_window(
     Metric max: :func:`_max_window`. Metric l2 promises e2 <= tol in each window, and a max window
     within a tolerance ``T`` keeps it whenever its measured e2 does, as it always does at
     ``T = tol`` (every error within tol, so every frame's RMSE). So the window is encoded as max
-    windows at ``T = L2_FIRST_SCALE x tol``, then at ``T x L2_AIM x tol / e2``, bisected
-    (geometrically) between the largest ``T`` that kept e2 within tol and the smallest that did not
-    when the aim falls outside them, :data:`L2_SEARCH_STEPS` tries in all; the smallest that keeps
-    e2 within tol is kept, the max window at tol if none did. The paper's own l2 criterion (per
-    piece and frame, :func:`rtcodec.rt.segment.segment`) left e2 3-4 times below tol and tried no
-    bones: the cow's file at tol 0.0174 was 260,607 bytes, against 26,459 this way (docs/RESULTS.md,
-    "Session 12")."""
+    windows at ``T = L2_FIRST_SCALE x tol``, then at ``T x L2_AIM x tol / e2`` (at most
+    :data:`L2_MAX_GROWTH` times the ``T`` before), bisected (geometrically) between the largest
+    ``T`` that kept e2 within tol and the smallest that did not when the aim falls outside them,
+    :data:`L2_SEARCH_STEPS` tries in all; ``T`` stays below twice the frames' largest coordinate
+    norm, past which no window changes. The smallest window that keeps e2 within tol is kept, the
+    max window at tol if none did. The paper's own l2 criterion (per piece and frame,
+    :func:`rtcodec.rt.segment.segment`) left e2 3-4 times below tol and tried no bones: the cow's
+    file at tol 0.0174 was 260,607 bytes, against 26,459 this way (docs/RESULTS.md, "Session 12").
+    """
     if metric != "l2" or tol == 0:
         return _max_window(frames, base, faces, tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
 
     def within(scale: float) -> EncodedWindow:
         return _max_window(frames, base, faces, scale * tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
 
+    extent = 2.0 * max(float(np.linalg.norm(frames, axis=-1).max()), float(np.linalg.norm(base, axis=-1).max()))
+    largest = max(1.0, extent / tol)
+    limit = tol * (1.0 - 1e-9)  # room for a user's e2 summed in another order
     kept = []
     passed, failed = 1.0, math.inf
-    scale = L2_FIRST_SCALE
+    scale = min(L2_FIRST_SCALE, largest)
     for _try in range(L2_SEARCH_STEPS):
         window = within(scale)
-        if window.e2 <= tol:
+        if window.e2 <= limit:
             kept.append(window)
             passed = scale
-            if window.e2 >= L2_AIM * tol:
+            if window.e2 >= L2_AIM * tol or window.e2 == 0:
                 break
         else:
             failed = scale
-        aimed = scale * L2_AIM * tol / max(window.e2, 1e-300)
+        aimed = scale * min(L2_AIM * tol / max(window.e2, 1e-300), L2_MAX_GROWTH)
         if passed < aimed < failed:
-            scale = aimed
+            scale = min(aimed, largest)
         elif failed < math.inf:
             scale = math.sqrt(passed * failed)
         else:
+            break
+        if scale <= passed:  # at the ceiling
             break
     return min(kept, key=lambda w: w.size) if kept else within(1.0)
 
@@ -379,8 +389,10 @@ def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.
     """The window of ``chunks`` (written from ``basis``) as the real decoder rebuilds it, with its
     errors against ``frames`` ``(F, N)``."""
     decoded = decode_window_chunks(chunks, base, base.shape[0], label_graph)
-    errors = _window_errors(decoded, frames)
-    e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+    difference = decoded.astype(np.float64) - frames
+    squared = np.einsum("fni,fni->fn", difference, difference)
+    errors = np.sqrt(squared)
+    e2 = float(np.mean(np.sqrt(np.mean(squared, axis=1))))
     window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
                            first_frame, len(frames), decoded)
     return window, errors
@@ -501,11 +513,6 @@ def _within_tol(window: EncodedWindow, budget: ErrorBudget) -> bool:
     return window.max_error <= budget.tol
 
 
-def _window_errors(decoded: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    difference = decoded.astype(np.float64) - frames
-    return np.sqrt(np.einsum("fni,fni->fn", difference, difference))
-
-
 MIN_AUTO_WINDOW = 16
 """Shortest window the automatic split makes (frames)."""
 
@@ -559,7 +566,7 @@ class Encoder:
         tol: the tolerance, in the animation's units; 0 is lossless.
         metric: ``"max"`` (every vertex of every frame within tol, unsmoothed)
             or ``"l2"`` (the paper's e2 within tol, per window; each window searched over max
-            windows at several times tol, about three times the encode time: :func:`encode_window`).
+            windows at several times tol, about 2.5 times the encode time: :func:`encode_window`).
         fps: frames per second, stored in HEAD.
         frame_count: total frames if known (written to HEAD; checked at finish).
         window: frames per window; default from ``memory_budget_size`` (with ``frame_count``
@@ -769,7 +776,7 @@ class Encoder:
         frame_count = len(frames)
         if self._smoothing is None:
             for decoded_frame, original in zip(window.decoded, frames):
-                self._smoothing_check.push(decoded_frame, original)
+                self._smoothing_check.push(decoded_frame, original, len(self._index))
         header = self._header_chunks(self._smoothing or self._smoothing_check.provisional()) if first_frame == 0 else b""
         self._index.append((first_frame, frame_count, self._written_size + len(header)))
         self.stats.windows.append(

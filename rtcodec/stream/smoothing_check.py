@@ -4,8 +4,9 @@ The encoder pushes every decoded frame (exactly what a decoder outputs, unsmooth
 and the matching original frame. One :class:`~rtcodec.rt.smooth.StreamingSmoother`
 per candidate (sigma, tau) smooths the decoded stream as a decoder would, across
 window borders, and each smoothed frame is compared with its original. A
-candidate fails at the first frame beyond ``tol`` (metric max) or, for l2, when
-the mean over all frames of the per-frame RMSE exceeds ``tol``. Of the candidates
+candidate fails at the first frame beyond ``tol`` (metric max) or, for l2, at the
+first encoder window (:meth:`SmoothingCheck.push`'s ``window_index``) whose mean over
+its frames of the per-frame RMSE exceeds ``tol``, the promise l2 makes unsmoothed. Of the candidates
 that keep ``tol``, and no smoothing (0, 0), which the encoder's bound already
 keeps, the recommendation is the one whose output is closest to the original: the
 least sum over frames and vertices of the squared error (the quantity behind the
@@ -36,11 +37,12 @@ class SmoothingCheck:
         enabled = tol > 0
         self._candidates = [
             dict(smoothing=pair, smoother=StreamingSmoother(base, faces, sigma=pair[0], tau=pair[1], frame_count=None),
-                 ok=enabled, emitted=0, rmse_sum=0.0, squared_sum=0.0)
+                 ok=enabled, emitted=0, window=0, window_rmse_sum=0.0, window_frames=0, squared_sum=0.0)
             for pair in SMOOTHING_CANDIDATES
         ] if enabled else []
         self._unsmoothed_squared_sum = 0.0
         self._originals: dict[int, np.ndarray] = {}
+        self._windows: dict[int, int] = {}  # frame index -> its encoder window, while its original is kept
         self._pushed = 0
 
     def _compare(self, candidate: dict, smoothed: list[np.ndarray]) -> None:
@@ -54,18 +56,33 @@ class SmoothingCheck:
                     candidate["ok"] = False
                     return
             else:
-                candidate["rmse_sum"] += float(np.sqrt(np.mean(squared)))
+                window = self._windows[candidate["emitted"] - 1]
+                if window != candidate["window"]:
+                    if not self._window_kept(candidate):
+                        return
+                    candidate.update(window=window, window_rmse_sum=0.0, window_frames=0)
+                candidate["window_rmse_sum"] += float(np.sqrt(np.mean(squared)))
+                candidate["window_frames"] += 1
+
+    def _window_kept(self, candidate: dict) -> bool:
+        """l2: does the candidate's current window keep e2 within tol? Fails the candidate if not."""
+        if candidate["window_rmse_sum"] > self.tol * candidate["window_frames"]:
+            candidate["ok"] = False
+        return candidate["ok"]
 
     def _forget_old_originals(self) -> None:
         live = [c["emitted"] for c in self._candidates if c["ok"]]
         oldest = min(live, default=self._pushed)
         for index in [i for i in self._originals if i < oldest]:
             del self._originals[index]
+            del self._windows[index]
 
-    def push(self, decoded: np.ndarray, original: np.ndarray) -> None:
-        """The next decoded frame (float32, unsmoothed) and its original."""
+    def push(self, decoded: np.ndarray, original: np.ndarray, window_index: int = 0) -> None:
+        """The next decoded frame (float32, unsmoothed), its original, and the encoder window it
+        belongs to (non-decreasing; l2 checks each window's e2)."""
         original = np.asarray(original, dtype=np.float64)
         self._originals[self._pushed] = original
+        self._windows[self._pushed] = window_index
         self._pushed += 1
         if self._candidates:
             self._unsmoothed_squared_sum += float(np.sum((decoded.astype(np.float64) - original) ** 2))
@@ -86,14 +103,15 @@ class SmoothingCheck:
     def provisional(self) -> tuple[int, int]:
         """The closest candidate not failed by the frames pushed so far (its last tau frames unchecked)."""
         return self._closest([c for c in self._candidates if c["ok"] and c["emitted"] > 0 and (
-            self.metric == "max" or c["rmse_sum"] <= self.tol * c["emitted"])])
+            self.metric == "max" or c["window_rmse_sum"] <= self.tol * c["window_frames"])])
 
     def finish(self) -> tuple[int, int]:
         """Flush every candidate; return the closest of those that kept ``tol`` over the whole stream."""
         for candidate in self._candidates:
             if candidate["ok"]:
                 self._compare(candidate, candidate["smoother"].finish())
-                if self.metric == "l2" and candidate["rmse_sum"] / max(candidate["emitted"], 1) > self.tol:
-                    candidate["ok"] = False
+                if self.metric == "l2" and candidate["ok"]:
+                    self._window_kept(candidate)
         self._originals.clear()
+        self._windows.clear()
         return self._closest([c for c in self._candidates if c["ok"]])

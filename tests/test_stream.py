@@ -189,6 +189,7 @@ def test_encoder_rejects_bad_arguments(animation):
     for kwargs, message in [
         (dict(tol=-1), "tol"),
         (dict(tol=float("nan")), "tol"),
+        (dict(tol=1e160), "tol is too large"),
         (dict(tol=0.1, metric="l3"), "metric"),
         (dict(tol=0.1, segmenter="magic"), "segmenter"),
         (dict(tol=0.1, order="faces"), "order"),

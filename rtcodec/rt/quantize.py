@@ -56,6 +56,8 @@ __all__ = [
 ]
 
 SQRT3 = math.sqrt(3.0)
+MAX_TOL = 1e150
+"""The largest tolerance :func:`split_budget` takes: sums of squared tolerances stay finite."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,8 @@ def split_budget(
     output = SQRT3 * 2.0**-23 * max(float(max_abs_coordinate), 1e-30)
     if tol == 0:
         return ErrorBudget(0.0, metric, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if tol > MAX_TOL:
+        raise InvalidArgumentError(describe("tol is too large (the fits square it in float64)", expected=f"<= {MAX_TOL:g}", found=tol))
     if tol <= 4 * output:
         raise InvalidArgumentError(
             describe(

@@ -413,11 +413,12 @@ class BoneSearch:
 BONE_SEARCH = BoneSearch(counts=(8, 16, 32, 64), pieces_per_bone=4, scales=(1.0,))
 """The bones of every stream. Fewer than a quarter as many bones as pieces: without that rule (and
 :data:`BONE_MIN_KEY_SHARE`) the chicken at tol 0.1 was 4% smaller at twice the encode time."""
-BONE_SEARCH_THOROUGH = BoneSearch(counts=(8, 12, 16, 24, 32, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0))
+BONE_SEARCH_THOROUGH = BoneSearch(counts=(8, 12, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0))
 """The bones of a window whose fit is searched (short streams, :func:`encode_window`'s
 ``fixed_size``). Bone transforms, keyed every frame, are most of a bone window, and the small
 vertices they predict correct what coarser steps add: on the cow the rates at KG 1 / 2 / 5 fell
-by 20 / 12 / 12% (docs/RESULTS.md, "Session 8"). The chicken at tol 0.01 would
+by 20 / 12 / 12% (docs/RESULTS.md, "Session 8"); the counts 20, 28 and 40 (session 12) gave the
+cow points with 20 and 40 bones and its rate at KG 2 -7%. The chicken at tol 0.01 would
 be 6.6% smaller for 30-40% more encode time (12 bones won its first window), which its encode-time
 target does not allow."""
 BONE_MIN_FRAMES = 64

@@ -71,6 +71,7 @@ def demo(*, tol: float, relative: bool, metric: str = "max", frame_count: int = 
     errors = np.linalg.norm(decoded.vertices.astype(np.float64) - vertices, axis=2)  # (frames, n)
     smoothed_errors = np.linalg.norm(smoothed.vertices.astype(np.float64) - vertices, axis=2)
     e2 = float(np.mean(np.sqrt(np.mean(errors**2, axis=1))))
+    smoothed_e2 = float(np.mean(np.sqrt(np.mean(smoothed_errors**2, axis=1))))
     raw_size = int(vertices.shape[0] * vertices.shape[1] * 12)
     from ..stream.inspect import inspect
 
@@ -89,6 +90,7 @@ def demo(*, tol: float, relative: bool, metric: str = "max", frame_count: int = 
         max_error=float(errors.max()),
         e2=e2,
         smoothed_max_error=float(smoothed_errors.max()),
+        smoothed_e2=smoothed_e2,
         smoothing=(info["sigma"], info["tau"]),
         big_pieces=info["big_pieces"],
         small_pieces=info["small_pieces"],
@@ -107,6 +109,8 @@ def demo_main(args: argparse.Namespace) -> int:
     tol, relative = args.tol
     result = demo(tol=tol, relative=relative, metric=args.metric, frame_count=args.frames, mesh_codec=args.mesh_codec)
     measured = result["max_error"] if args.metric == "max" else result["e2"]
+    measured_smoothed = result["smoothed_max_error"] if args.metric == "max" else result["smoothed_e2"]
+    measure = "max" if args.metric == "max" else "L2 (e2)"
     verdict = "within tol" if result["within_tol"] else "OVER TOL"
     rows = [
         ("sample", f"rtcodec.samples.sample_animation() (bbox diagonal {result['diagonal']:.4g})"),
@@ -116,8 +120,8 @@ def demo_main(args: argparse.Namespace) -> int:
         ("encoded size", f"{result['encoded_size']} bytes ({format_size(result['encoded_size'])})"),
         ("compression ratio", f"{result['ratio']:.1f} : 1   ({8 * result['encoded_size'] / (result['vertex_count'] * result['frame_count']):.3f} bits per vertex per frame)"),
         ("tolerance", f"{result['tol']:.6g} ({args.metric})" + (f" = {100 * tol:g}% of the diagonal" if relative else "")),
-        (f"{'max' if args.metric == 'max' else 'L2 (e2)'} error, unsmoothed", f"{measured:.6g}   {verdict}"),
-        ("max error, default decode", f"{result['smoothed_max_error']:.6g}   (smoothing sigma {result['smoothing'][0]}, tau {result['smoothing'][1]}: "
+        (f"{measure} error, unsmoothed", f"{measured:.6g}   {verdict}"),
+        (f"{measure} error, default decode", f"{measured_smoothed:.6g}   (smoothing sigma {result['smoothing'][0]}, tau {result['smoothing'][1]}: "
          "the encoder's pick: within tol and nearest the input)"),
         ("pieces", f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% of RTs kept"),
         ("encode time", f"{result['encode_seconds']:.2f} s"),

@@ -95,7 +95,7 @@ class WindowStats:
 class EncodeStats:
     """What the encoder did; sizes are stored chunk bytes with framing."""
 
-    budget: ErrorBudget | None = None
+    budget: ErrorBudget | None = None  # the stream's split of tol (its base step); each window splits its own (max) tolerance
     header_size: int = 0
     mesh_size: int = 0
     windows: list[WindowStats] = field(default_factory=list)

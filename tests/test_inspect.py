@@ -113,6 +113,19 @@ def test_rigid_motion_has_no_small_chunk():
     assert info["big_pieces"] >= 1
 
 
+def test_meta_only_with_the_callers_metadata():
+    """META holds the caller's metadata plus the encoder's settings; with none it is left out."""
+    rest = sample_animation(3, ring_count=6, side_count=5)
+    bare = Animation(rest.vertices, rest.faces)
+    without = rtcodec.encode(bare, tol=1e-3)
+    with_name = rtcodec.encode(bare, tol=1e-3, metadata={"name": "tube"})
+    assert "META" not in inspect(without)["bytes_per_tag"] and inspect(without)["metadata"] == {}
+    info = inspect(with_name)
+    assert info["metadata"]["name"] == "tube" and info["metadata"]["encoder"] == "rtcodec"
+    assert len(with_name) == len(without) + info["bytes_per_tag"]["META"]
+    np.testing.assert_array_equal(rtcodec.decode(without).vertices, rtcodec.decode(with_name).vertices)
+
+
 def test_path_and_file_sources_agree(encoded, tmp_path):
     _, _, data = encoded
     path = tmp_path / "x.rtb"

@@ -225,7 +225,7 @@ def vectors() -> list[Vector]:
                wandering_sheet(6, 24, 12, seed=3), 0.01, raw, expect={("SMAL", "coding"): 3}),
         Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
                expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1}),
-        Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries", two_bodies(8), 0.01, dict(raw, window=4),
+        Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries, META (metadata given: it and the encoder's settings)", two_bodies(8), 0.01, dict(raw, window=4, metadata={"name": "2w"}),
                expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
         Vector("l2", "metric l2 (HEAD metric 1): e2 within tol", noisy_sheet(6, seed=11), 0.02, dict(raw, metric="l2"),
                expect={("HEAD", "metric"): 1}),

@@ -590,6 +590,8 @@ class Encoder:
         mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
+        metadata: JSON-serialisable values for the META chunk, which also names the encoder and
+            its segmenter and window; without metadata no META is written (70-90 bytes saved).
         smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then
             every candidate is checked on the decoded stream (see
             :mod:`.smoothing_check`): HEAD, written with the first window, holds
@@ -740,11 +742,12 @@ class Encoder:
         self.stats.header_size = len(parts[0]) + len(parts[1])
         self.stats.mesh_size = len(self._mesh_chunk)
         parts.append(self._mesh_chunk)
-        metadata = dict(self.metadata)
-        metadata.setdefault("encoder", "rtcodec")
-        metadata.setdefault("segmenter", self.segmenter)
-        metadata.setdefault("window", f"auto, blocks of {self.window}" if self.adaptive_windows else self.window)
-        parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
+        if self.metadata:  # without the caller's metadata META would hold only the settings below
+            metadata = dict(self.metadata)
+            metadata.setdefault("encoder", "rtcodec")
+            metadata.setdefault("segmenter", self.segmenter)
+            metadata.setdefault("window", f"auto, blocks of {self.window}" if self.adaptive_windows else self.window)
+            parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
         return b"".join(parts)
 
     # -- windows ------------------------------------------------------------------

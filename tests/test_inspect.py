@@ -126,6 +126,18 @@ def test_meta_only_with_the_callers_metadata():
     np.testing.assert_array_equal(rtcodec.decode(without).vertices, rtcodec.decode(with_name).vertices)
 
 
+def test_meta_settings_are_the_writing_encoders():
+    """A decoded file's settings keys are replaced on re-encoding, and alone write no META."""
+    rest = sample_animation(3, ring_count=6, side_count=5)
+    bare = Animation(rest.vertices, rest.faces)
+    first = rtcodec.decode(rtcodec.encode(bare, tol=1e-3, metadata={"name": "tube"}, segmenter="grow", window=2))
+    assert first.metadata["segmenter"] == "grow" and first.metadata["window"] == 2
+    again = inspect(rtcodec.encode(first, tol=1e-3, segmenter="paper", window=3))["metadata"]
+    assert again == {"name": "tube", "encoder": "rtcodec", "segmenter": "paper", "window": 3}
+    settings_only = {key: first.metadata[key] for key in ("encoder", "segmenter", "window")}
+    assert "META" not in inspect(rtcodec.encode(bare, tol=1e-3, metadata=settings_only))["bytes_per_tag"]
+
+
 def test_path_and_file_sources_agree(encoded, tmp_path):
     _, _, data = encoded
     path = tmp_path / "x.rtb"

@@ -327,8 +327,7 @@ def test_automatic_windows_tile_the_frames_and_never_grow_the_file():
     windows = encoder.stats.windows
     assert [w.first_frame for w in windows] == list(np.cumsum([0] + [w.frame_count for w in windows[:-1]]))
     assert sum(w.frame_count for w in windows) == 48 and min(w.frame_count for w in windows) >= MIN_AUTO_WINDOW
-    # the split is taken only when smaller; META says "auto", so allow its few extra bytes
-    assert len(sink.getvalue()) <= len(fixed) + 32
+    assert len(sink.getvalue()) <= len(fixed)  # the split is taken only when smaller
     decoded = rtcodec.decode(sink.getvalue(), smooth=False).vertices
     assert metrics.max_error(animation.vertices, decoded) <= 0.01
     with pytest.raises(InvalidArgumentError, match="window"):

@@ -70,6 +70,9 @@ DEFAULT_MEMORY_BUDGET_SIZE = 96 << 20
 """Bytes the encoder plans for one window's working set (about 8 float64 copies of its frames)."""
 _WORKING_COPIES = 8
 
+SETTINGS_METADATA_KEYS = ("encoder", "segmenter", "window")
+"""META keys the encoder writes itself, beside the caller's keys (spec/rtb-v1.md 4.3)."""
+
 
 @dataclass
 class WindowStats:
@@ -742,11 +745,13 @@ class Encoder:
         self.stats.header_size = len(parts[0]) + len(parts[1])
         self.stats.mesh_size = len(self._mesh_chunk)
         parts.append(self._mesh_chunk)
-        if self.metadata:  # without the caller's metadata META would hold only the settings below
-            metadata = dict(self.metadata)
-            metadata.setdefault("encoder", "rtcodec")
-            metadata.setdefault("segmenter", self.segmenter)
-            metadata.setdefault("window", f"auto, blocks of {self.window}" if self.adaptive_windows else self.window)
+        # The settings keys are always this encoder's (a decoded file's metadata carries its
+        # encoder's); without other keys META would hold only them, so it is left out.
+        metadata = {key: value for key, value in self.metadata.items() if key not in SETTINGS_METADATA_KEYS}
+        if metadata:
+            metadata["encoder"] = "rtcodec"
+            metadata["segmenter"] = self.segmenter
+            metadata["window"] = f"auto, blocks of {self.window}" if self.adaptive_windows else self.window
             parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
         return b"".join(parts)
 

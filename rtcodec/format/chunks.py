@@ -814,7 +814,8 @@ class SmallTable:
         grid residuals, packed once."""
         parts = self._parts()
         codings = [SMALL_CODING_QUANTISED, SMALL_CODING_SECTIONS] + ([SMALL_CODING_GRAPH] if self.coded_predictors is not None else [])
-        return [self._payload(coding, parts, zstd_level) for coding in codings]
+        compressed: dict[bytes, bytes] = {}  # codings 2 and 3 share the bitmaps' and deltas' frames
+        return [self._payload(coding, parts, zstd_level, compressed) for coding in codings]
 
     def predictor_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """int64 ``(references, second references, blend weights)``, -1 and 0 where absent."""
@@ -834,18 +835,25 @@ class SmallTable:
         deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed)]
         return predictors, bitmaps, deltas
 
-    def _payload(self, coding: int, parts: tuple[bytes, list[bytes], list[bytes]], zstd_level: int) -> bytes:
+    def _payload(self, coding: int, parts: tuple[bytes, list[bytes], list[bytes]], zstd_level: int, compressed: dict[bytes, bytes] | None = None) -> bytes:
+        """``compressed``: zstd frames already made at ``zstd_level``, by their input (filled in)."""
         f, s, _ = self.ints.shape
         head = _SMAL.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
         predictors, bitmaps, deltas = parts
         if coding not in _SECTIONED:
             return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
+        if coding == SMALL_CODING_GRAPH and self.coded_predictors is None:
+            raise InvalidArgumentError(describe("SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"))
+        compressed = {} if compressed is None else compressed
         compressor = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True)
-        sections = [compressor.compress(part) for part in (predictors, b"".join(bitmaps), b"".join(deltas))]
-        if coding == SMALL_CODING_GRAPH:
-            if self.coded_predictors is None:
-                raise InvalidArgumentError(describe("SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"))
-            sections[0] = self.coded_predictors
+
+        def frame(part: bytes) -> bytes:
+            if part not in compressed:
+                compressed[part] = compressor.compress(part)
+            return compressed[part]
+
+        first = self.coded_predictors if coding == SMALL_CODING_GRAPH else frame(predictors)
+        sections = [first, frame(b"".join(bitmaps)), frame(b"".join(deltas))]
         sizes = _SMAL_SECTIONS.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
         return b"".join([head, sizes, *sections])
 

@@ -142,6 +142,16 @@ def test_fit_search_flags_reach_the_encoder(tmp_path):
     assert _without_metadata(written[None]) == _without_metadata(written[True]) != _without_metadata(written[False])  # a short stream: searched by default
 
 
+def test_no_metadata_writes_the_apis_file_without_meta(npz_path, tmp_path, animation):
+    """--no-metadata leaves META out: the file is what encode() writes without metadata."""
+    plain, bare = tmp_path / "plain.rtb", tmp_path / "bare.rtb"
+    assert rtenc.main([str(npz_path), "-o", str(plain), "--tol", str(TOL), "-q"]) == 0
+    assert rtenc.main([str(npz_path), "-o", str(bare), "--tol", str(TOL), "-q", "--no-metadata"]) == 0
+    assert "META" in inspect(plain)["bytes_per_tag"] and "META" not in inspect(bare)["bytes_per_tag"]
+    assert bare.read_bytes() == rtcodec.encode(rtcodec.Animation(animation.vertices, animation.faces, fps=animation.fps), tol=TOL)
+    assert _without_metadata(plain.read_bytes()) == _without_metadata(bare.read_bytes())
+
+
 def test_parallel_jobs_give_the_same_bytes(npz_path, tmp_path):
     one, two = tmp_path / "one.rtb", tmp_path / "two.rtb"
     assert rtenc.main([str(npz_path), "-o", str(one), "--tol", str(TOL), "--window", "3", "-q"]) == 0

@@ -48,6 +48,7 @@ examples:
   rtenc walk.pc2 --mesh walk_base.obj -o walk.rtb --tol 0.2%
   rtenc fox.glb --list-clips
   rtenc fox.glb --clip Run --fps 30 -o run.rtb --tol 0.5%
+  rtenc walk.npz -o walk.rtb --tol 0.5% --no-metadata   # no META: smallest file, no source path
   cat walk.npz | rtenc - -o - --tol 0.01 > walk.rtb
 
 The output is written to a temporary file beside it and renamed at the end, so
@@ -80,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--clip", metavar="NAME", help="glTF clip to bake: name or index (default: the first)")
     parser.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (overrides the input's; for glTF the bake rate)")
     parser.add_argument("--list-clips", action="store_true", help="print the glTF file's clips and exit")
+    parser.add_argument("--no-metadata", dest="metadata", action="store_false", help="write no META chunk (the input's path, format and clip, and the encoder's settings): 70-300 bytes smaller, the same frames")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
     parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file")
     return parser
@@ -208,6 +210,8 @@ def encode_main(args: argparse.Namespace) -> int:
     source = open_input(args)
     progress = ProgressBar(source.frame_count, label=PROG, enabled=not args.quiet)
     tracked = TrackedSource(source, progress)
+    if not args.metadata:
+        tracked.metadata = {}
     tol, relative = args.tol
     if relative:
         base = tracked.peek(args.base_frame)

@@ -594,7 +594,8 @@ class Encoder:
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
         metadata: JSON-serialisable values for the META chunk, which also names the encoder and
-            its segmenter and window; without metadata no META is written (70-90 bytes saved).
+            its segmenter and window (keys :data:`SETTINGS_METADATA_KEYS`, always this encoder's:
+            given ones are replaced); without other keys no META is written (70-90 bytes saved).
         smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then
             every candidate is checked on the decoded stream (see
             :mod:`.smoothing_check`): HEAD, written with the first window, holds

@@ -807,15 +807,17 @@ class SmallTable:
 
     def to_payload(self, zstd_level: int = 19) -> bytes:
         """The payload; ``zstd_level`` compresses coding 2's three sections (its chunk is stored raw)."""
-        return self._payload(self.coding, self._parts(), zstd_level)
+        parts = self._parts()
+        frames = self._zstd_frames(parts, zstd_level) if self.coding in _SECTIONED else None
+        return self._payload(self.coding, parts, frames)
 
     def grid_payloads(self, zstd_level: int = 19) -> list[bytes]:
         """Coding 0's payload, coding 2's and (with ``coded_predictors``) coding 3's of the same
-        grid residuals, packed once."""
+        grid residuals, packed and compressed once."""
         parts = self._parts()
+        frames = self._zstd_frames(parts, zstd_level)
         codings = [SMALL_CODING_QUANTISED, SMALL_CODING_SECTIONS] + ([SMALL_CODING_GRAPH] if self.coded_predictors is not None else [])
-        compressed: dict[bytes, bytes] = {}  # codings 2 and 3 share the bitmaps' and deltas' frames
-        return [self._payload(coding, parts, zstd_level, compressed) for coding in codings]
+        return [self._payload(coding, parts, frames) for coding in codings]
 
     def predictor_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """int64 ``(references, second references, blend weights)``, -1 and 0 where absent."""
@@ -835,8 +837,16 @@ class SmallTable:
         deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed)]
         return predictors, bitmaps, deltas
 
-    def _payload(self, coding: int, parts: tuple[bytes, list[bytes], list[bytes]], zstd_level: int, compressed: dict[bytes, bytes] | None = None) -> bytes:
-        """``compressed``: zstd frames already made at ``zstd_level``, by their input (filled in)."""
+    @staticmethod
+    def _zstd_frames(parts: tuple[bytes, list[bytes], list[bytes]], zstd_level: int) -> list[bytes]:
+        """The predictors, the bitmaps and the deltas of ``parts``, each a zstd frame (codings 2 and 3)."""
+        predictors, bitmaps, deltas = parts
+        compressor = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True)
+        return [compressor.compress(part) for part in (predictors, b"".join(bitmaps), b"".join(deltas))]
+
+    def _payload(self, coding: int, parts: tuple[bytes, list[bytes], list[bytes]], frames: list[bytes] | None) -> bytes:
+        """``frames``: :meth:`_zstd_frames` of ``parts``, for codings 2 and 3 (coding 3 keeps
+        the last two and its ``coded_predictors``)."""
         f, s, _ = self.ints.shape
         head = _SMAL.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
         predictors, bitmaps, deltas = parts
@@ -844,16 +854,7 @@ class SmallTable:
             return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
         if coding == SMALL_CODING_GRAPH and self.coded_predictors is None:
             raise InvalidArgumentError(describe("SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"))
-        compressed = {} if compressed is None else compressed
-        compressor = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True)
-
-        def frame(part: bytes) -> bytes:
-            if part not in compressed:
-                compressed[part] = compressor.compress(part)
-            return compressed[part]
-
-        first = self.coded_predictors if coding == SMALL_CODING_GRAPH else frame(predictors)
-        sections = [first, frame(b"".join(bitmaps)), frame(b"".join(deltas))]
+        sections = [self.coded_predictors if coding == SMALL_CODING_GRAPH else frames[0], frames[1], frames[2]]
         sizes = _SMAL_SECTIONS.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
         return b"".join([head, sizes, *sections])
 

@@ -41,3 +41,28 @@ def rigid_bodies(body_count: int = 3, frame_count: int = 12, *, noise: float = 0
         start += len(part)
     frames += rng.normal(size=frames.shape) * noise
     return Animation(frames.astype(np.float32), np.concatenate(faces), fps=24.0)
+
+
+def seamed_sphere(subdivisions=3, extra_copies=True):
+    """An icosphere cut along its x = 0 meridian as a UV seam cuts a mesh: the faces with x > 0 use
+    copies of the seam's vertices; with ``extra_copies`` also one vertex split into four copies around
+    its fan, a copy used by no face and a degenerate face."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions)
+    vertices = np.asarray(sphere.vertices)
+    faces = np.asarray(sphere.faces, np.int64).copy()
+    seam = np.flatnonzero(np.abs(vertices[:, 0]) < 1e-9)
+    copy_of = np.arange(len(vertices))
+    copy_of[seam] = len(vertices) + np.arange(len(seam))
+    right = vertices[faces].mean(axis=1)[:, 0] > 0
+    faces[right] = copy_of[faces[right]]
+    vertices = np.concatenate([vertices, vertices[seam]])
+    if extra_copies:
+        far = int(np.argmax(vertices[:, 0]))  # in no seam; its copies take scattered faces of its fan
+        fan = np.flatnonzero((faces == far).any(axis=1))
+        for i, f in enumerate(fan[2:]):
+            faces[f][faces[f] == far] = len(vertices) + (i * 3) // len(fan[2:])
+        vertices = np.concatenate([vertices, vertices[[far, far, far, 0]]])  # the last one unused
+        faces = np.concatenate([faces, [[far, far, 5]]])
+    return vertices, faces

@@ -10,6 +10,7 @@ import trimesh
 
 from rtcodec.io.mesh_file import read_base_mesh
 from conftest import shared_path
+from synthetic import seamed_sphere
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -157,6 +158,53 @@ def test_welded_duplicates_keep_their_identity():
     plain = encode_base_mesh(vertices[: len(vertices)] + np.arange(len(vertices))[:, None] * 1e-9,
                              faces, step=1e-3, order="input")
     assert len(welded.payload) < len(plain.payload)
+
+
+def test_seams_round_trip_and_cost_under_two_bits_per_seam_corner():
+    """spec 8.2: a corner inherits the copy of the face across an edge unless the edge is a seam."""
+    from rtcodec.mesh.codec import _HEADER
+
+    vertices, faces = seamed_sphere()
+    for order in ORDERS:
+        enc = check_round_trip(vertices, faces, 1e-3, order)
+        assert enc.payload[0] == 3
+    vertices, faces = seamed_sphere(extra_copies=False)
+    enc = check_round_trip(vertices, faces, 1e-3, "input")
+    weld_size = _HEADER.unpack_from(enc.payload, 0)[-2]
+    split = np.bincount(np.unique(vertices, axis=0, return_inverse=True)[1].ravel())
+    welded = np.unique(vertices, axis=0, return_inverse=True)[1].ravel()
+    seam_corner_count = int((split[welded[faces]] > 1).sum())
+    # 188 corners of 32 split vertices: 40 bytes, 1.7 bits a corner (section 8.1's layout: 95 bytes)
+    assert seam_corner_count == 188 and weld_size * 8 < 2 * seam_corner_count
+
+
+def test_edge_predecessors_by_hand():
+    from rtcodec.mesh.welds import edge_predecessors
+
+    faces = np.array([[0, 1, 2],    # no earlier faces
+                      [2, 1, 3],    # edge {2, 1} is face 0's
+                      [3, 1, 2],    # {3, 1} and {1, 2}: face 1's (the latest), {2, 3}: face 1's
+                      [4, 4, 2],    # {4, 4} never counts; {4, 2} new twice
+                      [2, 4, 0]])   # {2, 4}: face 3's; {4, 0} new; {0, 2}: face 0's
+    np.testing.assert_array_equal(edge_predecessors(faces, 5),
+                                  [[-1, -1, -1], [0, -1, -1], [1, 1, 1], [-1, -1, -1], [3, -1, 0]])
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4), st.sampled_from(ORDERS))
+def test_random_seams_round_trip(seed, max_copies, order):
+    """Vertices split into up to ``max_copies`` copies, faces choosing among them at random."""
+    rng = np.random.default_rng(seed)
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    vertices = np.asarray(sphere.vertices)
+    faces = np.asarray(sphere.faces, np.int64).copy()
+    chosen = rng.choice(len(vertices), size=rng.integers(1, len(vertices)), replace=False)
+    extra = []
+    for v in chosen:
+        copies = [v] + [len(vertices) + len(extra) + i for i in range(max_copies - 1)]
+        extra += [v] * (max_copies - 1)
+        corners = np.argwhere(faces == v)
+        faces[corners[:, 0], corners[:, 1]] = rng.choice(copies, size=len(corners))
+    check_round_trip(np.concatenate([vertices, vertices[extra]]), faces, 1e-3, order)
 
 
 def test_a_few_duplicate_positions_are_not_welded():
@@ -393,15 +441,20 @@ def test_faces_in_a_surface_walk_order_are_coded_as_a_walk_and_its_flag_is_check
             decode_base_mesh(bytes(bad), **limits)
 
 
-def test_payloads_keeping_an_order_are_version_2_the_others_version_1_and_other_versions_unsupported():
+def test_payloads_with_welds_are_version_3_keeping_an_order_2_the_others_1_and_other_versions_unsupported():
     from rtcodec.errors import UnsupportedVersionError
 
     sphere = trimesh.creation.icosphere(subdivisions=2)
-    limits = dict(max_vertex_count=len(sphere.vertices), max_face_count=len(sphere.faces))
-    for order, version in (("input", 2), ("vertices", 2), ("canonical", 1)):
-        encoded = check_round_trip(sphere.vertices, sphere.faces, 1e-3, order)
+    soup_faces = np.arange(3 * len(sphere.faces)).reshape(-1, 3)
+    soup = np.asarray(sphere.vertices)[sphere.faces.ravel()]  # every position used by 5 or 6 vertices
+    limits = dict(max_vertex_count=len(soup), max_face_count=len(sphere.faces))
+    cases = [(sphere.vertices, sphere.faces, "input", 2), (sphere.vertices, sphere.faces, "vertices", 2),
+             (sphere.vertices, sphere.faces, "canonical", 1)]
+    cases += [(soup, soup_faces, order, 3) for order in ORDERS]
+    for vertices, faces, order, version in cases:
+        encoded = check_round_trip(vertices, faces, 1e-3, order)
         assert encoded.payload[0] == version, order
-        for other in (0, 3, 255):
+        for other in (0, 4, 255):
             bad = bytearray(encoded.payload)
             bad[0] = other
             with pytest.raises(UnsupportedVersionError, match="base-mesh version"):

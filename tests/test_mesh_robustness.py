@@ -12,6 +12,8 @@ import trimesh
 from hypothesis import given
 from hypothesis import strategies as st
 
+from synthetic import seamed_sphere
+
 from rtcodec.errors import (
     CorruptDataError,
     LimitExceededError,
@@ -43,6 +45,7 @@ def _payloads():
         encode_base_mesh(torus.vertices, extra, step=0.01, order="input").payload,
         encode_base_mesh(torus.vertices, faces, step=None, order="canonical").payload,
         encode_base_mesh(soup_vertices, soup_faces, step=0.01, order="input").payload,
+        encode_base_mesh(*seamed_sphere(subdivisions=1), step=0.01, order="vertices").payload,
         encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices").payload,
         _walk_payload(),
         _face_walk_payload(),

@@ -3,8 +3,8 @@
 The vectors are written only by ``tools/make_vectors.py``; these tests only read them. Those of
 ``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), ``v1.1/`` the 1.1 writer's
 (RTTB tables), ``v1.2/`` the 1.2 writer's (SMAL coding 0 only), ``v1.3/`` the 1.3 writer's
-(base-mesh version 1, walks of version 1), ``v1.4/`` the 1.4 writer's (SMAL coding 2, not 3), frozen:
-they decode too.
+(base-mesh version 1, walks of version 1), ``v1.4/`` the 1.4 writer's (SMAL coding 2, not 3), ``v1.5/``
+the 1.5 writer's (welds in base-mesh version 2's section 8.1), frozen: they decode too.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ V1_1_PATHS = sorted((VECTOR_DIR / "v1.1").glob("*.rtb"))
 V1_2_PATHS = sorted((VECTOR_DIR / "v1.2").glob("*.rtb"))
 V1_3_PATHS = sorted((VECTOR_DIR / "v1.3").glob("*.rtb"))
 V1_4_PATHS = sorted((VECTOR_DIR / "v1.4").glob("*.rtb"))
-FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS
+V1_5_PATHS = sorted((VECTOR_DIR / "v1.5").glob("*.rtb"))
+FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS + V1_5_PATHS
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
@@ -37,6 +38,7 @@ EXPECTED_NAMES = {
     "l2",
     "valence-mesh",
     "valence-vertex-order",
+    "valence-welds",
     "flat-shaded-twins",
     "translation-references",
     "streamed-unknown-count",
@@ -52,20 +54,22 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
-    before_1_5 = EXPECTED_NAMES - {"blended-skin-graph"}
+    before_1_6 = EXPECTED_NAMES - {"valence-welds"}
+    before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
     assert {p.stem for p in V1_1_PATHS} == before_1_5 - {"translation-references", "small-vertices-sections"}
     assert {p.stem for p in V1_2_PATHS} == before_1_5 - {"small-vertices-sections"}
     assert {p.stem for p in V1_3_PATHS} == before_1_5
     assert {p.stem for p in V1_4_PATHS} == before_1_5
+    assert {p.stem for p in V1_5_PATHS} == before_1_6
     assert all(p.with_suffix(".npz").exists() for p in FROZEN_PATHS)
 
 
 def test_versions_and_chunk_kinds():
-    """The current vectors are 1.5, use LABM where it is smaller and RTTC tables; the frozen ones
-    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3 and 1.4."""
+    """The current vectors are 1.6, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3, 1.4 and 1.5."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.5"}
+    assert {info["format_version"] for info in current} == {"1.6"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
@@ -79,6 +83,7 @@ def test_versions_and_chunk_kinds():
         assert info["format_version"] == "1.2" and "RTTC" in info["bytes_per_tag"]
     assert {rtcodec.inspect(path)["format_version"] for path in V1_3_PATHS} == {"1.3"}
     assert {rtcodec.inspect(path)["format_version"] for path in V1_4_PATHS} == {"1.4"}
+    assert {rtcodec.inspect(path)["format_version"] for path in V1_5_PATHS} == {"1.5"}
 
 
 def test_a_vector_codes_blended_predictors_over_the_mesh():

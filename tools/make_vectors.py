@@ -183,6 +183,21 @@ def flat_shaded_cubes(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(animation.vertices[:, corners], faces, fps=animation.fps)
 
 
+def seamed_sheet(frame_count: int) -> rtcodec.Animation:
+    """The turning 6 x 6 sheet of :func:`wandering_sheet` without wanderers, cut along its middle
+    column as a UV seam cuts a mesh: the faces right of x = 2.5 use copies of that column's six
+    vertices (appended), and one more copy of vertex 0 is used by no face (43 vertices, 50 faces)."""
+    animation = _turning_sheet(6, frame_count, lambda frame: None)
+    grid, faces = _sheet(6)
+    column = np.flatnonzero(grid[:, 0] == 3.0)
+    copy_of = np.arange(len(grid))
+    copy_of[column] = len(grid) + np.arange(len(column))
+    right = grid[faces].mean(axis=1)[:, 0] > 3.0
+    faces = np.where(right[:, None], copy_of[faces], faces)
+    vertices = animation.vertices[:, np.concatenate([np.arange(len(grid)), column, [0]])]
+    return rtcodec.Animation(vertices, faces.astype(np.int32), fps=animation.fps)
+
+
 def reversed_faces(animation: rtcodec.Animation) -> rtcodec.Animation:
     """The same animation with its face list in reverse order."""
     return rtcodec.Animation(animation.vertices, animation.faces[::-1].copy(), fps=animation.fps)
@@ -234,6 +249,9 @@ def vectors() -> list[Vector]:
         Vector("valence-vertex-order", "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh version 2, flags keep_order | canonical_faces)",
                reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
                expect={("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 5}),
+        Vector("valence-welds", "a sheet cut along a seam (vertices doubled there, one copy used by no face): welded for coding, "
+               "the welds section of base-mesh version 3 (spec base-mesh.md 8.2)", seamed_sheet(4), 0.01, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_version"): 3}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
                expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
         Vector("blended-skin-graph", "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
@@ -458,7 +476,9 @@ byte at a time, and `rtcodec.open(...)` (iteration and `frame(i)`) agree exactly
 wrote them (LABL labels, minor version 0), `v1.1/` as the 1.1 writer did (LABM where smaller, RTTB
 tables with float64 rotation steps), `v1.2/` as the 1.2 writer did (RTTC tables, SMAL coding 0 or
 1 only), `v1.3/` as the 1.3 writer did (base-mesh version 1, its walks of version 1), `v1.4/` as
-the 1.4 writer did (SMAL coding 2 where the 1.5 writer codes 3), all frozen.
+the 1.4 writer did (SMAL coding 2 where the 1.5 writer codes 3), `v1.5/` as the 1.5 writer did (welds
+in base-mesh version 2's copy counts and per-corner copies, where the 1.6 writer writes version 3),
+all frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

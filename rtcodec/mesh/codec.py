@@ -34,18 +34,22 @@ from rtcodec.mesh.rangecoder import (
     AdaptiveModel,
     RangeDecoder,
     RangeEncoder,
-    small_uint_model,
 )
 from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
 from rtcodec.mesh.walk import decode_walk, encode_walk, face_neighbours, vertex_neighbours
+from rtcodec.mesh.welds import decode_welds_v1, decode_welds_v3, encode_welds_v3
 
 __all__ = ["FORMAT_VERSION", "FORMAT_VERSIONS", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
 
 FORMAT_VERSION = 2
-"""The version written when the order is kept: its walks are version 2 (spec 9.3) and its vertex
-part always starts with a coding byte. Payloads without an order section are written as version
-1, which readers of format 1.3 and earlier also read."""
-FORMAT_VERSIONS = (1, 2)
+"""The version written when the order is kept and no vertices are welded: its walks are version 2
+(spec 9.3) and its vertex part always starts with a coding byte. Payloads without an order section
+or welds are written as version 1, which readers of format 1.3 and earlier also read."""
+WELDS_VERSION = 3
+"""The version written when vertices are welded: version 2 with the welds section of spec 8.2."""
+WALK_VERSION = 2
+"""The walks the writer codes (spec 9.3)."""
+FORMAT_VERSIONS = (1, 2, 3)
 FLAG_KEEP_ORDER = 1
 FLAG_LOSSLESS = 2
 FLAG_CANONICAL_FACES = 4
@@ -226,29 +230,10 @@ def _weld(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rank[inverse], first[by_first]
 
 
-def _code_weld_symbols(corner_welded, corner_copy, split_count) -> bytes:
-    """Range-code, for every corner of a welded vertex with several inputs, ``used - copy``
-    (spec section 8)."""
-    enc = RangeEncoder()
-    models = [small_uint_model() for _ in range(_WELD_CONTEXTS)]
-    used: dict[int, int] = {}
-    for w, c in zip(corner_welded.tolist(), corner_copy.tolist()):
-        u = used.get(w, 0)
-        enc.encode_small_uint(models[_weld_context(u, split_count[w])], u - c)
-        if c == u:
-            used[w] = u + 1
-    return enc.finish()
-
-
-_WELD_CONTEXTS = 6
 WELD_MIN_SHARE = 0.01
 """Below this share of merged vertices welding is not tried: its welds section costs more than it
 saves (the chicken and the cow each have one duplicate position; welded, their payloads were 26 and
 48 bytes larger) and trying it costs a second encode."""
-
-
-def _weld_context(used: int, split: int) -> int:
-    return (min(2, used)) + (3 if used >= split else 0)
 
 
 def encode_base_mesh(positions, faces, *, step: float | None, order: str = "input") -> EncodedBaseMesh:
@@ -367,11 +352,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
     canonical_faces = input_to_canonical[corner_input].reshape(-1, 3)
     weld_bytes = b""
     if welded_count != vertex_count:
-        multi = split_count[welded_faces.ravel()] > 1
-        symbols = _code_weld_symbols(welded_faces.ravel()[multi], input_copy[flat_input[multi]],
-                                     split_count.tolist())
-        counts = pack_uints((split_count - 1).astype(np.uint64))
-        weld_bytes = struct.pack("<I", len(counts)) + counts + symbols
+        weld_bytes = encode_welds_v3(welded_faces, input_copy[corner_input], split_count)
 
     order_bytes = b""
     faces_in_coder_order = face_walk = False
@@ -381,7 +362,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         vertex_order = canonical_to_input
     else:
         vertex_walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(
-            input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), version=FORMAT_VERSION)
+            input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), version=WALK_VERSION)
         order_bytes, face_walk = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical,
                                                       in_faces, vertex_walk)
         out_faces = in_faces.astype(np.int32)
@@ -401,7 +382,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
     flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
              | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0))
     header = _HEADER.pack(
-        1 if order == "canonical" else FORMAT_VERSION, flags, coordinate_bits, 0,
+        WELDS_VERSION if weld_bytes else 1 if order == "canonical" else FORMAT_VERSION, flags, coordinate_bits, 0,
         vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
         int(is_copy.sum()), len(remainder),
         float(origin[0]), float(origin[1]), float(origin[2]), step_value,
@@ -467,7 +448,7 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
     face_part = _pack_permutation(face_perm)
     face_walk = False
     if face_count:
-        walk = encode_walk(face_perm, face_neighbours(canonical_faces), version=FORMAT_VERSION)
+        walk = encode_walk(face_perm, face_neighbours(canonical_faces), version=WALK_VERSION)
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
     vertex_part = _vertex_part(rank[input_to_canonical], vertex_walk)
@@ -623,7 +604,8 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
 
     # Welds.
     if weld_size:
-        positions, canonical_faces = _decode_welds(sections["welds"], positions, welded_faces, vertex_count)
+        positions, canonical_faces = _decode_welds(sections["welds"], positions, welded_faces, vertex_count,
+                                                   decode_welds_v3 if version == WELDS_VERSION else decode_welds_v1)
     else:
         canonical_faces = welded_faces
     if not keep_order:
@@ -649,13 +631,13 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         face_perm = np.arange(face_count, dtype=np.int64)
     elif face_walk:
         face_perm = decode_walk(face_part, face_neighbours(canonical_faces), face_count, field="order.faces",
-                                offset=order_off + p, version=version)
+                                offset=order_off + p, version=min(version, WALK_VERSION))
     else:
         face_perm = _unpack_permutation(face_part, face_count, "face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
     vertex_off = order_off + p + face_size
     coding = VERTEX_CODING_RANKS
-    if canonical_faces_flag or version == 2:
+    if canonical_faces_flag or version >= 2:
         if not vertex_part:
             raise TruncatedError(describe("vertex coding byte", expected="1 byte", found="0 bytes",
                                           field="order.vertices", offset=vertex_off))
@@ -664,7 +646,8 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
     if coding == VERTEX_CODING_WALK:
         canonical_of_user = decode_walk(vertex_part, vertex_neighbours(canonical_faces, vertex_count), vertex_count,
-                                        field="order.vertices", offset=vertex_off, version=version)
+                                        field="order.vertices", offset=vertex_off,
+                                        version=min(version, WALK_VERSION))
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
         ranks_by_user = _unpack_permutation(vertex_part, vertex_count, "vertex permutation", "order.vertices", vertex_off)
@@ -677,7 +660,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     rot_off = order_off + p + face_size + vertex_size
     if face_count and not canonical_faces_flag:
         m, _ = _lexmin_rotation(mapped)
-        contexts = _rotation_contexts(mapped, m, vertex_count) if version == 2 else np.zeros(face_count, np.int64)
+        contexts = _rotation_contexts(mapped, m, vertex_count) if version >= 2 else np.zeros(face_count, np.int64)
         shifts = _decode_rotations(rotation_part, contexts, rot_off)
         faces_out = _roll_rows(mapped, (shifts + m) % 3)
     else:
@@ -687,47 +670,12 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     return positions[canonical_of_user], faces_out.astype(np.int32)
 
 
-def _decode_welds(section, welded_positions, welded_faces, vertex_count):
+def _decode_welds(section, welded_positions, welded_faces, vertex_count, decode_copies):
     """Expand welded vertices into their input vertices (positions repeated, corners re-pointed)."""
     data, off = section
-    welded_count = len(welded_positions)
-    if len(data) < 4:
-        raise TruncatedError(describe("weld header", expected="4 bytes", found=f"{len(data)} bytes",
-                                      field="welds", offset=off))
-    (counts_size,) = struct.unpack_from("<I", data, 0)
-    if 4 + counts_size > len(data):
-        raise TruncatedError(describe("weld split counts", expected=f"{counts_size} bytes",
-                                      found=f"{len(data) - 4} bytes", field="welds.counts", offset=off + 4))
-    extra = unpack_uints(data[4:4 + counts_size], welded_count, field="welds.counts", offset=off + 4)
-    if extra.size and int(extra.max()) >= vertex_count:
-        raise _corrupt("weld split count", "welds.counts", off + 4, expected=f"< {vertex_count}")
-    split_count = extra.astype(np.int64) + 1
-    if int(split_count.sum()) != vertex_count:
-        raise _corrupt("weld split counts sum", "welds.counts", off + 4, expected=vertex_count,
-                       found=int(split_count.sum()))
+    split_count, corner_copy = decode_copies(data, off, welded_faces, vertex_count, len(welded_positions))
     base = np.concatenate([[0], np.cumsum(split_count)[:-1]])
-    flat = welded_faces.ravel()
-    multi = split_count[flat] > 1
-    sym_off = off + 4 + counts_size
-    dec = RangeDecoder(data[4 + counts_size:], field="welds.corners", offset=sym_off)
-    models = [small_uint_model() for _ in range(_WELD_CONTEXTS)]
-    splits = split_count.tolist()
-    used: dict[int, int] = {}
-    copies = []
-    for w in flat[multi].tolist():
-        u = used.get(w, 0)
-        back = dec.decode_small_uint(models[_weld_context(u, splits[w])])
-        c = u - back
-        if back > u or c >= splits[w]:
-            raise _corrupt("weld corner copy", "welds.corners", sym_off + dec.pos,
-                           expected=f"0..{min(u, splits[w] - 1)}", found=c)
-        if c == u:
-            used[w] = u + 1
-        copies.append(c)
-    if dec.consumed_size != len(data) - 4 - counts_size:
-        raise _corrupt("weld corner stream has unread bytes", "welds.corners", sym_off)
-    corner = base[flat]
-    corner[multi] += np.asarray(copies, np.int64)
+    corner = base[welded_faces] + corner_copy
     return np.repeat(welded_positions, split_count, axis=0), corner.reshape(-1, 3)
 
 

@@ -14,7 +14,7 @@ Keys of the returned dict (JSON-serialisable)::
     sigma, tau, base_frame_index                      HEAD (frame_count from END)
     mesh_codec            "raw" or "valence"          MESH
     face_order            "input" or "coder"          MESH (base-mesh flags)
-    mesh_version          base-mesh version byte      MESH (1 or 2 in the files rtcodec decodes;
+    mesh_version          base-mesh version byte      MESH (1, 2 or 3 in the files rtcodec decodes;
                                                       not checked here; None with the raw codec)
     metadata              dict                        META
     window_count

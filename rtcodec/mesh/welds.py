@@ -96,101 +96,125 @@ def edge_predecessors(welded_faces: np.ndarray, welded_count: int) -> np.ndarray
 _BACK_CONTEXTS = 3
 
 
-class _CornerContexts:
-    """The state both sides of section 8.2 keep while corners are coded in row-major order."""
+def _first_position(faces: np.ndarray, rows: np.ndarray, vertex: np.ndarray) -> np.ndarray:
+    """``first(g, v)`` of spec 8.2: the first corner of face ``rows`` holding ``vertex`` (both
+    arrays of one shape; rows -1 give -1, as does a vertex the face lacks)."""
+    held = faces[np.maximum(rows, 0)]
+    position = np.where(held[..., 0] == vertex, 0, np.where(held[..., 1] == vertex, 1,
+                                                            np.where(held[..., 2] == vertex, 2, -1)))
+    return np.where((rows >= 0) & (position >= 0), position, -1)
 
-    def __init__(self, welded_faces: np.ndarray, welded_count: int) -> None:
-        self.faces = np.asarray(welded_faces, np.int64).reshape(-1, 3).tolist()
-        self.pred = edge_predecessors(welded_faces, welded_count).tolist()
-        self.copy = [[0, 0, 0] for _ in self.faces]
-        self.used = [0] * welded_count
-        # models[n][e][m] has n + 2 symbols: the n candidates, a new copy, an older copy.
-        self.models = [[[AdaptiveModel(n + 2) for _ in range(4)] for _ in range(4)] for n in range(3)]
-        self.back = [small_uint_model() for _ in range(_BACK_CONTEXTS)]
 
-    def candidates(self, f: int, k: int) -> tuple[list[int], AdaptiveModel]:
-        """Corner ``k`` of face ``f`` (its vertex has ``used >= 1``): its candidate copies and the model
-        its symbol is coded with."""
-        face = self.faces[f]
-        w = face[k]
-        used = self.used
-        cands: list[int] = []
+def _corner_tables(welded_faces: np.ndarray, welded_count: int) -> dict[str, list[int]]:
+    """Per corner ``i = 3 f + k`` (row-major), the flat corner indices spec 8.2 reads: for each of
+    the corner's two edges (``o`` = face[k+1], then face[k+2]), ``w_at`` the corner of ``w`` in the
+    predecessor across it, ``o_here`` / ``o_there`` the corners of ``o`` in this face (only when
+    already decoded) and in the predecessor; -1 where there is none. ``a``, ``b``: the face's other
+    two vertices."""
+    faces = np.asarray(welded_faces, np.int64).reshape(-1, 3)
+    pred = edge_predecessors(faces, welded_count)
+    face_index = np.arange(len(faces), dtype=np.int64)[:, None]
+    k = np.arange(3)[None, :]
+    w = faces
+    tables = {"vertex": w.ravel().tolist()}
+    for name, shift, edge in (("1", 1, k), ("2", 2, (k + 2) % 3)):
+        o = np.roll(faces, -shift, axis=1)
+        g = np.where(o != w, np.take_along_axis(pred, np.broadcast_to(edge, pred.shape), axis=1), -1)
+        w_at = np.where(g >= 0, 3 * g + _first_position(faces, g, w), -1)
+        here = _first_position(faces, np.broadcast_to(face_index, faces.shape), o)
+        o_there = np.where(g >= 0, 3 * g + _first_position(faces, g, o), -1)
+        known = (g >= 0) & (here < k)
+        tables["w_at" + name] = w_at.ravel().tolist()
+        tables["o_here" + name] = np.where(known, 3 * face_index + here, -1).ravel().tolist()
+        tables["o_there" + name] = np.where(known, o_there, -1).ravel().tolist()
+        tables["ab"[shift - 1]] = o.ravel().tolist()
+    return tables
+
+
+def _code_corners(welded_faces: np.ndarray, welded_count: int, code) -> tuple[list[int], list[int]]:
+    """Walk the corners of spec 8.2 in order; ``code(model, candidates, u, corner)`` returns the
+    corner's copy (coding or decoding it). Returns (copy per corner, used per welded vertex)."""
+    t = _corner_tables(welded_faces, welded_count)
+    # models[n][e][m] has n + 2 symbols: the n candidates, a new copy, an older copy.
+    models = [[[AdaptiveModel(n + 2) for _ in range(4)] for _ in range(4)] for n in range(3)]
+    used = [0] * welded_count
+    copy = [0] * len(t["vertex"])
+    rows = zip(t["vertex"], t["a"], t["b"], t["w_at1"], t["o_here1"], t["o_there1"],
+               t["w_at2"], t["o_here2"], t["o_there2"])
+    for i, (w, a, b, w1, h1, t1, w2, h2, t2) in enumerate(rows):
+        u = used[w]
+        if not u:
+            used[w] = 1  # the first corner of a welded vertex is its copy 0
+            continue
+        candidates = []
         evidence = 0
-        for o, edge in ((face[(k + 1) % 3], k), (face[(k + 2) % 3], (k + 2) % 3)):
-            g = self.pred[f][edge]
-            if g < 0 or o == w:
-                continue
-            other = self.faces[g]
-            c = self.copy[g][other.index(w)]
-            if c not in cands:
-                cands.append(c)
-            ko = face.index(o)
-            if ko < k:
-                evidence |= 1 if self.copy[f][ko] != self.copy[g][other.index(o)] else 2
-        many = (1 if used[face[(k + 1) % 3]] >= 2 or used[face[(k + 2) % 3]] >= 2 else 0) + (2 if used[w] >= 2 else 0)
-        return cands, self.models[len(cands)][evidence][many]
-
-    def record(self, f: int, k: int, c: int) -> None:
-        self.copy[f][k] = c
-        w = self.faces[f][k]
-        if c == self.used[w]:
-            self.used[w] = c + 1
+        if w1 >= 0:
+            candidates.append(copy[w1])
+            if h1 >= 0:
+                evidence |= 1 if copy[h1] != copy[t1] else 2
+        if w2 >= 0:
+            if not candidates or copy[w2] != candidates[0]:
+                candidates.append(copy[w2])
+            if h2 >= 0:
+                evidence |= 1 if copy[h2] != copy[t2] else 2
+        many = (1 if used[a] >= 2 or used[b] >= 2 else 0) + (2 if u >= 2 else 0)
+        c = code(models[len(candidates)][evidence][many], candidates, u, i)
+        copy[i] = c
+        if c == u:
+            used[w] = u + 1
+    return copy, used
 
 
 def encode_welds_v3(welded_faces: np.ndarray, corner_copy: np.ndarray, split_count: np.ndarray) -> bytes:
     """Section 8.2: range-code ``corner_copy`` (``(F, 3)``, copies numbered by first use in
     row-major corner order) and the unused copies of each of the ``W`` welded vertices."""
-    state = _CornerContexts(welded_faces, len(split_count))
+    flat_copy = np.asarray(corner_copy, np.int64).ravel().tolist()
     enc = RangeEncoder()
-    for f, row in enumerate(np.asarray(corner_copy, np.int64).reshape(-1, 3).tolist()):
-        for k, c in enumerate(row):
-            u = state.used[state.faces[f][k]]
-            if u:
-                cands, model = state.candidates(f, k)
-                if c in cands:
-                    enc.encode(model, cands.index(c))
-                elif c == u:
-                    enc.encode(model, len(cands))
-                else:
-                    enc.encode(model, len(cands) + 1)
-                    enc.encode_small_uint(state.back[min(u, _BACK_CONTEXTS) - 1], u - 1 - c)
-            elif c:
-                raise ValueError(f"corner copy {c} of a vertex's first corner (copies are numbered by first use)")
-            state.record(f, k, c)
+    back_models = [small_uint_model() for _ in range(_BACK_CONTEXTS)]
+
+    def code(model, candidates, u, corner):
+        c = flat_copy[corner]
+        if c in candidates:
+            enc.encode(model, candidates.index(c))
+        elif c == u:
+            enc.encode(model, len(candidates))
+        else:
+            enc.encode(model, len(candidates) + 1)
+            enc.encode_small_uint(back_models[min(u, _BACK_CONTEXTS) - 1], u - 1 - c)
+        return c
+
+    copy, used = _code_corners(welded_faces, len(split_count), code)
+    if copy != flat_copy:
+        raise ValueError("corner copies not numbered by first use in corner order")
     spare_model = small_uint_model()
-    for used, split in zip(state.used, np.asarray(split_count).tolist()):
-        enc.encode_small_uint(spare_model, split - max(used, 1))
+    for count, split in zip(used, np.asarray(split_count).tolist()):
+        enc.encode_small_uint(spare_model, split - max(count, 1))
     return enc.finish()
 
 
 def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_count: int,
                     welded_count: int) -> tuple[np.ndarray, np.ndarray]:
     """Section 8.2: ``(split_count[W], corner_copy[F, 3])``."""
-    state = _CornerContexts(welded_faces, welded_count)
     dec = RangeDecoder(data, field="welds.corners", offset=offset)
-    for f, face in enumerate(state.faces):
-        for k in range(3):
-            u = state.used[face[k]]
-            c = 0
-            if u:
-                cands, model = state.candidates(f, k)
-                s = dec.decode(model)
-                if s < len(cands):
-                    c = cands[s]
-                elif s == len(cands):
-                    c = u
-                else:
-                    back = dec.decode_small_uint(state.back[min(u, _BACK_CONTEXTS) - 1])
-                    c = u - 1 - back
-                    if c < 0:
-                        raise _corrupt("weld corner copy", "welds.corners", offset + dec.pos,
-                                       expected=f"0..{u - 1}", found=c)
-            state.record(f, k, c)
+    back_models = [small_uint_model() for _ in range(_BACK_CONTEXTS)]
+
+    def code(model, candidates, u, corner):
+        s = dec.decode(model)
+        if s < len(candidates):
+            return candidates[s]
+        if s == len(candidates):
+            return u
+        c = u - 1 - dec.decode_small_uint(back_models[min(u, _BACK_CONTEXTS) - 1])
+        if c < 0:
+            raise _corrupt("weld corner copy", "welds.corners", offset + dec.pos, expected=f"0..{u - 1}", found=c)
+        return c
+
+    copy, used = _code_corners(welded_faces, welded_count, code)
     spare_model = small_uint_model()
     split = []
     total = 0
-    for used in state.used:
-        count = max(used, 1) + dec.decode_small_uint(spare_model)
+    for count in used:
+        count = max(count, 1) + dec.decode_small_uint(spare_model)
         total += count
         if total > vertex_count:
             raise _corrupt("weld copy counts sum", "welds.spare", offset + dec.pos,
@@ -200,4 +224,4 @@ def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
         raise _corrupt("weld copy counts sum", "welds.spare", offset + dec.pos, expected=vertex_count, found=total)
     if dec.consumed_size != len(data):
         raise _corrupt("weld corner stream has unread bytes", "welds.corners", offset + dec.consumed_size)
-    return np.asarray(split, np.int64), np.asarray(state.copy, np.int64).reshape(-1, 3)
+    return np.asarray(split, np.int64), np.asarray(copy, np.int64).reshape(-1, 3)

@@ -200,7 +200,7 @@ def test_keys_chosen_on_sentinel_vertices_are_checked_on_every_vertex():
     assert errors[between].max() <= tol
 
 
-@pytest.mark.parametrize("first_frame, tol", [(0, 0.2), (100, 0.1)])
+@pytest.mark.parametrize("first_frame, tol", [(0, 0.2), (50, 0.1)])
 def test_held_or_linear_keeps_the_smaller_size_times_e2_within_tol(first_frame, tol):
     """The encoder decodes both candidates and keeps, of those within tol, the one with the least
     bytes x e2 (the rule of bone bases), not the fewer bytes. On these 40 chicken frames linear keys

@@ -375,3 +375,32 @@ def test_bound_holds_with_every_flag_setting(metric, small_groups, prune, case):
                     prune_small_pieces=prune)
     assert_bound(basis, frames, tol, metric)
     assert np.all(np.bincount(basis.labels[basis.labels >= 0], minlength=basis.piece_count) >= 3)
+
+
+def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
+    """Step 10: vertex ``pivot`` (labelled piece 1 inside piece 0's region) fits both pieces'
+    motions, so it moves to piece 0; vertex ``follower`` moves with piece 1 only, so it stays."""
+    from rtcodec.rt.segment import _adjacency, _GrowSegmenter
+
+    from synthetic import grid_mesh
+
+    base, faces = grid_mesh(6, 6)
+    pivot, follower = 13, 19  # (row 2, column 1) and (row 3, column 1): deep in the left half
+    right = base[:, 0] >= 3
+    turn = Rotation.from_rotvec([0.0, 0.0, 0.5]).as_matrix()
+    frames = np.repeat(base[None], 4, axis=0)
+    for f in range(1, 4):
+        moved = (base - base[pivot]) @ np.linalg.matrix_power(turn, f).T + base[pivot]  # piece 1: about pivot
+        frames[f, right] = moved[right]
+        frames[f, follower] = moved[follower]
+    tol = 0.01
+    segmenter = _GrowSegmenter(base, np.ascontiguousarray(frames.transpose(1, 0, 2)), _adjacency(faces, base),
+                               tol ** 2, "max")
+    piece_1 = np.flatnonzero(right | (np.arange(36) == pivot) | (np.arange(36) == follower))
+    members = [np.setdiff1d(np.arange(36), piece_1), piece_1]
+    fits = [segmenter._fit(m) for m in members]
+    tidy = segmenter._tidy(members, fits)
+    assert pivot in tidy[0] and follower in tidy[1]
+    assert sorted(np.concatenate(tidy).tolist()) == list(range(36))
+    for piece, vertices in enumerate(tidy):  # the transforms still hold every member
+        assert (segmenter._sq(fits[piece], vertices) <= tol ** 2).all()

@@ -50,6 +50,11 @@ and the weights repeat, or after 100 rounds.
    only if their keys (6 numbers each, weighted by ``GROUP_KEY_WEIGHT``) cost
    no more numbers than their vertices held as small vertices (3 numbers a
    change): :meth:`_GrowSegmenter._pieces_pay`.
+10. Tidy (metric max, ``TIDY_PASSES`` rounds): a vertex whose neighbours (mesh
+   edges and vertices at its base position) are mostly in another piece moves
+   there when that piece's transforms already hold it within ``tol``; no piece
+   drops below 3 vertices. Steps 4-7 adopt any vertex that fits, which leaves
+   islands the labels pay for (CesiumMan at tol 0.178: LABM 312 -> 196 bytes).
 
 Rejections are cheap: candidates and seeds are first tested on 32 sampled
 "probe" frames, and only the survivors on every frame. Vertices left free at the
@@ -370,6 +375,8 @@ class _GrowSegmenter:
     GROUP_KEY_WEIGHT = 1.25
     # with prune_small_pieces, pieces from the earlier steps smaller than this face the same test
     PRUNE_BELOW_SIZE = 6
+    # passes of the label tidy (metric max): a vertex moves to the piece most of its neighbours are in
+    TIDY_PASSES = 3
 
     def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups=True,
                  prune_small_pieces=False):
@@ -459,6 +466,8 @@ class _GrowSegmenter:
             fits = [f for p, f in enumerate(fits) if p not in dropped]
         else:
             members, fits = members + groups, fits + group_fits
+        if self.TIDY_PASSES and self.metric == "max":
+            members = self._tidy(members, fits)
         out_members, out_fits = [], []
         for piece, (rotations, translations) in zip(members, fits):
             out_members.append(np.sort(piece))
@@ -662,6 +671,65 @@ class _GrowSegmenter:
                 translations = target_centres[0] - np.einsum("fij,fj->fi", rotations[0], source_centres[0])
                 fit = (rotations[0], translations)
         return scores, fit
+
+    def _tidy(self, members, fits):
+        """Step 10 (metric max): a vertex whose graph neighbours (and vertices at its base position)
+        are mostly in another piece moves there when that piece's current transforms hold it within
+        tol in every frame; no piece drops below 3 vertices. The transforms are unchanged, so every
+        piece still fits its members; what changes is how the labels read (fewer, longer runs: the
+        grow steps adopt any vertex that fits, which leaves islands at coarse tolerances)."""
+        if not members:
+            return members
+        vertex_count = self.base.shape[0]
+        labels = np.full(vertex_count, -1, dtype=np.int64)
+        for piece, vertices in enumerate(members):
+            labels[vertices] = piece
+        graph = self.graph
+        _, twin_group = np.unique(self.base, axis=0, return_inverse=True)
+        twin_group = twin_group.ravel()
+        if twin_group.max() + 1 < vertex_count:
+            order = np.argsort(twin_group, kind="stable")
+            same = twin_group[order[1:]] == twin_group[order[:-1]]
+            a, b = order[1:][same], order[:-1][same]
+            twins = sp.csr_matrix((np.ones(2 * a.size, dtype=np.int8), (np.concatenate([a, b]), np.concatenate([b, a]))),
+                                  shape=(vertex_count,) * 2)
+            graph = (graph + twins).tocsr()
+        rows = np.repeat(np.arange(vertex_count), np.diff(graph.indptr))
+        cols = graph.indices
+        piece_count = len(members)
+        for _ in range(self.TIDY_PASSES):
+            neighbour_labels = labels[cols]
+            keep = (neighbour_labels >= 0) & (labels[rows] >= 0)
+            pairs, counts = np.unique(rows[keep] * piece_count + neighbour_labels[keep], return_counts=True)
+            vertex, label = pairs // piece_count, pairs % piece_count
+            own = np.zeros(vertex_count, dtype=np.int64)
+            is_own = label == labels[vertex]
+            own[vertex[is_own]] = counts[is_own]
+            # the most common other label of each vertex, ties to the smaller label
+            other = ~is_own
+            order = np.lexsort((label[other], -counts[other], vertex[other]))
+            v_other, l_other, c_other = vertex[other][order], label[other][order], counts[other][order]
+            first = np.ones(v_other.size, dtype=bool)
+            first[1:] = v_other[1:] != v_other[:-1]
+            v_other, l_other, c_other = v_other[first], l_other[first], c_other[first]
+            movers = c_other > own[v_other]
+            v_other, l_other = v_other[movers], l_other[movers]
+            moved = 0
+            sizes = np.bincount(labels[labels >= 0], minlength=piece_count)
+            for target in np.unique(l_other).tolist():
+                candidates = v_other[l_other == target]
+                fit_ok = (self._sq(fits[target], candidates) <= self.tol_squared).all(axis=0)
+                for vertex_index in candidates[fit_ok].tolist():
+                    source = labels[vertex_index]
+                    if sizes[source] <= 3:
+                        continue
+                    labels[vertex_index] = target
+                    sizes[source] -= 1
+                    sizes[target] += 1
+                    moved += 1
+            if not moved:
+                break
+        return [np.flatnonzero(labels == piece) for piece in range(piece_count)]
 
     def _join_with_refit(self, members, fits):
         """Each vertex still free joins a touching piece if the piece refitted with it still fits.

@@ -472,3 +472,16 @@ def test_version_2_rotation_contexts_follow_the_corners_shared_and_used_before()
                       [0, 5, 4]])  # g = 0 5 4; 0 and 4 in the face before, 5 in face 0: 2 1 2
     lexmin, _ = _lexmin_rotation(faces)
     np.testing.assert_array_equal(_rotation_contexts(faces, lexmin, 6), [0, 2 + 9 * 2, 3 * 2, 2 + 3 + 9 * 2])
+
+
+def test_welds_are_the_same_bytes_whatever_the_table_chunk(monkeypatch):
+    """The corner tables of spec 8.2 are built a chunk of faces at a time; chunk borders change nothing."""
+    from rtcodec.mesh import welds
+
+    vertices, faces = seamed_sphere(2)
+    whole = encode_base_mesh(vertices, faces, step=1e-3, order="input").payload
+    monkeypatch.setattr(welds, "_CHUNK_FACE_COUNT", 5)
+    chunked = encode_base_mesh(vertices, faces, step=1e-3, order="input").payload
+    assert chunked == whole
+    np.testing.assert_array_equal(decode_base_mesh(whole, max_vertex_count=len(vertices), max_face_count=len(faces))[1],
+                                  faces)  # decoded five faces' tables at a time

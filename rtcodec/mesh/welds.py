@@ -105,63 +105,63 @@ def _first_position(faces: np.ndarray, rows: np.ndarray, vertex: np.ndarray) -> 
     return np.where((rows >= 0) & (position >= 0), position, -1)
 
 
-def _corner_tables(welded_faces: np.ndarray, welded_count: int) -> dict[str, list[int]]:
-    """Per corner ``i = 3 f + k`` (row-major), the flat corner indices spec 8.2 reads: for each of
-    the corner's two edges (``o`` = face[k+1], then face[k+2]), ``w_at`` the corner of ``w`` in the
-    predecessor across it, ``o_here`` / ``o_there`` the corners of ``o`` in this face (only when
-    already decoded) and in the predecessor; -1 where there is none. ``a``, ``b``: the face's other
-    two vertices."""
-    faces = np.asarray(welded_faces, np.int64).reshape(-1, 3)
-    pred = edge_predecessors(faces, welded_count)
-    face_index = np.arange(len(faces), dtype=np.int64)[:, None]
+_CHUNK_FACE_COUNT = 1 << 14
+"""Faces whose corner tables are Python lists at one time (the loop's memory stays bounded)."""
+
+
+def _corner_tables(faces: np.ndarray, pred: np.ndarray, start: int, stop: int) -> list[list[int]]:
+    """For the corners ``i = 3 f + k`` of faces ``start .. stop - 1`` (row-major), the flat corner
+    indices spec 8.2 reads, as lists: the corner's vertex ``w``; the face's other two vertices
+    ``a``, ``b``; then for each of the corner's two edges (``o`` = face[k+1], then face[k+2]):
+    the corner of ``w`` in the predecessor across it, and the corners of ``o`` in this face (only
+    when already decoded) and in the predecessor; -1 where there is none."""
+    rows = faces[start:stop]
+    face_index = np.arange(start, stop, dtype=np.int64)[:, None]
     k = np.arange(3)[None, :]
-    w = faces
-    tables = {"vertex": w.ravel().tolist()}
-    for name, shift, edge in (("1", 1, k), ("2", 2, (k + 2) % 3)):
-        o = np.roll(faces, -shift, axis=1)
-        g = np.where(o != w, np.take_along_axis(pred, np.broadcast_to(edge, pred.shape), axis=1), -1)
-        w_at = np.where(g >= 0, 3 * g + _first_position(faces, g, w), -1)
-        here = _first_position(faces, np.broadcast_to(face_index, faces.shape), o)
-        o_there = np.where(g >= 0, 3 * g + _first_position(faces, g, o), -1)
+    tables = [rows.ravel().tolist(), np.roll(rows, -1, axis=1).ravel().tolist(), np.roll(rows, -2, axis=1).ravel().tolist()]
+    for shift, edge in ((1, k), (2, (k + 2) % 3)):
+        o = np.roll(rows, -shift, axis=1)
+        g = np.where(o != rows, np.take_along_axis(pred[start:stop], np.broadcast_to(edge, rows.shape), axis=1), -1)
+        here = _first_position(rows, np.broadcast_to(face_index - start, rows.shape), o)
         known = (g >= 0) & (here < k)
-        tables["w_at" + name] = w_at.ravel().tolist()
-        tables["o_here" + name] = np.where(known, 3 * face_index + here, -1).ravel().tolist()
-        tables["o_there" + name] = np.where(known, o_there, -1).ravel().tolist()
-        tables["ab"[shift - 1]] = o.ravel().tolist()
+        tables.append(np.where(g >= 0, 3 * g + _first_position(faces, g, rows), -1).ravel().tolist())
+        tables.append(np.where(known, 3 * face_index + here, -1).ravel().tolist())
+        tables.append(np.where(known, 3 * g + _first_position(faces, g, o), -1).ravel().tolist())
     return tables
 
 
 def _code_corners(welded_faces: np.ndarray, welded_count: int, code) -> tuple[list[int], list[int]]:
     """Walk the corners of spec 8.2 in order; ``code(model, candidates, u, corner)`` returns the
     corner's copy (coding or decoding it). Returns (copy per corner, used per welded vertex)."""
-    t = _corner_tables(welded_faces, welded_count)
+    faces = np.asarray(welded_faces, np.int64).reshape(-1, 3)
+    pred = edge_predecessors(faces, welded_count)
     # models[n][e][m] has n + 2 symbols: the n candidates, a new copy, an older copy.
     models = [[[AdaptiveModel(n + 2) for _ in range(4)] for _ in range(4)] for n in range(3)]
     used = [0] * welded_count
-    copy = [0] * len(t["vertex"])
-    rows = zip(t["vertex"], t["a"], t["b"], t["w_at1"], t["o_here1"], t["o_there1"],
-               t["w_at2"], t["o_here2"], t["o_there2"])
-    for i, (w, a, b, w1, h1, t1, w2, h2, t2) in enumerate(rows):
-        u = used[w]
-        if not u:
-            used[w] = 1  # the first corner of a welded vertex is its copy 0
-            continue
-        candidates = []
-        evidence = 0
-        if w1 >= 0:
-            candidates.append(copy[w1])
-            if h1 >= 0:
-                evidence |= 1 if copy[h1] != copy[t1] else 2
-        if w2 >= 0:
-            if not candidates or copy[w2] != candidates[0]:
-                candidates.append(copy[w2])
-            if h2 >= 0:
-                evidence |= 1 if copy[h2] != copy[t2] else 2
-        many = (1 if used[a] >= 2 or used[b] >= 2 else 0) + (2 if u >= 2 else 0)
-        c = code(models[len(candidates)][evidence][many], candidates, u, i)
-        copy[i] = c
-        if c == u:
-            used[w] = u + 1
+    copy = [0] * faces.size
+    for start in range(0, len(faces), _CHUNK_FACE_COUNT):
+        rows = zip(*_corner_tables(faces, pred, start, min(start + _CHUNK_FACE_COUNT, len(faces))))
+        for i, (w, a, b, w1, h1, t1, w2, h2, t2) in enumerate(rows, 3 * start):
+            u = used[w]
+            if not u:
+                used[w] = 1  # the first corner of a welded vertex is its copy 0
+                continue
+            candidates = []
+            evidence = 0
+            if w1 >= 0:
+                candidates.append(copy[w1])
+                if h1 >= 0:
+                    evidence |= 1 if copy[h1] != copy[t1] else 2
+            if w2 >= 0:
+                if not candidates or copy[w2] != candidates[0]:
+                    candidates.append(copy[w2])
+                if h2 >= 0:
+                    evidence |= 1 if copy[h2] != copy[t2] else 2
+            many = (1 if used[a] >= 2 or used[b] >= 2 else 0) + (2 if u >= 2 else 0)
+            c = code(models[len(candidates)][evidence][many], candidates, u, i)
+            copy[i] = c
+            if c == u:
+                used[w] = u + 1
     return copy, used
 
 

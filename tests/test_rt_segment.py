@@ -380,6 +380,7 @@ def test_bound_holds_with_every_flag_setting(metric, small_groups, prune, case):
 def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
     """Step 10: vertex ``pivot`` (labelled piece 1 inside piece 0's region) fits both pieces'
     motions, so it moves to piece 0; vertex ``follower`` moves with piece 1 only, so it stays."""
+    from rtcodec.mesh.labels import neighbour_csr
     from rtcodec.rt.segment import _adjacency, _GrowSegmenter
 
     from synthetic import grid_mesh
@@ -395,7 +396,7 @@ def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
         frames[f, follower] = moved[follower]
     tol = 0.01
     segmenter = _GrowSegmenter(base, np.ascontiguousarray(frames.transpose(1, 0, 2)), _adjacency(faces, base),
-                               tol ** 2, "max")
+                               tol ** 2, "max", label_neighbours=neighbour_csr(base, faces))
     piece_1 = np.flatnonzero(right | (np.arange(36) == pivot) | (np.arange(36) == follower))
     members = [np.setdiff1d(np.arange(36), piece_1), piece_1]
     fits = [segmenter._fit(m) for m in members]

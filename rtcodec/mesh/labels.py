@@ -23,7 +23,7 @@ import numpy as np
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, uint_model
 
-__all__ = ["LabelGraph", "lazy_label_graph", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "RANK_MODEL_COUNT"]
+__all__ = ["LabelGraph", "lazy_label_graph", "neighbour_csr", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "RANK_MODEL_COUNT"]
 
 RANK_SYMBOL_COUNT = 4
 """Symbols of a rank model: ranks 0, 1, 2 among the coded neighbours' labels, and 3 = escape."""
@@ -50,7 +50,7 @@ class LabelGraph:
     def __init__(self, positions: np.ndarray, faces: np.ndarray) -> None:
         positions = np.ascontiguousarray(positions, dtype=np.float64)
         n = self.vertex_count = int(positions.shape[0])
-        offsets, neighbours = _neighbours(positions, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+        offsets, neighbours = neighbour_csr(positions, faces)
         self.neighbour_offsets, self.neighbour_indices = offsets, neighbours
         self.order = _breadth_first(n, offsets, neighbours)
         position_of = np.empty(n, dtype=np.int64)
@@ -75,9 +75,12 @@ def lazy_label_graph(positions: np.ndarray, faces: np.ndarray) -> Callable[[], L
     return functools.cache(functools.partial(LabelGraph, positions, faces))
 
 
-def _neighbours(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CSR ``(offsets, neighbours)`` of ``n >= 1`` vertices: face edges and twin links, distinct,
-    increasing per vertex."""
+def neighbour_csr(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(offsets, neighbours)`` of ``n >= 1`` vertices: face edges and twin links (vertices at
+    bit-identical ``positions``, chained in increasing index), distinct, increasing per vertex: the
+    graph LABM codes labels over (spec/rtb-v1.md 4.4.1)."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     n = positions.shape[0]
     bits = positions.view(np.uint64).reshape(n, 3)
     by_position = np.lexsort((np.arange(n), bits[:, 2], bits[:, 1], bits[:, 0]))

@@ -71,6 +71,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InvalidArgumentError, describe
+from ..mesh.labels import neighbour_csr
 from .aggregate import aggregate_keys, build_basis, frames_fit, refit_pieces
 from .basis import RigidBasis
 from .kabsch import fit_rigid, proper_rotations, rigid_squared_errors
@@ -146,7 +147,8 @@ def segment(
     else:
         adjacency = _adjacency(faces, base)
         members, fallbacks = _GrowSegmenter(
-            base, frames_by_vertex, adjacency, tol_squared, metric, bool(small_groups), bool(prune_small_pieces)
+            base, frames_by_vertex, adjacency, tol_squared, metric, bool(small_groups), bool(prune_small_pieces),
+            label_neighbours=neighbour_csr(base, faces),
         ).run()
     members, fits, _ = refit_pieces(
         base, frames_by_vertex, members, fallbacks, tol_squared=tol_squared, metric=metric
@@ -379,7 +381,7 @@ class _GrowSegmenter:
     TIDY_PASSES = 3
 
     def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups=True,
-                 prune_small_pieces=False):
+                 prune_small_pieces=False, label_neighbours=None):
         vertex_count, frame_count = frames_by_vertex.shape[:2]
         self.shift = base.mean(axis=0)
         self.base = base - self.shift
@@ -396,6 +398,8 @@ class _GrowSegmenter:
         self.free = np.ones(vertex_count, dtype=bool)
         self.small_groups = small_groups
         self.prune_small_pieces = prune_small_pieces
+        # the labels' graph (mesh.labels.neighbour_csr: edges and twins), which step 10 tidies over
+        self.label_neighbours = label_neighbours
 
     def _sq(self, fit, vertices, probe=False, fit_on_probe=False):
         """``(F, C)`` squared errors of ``vertices`` under the per-frame ``fit`` ``(R, t)``.
@@ -466,7 +470,7 @@ class _GrowSegmenter:
             fits = [f for p, f in enumerate(fits) if p not in dropped]
         else:
             members, fits = members + groups, fits + group_fits
-        if self.TIDY_PASSES and self.metric == "max":
+        if self.TIDY_PASSES and self.metric == "max" and self.label_neighbours is not None:
             members = self._tidy(members, fits)
         out_members, out_fits = [], []
         for piece, (rotations, translations) in zip(members, fits):
@@ -673,9 +677,10 @@ class _GrowSegmenter:
         return scores, fit
 
     def _tidy(self, members, fits):
-        """Step 10 (metric max): a vertex whose graph neighbours (and vertices at its base position)
-        are mostly in another piece moves there when that piece's current transforms hold it within
-        tol in every frame; no piece drops below 3 vertices. The transforms are unchanged, so every
+        """Step 10 (metric max): a vertex whose neighbours in the labels' graph (mesh edges and
+        vertices at its bit-identical base position) are mostly in another piece moves there when
+        that piece's current transforms hold it within tol in every frame; no piece drops below 3
+        vertices. The transforms are unchanged, so every
         piece still fits its members; what changes is how the labels read (fewer, longer runs: the
         grow steps adopt any vertex that fits, which leaves islands at coarse tolerances)."""
         if not members:
@@ -684,18 +689,8 @@ class _GrowSegmenter:
         labels = np.full(vertex_count, -1, dtype=np.int64)
         for piece, vertices in enumerate(members):
             labels[vertices] = piece
-        graph = self.graph
-        _, twin_group = np.unique(self.base, axis=0, return_inverse=True)
-        twin_group = twin_group.ravel()
-        if twin_group.max() + 1 < vertex_count:
-            order = np.argsort(twin_group, kind="stable")
-            same = twin_group[order[1:]] == twin_group[order[:-1]]
-            a, b = order[1:][same], order[:-1][same]
-            twins = sp.csr_matrix((np.ones(2 * a.size, dtype=np.int8), (np.concatenate([a, b]), np.concatenate([b, a]))),
-                                  shape=(vertex_count,) * 2)
-            graph = (graph + twins).tocsr()
-        rows = np.repeat(np.arange(vertex_count), np.diff(graph.indptr))
-        cols = graph.indices
+        offsets, cols = self.label_neighbours
+        rows = np.repeat(np.arange(vertex_count), np.diff(offsets))
         piece_count = len(members)
         for _ in range(self.TIDY_PASSES):
             neighbour_labels = labels[cols]

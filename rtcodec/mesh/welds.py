@@ -22,10 +22,6 @@ from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, s
 __all__ = ["decode_welds_v1", "decode_welds_v3", "edge_predecessors", "encode_welds_v3"]
 
 
-def _corrupt(what: str, field: str, offset: int, expected=None, found=None) -> CorruptDataError:
-    return CorruptDataError(describe(what, expected=expected, found=found, field=field, offset=offset))
-
-
 def decode_welds_v1(data: bytes, offset: int, welded_faces: np.ndarray, vertex_count: int,
                     welded_count: int) -> tuple[np.ndarray, np.ndarray]:
     """Section 8.1: ``(split_count[W], corner_copy[F, 3])`` from a version 1 or 2 welds section."""
@@ -38,11 +34,11 @@ def decode_welds_v1(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
                                       found=f"{len(data) - 4} bytes", field="welds.counts", offset=offset + 4))
     extra = unpack_uints(data[4:4 + counts_size], welded_count, field="welds.counts", offset=offset + 4)
     if extra.size and int(extra.max()) >= vertex_count:
-        raise _corrupt("weld split count", "welds.counts", offset + 4, expected=f"< {vertex_count}")
+        raise CorruptDataError(describe("weld split count", expected=f"< {vertex_count}", field="welds.counts", offset=offset + 4))
     split_count = extra.astype(np.int64) + 1
     if int(split_count.sum()) != vertex_count:
-        raise _corrupt("weld split counts sum", "welds.counts", offset + 4, expected=vertex_count,
-                       found=int(split_count.sum()))
+        raise CorruptDataError(describe("weld split counts sum", expected=vertex_count, found=int(split_count.sum()),
+                                        field="welds.counts", offset=offset + 4))
     flat = welded_faces.ravel()
     multi = split_count[flat] > 1
     sym_off = offset + 4 + counts_size
@@ -56,13 +52,13 @@ def decode_welds_v1(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
         back = dec.decode_small_uint(models[min(2, u) + (3 if u >= splits[w] else 0)])
         c = u - back
         if back > u or c >= splits[w]:
-            raise _corrupt("weld corner copy", "welds.corners", sym_off + dec.pos,
-                           expected=f"0..{min(u, splits[w] - 1)}", found=c)
+            raise CorruptDataError(describe("weld corner copy", expected=f"0..{min(u, splits[w] - 1)}", found=c,
+                                            field="welds.corners", offset=sym_off + dec.pos))
         if c == u:
             used[w] = u + 1
         copies.append(c)
     if dec.consumed_size != len(data) - 4 - counts_size:
-        raise _corrupt("weld corner stream has unread bytes", "welds.corners", sym_off)
+        raise CorruptDataError(describe("weld corner stream has unread bytes", field="welds.corners", offset=sym_off))
     corner_copy = np.zeros(flat.size, np.int64)
     corner_copy[multi] = np.asarray(copies, np.int64)
     return split_count, corner_copy.reshape(-1, 3)
@@ -80,7 +76,7 @@ def edge_predecessors(welded_faces: np.ndarray, welded_count: int) -> np.ndarray
     order = np.lexsort((face, key))
     sorted_key, sorted_face = key[order], face[order]
     # Walking back over entries of the same face (a face can hold one pair twice) to the entry
-    # before them: `start` is the first sorted entry of each (key, face) run.
+    # before them: `run_start` is the first sorted entry of each (key, face) run.
     new_run = np.ones(order.size, bool)
     new_run[1:] = (sorted_key[1:] != sorted_key[:-1]) | (sorted_face[1:] != sorted_face[:-1])
     run_start = np.maximum.accumulate(np.where(new_run, np.arange(order.size), 0))
@@ -118,9 +114,9 @@ def _corner_tables(faces: np.ndarray, pred: np.ndarray, start: int, stop: int) -
     rows = faces[start:stop]
     face_index = np.arange(start, stop, dtype=np.int64)[:, None]
     k = np.arange(3)[None, :]
-    tables = [rows.ravel().tolist(), np.roll(rows, -1, axis=1).ravel().tolist(), np.roll(rows, -2, axis=1).ravel().tolist()]
-    for shift, edge in ((1, k), (2, (k + 2) % 3)):
-        o = np.roll(rows, -shift, axis=1)
+    others = (np.roll(rows, -1, axis=1), np.roll(rows, -2, axis=1))  # face[k+1], face[k+2]
+    tables = [rows.ravel().tolist(), others[0].ravel().tolist(), others[1].ravel().tolist()]
+    for o, edge in zip(others, (k, (k + 2) % 3)):
         g = np.where(o != rows, np.take_along_axis(pred[start:stop], np.broadcast_to(edge, rows.shape), axis=1), -1)
         here = _first_position(rows, np.broadcast_to(face_index - start, rows.shape), o)
         known = (g >= 0) & (here < k)
@@ -206,7 +202,8 @@ def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
             return u
         c = u - 1 - dec.decode_small_uint(back_models[min(u, _BACK_CONTEXTS) - 1])
         if c < 0:
-            raise _corrupt("weld corner copy", "welds.corners", offset + dec.pos, expected=f"0..{u - 1}", found=c)
+            raise CorruptDataError(describe("weld corner copy", expected=f"0..{u - 1}", found=c, field="welds.corners",
+                                            offset=offset + dec.pos))
         return c
 
     copy, used = _code_corners(welded_faces, welded_count, code)
@@ -217,11 +214,13 @@ def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
         count = max(count, 1) + dec.decode_small_uint(spare_model)
         total += count
         if total > vertex_count:
-            raise _corrupt("weld copy counts sum", "welds.spare", offset + dec.pos,
-                           expected=vertex_count, found=f"more than {vertex_count}")
+            raise CorruptDataError(describe("weld copy counts sum", expected=vertex_count, found=f"more than {vertex_count}",
+                                            field="welds.spare", offset=offset + dec.pos))
         split.append(count)
     if total != vertex_count:
-        raise _corrupt("weld copy counts sum", "welds.spare", offset + dec.pos, expected=vertex_count, found=total)
+        raise CorruptDataError(describe("weld copy counts sum", expected=vertex_count, found=total, field="welds.spare",
+                                        offset=offset + dec.pos))
     if dec.consumed_size != len(data):
-        raise _corrupt("weld corner stream has unread bytes", "welds.corners", offset + dec.consumed_size)
+        raise CorruptDataError(describe("weld corner stream has unread bytes", field="welds.corners",
+                                        offset=offset + dec.consumed_size))
     return np.asarray(split, np.int64), np.asarray(copy, np.int64).reshape(-1, 3)

@@ -37,7 +37,7 @@ def encoded():
 def test_header_fields(encoded):
     animation, _, data = encoded
     info = inspect(data)
-    assert info["format_version"] == "1.6"
+    assert info["format_version"] == "1.7"
     assert info["vertex_count"] == animation.vertex_count
     assert info["face_count"] == animation.faces.shape[0]
     assert info["frame_count"] == animation.frame_count

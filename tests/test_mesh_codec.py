@@ -14,7 +14,7 @@ from synthetic import seamed_sphere
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtcodec.errors import InvalidArgumentError
+from rtcodec.errors import CorruptDataError, InvalidArgumentError
 from rtcodec.mesh import ORDERS, decode_base_mesh, encode_base_mesh
 
 
@@ -167,7 +167,7 @@ def test_seams_round_trip_and_cost_under_two_bits_per_seam_corner():
     vertices, faces = seamed_sphere()
     for order in ORDERS:
         enc = check_round_trip(vertices, faces, 1e-3, order)
-        assert enc.payload[0] == 3
+        assert enc.payload[0] == (4 if _nearest_flags(enc.payload) else 3)
     vertices, faces = seamed_sphere(extra_copies=False)
     enc = check_round_trip(vertices, faces, 1e-3, "input")
     weld_size = _HEADER.unpack_from(enc.payload, 0)[-2]
@@ -441,7 +441,13 @@ def test_faces_in_a_surface_walk_order_are_coded_as_a_walk_and_its_flag_is_check
             decode_base_mesh(bytes(bad), **limits)
 
 
-def test_payloads_with_welds_are_version_3_keeping_an_order_2_the_others_1_and_other_versions_unsupported():
+def _nearest_flags(payload: bytes) -> int:
+    from rtcodec.mesh.codec import FLAG_NEAREST_FACE_JUMPS, FLAG_NEAREST_VERTEX_JUMPS
+
+    return payload[1] & (FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS)
+
+
+def test_payloads_with_nearest_jumps_are_version_4_with_welds_3_keeping_an_order_2_the_others_1():
     from rtcodec.errors import UnsupportedVersionError
 
     sphere = trimesh.creation.icosphere(subdivisions=2)
@@ -453,12 +459,90 @@ def test_payloads_with_welds_are_version_3_keeping_an_order_2_the_others_1_and_o
     cases += [(soup, soup_faces, order, 3) for order in ORDERS]
     for vertices, faces, order, version in cases:
         encoded = check_round_trip(vertices, faces, 1e-3, order)
-        assert encoded.payload[0] == version, order
-        for other in (0, 4, 255):
+        assert encoded.payload[0] == (4 if _nearest_flags(encoded.payload) else version), order
+        for other in (0, 5, 255):
             bad = bytearray(encoded.payload)
             bad[0] = other
             with pytest.raises(UnsupportedVersionError, match="base-mesh version"):
                 decode_base_mesh(bytes(bad), **limits)
+
+
+def _separate_squares(side=16):
+    """Squares with four vertices of their own each (UV seams everywhere) on a grid, vertices
+    numbered row by row, faces square by square in a random order. The coder takes the squares in
+    face order, so the vertex walk jumps at every square, to one next to the square before."""
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    origins = np.array([[i, j, 0.3 * np.sin(i + j)] for i in range(side) for j in range(side)])
+    vertices = (origins[:, None, :] + corners[None]).reshape(-1, 3)
+    quads = np.arange(len(vertices)).reshape(-1, 4)
+    faces = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
+    return vertices, faces[np.random.default_rng(4).permutation(len(faces))].reshape(-1, 3)
+
+
+def _grid_by_alternate_rows(width=8, height=30):
+    """A grid of squares listed along the even rows, then the odd ones, each row the other way from
+    the one before: a face walk jumps at every row, to one two rows from where it left off."""
+    ij = np.arange((width + 1) * (height + 1)).reshape(height + 1, width + 1)
+    xy = np.stack(np.meshgrid(np.arange(width + 1.0), np.arange(height + 1.0)), -1).reshape(-1, 2)
+    vertices = np.c_[xy, 0.2 * np.sin(xy[:, 0]) * np.cos(xy[:, 1])]
+    faces = []
+    for row in [*range(0, height, 2), *range(1, height, 2)]:
+        for column in (range(width) if row // 2 % 2 == 0 else range(width - 1, -1, -1)):
+            a, b, c, d = ij[row, column], ij[row, column + 1], ij[row + 1, column + 1], ij[row + 1, column]
+            faces += [[a, b, c], [a, c, d]]
+    return vertices, np.array(faces)
+
+
+def test_nearest_jumps_are_written_where_they_pay_and_their_flags_are_checked():
+    """spec 9.4: version 4, bits 4 and 5; both orders of the squares take nearest jumps."""
+    from rtcodec.errors import UnsupportedVersionError
+    from rtcodec.mesh.codec import FLAG_FACE_WALK, FLAG_NEAREST_FACE_JUMPS, FLAG_NEAREST_VERTEX_JUMPS
+
+    for (vertices, faces), order, flags in ((_separate_squares(), "vertices", FLAG_NEAREST_VERTEX_JUMPS),
+                                            (_grid_by_alternate_rows(), "input", FLAG_NEAREST_FACE_JUMPS)):
+        limits = dict(max_vertex_count=len(vertices), max_face_count=len(faces))
+        encoded = check_round_trip(vertices, faces, 1e-3, order)
+        assert encoded.payload[0] == 4 and encoded.payload[1] & flags == flags, order
+        for version in (2, 3):  # bits 4 and 5 are unknown flags there
+            bad = bytearray(encoded.payload)
+            bad[0] = version
+            with pytest.raises(CorruptDataError, match="unknown flag bits"):
+                decode_base_mesh(bytes(bad), **limits)
+        bad = bytearray(encoded.payload)
+        bad[1] &= ~(FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS)
+        with pytest.raises(CorruptDataError, match="version 4 without nearest jumps"):
+            decode_base_mesh(bytes(bad), **limits)
+    bad = bytearray(encoded.payload)
+    bad[1] = (bad[1] & ~FLAG_FACE_WALK) | FLAG_NEAREST_FACE_JUMPS
+    with pytest.raises(CorruptDataError, match="nearest face jumps without face_walk"):
+        decode_base_mesh(bytes(bad), **limits)
+    with pytest.raises(UnsupportedVersionError):
+        decode_base_mesh(bytes([5]) + encoded.payload[1:], **limits)
+
+
+def test_nearest_jumps_on_the_vertex_part_need_a_vertex_walk():
+    from rtcodec.mesh.codec import _ORDER_HEADER, FLAG_NEAREST_VERTEX_JUMPS, HEADER_SIZE
+
+    vertices, faces = _separate_squares(4)
+    encoded = check_round_trip(vertices, faces, 1e-3, "vertices")
+    assert encoded.payload[1] & FLAG_NEAREST_VERTEX_JUMPS
+    order_at = len(encoded.payload) - encoded.order_size
+    face_size, vertex_size, _ = _ORDER_HEADER.unpack_from(encoded.payload, order_at)
+    coding_at = order_at + _ORDER_HEADER.size + face_size
+    assert encoded.payload[coding_at] == 1 and HEADER_SIZE < coding_at
+    bad = bytearray(encoded.payload)
+    bad[coding_at] = 0  # ranks
+    with pytest.raises(CorruptDataError, match="nearest vertex jumps without a vertex walk"):
+        decode_base_mesh(bytes(bad), max_vertex_count=len(vertices), max_face_count=len(faces))
+
+
+def test_lossless_payloads_with_infinite_positions_take_rank_jumps():
+    # spec 9.4 needs finite points: the writer does not offer nearest jumps then
+    vertices, faces = _separate_squares(6)
+    vertices[5] = np.inf
+    encoded = check_round_trip(vertices, faces, None, "vertices")
+    assert not _nearest_flags(encoded.payload)
+    assert _nearest_flags(check_round_trip(_separate_squares(6)[0], faces, None, "vertices").payload)
 
 
 def test_version_2_rotation_contexts_follow_the_corners_shared_and_used_before():

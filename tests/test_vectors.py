@@ -4,7 +4,8 @@ The vectors are written only by ``tools/make_vectors.py``; these tests only read
 ``spec/vectors/v1.0/`` are the version 1.0 writer's (LABL labels), ``v1.1/`` the 1.1 writer's
 (RTTB tables), ``v1.2/`` the 1.2 writer's (SMAL coding 0 only), ``v1.3/`` the 1.3 writer's
 (base-mesh version 1, walks of version 1), ``v1.4/`` the 1.4 writer's (SMAL coding 2, not 3), ``v1.5/``
-the 1.5 writer's (welds in base-mesh version 2's section 8.1), frozen: they decode too.
+the 1.5 writer's (welds in base-mesh version 2's section 8.1), ``v1.6/`` the 1.6 writer's (walks with rank
+jumps only), frozen: they decode too.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ V1_2_PATHS = sorted((VECTOR_DIR / "v1.2").glob("*.rtb"))
 V1_3_PATHS = sorted((VECTOR_DIR / "v1.3").glob("*.rtb"))
 V1_4_PATHS = sorted((VECTOR_DIR / "v1.4").glob("*.rtb"))
 V1_5_PATHS = sorted((VECTOR_DIR / "v1.5").glob("*.rtb"))
-FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS + V1_5_PATHS
+V1_6_PATHS = sorted((VECTOR_DIR / "v1.6").glob("*.rtb"))
+FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS + V1_5_PATHS + V1_6_PATHS
 EXPECTED_NAMES = {
     "single-triangle-static",
     "two-bodies-rigid",
@@ -39,6 +41,8 @@ EXPECTED_NAMES = {
     "valence-mesh",
     "valence-vertex-order",
     "valence-welds",
+    "valence-nearest-faces",
+    "valence-nearest-vertices",
     "flat-shaded-twins",
     "translation-references",
     "streamed-unknown-count",
@@ -54,7 +58,8 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
-    before_1_6 = EXPECTED_NAMES - {"valence-welds"}
+    before_1_7 = EXPECTED_NAMES - {"valence-nearest-faces", "valence-nearest-vertices"}
+    before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
     assert {p.stem for p in V1_1_PATHS} == before_1_5 - {"translation-references", "small-vertices-sections"}
@@ -62,14 +67,15 @@ def test_every_vector_is_present():
     assert {p.stem for p in V1_3_PATHS} == before_1_5
     assert {p.stem for p in V1_4_PATHS} == before_1_5
     assert {p.stem for p in V1_5_PATHS} == before_1_6
+    assert {p.stem for p in V1_6_PATHS} == before_1_7
     assert all(p.with_suffix(".npz").exists() for p in FROZEN_PATHS)
 
 
 def test_versions_and_chunk_kinds():
-    """The current vectors are 1.6, use LABM where it is smaller and RTTC tables; the frozen ones
-    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3, 1.4 and 1.5."""
+    """The current vectors are 1.7, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3, 1.4, 1.5 and 1.6."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.6"}
+    assert {info["format_version"] for info in current} == {"1.7"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
@@ -84,6 +90,7 @@ def test_versions_and_chunk_kinds():
     assert {rtcodec.inspect(path)["format_version"] for path in V1_3_PATHS} == {"1.3"}
     assert {rtcodec.inspect(path)["format_version"] for path in V1_4_PATHS} == {"1.4"}
     assert {rtcodec.inspect(path)["format_version"] for path in V1_5_PATHS} == {"1.5"}
+    assert {rtcodec.inspect(path)["format_version"] for path in V1_6_PATHS} == {"1.6"}
 
 
 def test_a_vector_codes_blended_predictors_over_the_mesh():

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rtcodec.errors import CorruptDataError, RtcodecError, TruncatedError
@@ -287,3 +287,108 @@ def test_walk_streams_are_the_golden_bytes(key):
     data = encode_walk(sequence, lists, version=version)
     assert (len(data), hashlib.sha256(data).hexdigest()[:16]) == GOLDEN_WALKS[key]
     np.testing.assert_array_equal(decode_walk(data, lists, count, field="walk", offset=0, version=version), sequence)
+
+
+def test_nearest_jumps_follow_the_spec_example():
+    # spec 9.4's example: four items without neighbours at x = 0, 3, 1, 1; jumps z = 0, 1, 1, 0 from
+    # anchors 0 (before the first item), 0, 3 and 1 give 0, 3 (d ties with 2, broken by id), 1, 2
+    points = np.array([[0.0, 0, 0], [3, 0, 0], [1, 0, 0], [1, 0, 0]])
+    symbols, jump_context = [], 0
+    for z in (0, 1, 1, 0):
+        symbols += [("back", (JUMP,), BACK_COUNT), ("jump", jump_context, z)]
+        jump_context = z.bit_length()
+    data = _stream(symbols, 2)
+    lists = vertex_neighbours(np.zeros((0, 3), np.int64), 4)
+    np.testing.assert_array_equal(decode_walk(data, lists, 4, field="walk", offset=0, version=2, points=points),
+                                  [0, 3, 1, 2])
+    assert encode_walk(np.array([0, 3, 1, 2]), lists, version=2, points=points) == data
+
+
+def _grid(side):
+    """A side x side grid of squares, two triangles each; vertex ids scrambled, so that rank jumps
+    between rows cost what they would in a coder's order."""
+    ij = np.arange((side + 1) ** 2).reshape(side + 1, side + 1)
+    quads = np.stack([ij[:-1, :-1].ravel(), ij[:-1, 1:].ravel(), ij[1:, 1:].ravel(), ij[1:, :-1].ravel()], axis=1)
+    faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    scramble = np.random.default_rng(2).permutation(ij.size)
+    points = np.stack(np.meshgrid(np.arange(side + 1.0), np.arange(side + 1.0), [0.0], indexing="ij"), -1).reshape(-1, 3)
+    points_scrambled = np.empty_like(points)
+    points_scrambled[scramble] = points
+    return scramble[faces], points_scrambled, scramble[ij]
+
+
+def test_nearest_jumps_cost_less_where_an_order_restarts_near_where_it_left_off():
+    # separate squares (each its own four vertices, as at UV seams) on a 20 x 20 grid, listed row by
+    # row: every square starts with a jump to a vertex next to the square before
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    squares = np.array([[i, j, 0] for i in range(20) for j in range(20)], np.float64)
+    points = (squares[:, None, :] + corners[None]).reshape(-1, 3)
+    quad = np.arange(len(points)).reshape(-1, 4)
+    faces = np.concatenate([quad[:, [0, 1, 2]], quad[:, [0, 2, 3]]])
+    scramble = np.random.default_rng(3).permutation(len(points))  # canonical id of each vertex
+    faces, canonical_points = scramble[faces], np.empty_like(points)
+    canonical_points[scramble] = points
+    order, points = scramble, canonical_points
+    lists = vertex_neighbours(faces, len(points))
+    ranked = encode_walk(order, lists, version=2)
+    nearest = encode_walk(order, lists, version=2, points=points)
+    np.testing.assert_array_equal(decode_walk(nearest, lists, len(points), field="walk", offset=0, version=2,
+                                              points=points), order)
+    assert len(nearest) < 0.8 * len(ranked)
+
+
+@pytest.fixture(params=["scan", "tree"])
+def nearest_search(request, monkeypatch):
+    """Either search of ``_Nearest``: every unplaced item scanned, or a k-d tree rebuilt often."""
+    from rtcodec.mesh import walk
+
+    if request.param == "tree":
+        monkeypatch.setattr(walk._Nearest, "SCAN_COUNT", 0)
+        monkeypatch.setattr(walk._Nearest, "REBUILD_COUNT", 3)
+    return request.param
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])  # the patch holds for every example
+@given(st.integers(1, 60), st.integers(0, 2**32 - 1), st.sampled_from([1.0, 1e-3, 1e200, 0.0]))
+def test_any_permutation_round_trips_with_nearest_jumps(nearest_search, n, seed, scale):
+    # few distinct points (many ties in d), huge ones (d overflows to inf) and all points equal
+    rng = np.random.default_rng(seed)
+    faces = rng.integers(0, n, size=(rng.integers(0, 2 * n + 1), 3))
+    points = rng.integers(-3, 4, size=(n, 3)) * scale
+    sequence = rng.permutation(n)
+    lists = vertex_neighbours(faces, n)
+    data = encode_walk(sequence, lists, version=2, points=points)
+    np.testing.assert_array_equal(decode_walk(data, lists, n, field="walk", offset=0, version=2, points=points),
+                                  sequence)
+
+
+def test_nearest_jumps_search_the_same_either_way(monkeypatch):
+    # the tree's candidates decide nothing: the scan and the tree give the same stream and sequence
+    from rtcodec.mesh import walk
+
+    faces, points, ids = _grid(40)
+    lists = vertex_neighbours(faces, len(points))
+    order = _breadth_first_over(lists, len(points), seed=9)
+    scanned = encode_walk(order, lists, version=2, points=points)
+    monkeypatch.setattr(walk._Nearest, "SCAN_COUNT", 0)
+    monkeypatch.setattr(walk._Nearest, "REBUILD_COUNT", 5)
+    assert encode_walk(order, lists, version=2, points=points) == scanned
+    np.testing.assert_array_equal(decode_walk(scanned, lists, len(points), field="walk", offset=0, version=2,
+                                              points=points), order)
+
+
+def test_a_nearest_jump_past_the_items_left_is_corrupt_data():
+    data = _stream([("back", (JUMP,), BACK_COUNT), ("jump", 0, 3)], 2)
+    with pytest.raises(CorruptDataError, match="jumps to nearest 3 of the 3 items not placed"):
+        decode_walk(data, vertex_neighbours(np.zeros((0, 3), np.int64), 3), 3, field="walk", offset=0, version=2,
+                    points=np.zeros((3, 3)))
+
+
+def test_nearest_points_must_match_the_items_and_version_2():
+    from rtcodec.errors import InvalidArgumentError
+
+    lists = vertex_neighbours(FACES, N)
+    with pytest.raises(InvalidArgumentError, match="nearest-jump points"):
+        encode_walk(np.arange(N), lists, version=2, points=np.zeros((N - 1, 3)))
+    with pytest.raises(InvalidArgumentError, match="nearest-jump points"):
+        decode_walk(b"", lists, N, field="walk", offset=0, version=1, points=np.zeros((N, 3)))

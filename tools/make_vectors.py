@@ -198,6 +198,34 @@ def seamed_sheet(frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(vertices, faces.astype(np.int32), fps=animation.fps)
 
 
+def sheet_by_alternate_rows(side: int, frame_count: int) -> rtcodec.Animation:
+    """The turning ``side`` x ``side`` sheet with its squares listed along the even rows, then the
+    odd ones, each row the other way from the one before: the face walk jumps at every row, to a
+    face two rows from where it left off (spec base-mesh.md 9.4's nearest jumps)."""
+    animation = _turning_sheet(side, frame_count, lambda frame: None)
+    squares = _sheet(side)[1].reshape(side - 1, side - 1, 2, 3)  # (row, column, triangle, corner)
+    rows = [*range(0, side - 1, 2), *range(1, side - 1, 2)]
+    faces = [squares[row, column] for k, row in enumerate(rows)
+             for column in (range(side - 1) if k % 2 == 0 else range(side - 2, -1, -1))]
+    return rtcodec.Animation(animation.vertices, np.concatenate(faces).astype(np.int32), fps=animation.fps)
+
+
+def scattered_squares(side: int, frame_count: int, seed: int) -> rtcodec.Animation:
+    """``side`` x ``side`` squares turning together, each with four vertices of its own (numbered row
+    by row, as seams everywhere would give), their faces listed square by square in a seeded random
+    order: the coder takes the squares in that order, so the user's vertex order jumps at every
+    square to one next to the square before (spec base-mesh.md 9.4)."""
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    origins = np.array([[x, y, 0.0] for y in range(side) for x in range(side)])
+    grid = (origins[:, None, :] + corners[None]).reshape(-1, 3)
+    quads = np.arange(len(grid)).reshape(-1, 4)
+    pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
+    faces = pairs[np.random.default_rng(seed).permutation(len(pairs))].reshape(-1, 3)
+    centre = grid.mean(axis=0)
+    frames = [(grid - centre) @ _rotation_z(0.08 * f).T + centre for f in range(frame_count)]
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), faces.astype(np.int32), fps=30.0)
+
+
 def reversed_faces(animation: rtcodec.Animation) -> rtcodec.Animation:
     """The same animation with its face list in reverse order."""
     return rtcodec.Animation(animation.vertices, animation.faces[::-1].copy(), fps=animation.fps)
@@ -250,8 +278,17 @@ def vectors() -> list[Vector]:
                reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
                expect={("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 5}),
         Vector("valence-welds", "a sheet cut along a seam (vertices doubled there, one copy used by no face): welded for coding, "
-               "the welds section of base-mesh version 3 (spec base-mesh.md 8.2)", seamed_sheet(4), 0.01, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_version"): 3}),
+               "the welds section of spec base-mesh.md 8.2 (version 4 since format 1.7: its face walk takes nearest jumps; v1.6/ holds it as version 3)",
+               seamed_sheet(4), 0.01, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_version"): 4}),
+        Vector("valence-nearest-faces", "a 7 x 7 sheet whose squares are listed along alternate rows: the face walk's jumps named by distance "
+               "(base-mesh version 4, flags keep_order | face_walk | nearest_faces; spec base-mesh.md 9.4)",
+               sheet_by_alternate_rows(7, 4), 0.01, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 41}),
+        Vector("valence-nearest-vertices", "4 x 4 squares with vertices of their own, faces in a random order, order='vertices': the vertex walk's "
+               "jumps named by distance (base-mesh version 4, flags keep_order | canonical_faces | nearest_vertices; spec base-mesh.md 9.4)",
+               scattered_squares(4, 4, seed=1), 0.01, {"mesh_codec": "valence", "order": "vertices"},
+               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 21}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
                expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
         Vector("blended-skin-graph", "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
@@ -478,7 +515,8 @@ tables with float64 rotation steps), `v1.2/` as the 1.2 writer did (RTTC tables,
 1 only), `v1.3/` as the 1.3 writer did (base-mesh version 1, its walks of version 1), `v1.4/` as
 the 1.4 writer did (SMAL coding 2 where the 1.5 writer codes 3), `v1.5/` as the 1.5 writer did (welds
 in base-mesh version 2's copy counts and per-corner copies, where the 1.6 writer writes version 3),
-all frozen.
+`v1.6/` as the 1.6 writer did (walks with rank jumps only, where the 1.7 writer may write base-mesh
+version 4's nearest jumps), all frozen.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

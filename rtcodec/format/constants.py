@@ -6,7 +6,7 @@ MAGIC = b"\x89RTB\r\n\x1a\n"
 """8 bytes: a non-ASCII first byte, the name, CR LF, ^Z, LF (the PNG trick: text-mode damage shows)."""
 
 VERSION_MAJOR = 1
-VERSION_MINOR = 6
+VERSION_MINOR = 7
 FILE_HEADER_SIZE = 12  # magic (8) + major u16 + minor u16
 
 CHUNK_HEADER_SIZE = 28

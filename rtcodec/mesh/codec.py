@@ -36,7 +36,7 @@ from rtcodec.mesh.rangecoder import (
     RangeEncoder,
 )
 from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
-from rtcodec.mesh.walk import decode_walk, encode_walk, face_neighbours, vertex_neighbours
+from rtcodec.mesh.walk import decode_walk, encode_walk, face_neighbours, face_points, vertex_neighbours
 from rtcodec.mesh.welds import decode_welds_v1, decode_welds_v3, encode_welds_v3
 
 __all__ = ["FORMAT_VERSION", "FORMAT_VERSIONS", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
@@ -47,15 +47,19 @@ FORMAT_VERSION = 2
 or welds are written as version 1, which readers of format 1.3 and earlier also read."""
 WELDS_VERSION = 3
 """The version written when vertices are welded: version 2 with the welds section of spec 8.2."""
+NEAREST_VERSION = 4
+"""The version written when a walk has nearest jumps (spec 9.4): version 3 with flags 4 and 5."""
 WALK_VERSION = 2
 """The walks the writer codes (spec 9.3)."""
-FORMAT_VERSIONS = (1, 2, 3)
+FORMAT_VERSIONS = (1, 2, 3, 4)
 FLAG_KEEP_ORDER = 1
 FLAG_LOSSLESS = 2
 FLAG_CANONICAL_FACES = 4
 VERTEX_CODING_RANKS = 0
 VERTEX_CODING_WALK = 1
 FLAG_FACE_WALK = 8
+FLAG_NEAREST_VERTEX_JUMPS = 16
+FLAG_NEAREST_FACE_JUMPS = 32
 ORDERS = ("input", "vertices", "canonical")
 """What :func:`encode_base_mesh` keeps of the input's order: ``input`` vertices and faces (corner
 rotation included); ``vertices`` the vertex order, faces in the coder's order (each still the same
@@ -361,28 +365,38 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         out_faces = canonical_faces.astype(np.int32)
         vertex_order = canonical_to_input
     else:
-        vertex_walk = bytes((VERTEX_CODING_WALK,)) + encode_walk(
-            input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), version=WALK_VERSION)
-        order_bytes, face_walk = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical,
-                                                      in_faces, vertex_walk)
+        canonical_positions = dequantised[canonical_to_input]
+        walk, vertex_nearest = _shorter_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count),
+                                             canonical_positions)
+        vertex_walk = bytes((VERTEX_CODING_WALK,)) + walk
+        order_bytes, face_walk, face_nearest, vertex_part_walk = _input_order_section(
+            canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces, vertex_walk,
+            canonical_positions)
         out_faces = in_faces.astype(np.int32)
         if order == "vertices":
             # The user's vertex order often follows the user's face order (exporters number vertices
             # by first use): then restoring the face order too can cost less than the vertex order alone.
             rank = _first_appearance_rank(canonical_faces, vertex_count)
-            vertex_part = _vertex_part(rank[input_to_canonical], vertex_walk)
+            vertex_part, vertices_only_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
             if len(vertices_only) < len(order_bytes):
                 order_bytes = vertices_only
                 out_faces = canonical_to_input[canonical_faces].astype(np.int32)
-                faces_in_coder_order, face_walk = True, False
+                faces_in_coder_order, face_walk, face_nearest = True, False, False
+                vertex_part_walk = vertices_only_walk
         out_positions = dequantised
         vertex_order = np.arange(vertex_count, dtype=np.int64)
 
+    nearest_flags = 0
+    if order != "canonical":
+        nearest_flags = ((FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0)
+                         | (FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0))
     flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
-             | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0))
+             | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0) | nearest_flags)
+    version = (NEAREST_VERSION if nearest_flags else WELDS_VERSION if weld_bytes
+               else 1 if order == "canonical" else FORMAT_VERSION)
     header = _HEADER.pack(
-        WELDS_VERSION if weld_bytes else 1 if order == "canonical" else FORMAT_VERSION, flags, coordinate_bits, 0,
+        version, flags, coordinate_bits, 0,
         vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
         int(is_copy.sum()), len(remainder),
         float(origin[0]), float(origin[1]), float(origin[2]), step_value,
@@ -423,18 +437,30 @@ def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: 
     return values
 
 
-def _vertex_part(ranks: np.ndarray, walk: bytes) -> bytes:
+def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray) -> tuple[bytes, bool]:
+    """The walk of ``sequence`` with rank jumps (spec 9.3) or nearest jumps over ``points`` (9.4,
+    only when they are all finite), whichever is shorter (rank jumps on a tie), and whether it is
+    the nearest one."""
+    ranked = encode_walk(sequence, lists, version=WALK_VERSION)
+    if not np.isfinite(points).all():
+        return ranked, False
+    nearest = encode_walk(sequence, lists, version=WALK_VERSION, points=points)
+    return (nearest, True) if len(nearest) < len(ranked) else (ranked, False)
+
+
+def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:
     """A vertex part of section 9.1: ``ranks`` (coding 0) or ``walk`` (coding 1, its byte included),
-    whichever is shorter."""
+    whichever is shorter, and whether it is the walk."""
     coded_ranks = bytes((VERTEX_CODING_RANKS,)) + _pack_permutation(ranks)
-    return walk if len(walk) < len(coded_ranks) else coded_ranks
+    return (walk, True) if len(walk) < len(coded_ranks) else (coded_ranks, False)
 
 
 def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
-                         vertex_walk: bytes) -> tuple[bytes, bool]:
-    """Section 9 restoring the input's vertex and face order (corner rotation included), and
-    whether its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter;
-    the vertex part is ranks or ``vertex_walk``, whichever is shorter."""
+                         vertex_walk: bytes, canonical_positions: np.ndarray) -> tuple[bytes, bool, bool, bool]:
+    """Section 9 restoring the input's vertex and face order (corner rotation included); whether
+    its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter, and if
+    so with nearest jumps; whether the vertex part is ``vertex_walk`` rather than ranks, whichever
+    is shorter."""
     face_count, vertex_count = len(in_faces), len(canonical_to_input)
     user_order_canon = canonical_faces[face_perm]
     rank = _first_appearance_rank(user_order_canon, vertex_count)
@@ -446,15 +472,16 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
     if face_count and r.min() < 0:
         raise RuntimeError("face permutation lost a face (bug)")
     face_part = _pack_permutation(face_perm)
-    face_walk = False
+    face_walk = nearest = False
     if face_count:
-        walk = encode_walk(face_perm, face_neighbours(canonical_faces), version=WALK_VERSION)
+        walk, nearest = _shorter_walk(face_perm, face_neighbours(canonical_faces),
+                                      face_points(canonical_faces, canonical_positions))
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
-    vertex_part = _vertex_part(rank[input_to_canonical], vertex_walk)
+    vertex_part, vertex_part_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
     rotation_part = _code_rotations((r - m) % 3, _rotation_contexts(mapped, m, vertex_count)) if face_count else b""
     section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
-    return section, face_walk
+    return section, face_walk, face_walk and nearest, vertex_part_walk
 
 
 def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -473,8 +500,15 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     if version not in FORMAT_VERSIONS:
         raise UnsupportedVersionError(describe("base-mesh version", expected=" or ".join(map(str, FORMAT_VERSIONS)), found=version,
                                                field="version", offset=0))
-    if flags & ~(FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK) or reserved:
+    known_flags = FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK
+    if version == NEAREST_VERSION:
+        known_flags |= FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS
+    if flags & ~known_flags or reserved:
         raise _corrupt("unknown flag bits", "flags", 1, found=flags)
+    if version == NEAREST_VERSION and not flags & (FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS):
+        raise _corrupt("version 4 without nearest jumps", "flags", 1, found=flags)
+    vertex_nearest = bool(flags & FLAG_NEAREST_VERTEX_JUMPS)
+    face_nearest = bool(flags & FLAG_NEAREST_FACE_JUMPS)
     keep_order = bool(flags & FLAG_KEEP_ORDER)
     canonical_faces_flag = bool(flags & FLAG_CANONICAL_FACES)
     face_walk = bool(flags & FLAG_FACE_WALK)
@@ -482,6 +516,10 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         raise _corrupt("canonical_faces flag without keep_order", "flags", 1, found=flags)
     if face_walk and (not keep_order or canonical_faces_flag or face_count == 0):
         raise _corrupt("face_walk flag without a face part", "flags", 1, found=flags)
+    if face_nearest and not face_walk:
+        raise _corrupt("nearest face jumps without face_walk", "flags", 1, found=flags)
+    if vertex_nearest and not keep_order:
+        raise _corrupt("nearest vertex jumps without keep_order", "flags", 1, found=flags)
     lossless = bool(flags & FLAG_LOSSLESS)
     if vertex_count < 1:
         raise _corrupt("vertex count", "vertex_count", 4, expected=">= 1", found=0)
@@ -605,7 +643,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     # Welds.
     if weld_size:
         positions, canonical_faces = _decode_welds(sections["welds"], positions, welded_faces, vertex_count,
-                                                   decode_welds_v3 if version == WELDS_VERSION else decode_welds_v1)
+                                                   decode_welds_v3 if version >= WELDS_VERSION else decode_welds_v1)
     else:
         canonical_faces = welded_faces
     if not keep_order:
@@ -631,7 +669,8 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         face_perm = np.arange(face_count, dtype=np.int64)
     elif face_walk:
         face_perm = decode_walk(face_part, face_neighbours(canonical_faces), face_count, field="order.faces",
-                                offset=order_off + p, version=min(version, WALK_VERSION))
+                                offset=order_off + p, version=min(version, WALK_VERSION),
+                                points=face_points(canonical_faces, positions) if face_nearest else None)
     else:
         face_perm = _unpack_permutation(face_part, face_count, "face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
@@ -644,10 +683,14 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         coding, vertex_part, vertex_off = vertex_part[0], vertex_part[1:], vertex_off + 1
         if coding not in (VERTEX_CODING_RANKS, VERTEX_CODING_WALK):
             raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
+    if vertex_nearest and coding != VERTEX_CODING_WALK:
+        raise _corrupt("nearest vertex jumps without a vertex walk", "order.vertices", vertex_off - 1,
+                       expected=VERTEX_CODING_WALK, found=coding)
     if coding == VERTEX_CODING_WALK:
         canonical_of_user = decode_walk(vertex_part, vertex_neighbours(canonical_faces, vertex_count), vertex_count,
                                         field="order.vertices", offset=vertex_off,
-                                        version=min(version, WALK_VERSION))
+                                        version=min(version, WALK_VERSION),
+                                        points=positions if vertex_nearest else None)
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
         ranks_by_user = _unpack_permutation(vertex_part, vertex_count, "vertex permutation", "order.vertices", vertex_off)

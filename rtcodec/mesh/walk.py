@@ -15,20 +15,29 @@ itself); a jump is a step in rank among the items not yet placed rather than in 
 the models are chosen by how the item before was coded. On the shared animations that takes the
 vertex walks 3-14% and the face walks 5-19% below version 1 (the horse's 4,438 -> 3,998 and
 12,475 -> 10,970 bytes).
+
+*Nearest jumps* (spec 9.4, base-mesh version 4): given a point per item (a vertex's position, a
+face's corner sum), a jump codes the target's index among the items not yet placed ordered by
+squared distance to the point of the item placed before. Exporters number vertices and faces along
+strips and patches that end near where the next begins: the horse's face walk takes 16% fewer
+bytes so (10,970 -> 9,210), CesiumMan's vertex walk 5%.
 """
 
 from __future__ import annotations
 
+import math
 from array import array
 
 import numpy as np
+
+from scipy.spatial import cKDTree
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk",
-           "face_neighbours", "vertex_neighbours"]
+           "face_neighbours", "face_points", "vertex_neighbours"]
 
 CANDIDATE_COUNT = 16
 """Candidates of one step: the first of the not yet placed neighbours (version 1: by canonical id;
@@ -82,6 +91,118 @@ def face_neighbours(faces: np.ndarray) -> Lists:
     same = edge[1:] == edge[:-1]
     a, b = face[:-1][same], face[1:][same]
     return _csr(np.concatenate([a, b]), np.concatenate([b, a]), face_count)
+
+
+def face_points(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Each face's point for nearest jumps (spec 9.4): ``(p0 + p1) + p2`` of its corners' positions,
+    float64, added in that order."""
+    corners = np.asarray(positions, np.float64)[np.asarray(faces, np.int64).reshape(-1, 3)]
+    return (corners[:, 0] + corners[:, 1]) + corners[:, 2]
+
+
+def _select_by_distance_then_id(ids: np.ndarray, d: np.ndarray, index: int) -> int:
+    """``ids[i]`` at ``index`` in ``(d, id)`` order (ids distinct), in O(len) without a sort."""
+    value = np.partition(d, index)[index]
+    before = int(np.count_nonzero(d < value))
+    return int(np.sort(ids[d == value])[index - before])
+
+
+class _Nearest:
+    """Nearest jumps (spec 9.4): the items not yet placed ordered by ``(d, id)``, ``d`` the squared
+    distance ``(dx dx + dy dy) + dz dz`` (float64) from the anchor's point.
+
+    With at most :data:`SCAN_COUNT` items unplaced, or an index that is a large share of them,
+    every unplaced item is scanned. Otherwise a k-d tree over the items unplaced when it was built
+    (rebuilt once :data:`REBUILD_COUNT` of them, or a sixteenth, are placed: the walk places items
+    around the anchor, which the tree would have to step over) finds those within a radius, and
+    every order is still decided by ``d`` as the spec computes it. The ball holds every item with
+    ``d`` strictly below the radius squared less a relative margin far above rounding, so those
+    decide the j-th unless fewer than ``j + 1`` of them are unplaced; then the radius doubles.
+    """
+
+    SCAN_COUNT = 1024
+    REBUILD_COUNT = 256
+    _MARGIN = 1e-9
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        self.unplaced = np.ones(len(self.points), bool)
+        self.left = len(self.points)
+        self._ids = np.arange(self.left)  # a superset of the unplaced ids, increasing ...
+        self._columns = self.points.T.copy()  # ... and their coordinates, one row per axis
+        self._tree: cKDTree | None = None
+        self._tree_size = 0
+        # The tree's own distances overflow long before d does: scan such meshes.
+        self._scan_only = bool(self.left) and not float(np.abs(self.points).max()) < 1e150
+        extent = np.ptp(self.points, axis=0) if self.left and not self._scan_only else np.zeros(3)
+        self._diameter = float(np.sqrt((extent * extent).sum()))
+        # Ball radius = unit * sqrt(index + 1); the unit starts at the spacing of a grid of that
+        # many items and then follows the radius that answered last.
+        self._unit = max(self._diameter / max(self.left, 1) ** (1 / 3), 1e-300)
+
+    def remove(self, item: int) -> None:
+        self.unplaced[item] = False
+        self.left -= 1
+
+    def _squared(self, anchor: int, ids: np.ndarray) -> np.ndarray:
+        return self._from_columns(anchor, self.points[ids].T)
+
+    def _from_columns(self, anchor: int, columns: np.ndarray) -> np.ndarray:
+        x, y, z = self.points[anchor]
+        with np.errstate(over="ignore"):  # d may overflow to inf, as the spec's arithmetic does
+            dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
+            return (dx * dx + dy * dy) + dz * dz
+
+    def _scan(self, anchor: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every unplaced id, increasing, and its ``d``."""
+        if len(self._ids) > self.left + max(64, self.left // 4):
+            keep = self.unplaced[self._ids]
+            self._ids, self._columns = self._ids[keep], self._columns[:, keep]
+        d = self._from_columns(anchor, self._columns)
+        keep = self.unplaced[self._ids]
+        return self._ids[keep], d[keep]
+
+    def _ball(self, anchor: int, radius: float) -> np.ndarray:
+        """The unplaced ids within ``radius`` of the anchor by the tree's distance (a superset of
+        those with ``d < radius**2 (1 - margin)``), after (re)building the tree if it is stale."""
+        if self._tree is None or self._tree_size - self.left > max(self.REBUILD_COUNT, self._tree_size // 16):
+            ids, _ = self._scan(anchor)
+            self._tree_ids, self._tree_size = ids, len(ids)
+            self._tree = cKDTree(self.points[ids], balanced_tree=False, compact_nodes=False)
+        ids = self._tree_ids[self._tree.query_ball_point(self.points[anchor], radius, return_sorted=False)]
+        return ids[self.unplaced[ids]]
+
+    def _scans(self, index: int) -> bool:
+        return self._scan_only or self.left <= self.SCAN_COUNT or 8 * (index + 1) >= self.left
+
+    def index(self, anchor: int, target: int) -> int:
+        """How many unplaced items come before ``target`` in ``(d, id)`` order from ``anchor``."""
+        target_d = float(self._squared(anchor, np.array([target]))[0])
+        radius = math.sqrt(target_d) * (1 + self._MARGIN) + 1e-300
+        if self._scans(0) or not math.isfinite(radius) or radius > self._diameter:
+            ids, d = self._scan(anchor)
+        else:
+            ids = self._ball(anchor, radius)
+            d = self._squared(anchor, ids)
+        return int(np.count_nonzero((d < target_d) | ((d == target_d) & (ids < target))))
+
+    def select(self, anchor: int, index: int) -> int:
+        """The unplaced item at ``index`` in ``(d, id)`` order from ``anchor``; needs
+        ``0 <= index <`` :attr:`left`."""
+        if not self._scans(index):
+            scale = math.sqrt(index + 1)
+            radius = self._unit * scale
+            while radius <= self._diameter:
+                ids = self._ball(anchor, radius)
+                if len(ids) > index:
+                    d = self._squared(anchor, ids)
+                    keep = d < radius * radius * (1 - self._MARGIN)
+                    if np.count_nonzero(keep) > index:
+                        self._unit = max(0.8 * radius / scale, 1e-300)
+                        return _select_by_distance_then_id(ids[keep], d[keep], index)
+                radius *= 2
+        ids, d = self._scan(anchor)
+        return _select_by_distance_then_id(ids, d, index)
 
 
 HIT, BACK, JUMP = 0, 1, 2
@@ -198,18 +319,31 @@ class _State:
             self.unplaced.remove(c)
 
 
+def _nearest(points: np.ndarray | None, count: int, version: int) -> _Nearest | None:
+    if points is None:
+        return None
+    if version != 2 or np.shape(points) != (count, 3):
+        raise InvalidArgumentError(describe("nearest-jump points", expected=f"({count}, 3) with walk version 2",
+                                            found=f"{np.shape(points)}, version {version}"))
+    return _Nearest(points)
+
+
 def _check_version(version: int) -> None:
     if version not in WALK_VERSIONS:
         raise InvalidArgumentError(describe("walk version", expected=" or ".join(map(str, WALK_VERSIONS)), found=version))
 
 
-def encode_walk(sequence: np.ndarray, lists: Lists, version: int) -> bytes:
+def encode_walk(sequence: np.ndarray, lists: Lists, version: int, points: np.ndarray | None = None) -> bytes:
     """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour
-    ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3)."""
+    ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3); with ``points`` (one per item,
+    version 2 only) its jumps are nearest jumps (spec 9.4)."""
     _check_version(version)
     sequence = np.asarray(sequence, dtype=np.int64).tolist()
     start, neighbours = lists
     state = _State(lists, len(sequence), version)
+    nearest = _nearest(points, len(sequence), version)
+    if nearest is not None and not np.isfinite(nearest.points).all():
+        raise InvalidArgumentError(describe("nearest-jump points", expected="finite values", found="inf or nan"))
     position = state.position
     models = _Models(version)
     enc = RangeEncoder()
@@ -241,20 +375,29 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int) -> bytes:
                 enc.encode(models.index_model(last, BACK, len(candidates)), candidates.index(c))
             else:
                 previous = sequence[u - 1] if u else 0
-                delta = c - previous if version == 1 else state.unplaced.rank(c) - state.unplaced.rank(previous)
-                z = 2 * delta if delta >= 0 else -2 * delta - 1
+                if nearest is not None:
+                    z = nearest.index(previous, c)
+                else:
+                    delta = c - previous if version == 1 else state.unplaced.rank(c) - state.unplaced.rank(previous)
+                    z = 2 * delta if delta >= 0 else -2 * delta - 1
                 enc.encode_small_uint(models.jump[jump_ctx], z)
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
         last = kind
         state.place(c, u)
+        if nearest is not None:
+            nearest.remove(c)
     return enc.finish()
 
 
-def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int) -> np.ndarray:
-    """Inverse of :func:`encode_walk` for ``count`` items; raises CorruptDataError (or
-    TruncatedError) on bad bytes."""
+def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int,
+                points: np.ndarray | None = None) -> np.ndarray:
+    """Inverse of :func:`encode_walk` for ``count`` items (``points`` as given to it); raises
+    CorruptDataError (or TruncatedError) on bad bytes."""
     _check_version(version)
     state = _State(lists, count, version)
+    nearest = _nearest(points, count, version)
+    if nearest is not None and not np.isfinite(nearest.points).all():
+        raise CorruptDataError(describe("nearest jumps over points that are not all finite", field=field, offset=offset))
     position = state.position
     models = _Models(version)
     dec = RangeDecoder(data, field=field, offset=offset)
@@ -287,7 +430,11 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
                 delta = (z >> 1) ^ -(z & 1)
                 previous = sequence[u - 1] if u else 0
-                if version == 1:
+                if nearest is not None:
+                    if z >= nearest.left:
+                        raise corrupt(f"walk jumps to nearest {z} of the {nearest.left} items not placed", u)
+                    c = nearest.select(previous, z)
+                elif version == 1:
                     c = previous + delta
                     if not 0 <= c < count or position[c] >= 0:
                         raise corrupt("walk jumps outside the mesh or to a placed item", u)
@@ -298,6 +445,8 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
                     c = state.unplaced.select(rank)
         last = kind
         state.place(c, u)
+        if nearest is not None:
+            nearest.remove(c)
         sequence[u] = c
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("walk has unread bytes", field=field, offset=offset))

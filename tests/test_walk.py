@@ -392,3 +392,14 @@ def test_nearest_points_must_match_the_items_and_version_2():
         encode_walk(np.arange(N), lists, version=2, points=np.zeros((N - 1, 3)))
     with pytest.raises(InvalidArgumentError, match="nearest-jump points"):
         decode_walk(b"", lists, N, field="walk", offset=0, version=1, points=np.zeros((N, 3)))
+
+
+def test_walks_coded_in_one_pass_are_those_coded_one_at_a_time():
+    from rtcodec.mesh.walk import encode_walks
+
+    faces, points, _ = _grid(12)
+    lists = vertex_neighbours(faces, len(points))
+    order = np.random.default_rng(6).permutation(len(points))
+    assert encode_walks(order, lists, 2, [None, points, None]) == [
+        encode_walk(order, lists, version=2), encode_walk(order, lists, version=2, points=points),
+        encode_walk(order, lists, version=2)]

@@ -36,7 +36,7 @@ from rtcodec.mesh.rangecoder import (
     RangeEncoder,
 )
 from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
-from rtcodec.mesh.walk import decode_walk, encode_walk, face_neighbours, face_points, vertex_neighbours
+from rtcodec.mesh.walk import decode_walk, encode_walk, encode_walks, face_neighbours, face_points, vertex_neighbours
 from rtcodec.mesh.welds import decode_welds_v1, decode_welds_v3, encode_welds_v3
 
 __all__ = ["FORMAT_VERSION", "FORMAT_VERSIONS", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
@@ -359,7 +359,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         weld_bytes = encode_welds_v3(welded_faces, input_copy[corner_input], split_count)
 
     order_bytes = b""
-    faces_in_coder_order = face_walk = False
+    faces_in_coder_order = face_walk = face_nearest = vertex_nearest = vertex_part_walk = False
     if order == "canonical":
         out_positions = dequantised[canonical_to_input]
         out_faces = canonical_faces.astype(np.int32)
@@ -387,10 +387,8 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         out_positions = dequantised
         vertex_order = np.arange(vertex_count, dtype=np.int64)
 
-    nearest_flags = 0
-    if order != "canonical":
-        nearest_flags = ((FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0)
-                         | (FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0))
+    nearest_flags = ((FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0)
+                     | (FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0))
     flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
              | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0) | nearest_flags)
     version = (NEAREST_VERSION if nearest_flags else WELDS_VERSION if weld_bytes
@@ -441,10 +439,9 @@ def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray) -> tuple[byte
     """The walk of ``sequence`` with rank jumps (spec 9.3) or nearest jumps over ``points`` (9.4,
     only when they are all finite), whichever is shorter (rank jumps on a tie), and whether it is
     the nearest one."""
-    ranked = encode_walk(sequence, lists, version=WALK_VERSION)
     if not np.isfinite(points).all():
-        return ranked, False
-    nearest = encode_walk(sequence, lists, version=WALK_VERSION, points=points)
+        return encode_walk(sequence, lists, version=WALK_VERSION), False
+    ranked, nearest = encode_walks(sequence, lists, WALK_VERSION, [None, points])
     return (nearest, True) if len(nearest) < len(ranked) else (ranked, False)
 
 

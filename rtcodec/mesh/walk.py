@@ -37,7 +37,7 @@ from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk",
-           "face_neighbours", "face_points", "vertex_neighbours"]
+           "encode_walks", "face_neighbours", "face_points", "vertex_neighbours"]
 
 CANDIDATE_COUNT = 16
 """Candidates of one step: the first of the not yet placed neighbours (version 1: by canonical id;
@@ -333,31 +333,50 @@ def _check_version(version: int) -> None:
         raise InvalidArgumentError(describe("walk version", expected=" or ".join(map(str, WALK_VERSIONS)), found=version))
 
 
+class _WalkCoder:
+    """One stream of :func:`encode_walks`: its models, range encoder, nearest-jump search (or
+    ``None``) and jump context."""
+
+    __slots__ = ("models", "encoder", "nearest", "jump_context")
+
+    def __init__(self, models: _Models, encoder: RangeEncoder, nearest: _Nearest | None) -> None:
+        self.models, self.encoder, self.nearest, self.jump_context = models, encoder, nearest, 0
+
+
 def encode_walk(sequence: np.ndarray, lists: Lists, version: int, points: np.ndarray | None = None) -> bytes:
     """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour
     ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3); with ``points`` (one per item,
     version 2 only) its jumps are nearest jumps (spec 9.4)."""
+    return encode_walks(sequence, lists, version, [points])[0]
+
+
+def encode_walks(sequence: np.ndarray, lists: Lists, version: int, point_sets: list[np.ndarray | None]) -> list[bytes]:
+    """:func:`encode_walk` once per entry of ``point_sets`` (``None``: rank jumps), in one pass:
+    the walks differ only in how their jumps are coded."""
     _check_version(version)
     sequence = np.asarray(sequence, dtype=np.int64).tolist()
     start, neighbours = lists
     state = _State(lists, len(sequence), version)
-    nearest = _nearest(points, len(sequence), version)
-    if nearest is not None and not np.isfinite(nearest.points).all():
-        raise InvalidArgumentError(describe("nearest-jump points", expected="finite values", found="inf or nan"))
     position = state.position
-    models = _Models(version)
-    enc = RangeEncoder()
-    jump_ctx, last = 0, JUMP
+    coders = []
+    for points in point_sets:
+        nearest = _nearest(points, len(sequence), version)
+        if nearest is not None and not np.isfinite(nearest.points).all():
+            raise InvalidArgumentError(describe("nearest-jump points", expected="finite values", found="inf or nan"))
+        coders.append(_WalkCoder(_Models(version), RangeEncoder(), nearest))
+    last = JUMP
     for u, c in enumerate(sequence):
         kind = JUMP
         if u:
             candidates = state.open(sequence[u - 1])
             if candidates:
                 hit = c in candidates
-                enc.encode(models.hit_model(last, len(candidates)), int(hit))
+                for coder in coders:
+                    coder.encoder.encode(coder.models.hit_model(last, len(candidates)), int(hit))
                 if hit:
                     kind = HIT
-                    enc.encode(models.index_model(last, HIT, len(candidates)), candidates.index(c))
+                    for coder in coders:
+                        coder.encoder.encode(coder.models.index_model(last, HIT, len(candidates)), candidates.index(c))
         if kind != HIT:
             back_symbol = BACK_COUNT
             # Only c's placed neighbours can list c (neighbour lists are symmetric): try them by step.
@@ -369,24 +388,28 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int, points: np.nda
                 if c in candidates:
                     back_symbol = k - 2
                     break
-            enc.encode(models.back_model(last), back_symbol)
+            for coder in coders:
+                coder.encoder.encode(coder.models.back_model(last), back_symbol)
             if back_symbol < BACK_COUNT:
                 kind = BACK
-                enc.encode(models.index_model(last, BACK, len(candidates)), candidates.index(c))
+                for coder in coders:
+                    coder.encoder.encode(coder.models.index_model(last, BACK, len(candidates)), candidates.index(c))
             else:
                 previous = sequence[u - 1] if u else 0
-                if nearest is not None:
-                    z = nearest.index(previous, c)
-                else:
-                    delta = c - previous if version == 1 else state.unplaced.rank(c) - state.unplaced.rank(previous)
-                    z = 2 * delta if delta >= 0 else -2 * delta - 1
-                enc.encode_small_uint(models.jump[jump_ctx], z)
-                jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
+                for coder in coders:
+                    if coder.nearest is not None:
+                        z = coder.nearest.index(previous, c)
+                    else:
+                        delta = c - previous if version == 1 else state.unplaced.rank(c) - state.unplaced.rank(previous)
+                        z = 2 * delta if delta >= 0 else -2 * delta - 1
+                    coder.encoder.encode_small_uint(coder.models.jump[coder.jump_context], z)
+                    coder.jump_context = min(z.bit_length(), _JUMP_CONTEXTS - 1)
         last = kind
         state.place(c, u)
-        if nearest is not None:
-            nearest.remove(c)
-    return enc.finish()
+        for coder in coders:
+            if coder.nearest is not None:
+                coder.nearest.remove(c)
+    return [coder.encoder.finish() for coder in coders]
 
 
 def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int,

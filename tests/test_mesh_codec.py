@@ -569,3 +569,14 @@ def test_welds_are_the_same_bytes_whatever_the_table_chunk(monkeypatch):
     assert chunked == whole
     np.testing.assert_array_equal(decode_base_mesh(whole, max_vertex_count=len(vertices), max_face_count=len(faces))[1],
                                   faces)  # decoded five faces' tables at a time
+
+
+def test_a_walk_whose_nearest_search_would_go_past_the_budget_keeps_rank_jumps(monkeypatch):
+    from rtcodec.mesh import walk
+
+    vertices, faces = _separate_squares()
+    assert _nearest_flags(check_round_trip(vertices, faces, 1e-3, "vertices").payload)
+    monkeypatch.setattr(walk._Nearest, "BUDGET_PER_ITEM", 0)
+    monkeypatch.setattr(walk._Nearest, "BUDGET_BASE", 10)
+    monkeypatch.setattr(walk._Nearest, "needs_counting", lambda self: True)
+    assert not _nearest_flags(check_round_trip(vertices, faces, 1e-3, "vertices").payload)

@@ -49,7 +49,22 @@ def _payloads():
         encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices").payload,
         _walk_payload(),
         _face_walk_payload(),
+        _nearest_payload(),
     ]
+
+
+def _nearest_payload() -> bytes:
+    """Base-mesh version 4: separate squares whose vertex walk jumps by distance (spec 9.4)."""
+    from rtcodec.mesh.codec import FLAG_NEAREST_VERTEX_JUMPS
+
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    vertices = (np.array([[x, y, 0.0] for y in range(5) for x in range(5)])[:, None] + corners).reshape(-1, 3)
+    quads = np.arange(len(vertices)).reshape(-1, 4)
+    pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
+    faces = pairs[np.random.default_rng(2).permutation(len(pairs))].reshape(-1, 3)
+    payload = encode_base_mesh(vertices, faces, step=0.01, order="vertices").payload
+    assert payload[0] == 4 and payload[1] & FLAG_NEAREST_VERTEX_JUMPS
+    return payload
 
 
 def _face_walk_payload() -> bytes:

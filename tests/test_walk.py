@@ -403,3 +403,38 @@ def test_walks_coded_in_one_pass_are_those_coded_one_at_a_time():
     assert encode_walks(order, lists, 2, [None, points, None]) == [
         encode_walk(order, lists, version=2), encode_walk(order, lists, version=2, points=points),
         encode_walk(order, lists, version=2)]
+
+
+def test_the_encoder_spends_the_search_budget_exactly_as_the_decoder_does(monkeypatch):
+    # a crafted stream could make every nearest jump search every item, so decoding one has a budget;
+    # the encoder counts what the decoder will spend and keeps rank jumps for a walk past it
+    from rtcodec.errors import LimitExceededError
+    from rtcodec.mesh import walk
+    from rtcodec.mesh.walk import encode_walks
+
+    faces, points, _ = _grid(30)
+    lists = vertex_neighbours(faces, len(points))
+    order = np.random.default_rng(7).permutation(len(points))
+    searches = []
+    original_init = walk._Nearest.__init__
+
+    def recording_init(self, item_points):
+        original_init(self, item_points)
+        searches.append(self)
+
+    monkeypatch.setattr(walk._Nearest, "__init__", recording_init)
+    monkeypatch.setattr(walk._Nearest, "SCAN_COUNT", 64)  # the tree's ball searches too
+    monkeypatch.setattr(walk._Nearest, "needs_counting", lambda self: True)
+    data = encode_walk(order, lists, version=2, points=points)
+    decode_walk(data, lists, len(points), field="walk", offset=0, version=2, points=points)
+    spent = searches[-1].examined
+    assert spent > len(points) and searches[0].examined == spent  # the encoder's own count
+    monkeypatch.setattr(walk._Nearest, "BUDGET_PER_ITEM", 0)
+    monkeypatch.setattr(walk._Nearest, "BUDGET_BASE", spent)
+    assert encode_walks(order, lists, 2, [points]) == [data]
+    monkeypatch.setattr(walk._Nearest, "BUDGET_BASE", spent - 1)
+    assert encode_walks(order, lists, 2, [None, points]) == [encode_walk(order, lists, version=2), None]
+    with pytest.raises(LimitExceededError, match="nearest-jump searches"):
+        decode_walk(data, lists, len(points), field="walk", offset=0, version=2, points=points)
+    with pytest.raises(LimitExceededError, match="nearest-jump searches"):
+        encode_walk(order, lists, version=2, points=points)

@@ -437,12 +437,12 @@ def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: 
 
 def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray) -> tuple[bytes, bool]:
     """The walk of ``sequence`` with rank jumps (spec 9.3) or nearest jumps over ``points`` (9.4,
-    only when they are all finite), whichever is shorter (rank jumps on a tie), and whether it is
-    the nearest one."""
+    only when they are all finite and the decoder's search stays within its budget), whichever is
+    shorter (rank jumps on a tie), and whether it is the nearest one."""
     if not np.isfinite(points).all():
         return encode_walk(sequence, lists, version=WALK_VERSION), False
     ranked, nearest = encode_walks(sequence, lists, WALK_VERSION, [None, points])
-    return (nearest, True) if len(nearest) < len(ranked) else (ranked, False)
+    return (nearest, True) if nearest is not None and len(nearest) < len(ranked) else (ranked, False)
 
 
 def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:

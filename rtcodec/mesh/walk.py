@@ -32,7 +32,7 @@ import numpy as np
 
 from scipy.spatial import cKDTree
 
-from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
+from rtcodec.errors import CorruptDataError, InvalidArgumentError, LimitExceededError, describe
 from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
@@ -122,23 +122,35 @@ class _Nearest:
 
     SCAN_COUNT = 1024
     REBUILD_COUNT = 256
+    BALL_TRIES = 24
+    BUDGET_PER_ITEM = 4096
+    BUDGET_BASE = 1 << 26
+    """select() may look at ``BUDGET_PER_ITEM * count + BUDGET_BASE`` items in all (the shared
+    animations' walks look at 70-620 per item): past that a stream is refused (LimitExceededError),
+    since a crafted stream could make every jump search every item. The encoder counts as the
+    decoder will, and keeps rank jumps for a walk that would go past it."""
     _MARGIN = 1e-9
 
     def __init__(self, points: np.ndarray) -> None:
         self.points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         self.unplaced = np.ones(len(self.points), bool)
-        self.left = len(self.points)
+        self.count = self.left = len(self.points)
         self._ids = np.arange(self.left)  # a superset of the unplaced ids, increasing ...
         self._columns = self.points.T.copy()  # ... and their coordinates, one row per axis
         self._tree: cKDTree | None = None
         self._tree_size = 0
+        self.examined = 0  # items the searches of select() have looked at
+        self.budget = self.BUDGET_PER_ITEM * self.left + self.BUDGET_BASE
         # The tree's own distances overflow long before d does: scan such meshes.
         self._scan_only = bool(self.left) and not float(np.abs(self.points).max()) < 1e150
         extent = np.ptp(self.points, axis=0) if self.left and not self._scan_only else np.zeros(3)
         self._diameter = float(np.sqrt((extent * extent).sum()))
         # Ball radius = unit * sqrt(index + 1); the unit starts at the spacing of a grid of that
-        # many items and then follows the radius that answered last.
+        # many items and then follows the radius that answered last, but not below a millionth of
+        # that spacing (items at one point would shrink it without end), and after BALL_TRIES
+        # doublings the items are scanned: a jump costs at most that many balls and one scan.
         self._unit = max(self._diameter / max(self.left, 1) ** (1 / 3), 1e-300)
+        self._smallest_unit = self._unit * 1e-6
 
     def remove(self, item: int) -> None:
         self.unplaced[item] = False
@@ -176,13 +188,17 @@ class _Nearest:
         return self._scan_only or self.left <= self.SCAN_COUNT or 8 * (index + 1) >= self.left
 
     def index(self, anchor: int, target: int) -> int:
-        """How many unplaced items come before ``target`` in ``(d, id)`` order from ``anchor``."""
+        """How many unplaced items come before ``target`` in ``(d, id)`` order from ``anchor``.
+        Changes nothing that :meth:`select` depends on (so an encoder can count select's search
+        as a decoder will run it)."""
         target_d = float(self._squared(anchor, np.array([target]))[0])
         radius = math.sqrt(target_d) * (1 + self._MARGIN) + 1e-300
-        if self._scans(0) or not math.isfinite(radius) or radius > self._diameter:
-            ids, d = self._scan(anchor)
-        else:
-            ids = self._ball(anchor, radius)
+        if self._tree is None or self._scans(0) or not math.isfinite(radius) or radius > self._diameter:
+            keep = self.unplaced[self._ids]
+            ids, d = self._ids[keep], self._from_columns(anchor, self._columns[:, keep])
+        else:  # the tree holds every unplaced item, however stale
+            ids = self._tree_ids[self._tree.query_ball_point(self.points[anchor], radius, return_sorted=False)]
+            ids = ids[self.unplaced[ids]]
             d = self._squared(anchor, ids)
         return int(np.count_nonzero((d < target_d) | ((d == target_d) & (ids < target))))
 
@@ -192,17 +208,31 @@ class _Nearest:
         if not self._scans(index):
             scale = math.sqrt(index + 1)
             radius = self._unit * scale
-            while radius <= self._diameter:
+            for _ in range(self.BALL_TRIES):
+                if radius > self._diameter:
+                    break
                 ids = self._ball(anchor, radius)
+                self._spend(len(ids))
                 if len(ids) > index:
                     d = self._squared(anchor, ids)
                     keep = d < radius * radius * (1 - self._MARGIN)
                     if np.count_nonzero(keep) > index:
-                        self._unit = max(0.8 * radius / scale, 1e-300)
+                        self._unit = max(0.8 * radius / scale, self._smallest_unit)
                         return _select_by_distance_then_id(ids[keep], d[keep], index)
                 radius *= 2
         ids, d = self._scan(anchor)
+        self._spend(len(self._ids))
         return _select_by_distance_then_id(ids, d, index)
+
+    def _spend(self, count: int) -> None:
+        self.examined += count
+        if self.examined > self.budget:
+            raise LimitExceededError(describe("nearest-jump searches", expected=f"<= {self.budget} items looked at",
+                                              found=f"{self.examined}"))
+
+    def needs_counting(self) -> bool:
+        """Whether select() could go past the budget at all (every jump can look at 25 times the items)."""
+        return (self.BALL_TRIES + 1) * self.count * self.count > self.budget
 
 
 HIT, BACK, JUMP = 0, 1, 2
@@ -335,24 +365,34 @@ def _check_version(version: int) -> None:
 
 class _WalkCoder:
     """One stream of :func:`encode_walks`: its models, range encoder, nearest-jump search (or
-    ``None``) and jump context."""
+    ``None``), jump context, and whether it spends the search budget as the decoder will
+    (``counts``) and went past it (``failed``)."""
 
-    __slots__ = ("models", "encoder", "nearest", "jump_context")
+    __slots__ = ("models", "encoder", "nearest", "jump_context", "counts", "failed")
 
     def __init__(self, models: _Models, encoder: RangeEncoder, nearest: _Nearest | None) -> None:
         self.models, self.encoder, self.nearest, self.jump_context = models, encoder, nearest, 0
+        self.counts = nearest is not None and nearest.needs_counting()
+        self.failed = False
 
 
 def encode_walk(sequence: np.ndarray, lists: Lists, version: int, points: np.ndarray | None = None) -> bytes:
     """Code the permutation ``sequence`` (output item -> canonical item) over the neighbour
     ``lists`` as a walk of ``version`` (1: spec 9.2, 2: spec 9.3); with ``points`` (one per item,
-    version 2 only) its jumps are nearest jumps (spec 9.4)."""
-    return encode_walks(sequence, lists, version, [points])[0]
+    version 2 only) its jumps are nearest jumps (spec 9.4). Raises LimitExceededError when
+    decoding those would go past the search budget (:attr:`_Nearest.BUDGET_PER_ITEM`)."""
+    stream = encode_walks(sequence, lists, version, [points])[0]
+    if stream is None:
+        raise LimitExceededError(describe("nearest-jump searches", expected="within the decoder's budget",
+                                          found=f"a walk of {len(sequence)} items past it"))
+    return stream
 
 
-def encode_walks(sequence: np.ndarray, lists: Lists, version: int, point_sets: list[np.ndarray | None]) -> list[bytes]:
+def encode_walks(sequence: np.ndarray, lists: Lists, version: int,
+                 point_sets: list[np.ndarray | None]) -> list[bytes | None]:
     """:func:`encode_walk` once per entry of ``point_sets`` (``None``: rank jumps), in one pass:
-    the walks differ only in how their jumps are coded."""
+    the walks differ only in how their jumps are coded. A walk with nearest jumps whose decoding
+    would go past the search budget comes back as ``None``."""
     _check_version(version)
     sequence = np.asarray(sequence, dtype=np.int64).tolist()
     start, neighbours = lists
@@ -364,6 +404,7 @@ def encode_walks(sequence: np.ndarray, lists: Lists, version: int, point_sets: l
         if nearest is not None and not np.isfinite(nearest.points).all():
             raise InvalidArgumentError(describe("nearest-jump points", expected="finite values", found="inf or nan"))
         coders.append(_WalkCoder(_Models(version), RangeEncoder(), nearest))
+    active = list(coders)
     last = JUMP
     for u, c in enumerate(sequence):
         kind = JUMP
@@ -371,11 +412,11 @@ def encode_walks(sequence: np.ndarray, lists: Lists, version: int, point_sets: l
             candidates = state.open(sequence[u - 1])
             if candidates:
                 hit = c in candidates
-                for coder in coders:
+                for coder in active:
                     coder.encoder.encode(coder.models.hit_model(last, len(candidates)), int(hit))
                 if hit:
                     kind = HIT
-                    for coder in coders:
+                    for coder in active:
                         coder.encoder.encode(coder.models.index_model(last, HIT, len(candidates)), candidates.index(c))
         if kind != HIT:
             back_symbol = BACK_COUNT
@@ -388,17 +429,24 @@ def encode_walks(sequence: np.ndarray, lists: Lists, version: int, point_sets: l
                 if c in candidates:
                     back_symbol = k - 2
                     break
-            for coder in coders:
+            for coder in active:
                 coder.encoder.encode(coder.models.back_model(last), back_symbol)
             if back_symbol < BACK_COUNT:
                 kind = BACK
-                for coder in coders:
+                for coder in active:
                     coder.encoder.encode(coder.models.index_model(last, BACK, len(candidates)), candidates.index(c))
             else:
                 previous = sequence[u - 1] if u else 0
-                for coder in coders:
+                for coder in list(active):
                     if coder.nearest is not None:
                         z = coder.nearest.index(previous, c)
+                        if coder.counts:
+                            try:
+                                coder.nearest.select(previous, z)  # spends as the decoder will
+                            except LimitExceededError:
+                                coder.failed = True
+                                active.remove(coder)
+                                continue
                     else:
                         delta = c - previous if version == 1 else state.unplaced.rank(c) - state.unplaced.rank(previous)
                         z = 2 * delta if delta >= 0 else -2 * delta - 1
@@ -406,10 +454,10 @@ def encode_walks(sequence: np.ndarray, lists: Lists, version: int, point_sets: l
                     coder.jump_context = min(z.bit_length(), _JUMP_CONTEXTS - 1)
         last = kind
         state.place(c, u)
-        for coder in coders:
+        for coder in active:
             if coder.nearest is not None:
                 coder.nearest.remove(c)
-    return [coder.encoder.finish() for coder in coders]
+    return [None if coder.failed else coder.encoder.finish() for coder in coders]
 
 
 def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int,

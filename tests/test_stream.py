@@ -426,3 +426,29 @@ def test_a_short_last_window_joins_the_one_before(animation):
     assert window_frames(10, frame_count=10) == [8, 2]  # 2 frames left: a quarter window
     assert window_frames(9) == [8, 1]  # frame count unknown
     assert window_frames(9, frame_count=9, window=8) == [8, 1]  # the caller's window
+
+
+@pytest.mark.parametrize("seed", [6, 9])
+def test_a_small_base_mesh_keeps_whichever_mesh_chunk_is_smaller_with_or_without_nearest_jumps(seed):
+    # a few bytes saved by nearest jumps can be lost again by the chunk's zstd frame: with seed 9 the
+    # payload with them is 2 bytes shorter and its chunk 2 bytes longer; with seed 6 they win both
+    from rtcodec.format.constants import TAG_MESH
+    from rtcodec.format.framing import build_chunk
+    from rtcodec.mesh import encode_base_mesh
+    from rtcodec.rt.quantize import split_budget
+    from rtcodec.stream.inspect import inspect
+
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    base = (np.array([[x, y, 0.0] for y in range(3) for x in range(3)])[:, None] + corners).reshape(-1, 3)
+    quads = np.arange(len(base)).reshape(-1, 4)
+    pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
+    faces = pairs[np.random.default_rng(seed).permutation(len(pairs))].reshape(-1, 3)
+    frames = np.stack([base + [0.1 * f, 0, 0] for f in range(3)]).astype(np.float32)
+    mesh_size = inspect(rtcodec.encode(rtcodec.Animation(frames, faces), tol=0.01, order="vertices"))["bytes_per_tag"]["MESH"]
+    step = split_budget(0.01, "max", float(np.abs(frames[0]).max())).base_step
+
+    def chunk_size(nearest_jumps):
+        payload = encode_base_mesh(frames[0], faces, step=step, order="vertices", nearest_jumps=nearest_jumps).payload
+        return len(build_chunk(TAG_MESH, bytes((1,)) + payload, critical=True, zstd_level=19))
+
+    assert mesh_size == min(chunk_size(True), chunk_size(False))

@@ -240,13 +240,15 @@ saves (the chicken and the cow each have one duplicate position; welded, their p
 48 bytes larger) and trying it costs a second encode."""
 
 
-def encode_base_mesh(positions, faces, *, step: float | None, order: str = "input") -> EncodedBaseMesh:
+def encode_base_mesh(positions, faces, *, step: float | None, order: str = "input",
+                     nearest_jumps: bool = True) -> EncodedBaseMesh:
     """Code one triangle mesh. ``step=None``: positions lossless as float32; else every coordinate
     within ``step / 2`` of the input (grid origin = per-axis minimum). Every face round-trips
     exactly, in the input's order or, as ``order`` (one of :data:`ORDERS`) allows, the coder's.
 
     Vertices at bit-identical positions are welded for coding when that makes the payload smaller
-    (both are tried when welding merges at least :data:`WELD_MIN_SHARE` of the vertices).
+    (both are tried when welding merges at least :data:`WELD_MIN_SHARE` of the vertices). Each walk
+    takes nearest jumps (spec 9.4) where they are shorter, unless ``nearest_jumps`` is false.
     """
     if order not in ORDERS:
         raise InvalidArgumentError(describe("order", expected=" or ".join(ORDERS), found=order))
@@ -262,13 +264,13 @@ def encode_base_mesh(positions, faces, *, step: float | None, order: str = "inpu
     identity = np.arange(pos.shape[0], dtype=np.int64)
     merged_count = pos.shape[0] - len(welded_rep)
     if merged_count == 0 or merged_count < WELD_MIN_SHARE * pos.shape[0]:
-        return _encode(pos, in_faces, step, order, quantised, identity, identity)
-    welded = _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep)
-    plain = _encode(pos, in_faces, step, order, quantised, identity, identity)
+        return _encode(pos, in_faces, step, order, quantised, identity, identity, nearest_jumps)
+    welded = _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, nearest_jumps)
+    plain = _encode(pos, in_faces, step, order, quantised, identity, identity, nearest_jumps)
     return welded if len(welded.payload) <= len(plain.payload) else plain
 
 
-def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) -> EncodedBaseMesh:
+def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, nearest_jumps) -> EncodedBaseMesh:
     vertex_count = pos.shape[0]
     face_count = len(in_faces)
     coords, origin, step_value, coordinate_bits, dequantised = quantised
@@ -365,7 +367,7 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep) ->
         out_faces = canonical_faces.astype(np.int32)
         vertex_order = canonical_to_input
     else:
-        canonical_positions = dequantised[canonical_to_input]
+        canonical_positions = dequantised[canonical_to_input] if nearest_jumps else None
         walk, vertex_nearest = _shorter_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count),
                                              canonical_positions)
         vertex_walk = bytes((VERTEX_CODING_WALK,)) + walk
@@ -435,11 +437,11 @@ def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: 
     return values
 
 
-def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray) -> tuple[bytes, bool]:
+def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray | None) -> tuple[bytes, bool]:
     """The walk of ``sequence`` with rank jumps (spec 9.3) or nearest jumps over ``points`` (9.4,
-    only when they are all finite and the decoder's search stays within its budget), whichever is
+    only when given, all finite, and the decoder's search stays within its budget), whichever is
     shorter (rank jumps on a tie), and whether it is the nearest one."""
-    if not np.isfinite(points).all():
+    if points is None or not np.isfinite(points).all():
         return encode_walk(sequence, lists, version=WALK_VERSION), False
     ranked, nearest = encode_walks(sequence, lists, WALK_VERSION, [None, points])
     return (nearest, True) if nearest is not None and len(nearest) < len(ranked) else (ranked, False)
@@ -453,7 +455,7 @@ def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:
 
 
 def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
-                         vertex_walk: bytes, canonical_positions: np.ndarray) -> tuple[bytes, bool, bool, bool]:
+                         vertex_walk: bytes, canonical_positions: np.ndarray | None) -> tuple[bytes, bool, bool, bool]:
     """Section 9 restoring the input's vertex and face order (corner rotation included); whether
     its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter, and if
     so with nearest jumps; whether the vertex part is ``vertex_walk`` rather than ranks, whichever
@@ -471,8 +473,8 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
     face_part = _pack_permutation(face_perm)
     face_walk = nearest = False
     if face_count:
-        walk, nearest = _shorter_walk(face_perm, face_neighbours(canonical_faces),
-                                      face_points(canonical_faces, canonical_positions))
+        walk, nearest = _shorter_walk(face_perm, face_neighbours(canonical_faces), None if canonical_positions is None
+                                      else face_points(canonical_faces, canonical_positions))
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
     vertex_part, vertex_part_walk = _vertex_part(rank[input_to_canonical], vertex_walk)

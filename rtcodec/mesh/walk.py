@@ -19,8 +19,9 @@ vertex walks 3-14% and the face walks 5-19% below version 1 (the horse's 4,438 -
 *Nearest jumps* (spec 9.4, base-mesh version 4): given a point per item (a vertex's position, a
 face's corner sum), a jump codes the target's index among the items not yet placed ordered by
 squared distance to the point of the item placed before. Exporters number vertices and faces along
-strips and patches that end near where the next begins: the horse's face walk takes 16% fewer
-bytes so (10,970 -> 9,210), CesiumMan's vertex walk 5%.
+strips and patches that end near where the next begins: the horse's face walk takes 15% fewer
+bytes so (10,970 -> 9,369), CesiumMan's vertex walk 6% (2,427 -> 2,291). Finding the target costs
+far more than a rank jump: a k-d tree search per jump (:class:`_Nearest`).
 """
 
 from __future__ import annotations

@@ -52,7 +52,7 @@ from ..format.constants import (
 )
 from ..format.framing import build_chunk, build_file_header, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
-from ..mesh.codec import ORDERS
+from ..mesh.codec import NEAREST_VERSION, ORDERS
 from ..mesh.labels import LabelGraph
 from ..mesh.predictors import encode_predictors
 from ..model import validate_faces, validate_frame
@@ -72,6 +72,9 @@ _WORKING_COPIES = 8
 
 SETTINGS_METADATA_KEYS = ("encoder", "segmenter", "window")
 """META keys the encoder writes itself, beside the caller's keys (spec/rtb-v1.md 4.3)."""
+SMALL_MESH_SIZE = 4096
+"""A base-mesh payload with nearest jumps below this size is also coded without them, and the
+smaller MESH chunk is kept (a few bytes either way, which zstd can reverse)."""
 
 
 @dataclass
@@ -706,6 +709,13 @@ class Encoder:
             from ..mesh import encode_base_mesh
 
             encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order)
+            if encoded.payload[0] == NEAREST_VERSION and len(encoded.payload) < SMALL_MESH_SIZE:
+                # A walk's nearest jumps save a few bytes of a small payload, which the chunk's zstd
+                # frame can lose again (the morph cube's MESH: 131 -> 139 stored bytes for one fewer)
+                encoded = min(encoded, encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order,
+                                                        nearest_jumps=False),
+                              key=lambda e: len(build_chunk(TAG_MESH, MeshRecord(MESH_CODEC_VALENCE, e.payload).to_payload(),
+                                                            critical=True, zstd_level=self.zstd_level)))
             mesh = MeshRecord(MESH_CODEC_VALENCE, encoded.payload)
             self._base = np.asarray(encoded.positions, dtype=np.float64)
             self._stream_order = np.asarray(encoded.vertex_order) if self.order == "canonical" else None

@@ -371,21 +371,23 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
         walk, vertex_nearest = _shorter_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count),
                                              canonical_positions)
         vertex_walk = bytes((VERTEX_CODING_WALK,)) + walk
-        order_bytes, face_walk, face_nearest, vertex_part_walk = _input_order_section(
-            canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces, vertex_walk,
-            canonical_positions)
-        out_faces = in_faces.astype(np.int32)
+        vertices_only = None
         if order == "vertices":
             # The user's vertex order often follows the user's face order (exporters number vertices
             # by first use): then restoring the face order too can cost less than the vertex order alone.
             rank = _first_appearance_rank(canonical_faces, vertex_count)
             vertex_part, vertices_only_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
-            if len(vertices_only) < len(order_bytes):
-                order_bytes = vertices_only
-                out_faces = canonical_to_input[canonical_faces].astype(np.int32)
-                faces_in_coder_order, face_walk, face_nearest = True, False, False
-                vertex_part_walk = vertices_only_walk
+        whole = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
+                                     vertex_walk, canonical_positions,
+                                     beat=None if vertices_only is None else len(vertices_only))
+        if whole is not None and (vertices_only is None or len(whole[0]) <= len(vertices_only)):
+            order_bytes, face_walk, face_nearest, vertex_part_walk = whole
+            out_faces = in_faces.astype(np.int32)
+        else:
+            order_bytes = vertices_only
+            out_faces = canonical_to_input[canonical_faces].astype(np.int32)
+            faces_in_coder_order, vertex_part_walk = True, vertices_only_walk
         out_positions = dequantised
         vertex_order = np.arange(vertex_count, dtype=np.int64)
 
@@ -442,9 +444,13 @@ def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray | None) -> tup
     only when given, all finite, and the decoder's search stays within its budget), whichever is
     shorter (rank jumps on a tie), and whether it is the nearest one."""
     if points is None or not np.isfinite(points).all():
-        return encode_walk(sequence, lists, version=WALK_VERSION), False
+        return _ranked_walk(sequence, lists), False
     ranked, nearest = encode_walks(sequence, lists, WALK_VERSION, [None, points])
     return (nearest, True) if nearest is not None and len(nearest) < len(ranked) else (ranked, False)
+
+
+def _ranked_walk(sequence: np.ndarray, lists) -> bytes:
+    return encode_walk(sequence, lists, version=WALK_VERSION)
 
 
 def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:
@@ -455,11 +461,13 @@ def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:
 
 
 def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
-                         vertex_walk: bytes, canonical_positions: np.ndarray | None) -> tuple[bytes, bool, bool, bool]:
+                         vertex_walk: bytes, canonical_positions: np.ndarray | None,
+                         beat: int | None = None) -> tuple[bytes, bool, bool, bool] | None:
     """Section 9 restoring the input's vertex and face order (corner rotation included); whether
     its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter, and if
     so with nearest jumps; whether the vertex part is ``vertex_walk`` rather than ranks, whichever
-    is shorter."""
+    is shorter. ``None`` when the section is sure to be longer than ``beat`` bytes without its face
+    part (whose walks are the costly part to code)."""
     face_count, vertex_count = len(in_faces), len(canonical_to_input)
     user_order_canon = canonical_faces[face_perm]
     rank = _first_appearance_rank(user_order_canon, vertex_count)
@@ -470,15 +478,26 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
         r = np.where((np.roll(mapped, -k, axis=1) == in_faces).all(axis=1), k, r)
     if face_count and r.min() < 0:
         raise RuntimeError("face permutation lost a face (bug)")
+    vertex_part, vertex_part_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
+    rotation_part = _code_rotations((r - m) % 3, _rotation_contexts(mapped, m, vertex_count)) if face_count else b""
+    if beat is not None and _ORDER_HEADER.size + len(vertex_part) + len(rotation_part) > beat:
+        return None
     face_part = _pack_permutation(face_perm)
     face_walk = nearest = False
     if face_count:
-        walk, nearest = _shorter_walk(face_perm, face_neighbours(canonical_faces), None if canonical_positions is None
-                                      else face_points(canonical_faces, canonical_positions))
+        lists = face_neighbours(canonical_faces)
+        points = None if canonical_positions is None else face_points(canonical_faces, canonical_positions)
+        walk = nearest = None
+        if beat is not None and points is not None:
+            # Nearest jumps have taken 0-18% off the shared animations' face walks: not tried when
+            # only one taking off half the rank-jump walk would make this section the shorter.
+            ranked = _ranked_walk(face_perm, lists)
+            if _ORDER_HEADER.size + len(vertex_part) + len(rotation_part) + len(ranked) // 2 > beat:
+                walk, nearest = ranked, False
+        if walk is None:
+            walk, nearest = _shorter_walk(face_perm, lists, points)
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
-    vertex_part, vertex_part_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
-    rotation_part = _code_rotations((r - m) % 3, _rotation_contexts(mapped, m, vertex_count)) if face_count else b""
     section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
     return section, face_walk, face_walk and nearest, vertex_part_walk
 

@@ -359,3 +359,20 @@ def test_progress_bar_on_a_terminal(npz_path, tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "stderr", quiet)
     assert rtenc.main([str(npz_path), "-o", str(tmp_path / "q.rtb"), "--tol", str(TOL), "-q"]) == 0
     assert quiet.getvalue() == ""
+
+
+def test_rank_jumps_flag_keeps_the_base_mesh_walks_to_rank_jumps(tmp_path):
+    # squares with vertices of their own, faces in a random order: nearest jumps pay (spec base-mesh 9.4)
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    base = (np.array([[x, y, 0.0] for y in range(10) for x in range(10)])[:, None] + corners).reshape(-1, 3)
+    quads = np.arange(len(base)).reshape(-1, 4)
+    pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
+    faces = pairs[np.random.default_rng(1).permutation(len(pairs))].reshape(-1, 3)
+    source = tmp_path / "squares.npz"
+    write_animation(source, Animation(np.stack([base, base + 0.1]).astype(np.float32), faces))
+    versions = []
+    for extra in ([], ["--rank-jumps"]):
+        out = tmp_path / f"out{len(extra)}.rtb"
+        assert rtenc.main([str(source), "-o", str(out), "--tol", "0.01", "--order", "vertices", *extra]) == 0
+        versions.append(inspect(out)["mesh_version"])
+    assert versions == [4, 2]

@@ -452,3 +452,23 @@ def test_a_small_base_mesh_keeps_whichever_mesh_chunk_is_smaller_with_or_without
         return len(build_chunk(TAG_MESH, bytes((1,)) + payload, critical=True, zstd_level=19))
 
     assert mesh_size == min(chunk_size(True), chunk_size(False))
+
+
+def _scattered_squares(side=10, frame_count=3):
+    """Squares with vertices of their own, faces in a random order: nearest jumps pay (spec base-mesh 9.4)."""
+    corners = np.array([[0.0, 0, 0], [0.9, 0, 0], [0.9, 0.9, 0], [0, 0.9, 0]])
+    base = (np.array([[x, y, 0.0] for y in range(side) for x in range(side)])[:, None] + corners).reshape(-1, 3)
+    quads = np.arange(len(base)).reshape(-1, 4)
+    pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
+    faces = pairs[np.random.default_rng(1).permutation(len(pairs))].reshape(-1, 3)
+    frames = np.stack([base + [0.1 * f, 0, 0] for f in range(frame_count)]).astype(np.float32)
+    return rtcodec.Animation(frames, faces)
+
+
+def test_nearest_jumps_can_be_turned_off_for_a_faster_open():
+    animation = _scattered_squares()
+    default = rtcodec.encode(animation, tol=0.01, order="vertices")
+    ranked = rtcodec.encode(animation, tol=0.01, order="vertices", nearest_jumps=False)
+    assert rtcodec.inspect(default)["mesh_version"] == 4 and rtcodec.inspect(ranked)["mesh_version"] == 2
+    assert len(default) < len(ranked)
+    np.testing.assert_array_equal(rtcodec.decode(default).vertices, rtcodec.decode(ranked).vertices)

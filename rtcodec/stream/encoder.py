@@ -594,6 +594,10 @@ class Encoder:
             ``"vertices"`` the vertex order, faces in the coder's order (smaller);
             ``"canonical"`` neither (smallest; HEAD's ``vertex_order`` says so).
         mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
+        nearest_jumps: let the valence coder's order walks name a jump's target by distance
+            (spec/base-mesh.md 9.4) where that is shorter (default); ``False`` keeps rank jumps,
+            a few percent more bytes for the order and a faster open (the horse with its face
+            order: 0.4 s instead of 1.2).
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
         metadata: JSON-serialisable values for the META chunk, which also names the encoder and
@@ -625,6 +629,7 @@ class Encoder:
         fit_search: bool | None = None,
         order: str = "input",
         mesh_codec: str | None = None,
+        nearest_jumps: bool = True,
         metadata: dict | None = None,
         memory_budget_size: int = DEFAULT_MEMORY_BUDGET_SIZE,
         zstd_level: int = 19,
@@ -666,6 +671,7 @@ class Encoder:
         self.fit_search = None if fit_search is None else bool(fit_search)
         self.order = order
         self.mesh_codec = mesh_codec
+        self.nearest_jumps = bool(nearest_jumps)
         self.metadata = dict(metadata or {})
         self.zstd_level = zstd_level
         self.executor = executor
@@ -708,7 +714,8 @@ class Encoder:
         if codec == "valence":
             from ..mesh import encode_base_mesh
 
-            encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order)
+            encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order,
+                                       nearest_jumps=self.nearest_jumps)
             if encoded.payload[0] == NEAREST_VERSION and len(encoded.payload) < SMALL_MESH_SIZE:
                 # A walk's nearest jumps save a few bytes of a small payload, which the chunk's zstd
                 # frame can lose again (the morph cube's MESH: 131 -> 139 stored bytes for one fewer)

@@ -439,18 +439,18 @@ def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: 
     return values
 
 
-def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray | None) -> tuple[bytes, bool]:
-    """The walk of ``sequence`` with rank jumps (spec 9.3) or nearest jumps over ``points`` (9.4,
-    only when given, all finite, and the decoder's search stays within its budget), whichever is
-    shorter (rank jumps on a tie), and whether it is the nearest one."""
+def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray | None,
+                  ranked: bytes | None = None) -> tuple[bytes, bool]:
+    """The walk of ``sequence`` with rank jumps (spec 9.3; ``ranked`` if already coded) or nearest
+    jumps over ``points`` (9.4, only when given, all finite, and the decoder's search stays within
+    its budget), whichever is shorter (rank jumps on a tie), and whether it is the nearest one."""
     if points is None or not np.isfinite(points).all():
-        return _ranked_walk(sequence, lists), False
-    ranked, nearest = encode_walks(sequence, lists, WALK_VERSION, [None, points])
+        return (encode_walk(sequence, lists, version=WALK_VERSION) if ranked is None else ranked), False
+    if ranked is None:
+        ranked, nearest = encode_walks(sequence, lists, WALK_VERSION, [None, points])
+    else:
+        nearest = encode_walks(sequence, lists, WALK_VERSION, [points])[0]
     return (nearest, True) if nearest is not None and len(nearest) < len(ranked) else (ranked, False)
-
-
-def _ranked_walk(sequence: np.ndarray, lists) -> bytes:
-    return encode_walk(sequence, lists, version=WALK_VERSION)
 
 
 def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:
@@ -487,15 +487,14 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
     if face_count:
         lists = face_neighbours(canonical_faces)
         points = None if canonical_positions is None else face_points(canonical_faces, canonical_positions)
-        walk = nearest = None
+        ranked = None
         if beat is not None and points is not None:
             # Nearest jumps have taken 0-18% off the shared animations' face walks: not tried when
             # only one taking off half the rank-jump walk would make this section the shorter.
-            ranked = _ranked_walk(face_perm, lists)
+            ranked = encode_walk(face_perm, lists, version=WALK_VERSION)
             if _ORDER_HEADER.size + len(vertex_part) + len(rotation_part) + len(ranked) // 2 > beat:
-                walk, nearest = ranked, False
-        if walk is None:
-            walk, nearest = _shorter_walk(face_perm, lists, points)
+                points = None
+        walk, nearest = _shorter_walk(face_perm, lists, points, ranked)
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
     section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part

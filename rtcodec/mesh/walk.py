@@ -166,19 +166,22 @@ class _Nearest:
             dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
             return (dx * dx + dy * dy) + dz * dz
 
-    def _scan(self, anchor: int) -> tuple[np.ndarray, np.ndarray]:
-        """Every unplaced id, increasing, and its ``d``."""
-        if len(self._ids) > self.left + max(64, self.left // 4):
+    def _scan(self, anchor: int, compact: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Every unplaced id, increasing, and its ``d``; ``compact``: first drop the placed ones
+        from the arrays scanned when they are many."""
+        if compact and len(self._ids) > self.left + max(64, self.left // 4):
             keep = self.unplaced[self._ids]
             self._ids, self._columns = self._ids[keep], self._columns[:, keep]
         d = self._from_columns(anchor, self._columns)
         keep = self.unplaced[self._ids]
         return self._ids[keep], d[keep]
 
-    def _ball(self, anchor: int, radius: float) -> np.ndarray:
+    def _ball(self, anchor: int, radius: float, rebuild: bool = True) -> np.ndarray:
         """The unplaced ids within ``radius`` of the anchor by the tree's distance (a superset of
-        those with ``d < radius**2 (1 - margin)``), after (re)building the tree if it is stale."""
-        if self._tree is None or self._tree_size - self.left > max(self.REBUILD_COUNT, self._tree_size // 16):
+        those with ``d < radius**2 (1 - margin)``; the tree holds every unplaced item, however
+        stale); ``rebuild``: first (re)build the tree if it is stale."""
+        if rebuild and (self._tree is None
+                        or self._tree_size - self.left > max(self.REBUILD_COUNT, self._tree_size // 16)):
             ids, _ = self._scan(anchor)
             self._tree_ids, self._tree_size = ids, len(ids)
             self._tree = cKDTree(self.points[ids], balanced_tree=False, compact_nodes=False)
@@ -195,11 +198,9 @@ class _Nearest:
         target_d = float(self._squared(anchor, np.array([target]))[0])
         radius = math.sqrt(target_d) * (1 + self._MARGIN) + 1e-300
         if self._tree is None or self._scans(0) or not math.isfinite(radius) or radius > self._diameter:
-            keep = self.unplaced[self._ids]
-            ids, d = self._ids[keep], self._from_columns(anchor, self._columns[:, keep])
-        else:  # the tree holds every unplaced item, however stale
-            ids = self._tree_ids[self._tree.query_ball_point(self.points[anchor], radius, return_sorted=False)]
-            ids = ids[self.unplaced[ids]]
+            ids, d = self._scan(anchor, compact=False)
+        else:
+            ids = self._ball(anchor, radius, rebuild=False)
             d = self._squared(anchor, ids)
         return int(np.count_nonzero((d < target_d) | ((d == target_d) & (ids < target))))
 
@@ -500,8 +501,8 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
             else:
                 z = dec.decode_small_uint(models.jump[jump_ctx])
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
-                delta = (z >> 1) ^ -(z & 1)
                 previous = sequence[u - 1] if u else 0
+                delta = (z >> 1) ^ -(z & 1)
                 if nearest is not None:
                     if z >= nearest.left:
                         raise corrupt(f"walk jumps to nearest {z} of the {nearest.left} items not placed", u)

@@ -22,3 +22,15 @@ def test_unwrap_keeps_each_piece_continuous_across_pi():
         steps = np.linalg.norm(np.diff(out[offsets[piece] : offsets[piece + 1]], axis=0), axis=1)
         assert steps.max() < 0.5 + 1e-9
     assert np.abs(np.diff(folded[: offsets[1]], axis=0)).max() > 5  # the folded vectors did jump
+
+
+def test_a_numpy_float32_tolerance_is_taken_as_its_float64_value_without_warnings():
+    import warnings
+
+    from rtcodec.rt.quantize import split_budget
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # float32 against MAX_TOL overflowed in the cast
+        budget = split_budget(np.float32(0.1), "max", 1.0)
+    assert budget == split_budget(float(np.float32(0.1)), "max", 1.0)
+    assert type(budget.tol) is float

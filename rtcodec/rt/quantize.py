@@ -102,6 +102,7 @@ def split_budget(
         raise InvalidArgumentError(describe("tol must be a finite number >= 0", found=tol))
     if metric not in ("max", "l2"):
         raise InvalidArgumentError(describe("unknown metric", expected="'max' or 'l2'", found=metric))
+    tol = float(tol)  # a numpy float32 would be compared with MAX_TOL in float32, which overflows
     output = SQRT3 * 2.0**-23 * max(float(max_abs_coordinate), 1e-30)
     if tol == 0:
         return ErrorBudget(0.0, metric, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -120,7 +121,6 @@ def split_budget(
     base_step = 2.0 * base_share * tol / SQRT3 if metric == "max" else 2.0 * l2_base_share * tol
     threshold = (tol - output) if metric == "max" else transform
     small_step = small_step_share * 2.0 * threshold / SQRT3
-    tol = float(tol)
     return ErrorBudget(tol, metric, output, transform, fit, base_step, threshold, small_step)
 
 

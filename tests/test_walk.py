@@ -344,6 +344,7 @@ def nearest_search(request, monkeypatch):
 
     if request.param == "tree":
         monkeypatch.setattr(walk._Nearest, "SCAN_COUNT", 0)
+        monkeypatch.setattr(walk._Nearest, "SCAN_SHARE", 1)  # the tree for every index but the last
         monkeypatch.setattr(walk._Nearest, "REBUILD_COUNT", 3)
     return request.param
 
@@ -362,6 +363,19 @@ def test_any_permutation_round_trips_with_nearest_jumps(nearest_search, n, seed,
                                   sequence)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 400), st.integers(0, 2**32 - 1))
+def test_a_jump_target_is_the_index_th_by_distance_then_id_sorted_or_partitioned(count, seed):
+    from rtcodec.mesh import walk
+
+    rng = np.random.default_rng(seed)
+    d = rng.integers(0, 4, size=count).astype(np.float64)  # many ties: the id decides
+    ids = rng.permutation(3 * count)[:count]
+    index = int(rng.integers(0, count))
+    expected = sorted(zip(d.tolist(), ids.tolist()))[index][1]
+    assert walk._select_by_distance_then_id(ids, d, index) == expected  # sorted up to _SORT_COUNT (128), else partitioned
+
+
 def test_nearest_jumps_search_the_same_either_way(monkeypatch):
     # the tree's candidates decide nothing: the scan and the tree give the same stream and sequence
     from rtcodec.mesh import walk
@@ -371,6 +385,7 @@ def test_nearest_jumps_search_the_same_either_way(monkeypatch):
     order = _breadth_first_over(lists, len(points), seed=9)
     scanned = encode_walk(order, lists, version=2, points=points)
     monkeypatch.setattr(walk._Nearest, "SCAN_COUNT", 0)
+    monkeypatch.setattr(walk._Nearest, "SCAN_SHARE", 1)
     monkeypatch.setattr(walk._Nearest, "REBUILD_COUNT", 5)
     assert encode_walk(order, lists, version=2, points=points) == scanned
     np.testing.assert_array_equal(decode_walk(scanned, lists, len(points), field="walk", offset=0, version=2,
@@ -424,6 +439,7 @@ def test_the_encoder_spends_the_search_budget_exactly_as_the_decoder_does(monkey
 
     monkeypatch.setattr(walk._Nearest, "__init__", recording_init)
     monkeypatch.setattr(walk._Nearest, "SCAN_COUNT", 64)  # the tree's ball searches too
+    monkeypatch.setattr(walk._Nearest, "SCAN_SHARE", 8)
     monkeypatch.setattr(walk._Nearest, "needs_counting", lambda self: True)
     data = encode_walk(order, lists, version=2, points=points)
     decode_walk(data, lists, len(points), field="walk", offset=0, version=2, points=points)

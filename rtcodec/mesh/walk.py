@@ -47,6 +47,8 @@ BACK_COUNT = 32
 """Back symbols 0..31 name the item placed k = 2..33 steps before; symbol 32 is a jump."""
 _JUMP_CONTEXTS = 20
 WALK_VERSIONS = (1, 2)
+_SORT_COUNT = 128
+"""Up to this many candidates a jump's target is found by sorting them (faster than partitioning)."""
 
 
 Lists = tuple[array, array]
@@ -102,7 +104,10 @@ def face_points(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
 
 
 def _select_by_distance_then_id(ids: np.ndarray, d: np.ndarray, index: int) -> int:
-    """``ids[i]`` at ``index`` in ``(d, id)`` order (ids distinct), in O(len) without a sort."""
+    """``ids[i]`` at ``index`` in ``(d, id)`` order (ids distinct): sorted when short (one numpy
+    call), else in O(len) without a sort."""
+    if len(d) <= _SORT_COUNT:
+        return int(ids[np.lexsort((ids, d))[index]])
     value = np.partition(d, index)[index]
     before = int(np.count_nonzero(d < value))
     return int(np.sort(ids[d == value])[index - before])
@@ -112,8 +117,9 @@ class _Nearest:
     """Nearest jumps (spec 9.4): the items not yet placed ordered by ``(d, id)``, ``d`` the squared
     distance ``(dx dx + dy dy) + dz dz`` (float64) from the anchor's point.
 
-    With at most :data:`SCAN_COUNT` items unplaced, or an index that is a large share of them,
-    every unplaced item is scanned. Otherwise a k-d tree over the items unplaced when it was built
+    With at most :data:`SCAN_COUNT` items unplaced, or an index of at least a :data:`SCAN_SHARE`-th
+    of them (a ball holding that many costs more than one numpy pass over all), every unplaced item
+    is scanned. Otherwise a k-d tree over the items unplaced when it was built
     (rebuilt once :data:`REBUILD_COUNT` of them, or a sixteenth, are placed: the walk places items
     around the anchor, which the tree would have to step over) finds those within a radius, and
     every order is still decided by ``d`` as the spec computes it. The ball holds every item with
@@ -122,6 +128,7 @@ class _Nearest:
     """
 
     SCAN_COUNT = 1024
+    SCAN_SHARE = 64
     REBUILD_COUNT = 256
     BALL_TRIES = 24
     BUDGET_PER_ITEM = 4096
@@ -162,9 +169,12 @@ class _Nearest:
 
     def _from_columns(self, anchor: int, columns: np.ndarray) -> np.ndarray:
         x, y, z = self.points[anchor]
-        with np.errstate(over="ignore"):  # d may overflow to inf, as the spec's arithmetic does
-            dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
-            return (dx * dx + dy * dy) + dz * dz
+        if self._scan_only:  # coordinates this large may overflow d to inf, as the spec's arithmetic does
+            with np.errstate(over="ignore"):
+                dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
+                return (dx * dx + dy * dy) + dz * dz
+        dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
+        return (dx * dx + dy * dy) + dz * dz
 
     def _scan(self, anchor: int, compact: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Every unplaced id, increasing, and its ``d``; ``compact``: first drop the placed ones
@@ -189,7 +199,7 @@ class _Nearest:
         return ids[self.unplaced[ids]]
 
     def _scans(self, index: int) -> bool:
-        return self._scan_only or self.left <= self.SCAN_COUNT or 8 * (index + 1) >= self.left
+        return self._scan_only or self.left <= self.SCAN_COUNT or self.SCAN_SHARE * (index + 1) >= self.left
 
     def index(self, anchor: int, target: int) -> int:
         """How many unplaced items come before ``target`` in ``(d, id)`` order from ``anchor``.

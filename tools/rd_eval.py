@@ -372,7 +372,9 @@ def plot(name: str, animation: Animation, results: list[Measured], path: Path) -
     handles, labels = left.get_legend_handles_labels()
     figure.legend(handles, labels, fontsize=7, loc="center right")
     figure.suptitle(f"{name}: {animation.vertex_count} vertices x {animation.frame_count} frames", fontsize=9)
-    figure.tight_layout(rect=(0, 0, 0.86, 1))
+    figure.text(0.005, 0.01, "faint dots: every point measured; lines: each codec's Pareto front (left), "
+                "its points that raise the best SNR so far (right)", fontsize=7, color="0.4")
+    figure.tight_layout(rect=(0, 0.03, 0.86, 1))
     figure.savefig(path)
     plt.close(figure)
 

@@ -33,6 +33,7 @@ from rtcodec.format.constants import (
 )
 from rtcodec.format.framing import ChunkParser, build_chunk
 from rtcodec.format.limits import Limits
+from rtcodec.stream.inspect import inspect
 
 VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
 VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb"))
@@ -278,6 +279,29 @@ def test_bytes_after_the_end_chunk_are_an_error(vector, extra):
     # the reader pumps its first block at open(): small files fail there, larger ones when iterated
     with pytest.raises(CorruptDataError, match="after the end chunk"), rtcodec.open(io.BytesIO(data + extra)) as reader:
         list(reader)
+
+
+def test_an_end_chunk_with_a_header_extension_is_corrupt_data(vector):
+    # spec 4.8: END is the file's last 44 bytes, so its header_size is 28; extensions are
+    # skippable in every other chunk (this one's CRC is right, so only the size is wrong)
+    import struct
+    import zlib
+
+    data, _ = vector
+    end = data[-(CHUNK_HEADER_SIZE + 16):]
+    header, extension, body = bytearray(end[:CHUNK_HEADER_SIZE]), bytes(4), end[CHUNK_HEADER_SIZE:]
+    struct.pack_into("<H", header, 4, CHUNK_HEADER_SIZE + len(extension))
+    struct.pack_into("<I", header, 24, zlib.crc32(bytes(header[:24]) + extension + body))
+    stream = data[:-len(end)] + bytes(header) + extension + body
+    with pytest.raises(CorruptDataError, match="END chunk header_size"):
+        rtcodec.decode(stream)
+    decoder = rtcodec.Decoder()
+    decoder.feed(stream)
+    with pytest.raises(CorruptDataError, match="END chunk header_size"):
+        list(decoder)
+        decoder.close()
+    with pytest.raises(CorruptDataError, match="END chunk header_size"):
+        inspect(stream)
 
 
 class ShortReads(io.RawIOBase):

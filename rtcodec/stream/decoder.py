@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import CorruptDataError, InvalidArgumentError, TruncatedError, UnsupportedVersionError, describe
 from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader
 from ..format.constants import (
+    CHUNK_HEADER_SIZE,
     MESH_CODEC_RAW,
     TAG_END,
     TAG_FIDX,
@@ -217,6 +218,9 @@ class Decoder:
             self._close_window(chunk)
             return
         if tag == TAG_END:
+            if chunk.header.header_size != CHUNK_HEADER_SIZE:  # spec 4.8: END is the file's last 44 bytes
+                raise CorruptDataError(describe("END chunk header_size", expected=CHUNK_HEADER_SIZE, found=chunk.header.header_size,
+                                                chunk="END ", field="header_size", offset=chunk.header.offset))
             if self._label is not None:
                 raise TruncatedError(describe("stream ended inside a window", expected="'RTTB' or 'RTTC', and 'SMAL'", found="'END '", chunk="END ", offset=chunk.header.offset))
             end = EndRecord.from_payload(chunk.data())

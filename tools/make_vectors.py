@@ -226,6 +226,63 @@ def scattered_squares(side: int, frame_count: int, seed: int) -> rtcodec.Animati
     return rtcodec.Animation(np.stack(frames).astype(np.float32), faces.astype(np.int32), fps=30.0)
 
 
+def spinning_triangles(count: int, frame_count: int) -> rtcodec.Animation:
+    """``count`` separate triangles, each turning about its centre at its own speed: one piece each,
+    so with 128 or more pieces the writer's RTTC blocks are 16 frames long (``ceil(2048 / P)``,
+    at least 16) and a longer window has several (spec 4.5), its linear keys reaching into the next."""
+    triangle = np.array([[0, 0, 0], [0.8, 0, 0], [0, 0.8, 0.0]])
+    centres = np.array([[3.0 * (k % 12), 3.0 * (k // 12), 0] for k in range(count)])
+    base = (centres[:, None] + triangle[None]).reshape(-1, 3)
+    frames = []
+    for f in range(frame_count):
+        frame = base.copy()
+        for k in range(count):
+            corners = slice(3 * k, 3 * k + 3)
+            centre = base[corners].mean(axis=0)
+            frame[corners] = (base[corners] - centre) @ _rotation_z((0.02 + 0.004 * k) * f).T + centre
+        frames.append(frame)
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.arange(3 * count, dtype=np.int32).reshape(count, 3), fps=30.0)
+
+
+def awkward_mesh(frame_count: int) -> rtcodec.Animation:
+    """What the valence coder's rarer paths need, in four rigid parts turning at their own speeds: a
+    torus (a handle: the conquest's MERGE, and a SPLIT), a fan of 20 triangles (its centre of valence
+    20 an escaped ADD starting a component, its rim a boundary closed by a dummy), two square
+    pyramids joined at their apex (a non-manifold vertex, coded as a copy), a vertex in no face (an
+    extra welded vertex) and a degenerate face (the remainder list): spec base-mesh.md 4-6."""
+    nu, nv = 8, 5
+    u, v = (g.ravel() for g in np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij"))
+    a, b = 2 * np.pi * u / nu, 2 * np.pi * v / nv
+    torus = np.stack([(1 + 0.35 * np.cos(b)) * np.cos(a), (1 + 0.35 * np.cos(b)) * np.sin(a), 0.35 * np.sin(b)], axis=1)
+    at = lambda i, j: (i % nu) * nv + (j % nv)  # noqa: E731
+    torus_faces = [f for i in range(nu) for j in range(nv)
+                   for f in ([at(i, j), at(i + 1, j), at(i + 1, j + 1)], [at(i, j), at(i + 1, j + 1), at(i, j + 1)])]
+    rim = 2 * np.pi * np.arange(20) / 20
+    fan = np.concatenate([[[0, 0, 0.1]], np.stack([np.cos(rim), np.sin(rim), np.zeros(20)], axis=1)])
+    fan_faces = [[0, 1 + k, 1 + (k + 1) % 20] for k in range(20)]
+    square = np.array([[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0.0]]) * 0.6
+    pyramids = np.concatenate([[[0, 0, 0.0]], square + [0, 0, 0.8], square - [0, 0, 0.8]])
+    pyramid_faces = [[0, 1 + k, 1 + (k + 1) % 4] for k in range(4)] + [[0, 5 + (k + 1) % 4, 5 + k] for k in range(4)]
+    parts = [(torus, torus_faces), (fan, fan_faces), (pyramids, pyramid_faces), (np.array([[0, 3.0, 0]]), [])]
+    base, faces, owner, offset = [], [], [], 0
+    for k, (points, part_faces) in enumerate(parts):
+        base.append(points + [4.0 * k, 0, 0])
+        faces += [[offset + i for i in face] for face in part_faces]
+        owner += [k] * len(points)
+        offset += len(points)
+    base, owner = np.concatenate(base), np.array(owner)
+    faces.append([0, 0, 1])
+    frames = []
+    for f in range(frame_count):
+        frame = base.copy()
+        for k in range(len(parts)):
+            part = owner == k
+            centre = base[part].mean(axis=0)
+            frame[part] = (base[part] - centre) @ _rotation_z((0.05 + 0.03 * k) * f).T + centre + [0, 0.02 * f * k, 0]
+        frames.append(frame)
+    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.array(faces, dtype=np.int32), fps=30.0)
+
+
 def reversed_faces(animation: rtcodec.Animation) -> rtcodec.Animation:
     """The same animation with its face list in reverse order."""
     return rtcodec.Animation(animation.vertices, animation.faces[::-1].copy(), fps=animation.fps)
@@ -289,6 +346,20 @@ def vectors() -> list[Vector]:
                "jumps named by distance (base-mesh version 4, flags keep_order | canonical_faces | nearest_vertices; spec base-mesh.md 9.4)",
                scattered_squares(4, 4, seed=1), 0.01, {"mesh_codec": "valence", "order": "vertices"},
                expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 21}),
+        Vector("valence-awkward", "the valence coder's rarer paths (spec base-mesh.md 4-6): a torus (MERGE, SPLIT), a 20-triangle fan (a component "
+               "starting with an escaped ADD, a dummy), two pyramids sharing their apex (a copy), a vertex in no face (an extra welded vertex), "
+               "a degenerate face (the remainder), in the input's face order (base-mesh version 4); HEAD recommends sigma 1, tau 1 (set by the writer), "
+               "so smoothed_vertices average over rings that meet these (spec 6)",
+               awkward_mesh(6), 0.01, {"mesh_codec": "valence", "smoothing": (1, 1)},
+               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 41, ("HEAD", "sigma"): 1, ("HEAD", "tau"): 1}),
+        Vector("valence-awkward-lossless", "the same at tol 0: the base mesh's coordinates coded losslessly (flag lossless, spec base-mesh.md 7), "
+               "every vertex small (SMAL coding 1)",
+               awkward_mesh(6), 0.0, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
+        Vector("rttc-blocks", "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame blocks, "
+               "two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next key lies in the next block",
+               spinning_triangles(130, 17), 0.01, raw,
+               expect={("LABL|LABM", "piece_count"): 130, ("RTTC", "block_frame_count"): 16, ("RTTC", "key_interpolation"): 1}),
         Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
                expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
         Vector("blended-skin-graph", "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
@@ -517,6 +588,13 @@ the 1.4 writer did (SMAL coding 2 where the 1.5 writer codes 3), `v1.5/` as the 
 in base-mesh version 2's copy counts and per-corner copies, where the 1.6 writer writes version 3),
 `v1.6/` as the 1.6 writer did (walks with rank jumps only, where the 1.7 writer may write base-mesh
 version 4's nearest jumps), all frozen.
+
+A decoder written from spec/ alone (2026-12-22, Python and numpy, its authors reading no rtcodec
+code) decodes every vector here and in the frozen folders to these outputs bit for bit, smoothed
+and not; `valence-awkward`, `valence-awkward-lossless` and `rttc-blocks` were added then for the
+paths no vector took before (the conquest's SPLIT and MERGE, an escaped ADD starting a component,
+copies, the remainder, an extra welded vertex, lossless base-mesh coordinates, RTTC tables of
+several blocks).
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

@@ -31,7 +31,7 @@ import numpy as np
 
 import rtcodec
 from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE, SMALL_CODING_GRAPH, SMALL_CODING_SECTIONS
-from rtcodec.format.framing import ChunkParser
+from rtcodec.format.framing import ChunkParser, build_chunk
 from rtcodec.metrics import e2_error
 
 VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
@@ -244,6 +244,35 @@ def spinning_triangles(count: int, frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.arange(3 * count, dtype=np.int32).reshape(count, 3), fps=30.0)
 
 
+def noisy_flat_sheet(side: int, seed: int) -> rtcodec.Animation:
+    """A ``side`` x ``side`` sheet with seeded noise in z, one frame: at tol 0 its coordinates are
+    coded losslessly, with residuals wider than 16 bits (raw(n) with n > 16, spec base-mesh.md 3)."""
+    grid, faces = _sheet(side)
+    grid = grid + np.outer(np.random.default_rng(seed).normal(0, 0.05, size=len(grid)), [0, 0, 1.0])
+    return rtcodec.Animation(grid[None].astype(np.float32), faces.astype(np.int32), fps=30.0)
+
+
+def with_extensions(data: bytes) -> bytes:
+    """``data`` (one window, no FIDX) with a 4-byte header extension on its MESH chunk (inside the
+    CRC) and an unknown ancillary chunk ``XTRA`` right after MESH: readers skip both (spec 3)."""
+    parser = ChunkParser()
+    parser.feed(data)
+    out = [data[:FILE_HEADER_SIZE]]
+    while (chunk := parser.next_chunk()) is not None:
+        header = chunk.header
+        stored = data[header.offset + header.header_size:header.offset + header.total_size]
+        if chunk.tag != b"MESH":
+            out.append(data[header.offset:header.offset + header.total_size])
+            continue
+        extension = b"ext!"
+        head = bytearray(data[header.offset:header.offset + CHUNK_HEADER_SIZE])
+        struct.pack_into("<H", head, 4, CHUNK_HEADER_SIZE + len(extension))
+        struct.pack_into("<I", head, 24, zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(bytes(head[:24])))))
+        out += [bytes(head), extension, stored, build_chunk(b"XTRA", b"an ancillary chunk no reader knows", critical=False, zstd_level=None)]
+    parser.finish()
+    return b"".join(out)
+
+
 def awkward_mesh(frame_count: int) -> rtcodec.Animation:
     """What the valence coder's rarer paths need, in four rigid parts turning at their own speeds: a
     torus (a handle: the conquest's MERGE, and a SPLIT), a fan of 20 triangles (its centre of valence
@@ -305,6 +334,7 @@ class Vector:
     options: dict = field(default_factory=dict)
     streamed: bool = False  # encode with frame_count unknown (HEAD frame_count = 0xFFFFFFFF)
     expect: dict = field(default_factory=dict)  # (tag, field) -> value every such chunk must hold
+    rewrite: object = None  # bytes -> bytes applied to the encoded stream (a stream the writer would not write)
 
     @property
     def metric(self) -> str:
@@ -356,6 +386,18 @@ def vectors() -> list[Vector]:
                "every vertex small (SMAL coding 1)",
                awkward_mesh(6), 0.0, {"mesh_codec": "valence"},
                expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
+        Vector("valence-sheet-lossless", "a 12 x 12 sheet with seeded noise, one frame, tol 0: lossless base-mesh coordinates with "
+               "residuals wider than 16 bits (raw(n), n > 16: spec base-mesh.md 3)",
+               noisy_flat_sheet(12, seed=5), 0.0, {"mesh_codec": "valence"},
+               expect={("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
+        Vector("valence-canonical", "order='canonical': the base mesh without its vertex or face order (no keep_order flag), "
+               "HEAD vertex_order 1: vertices and faces come out in the coder's order",
+               two_bodies(5), 0.01, {"mesh_codec": "valence", "order": "canonical"},
+               expect={("HEAD", "vertex_order"): 1, ("MESH", "mesh_flags"): 0}),
+        Vector("container-extensions", "two-bodies-rigid's stream with a 4-byte header extension on its MESH chunk and an unknown "
+               "ancillary chunk XTRA after it (written by tools/make_vectors.py, not by the encoder): a reader skips both (spec 3)",
+               two_bodies(10), 0.01, raw, rewrite=with_extensions,
+               expect={("LABL|LABM", "piece_count"): 2}),
         Vector("rttc-blocks", "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame blocks, "
                "two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next key lies in the next block",
                spinning_triangles(130, 17), 0.01, raw,
@@ -377,6 +419,8 @@ def vectors() -> list[Vector]:
 
 
 def encode_vector(vector: Vector) -> bytes:
+    if vector.rewrite is not None:
+        return vector.rewrite(rtcodec.encode(vector.animation, tol=vector.tol, **vector.options))
     if not vector.streamed:
         return rtcodec.encode(vector.animation, tol=vector.tol, **vector.options)
     animation = vector.animation
@@ -443,8 +487,20 @@ def sorted_triangles(faces: np.ndarray) -> list[tuple[int, int, int]]:
     return sorted(rows)
 
 
-def check_tolerance(vector: Vector, decoded: np.ndarray) -> float:
+def canonical_permutation(vector: Vector, decoded: rtcodec.Animation) -> np.ndarray:
+    """Input vertex of each decoded vertex of an ``order="canonical"`` vector (its vertices in the
+    coder's order), matched through the base frame: the vectors' vertices are distinct there."""
+    source = vector.animation.vertices[0].astype(np.float64)
+    permutation = np.array([int(np.argmin(np.abs(source - v).sum(axis=1))) for v in decoded.vertices[0].astype(np.float64)])
+    if sorted(permutation.tolist()) != list(range(len(source))):
+        raise SystemExit(f"{vector.name}: decoded vertices do not match the input's one to one")
+    return permutation
+
+
+def check_tolerance(vector: Vector, decoded: np.ndarray, permutation: np.ndarray | None = None) -> float:
     source = vector.animation.vertices.astype(np.float64)
+    if permutation is not None:
+        source = source[:, permutation]
     if vector.metric == "max":
         error = float(np.linalg.norm(decoded.astype(np.float64) - source, axis=2).max())
     else:
@@ -591,10 +647,11 @@ version 4's nearest jumps), all frozen.
 
 A decoder written from spec/ alone (2026-12-22, Python and numpy, its authors reading no rtcodec
 code) decodes every vector here and in the frozen folders to these outputs bit for bit, smoothed
-and not; `valence-awkward`, `valence-awkward-lossless` and `rttc-blocks` were added then for the
-paths no vector took before (the conquest's SPLIT and MERGE, an escaped ADD starting a component,
+and not; `valence-awkward`, `valence-awkward-lossless` `rttc-blocks`, `valence-sheet-lossless`,
+`valence-canonical` and `container-extensions` were added then for the paths no vector took before (the conquest's SPLIT and MERGE, an escaped ADD starting a component,
 copies, the remainder, an extra welded vertex, lossless base-mesh coordinates, RTTC tables of
-several blocks).
+several blocks, raw values over 16 bits, the canonical order, header extensions and unknown
+chunks; no vector is long enough to rescale a model, which the shared animations do).
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|
@@ -610,11 +667,13 @@ def build_all() -> dict[str, bytes]:
             raise SystemExit(f"{vector.name}: two encodings in one run differ (encoder not deterministic)")
         plain = decode_all_ways(data, smooth=False)
         smoothed = decode_all_ways(data, smooth=True)
-        error = check_tolerance(vector, plain.vertices)
+        permutation = canonical_permutation(vector, plain) if vector.options.get("order") == "canonical" else None
+        error = check_tolerance(vector, plain.vertices, permutation)
         check_structure(vector, data)
         if not np.array_equal(plain.faces, vector.animation.faces) and vector.options.get("order", "input") == "input":
             raise SystemExit(f"{vector.name}: the faces changed although their order was to be kept")
-        if sorted_triangles(plain.faces) != sorted_triangles(vector.animation.faces):
+        faces = plain.faces if permutation is None else permutation[plain.faces]
+        if sorted_triangles(faces) != sorted_triangles(vector.animation.faces):
             raise SystemExit(f"{vector.name}: decoded triangles differ from the input's")
         files[f"{vector.name}.rtb"] = data
         files[f"{vector.name}.npz"] = npz_bytes(

@@ -22,6 +22,7 @@ import zstandard
 from ..errors import CorruptDataError, InvalidArgumentError, UnsupportedVersionError, describe
 from .constants import (
     BLEND_STEPS,
+    CHUNK_HEADER_SIZE,
     CODEC_RAW,
     CODEC_ZSTD,
     KEYS_HELD,
@@ -1074,3 +1075,12 @@ class EndRecord:
         raw = _parse_fixed(_END, data, "END ")
         _exact_length(data, _END.sizeof(), "END ")
         return cls(raw.frame_count, raw.window_count, raw.frame_index_offset)
+
+    @classmethod
+    def from_chunk(cls, chunk: Chunk) -> "EndRecord":
+        """:meth:`from_payload` of an END chunk, whose header_size must be 28 (spec 4.8: END is the
+        file's last 44 bytes, where a seeking reader looks for it)."""
+        if chunk.header.header_size != CHUNK_HEADER_SIZE:
+            raise CorruptDataError(describe("END chunk header_size", expected=CHUNK_HEADER_SIZE, found=chunk.header.header_size,
+                                            chunk="END ", field="header_size", offset=chunk.header.offset))
+        return cls.from_payload(chunk.data())

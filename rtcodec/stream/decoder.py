@@ -25,7 +25,6 @@ import numpy as np
 from ..errors import CorruptDataError, InvalidArgumentError, TruncatedError, UnsupportedVersionError, describe
 from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader
 from ..format.constants import (
-    CHUNK_HEADER_SIZE,
     MESH_CODEC_RAW,
     TAG_END,
     TAG_FIDX,
@@ -218,12 +217,9 @@ class Decoder:
             self._close_window(chunk)
             return
         if tag == TAG_END:
-            if chunk.header.header_size != CHUNK_HEADER_SIZE:  # spec 4.8: END is the file's last 44 bytes
-                raise CorruptDataError(describe("END chunk header_size", expected=CHUNK_HEADER_SIZE, found=chunk.header.header_size,
-                                                chunk="END ", field="header_size", offset=chunk.header.offset))
             if self._label is not None:
                 raise TruncatedError(describe("stream ended inside a window", expected="'RTTB' or 'RTTC', and 'SMAL'", found="'END '", chunk="END ", offset=chunk.header.offset))
-            end = EndRecord.from_payload(chunk.data())
+            end = EndRecord.from_chunk(chunk)
             if end.frame_count != self._next_first_frame or end.window_count != self._window_count:
                 raise CorruptDataError(
                     describe("END totals differ from the windows read", expected=f"{self._next_first_frame} frames in {self._window_count} windows", found=f"{end.frame_count} frames in {end.window_count} windows", chunk="END ", offset=chunk.header.offset)

@@ -215,7 +215,7 @@ def _parse_index(chunk: Chunk, frame_count: int, stream_size: int) -> FrameIndex
 
 
 def _parse_end(chunk: Chunk) -> EndRecord:
-    return EndRecord.from_payload(chunk.data())
+    return EndRecord.from_chunk(chunk)
 
 
 class _Walker:
@@ -359,9 +359,6 @@ class _Walker:
                 index = self._interpret(chunk, _parse_index, frame_total, self.size)
                 index_offset = offset
             elif tag == TAG_END:
-                if chunk.header.header_size != CHUNK_HEADER_SIZE:  # spec 4.8: END is the file's last 44 bytes
-                    raise CorruptDataError(describe("END chunk header_size", expected=CHUNK_HEADER_SIZE, found=chunk.header.header_size,
-                                                    field="header_size", **where))
                 end = self._interpret(chunk, _parse_end)
                 self._check_end(header, end, index, index_offset, where)
             elif chunk.header.critical:

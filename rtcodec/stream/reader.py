@@ -109,7 +109,7 @@ class Reader:
             self._end = None
             return
         end_chunk = read_chunk_at(f, end_offset, limits=self._limits, file_size=self._file_size)
-        self._end = EndRecord.from_payload(end_chunk.data())
+        self._end = EndRecord.from_chunk(end_chunk)
         if self.info.header.frame_count is not None and self._end.frame_count != self.info.header.frame_count:
             raise CorruptDataError(describe("END frame_count differs from HEAD", expected=self.info.header.frame_count, found=self._end.frame_count, chunk="END ", offset=end_offset))
         index = None

@@ -24,6 +24,7 @@ import math
 import struct
 import sys
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -334,7 +335,7 @@ class Vector:
     options: dict = field(default_factory=dict)
     streamed: bool = False  # encode with frame_count unknown (HEAD frame_count = 0xFFFFFFFF)
     expect: dict = field(default_factory=dict)  # (tag, field) -> value every such chunk must hold
-    rewrite: object = None  # bytes -> bytes applied to the encoded stream (a stream the writer would not write)
+    rewrite: Callable[[bytes], bytes] | None = None  # applied to the encoded stream (a stream the writer would not write)
 
     @property
     def metric(self) -> str:

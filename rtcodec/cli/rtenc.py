@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-fit-search", dest="fit_search", action="store_const", const=False, help="one segmentation per window, whatever the stream's size")
     parser.add_argument("--order", choices=("input", "vertices", "canonical"), default="input", help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither (smallest; decoded vertex order differs from the input)")
     parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
-    parser.add_argument("--rank-jumps", action="store_true", help="code the base mesh's order walks with rank jumps only, not nearest jumps: a few %% more bytes for the order, faster to open (the horse with its face order: 0.4 s instead of 1.2)")
+    parser.add_argument("--rank-jumps", action="store_true", help="code the base mesh's order walks with rank jumps only, not nearest jumps: a few %% more bytes for the order, faster to open (the horse with its face order: 0.4 s instead of 1.0)")
     parser.add_argument("--mesh", metavar="BASE", help="base mesh file with the faces, for .pc2 and .mdd inputs")
     parser.add_argument("--clip", metavar="NAME", help="glTF clip to bake: name or index (default: the first)")
     parser.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (overrides the input's; for glTF the bake rate)")

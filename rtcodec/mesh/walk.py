@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from array import array
+from contextlib import nullcontext
 
 import numpy as np
 
@@ -49,6 +50,7 @@ _JUMP_CONTEXTS = 20
 WALK_VERSIONS = (1, 2)
 _SORT_COUNT = 128
 """Up to this many candidates a jump's target is found by sorting them (faster than partitioning)."""
+_NO_GUARD = nullcontext()
 
 
 Lists = tuple[array, array]
@@ -169,12 +171,11 @@ class _Nearest:
 
     def _from_columns(self, anchor: int, columns: np.ndarray) -> np.ndarray:
         x, y, z = self.points[anchor]
-        if self._scan_only:  # coordinates this large may overflow d to inf, as the spec's arithmetic does
-            with np.errstate(over="ignore"):
-                dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
-                return (dx * dx + dy * dy) + dz * dz
-        dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
-        return (dx * dx + dy * dy) + dz * dz
+        # Only coordinates this large can overflow d to inf (as the spec's arithmetic does); entering
+        # np.errstate costs more than the arithmetic of a small ball, so the others go without it.
+        with np.errstate(over="ignore") if self._scan_only else _NO_GUARD:
+            dx, dy, dz = columns[0] - x, columns[1] - y, columns[2] - z
+            return (dx * dx + dy * dy) + dz * dz
 
     def _scan(self, anchor: int, compact: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Every unplaced id, increasing, and its ``d``; ``compact``: first drop the placed ones

@@ -597,7 +597,7 @@ class Encoder:
         nearest_jumps: let the valence coder's order walks name a jump's target by distance
             (spec/base-mesh.md 9.4) where that is shorter (default); ``False`` keeps rank jumps,
             a few percent more bytes for the order and a faster open (the horse with its face
-            order: 0.4 s instead of 1.2).
+            order: 0.4 s instead of 1.0).
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
         metadata: JSON-serialisable values for the META chunk, which also names the encoder and

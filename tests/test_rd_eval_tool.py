@@ -50,3 +50,16 @@ def test_the_strict_table_compares_input_order_files_with_input_order_charges(an
     rows = {row[1]: row for row in rd_eval.strict_ratio_table("bodies", animation, points)}
     assert rows[2][5] == pytest.approx(300 / (1000 + charge))
     assert rows[2][6] == "yes"
+
+
+def test_floor_and_window_room_come_from_the_point_nearest_the_kg():
+    near, far = _point("rtcodec", 1000, kg=2.2), _point("rtcodec", 5000, kg=0.5)
+    near.stats = dict(label_size=100, table_size=250, small_size=50)  # windows 400 bytes, 600 outside
+    far.stats = dict(label_size=0, table_size=4000, small_size=0)
+    peer_rate = 8.0 * 1600  # the best peer's bpvf at KG 2 in _point's units: 1,600 bytes
+    assert rd_eval.fixed_rate([far, near], "rtcodec", 2.0) / peer_rate == pytest.approx(600 / 1600)
+    room, now = rd_eval.window_room([far, near], "rtcodec", 2.0, peer_rate)
+    assert (room, now) == (pytest.approx(800 - 600), 400)  # half the peer's 1,600 minus the 600 outside
+    room, _ = rd_eval.window_room([far, near], "rtcodec", 2.0, 8.0 * 1000)
+    assert room == pytest.approx(-100)  # the base mesh alone is over half the peer's bytes
+    assert np.isnan(rd_eval.window_room([_point("rtcodec", 1000)], "rtcodec", 2.0, peer_rate)[0])  # no chunk sizes

@@ -316,15 +316,36 @@ def cheapest_table(results: list[Measured]) -> str:
     return table(["KG %", "cheapest (bpvf)", "2nd", "3rd", "4th", "5th"], rows)
 
 
+def _nearest_split(results: list[Measured], codec: str, kg: float) -> tuple[Measured, int] | None:
+    """rtcodec's point nearest ``kg`` (log scale) and the bytes of its windows (labels, transforms,
+    small vertices); None without chunk sizes."""
+    mine = [r for r in results if r.codec == codec and r.kg > 0 and "table_size" in r.stats]
+    if not mine:
+        return None
+    nearest = min(mine, key=lambda r: abs(math.log(r.kg / kg)))
+    return nearest, nearest.stats["label_size"] + nearest.stats["table_size"] + nearest.stats["small_size"]
+
+
 def fixed_rate(results: list[Measured], codec: str, kg: float) -> float:
     """bpvf of the rtcodec file outside its windows (file header, HEAD, MESH, FIDX, END: what it
     costs before any frame) at the point nearest ``kg``; nan without chunk sizes."""
-    mine = [r for r in results if r.codec == codec and r.kg > 0 and "table_size" in r.stats]
-    if not mine:
+    split = _nearest_split(results, codec, kg)
+    if split is None:
         return math.nan
-    nearest = min(mine, key=lambda r: abs(math.log(r.kg / kg)))
-    windows = nearest.stats["label_size"] + nearest.stats["table_size"] + nearest.stats["small_size"]
+    nearest, windows = split
     return (nearest.size_bytes - windows) * nearest.bpvf / nearest.size_bytes
+
+
+def window_room(results: list[Measured], codec: str, kg: float, best_peer_rate: float) -> tuple[float, float]:
+    """(room, now) in bytes at rtcodec's point nearest ``kg``: room = half the best peer's bytes
+    minus the bytes outside the windows, the most the windows may cost for ratio 0.5 (negative:
+    out of reach with the base mesh as coded); now = what they cost; nan without chunk sizes."""
+    split = _nearest_split(results, codec, kg)
+    if split is None or not best_peer_rate:
+        return math.nan, math.nan
+    nearest, windows = split
+    bytes_per_bpvf = nearest.size_bytes / nearest.bpvf
+    return best_peer_rate * bytes_per_bpvf / 2 - (nearest.size_bytes - windows), float(windows)
 
 
 def ratio_table(name: str, results: list[Measured]) -> list[list]:
@@ -332,8 +353,10 @@ def ratio_table(name: str, results: list[Measured]) -> list[list]:
     for codec, ratio_rows in kg_ratio_rows(results).items():
         for row in ratio_rows:
             floor = fixed_rate(results, codec, row.distortion) / row.best_peer_rate if row.best_peer_rate else math.nan
+            room, now = window_room(results, codec, row.distortion, row.best_peer_rate)
             rows.append([name, codec, row.distortion, row.rate, row.rate_how, row.best_peer, row.best_peer_rate,
-                         row.best_peer_how, row.ratio, ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-", floor])
+                         row.best_peer_how, row.ratio, ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-", floor,
+                         round(room) if math.isfinite(room) else room, round(now) if math.isfinite(now) else now])
     return rows
 
 
@@ -396,8 +419,12 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
                "`unreached`: finer than the codec's finest point. "
                "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk, "
                "headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
-               "above 0.5 the target cannot be met with the base mesh coded as it is."), "",
-              table(["sequence", "codec", "KG %", "bpvf", "how", "best peer", "peer bpvf", "how", "ratio", "<= 0.5", "floor"], ratio_rows)
+               "above 0.5 the target cannot be met with the base mesh coded as it is. "
+               "`window room B`: the most rtcodec's windows may cost there for ratio 0.5 (half the best peer's bytes minus "
+               "rtcodec's bytes outside its windows; negative: out of reach whatever the windows cost); "
+               "`windows B`: what they cost at that point."), "",
+              table(["sequence", "codec", "KG %", "bpvf", "how", "best peer", "peer bpvf", "how", "ratio", "<= 0.5", "floor",
+                     "window room B", "windows B"], ratio_rows)
               if ratio_rows else "rtcodec was not run (see notices).", ""]
     if strict_rows:
         lines += ["### The same with the user's face order kept", "",

@@ -1,5 +1,6 @@
 """Bad input to rtenc: each is a clear one-line error (exit 1) or a documented, tested behaviour."""
 
+import io
 import re
 from pathlib import Path
 
@@ -106,3 +107,17 @@ def test_huge_coordinates_are_fine_lossless(tmp_path):
     code = rtenc.main([str(_npz(tmp_path / "a.npz", FRAMES * 1e30, [[0, 1, 2]])), "-o", str(out), "--tol", "0", "-q"])
     assert code == 0
     np.testing.assert_array_equal(rtcodec.decode(out.read_bytes()).vertices, (FRAMES * 1e30).astype(np.float32))
+
+
+@pytest.mark.parametrize("source", [Path("walk.rtb"), "walk.rtb", io.BytesIO(b"")], ids=["Path", "str", "file"])
+def test_decode_given_a_path_or_a_file_points_to_open(source):
+    with pytest.raises(rtcodec.InvalidArgumentError, match=r"use rtcodec\.open\(\).*found (PosixPath|WindowsPath|str|BytesIO)"):
+        rtcodec.decode(source)
+
+
+def test_decode_takes_any_bytes_like_stream():
+    data = rtcodec.encode(rtcodec.Animation(np.zeros((1, 3, 3), np.float32) + np.eye(3, dtype=np.float32), np.array([[0, 1, 2]])), tol=0.01)
+    for stream in (data, bytearray(data), memoryview(data)):
+        assert rtcodec.decode(stream).vertices.shape == (1, 3, 3)
+    with pytest.raises(rtcodec.InvalidArgumentError, match="found list"):
+        rtcodec.Decoder().feed(list(data))

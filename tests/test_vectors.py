@@ -49,6 +49,7 @@ EXPECTED_NAMES = {
     "valence-sheet-lossless",
     "valence-canonical",
     "container-extensions",
+    "criticality-swapped",
     "flat-shaded-twins",
     "translation-references",
     "streamed-unknown-count",
@@ -66,7 +67,8 @@ def test_every_vector_is_present():
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
     before_1_7 = EXPECTED_NAMES - {"valence-nearest-faces", "valence-nearest-vertices",
                                    "valence-awkward", "valence-awkward-lossless", "rttc-blocks",  # these six added in session 16
-                                   "valence-sheet-lossless", "valence-canonical", "container-extensions"}
+                                   "valence-sheet-lossless", "valence-canonical", "container-extensions",
+                                   "criticality-swapped"}  # added in session 17
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
@@ -114,6 +116,21 @@ def test_a_vector_stores_translation_references():
     """spec 4.5's references have a golden file: one piece's translations refer to the other's."""
     windows = rtcodec.inspect(VECTOR_DIR / "translation-references.rtb")["windows"]
     assert [w["referenced_pieces"] for w in windows] == [1] and windows[0]["pieces"] == 2
+
+
+def test_known_tags_with_the_other_criticality_are_read_as_those_tags():
+    """spec 3: a reader SHOULD read a known tag flagged with the other criticality as that tag; the
+    vector is two-windows' stream with META and FIDX flagged critical, its second window ancillary."""
+    def criticality(path):
+        return [(c["tag"], c["critical"]) for c in rtcodec.inspect(path)["chunks"]]
+    swapped, plain = VECTOR_DIR / "criticality-swapped.rtb", VECTOR_DIR / "two-windows.rtb"
+    changed = [(a, b) for a, b in zip(criticality(swapped), criticality(plain)) if a != b]
+    assert changed == [(("META", True), ("META", False)), (("LABM", False), ("LABM", True)),
+                       (("RTTC", False), ("RTTC", True)), (("FIDX", True), ("FIDX", False))]
+    expected = rtcodec.decode(plain.read_bytes())
+    assert np.array_equal(rtcodec.decode(swapped.read_bytes()).vertices, expected.vertices)
+    with rtcodec.open(swapped) as reader:  # the seeking reader trusts the critical FIDX
+        assert np.array_equal(reader.frame(6), expected.vertices[6])
 
 
 @pytest.fixture(params=VECTOR_PATHS + FROZEN_PATHS, ids=lambda p: f"{p.parent.name}/{p.stem}")

@@ -253,25 +253,58 @@ def noisy_flat_sheet(side: int, seed: int) -> rtcodec.Animation:
     return rtcodec.Animation(grid[None].astype(np.float32), faces.astype(np.int32), fps=30.0)
 
 
-def with_extensions(data: bytes) -> bytes:
-    """``data`` (one window, no FIDX) with a 4-byte header extension on its MESH chunk (inside the
-    CRC) and an unknown ancillary chunk ``XTRA`` right after MESH: readers skip both (spec 3)."""
+def _rewrite_chunks(data: bytes, rewrite: Callable[[bytes, bytes], list[bytes]]) -> bytes:
+    """``data`` with each chunk replaced by ``rewrite(header, stored)``'s byte strings (header: its
+    28 bytes as written, stored: its payload as stored)."""
     parser = ChunkParser()
     parser.feed(data)
     out = [data[:FILE_HEADER_SIZE]]
     while (chunk := parser.next_chunk()) is not None:
         header = chunk.header
-        stored = data[header.offset + header.header_size:header.offset + header.total_size]
-        if chunk.tag != b"MESH":
-            out.append(data[header.offset:header.offset + header.total_size])
-            continue
-        extension = b"ext!"
-        head = bytearray(data[header.offset:header.offset + CHUNK_HEADER_SIZE])
-        struct.pack_into("<H", head, 4, CHUNK_HEADER_SIZE + len(extension))
-        struct.pack_into("<I", head, 24, zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(bytes(head[:24])))))
-        out += [bytes(head), extension, stored, build_chunk(b"XTRA", b"an ancillary chunk no reader knows", critical=False, zstd_level=None)]
+        if header.header_size != CHUNK_HEADER_SIZE:
+            raise ValueError(f"chunk {header.name} already has a header extension")
+        head = data[header.offset:header.offset + CHUNK_HEADER_SIZE]
+        out += rewrite(head, data[header.offset + CHUNK_HEADER_SIZE:header.offset + header.total_size])
     parser.finish()
     return b"".join(out)
+
+
+def _chunk_header(head: bytes, extension: bytes, stored: bytes, flags: int | None = None) -> bytes:
+    """``head`` with ``extension`` counted in its header_size, ``flags`` (if given) and its CRC-32
+    recomputed over the first 24 header bytes, the extension and the payload (spec 3)."""
+    head = bytearray(head)
+    struct.pack_into("<H", head, 4, CHUNK_HEADER_SIZE + len(extension))
+    if flags is not None:
+        head[6] = flags
+    struct.pack_into("<I", head, 24, zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(bytes(head[:24])))))
+    return bytes(head) + extension
+
+
+def with_extensions(data: bytes) -> bytes:
+    """``data`` (one window, no FIDX) with a 4-byte header extension on its MESH chunk (inside the
+    CRC) and an unknown ancillary chunk ``XTRA`` right after MESH: readers skip both (spec 3)."""
+    def rewrite(head: bytes, stored: bytes) -> list[bytes]:
+        if head[:4] != b"MESH":
+            return [head, stored]
+        return [_chunk_header(head, b"ext!", stored), stored,
+                build_chunk(b"XTRA", b"an ancillary chunk no reader knows", critical=False, zstd_level=None)]
+    return _rewrite_chunks(data, rewrite)
+
+
+def with_swapped_criticality(data: bytes) -> bytes:
+    """``data`` with the critical flag of its META and FIDX chunks set and that of its second
+    window's chunks cleared: known tags with the other criticality, read as those tags (spec 3)."""
+    seen = {}
+
+    def rewrite(head: bytes, stored: bytes) -> list[bytes]:
+        tag = head[:4]
+        seen[tag] = seen.get(tag, 0) + 1
+        if tag in (b"META", b"FIDX"):
+            return [_chunk_header(head, b"", stored, flags=head[6] | 1), stored]
+        if tag in (b"LABL", b"LABM", b"RTTB", b"RTTC", b"SMAL") and seen[tag] == 2:
+            return [_chunk_header(head, b"", stored, flags=head[6] & ~1), stored]
+        return [head, stored]
+    return _rewrite_chunks(data, rewrite)
 
 
 def awkward_mesh(frame_count: int) -> rtcodec.Animation:
@@ -399,6 +432,11 @@ def vectors() -> list[Vector]:
                "ancillary chunk XTRA after it (written by tools/make_vectors.py, not by the encoder): a reader skips both (spec 3)",
                two_bodies(10), 0.01, raw, rewrite=with_extensions,
                expect={("LABL|LABM", "piece_count"): 2}),
+        Vector("criticality-swapped", "two-windows' stream with its META and FIDX chunks flagged critical and its second window's "
+               "label and RTTC chunks flagged ancillary (written by tools/make_vectors.py, not by the encoder): known tags with the "
+               "other criticality, which a reader SHOULD read as those tags (spec 3); decodes as two-windows",
+               two_bodies(8), 0.01, dict(raw, window=4, metadata={"name": "2w"}), rewrite=with_swapped_criticality,
+               expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
         Vector("rttc-blocks", "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame blocks, "
                "two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next key lies in the next block",
                spinning_triangles(130, 17), 0.01, raw,

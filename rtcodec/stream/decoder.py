@@ -17,6 +17,7 @@ consumer that must not act on partial data should use :func:`rtcodec.decode`.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -155,8 +156,12 @@ class Decoder:
         return self._frames_out
 
     def feed(self, data: bytes) -> None:
+        """Append ``data`` (bytes, bytearray or memoryview: the stream's next bytes)."""
         if self._closed:
             raise InvalidArgumentError("feed() after close()")
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            hint = "; for a path or a binary file use rtcodec.open()" if hasattr(data, "read") or isinstance(data, (str, os.PathLike)) else ""
+            raise InvalidArgumentError(describe(f"the .rtb stream's bytes{hint}", expected="bytes, bytearray or memoryview", found=type(data).__name__))
         self._parser.feed(data)
 
     # -- chunks -----------------------------------------------------------------

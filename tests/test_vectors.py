@@ -48,6 +48,7 @@ EXPECTED_NAMES = {
     "rttc-blocks",
     "valence-sheet-lossless",
     "valence-canonical",
+    "valence-sheet-rescale",
     "container-extensions",
     "criticality-swapped",
     "flat-shaded-twins",
@@ -68,7 +69,7 @@ def test_every_vector_is_present():
     before_1_7 = EXPECTED_NAMES - {"valence-nearest-faces", "valence-nearest-vertices",
                                    "valence-awkward", "valence-awkward-lossless", "rttc-blocks",  # these six added in session 16
                                    "valence-sheet-lossless", "valence-canonical", "container-extensions",
-                                   "criticality-swapped"}  # added in session 17
+                                   "criticality-swapped", "valence-sheet-rescale"}  # these two added in session 17
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
@@ -116,6 +117,26 @@ def test_a_vector_stores_translation_references():
     """spec 4.5's references have a golden file: one piece's translations refer to the other's."""
     windows = rtcodec.inspect(VECTOR_DIR / "translation-references.rtb")["windows"]
     assert [w["referenced_pieces"] for w in windows] == [1] and windows[0]["pieces"] == 2
+
+
+def test_a_vector_rescales_range_coder_models(monkeypatch):
+    """spec base-mesh.md 3's rescaling (total > 65536: every count halved, rounded up) has a golden
+    file: decoding valence-sheet-rescale halves some model's counts."""
+    from rtcodec.mesh import rangecoder
+
+    halvings = []
+    decode = rangecoder.RangeDecoder.decode
+
+    def counting_decode(decoder, model):
+        before = model.total
+        symbol = decode(decoder, model)
+        if model.total < before:
+            halvings.append(before + rangecoder.FREQ_INCREMENT)
+        return symbol
+
+    monkeypatch.setattr(rangecoder.RangeDecoder, "decode", counting_decode)
+    rtcodec.decode((VECTOR_DIR / "valence-sheet-rescale.rtb").read_bytes())
+    assert halvings and all(total > rangecoder.FREQ_LIMIT for total in halvings)
 
 
 def test_known_tags_with_the_other_criticality_are_read_as_those_tags():

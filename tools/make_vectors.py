@@ -253,6 +253,14 @@ def noisy_flat_sheet(side: int, seed: int) -> rtcodec.Animation:
     return rtcodec.Animation(grid[None].astype(np.float32), faces.astype(np.int32), fps=30.0)
 
 
+def flat_sheet(side: int) -> rtcodec.Animation:
+    """A flat ``side`` x ``side`` grid, one frame: its valences and parallelogram residuals are so
+    regular that 53 x 53 codes in about 1 KB, yet some models code over 2,730 symbols and rescale
+    (spec base-mesh.md 3: ``total > 65536`` halves every count)."""
+    grid, faces = _sheet(side)
+    return rtcodec.Animation(grid[None].astype(np.float32), faces, fps=30.0)
+
+
 def _rewrite_chunks(data: bytes, rewrite: Callable[[bytes, bytes], list[bytes]]) -> bytes:
     """``data`` with each chunk replaced by ``rewrite(header, stored)``'s byte strings (header: its
     28 bytes as written, stored: its payload as stored)."""
@@ -424,6 +432,9 @@ def vectors() -> list[Vector]:
                "residuals wider than 16 bits (raw(n), n > 16: spec base-mesh.md 3)",
                noisy_flat_sheet(12, seed=5), 0.0, {"mesh_codec": "valence"},
                expect={("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
+        Vector("valence-sheet-rescale", "a flat 53 x 53 grid, one frame: range-coder models that code over 2,730 symbols "
+               "and so rescale, halving their counts rounded up (spec base-mesh.md 3)",
+               flat_sheet(53), 0.01, {"mesh_codec": "valence", "order": "vertices"}),
         Vector("valence-canonical", "order='canonical': the base mesh without its vertex or face order (no keep_order flag), "
                "HEAD vertex_order 1: vertices and faces come out in the coder's order",
                two_bodies(5), 0.01, {"mesh_codec": "valence", "order": "canonical"},
@@ -690,7 +701,8 @@ and not; `valence-awkward`, `valence-awkward-lossless` `rttc-blocks`, `valence-s
 `valence-canonical` and `container-extensions` were added then for the paths no vector took before (the conquest's SPLIT and MERGE, an escaped ADD starting a component,
 copies, the remainder, an extra welded vertex, lossless base-mesh coordinates, RTTC tables of
 several blocks, raw values over 16 bits, the canonical order, header extensions and unknown
-chunks; no vector is long enough to rescale a model, which the shared animations do).
+chunks), `criticality-swapped` and `valence-sheet-rescale` (known tags with the other
+criticality; range-coder models that rescale) in session 17; it decodes those too.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

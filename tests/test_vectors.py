@@ -49,6 +49,7 @@ EXPECTED_NAMES = {
     "valence-sheet-lossless",
     "valence-canonical",
     "valence-sheet-rescale",
+    "valence-face-ints",
     "container-extensions",
     "criticality-swapped",
     "flat-shaded-twins",
@@ -69,7 +70,8 @@ def test_every_vector_is_present():
     before_1_7 = EXPECTED_NAMES - {"valence-nearest-faces", "valence-nearest-vertices",
                                    "valence-awkward", "valence-awkward-lossless", "rttc-blocks",  # these six added in session 16
                                    "valence-sheet-lossless", "valence-canonical", "container-extensions",
-                                   "criticality-swapped", "valence-sheet-rescale"}  # these two added in session 17
+                                   "criticality-swapped", "valence-sheet-rescale",
+                                   "valence-face-ints"}  # these three added in session 17
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}

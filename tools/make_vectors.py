@@ -261,6 +261,14 @@ def flat_sheet(side: int) -> rtcodec.Animation:
     return rtcodec.Animation(grid[None].astype(np.float32), faces, fps=30.0)
 
 
+def shuffled_sheet(side: int, seed: int) -> rtcodec.Animation:
+    """A flat ``side`` x ``side`` grid, one frame, its faces in a seeded random order: at 5 x 5
+    (seed 1) the face part's ints are shorter than any walk of them (no face_walk flag)."""
+    grid, faces = _sheet(side)
+    faces = faces[np.random.default_rng(seed).permutation(len(faces))]
+    return rtcodec.Animation(grid[None].astype(np.float32), faces, fps=30.0)
+
+
 def _rewrite_chunks(data: bytes, rewrite: Callable[[bytes, bytes], list[bytes]]) -> bytes:
     """``data`` with each chunk replaced by ``rewrite(header, stored)``'s byte strings (header: its
     28 bytes as written, stored: its payload as stored)."""
@@ -435,6 +443,9 @@ def vectors() -> list[Vector]:
         Vector("valence-sheet-rescale", "a flat 53 x 53 grid, one frame: range-coder models that code over 2,730 symbols "
                "and so rescale, halving their counts rounded up (spec base-mesh.md 3)",
                flat_sheet(53), 0.01, {"mesh_codec": "valence", "order": "vertices"}),
+        Vector("valence-face-ints", "a flat 5 x 5 grid with its faces in a seeded random order: the input's face order as ints "
+               "(flags keep_order without face_walk: spec base-mesh.md 9 step 1, ints[F] deltas of the permutation)",
+               shuffled_sheet(5, seed=1), 0.01, {"mesh_codec": "valence"}, expect={("MESH", "mesh_flags"): 1}),
         Vector("valence-canonical", "order='canonical': the base mesh without its vertex or face order (no keep_order flag), "
                "HEAD vertex_order 1: vertices and faces come out in the coder's order",
                two_bodies(5), 0.01, {"mesh_codec": "valence", "order": "canonical"},
@@ -701,8 +712,9 @@ and not; `valence-awkward`, `valence-awkward-lossless` `rttc-blocks`, `valence-s
 `valence-canonical` and `container-extensions` were added then for the paths no vector took before (the conquest's SPLIT and MERGE, an escaped ADD starting a component,
 copies, the remainder, an extra welded vertex, lossless base-mesh coordinates, RTTC tables of
 several blocks, raw values over 16 bits, the canonical order, header extensions and unknown
-chunks), `criticality-swapped` and `valence-sheet-rescale` (known tags with the other
-criticality; range-coder models that rescale) in session 17; it decodes those too.
+chunks), `criticality-swapped`, `valence-sheet-rescale` and `valence-face-ints` (known tags
+with the other criticality; range-coder models that rescale; a face part as ints) in session 17;
+it decodes those too.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

@@ -31,7 +31,7 @@ from rtcodec.format.constants import (
     TAG_FIDX,
     TAG_HEAD,
 )
-from rtcodec.format.framing import ChunkParser, build_chunk
+from rtcodec.format.framing import ChunkParser, build_chunk, chunk_crc32
 from rtcodec.format.limits import Limits
 from rtcodec.stream.inspect import inspect
 
@@ -285,13 +285,12 @@ def test_an_end_chunk_with_a_header_extension_is_corrupt_data(vector):
     # spec 4.8: END is the file's last 44 bytes, so its header_size is 28; extensions are
     # skippable in every other chunk (this one's CRC is right, so only the size is wrong)
     import struct
-    import zlib
 
     data, _ = vector
     end = data[-(CHUNK_HEADER_SIZE + 16):]
     header, extension, body = bytearray(end[:CHUNK_HEADER_SIZE]), bytes(4), end[CHUNK_HEADER_SIZE:]
     struct.pack_into("<H", header, 4, CHUNK_HEADER_SIZE + len(extension))
-    struct.pack_into("<I", header, 24, zlib.crc32(bytes(header[:24]) + extension + body))
+    struct.pack_into("<I", header, 24, chunk_crc32(bytes(header[:24]), extension, body))
     stream = data[:-len(end)] + bytes(header) + extension + body
     with pytest.raises(CorruptDataError, match="END chunk header_size"):
         rtcodec.decode(stream)

@@ -31,8 +31,20 @@ from pathlib import Path
 import numpy as np
 
 import rtcodec
-from rtcodec.format.constants import CHUNK_HEADER_SIZE, CODEC_ZSTD, FILE_HEADER_SIZE, SMALL_CODING_GRAPH, SMALL_CODING_SECTIONS
-from rtcodec.format.framing import ChunkParser, build_chunk
+from rtcodec.format.constants import (
+    CHUNK_HEADER_SIZE,
+    CODEC_ZSTD,
+    FILE_HEADER_SIZE,
+    FLAG_CRITICAL,
+    LABEL_TAGS,
+    SMALL_CODING_GRAPH,
+    SMALL_CODING_SECTIONS,
+    TABLE_TAGS,
+    TAG_FIDX,
+    TAG_META,
+    TAG_SMAL,
+)
+from rtcodec.format.framing import ChunkParser, build_chunk, chunk_crc32
 from rtcodec.metrics import e2_error
 
 VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
@@ -245,27 +257,18 @@ def spinning_triangles(count: int, frame_count: int) -> rtcodec.Animation:
     return rtcodec.Animation(np.stack(frames).astype(np.float32), np.arange(3 * count, dtype=np.int32).reshape(count, 3), fps=30.0)
 
 
-def noisy_flat_sheet(side: int, seed: int) -> rtcodec.Animation:
-    """A ``side`` x ``side`` sheet with seeded noise in z, one frame: at tol 0 its coordinates are
-    coded losslessly, with residuals wider than 16 bits (raw(n) with n > 16, spec base-mesh.md 3)."""
+def flat_sheet(side: int, *, noise_seed: int | None = None, face_seed: int | None = None) -> rtcodec.Animation:
+    """A flat ``side`` x ``side`` grid, one frame. As it is, its valences and parallelogram residuals
+    are so regular that 53 x 53 codes in about 1 KB, yet some models code over 2,730 symbols and
+    rescale (spec base-mesh.md 3: ``total > 65536`` halves every count). ``noise_seed``: seeded noise
+    in z, so that at tol 0 its coordinates are coded losslessly with residuals wider than 16 bits
+    (raw(n) with n > 16). ``face_seed``: its faces in a seeded random order, at 5 x 5 (seed 1) as
+    ints shorter than any walk of them (no face_walk flag)."""
     grid, faces = _sheet(side)
-    grid = grid + np.outer(np.random.default_rng(seed).normal(0, 0.05, size=len(grid)), [0, 0, 1.0])
-    return rtcodec.Animation(grid[None].astype(np.float32), faces.astype(np.int32), fps=30.0)
-
-
-def flat_sheet(side: int) -> rtcodec.Animation:
-    """A flat ``side`` x ``side`` grid, one frame: its valences and parallelogram residuals are so
-    regular that 53 x 53 codes in about 1 KB, yet some models code over 2,730 symbols and rescale
-    (spec base-mesh.md 3: ``total > 65536`` halves every count)."""
-    grid, faces = _sheet(side)
-    return rtcodec.Animation(grid[None].astype(np.float32), faces, fps=30.0)
-
-
-def shuffled_sheet(side: int, seed: int) -> rtcodec.Animation:
-    """A flat ``side`` x ``side`` grid, one frame, its faces in a seeded random order: at 5 x 5
-    (seed 1) the face part's ints are shorter than any walk of them (no face_walk flag)."""
-    grid, faces = _sheet(side)
-    faces = faces[np.random.default_rng(seed).permutation(len(faces))]
+    if noise_seed is not None:
+        grid = grid + np.outer(np.random.default_rng(noise_seed).normal(0, 0.05, size=len(grid)), [0, 0, 1.0])
+    if face_seed is not None:
+        faces = faces[np.random.default_rng(face_seed).permutation(len(faces))]
     return rtcodec.Animation(grid[None].astype(np.float32), faces, fps=30.0)
 
 
@@ -292,7 +295,7 @@ def _chunk_header(head: bytes, extension: bytes, stored: bytes, flags: int | Non
     struct.pack_into("<H", head, 4, CHUNK_HEADER_SIZE + len(extension))
     if flags is not None:
         head[6] = flags
-    struct.pack_into("<I", head, 24, zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(bytes(head[:24])))))
+    struct.pack_into("<I", head, 24, chunk_crc32(bytes(head[:24]), extension, stored))
     return bytes(head) + extension
 
 
@@ -315,10 +318,10 @@ def with_swapped_criticality(data: bytes) -> bytes:
     def rewrite(head: bytes, stored: bytes) -> list[bytes]:
         tag = head[:4]
         seen[tag] = seen.get(tag, 0) + 1
-        if tag in (b"META", b"FIDX"):
-            return [_chunk_header(head, b"", stored, flags=head[6] | 1), stored]
-        if tag in (b"LABL", b"LABM", b"RTTB", b"RTTC", b"SMAL") and seen[tag] == 2:
-            return [_chunk_header(head, b"", stored, flags=head[6] & ~1), stored]
+        if tag in (TAG_META, TAG_FIDX):
+            return [_chunk_header(head, b"", stored, flags=head[6] | FLAG_CRITICAL), stored]
+        if tag in (*LABEL_TAGS, *TABLE_TAGS, TAG_SMAL) and seen[tag] == 2:
+            return [_chunk_header(head, b"", stored, flags=head[6] & ~FLAG_CRITICAL), stored]
         return [head, stored]
     return _rewrite_chunks(data, rewrite)
 
@@ -438,14 +441,14 @@ def vectors() -> list[Vector]:
                expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
         Vector("valence-sheet-lossless", "a 12 x 12 sheet with seeded noise, one frame, tol 0: lossless base-mesh coordinates with "
                "residuals wider than 16 bits (raw(n), n > 16: spec base-mesh.md 3)",
-               noisy_flat_sheet(12, seed=5), 0.0, {"mesh_codec": "valence"},
+               flat_sheet(12, noise_seed=5), 0.0, {"mesh_codec": "valence"},
                expect={("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
         Vector("valence-sheet-rescale", "a flat 53 x 53 grid, one frame: range-coder models that code over 2,730 symbols "
                "and so rescale, halving their counts rounded up (spec base-mesh.md 3)",
                flat_sheet(53), 0.01, {"mesh_codec": "valence", "order": "vertices"}),
         Vector("valence-face-ints", "a flat 5 x 5 grid with its faces in a seeded random order: the input's face order as ints "
                "(flags keep_order without face_walk: spec base-mesh.md 9 step 1, ints[F] deltas of the permutation)",
-               shuffled_sheet(5, seed=1), 0.01, {"mesh_codec": "valence"}, expect={("MESH", "mesh_flags"): 1}),
+               flat_sheet(5, face_seed=1), 0.01, {"mesh_codec": "valence"}, expect={("MESH", "mesh_flags"): 1}),
         Vector("valence-canonical", "order='canonical': the base mesh without its vertex or face order (no keep_order flag), "
                "HEAD vertex_order 1: vertices and faces come out in the coder's order",
                two_bodies(5), 0.01, {"mesh_codec": "valence", "order": "canonical"},
@@ -480,10 +483,9 @@ def vectors() -> list[Vector]:
 
 
 def encode_vector(vector: Vector) -> bytes:
-    if vector.rewrite is not None:
-        return vector.rewrite(rtcodec.encode(vector.animation, tol=vector.tol, **vector.options))
     if not vector.streamed:
-        return rtcodec.encode(vector.animation, tol=vector.tol, **vector.options)
+        data = rtcodec.encode(vector.animation, tol=vector.tol, **vector.options)
+        return data if vector.rewrite is None else vector.rewrite(data)
     animation = vector.animation
     encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=vector.tol, fps=animation.fps, frame_count=None, **vector.options)
     parts = [encoder.push(frame) for frame in animation.vertices]

@@ -58,6 +58,7 @@ __all__ = [
     "build_file_header",
     "parse_file_header",
     "build_chunk",
+    "chunk_crc32",
     "parse_chunk",
     "parse_chunk_header",
     "read_chunk_at",
@@ -260,6 +261,12 @@ def _header_bytes(tag: bytes, header_size: int, flags: int, codec: int, payload_
     )
 
 
+def chunk_crc32(header_prefix: bytes, extension: bytes, stored: bytes) -> int:
+    """A chunk's CRC-32: over its first 24 header bytes, its header extension, then its stored
+    payload (spec 3)."""
+    return zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(header_prefix)))
+
+
 def build_chunk(tag: bytes, payload: bytes, *, critical: bool, zstd_level: int | None = 19) -> bytes:
     """Frame ``payload`` as one chunk; zstd-compressed when that is smaller (``zstd_level=None``: raw)."""
     if len(tag) != 4:
@@ -271,8 +278,7 @@ def build_chunk(tag: bytes, payload: bytes, *, critical: bool, zstd_level: int |
         if len(packed) < len(payload):
             stored, codec = packed, CODEC_ZSTD
     header = bytearray(_header_bytes(tag, CHUNK_HEADER_SIZE, FLAG_CRITICAL if critical else 0, codec, len(stored), len(payload)))
-    crc = zlib.crc32(stored, zlib.crc32(bytes(header[:24])))
-    header[_CRC_FIELD] = crc.to_bytes(4, "little")
+    header[_CRC_FIELD] = chunk_crc32(bytes(header[:24]), b"", stored).to_bytes(4, "little")
     return bytes(header) + stored
 
 
@@ -302,7 +308,7 @@ def parse_chunk_header(data: bytes, offset: int, limits: Limits) -> ChunkHeader:
 def _check_and_decode(header: ChunkHeader, extension: bytes, stored: bytes) -> Chunk:
     where = dict(chunk=header.name, offset=header.offset)
     prefix = _header_bytes(header.tag, header.header_size, header.flags, header.codec, header.payload_size, header.decoded_size)[:24]
-    crc = zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(prefix)))
+    crc = chunk_crc32(prefix, extension, stored)
     if crc != header.crc32:
         raise ChecksumError(describe("chunk CRC-32 mismatch", expected=f"{header.crc32:#010x}", found=f"{crc:#010x}", field="crc32", **where))
     # checked after the CRC: a flipped flag bit is a checksum error, an unknown value in a valid chunk is not

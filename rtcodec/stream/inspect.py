@@ -214,10 +214,6 @@ def _parse_index(chunk: Chunk, frame_count: int, stream_size: int) -> FrameIndex
     return FrameIndex.from_payload(chunk.data(), frame_count, stream_size)
 
 
-def _parse_end(chunk: Chunk) -> EndRecord:
-    return EndRecord.from_chunk(chunk)
-
-
 class _Walker:
     """One pass over the chunks of a seekable stream starting at ``start``."""
 
@@ -359,7 +355,7 @@ class _Walker:
                 index = self._interpret(chunk, _parse_index, frame_total, self.size)
                 index_offset = offset
             elif tag == TAG_END:
-                end = self._interpret(chunk, _parse_end)
+                end = self._interpret(chunk, EndRecord.from_chunk)
                 self._check_end(header, end, index, index_offset, where)
             elif chunk.header.critical:
                 raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, **where))

@@ -1,6 +1,6 @@
 """Benchmark the base-mesh codec against Draco and zstd; prints markdown tables.
 
-    /tmp/venv/bin/python tools/bench_basemesh.py [--data DIR] [--repeat K]
+    python tools/bench_basemesh.py [--data DIR] [--repeat K]      # from the repository root
 
 Meshes: every file under DATA/static (triangulated by trimesh, ``process=False``), frame 0 of
 every DATA/anim/*/*.npz and the meshes of DATA/anim/*/*.glb (bind pose). Columns (bits are per input vertex):

@@ -2,10 +2,14 @@
 
     python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01] [--repeats 5] [--rss-runs 3]
 
-Prints a markdown table: frames/s (median of repeats) for rtcodec unsmoothed,
-smoothed (sigma 1, tau 3), random access, and DracoPy decoding each frame of
-the same animation (14-bit positions), and the ratios. Then peak RSS of a
-streaming decode in fresh processes against their baseline (medians of --rss-runs).
+Encodes the input at ``--tol`` (written to a file in the system's temporary folder) and prints the
+time to open it (header and base mesh, once per file), then a markdown table: frames/s (median of
+repeats, opening excluded) for rtcodec unsmoothed, smoothed (sigma 1, tau 3), random access, and
+DracoPy decoding each frame of the same animation (14-bit positions), and the ratios. Then the
+memory of a streaming decode in fresh processes (medians of --rss-runs): RSS after import (cold),
+after decoding a 3-vertex stream once (warm), sampled at every frame (peak), the kernel's VmHWM
+reset at warm (high water), tracemalloc's peaks while opening and reading, against the budget
+base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
     python tools/bench_features.py [--input PATH] [--tols 1 0.5 0.1 0.01]
 
 Rows, each adding one feature to the row before: held keys only, with small vertices predicted
-by one touching piece (the session-2 encoder); + linear keys where they make the window smaller
+by one touching piece (the encoder before these features); + linear keys where they make the window smaller
 (spec 4.5); + small vertices predicted within 4 edges, by one piece or a blend of two (spec 4.6).
 Features are switched off by replacing the encoder's internals in this process, so the output is
 what the encoder would write without them. Prints a markdown table of bytes.

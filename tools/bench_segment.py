@@ -11,9 +11,11 @@ mean over frames of the per-frame RMSE, are the worst window's). ``--base animat
 window against the animation's frame 0; ``--base window`` against the window's
 own first frame (as the paper's hand-cut sequences had their own base meshes).
 
-    /tmp/venv/bin/python tools/bench_segment.py
-    /tmp/venv/bin/python tools/bench_segment.py --tols 0.1 0.01 --segmenter grow --window 50 400
-    /tmp/venv/bin/python tools/bench_segment.py --segmenter grow --window 0 --codec-mode
+From the repository root:
+
+    python tools/bench_segment.py
+    python tools/bench_segment.py --tols 0.1 0.01 --segmenter grow --window 50 400
+    python tools/bench_segment.py --segmenter grow --window 0 --codec-mode
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """File size on the chicken at the paper's tolerances, beside the paper's table 1.
 
     python tools/bench_size.py [--input PATH] [--tols 1 0.5 0.1 0.01] [--windows 0 50 20] [--mesh-codec raw|valence]
+    python tools/bench_size.py --windows 173 50 auto        # the table of docs/PERFORMANCE.md
 
 ``--windows 0`` means one window for the whole animation, ``auto`` the encoder's automatic split
 (of blocks of the default window). Prints one markdown

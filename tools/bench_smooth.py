@@ -6,7 +6,7 @@ random-access frames/s (smooth_frame on --random-count frames); then the ring
 matrix build time per sigma. Target: sigma 1, tau 3 far above 1000 frames/s
 (< 0.3 ms per frame) on the chicken (3030 vertices, 400 frames).
 
-    /tmp/venv/bin/python tools/bench_smooth.py [path.npz] [--runs 5]
+    python tools/bench_smooth.py [path.npz] [--runs 5]      # from the repository root
 """
 
 from __future__ import annotations

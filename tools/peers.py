@@ -135,8 +135,8 @@ def sweep_rtcodec(animation, quick: bool, tols, *, order: str = "input", label: 
         return
     import io
 
-    # no peer stores metadata: rtcodec's META chunk (source path, glTF node notes: 100-290 bytes,
-    # a third of the morph cube's smallest file) is left out too
+    # no peer stores metadata, so rtcodec gets none either: an animation without metadata, which
+    # the encoder writes without a META chunk (the source path and glTF notes would be counted)
     animation = rtcodec.Animation(animation.vertices, animation.faces, fps=animation.fps)
     for tol in tols:
         encoder = None

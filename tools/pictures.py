@@ -1,7 +1,9 @@
 """Pictures of rtcodec at work, after the paper's figures; PNG, no display needed.
 
-    /tmp/venv/bin/python tools/pictures.py --out docs/img/            # all pictures
-    /tmp/venv/bin/python tools/pictures.py --out /tmp/p --only segments
+From the repository root, with ../shared/data/anim:
+
+    python tools/pictures.py --out docs/img/                   # all pictures
+    python tools/pictures.py --out pictures/ --only segments
 
 - ``segments_<seq>.png``: the base mesh, each rigid piece in its own colour
   (small vertices black) at several tolerances (figures 2, 6, 8), from

@@ -1,13 +1,25 @@
 """Rate-distortion evaluation of rtcodec against its peers; writes docs/RESULTS.md and plots.
 
-    /tmp/venv/bin/python tools/rd_eval.py --out docs/            # full sweep (long on 2 cores)
-    /tmp/venv/bin/python tools/rd_eval.py --quick --out /tmp/rd  # smoke run, few points
-    /tmp/venv/bin/python tools/rd_eval.py --sequences chicken,cow --peers pca,meshopt
+From the repository root, with ../shared/data/anim and the ``.[peers]`` extra:
+
+    python tools/rd_eval.py --out docs/ --json rd.json              # full sweep (about 30 min on 2 cores)
+    python tools/rd_eval.py --quick --out rd-quick/                  # smoke run, few points
+    python tools/rd_eval.py --sequences chicken,cow --peers pca,meshopt
+    python tools/rd_eval.py --from-json rd.json --out docs/          # tables and plots again, no encoding
+    python tools/rd_eval.py --from-json rd.json --rerun rtcodec --json rd2.json --out docs/
 
 Every codec runs in the same process on the same frames; every decoded result
-is measured by ``rtcodec.metrics`` (one definition for all). Writes into
-``OUT/RESULTS.md`` between the GENERATED markers (text outside them is kept),
-``OUT/img/rd_<sequence>.png`` and, with ``--json``, every point's numbers.
+is measured by ``rtcodec.metrics`` (one definition for all): KG error, SNR, max
+error, RMSE, e2 and bpvf = 8 * bytes / (vertices * frames). Peers that store no
+connectivity are charged the bytes rtcodec's mesh coder takes for the faces and
+the user's vertex order (:func:`connectivity_size`). The target table reads each
+codec's rate off its Pareto front at KG 1, 2, 5 and 10 % by log-log
+interpolation (``rtcodec.baselines.rd.rate_ratios``).
+
+Writes ``OUT/RESULTS.md`` between the GENERATED markers (text outside them is
+kept; a new file gets a title and the block), ``OUT/img/rd_<sequence>.png`` and,
+with ``--json``, every point's numbers. The block's first line records the
+command lines as given, so give paths relative to the repository root.
 """
 
 from __future__ import annotations

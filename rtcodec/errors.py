@@ -18,7 +18,9 @@ __all__ = [
     "RtcodecError",
     "InvalidAnimationError",
     "InvalidArgumentError",
+    "FrameIndexError",
     "InputFileError",
+    "OutputFileError",
     "UnsupportedInputError",
     "RtbFormatError",
     "TruncatedError",
@@ -81,8 +83,16 @@ class InvalidArgumentError(RtcodecError, ValueError):
     """An argument is out of its documented range (tol < 0, window 0, ...)."""
 
 
+class FrameIndexError(InvalidArgumentError, IndexError):
+    """A frame number outside the animation (``reader[i]``, ``reader.frame(i)``)."""
+
+
 class InputFileError(RtcodecError, OSError):
     """An animation or mesh file is missing, unreadable or malformed."""
+
+
+class OutputFileError(RtcodecError, OSError):
+    """An output file or folder cannot be written (its folder is missing or read-only, the disk is full)."""
 
 
 class UnsupportedInputError(InputFileError):

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import InvalidAnimationError, describe
 
-__all__ = ["Animation", "FrameSource", "validate_faces", "validate_frame", "DEFAULT_FPS"]
+__all__ = ["Animation", "FrameSource", "start_time_of", "validate_faces", "validate_frame", "DEFAULT_FPS"]
 
 DEFAULT_FPS = 30.0
 
@@ -26,7 +26,8 @@ class FrameSource(Protocol):
 
     ``frame_count`` is ``None`` when the source cannot tell before it is read
     to the end (a pipe, a generator). Iterating yields float32 arrays of shape
-    ``(vertex_count, 3)``; a source may be iterable only once.
+    ``(vertex_count, 3)``; a source may be iterable only once. A source may also have
+    ``start_time``, the seconds of its first frame (:func:`start_time_of`; 0 when absent).
     """
 
     @property
@@ -42,6 +43,11 @@ class FrameSource(Protocol):
     def fps(self) -> float: ...
 
     def __iter__(self) -> Iterator[np.ndarray]: ...
+
+
+def start_time_of(source: Any) -> float:
+    """A frame source's ``start_time`` (seconds of its first frame): optional, 0 when absent."""
+    return float(getattr(source, "start_time", 0.0) or 0.0)
 
 
 def validate_faces(faces: Any, vertex_count: int, *, where: str = "faces") -> np.ndarray:
@@ -110,12 +116,14 @@ class Animation:
         faces: int32 ``(face_count, 3)``, indices in ``[0, vertex_count)``.
         fps: frames per second, > 0.
         metadata: free-form JSON-serialisable values (names, units, source).
+        start_time: seconds of frame 0, finite; frame ``i`` is at ``start_time + i / fps``.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     fps: float = DEFAULT_FPS
     metadata: dict[str, Any] = field(default_factory=dict)
+    start_time: float = 0.0
 
     def __post_init__(self) -> None:
         vertices = np.asarray(self.vertices)
@@ -154,7 +162,11 @@ class Animation:
             raise InvalidAnimationError(describe("fps must be positive", found=self.fps))
         object.__setattr__(self, "vertices", vertices)
         object.__setattr__(self, "faces", faces)
+        start_time = float(self.start_time)
+        if not np.isfinite(start_time):
+            raise InvalidAnimationError(describe("start_time must be finite", found=self.start_time))
         object.__setattr__(self, "fps", fps)
+        object.__setattr__(self, "start_time", start_time)
         object.__setattr__(self, "metadata", dict(self.metadata))
 
     @property
@@ -179,4 +191,5 @@ class Animation:
             raise InvalidAnimationError(
                 describe("frame source yielded no frames", expected="at least 1 frame", found=0)
             )
-        return cls(np.stack(frames), source.faces, fps=source.fps, metadata=metadata)
+        return cls(np.stack(frames), source.faces, fps=source.fps, metadata=metadata,
+                   start_time=start_time_of(source))

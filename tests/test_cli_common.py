@@ -1,4 +1,5 @@
-"""rtcodec.cli.common: the progress bar, safe outputs, tolerance parsing, error-to-exit-status mapping."""
+"""rtcodec.cli.common and .output_files: the progress bar, safe outputs, tolerance parsing,
+error-to-exit-status mapping."""
 
 from __future__ import annotations
 
@@ -14,13 +15,14 @@ from rtcodec.cli.common import (
     EXIT_USAGE,
     ProgressBar,
     UsageError,
-    atomic_output_file,
-    atomic_output_path,
+    format_seconds,
     format_size,
     parse_tolerance,
     run,
 )
-from rtcodec.errors import CorruptDataError
+from rtcodec.cli.output_files import staged_file, staged_frames_folder, staged_path
+from rtcodec.cli.signals import Terminated
+from rtcodec.errors import CorruptDataError, OutputFileError
 
 
 class Terminal(io.StringIO):
@@ -58,10 +60,10 @@ def test_progress_line_content():
     clock = Clock()
     bar = ProgressBar(40, label="rtdec", stream=Terminal(), clock=clock)
     bar.done = 10
-    assert bar.line(clock.now + 2.0) == "rtdec [######..................] 10/40 frames  5.0 frames/s"
+    assert bar.line(clock.now + 2.0) == "rtdec [######..................] 10/40 frames  5.0 frames/s  0:02 elapsed"
     unknown = ProgressBar(None, label="rtenc", stream=Terminal(), clock=clock)
     unknown.done = 3
-    assert unknown.line(clock.now + 1.0) == "rtenc 3 frames  3.0 frames/s"
+    assert unknown.line(clock.now + 1.0) == "rtenc 3 frames  3.0 frames/s  0:01 elapsed"
 
 
 def test_progress_off_when_not_a_terminal_or_quiet():
@@ -74,31 +76,76 @@ def test_progress_off_when_not_a_terminal_or_quiet():
         assert bar.stream.getvalue() == "" and bar.done == 5
 
 
-def test_atomic_output_file_replaces_only_on_success(tmp_path):
+def test_staged_file_replaces_only_on_success(tmp_path):
     target = tmp_path / "out.rtb"
     target.write_bytes(b"old")
-    with pytest.raises(KeyboardInterrupt), atomic_output_file(str(target)) as sink:
+    with pytest.raises(KeyboardInterrupt), staged_file(str(target)) as sink:
         sink.write(b"partial")
         raise KeyboardInterrupt
     assert target.read_bytes() == b"old" and os.listdir(tmp_path) == ["out.rtb"]
-    with atomic_output_file(str(target)) as sink:
+    with staged_file(str(target)) as sink:
         sink.write(b"new")
     assert target.read_bytes() == b"new" and os.listdir(tmp_path) == ["out.rtb"]
 
 
-def test_atomic_output_path_for_directories(tmp_path):
+def test_staged_path_replaces_a_file_only_on_success(tmp_path):
+    target = tmp_path / "o.npz"
+    target.write_bytes(b"old")
+    with pytest.raises(Terminated), staged_path(str(target)) as staged:
+        staged.write_bytes(b"partial")
+        raise Terminated(15)
+    assert target.read_bytes() == b"old" and os.listdir(tmp_path) == ["o.npz"]
+    with staged_path(str(target)) as staged:
+        staged.write_bytes(b"new")
+    assert target.read_bytes() == b"new" and os.listdir(tmp_path) == ["o.npz"]
+
+
+def _write_frames(staged, count):
+    staged.mkdir()
+    for index in range(count):
+        (staged / f"frame_{index + 1:04d}.obj").write_text(f"new {index}")
+
+
+def test_staged_frames_folder_new_folder_appears_whole(tmp_path):
     target = tmp_path / "frames"
-    target.mkdir()
-    (target / "old.obj").write_text("old")
-    with pytest.raises(RuntimeError), atomic_output_path(str(target)) as staged:
-        staged.mkdir()
-        (staged / "new.obj").write_text("new")
+    with pytest.raises(RuntimeError), staged_frames_folder(str(target)) as staged:
+        _write_frames(staged, 2)
         raise RuntimeError("boom")
-    assert os.listdir(target) == ["old.obj"] and os.listdir(tmp_path) == ["frames"]
-    with atomic_output_path(str(target)) as staged:
-        staged.mkdir()
-        (staged / "new.obj").write_text("new")
-    assert os.listdir(target) == ["new.obj"] and os.listdir(tmp_path) == ["frames"]
+    assert os.listdir(tmp_path) == []
+    with staged_frames_folder(str(target) + "/") as staged:
+        _write_frames(staged, 2)
+    assert sorted(os.listdir(target)) == ["frame_0001.obj", "frame_0002.obj"] and os.listdir(tmp_path) == ["frames"]
+
+
+def test_staged_frames_folder_replaces_only_its_frame_files(tmp_path):
+    target = tmp_path / "shot"
+    target.mkdir()
+    (target / "notes.txt").write_text("mine")
+    (target / "frame_0001.obj").write_text("old")
+    with pytest.raises(RuntimeError), staged_frames_folder(str(target)) as staged:
+        _write_frames(staged, 2)
+        raise RuntimeError("boom")
+    assert sorted(os.listdir(target)) == ["frame_0001.obj", "notes.txt"]
+    assert (target / "frame_0001.obj").read_text() == "old"
+    with staged_frames_folder(str(target)) as staged:
+        _write_frames(staged, 2)
+    assert sorted(os.listdir(target)) == ["frame_0001.obj", "frame_0002.obj", "notes.txt"]
+    assert (target / "notes.txt").read_text() == "mine" and (target / "frame_0002.obj").read_text() == "new 1"
+
+
+def test_staged_frames_folder_refuses_stray_frames(tmp_path):
+    target = tmp_path / "shot"
+    target.mkdir()
+    (target / "frame_0003.obj").write_text("left from a longer sequence")
+    with pytest.raises(UsageError, match="frame_0003.obj"), staged_frames_folder(str(target)) as staged:
+        _write_frames(staged, 2)
+    assert os.listdir(target) == ["frame_0003.obj"]
+
+
+def test_output_errors_name_the_output_not_a_temporary_path(tmp_path):
+    with pytest.raises(OutputFileError) as caught, staged_file(str(tmp_path / "missing" / "o.rtb")):
+        pass
+    assert "missing" in str(caught.value) and ".tmp" not in str(caught.value)
 
 
 def test_parse_tolerance():
@@ -108,6 +155,22 @@ def test_parse_tolerance():
     for bad in ("-1", "nan", "inf", "x", "%"):
         with pytest.raises(argparse.ArgumentTypeError):
             parse_tolerance(bad)
+
+
+def test_format_seconds():
+    assert format_seconds(5.4) == "0:05"
+    assert format_seconds(75.2) == "1:15"
+    assert format_seconds(3725) == "1:02:05"
+
+
+def test_progress_shows_stage_elapsed_and_estimate():
+    bar = ProgressBar(200, label="rtenc", stream=Terminal(), clock=Clock(), delay_s=0)
+    bar.update(200)
+    bar.stage("frames 0-199: fitting 32 bones")
+    assert "fitting 32 bones" in bar.line(110.0) and "0:10 elapsed" in bar.line(110.0)
+    assert "left" not in bar.line(110.0)
+    bar.finished(50)
+    assert "~0:30 left" in bar.line(110.0)
 
 
 def test_format_size():
@@ -129,6 +192,8 @@ def _parser():
         (FileNotFoundError(2, "No such file or directory", "a.npz"), EXIT_DATA, "tool: error: No such file or directory (a.npz)"),
         (UsageError("nonsense"), EXIT_USAGE, "tool: error: nonsense"),
         (KeyboardInterrupt(), EXIT_INTERRUPTED, "tool: interrupted"),
+        (Terminated(15), 143, "tool: terminated by SIGTERM"),
+        (Terminated(1), 129, "tool: terminated by SIGHUP"),
     ],
 )
 def test_run_maps_errors_to_exit_status(capsys, error, status, message):

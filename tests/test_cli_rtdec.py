@@ -112,15 +112,16 @@ def test_obj_directory_output(rtb_path, tmp_path, animation, rtb_bytes, name):
     assert sorted(os.listdir(tmp_path)) == ["frames", "in.rtb"]  # no staging directory left
 
 
-def test_obj_directory_replaced_only_with_force(rtb_path, tmp_path, capsys):
+def test_obj_directory_written_into_only_with_force(rtb_path, tmp_path, capsys):
     out = tmp_path / "frames"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
     assert rtdec.main([str(rtb_path), "-o", str(out)]) == 2
-    assert "exists" in capsys.readouterr().err
+    assert "exists and is not empty" in capsys.readouterr().err
     assert os.listdir(out) == ["keep.txt"]
     assert rtdec.main([str(rtb_path), "-o", str(out), "--frames", "0:2", "--force", "-q"]) == 0
-    assert sorted(os.listdir(out)) == ["frame_0001.obj", "frame_0002.obj"]
+    assert sorted(os.listdir(out)) == ["frame_0001.obj", "frame_0002.obj", "keep.txt"]
+    assert (out / "keep.txt").read_text() == "mine"
     assert sorted(os.listdir(tmp_path)) == ["frames", "in.rtb"]
 
 

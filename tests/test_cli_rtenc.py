@@ -171,7 +171,7 @@ def test_obj_directory_and_glob_inputs(tmp_path, animation):
         assert "files" not in rtcodec.open(out).info.metadata  # per-frame lists stay out of META
 
 
-def test_pc2_input_needs_its_mesh(tmp_path, animation):
+def test_pc2_input_needs_its_mesh(tmp_path, animation, capsys):
     cache = tmp_path / "in.pc2"
     write_animation(cache, animation)
     base_dir = tmp_path / "base"
@@ -180,7 +180,9 @@ def test_pc2_input_needs_its_mesh(tmp_path, animation):
     out = tmp_path / "o.rtb"
     assert rtenc.main([str(cache), "-o", str(out), "--tol", str(TOL), "--mesh", str(base), "-q"]) == 0
     assert max_error(rtcodec.decode(out.read_bytes(), smooth=False).vertices, animation.vertices) <= TOL
-    assert rtenc.main([str(cache), "-o", str(tmp_path / "p.rtb"), "--tol", str(TOL), "-q"]) == 1
+    capsys.readouterr()
+    assert rtenc.main([str(cache), "-o", str(tmp_path / "p.rtb"), "--tol", str(TOL), "-q"]) == 2
+    assert "--mesh BASE" in capsys.readouterr().err and "mesh=" not in capsys.readouterr().err
 
 
 def test_gltf_clip_and_list_clips(tmp_path, capsys):
@@ -239,7 +241,6 @@ def test_nan_late_in_a_stream_leaves_no_output(tmp_path, animation, capsys):
     "argv",
     [
         ["IN", "-o", "OUT"],  # no --tol
-        ["IN", "--tol", "0.1"],  # no -o
         ["IN", "-o", "OUT", "--tol", "-1"],
         ["IN", "-o", "OUT", "--tol", "abc"],
         ["IN", "-o", "OUT", "--tol", "0.1", "--metric", "rms"],

@@ -339,9 +339,9 @@ def test_end_round_trip():
 
 def test_file_header_round_trip():
     header = build_file_header()
-    assert header == MAGIC + b"\x01\x00\x07\x00" and len(header) == FILE_HEADER_SIZE
-    assert parse_file_header(header) == (1, 7)
-    assert parse_file_header(build_file_header(1, 8)) == (1, 8)
+    assert header == MAGIC + b"\x01\x00\x08\x00" and len(header) == FILE_HEADER_SIZE
+    assert parse_file_header(header) == (1, 8)
+    assert parse_file_header(build_file_header(1, 9)) == (1, 9)
     with pytest.raises(UnsupportedVersionError):
         parse_file_header(build_file_header(2, 0))
     with pytest.raises(TruncatedError):

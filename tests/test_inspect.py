@@ -18,6 +18,7 @@ from rtcodec.errors import (
     RtbFormatError,
     TruncatedError,
 )
+from rtcodec.format.constants import VERSION_MAJOR, VERSION_MINOR
 from rtcodec.model import Animation
 from rtcodec.samples import sample_animation
 from rtcodec.stream.inspect import inspect, list_chunks
@@ -37,7 +38,7 @@ def encoded():
 def test_header_fields(encoded):
     animation, _, data = encoded
     info = inspect(data)
-    assert info["format_version"] == "1.7"
+    assert info["format_version"] == f"{VERSION_MAJOR}.{VERSION_MINOR}"
     assert info["vertex_count"] == animation.vertex_count
     assert info["face_count"] == animation.faces.shape[0]
     assert info["frame_count"] == animation.frame_count

@@ -96,7 +96,7 @@ def test_point_count_must_match_base_mesh(tmp_path: Path, base_mesh: Path) -> No
                        match=r"a\.pc2.*base\.obj.*expected 4 \(base mesh vertices\), "
                              r"found 5 \(cache points\)"):
         open_frames(tmp_path / "a.pc2", mesh=base_mesh)
-    with pytest.raises(InvalidArgumentError, match=r"pass mesh="):
+    with pytest.raises(InvalidArgumentError, match=r"give a base mesh \(mesh=, rtenc --mesh"):
         open_frames(tmp_path / "a.pc2")
 
 

@@ -19,7 +19,7 @@ from rtcodec.format.chunks import (
     rotation_step_codes,
     steps_have_codes,
 )
-from rtcodec.format.constants import TAG_RTTB, TAG_RTTC
+from rtcodec.format.constants import TAG_RTTB, TAG_RTTC, VERSION_MAJOR, VERSION_MINOR
 from rtcodec.samples import sample_animation
 
 
@@ -91,7 +91,7 @@ def test_the_encoder_writes_rttc_with_its_steps_on_the_grid():
     animation = sample_animation(12, ring_count=12, side_count=8)
     data = rtcodec.encode(animation, tol=0.01)
     info = rtcodec.inspect(data)
-    assert "RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] and info["format_version"] == "1.7"
+    assert "RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] and info["format_version"] == f"{VERSION_MAJOR}.{VERSION_MINOR}"
     decoded = rtcodec.decode(data, smooth=False).vertices
     assert np.linalg.norm(decoded - animation.vertices, axis=2).max() <= 0.01
 

@@ -27,9 +27,11 @@ V1_3_PATHS = sorted((VECTOR_DIR / "v1.3").glob("*.rtb"))
 V1_4_PATHS = sorted((VECTOR_DIR / "v1.4").glob("*.rtb"))
 V1_5_PATHS = sorted((VECTOR_DIR / "v1.5").glob("*.rtb"))
 V1_6_PATHS = sorted((VECTOR_DIR / "v1.6").glob("*.rtb"))
-FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS + V1_5_PATHS + V1_6_PATHS
+V1_7_PATHS = sorted((VECTOR_DIR / "v1.7").glob("*.rtb"))
+FROZEN_PATHS = V1_0_PATHS + V1_1_PATHS + V1_2_PATHS + V1_3_PATHS + V1_4_PATHS + V1_5_PATHS + V1_6_PATHS + V1_7_PATHS
 EXPECTED_NAMES = {
     "single-triangle-static",
+    "start-time",
     "two-bodies-rigid",
     "small-vertices",
     "small-vertices-sections",
@@ -67,11 +69,13 @@ def test_every_vector_is_present():
     assert {p.stem for p in VECTOR_PATHS} == EXPECTED_NAMES
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
-    before_1_7 = EXPECTED_NAMES - {"valence-nearest-faces", "valence-nearest-vertices",
-                                   "valence-awkward", "valence-awkward-lossless", "rttc-blocks",  # these six added in session 16
-                                   "valence-sheet-lossless", "valence-canonical", "container-extensions",
-                                   "criticality-swapped", "valence-sheet-rescale",
-                                   "valence-face-ints"}  # these three added in session 17
+    before_1_8 = EXPECTED_NAMES - {"start-time"}
+    assert {p.stem for p in V1_7_PATHS} == before_1_8
+    before_1_7 = before_1_8 - {"valence-nearest-faces", "valence-nearest-vertices",
+                               "valence-awkward", "valence-awkward-lossless", "rttc-blocks",
+                               "valence-sheet-lossless", "valence-canonical", "container-extensions",
+                               "criticality-swapped", "valence-sheet-rescale",
+                               "valence-face-ints"}  # added while 1.7 was current, after the 1.6 writer was frozen
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
@@ -85,10 +89,10 @@ def test_every_vector_is_present():
 
 
 def test_versions_and_chunk_kinds():
-    """The current vectors are 1.7, use LABM where it is smaller and RTTC tables; the frozen ones
-    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3, 1.4, 1.5 and 1.6."""
+    """The current vectors are 1.8, use LABM where it is smaller and RTTC tables; the frozen ones
+    are 1.0 with LABL only, 1.1 with RTTB only, 1.2 with RTTC and SMAL coding 0 or 1, 1.3 to 1.7."""
     current = [rtcodec.inspect(p) for p in VECTOR_PATHS]
-    assert {info["format_version"] for info in current} == {"1.7"}
+    assert {info["format_version"] for info in current} == {"1.8"}
     assert any("LABM" in info["bytes_per_tag"] for info in current)
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
@@ -104,6 +108,7 @@ def test_versions_and_chunk_kinds():
     assert {rtcodec.inspect(path)["format_version"] for path in V1_4_PATHS} == {"1.4"}
     assert {rtcodec.inspect(path)["format_version"] for path in V1_5_PATHS} == {"1.5"}
     assert {rtcodec.inspect(path)["format_version"] for path in V1_6_PATHS} == {"1.6"}
+    assert {rtcodec.inspect(path)["format_version"] for path in V1_7_PATHS} == {"1.7"}
 
 
 def test_a_vector_codes_blended_predictors_over_the_mesh():

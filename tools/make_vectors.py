@@ -2,8 +2,8 @@
 
 ::
 
-    /tmp/venv/bin/python tools/make_vectors.py            # (re)write spec/vectors/
-    /tmp/venv/bin/python tools/make_vectors.py --check    # rebuild in memory, fail if any file differs
+    .venv/bin/python tools/make_vectors.py            # (re)write spec/vectors/
+    .venv/bin/python tools/make_vectors.py --check    # rebuild in memory, fail if any file differs
 
 Per vector ``NAME``: ``NAME.rtb``; ``NAME.npz`` with the decoded frames (``vertices`` float32
 (F, N, 3) unsmoothed, ``smoothed_vertices`` with the stream's recommended smoothing, ``faces``
@@ -71,6 +71,10 @@ def _rotation_z(angle: float) -> np.ndarray:
 def _rotation_x(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def with_start_time(animation: rtcodec.Animation, start_time: float) -> rtcodec.Animation:
+    return rtcodec.Animation(animation.vertices, animation.faces, fps=animation.fps, start_time=start_time)
 
 
 def two_bodies(frame_count: int) -> rtcodec.Animation:
@@ -475,6 +479,8 @@ def vectors() -> list[Vector]:
                expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
         Vector("translation-references", "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",
                hinged_bars(8), 0.01, raw, expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0}),
+        Vector("start-time", "an animation whose first frame is at 4.25 s (24 fps): the TIME chunk after HEAD (ancillary, spec 4.9)",
+               with_start_time(two_bodies(4), 4.25), 0.01, raw, expect={("TIME", "start_time"): 4.25}),
         Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window; "
                "HEAD recommends sigma 1, tau 7 (set by the writer, not measured), so smoothed_vertices are smoothed across window borders and at the stream's end",
                two_bodies(7), 0.01, dict(raw, window=3, smoothing=(1, 7)), streamed=True,
@@ -595,6 +601,7 @@ _FIXED_PREFIXES = {
     b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
     b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],
     b"HEAD": _HEAD_FIELDS,
+    b"TIME": [("start_time", "<d")],
 }
 
 
@@ -682,15 +689,16 @@ README_HEAD = """# Golden vectors for .rtb v1
 
 Written by `tools/make_vectors.py` (never edit by hand; tests only read them):
 
-    /tmp/venv/bin/python tools/make_vectors.py           # rewrite this folder
-    /tmp/venv/bin/python tools/make_vectors.py --check   # fail if a rebuild differs (determinism)
+    .venv/bin/python tools/make_vectors.py           # rewrite this folder
+    .venv/bin/python tools/make_vectors.py --check   # fail if a rebuild differs (determinism)
 
 Each vector `NAME` has:
 
 - `NAME.rtb`: the stream.
 - `NAME.npz`: what a conforming decoder outputs: `vertices` float32 (frames, n, 3) without
   smoothing (bit-exact: spec/rtb-v1.md section 5 computes in float64 and rounds to float32 once),
-  `smoothed_vertices` with the smoothing HEAD recommends (sigma, tau), `faces` int32 (f, 3), `fps`.
+  `smoothed_vertices` with the smoothing HEAD recommends (sigma, tau), `faces` int32 (f, 3), `fps`,
+  and `start_time` (seconds of frame 0) where the stream has a TIME chunk.
 - `NAME.hex.txt`: annotated dump, one line per header field (offset, bytes, field = value);
   fixed-layout payload fields decoded, the rest summarised.
 
@@ -706,17 +714,12 @@ tables with float64 rotation steps), `v1.2/` as the 1.2 writer did (RTTC tables,
 the 1.4 writer did (SMAL coding 2 where the 1.5 writer codes 3), `v1.5/` as the 1.5 writer did (welds
 in base-mesh version 2's copy counts and per-corner copies, where the 1.6 writer writes version 3),
 `v1.6/` as the 1.6 writer did (walks with rank jumps only, where the 1.7 writer may write base-mesh
-version 4's nearest jumps), all frozen.
+version 4's nearest jumps), `v1.7/` as the 1.7 writer did (minor version 7, no TIME chunk), all
+frozen.
 
-A decoder written from spec/ alone (2026-12-22, Python and numpy, its authors reading no rtcodec
-code) decodes every vector here and in the frozen folders to these outputs bit for bit, smoothed
-and not; `valence-awkward`, `valence-awkward-lossless` `rttc-blocks`, `valence-sheet-lossless`,
-`valence-canonical` and `container-extensions` were added then for the paths no vector took before (the conquest's SPLIT and MERGE, an escaped ADD starting a component,
-copies, the remainder, an extra welded vertex, lossless base-mesh coordinates, RTTC tables of
-several blocks, raw values over 16 bits, the canonical order, header extensions and unknown
-chunks), `criticality-swapped`, `valence-sheet-rescale` and `valence-face-ints` (known tags
-with the other criticality; range-coder models that rescale; a face part as ints) in session 17;
-it decodes those too.
+`spec/reference/` holds a decoder written from spec/ alone (Python, numpy and zstandard; it
+imports nothing from rtcodec): `tests/test_reference_decoder.py` requires it to decode every vector
+here and in the frozen folders to these outputs bit for bit.
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|
@@ -741,9 +744,10 @@ def build_all() -> dict[str, bytes]:
         if sorted_triangles(faces) != sorted_triangles(vector.animation.faces):
             raise SystemExit(f"{vector.name}: decoded triangles differ from the input's")
         files[f"{vector.name}.rtb"] = data
-        files[f"{vector.name}.npz"] = npz_bytes(
-            {"vertices": plain.vertices, "smoothed_vertices": smoothed.vertices, "faces": plain.faces, "fps": np.float64(plain.fps)}
-        )
+        outputs = {"vertices": plain.vertices, "smoothed_vertices": smoothed.vertices, "faces": plain.faces, "fps": np.float64(plain.fps)}
+        if plain.start_time:
+            outputs["start_time"] = np.float64(plain.start_time)
+        files[f"{vector.name}.npz"] = npz_bytes(outputs)
         files[f"{vector.name}.hex.txt"] = hex_dump(data).encode("utf-8")
         rows.append(
             f"| `{vector.name}` | {len(data)} | {plain.frame_count} | {plain.vertex_count} | {vector.tol:g} | {vector.metric} | {error:.3g} | {vector.tests} |"

@@ -1,8 +1,9 @@
-"""What the command-line tools share: error handling, safe output files, a progress bar, formatting.
+"""What the command-line tools share: exit statuses, error handling, a progress bar, formatting.
 
-Exit status of every tool: 0 success; 1 bad data or an input/output file
-problem (one line on stderr, ``<prog>: error: <message>``, no traceback); 2 bad
-usage (argparse's own, or :class:`UsageError`); 130 interrupted (Ctrl-C).
+Exit status of every tool: 0 success; 1 bad data or an input/output file problem (one line on
+stderr, ``<prog>: error: <message>``, no traceback); 2 bad usage (argparse's own, or
+:class:`UsageError`); ``128 + N`` ended by signal N (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP), with
+no temporary file left (:mod:`.signals`, :mod:`.output_files`).
 """
 
 from __future__ import annotations
@@ -11,92 +12,109 @@ import argparse
 import contextlib
 import os
 import shutil
+import signal
 import sys
-import tempfile
 import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
-from typing import BinaryIO, Self, TextIO
+from collections.abc import Callable
+from typing import Self, TextIO
 
-from ..errors import RtcodecError
-from ..io import atomic_write, give_default_mode
+from ..errors import InvalidArgumentError, RtcodecError
+from .output_files import STDIO, UsageError
+from .signals import Terminated, handled
 
 __all__ = [
     "EXIT_OK",
     "EXIT_DATA",
     "EXIT_USAGE",
     "EXIT_INTERRUPTED",
+    "STDIO",
     "UsageError",
     "run",
     "ProgressBar",
-    "atomic_output_file",
-    "atomic_output_path",
-    "check_output_free",
+    "add_version",
+    "version_text",
     "parse_tolerance",
     "format_size",
+    "format_seconds",
     "one_line",
+    "warn",
 ]
 
 EXIT_OK = 0
 EXIT_DATA = 1
 EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
-
-STDIO = "-"
-
-
-class UsageError(Exception):
-    """A command line that parses but asks for something impossible (exit 2)."""
+EXIT_INTERRUPTED = 128 + signal.SIGINT
 
 
 def one_line(message: object) -> str:
     return " ".join(str(message).split())
 
 
+def warn(prog: str, message: object) -> None:
+    """``<prog>: warning: <message>`` on stderr."""
+    print(f"{prog}: warning: {one_line(message)}", file=sys.stderr)
+
+
+def version_text(prog: str) -> str:
+    """``rtenc 0.1.0 (writes .rtb 1.8)``."""
+    from .. import __version__
+    from ..format.constants import VERSION_MAJOR, VERSION_MINOR
+
+    return f"{prog} {__version__} (rtcodec; writes .rtb format {VERSION_MAJOR}.{VERSION_MINOR})"
+
+
+def add_version(parser: argparse.ArgumentParser, prog: str) -> None:
+    parser.add_argument("--version", action="version", version=version_text(prog), help="print the version and the newest .rtb format version written, and exit")
+
+
 def run(prog: str, parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None) -> int:
     """Parse ``argv`` and run ``body``; turn every expected failure into an exit status.
 
     ``RtcodecError`` and ``OSError`` print ``<prog>: error: <message>`` and give 1;
-    ``UsageError`` prints the usage line and gives 2; ``KeyboardInterrupt`` gives 130;
-    a closed output pipe (``BrokenPipeError``) gives 1 silently.
-    Anything else is a bug and keeps its traceback.
+    ``UsageError`` prints the usage line and gives 2; SIGINT, SIGTERM and SIGHUP give
+    ``128 + signal`` after the temporary files are removed; a closed output pipe
+    (``BrokenPipeError``) gives 1 silently. Anything else is a bug and keeps its traceback.
     """
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+    except SystemExit as exc:  # argparse: --help/--version (0) or a usage error (2)
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
-    try:
-        return body(args)
-    except BrokenPipeError:
-        # the reader of our output went away (e.g. `rtinfo f.rtb | head`): stop quietly
-        with contextlib.suppress(OSError):
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-        return EXIT_DATA
-    except UsageError as exc:
-        parser.print_usage(sys.stderr)
-        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except (RtcodecError, OSError) as exc:
-        message = exc.strerror if isinstance(exc, OSError) and not isinstance(exc, RtcodecError) and exc.strerror else exc
-        where = f" ({exc.filename})" if isinstance(exc, OSError) and not isinstance(exc, RtcodecError) and exc.filename else ""
-        print(f"{prog}: error: {one_line(message)}{where}", file=sys.stderr)
-        return EXIT_DATA
-    except KeyboardInterrupt:
-        print(f"\n{prog}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    with handled():
+        try:
+            return body(args)
+        except BrokenPipeError:
+            # the reader of our output went away (e.g. `rtinfo f.rtb | head`): stop quietly
+            with contextlib.suppress(OSError):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            return EXIT_DATA
+        except UsageError as exc:
+            parser.print_usage(sys.stderr)
+            print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+            return EXIT_USAGE
+        except (RtcodecError, OSError) as exc:
+            plain_os_error = isinstance(exc, OSError) and not isinstance(exc, RtcodecError)
+            message = exc.strerror if plain_os_error and exc.strerror else exc
+            where = f" ({exc.filename})" if plain_os_error and exc.filename else ""
+            print(f"{prog}: error: {one_line(message)}{where}", file=sys.stderr)
+            return EXIT_DATA
+        except KeyboardInterrupt:
+            print(f"\n{prog}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except Terminated as exc:
+            print(f"\n{prog}: {exc}", file=sys.stderr)
+            return 128 + exc.signum
 
 
 def parse_tolerance(text: str) -> tuple[float, bool]:
-    """``"0.01"`` -> ``(0.01, False)``; ``"0.5%"`` -> ``(0.005, True)`` (a share of the bbox diagonal)."""
-    relative = text.endswith("%")
+    """``"0.01"`` -> ``(0.01, False)``; ``"0.5%"`` -> ``(0.005, True)`` (a share of the bbox diagonal);
+    an argparse type (:func:`rtcodec.api.parse_tolerance` with argparse's error)."""
+    from ..api import parse_tolerance as parse
+
     try:
-        value = float(text[:-1] if relative else text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number or a percentage: {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0: {text!r}")
-    return (value / 100.0 if relative else value), relative
+        return parse(text)
+    except InvalidArgumentError:
+        raise argparse.ArgumentTypeError(f"not a length or a percentage such as 0.5%: {text!r}") from None
 
 
 def format_size(size: int) -> str:
@@ -111,78 +129,26 @@ def format_size(size: int) -> str:
     raise AssertionError("unreachable")
 
 
-# --- output files ---------------------------------------------------------------
-
-
-def check_output_free(path: str, force: bool) -> None:
-    """Raise :class:`UsageError` if ``path`` exists and ``force`` is off, or if ``path`` is ``-``
-    and standard output is a terminal (binary data would garble it)."""
-    if path == STDIO and sys.stdout.isatty():
-        raise UsageError("refusing to write binary data to a terminal: redirect standard output or use -o FILE")
-    if path != STDIO and os.path.lexists(path) and not force:
-        raise UsageError(f"output {path!r} exists (use --force to replace it)")
-
-
-@contextlib.contextmanager
-def atomic_output_file(path: str) -> Iterator[BinaryIO]:
-    """A binary file that becomes ``path`` only when the block ends without an exception.
-
-    The bytes go to a hidden temporary file in ``path``'s directory, renamed over
-    ``path`` with :func:`os.replace` at the end; on any exception (Ctrl-C included)
-    the temporary file is removed and an existing ``path`` is left as it was.
-    ``path`` ``-`` yields standard output instead (written as it comes).
-    """
-    if path == STDIO:
-        yield sys.stdout.buffer
-        sys.stdout.buffer.flush()
-        return
-    with atomic_write(Path(path)) as stream:
-        yield stream
-
-
-@contextlib.contextmanager
-def atomic_output_path(path: str) -> Iterator[Path]:
-    """A path to write (a file or a directory) that becomes ``path`` only on success.
-
-    Yields ``<temporary directory>/<name of path>`` inside ``path``'s parent; the
-    caller creates it (file or directory). On success it replaces ``path``: a file
-    with :func:`os.replace`, a directory by moving an existing one aside first and
-    deleting it after the new one is in place. On any exception the temporary
-    directory goes and ``path`` is left as it was.
-    """
-    target = Path(path)
-    parent = target.parent if str(target.parent) else Path(".")
-    temp_dir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
-    try:
-        staged = temp_dir / target.name
-        yield staged
-        give_default_mode(staged)
-        if staged.is_dir() and not staged.is_symlink():
-            if target.is_dir() and not target.is_symlink():
-                aside = temp_dir / ".replaced"
-                os.replace(target, aside)
-                try:
-                    os.replace(staged, target)
-                except BaseException:
-                    os.replace(aside, target)
-                    raise
-            else:
-                os.replace(staged, target)
-        else:
-            os.replace(staged, target)
-    finally:
-        shutil.rmtree(temp_dir, ignore_errors=True)
+def format_seconds(seconds: float) -> str:
+    """``75.2`` -> ``"1:15"``; ``3725`` -> ``"1:02:05"``."""
+    whole = int(round(max(seconds, 0.0)))
+    hours, rest = divmod(whole, 3600)
+    minutes, secs = divmod(rest, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes}:{secs:02d}"
 
 
 # --- progress -------------------------------------------------------------------------
 
 
 class ProgressBar:
-    """``label [#####.....] done/total frames  12.3 frames/s`` on one ``\\r``-rewritten line.
+    """``label [#####.....] done/total frames  stage  0:12 elapsed, ~0:30 left`` on one
+    ``\\r``-rewritten line.
 
-    Drawn only when ``enabled`` and ``stream`` is a terminal, first after
-    ``delay_s`` (short jobs print nothing), then at most once per
-    ``min_interval_s``. ``total`` may be ``None`` (no bar, just the count).
+    Drawn only when ``enabled`` and ``stream`` is a terminal, first after ``delay_s`` (short jobs
+    print nothing), then at most once per ``min_interval_s``. ``total`` may be ``None`` (no bar,
+    just the count). :meth:`update` counts frames; :meth:`stage` names what runs now (a window's
+    search: the frames may all be in by then); :meth:`finished` counts frames whose work is done,
+    from which the estimate of the time left is ``elapsed x (total - finished) / finished``.
     ``close()`` clears the line. No dependency beyond the standard library.
     """
 
@@ -193,6 +159,8 @@ class ProgressBar:
         self.total = total
         self.label = label
         self.done = 0
+        self.finished_count = 0
+        self.stage_text = ""
         self._clock = clock
         self._start = clock()
         self._next_draw = self._start + delay_s
@@ -204,6 +172,17 @@ class ProgressBar:
 
     def update(self, count: int = 1) -> None:
         self.done += count
+        self._maybe_draw()
+
+    def stage(self, text: str) -> None:
+        self.stage_text = text
+        self._maybe_draw()
+
+    def finished(self, count: int) -> None:
+        self.finished_count = count
+        self._maybe_draw()
+
+    def _maybe_draw(self) -> None:
         if not self.enabled:
             return
         now = self._clock()
@@ -214,15 +193,23 @@ class ProgressBar:
 
     def line(self, now: float) -> str:
         elapsed = max(now - self._start, 1e-9)
-        rate = f"{self.done / elapsed:.1f} frames/s"
         if self.total:
             filled = min(self.WIDTH, self.WIDTH * self.done // self.total)
             bar = "#" * filled + "." * (self.WIDTH - filled)
-            return f"{self.label} [{bar}] {self.done}/{self.total} frames  {rate}"
-        return f"{self.label} {self.done} frames  {rate}"
+            text = f"{self.label} [{bar}] {self.done}/{self.total} frames"
+        else:
+            text = f"{self.label} {self.done} frames"
+        if self.stage_text:
+            text += f"  {self.stage_text}"
+        else:
+            text += f"  {self.done / elapsed:.1f} frames/s"
+        text += f"  {format_seconds(elapsed)} elapsed"
+        if self.total and 0 < self.finished_count < self.total:
+            text += f", ~{format_seconds(elapsed * (self.total - self.finished_count) / self.finished_count)} left"
+        return text
 
     def _draw(self, now: float) -> None:
-        text = self.line(now)
+        text = self.line(now)[: max(20, shutil.get_terminal_size().columns - 1)]
         pad = " " * max(0, self._drawn_width - len(text))
         self.stream.write("\r" + text + pad)
         self.stream.flush()

@@ -12,15 +12,19 @@ from collections.abc import Iterator
 import numpy as np
 
 from ..errors import TruncatedError, describe
+from ..io.npz import save_npz
+from ..io.obj import frame_file_name
 from ..model import Animation
-from .common import (
+from .common import ProgressBar, add_version, format_size, run
+from .output_files import (
     STDIO,
-    ProgressBar,
     UsageError,
-    atomic_output_path,
     check_output_free,
-    format_size,
-    run,
+    is_folder_name,
+    refuse_inputs,
+    refuse_stray_frames,
+    staged_frames_folder,
+    staged_path,
 )
 
 __all__ = ["main", "build_parser", "parse_frame_range"]
@@ -29,9 +33,12 @@ PROG = "rtdec"
 
 EPILOG = """\
 outputs (by OUTPUT's extension):
-  out.npz                  vertices (frames, n, 3) float32, faces, fps; - writes it to stdout
+  out.npz                  vertices (frames, n, 3) float32, faces, fps, start_time; - writes it to stdout
   out.pc2 / out.mdd        point caches (they hold no faces: decode to .npz or OBJ for those)
-  frames/                  a directory (no extension): one OBJ per frame, frame_0001.obj ...
+  frames/                  a folder (an existing one, a name ending in /, or a name with no
+                           extension): one OBJ per frame, frame_0001.obj ...
+  Every output keeps the file's frame rate and start time (for --frames A:B:STEP, those of
+  the frames chosen: the first at its own time, STEP times the spacing).
 
 smoothing:
   by default the file's recommended smoothing (sigma edge rings, tau frames) is
@@ -51,9 +58,14 @@ examples:
   rtdec walk.rtb -o part.pc2 --frames 30:60
   cat walk.rtb | rtdec - -o - > walk.npz
 
-The output is written to a temporary file (or directory) beside it and renamed
-at the end; an existing output is replaced only with --force.
-Exit status: 0 done, 1 bad input or data, 2 bad usage, 130 interrupted.
+The output is written to a temporary file (or folder) beside it and renamed when
+complete; an error or a signal (Ctrl-C, SIGTERM, SIGHUP) leaves no partial output.
+An existing output file is replaced only with --force. An existing folder that is
+not empty is written into only with --force, and then only the frame files of the
+names being written are replaced: a folder holding other frame_*.obj files is
+refused, and nothing else in it is moved or deleted. An output that is, or holds,
+the input is refused.
+Exit status: 0 done, 1 bad input or data, 2 bad usage, 128+N ended by signal N.
 """
 
 
@@ -66,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tau", type=_byte, metavar="T", help="smoothing half window in frames (default: the file's)")
     parser.add_argument("--frames", type=parse_frame_range, metavar="A:B", help="decode only these frames (Python slice rules, see below)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
-    parser.add_argument("--force", "-f", action="store_true", help="replace an existing output")
+    parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file, or write frame files into a folder that is not empty")
+    add_version(parser, PROG)
     return parser
 
 
@@ -100,13 +113,17 @@ def parse_frame_range(text: str) -> slice:
 
 
 class DecodedFrames:
-    """A frame source over a reader: every frame in order, or the ``indices`` by random access."""
+    """A frame source over a reader: every frame in order, or the ``indices`` by random access.
+
+    ``fps`` and ``start_time`` are those of the frames chosen: ``indices`` ``range(a, b, step)``
+    start at frame ``a``'s time, ``step`` frames apart."""
 
     def __init__(self, reader, indices: range | None, progress: ProgressBar):
         info = reader.info
         self.faces = info.faces
         self.vertex_count = info.vertex_count
-        self.fps = info.fps
+        self.fps = info.fps if indices is None else info.fps / abs(indices.step)
+        self.start_time = info.start_time if indices is None else info.start_time + indices.start / info.fps
         self.metadata = dict(info.metadata)
         self._reader = reader
         self._indices = indices
@@ -122,15 +139,33 @@ class DecodedFrames:
             self._progress.update()
 
 
+def output_kind(path: str) -> str:
+    """``"npz"``, ``"pc2"``, ``"mdd"`` or ``"folder"`` (OBJ frames), from the name; UsageError for others."""
+    if path == STDIO:
+        return "npz"
+    if is_folder_name(path):
+        return "folder"
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix == "":
+        return "folder"
+    if suffix in (".npz", ".pc2", ".mdd"):
+        return suffix[1:]
+    raise UsageError(f"unknown output type {suffix!r} in -o {path}: use .npz, .pc2, .mdd, or a folder for OBJ frames "
+                     "(end a folder's name with / when it has a dot)")
+
+
 def decode_main(args: argparse.Namespace) -> int:
     if args.no_smooth and (args.sigma is not None or args.tau is not None):
         raise UsageError("--no-smooth excludes --sigma and --tau")
+    kind = output_kind(args.output)
+    if kind == "folder" and os.path.lexists(args.output.rstrip("/" + os.sep)) and not os.path.isdir(args.output):
+        raise UsageError(f"-o {args.output} is a file, and OBJ frames need a folder: choose another name, or give a file name ending in .npz, .pc2 or .mdd")
+    refuse_inputs(args.output, [args.input])
     check_output_free(args.output, args.force)
-    output_suffix = os.path.splitext(args.output.rstrip("/\\"))[1].lower()
-    if args.output == STDIO:
-        output_suffix = ".npz"
-    elif output_suffix not in ("", ".npz", ".pc2", ".mdd") and not os.path.isdir(args.output):
-        raise UsageError(f"unknown output type {output_suffix!r}: use .npz, .pc2, .mdd or a directory name")
+    if kind != "folder" and args.output != STDIO:
+        parent = os.path.dirname(args.output.rstrip("/" + os.sep))
+        if parent and not os.path.isdir(parent):
+            raise UsageError(f"-o {args.output}: the folder {parent} does not exist")
     started = time.perf_counter()
     from ..api import open as open_rtb
 
@@ -147,19 +182,21 @@ def decode_main(args: argparse.Namespace) -> int:
             if len(indices) == 0:
                 raise UsageError(f"--frames selects no frame of the {reader.frame_count} in the file")
         total = len(indices) if indices is not None else reader.frame_count
+        if kind == "folder" and total is not None:
+            refuse_stray_frames(args.output, [frame_file_name(i, total) for i in range(total)])
         progress = ProgressBar(total, label=PROG, enabled=not args.quiet)
         frames = DecodedFrames(reader, indices, progress)
         with progress:
             if args.output == STDIO:
                 animation = Animation.from_frames(frames)
                 buffer = io.BytesIO()
-                np.savez(buffer, vertices=animation.vertices, faces=animation.faces, fps=np.float64(animation.fps))
+                save_npz(buffer, animation.vertices, animation.faces, animation.fps, start_time=animation.start_time)
                 sys.stdout.buffer.write(buffer.getvalue())
                 sys.stdout.buffer.flush()
                 output_size = len(buffer.getvalue())
             else:
-                write_output(args.output, frames)
-                output_size = _size_of(args.output)
+                write_output(args.output, kind, frames)
+                output_size = _size_of(args.output, kind, frames)
     if not args.quiet:
         seconds = time.perf_counter() - started
         rate = frames.frames_written / seconds if seconds > 0 else float("inf")
@@ -172,18 +209,23 @@ def decode_main(args: argparse.Namespace) -> int:
     return 0
 
 
-def write_output(path: str, frames: DecodedFrames) -> None:
-    """Write through :func:`rtcodec.io.write_animation` into a staging path renamed at the end."""
+def write_output(path: str, kind: str, frames: DecodedFrames) -> None:
+    """Write through :func:`rtcodec.io.write_animation` into a staging path committed at the end
+    (:mod:`.output_files`)."""
     from ..io import write_animation
 
-    as_directory = os.path.isdir(path) or path.endswith(("/", "\\")) or os.path.splitext(path)[1] == ""
-    with atomic_output_path(path.rstrip("/\\") or path) as staged:
-        write_animation(str(staged) + (os.sep if as_directory else ""), frames)
+    if kind == "folder":
+        with staged_frames_folder(path) as staged:
+            write_animation(str(staged) + os.sep, frames)
+    else:
+        with staged_path(path) as staged:
+            write_animation(staged, frames)
 
 
-def _size_of(path: str) -> int:
-    if os.path.isdir(path):
-        return sum(entry.stat().st_size for entry in os.scandir(path) if entry.is_file())
+def _size_of(path: str, kind: str, frames: DecodedFrames) -> int:
+    if kind == "folder":
+        names = {frame_file_name(i, frames.frame_count) for i in range(frames.frames_written)}
+        return sum(entry.stat().st_size for entry in os.scandir(path) if entry.name in names)
     return os.path.getsize(path)
 
 

@@ -8,14 +8,8 @@ import time
 
 import numpy as np
 
-from .common import (
-    UsageError,
-    atomic_output_file,
-    check_output_free,
-    format_size,
-    parse_tolerance,
-    run,
-)
+from .common import add_version, format_size, parse_tolerance, run
+from .output_files import UsageError, check_output_free, staged_file
 
 __all__ = ["main", "build_parser", "demo"]
 
@@ -46,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
     parser.add_argument("--out", metavar="FILE.rtb", help="also write the encoded file here")
     parser.add_argument("--force", "-f", action="store_true", help="replace an existing --out file")
+    add_version(parser, PROG)
     return parser
 
 
@@ -131,7 +126,7 @@ def demo_main(args: argparse.Namespace) -> int:
     for name, value in rows:
         print(f"{name.ljust(width)}  {value}")
     if args.out:
-        with atomic_output_file(args.out) as sink:
+        with staged_file(args.out) as sink:
             sink.write(result["data"])
         print(f"{'written'.ljust(width)}  {args.out}")
     return 0 if result["within_tol"] else 1

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from .common import STDIO, format_size, one_line, run
+from .common import STDIO, add_version, format_size, one_line, run
 
 __all__ = ["main", "build_parser", "format_report"]
 
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("input", metavar="FILE", help=".rtb file, or - for stdin")
     parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
     parser.add_argument("--max-windows", type=int, default=20, metavar="N", help="windows listed in the table (default 20; the JSON lists all)")
+    add_version(parser, PROG)
     return parser
 
 
@@ -47,7 +48,8 @@ def format_report(info: dict, *, max_windows: int = 20) -> str:
     ratio = raw_size / info["file_bytes"] if info["file_bytes"] else 0.0
     lines = [
         f"format         .rtb {info['format_version']}",
-        f"vertices       {info['vertex_count']}   faces {info['face_count']}   frames {info['frame_count']} at {info['fps']:g} fps",
+        f"vertices       {info['vertex_count']}   faces {info['face_count']}   frames {info['frame_count']} at {info['fps']:g} fps"
+        + (f", from {info['start_time']:g} s" if info.get("start_time") else ""),
         f"tolerance      {info['tol']:.6g} ({info['metric']})   smoothing sigma {info['sigma']} tau {info['tau']}",
         f"base           frame {info['base_frame_index']}, mesh codec {info['mesh_codec']}"
         + (f" (base-mesh version {info['mesh_version']})" if info.get("mesh_version") is not None else "")

@@ -49,6 +49,7 @@ __all__ = [
     "StreamHeader",
     "MeshRecord",
     "MetadataRecord",
+    "TimeRecord",
     "LabelHead",
     "LabelRecord",
     "TransformTable",
@@ -224,6 +225,30 @@ class MetadataRecord:
         if not isinstance(values, dict):
             raise CorruptDataError(describe("META must hold a JSON object", found=type(values).__name__, chunk="META"))
         return cls(values)
+
+
+# --- TIME -----------------------------------------------------------------------
+
+_TIME = cs.Struct("start_time" / cs.Float64l)
+
+
+@dataclass(frozen=True)
+class TimeRecord:
+    """TIME: the time of frame 0 in seconds (frame ``i`` is at ``start_time + i / fps``; since 1.8)."""
+
+    start_time: float = 0.0
+
+    def to_payload(self) -> bytes:
+        return _TIME.build(dict(start_time=self.start_time))
+
+    @classmethod
+    def from_payload(cls, data: bytes) -> "TimeRecord":
+        name = "TIME"
+        raw = _parse_fixed(_TIME, data, name)
+        _exact_length(data, _TIME.sizeof(), name)
+        if not math.isfinite(raw.start_time):
+            raise CorruptDataError(describe("start_time must be finite", found=raw.start_time, chunk=name, field="start_time"))
+        return cls(float(raw.start_time))
 
 
 # --- LABL / LABM --------------------------------------------------------------

@@ -6,7 +6,7 @@ MAGIC = b"\x89RTB\r\n\x1a\n"
 """8 bytes: a non-ASCII first byte, the name, CR LF, ^Z, LF (the PNG trick: text-mode damage shows)."""
 
 VERSION_MAJOR = 1
-VERSION_MINOR = 7
+VERSION_MINOR = 8
 FILE_HEADER_SIZE = 12  # magic (8) + major u16 + minor u16
 
 CHUNK_HEADER_SIZE = 28
@@ -23,6 +23,7 @@ KNOWN_CODECS = (CODEC_RAW, CODEC_ZSTD)
 TAG_HEAD = b"HEAD"  # stream header (critical, first)
 TAG_MESH = b"MESH"  # base mesh (critical, second)
 TAG_META = b"META"  # JSON metadata (ancillary, optional)
+TAG_TIME = b"TIME"  # start time of frame 0 (ancillary, optional, before MESH; since 1.8)
 TAG_LABL = b"LABL"  # window header + piece label per vertex, packed (critical)
 TAG_LABM = b"LABM"  # window header + piece labels coded over the base mesh (critical; since 1.1)
 LABEL_TAGS = (TAG_LABL, TAG_LABM)

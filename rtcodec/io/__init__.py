@@ -33,7 +33,7 @@ from ..errors import (
     UnsupportedInputError,
     describe,
 )
-from ..model import DEFAULT_FPS, Animation, FrameSource, validate_faces, validate_frame
+from ..model import DEFAULT_FPS, Animation, FrameSource, start_time_of, validate_faces, validate_frame
 from . import gltf, mdd, npz, obj, pc2
 from ._files import atomic_write, give_default_mode
 from .mesh_file import read_base_mesh
@@ -50,12 +50,13 @@ class StreamedFrames:
     """A re-iterable :class:`~rtcodec.model.FrameSource` over frames read on demand.
 
     Each iteration opens the file(s) again and yields validated float32 ``(n, 3)`` frames.
-    ``metadata`` holds the source path, format and any notes (e.g. triangulated polygons).
+    ``metadata`` holds the source path, format and any notes (e.g. triangulated polygons);
+    ``start_time`` the seconds of the first frame.
     """
 
     def __init__(self, *, faces: np.ndarray, vertex_count: int, frame_count: int | None,
                  fps: float, frames: Callable[[], Iterator[np.ndarray]],
-                 metadata: dict[str, Any]) -> None:
+                 metadata: dict[str, Any], start_time: float = 0.0) -> None:
         self._faces = validate_faces(faces, vertex_count)
         self._vertex_count = int(vertex_count)
         self._frame_count = frame_count
@@ -64,6 +65,7 @@ class StreamedFrames:
             raise InvalidAnimationError(describe("fps must be positive", found=fps,
                                                  path=metadata.get("source")))
         self._fps = fps
+        self.start_time = float(start_time)
         self._frames = frames
         self.metadata = metadata
 
@@ -113,8 +115,8 @@ def _kind(path: Path) -> str:
 def _base_faces(mesh: Any, point_count: int, path: Path) -> tuple[np.ndarray, dict[str, Any]]:
     if mesh is None:
         raise InvalidArgumentError(describe(
-            f"{path.suffix} files store no faces: pass mesh= (an OBJ/PLY/OFF/STL base mesh file "
-            "or an (f, 3) face array)", path=path))
+            f"{path.suffix} files store no faces: give a base mesh (mesh=, rtenc --mesh: an "
+            "OBJ/PLY/OFF/STL file, or an (f, 3) face array)", path=path))
     if isinstance(mesh, (str, Path)):
         vertices, faces = read_base_mesh(mesh)
         if len(vertices) != point_count:
@@ -165,7 +167,7 @@ def open_frames(path: str | Path, *, mesh: Any = None, clip: str | int | None = 
                               frame_count=pc2_header.sample_count,
                               fps=_effective_fps(fps, pc2_header.fps),
                               frames=lambda: pc2.iter_pc2_frames(path, pc2_header),
-                              metadata=metadata)
+                              metadata=metadata, start_time=pc2_header.start_time)
     if kind == ".mdd":
         mdd_header = mdd.read_mdd_header(path)
         faces, extra = _base_faces(mesh, mdd_header.point_count, path)
@@ -176,14 +178,14 @@ def open_frames(path: str | Path, *, mesh: Any = None, clip: str | int | None = 
                               frame_count=mdd_header.frame_count,
                               fps=_effective_fps(fps, mdd_header.uniform_fps),
                               frames=lambda: mdd.iter_mdd_frames(path, mdd_header),
-                              metadata=metadata)
+                              metadata=metadata, start_time=float(mdd_header.times[0]))
     bake = gltf.bake_gltf(path, clip=clip, fps=fps)
     metadata = {"source": source, "format": "gltf", "clip": bake.clip_name,
                 "clip_index": bake.clip_index, "start_time": float(bake.times[0]),
                 "primitives": bake.primitives, "notes": list(bake.notes)}
     return StreamedFrames(faces=bake.faces, vertex_count=bake.vertex_count,
                           frame_count=bake.frame_count, fps=bake.fps, frames=bake.__iter__,
-                          metadata=metadata)
+                          metadata=metadata, start_time=float(bake.times[0]))
 
 
 def read_animation(path: str | Path, *, mesh: Any = None, clip: str | int | None = None,
@@ -191,10 +193,10 @@ def read_animation(path: str | Path, *, mesh: Any = None, clip: str | int | None
     """Read a whole animation into memory; arguments as for :func:`open_frames`."""
     path = Path(path)
     if _kind(path) == ".npz":
-        vertices, faces, stored_fps = npz.read_npz(path)
+        stored = npz.read_npz(path)
         try:
-            return Animation(vertices, faces, fps=_effective_fps(fps, stored_fps),
-                             metadata={"source": str(path), "format": "npz"})
+            return Animation(stored.vertices, stored.faces, fps=_effective_fps(fps, stored.fps),
+                             metadata={"source": str(path), "format": "npz"}, start_time=stored.start_time)
         except InvalidAnimationError as error:
             raise InvalidAnimationError(f"{error} (file {str(path)!r})") from error
     source = open_frames(path, mesh=mesh, clip=clip, fps=fps)
@@ -203,7 +205,7 @@ def read_animation(path: str | Path, *, mesh: Any = None, clip: str | int | None
         raise InvalidAnimationError(describe("animation has no frames", expected="at least 1",
                                              path=path))
     return Animation(np.stack(frames), source.faces, fps=source.fps,
-                     metadata=dict(getattr(source, "metadata", {})))
+                     metadata=dict(getattr(source, "metadata", {})), start_time=start_time_of(source))
 
 
 def list_clips(path: str | Path) -> list[str]:
@@ -225,7 +227,7 @@ def _validated(source: FrameSource) -> Iterator[np.ndarray]:
 def write_animation(path: str | Path, animation: Animation | FrameSource) -> None:
     """Write an animation or frame source; the format follows ``path``.
 
-    ``.npz``, ``.pc2``, ``.mdd``; a path with no suffix (or an existing directory, or a path
+    ``.npz``, ``.pc2``, ``.mdd`` (each keeps ``fps`` and ``start_time``); a path with no suffix (or an existing directory, or a path
     ending in a separator) is a new or empty directory for an OBJ sequence
     (``frame_0001.obj`` ...). Every writer goes through a temporary file or directory renamed at
     the end. PC2 and MDD store no faces: keep the base mesh (e.g. write it as OBJ) beside them.
@@ -236,18 +238,20 @@ def write_animation(path: str | Path, animation: Animation | FrameSource) -> Non
         raise InvalidArgumentError(describe("write_animation needs an Animation or FrameSource",
                                             found=type(animation).__name__))
     faces = validate_faces(animation.faces, animation.vertex_count)
+    start_time = start_time_of(animation)
     suffix = path.suffix.lower()
     if path.is_dir() or text.endswith(("/", "\\")) or suffix == "":
         obj.write_obj_sequence(path, _validated(animation), faces,
                                frame_count=animation.frame_count)
     elif suffix == ".npz":
         full = animation if isinstance(animation, Animation) else Animation.from_frames(animation)
-        npz.write_npz(path, full.vertices, full.faces, full.fps)
+        npz.write_npz(path, full.vertices, full.faces, full.fps, start_time=start_time)
     elif suffix == ".pc2":
-        pc2.write_pc2(path, _validated(animation), animation.vertex_count, fps=animation.fps)
+        pc2.write_pc2(path, _validated(animation), animation.vertex_count, fps=animation.fps,
+                      start_time=start_time)
     elif suffix == ".mdd":
         mdd.write_mdd(path, _validated(animation), animation.vertex_count, fps=animation.fps,
-                      frame_count=animation.frame_count)
+                      frame_count=animation.frame_count, start_time=start_time)
     else:
         raise UnsupportedInputError(describe("no writer for this file type",
                                              expected=" ".join(WRITE_SUFFIXES) +

@@ -49,6 +49,12 @@ DEFAULT_BAKE_FPS = 30.0
 TRIANGLES = 4
 MAX_BAKED_NODE_FRAMES = 2**22  # node transforms kept for the whole clip: 128 bytes each
 MAX_MORPH_VALUES = 2**26  # morph targets x vertices held in memory, per primitive
+APPLIED_EXTENSIONS = {
+    "KHR_mesh_quantization": "required extension 'KHR_mesh_quantization' applied (integer and normalized "
+                             "attributes read as floats)",
+}
+"""Required extensions this reader implements, with the note it makes of each."""
+
 UNSUPPORTED_EXTENSIONS = {
     "KHR_draco_mesh_compression",
     "EXT_meshopt_compression",
@@ -226,7 +232,7 @@ def _check_extensions(doc: GltfDocument) -> list[str]:
         raise UnsupportedInputError(describe("glTF requires extensions this reader does not "
                                              "decode", found=", ".join(unsupported),
                                              path=doc.path))
-    return [f"required extension {name!r} ignored (does not affect positions)"
+    return [APPLIED_EXTENSIONS.get(str(name), f"required extension {name!r} ignored (does not affect positions)")
             for name in required]
 
 

@@ -104,8 +104,8 @@ def iter_mdd_frames(path: str | Path, header: MddHeader) -> Iterator[np.ndarray]
 
 
 def write_mdd(path: str | Path, frames: Iterable[np.ndarray], point_count: int, *, fps: float,
-              frame_count: int | None = None) -> int:
-    """Write frames as MDD atomically; return the frame count.
+              frame_count: int | None = None, start_time: float = 0.0) -> int:
+    """Write frames as MDD atomically, frame ``i`` at ``start_time + i / fps``; return the frame count.
 
     With ``frame_count`` unknown the frames are spooled to a temporary file first, since the
     times precede the frames.
@@ -122,7 +122,7 @@ def write_mdd(path: str | Path, frames: Iterable[np.ndarray], point_count: int, 
     def header(count: int) -> bytes:
         if count == 0:
             raise InvalidAnimationError(describe("no frames to write", expected="at least 1"))
-        times = np.arange(count, dtype=np.float64) / fps
+        times = start_time + np.arange(count, dtype=np.float64) / fps
         return COUNTS.pack(count, point_count) + times.astype(">f4").tobytes()
 
     path = Path(path)

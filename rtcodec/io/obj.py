@@ -43,7 +43,12 @@ __all__ = [
     "iter_obj_sequence",
     "format_obj",
     "write_obj_sequence",
+    "frame_file_name",
+    "FRAME_FILE_PATTERN",
 ]
+
+FRAME_FILE_PATTERN = re.compile(r"frame_[0-9]+\.obj")
+"""Names of the files :func:`write_obj_sequence` writes."""
 
 _VERTEX_LINE = re.compile(rb"^v[ \t]+([^\n]*)", re.MULTILINE)
 _FACE_LINE = re.compile(rb"^f[ \t]+([^\n]*)", re.MULTILINE)
@@ -300,12 +305,20 @@ def iter_obj_sequence(header: ObjSequenceHeader) -> Iterator[np.ndarray]:
         face_lines = _FACE_LINE.findall(data)
         if b"\n".join(face_lines) != header.face_text:
             faces, _ = _parse_face_lines(data, face_lines, len(vertices), path)
-            if faces.shape != header.faces.shape or not np.array_equal(faces, header.faces):
+            if faces.shape != header.faces.shape:
                 raise InvalidAnimationError(
-                    describe("OBJ frame has different faces from the first frame "
-                             f"{str(header.files[0])!r}",
-                             expected=f"{len(header.faces)} identical triangles",
-                             found=f"{len(faces)} triangles that differ", path=path)
+                    describe("OBJ frame has a different face count from the first frame "
+                             f"{str(header.files[0])!r}", expected=f"{len(header.faces)} triangles",
+                             found=f"{len(faces)} triangles", path=path)
+                )
+            differ = np.flatnonzero((faces != header.faces).any(axis=1))
+            if len(differ):
+                first = int(differ[0])
+                raise InvalidAnimationError(
+                    describe(f"OBJ frame has different faces from the first frame {str(header.files[0])!r}: "
+                             f"{len(differ)} of {len(faces)} triangles differ, the first is triangle {first}",
+                             expected=f"corners {(header.faces[first] + 1).tolist()} (1-based)",
+                             found=f"{(faces[first] + 1).tolist()}", path=path)
                 )
         yield vertices
 
@@ -326,6 +339,12 @@ def face_lines_text(faces: np.ndarray) -> bytes:
     return (("f %d %d %d\n" * len(faces)) % tuple((faces + 1).ravel().tolist())).encode("ascii")
 
 
+def frame_file_name(index: int, frame_count: int | None) -> str:
+    """``frame_0001.obj`` for frame 0: 1-based, at least 4 digits, as many as ``frame_count`` needs."""
+    digits = max(4, len(str(frame_count))) if frame_count else 4
+    return f"frame_{index + 1:0{digits}d}.obj"
+
+
 def write_obj_sequence(directory: str | Path, frames: Iterable[np.ndarray], faces: np.ndarray,
                        *, frame_count: int | None = None) -> list[Path]:
     """Write one OBJ per frame (``frame_0001.obj`` ...) into a new or empty ``directory``.
@@ -334,12 +353,11 @@ def write_obj_sequence(directory: str | Path, frames: Iterable[np.ndarray], face
     ``directory`` never holds a partial sequence. Returns the written paths.
     """
     directory = Path(directory)
-    digits = max(4, len(str(frame_count))) if frame_count else 4
     face_text = face_lines_text(faces)
     names = []
     with atomic_directory(directory) as temp_dir:
         for index, frame in enumerate(frames):
-            name = f"frame_{index + 1:0{digits}d}.obj"
+            name = frame_file_name(index, frame_count)
             (temp_dir / name).write_bytes(
                 format_obj(frame, face_text, comment=f"rtcodec frame {index + 1}")
             )

@@ -55,6 +55,11 @@ class Pc2Header:
         """Samples per second assuming a 30 fps scene: ``30 / sample_rate``, rounded to 1e-6."""
         return round(SCENE_FPS / self.sample_rate, 6)
 
+    @property
+    def start_time(self) -> float:
+        """Seconds of the first sample on a 30 fps scene: ``start_frame / 30``."""
+        return self.start_frame / SCENE_FPS
+
 
 def read_pc2_header(path: str | Path) -> Pc2Header:
     """Read and check the header; the file size must be exactly header + samples."""
@@ -104,11 +109,13 @@ def iter_pc2_frames(path: str | Path, header: Pc2Header) -> Iterator[np.ndarray]
 
 
 def write_pc2(path: str | Path, frames: Iterable[np.ndarray], point_count: int, *,
-              fps: float) -> int:
-    """Write frames as PC2 atomically (sample count patched at the end); return the count."""
+              fps: float, start_time: float = 0.0) -> int:
+    """Write frames as PC2 atomically (sample count patched at the end); return the count.
+
+    On a 30 fps scene: start frame ``30 x start_time``, sample rate ``30 / fps``."""
     sample_count = 0
     with atomic_write(Path(path)) as stream:
-        stream.write(HEADER.pack(SIGNATURE, 1, point_count, 0.0, SCENE_FPS / fps, 0))
+        stream.write(HEADER.pack(SIGNATURE, 1, point_count, start_time * SCENE_FPS, SCENE_FPS / fps, 0))
         for frame in frames:
             frame = np.asarray(frame, dtype=np.float32)
             if frame.shape != (point_count, 3):

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CorruptDataError, InvalidArgumentError, TruncatedError, UnsupportedVersionError, describe
-from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader
+from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader, TimeRecord
 from ..format.constants import (
     MESH_CODEC_RAW,
     TAG_END,
@@ -33,6 +33,7 @@ from ..format.constants import (
     LABEL_TAGS,
     TAG_MESH,
     TAG_META,
+    TAG_TIME,
     TABLE_TAGS,
     TAG_SMAL,
 )
@@ -43,7 +44,7 @@ from ..rt.smooth import StreamingSmoother
 from .labels import read_label_chunk
 from .window import WindowDecoder
 
-_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, *LABEL_TAGS, *TABLE_TAGS, TAG_SMAL, TAG_FIDX, TAG_END))
+_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, TAG_TIME, *LABEL_TAGS, *TABLE_TAGS, TAG_SMAL, TAG_FIDX, TAG_END))
 
 __all__ = ["Decoder", "StreamInfo", "decode_mesh", "resolve_smoothing"]
 
@@ -56,6 +57,7 @@ class StreamInfo:
     base: np.ndarray  # float64 (N, 3), the decoded base mesh
     faces: np.ndarray  # int32 (F, 3)
     metadata: dict = field(default_factory=dict)
+    start_time: float = 0.0  # seconds, of frame 0 (TIME; 0 without it)
     _label_graph: Callable[[], LabelGraph] | None = field(default=None, repr=False, compare=False)
 
     def label_graph(self) -> LabelGraph:
@@ -122,6 +124,7 @@ class Decoder:
         self._smooth = (smooth, sigma, tau)
         self.info: StreamInfo | None = None
         self._metadata: dict = {}
+        self._time: TimeRecord | None = None
         self.end: EndRecord | None = None
         self._header: StreamHeader | None = None
         self._label: LabelRecord | None = None
@@ -183,13 +186,19 @@ class Decoder:
                     base, faces = decode_mesh(chunk, self._header, self._limits)
                     self._mesh_cache[key] = base, faces, lazy_label_graph(base, faces)
                 base, faces, label_graph = self._mesh_cache[key]
-                self.info = StreamInfo(self._header, base, faces, self._metadata, label_graph)
+                start_time = 0.0 if self._time is None else self._time.start_time
+                self.info = StreamInfo(self._header, base, faces, self._metadata, start_time, label_graph)
                 sigma, tau = resolve_smoothing(self._header, *self._smooth)
                 if sigma or tau:
                     self._smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=self._header.frame_count)
                 return
             if tag == TAG_META:
                 return self._read_metadata(chunk)
+            if tag == TAG_TIME:
+                if self._time is not None:
+                    raise CorruptDataError(describe("second TIME chunk", expected="at most one", chunk="TIME", offset=chunk.header.offset))
+                self._time = TimeRecord.from_payload(chunk.data())
+                return
             if chunk.header.critical:
                 if tag not in _KNOWN_TAGS:  # spec 3: an unknown critical tag is UnsupportedVersion wherever it is
                     raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
@@ -197,6 +206,8 @@ class Decoder:
             return
         if tag == TAG_META:
             return self._read_metadata(chunk)
+        if tag == TAG_TIME:  # spec 3.1: between HEAD and MESH only
+            self._expect(chunk, "'TIME' before 'MESH'")
         if tag in LABEL_TAGS:
             if self._label is not None:
                 self._expect(chunk, "'RTTB' or 'RTTC' after the window's labels")

@@ -32,6 +32,7 @@ from ..format.chunks import (
     MetadataRecord,
     SmallTable,
     StreamHeader,
+    TimeRecord,
     TransformTable,
     steps_have_codes,
 )
@@ -47,6 +48,7 @@ from ..format.constants import (
     TAG_MESH,
     TAG_META,
     TAG_SMAL,
+    TAG_TIME,
     VERTEX_ORDER_CANONICAL,
     VERTEX_ORDER_USER,
 )
@@ -61,6 +63,7 @@ from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, coarser_transforms, quantise_basis, split_budget
 from ..rt.skinning import bone_bases, fit_bones
 from .labels import label_chunk, read_label_chunk
+from .progress import report, report_finished
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
 
@@ -267,6 +270,7 @@ def _pieces_window(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budg
     ``(window, the pieces' held key count)``. Vertices past tol after decoding (the bound leaves
     room, so this is a safety net) become small vertices, up to three times."""
     fit_budget = budget if fit_scale == 1.0 else replace(budget, fit=budget.fit * fit_scale)
+    report(f"frames {first_frame}-{first_frame + len(frames) - 1}: segmenting pieces" + ("" if fit_scale == 1.0 else " (finer fit)"))
     basis = _canonical_pieces(_segment(frames, base, faces, fit_budget, segmenter))
     for _attempt in range(3):
         best, errors = _held_or_linear(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
@@ -313,6 +317,7 @@ def encode_window(
         return _max_window(frames, base, faces, tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
 
     def within(scale: float) -> EncodedWindow:
+        report(f"frames {first_frame}-{first_frame + len(frames) - 1}: l2 search, max windows at {scale:.3g} x tol")
         return _max_window(frames, base, faces, scale * tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
 
     extent = 2.0 * max(float(np.linalg.norm(frames, axis=-1).max()), float(np.linalg.norm(base, axis=-1).max()))
@@ -464,6 +469,7 @@ def _bone_window(frames: np.ndarray, base: np.ndarray, faces, budget: ErrorBudge
               if b * frame_count <= piece_key_count and search.pieces_per_bone * b < piece_count and b <= vertex_count // 4]
     for bone_count in reversed(counts):
         if bone_count not in tried:
+            report(f"frames {first_frame}-{first_frame + frame_count - 1}: fitting {bone_count} bones")
             tried[bone_count] = _bones(frames, base, faces, budget, first_frame, zstd_level, label_graph, bone_count, search.scales)
         window = tried[bone_count]
         if window is None or rate_distortion(window) >= rate_distortion(best):
@@ -575,6 +581,8 @@ class Encoder:
             or ``"l2"`` (the paper's e2 within tol, per window; each window searched over max
             windows at several times tol, about 2.5 times the encode time: :func:`encode_window`).
         fps: frames per second, stored in HEAD.
+        start_time: the time of the first frame in seconds, stored in a TIME chunk when not 0
+            (frame ``i`` is at ``start_time + i / fps``).
         frame_count: total frames if known (written to HEAD; checked at finish).
         window: frames per window; default from ``memory_budget_size`` (with ``frame_count``
             known, a last window shorter than a quarter of that joins the one before it).
@@ -620,6 +628,7 @@ class Encoder:
         tol: float,
         metric: str = "max",
         fps: float = 30.0,
+        start_time: float = 0.0,
         frame_count: int | None = None,
         window: int | str | None = None,
         base=None,
@@ -648,6 +657,8 @@ class Encoder:
             raise InvalidArgumentError(describe("unknown segmenter", expected="'grow' or 'paper'", found=segmenter))
         if not math.isfinite(fps) or fps <= 0:
             raise InvalidArgumentError(describe("fps must be positive", found=fps))
+        if not math.isfinite(start_time):
+            raise InvalidArgumentError(describe("start_time must be finite", found=start_time))
         if frame_count is not None and frame_count < 1:
             raise InvalidArgumentError(describe("frame_count must be >= 1", found=frame_count))
         self.adaptive_windows = window == "auto"
@@ -664,6 +675,7 @@ class Encoder:
         self.tol = float(tol)
         self.metric = metric
         self.fps = float(fps)
+        self.start_time = float(start_time)
         self.frame_count = frame_count
         self.window = int(window)
         self.segmenter = segmenter
@@ -760,7 +772,9 @@ class Encoder:
     def _header_chunks(self, smoothing: tuple[int, int]) -> bytes:
         self.header_smoothing = smoothing
         parts = [build_file_header(), self.header_chunk(smoothing)]
-        self.stats.header_size = len(parts[0]) + len(parts[1])
+        if self.start_time != 0:
+            parts.append(build_chunk(TAG_TIME, TimeRecord(self.start_time).to_payload(), critical=False, zstd_level=None))
+        self.stats.header_size = sum(map(len, parts))
         self.stats.mesh_size = len(self._mesh_chunk)
         parts.append(self._mesh_chunk)
         # The settings keys are always this encoder's (a decoded file's metadata carries its
@@ -821,6 +835,7 @@ class Encoder:
                 label_tag=window.label_chunk[:4].decode("ascii"),
             )
         )
+        report_finished(first_frame + frame_count)
         return self._emit([header, window.label_chunk, window.table_chunk, window.small_chunk])
 
     def _flush_window(self, *, drain: bool) -> bytes:

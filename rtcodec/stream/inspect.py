@@ -10,7 +10,7 @@ small-vertex values, so it is fast on any file and memory stays at one chunk.
 Keys of the returned dict (JSON-serialisable)::
 
     format_version        "major.minor"
-    vertex_count, face_count, frame_count, fps, tol, metric, vertex_order,
+    vertex_count, face_count, frame_count, fps, start_time, tol, metric, vertex_order,
     sigma, tau, base_frame_index                      HEAD (frame_count from END)
     mesh_codec            "raw" or "valence"          MESH
     face_order            "input" or "coder"          MESH (base-mesh flags)
@@ -73,6 +73,7 @@ from ..format.chunks import (
     MetadataRecord,
     SmallTable,
     StreamHeader,
+    TimeRecord,
     TransformTable,
 )
 from ..format.constants import (
@@ -90,6 +91,7 @@ from ..format.constants import (
     TAG_LABL,
     TAG_MESH,
     TAG_META,
+    TAG_TIME,
     TABLE_TAGS,
     TAG_SMAL,
     VERTEX_ORDER_CANONICAL,
@@ -302,6 +304,7 @@ class _Walker:
         mesh_codec: str | None = None
         face_order, mesh_version = "input", None
         metadata: dict = {}
+        start_time: float | None = None
         label: LabelHead | None = None
         table: TransformTable | None = None
         window_start = 0
@@ -322,6 +325,10 @@ class _Walker:
                     raise CorruptDataError(describe("second 'MESH' chunk", **where))
                 code, face_order, mesh_version = self._interpret(chunk, _parse_mesh_codec)
                 mesh_codec = _MESH_CODEC_NAMES[code]
+            elif tag == TAG_TIME:
+                if mesh_codec is not None or start_time is not None:
+                    raise CorruptDataError(describe("chunk out of order", expected="one 'TIME' between 'HEAD' and 'MESH'", found=chunk.header.name, **where))
+                start_time = self._interpret(chunk, lambda c: TimeRecord.from_payload(c.data()).start_time)
             elif mesh_codec is None and tag not in (TAG_META,) and chunk.header.critical:
                 raise CorruptDataError(describe("chunk out of order", expected="'MESH' after 'HEAD'", found=chunk.header.name, **where))
             elif tag == TAG_META:
@@ -362,7 +369,7 @@ class _Walker:
             offset += chunk.header.total_size
         if offset != self.size:
             raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
-        return self._summary(f"{major}.{minor}", header, mesh_codec, mesh_version, face_order, metadata, end)
+        return self._summary(f"{major}.{minor}", header, mesh_codec, mesh_version, face_order, metadata, end, start_time or 0.0)
 
     def _close_window(self, label: LabelHead, table: TransformTable, first_chunk: int, small_coding: int | None) -> None:
         cells = label.piece_count * label.frame_count
@@ -398,7 +405,7 @@ class _Walker:
             raise CorruptDataError(describe("frame index offsets differ from the windows' LABL chunks", expected=self.label_offsets[:8], found=[int(o) for o in index.entries["offset"][:8]], chunk="FIDX", offset=index_offset))
 
     def _summary(self, version: str, header: StreamHeader, mesh_codec: str, mesh_version: int | None, face_order: str,
-                 metadata: dict, end: EndRecord) -> dict[str, Any]:
+                 metadata: dict, end: EndRecord, start_time: float) -> dict[str, Any]:
         pieces = [w["pieces"] for w in self.windows]
         smalls = [w["small_vertices"] for w in self.windows]
         key_count = sum(w["keys"] for w in self.windows)
@@ -409,6 +416,7 @@ class _Walker:
             face_count=header.face_count,
             frame_count=end.frame_count,
             fps=header.fps,
+            start_time=start_time,
             tol=header.tol,
             metric=header.metric,
             vertex_order="canonical" if header.vertex_order == VERTEX_ORDER_CANONICAL else "user",

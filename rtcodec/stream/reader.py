@@ -6,7 +6,8 @@
         print(reader.info.vertex_count, len(reader))
         for frame in reader:          # sequential, bounded memory
             ...
-        last = reader.frame(len(reader) - 1)   # random access (seekable input)
+        last = reader[-1]             # random access (seekable input), as reader.frame(-1)
+        clip = reader[10:20]          # float32 (10, N, 3)
 
 Random access reads the END chunk at the tail, then the frame index (FIDX; when
 absent, the chunk headers are walked to rebuild it), and decodes only the
@@ -25,7 +26,7 @@ from typing import BinaryIO
 
 import numpy as np
 
-from ..errors import CorruptDataError, InputFileError, InvalidArgumentError, TruncatedError, describe
+from ..errors import CorruptDataError, FrameIndexError, InputFileError, InvalidArgumentError, TruncatedError, describe
 from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelHead
 from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, LABEL_TAGS, TABLE_TAGS, TAG_END, TAG_FIDX, TAG_SMAL
 from ..format.framing import parse_chunk_header, read_chunk_at, read_exact
@@ -184,6 +185,18 @@ class Reader:
             self._windows.popitem(last=False)
         return window
 
+    def __getitem__(self, key: int | slice) -> np.ndarray:
+        """``reader[i]``: :meth:`frame` (negative counts from the end); ``reader[a:b:step]``: those
+        frames stacked, float32 ``(k, N, 3)``, by Python's slice rules."""
+        if isinstance(key, slice):
+            indices = range(len(self))[key]
+            if not indices:
+                return np.zeros((0, self.info.vertex_count, 3), dtype=np.float32)
+            return np.stack([self.frame(i) for i in indices])
+        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+            return self.frame(int(key))
+        raise InvalidArgumentError(describe("a reader is indexed by a frame number or a slice", found=type(key).__name__))
+
     def _raw_frame(self, index: int) -> np.ndarray:
         firsts = self._index.entries["first_frame"]
         number = bisect.bisect_right(firsts.tolist(), index) - 1
@@ -202,7 +215,7 @@ class Reader:
         if index < 0:
             index += count
         if not 0 <= index < count:
-            raise InvalidArgumentError(describe("frame index out of range", expected=f"[0, {count})", found=index))
+            raise FrameIndexError(describe("frame index out of range", expected=f"[{-count}, {count})", found=index))
         if self.sigma == 0 and self.tau == 0:
             return self._raw_frame(int(index))
         if self._ring is None:

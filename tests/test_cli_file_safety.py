@@ -448,14 +448,17 @@ def test_time_chunk_only_when_the_start_is_not_zero(animation):
 
 
 def test_encoder_reports_the_stages_of_a_window(animation):
-    from rtcodec.stream.progress import reporting
+    from rtcodec.progress import reporting
 
     class Log:
         def __init__(self):
-            self.stages, self.finished_frames = [], []
+            self.stages, self.details, self.finished_frames = [], [], []
 
         def stage(self, text):
             self.stages.append(text)
+
+        def detail(self, text):
+            self.details.append(text)
 
         def finished(self, frames):
             self.finished_frames.append(frames)
@@ -465,3 +468,4 @@ def test_encoder_reports_the_stages_of_a_window(animation):
         rtcodec.encode(animation, tol=TOL, window=4)
     assert any("segmenting pieces" in text for text in log.stages)
     assert log.finished_frames == [4, 8, 9]
+    assert any(text.endswith(f"/{animation.vertex_count} vertices in pieces") for text in log.details)

@@ -14,6 +14,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Self, TextIO
@@ -145,9 +146,10 @@ class ProgressBar:
     ``\\r``-rewritten line.
 
     Drawn only when ``enabled`` and ``stream`` is a terminal, first after ``delay_s`` (short jobs
-    print nothing), then at most once per ``min_interval_s``. ``total`` may be ``None`` (no bar,
+    print nothing), then at most once per ``min_interval_s``, and once a second by a background
+    thread while the bar is open (so the elapsed time moves during a long stage). ``total`` may be ``None`` (no bar,
     just the count). :meth:`update` counts frames; :meth:`stage` names what runs now (a window's
-    search: the frames may all be in by then); :meth:`finished` counts frames whose work is done,
+    search: the frames may all be in by then) and :meth:`detail` how far it is; :meth:`finished` counts frames whose work is done,
     from which the estimate of the time left is ``elapsed x (total - finished) / finished``.
     ``close()`` clears the line. No dependency beyond the standard library.
     """
@@ -161,6 +163,7 @@ class ProgressBar:
         self.done = 0
         self.finished_count = 0
         self.stage_text = ""
+        self.detail_text = ""
         self._clock = clock
         self._start = clock()
         self._next_draw = self._start + delay_s
@@ -169,6 +172,22 @@ class ProgressBar:
         isatty = getattr(self.stream, "isatty", None)
         self.enabled = bool(enabled and isatty is not None and isatty())
         self.draw_count = 0
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    def start_ticking(self, interval_s: float = 1.0) -> None:
+        """Redraw every ``interval_s`` from a daemon thread until :meth:`close`."""
+        if not self.enabled or self._ticker is not None:
+            return
+
+        def tick() -> None:
+            while not self._closed.wait(interval_s):
+                if self._clock() >= self._next_draw:
+                    self._draw(self._clock())
+
+        self._ticker = threading.Thread(target=tick, name="rtcodec-progress", daemon=True)
+        self._ticker.start()
 
     def update(self, count: int = 1) -> None:
         self.done += count
@@ -176,6 +195,11 @@ class ProgressBar:
 
     def stage(self, text: str) -> None:
         self.stage_text = text
+        self.detail_text = ""
+        self._maybe_draw()
+
+    def detail(self, text: str) -> None:
+        self.detail_text = text
         self._maybe_draw()
 
     def finished(self, count: int) -> None:
@@ -200,7 +224,7 @@ class ProgressBar:
         else:
             text = f"{self.label} {self.done} frames"
         if self.stage_text:
-            text += f"  {self.stage_text}"
+            text += f"  {self.stage_text}" + (f" ({self.detail_text})" if self.detail_text else "")
         else:
             text += f"  {self.done / elapsed:.1f} frames/s"
         text += f"  {format_seconds(elapsed)} elapsed"
@@ -209,18 +233,25 @@ class ProgressBar:
         return text
 
     def _draw(self, now: float) -> None:
-        text = self.line(now)[: max(20, shutil.get_terminal_size().columns - 1)]
-        pad = " " * max(0, self._drawn_width - len(text))
-        self.stream.write("\r" + text + pad)
-        self.stream.flush()
-        self._drawn_width = len(text)
-        self.draw_count += 1
+        with self._lock:
+            if self._closed.is_set():
+                return
+            text = self.line(now)[: max(20, shutil.get_terminal_size().columns - 1)]
+            pad = " " * max(0, self._drawn_width - len(text))
+            self.stream.write("\r" + text + pad)
+            self.stream.flush()
+            self._drawn_width = len(text)
+            self.draw_count += 1
 
     def close(self) -> None:
-        if self.enabled and self._drawn_width:
-            self.stream.write("\r" + " " * self._drawn_width + "\r")
-            self.stream.flush()
-            self._drawn_width = 0
+        with self._lock:
+            self._closed.set()
+            if self.enabled and self._drawn_width:
+                self.stream.write("\r" + " " * self._drawn_width + "\r")
+                self.stream.flush()
+                self._drawn_width = 0
+        if self._ticker is not None and self._ticker is not threading.current_thread():
+            self._ticker.join(timeout=2)
 
     def __enter__(self) -> Self:
         return self

@@ -192,9 +192,9 @@ class TrackedSource:
         ahead, self._ahead = self._ahead, []
         for frame in itertools.chain(ahead, self._frames):
             self.frames_read += 1
-            yield frame
             if self.progress is not None:
                 self.progress.update()
+            yield frame
 
 
 def open_input(args: argparse.Namespace):
@@ -281,7 +281,7 @@ def encode_main(args: argparse.Namespace) -> int:
     if not args.metadata:
         tracked.metadata = {}
     from ..api import bbox_diagonal, encode_to
-    from ..stream.progress import reporting
+    from ..progress import reporting
 
     tol, relative = args.tol
     if relative:
@@ -311,6 +311,7 @@ def encode_main(args: argparse.Namespace) -> int:
             executor = _worker_pool(args.jobs)
             options.update(executor=executor, jobs=args.jobs)
         with progress, reporting(progress), staged_file(output) as sink:
+            progress.start_ticking()
             encoder = encode_to(tracked, sink, **options)
     except BaseException:
         if executor is not None:

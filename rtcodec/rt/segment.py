@@ -71,6 +71,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InvalidArgumentError, describe
+from ..progress import report_detail
 from ..mesh.labels import neighbour_csr
 from .aggregate import aggregate_keys, build_basis, frames_fit, refit_pieces
 from .basis import RigidBasis
@@ -436,6 +437,7 @@ class _GrowSegmenter:
         order = np.argsort(scores, kind="stable")
         members, fits = self._grow_from_seeds(order)
         if self.MERGE:
+            report_detail(f"merging {len(members)} pieces")
             members, fits = self._merge(members, fits)
         mesh_graph = self.graph
         for _ in range(self.LEFTOVER_ROUNDS):
@@ -451,6 +453,7 @@ class _GrowSegmenter:
         self.graph = mesh_graph
         if self.JOIN_WITH_REFIT:
             self._join_with_refit(members, fits)
+        report_detail("small groups and pruning")
         groups, group_fits = self._small_groups() if self.small_groups else ([], [])
         self.graph = mesh_graph
         if self.prune_small_pieces:
@@ -759,6 +762,7 @@ class _GrowSegmenter:
 
     def _grow_from_seeds(self, order):
         members, fits = [], []
+        vertex_count = self.free.size
         for seed in order:
             if not self.free[seed]:
                 continue
@@ -768,6 +772,7 @@ class _GrowSegmenter:
             piece, fit = self._grow(*seeded)
             members.append(piece)
             fits.append(fit)
+            report_detail(f"{vertex_count - int(self.free.sum())}/{vertex_count} vertices in pieces")
         return members, fits
 
     def _probe_stats(self, vertices):

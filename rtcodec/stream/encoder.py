@@ -63,7 +63,7 @@ from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, coarser_transforms, quantise_basis, split_budget
 from ..rt.skinning import bone_bases, fit_bones
 from .labels import label_chunk, read_label_chunk
-from .progress import report, report_finished
+from ..progress import report, report_finished
 from .smoothing_check import SmoothingCheck
 from .window import WindowDecoder
 

@@ -1,10 +1,12 @@
-"""Progress inside the encoder, for a caller that shows it: named stages of a window's search, and
-the frames whose windows are written.
+"""Progress inside the encoder, for a caller that shows it: named stages of a window's search, a
+detail within the stage, and the frames whose windows are written. Any layer may report (this
+module imports nothing of rtcodec).
 
 ::
 
     class Show:
         def stage(self, text): print(text)            # "frames 0-203: fitting 32 bones", ...
+        def detail(self, text): print(text)           # "1200/2904 vertices in pieces"
         def finished(self, frames): print(frames)     # frames written so far
 
     with reporting(Show()):
@@ -21,11 +23,13 @@ import contextvars
 from collections.abc import Iterator
 from typing import Protocol
 
-__all__ = ["Reporter", "reporting", "report", "report_finished"]
+__all__ = ["Reporter", "reporting", "report", "report_detail", "report_finished"]
 
 
 class Reporter(Protocol):
     def stage(self, text: str) -> None: ...
+
+    def detail(self, text: str) -> None: ...
 
     def finished(self, frames: int) -> None: ...
 
@@ -38,6 +42,13 @@ def report(stage: str) -> None:
     reporter = _reporter.get()
     if reporter is not None:
         reporter.stage(stage)
+
+
+def report_detail(text: str) -> None:
+    """Tell the current reporter (if any) how far the current stage is (called often: cheap)."""
+    reporter = _reporter.get()
+    if reporter is not None:
+        reporter.detail(text)
 
 
 def report_finished(frames: int) -> None:

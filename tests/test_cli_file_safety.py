@@ -175,18 +175,26 @@ def test_rtenc_signal_leaves_no_temporary_file(tmp_path, signum):
     assert snapshot(tmp_path) == before
 
 
+def _staged_frame_written(folder: Path) -> bool:
+    for name in os.listdir(folder):
+        if name.endswith(".tmp"):
+            with contextlib.suppress(FileNotFoundError):
+                if any(os.scandir(folder / name)):
+                    return True
+    return False
+
+
 def test_rtdec_sigterm_while_writing_obj_frames_leaves_nothing(tmp_path):
     source = tmp_path / "in.rtb"
-    source.write_bytes(rtcodec.encode(sample_animation(200, ring_count=40, side_count=24), tol=0.05))
+    source.write_bytes(rtcodec.encode(sample_animation(600, ring_count=40, side_count=24), tol=0.05))
     shot = tmp_path / "shot"
     shot.mkdir()
     (shot / "notes.txt").write_text("mine")
     before = snapshot(tmp_path)
     process = subprocess.Popen([sys.executable, "-m", "rtcodec.cli.rtdec", str(source), "-o", str(shot), "--force", "-q"], stderr=subprocess.PIPE)
     try:
-        # the staging folder inside shot/ appears, then frames go into it
-        _wait_for(lambda: any(name.endswith(".tmp") for name in os.listdir(shot)) or process.poll() is not None)
-        time.sleep(0.2)
+        # the staging folder inside shot/ appears, then frames go into it: signal after the first
+        _wait_for(lambda: _staged_frame_written(shot) or process.poll() is not None)
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=60)
     finally:

@@ -57,11 +57,13 @@ def warn(prog: str, message: object) -> None:
 
 
 def version_text(prog: str) -> str:
-    """``rtenc 0.1.0 (writes .rtb 1.8)``."""
+    """``rtenc 0.1.0 (rtcodec; .rtb format 1.8, reads 1.0 to 1.8)``: the package version and the
+    newest format version, which is the one written."""
     from .. import __version__
     from ..format.constants import VERSION_MAJOR, VERSION_MINOR
 
-    return f"{prog} {__version__} (rtcodec; writes .rtb format {VERSION_MAJOR}.{VERSION_MINOR})"
+    newest = f"{VERSION_MAJOR}.{VERSION_MINOR}"
+    return f"{prog} {__version__} (rtcodec; .rtb format {newest}, reads {VERSION_MAJOR}.0 to {newest})"
 
 
 def add_version(parser: argparse.ArgumentParser, prog: str) -> None:

@@ -33,7 +33,7 @@ from ..io import give_default_mode
 from ..io.obj import FRAME_FILE_PATTERN
 from .signals import committing
 
-__all__ = ["STDIO", "UsageError", "refuse_inputs", "check_output_free", "is_folder_name", "staged_file",
+__all__ = ["STDIO", "UsageError", "refuse_inputs", "refuse_stray_frames", "check_output_free", "is_folder_name", "staged_file",
            "staged_path", "staged_frames_folder"]
 
 STDIO = "-"
@@ -68,17 +68,19 @@ def refuse_inputs(output: str, inputs: Iterable[str | os.PathLike], *, flag: str
             raise UsageError(f"{flag} {output} is a folder that holds the input {source}: choose another output")
 
 
-def check_output_free(path: str, force: bool, *, flag: str = "-o") -> None:
-    """Raise :class:`UsageError` if ``path`` exists and ``force`` is off, or if ``path`` is ``-``
-    and standard output is a terminal (binary data would garble it)."""
+def check_output_free(path: str, force: bool) -> None:
+    """Raise :class:`UsageError` if ``path`` exists (a folder: and is not empty) and ``force`` is off,
+    or if ``path`` is ``-`` and standard output is a terminal (binary data would garble it)."""
     if path == STDIO:
         if sys.stdout.isatty():
             raise UsageError("refusing to write binary data to a terminal: redirect standard output or give -o FILE")
         return
-    if os.path.lexists(path) and not force and not (os.path.isdir(path) and not any(os.scandir(path))):
-        what = "folder" if os.path.isdir(path) else "file"
-        raise UsageError(f"output {what} {path} exists and is not empty (use --force to replace it)" if what == "folder"
-                         else f"output file {path} exists (use --force to replace it)")
+    if force or not os.path.lexists(path):
+        return
+    if not os.path.isdir(path):
+        raise UsageError(f"output file {path} exists (use --force to replace it)")
+    if any(os.scandir(path)):
+        raise UsageError(f"output folder {path} exists and is not empty (use --force to write frame files into it)")
 
 
 def _parent(path: Path) -> Path:

@@ -1,0 +1,109 @@
+"""spec/reference/rtb_decode.py, the decoder written from spec/ alone, agrees with rtcodec.
+
+Every golden vector (spec/vectors/ and the frozen spec/vectors/v1.*/) decodes with the reference
+decoder to frames bit-identical to ``rtcodec.decode(data, smooth=False)`` and to the vector's
+.npz, smoothed frames included, with identical faces; bad data raises the reference decoder's own
+``RtbError``; its command line writes the .npz and exits 1 on bad data.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rtcodec
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = ROOT / "spec" / "reference" / "rtb_decode.py"
+VECTOR_DIR = ROOT / "spec" / "vectors"
+VECTOR_PATHS = sorted(VECTOR_DIR.glob("*.rtb")) + sorted(VECTOR_DIR.glob("v1.*/*.rtb"))
+
+
+def _load_reference():
+    spec = importlib.util.spec_from_file_location("rtb_reference_decoder", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+ref = _load_reference()
+
+
+def _vector_id(path: Path) -> str:
+    return str(path.relative_to(VECTOR_DIR))
+
+
+def test_the_reference_decoder_imports_nothing_from_rtcodec():
+    source = SCRIPT.read_text()
+    assert "rtcodec" not in source.replace("imports nothing from rtcodec", "").replace(
+        "Nothing here imports rtcodec", "")
+    assert len(VECTOR_PATHS) >= 100
+
+
+@pytest.mark.parametrize("path", VECTOR_PATHS, ids=_vector_id)
+def test_vector_decodes_bit_exactly(path: Path):
+    data = path.read_bytes()
+    out = ref.decode(data, smooth_frames=True)
+    with np.load(path.with_suffix(".npz")) as archive:
+        expected = {name: archive[name] for name in archive.files}
+    theirs = rtcodec.decode(data, smooth=False)
+    assert out["vertices"].dtype == np.float32 and out["faces"].dtype == np.int32
+    assert out["vertices"].shape == expected["vertices"].shape
+    assert out["vertices"].tobytes() == expected["vertices"].tobytes()
+    assert out["vertices"].tobytes() == np.ascontiguousarray(theirs.vertices, dtype=np.float32).tobytes()
+    assert out["smoothed_vertices"].tobytes() == expected["smoothed_vertices"].tobytes()
+    assert np.array_equal(out["faces"], expected["faces"]) and out["faces"].shape == expected["faces"].shape
+    assert np.array_equal(out["faces"], np.asarray(theirs.faces))
+    assert float(out["fps"]) == float(expected["fps"])
+
+
+def test_truncated_and_flipped_crc_raise_the_reference_error():
+    data = (VECTOR_DIR / "valence-awkward.rtb").read_bytes()
+    for cut in (5, 12, 40, len(data) // 2, len(data) - 44, len(data) - 1):
+        with pytest.raises(ref.Truncated):
+            ref.decode(data[:cut])
+    # the CRC of the first chunk (HEAD) is at file offset 12 + 24
+    flipped = bytearray(data)
+    flipped[12 + 24] ^= 0x01
+    with pytest.raises(ref.Checksum):
+        ref.decode(bytes(flipped))
+    with pytest.raises(ref.RtbError):
+        ref.decode(b"not an rtb stream at all")
+    trailing = data + b"\0"
+    with pytest.raises(ref.Corrupt):
+        ref.decode(trailing)
+
+
+def test_every_single_byte_flip_of_a_small_vector_is_an_rtb_error():
+    """No byte of a vector, flipped, makes the reference decoder fail with another exception."""
+    data = (VECTOR_DIR / "valence-mesh.rtb").read_bytes()
+    for i in range(len(data)):
+        flipped = bytearray(data)
+        flipped[i] ^= 0x40
+        try:
+            ref.decode(bytes(flipped))
+        except ref.RtbError:
+            pass
+
+
+def test_command_line(tmp_path: Path):
+    path = VECTOR_DIR / "two-windows.rtb"
+    out_path = tmp_path / "out.npz"
+    run = subprocess.run([sys.executable, str(SCRIPT), str(path), str(out_path)], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    with np.load(out_path) as got, np.load(path.with_suffix(".npz")) as expected:
+        assert got["vertices"].tobytes() == expected["vertices"].tobytes()
+        assert np.array_equal(got["faces"], expected["faces"])
+        assert "smoothed_vertices" not in got.files
+    bad = tmp_path / "bad.rtb"
+    bad.write_bytes(path.read_bytes()[:-3])
+    run = subprocess.run([sys.executable, str(SCRIPT), str(bad), str(tmp_path / "bad.npz")],
+                         capture_output=True, text=True)
+    assert run.returncode == 1
+    assert run.stderr.count("\n") == 1 and run.stderr.startswith("Truncated")

@@ -2048,7 +2048,8 @@ def decode(data: bytes, smooth_frames: bool = False) -> dict[str, np.ndarray]:
     def close_group() -> None:
         labels, table = group[0], group[1]
         small = group[2] if len(group) > 2 else None
-        frames.append(reconstruct(base, labels, table, small))
+        with np.errstate(over="ignore", invalid="ignore"):  # huge outputs round to +-inf: valid
+            frames.append(reconstruct(base, labels, table, small))
         group.clear()
 
     while True:
@@ -2142,7 +2143,8 @@ def decode(data: bytes, smooth_frames: bool = False) -> dict[str, np.ndarray]:
     vertices = np.concatenate(frames, axis=0)
     out = {"vertices": vertices, "faces": faces.astype(np.int32), "fps": np.float64(head.fps)}
     if smooth_frames:
-        out["smoothed_vertices"] = smooth(vertices, base, faces, head.sigma, head.tau)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out["smoothed_vertices"] = smooth(vertices, base, faces, head.sigma, head.tau)
     return out
 
 

@@ -81,15 +81,18 @@ def test_truncated_and_flipped_crc_raise_the_reference_error():
 
 
 def test_every_single_byte_flip_of_a_small_vector_is_an_rtb_error():
-    """No byte of a vector, flipped, makes the reference decoder fail with another exception."""
+    """Every byte of a vector, flipped, makes the reference decoder raise its own error, never
+    another exception: the CRC-32 covers every chunk byte, the magic and major are checked, and
+    only the minor version (bytes 10-11, spec 2: readers accept any) may change freely."""
     data = (VECTOR_DIR / "valence-mesh.rtb").read_bytes()
+    assert ref.decode(data[:10] + b"\x63\x00" + data[12:])["vertices"].shape[0] == 5
     for i in range(len(data)):
+        if i in (10, 11):
+            continue
         flipped = bytearray(data)
         flipped[i] ^= 0x40
-        try:
+        with pytest.raises(ref.RtbError):
             ref.decode(bytes(flipped))
-        except ref.RtbError:
-            pass
 
 
 def test_command_line(tmp_path: Path):

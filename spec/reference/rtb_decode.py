@@ -1871,6 +1871,8 @@ def parse_small(payload: bytes, labels: Labels, graph_of) -> Small:
     if coding in (0, 1):
         ref, ref2, k = packed_predictors(r, S, what)
         check_predictors(ref, ref2, k, labels.P, coding, what)
+        if W * nb > r.left():  # the W bitmaps alone, before allocating anything per row
+            raise Truncated(f"{what}: {r.left()} bytes left for {W} rows of {nb}-byte bitmaps")
         bitmaps = np.zeros((W, S), dtype=bool)
         parts = []
         pos = r.pos

@@ -1984,38 +1984,44 @@ def reconstruct(base: np.ndarray, labels: Labels, table: Table, small: Small | N
 
 
 def smooth(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, sigma: int, tau: int) -> np.ndarray:
-    """rtb 6: temporal mean over [i - tau, i + tau], then the mean over the sigma-edge ring."""
+    """rtb 6: the temporal mean over [i - tau, i + tau] first, then the mean over each vertex's ring
+    (vertices within sigma face edges), all in float64, rounded to float32 once."""
     M, N = frames.shape[:2]
-    rings = None
+    ring = factor = None
     if sigma > 0:
         nb: list[set[int]] = [set() for _ in range(N)]
-        for a, b, cc in faces.tolist():
-            for x, y in ((a, b), (b, cc), (cc, a)):
+        for a, b, c in faces.tolist():
+            for x, y in ((a, b), (b, c), (c, a)):
                 if x != y:
                     nb[x].add(y)
                     nb[y].add(x)
         rings = []
         for j in range(N):
-            ring, frontier = {j}, {j}
+            members, frontier = {j}, {j}
             for _ in range(sigma):
-                frontier = {y for x in frontier for y in nb[x]} - ring
-                ring |= frontier
-            rings.append(np.array(sorted(ring), dtype=np.int64))
+                frontier = {y for x in frontier for y in nb[x]} - members
+                members |= frontier
+            rings.append(sorted(members))
+        # rings padded to one length; a padded term adds +0.0, which leaves a sum started at +0.0 as is
+        # (a sum of float64 terms from +0.0 is never -0.0)
+        width = max(len(r) for r in rings)
+        ring = np.zeros((N, width), dtype=np.int64)
+        factor = np.zeros((N, width))
+        for j, r in enumerate(rings):
+            ring[j, :len(r)] = r
+            factor[j, :len(r)] = 1 / len(r)
     out = np.empty_like(frames)
     for i in range(M):
         lo, hi = max(0, i - tau), min(M - 1, i + tau)
         U = frames[lo].astype(np.float64)
-        for k in range(lo + 1, hi + 1):
+        for k in range(lo + 1, hi + 1):  # left to right
             U = U + frames[k].astype(np.float64)
         D = U / (hi - lo + 1) - base
-        if rings is not None:
-            RD = np.empty_like(D)
-            for j, ring in enumerate(rings):
-                factor = 1 / len(ring)
-                acc = np.zeros(3)
-                for l in ring:
-                    acc = acc + factor * D[l]
-                RD[j] = acc
+        if ring is not None:  # each coordinate of R D: 0.0 + the terms (1 / |ring|) * D[l], l increasing
+            RD = np.zeros_like(D)
+            for col in range(ring.shape[1]):
+                term = factor[:, col:col + 1] * D[ring[:, col]]
+                RD = RD + np.where(factor[:, col:col + 1] > 0, term, 0.0)
             D = RD
         out[i] = (base + D).astype(np.float32)
     return out

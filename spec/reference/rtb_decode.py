@@ -2034,9 +2034,11 @@ def smooth(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, sigma: int, 
 KNOWN = {b"HEAD", b"META", b"MESH", b"LABL", b"LABM", b"RTTB", b"RTTC", b"SMAL", b"FIDX", b"END "}
 
 
-def decode(data: bytes, smooth_frames: bool = False) -> dict[str, np.ndarray]:
+def decode(data: bytes, smooth_frames: bool = False, sigma: int | None = None,
+           tau: int | None = None) -> dict[str, np.ndarray]:
     """Decode a whole .rtb stream: ``vertices`` float32 (M, N, 3), ``faces`` int32 (F, 3), ``fps``,
-    and with ``smooth_frames`` ``smoothed_vertices`` (HEAD's sigma and tau). Raises RtbError."""
+    and with ``smooth_frames`` ``smoothed_vertices`` (HEAD's sigma and tau unless given). Raises
+    RtbError."""
     framing = Framing(bytes(data))
     head: Head | None = None
     base = faces = None
@@ -2152,7 +2154,8 @@ def decode(data: bytes, smooth_frames: bool = False) -> dict[str, np.ndarray]:
     out = {"vertices": vertices, "faces": faces.astype(np.int32), "fps": np.float64(head.fps)}
     if smooth_frames:
         with np.errstate(over="ignore", invalid="ignore"):
-            out["smoothed_vertices"] = smooth(vertices, base, faces, head.sigma, head.tau)
+            out["smoothed_vertices"] = smooth(vertices, base, faces, head.sigma if sigma is None else sigma,
+                                              head.tau if tau is None else tau)
     return out
 
 

@@ -969,7 +969,10 @@ def walk(data: bytes, n: int, neighbours: list[list[int]], version: int, points:
                     delta = points[ids] - points[p]
                     with np.errstate(over="ignore"):
                         dist = (delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1]) + delta[:, 2] * delta[:, 2]
-                    item = int(ids[np.argsort(dist, kind="stable")[z]])
+                    # L[z]: the z-th smallest distance, ties by increasing id (ids are increasing)
+                    value = np.partition(dist, z)[z]
+                    ties = np.flatnonzero(dist == value)
+                    item = int(ids[ties[z - np.count_nonzero(dist < value)]])
         seq.append(item)
         placed[item] = True
         unplaced.remove(item)

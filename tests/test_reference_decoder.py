@@ -8,13 +8,17 @@ decoder to frames bit-identical to ``rtcodec.decode(data, smooth=False)`` and to
 
 from __future__ import annotations
 
+import ast
 import importlib.util
+import struct
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import zstandard
 
 import rtcodec
 
@@ -40,9 +44,14 @@ def _vector_id(path: Path) -> str:
 
 
 def test_the_reference_decoder_imports_nothing_from_rtcodec():
-    source = SCRIPT.read_text()
-    assert "rtcodec" not in source.replace("imports nothing from rtcodec", "").replace(
-        "Nothing here imports rtcodec", "")
+    """Its imports: the standard library, numpy and zstandard only."""
+    tree = ast.parse(SCRIPT.read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module}
+    assert "rtcodec" not in imported and "scipy" not in imported
+    assert imported - set(sys.stdlib_module_names) == {"numpy", "zstandard"}
     assert len(VECTOR_PATHS) >= 100
 
 
@@ -61,6 +70,46 @@ def test_vector_decodes_bit_exactly(path: Path):
     assert np.array_equal(out["faces"], expected["faces"]) and out["faces"].shape == expected["faces"].shape
     assert np.array_equal(out["faces"], np.asarray(theirs.faces))
     assert float(out["fps"]) == float(expected["fps"])
+
+
+def _rewrite_payload(data: bytes, tag: bytes, edit) -> bytes:
+    """The stream with the decoded payload of its chunk ``tag`` replaced by ``edit(payload)``,
+    stored with the chunk's codec, sizes and CRC-32 rewritten (spec 3). The stream must have no
+    FIDX (its offsets would move)."""
+    out, pos = bytearray(data[:12]), 12
+    while pos < len(data):
+        header_size, flags, codec, payload_size, _ = struct.unpack_from("<HBBQQ", data, pos + 4)
+        extension = data[pos + 28:pos + header_size]
+        stored = data[pos + header_size:pos + header_size + payload_size]
+        if data[pos:pos + 4] == tag:
+            payload = edit(zstandard.ZstdDecompressor().decompress(stored) if codec else stored)
+            stored = zstandard.ZstdCompressor(write_content_size=True).compress(payload) if codec else payload
+            head = data[pos:pos + 4] + struct.pack("<HBBQQ", header_size, flags, codec, len(stored), len(payload))
+        else:
+            head = data[pos:pos + 24]
+        crc = zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(head)))
+        out += head + struct.pack("<I", crc) + extension + stored
+        pos += header_size + payload_size
+    return bytes(out)
+
+
+def test_large_pivots_decode_like_rtcodec():
+    """With base positions far apart (three raw MESH coordinates' top bytes flipped, so some
+    pieces' pivots are large), the order of float64 additions matters (spec 5): the reference
+    decoder's R (b - c) + (c + t) agrees with rtcodec bit for bit."""
+    data = (VECTOR_DIR / "blended-skin-graph.rtb").read_bytes()
+
+    def edit(payload: bytes) -> bytes:
+        changed = bytearray(payload)
+        for i in (72, 264, 1464):  # byte 3 of three float32 coordinates (after the mesh_codec byte)
+            changed[i] ^= 0xFF
+        return bytes(changed)
+
+    mutant = _rewrite_payload(data, b"MESH", edit)
+    out = ref.decode(mutant)["vertices"]
+    theirs = np.ascontiguousarray(rtcodec.decode(mutant, smooth=False).vertices, dtype=np.float32)
+    assert out.tobytes() == theirs.tobytes()
+    assert out.tobytes() != np.load(VECTOR_DIR / "blended-skin-graph.npz")["vertices"].tobytes()
 
 
 def test_truncated_and_flipped_crc_raise_the_reference_error():

@@ -1947,11 +1947,16 @@ def pivots(base: np.ndarray, label: np.ndarray, P: int) -> np.ndarray:
 
 
 def move(R: np.ndarray, t: np.ndarray, c: np.ndarray, piece: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """M_p(x) = R (x - c[p]) + c[p] + t of one frame, per row: ((R0 d0 + R1 d1) + R2 d2 + c) + t."""
+    """M_p(x) = R (x - c[p]) + c[p] + t of one frame (rtb 4.5, 5), per coordinate i:
+    ((R[i,0] d0 + R[i,1] d1) + R[i,2] d2) + (c[p] + t) with d = x - c[p].
+
+    rtb 5 lets decoders order these float64 additions as they like (one float32 ulp apart at
+    worst). This order, with c + t added as one term, is the one that agrees with rtcodec's
+    output bit for bit where the order matters (large pivots); ((R d) + c) + t does not."""
     d = x - c[piece]
     Rp = R[piece]
     y = (Rp[:, :, 0] * d[:, 0:1] + Rp[:, :, 1] * d[:, 1:2]) + Rp[:, :, 2] * d[:, 2:3]
-    return (y + c[piece]) + t[piece]
+    return y + (c[piece] + t[piece])
 
 
 def reconstruct(base: np.ndarray, labels: Labels, table: Table, small: Small | None) -> np.ndarray:

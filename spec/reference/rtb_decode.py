@@ -26,7 +26,8 @@ import math
 import struct
 import sys
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 import zstandard
@@ -68,15 +69,6 @@ MAX_OUTPUT_BYTES = 1 << 32
 MAX_CHUNK_BYTES = 1 << 30
 MAX_TOTAL_DECODED = 1 << 34
 MAX_META_BYTES = 1 << 20
-
-U64 = (1 << 64) - 1
-
-
-def wrap64(v: int) -> int:
-    """Two's complement 64-bit value of a Python int (rtb 1)."""
-    v &= U64
-    return v - (1 << 64) if v >> 63 else v
-
 
 def unzigzag(u: int) -> int:
     """rtb 1 / bm 1: (u >> 1) ^ -(u & 1)."""
@@ -548,7 +540,6 @@ GEO_INITIAL = [24, 20, 17, 14, 12, 10, 8, 7, 6, 5, 4, 4, 3, 3, 2, 2] + [1] * 60 
 
 def subsets(m: int) -> list[tuple[int, ...]]:
     """bm 7.3: the non-empty subsets of {0..m-1} by increasing size, then lexicographically."""
-    from itertools import combinations
     return [c for size in range(1, m + 1) for c in combinations(range(m), size)]
 
 
@@ -574,7 +565,6 @@ def geometry(data: bytes, faces: list[list[int]], M: int, copy_of: list[int], co
     mode = data[0]
     if mode not in (0, 1):
         raise Corrupt(f"{what}: mode {mode}")
-    T = len(faces)
     # opp(f, k) (bm 7): the tip of the corner with the smallest 3g + j across the directed edge
     across: dict[tuple[int, int], int] = {}
     for g, face in enumerate(faces):

@@ -1538,7 +1538,7 @@ def parse_labm(payload: bytes, N: int, M: int | None, expected_first: int, graph
 
 @dataclass
 class Table:
-    """A decoded RTTB / RTTC chunk (rtb 4.5): per frame and piece, rotation vector and translation."""
+    """A decoded RTTB / RTTC chunk (rtb 4.5): the steps and every key's six integers."""
     qt: float
     qr: np.ndarray  # (P,)
     interpolation: int
@@ -1645,11 +1645,13 @@ def parse_table(payload: bytes, tag: str, labels: Labels) -> Table:
     start = np.searchsorted(piece, np.arange(P))  # first key of each piece
     first = np.zeros(len(piece), dtype=bool)
     first[start] = True
-    value = segmented_cumsum(res, first)
-    if order == 2:
-        diff = res.copy()
-        diff[first] = 0
-        value = segmented_cumsum(segmented_cumsum(diff, first), first) + res[start][np.cumsum(first) - 1]
+    if order == 1:  # value[i] = value[i-1] + res[i]
+        value = segmented_cumsum(res, first)
+    else:  # value[i] = 2 value[i-1] - value[i-2] + res[i]: the steps are sums of res[1..i]
+        steps = res.copy()
+        steps[first] = 0
+        with np.errstate(over="ignore"):
+            value = segmented_cumsum(segmented_cumsum(steps, first), first) + res[start][np.cumsum(first) - 1]
     if interp == 1:  # a piece's next key starts in the same block or the next
         nxt = np.flatnonzero(~first[1:]) + 1
         if np.any(block[nxt] - block[nxt - 1] > 1):

@@ -1007,6 +1007,118 @@ def lexmin_rotation(face: list[int]) -> int:
     return min(range(3), key=lambda r: (rots[r], r))
 
 
+def copies_table(data: bytes, K: int, V_r: int) -> list[int]:
+    """bm 5: zpacked[2K] (gap, primary) pairs -> copy_of[v], v's primary (-1: not a copy)."""
+    pairs = read_zpacked(data, 2 * K, "MESH copies").tolist()
+    copy_of = [-1] * V_r
+    index = -1
+    for i in range(K):
+        gap, primary = pairs[2 * i], pairs[2 * i + 1]
+        if gap > V_r:
+            raise Corrupt("MESH copies: gap above V_r")
+        index += gap + 1  # cumsum(gap + 1) - 1
+        if index >= V_r or primary >= index:
+            raise Corrupt("MESH copies: copy or primary out of range")
+        copy_of[index] = primary
+    if any(copy_of[p] >= 0 for p in copy_of if p >= 0):
+        raise Corrupt("MESH copies: a primary is itself a copy")
+    return copy_of
+
+
+def order_section(data: bytes, order_size: int, version: int, flags: int, canon_pos: np.ndarray,
+                  canon_faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """bm 9: the input's order restored from the canonical mesh -> (positions, faces)."""
+    N, F = len(canon_pos), len(canon_faces)
+    canonical_faces = bool(flags & FLAG_CANONICAL_FACES)
+    face_walk = bool(flags & FLAG_FACE_WALK)
+    nearest_vertices = bool(flags & FLAG_NEAREST_VERTICES)
+    nearest_faces = bool(flags & FLAG_NEAREST_FACES)
+    r = Reader(data, "MESH order")
+    face_size, vertex_size, rotation_size = r.u32(), r.u32(), r.u32()
+    if face_size + vertex_size + rotation_size + 12 != order_size:
+        raise Corrupt(f"MESH order: part sizes {face_size} + {vertex_size} + {rotation_size} + 12 != {order_size}")
+    face_part, vertex_part, rotation_part = r.take(face_size), r.take(vertex_size), r.take(rotation_size)
+    if canonical_faces:
+        if face_size or rotation_size:
+            raise Corrupt("MESH order: face or rotation part with canonical_faces")
+        perm = np.arange(F)
+    elif face_walk:
+        points = None
+        if nearest_faces:
+            p = canon_pos[canon_faces]
+            points = (p[:, 0] + p[:, 1]) + p[:, 2]
+        perm = np.array(walk(face_part, F, face_neighbours(canon_faces), version, points, "MESH face walk"),
+                        dtype=np.int64)
+    else:
+        perm = permutation_from_deltas(read_ints(face_part, F, "MESH face order"), F, "MESH face order")
+    G = canon_faces[perm].reshape(F, 3)
+
+    def ranks_to_seq(part: bytes) -> np.ndarray:
+        """bm 9 step 2: ints[N] ranks -> seq[u], the canonical vertex of output vertex u."""
+        t = permutation_from_deltas(read_ints(part, N, "MESH vertex order"), N, "MESH vertex order")
+        flat = G.reshape(-1)
+        _, first = np.unique(flat, return_index=True)
+        in_faces = np.unique(flat)
+        by_rank = in_faces[np.argsort(first, kind="stable")]
+        rest = np.setdiff1d(np.arange(N), in_faces)
+        return np.concatenate([by_rank, rest]).astype(np.int64)[t]
+
+    if version == 1 and not canonical_faces:
+        seq = ranks_to_seq(vertex_part)
+    else:  # bm 9.1
+        if len(vertex_part) < 1:
+            raise Truncated("MESH vertex order: no coding byte")
+        coding = vertex_part[0]
+        if coding == 0:
+            seq = ranks_to_seq(vertex_part[1:])
+        elif coding == 1:
+            points = canon_pos if nearest_vertices else None
+            seq = np.array(walk(vertex_part[1:], N, vertex_neighbours(canon_faces, N), version, points,
+                                "MESH vertex walk"), dtype=np.int64)
+        else:
+            raise Corrupt(f"MESH vertex order: coding {coding}")
+    if nearest_vertices and (version != 4 or vertex_part[0] != 1):
+        raise Corrupt("MESH vertex order: nearest_vertices needs a vertex walk")
+    out_id = np.empty(N, dtype=np.int64)
+    out_id[seq] = np.arange(N)
+    positions = canon_pos[seq]
+    H = out_id[G]
+    if canonical_faces:
+        return positions, H
+    return positions, rotations(rotation_part, H, version)
+
+
+def rotations(data: bytes, H: np.ndarray, version: int) -> np.ndarray:
+    """bm 9 step 3: output face i is rotation (s + m) mod 3 of H[i], m its smallest rotation."""
+    N = int(H.max()) + 1 if H.size else 0
+    F = len(H)
+    if (len(data) == 0) != (F == 0):
+        raise Corrupt("MESH rotations: the part MUST be empty exactly when F = 0")
+    if F == 0:
+        return H.reshape(0, 3)
+    rc = RangeDecoder(data, "MESH rotations")
+    rot = [Model(3) for _ in range(3 if version == 1 else 81)]
+    seen = np.zeros(N, dtype=bool)  # vertices of H[j] for j < i - 1
+    faces_out = np.empty((F, 3), dtype=np.int64)
+    rows = H.tolist()
+    p = 0
+    for i, h in enumerate(rows):
+        m = lexmin_rotation(h)
+        if version == 1:
+            s = rc.decode(rot[p])
+        else:
+            before = rows[i - 1] if i > 0 else ()
+            t = [2 if h[(m + k) % 3] in before else (1 if seen[h[(m + k) % 3]] else 0) for k in range(3)]
+            s = rc.decode(rot[3 * (t[0] + 3 * t[1] + 9 * t[2]) + p])
+            if i > 0:
+                seen[before] = True
+        rr = (s + m) % 3
+        faces_out[i] = (h[rr], h[(rr + 1) % 3], h[(rr + 2) % 3])
+        p = s
+    rc.finish()
+    return faces_out
+
+
 def decode_base_mesh(payload: bytes, max_vertices: int = MAX_VERTICES,
                      max_faces: int = MAX_FACES) -> tuple[np.ndarray, np.ndarray]:
     """bm 2-9: (positions float64 (N, 3), faces int64 (F, 3)) from one valence payload."""
@@ -1095,19 +1207,7 @@ def decode_base_mesh(payload: bytes, max_vertices: int = MAX_VERTICES,
         raise Corrupt(f"{what}: copy_count {K} with {V_r} real vertices and W = {W}")
 
     # bm 5 copies
-    pairs = read_zpacked(copies_data, 2 * K, "MESH copies").astype(object)
-    copy_of = [-1] * V_r
-    index = -1
-    for i in range(K):
-        gap, primary = int(pairs[2 * i]), int(pairs[2 * i + 1])
-        if gap > V_r:
-            raise Corrupt("MESH copies: gap above V_r")
-        index += gap + 1
-        if index >= V_r or primary >= index:
-            raise Corrupt("MESH copies: copy or primary out of range")
-        copy_of[index] = primary
-    if any(copy_of[p] >= 0 for p in copy_of if p >= 0):
-        raise Corrupt("MESH copies: a primary is itself a copy")
+    copy_of = copies_table(copies_data, K, V_r)
     E = W - (V_r - K)
     welded_id = [0] * V_r
     rank = 0
@@ -1157,86 +1257,7 @@ def decode_base_mesh(payload: bytes, max_vertices: int = MAX_VERTICES,
         return canon_pos, canon_faces
 
     # bm 9 order
-    r = Reader(order_data, "MESH order")
-    face_size, vertex_size, rotation_size = r.u32(), r.u32(), r.u32()
-    if face_size + vertex_size + rotation_size + 12 != order_size:
-        raise Corrupt(f"MESH order: part sizes {face_size} + {vertex_size} + {rotation_size} + 12 != {order_size}")
-    face_part, vertex_part, rotation_part = r.take(face_size), r.take(vertex_size), r.take(rotation_size)
-    if canonical_faces:
-        if face_size or rotation_size:
-            raise Corrupt("MESH order: face or rotation part with canonical_faces")
-        perm = np.arange(F)
-    elif face_walk:
-        points = None
-        if nearest_faces:
-            p = canon_pos[canon_faces]
-            points = (p[:, 0] + p[:, 1]) + p[:, 2]
-        perm = np.array(walk(face_part, F, face_neighbours(canon_faces), version, points, "MESH face walk"),
-                        dtype=np.int64)
-    else:
-        perm = permutation_from_deltas(read_ints(face_part, F, "MESH face order"), F, "MESH face order")
-    G = canon_faces[perm].reshape(F, 3)
-
-    def ranks_to_seq(data: bytes) -> np.ndarray:
-        """bm 9 step 2: ints[N] ranks -> seq[u], the canonical vertex of output vertex u."""
-        t = permutation_from_deltas(read_ints(data, N, "MESH vertex order"), N, "MESH vertex order")
-        flat = G.reshape(-1)
-        _, first = np.unique(flat, return_index=True)
-        in_faces = np.unique(flat)
-        by_rank = in_faces[np.argsort(first, kind="stable")]
-        rest = np.setdiff1d(np.arange(N), in_faces)
-        return np.concatenate([by_rank, rest]).astype(np.int64)[t]
-
-    if version == 1 and not canonical_faces:
-        seq = ranks_to_seq(vertex_part)
-    else:  # bm 9.1
-        if len(vertex_part) < 1:
-            raise Truncated("MESH vertex order: no coding byte")
-        coding = vertex_part[0]
-        if coding == 0:
-            seq = ranks_to_seq(vertex_part[1:])
-        elif coding == 1:
-            points = canon_pos if nearest_vertices else None
-            seq = np.array(walk(vertex_part[1:], N, vertex_neighbours(canon_faces, N), version, points,
-                                "MESH vertex walk"), dtype=np.int64)
-        else:
-            raise Corrupt(f"MESH vertex order: coding {coding}")
-    if nearest_vertices and (version != 4 or vertex_part[0] != 1):
-        raise Corrupt("MESH vertex order: nearest_vertices needs a vertex walk")
-    out_id = np.empty(N, dtype=np.int64)
-    out_id[seq] = np.arange(N)
-    positions = canon_pos[seq]
-    H = out_id[G]
-    if canonical_faces:
-        return positions, H
-    # step 3 rotations
-    if (rotation_size == 0) != (F == 0):
-        raise Corrupt("MESH rotations: part empty iff F = 0 breached")
-    if F == 0:
-        return positions, H.reshape(0, 3)
-    rc = RangeDecoder(rotation_part, "MESH rotations")
-    rot = [Model(3) for _ in range(3 if version == 1 else 81)]
-    seen = np.zeros(N, dtype=bool)  # vertices of H[j] for j < i - 1
-    faces_out = np.empty((F, 3), dtype=np.int64)
-    rows = H.tolist()
-    p = 0
-    for i, h in enumerate(rows):
-        m = lexmin_rotation(h)
-        if version == 1:
-            s = rc.decode(rot[p])
-        else:
-            before = rows[i - 1] if i > 0 else ()
-            t = [2 if h[(m + k) % 3] in before else (1 if seen[h[(m + k) % 3]] else 0) for k in range(3)]
-            s = rc.decode(rot[3 * (t[0] + 3 * t[1] + 9 * t[2]) + p])
-            if i > 0:
-                seen[before] = True
-        if s > 2:
-            raise Corrupt("MESH rotations: symbol")
-        rr = (s + m) % 3
-        faces_out[i] = (h[rr], h[(rr + 1) % 3], h[(rr + 2) % 3])
-        p = s
-    rc.finish()
-    return positions, faces_out
+    return order_section(order_data, order_size, version, flags, canon_pos, canon_faces)
 
 
 # ---------------------------------------------------------------------------------------------

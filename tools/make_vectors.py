@@ -717,9 +717,21 @@ in base-mesh version 2's copy counts and per-corner copies, where the 1.6 writer
 version 4's nearest jumps), `v1.7/` as the 1.7 writer did (minor version 7, no TIME chunk), all
 frozen.
 
-`spec/reference/` holds a decoder written from spec/ alone (Python, numpy and zstandard; it
-imports nothing from rtcodec): `tests/test_reference_decoder.py` requires it to decode every vector
-here and in the frozen folders to these outputs bit for bit.
+[`spec/reference/`](../reference/) holds a decoder written from spec/ alone (Python, numpy and
+zstandard; its authors read no rtcodec code, and it imports none). `tests/test_reference_decoder.py`
+decodes every vector here and in the frozen folders with it and requires the outputs above bit for
+bit, smoothed and not, and frames identical to `rtcodec.decode`. Some vectors exist for the paths
+that no other vector takes:
+- `valence-awkward` and `valence-awkward-lossless`: the conquest's SPLIT and MERGE, an escaped ADD
+  starting a component, copies, the remainder, an extra welded vertex and lossless coordinates.
+- `rttc-blocks`: RTTC tables of several blocks.
+- `valence-sheet-lossless`: raw values over 16 bits.
+- `valence-canonical`: the canonical order.
+- `container-extensions`: header extensions and unknown chunks.
+- `criticality-swapped`: known tags with the other criticality.
+- `valence-sheet-rescale`: range-coder models that rescale.
+- `valence-face-ints`: a face part as ints.
+- `start-time`: a TIME chunk (start time, sample rate, frame step).
 
 | vector | bytes | frames | vertices | tol | metric | error | what it tests |
 |---|---|---|---|---|---|---|---|

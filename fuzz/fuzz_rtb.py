@@ -3,7 +3,7 @@
 
 Run (atheris, libFuzzer flags after the corpus folder)::
 
-    /tmp/venv/bin/python fuzz/fuzz_rtb.py fuzz/corpus/rtb -rss_limit_mb=512 -timeout=2 -max_total_time=600
+    .venv/bin/python fuzz/fuzz_rtb.py fuzz/corpus/rtb -rss_limit_mb=512 -timeout=2 -max_total_time=600
 
 Replayed in ordinary CI by ``tests/test_fuzz_corpus.py`` through :func:`fuzz_one` (without atheris).
 
@@ -34,10 +34,11 @@ import numpy as np
 
 def _import_library() -> None:
     """Import every module a decode may reach (lazy imports included), so atheris instruments them."""
-    global rtcodec, RtcodecError, Limits, _inspect
+    global rtcodec, RtcodecError, Limits, chunk_crc32, _inspect
     import rtcodec
     import rtcodec.stream.reader
     from rtcodec.errors import RtcodecError
+    from rtcodec.format.framing import chunk_crc32
     from rtcodec.format.limits import Limits
 
     try:
@@ -167,7 +168,7 @@ def fix_crcs(data: bytes) -> bytes:
         end = offset + header_size + payload_size
         if header_size < _CHUNK_HEADER_SIZE or end > len(out):
             break
-        crc = zlib.crc32(bytes(out[offset + header_size : end]), zlib.crc32(bytes(out[offset + _CHUNK_HEADER_SIZE : offset + header_size]), zlib.crc32(bytes(out[offset : offset + 24]))))
+        crc = chunk_crc32(bytes(out[offset : offset + 24]), bytes(out[offset + _CHUNK_HEADER_SIZE : offset + header_size]), bytes(out[offset + header_size : end]))
         out[offset + 24 : offset + 28] = crc.to_bytes(4, "little")
         offset = end
     return bytes(out)

@@ -7,7 +7,6 @@ size checked against the layout (fixed records) or against "one byte more or les
 from __future__ import annotations
 
 import io
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +47,7 @@ from rtcodec.format.framing import (
     ChunkParser,
     build_chunk,
     build_file_header,
+    chunk_crc32,
     parse_file_header,
     read_chunk_at,
 )
@@ -443,7 +443,8 @@ def _first_chunk_with_header(data: bytes, tag: bytes):
 def _refresh_crc(data: bytearray, offset: int) -> None:
     header_size = int.from_bytes(data[offset + 4 : offset + 6], "little")
     payload_size = int.from_bytes(data[offset + 8 : offset + 16], "little")
-    crc = zlib.crc32(bytes(data[offset + header_size : offset + header_size + payload_size]), zlib.crc32(bytes(data[offset + 28 : offset + header_size]), zlib.crc32(bytes(data[offset : offset + 24]))))
+    crc = chunk_crc32(bytes(data[offset : offset + 24]), bytes(data[offset + CHUNK_HEADER_SIZE : offset + header_size]),
+                      bytes(data[offset + header_size : offset + header_size + payload_size]))
     data[offset + 24 : offset + 28] = crc.to_bytes(4, "little")
 
 

@@ -235,8 +235,6 @@ def test_zstd_bomb_is_stopped_by_the_chunk_limit():
 def test_zstd_frame_without_content_size_is_rejected():
     """spec 3: a zstd frame must declare its content size (python-zstandard would otherwise
     grow its output without a bound known in advance)."""
-    import zlib
-
     import zstandard
 
     data = (VECTOR_DIR / "two-windows.rtb").read_bytes()
@@ -245,7 +243,7 @@ def test_zstd_frame_without_content_size_is_rejected():
     assert zstandard.get_frame_parameters(stored).content_size == zstandard.CONTENTSIZE_UNKNOWN
     header = bytearray(data[offset : offset + CHUNK_HEADER_SIZE])
     header[8:16] = len(stored).to_bytes(8, "little")
-    header[24:28] = zlib.crc32(stored, zlib.crc32(bytes(header[:24]))).to_bytes(4, "little")
+    header[24:28] = chunk_crc32(bytes(header[:24]), b"", stored).to_bytes(4, "little")
     stream = data[:offset] + bytes(header) + stored + data[offset + chunk.header.total_size :]
     with pytest.raises(CorruptDataError, match="content size"):
         rtcodec.decode(stream)

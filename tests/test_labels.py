@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import zlib
-
 import numpy as np
 import pytest
 
 import rtcodec
 from rtcodec.errors import CorruptDataError, RtbFormatError, TruncatedError
 from rtcodec.format.chunks import LabelRecord
-from rtcodec.format.framing import parse_chunk, parse_chunk_header
+from rtcodec.format.framing import chunk_crc32, parse_chunk, parse_chunk_header
 from rtcodec.mesh.labels import LabelGraph, decode_labels, encode_labels
 from rtcodec.stream.labels import label_chunk, read_label_chunk
 from rtcodec.format.limits import DEFAULT_LIMITS
@@ -257,12 +255,15 @@ def test_flipped_labm_payload_with_fixed_crc_raises_only_format_errors():
     start = data.index(b"LABM")
     header = parse_chunk_header(data[start : start + CHUNK_HEADER_SIZE], start, DEFAULT_LIMITS)
     payload_start = start + header.header_size
+    shape = rtcodec.decode(data).vertices.shape
     for position in range(payload_start + 16, payload_start + header.payload_size):
         damaged = bytearray(data)
         damaged[position] ^= 0x5A
-        crc = zlib.crc32(bytes(damaged[payload_start : payload_start + header.payload_size]), zlib.crc32(bytes(damaged[start : start + 24])))
+        crc = chunk_crc32(bytes(damaged[start : start + 24]), bytes(damaged[start + CHUNK_HEADER_SIZE : payload_start]),
+                          bytes(damaged[payload_start : payload_start + header.payload_size]))
         damaged[start + 24 : start + CHUNK_HEADER_SIZE] = crc.to_bytes(4, "little")
         try:
-            rtcodec.decode(bytes(damaged))
+            decoded = rtcodec.decode(bytes(damaged))
         except RtbFormatError:
-            pass
+            continue
+        assert decoded.vertices.shape == shape, position  # frame and vertex counts come from HEAD

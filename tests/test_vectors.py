@@ -68,10 +68,10 @@ def test_every_vector_is_present():
     for path in VECTOR_PATHS:
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
     before_1_7 = EXPECTED_NAMES - {"valence-nearest-faces", "valence-nearest-vertices",
-                                   "valence-awkward", "valence-awkward-lossless", "rttc-blocks",  # these six added in session 16
+                                   "valence-awkward", "valence-awkward-lossless", "rttc-blocks",
                                    "valence-sheet-lossless", "valence-canonical", "container-extensions",
                                    "criticality-swapped", "valence-sheet-rescale",
-                                   "valence-face-ints"}  # these three added in session 17
+                                   "valence-face-ints"}  # the vectors added in format 1.7
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}

@@ -148,9 +148,10 @@ def test_bad_streams_raise_format_errors():
             damaged = bytearray(data)
             damaged[position] ^= 1 << bit
             try:
-                decode_labels(bytes(damaged), 3, graph, chunk="LABM", offset=0)
+                labels = decode_labels(bytes(damaged), 3, graph, chunk="LABM", offset=0)
             except RtbFormatError:
-                pass
+                continue
+            assert labels.shape == (len(positions),) and 0 <= labels.min() and labels.max() <= 3  # one label in 0..piece_count per vertex
 
 
 def _hand_coded(steps) -> bytes:

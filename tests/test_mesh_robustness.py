@@ -21,7 +21,7 @@ from rtcodec.errors import (
     TruncatedError,
 )
 from rtcodec.mesh import decode_base_mesh, encode_base_mesh
-from rtcodec.mesh.codec import HEADER_SIZE
+from rtcodec.mesh.codec import HEADER_SIZE, EncodedBaseMesh
 from rtcodec.mesh.rangecoder import (
     AdaptiveModel,
     RangeDecoder,
@@ -34,7 +34,7 @@ LIMITS = {"max_vertex_count": 10**6, "max_face_count": 10**6}
 SECONDS_PER_DECODE = 2.0
 
 
-def _payloads():
+def _encoded():
     torus = trimesh.creation.torus(1.0, 0.3, major_sections=10, minor_sections=7)
     faces = torus.faces[np.random.default_rng(0).random(len(torus.faces)) > 0.15]
     sphere = trimesh.creation.icosphere(subdivisions=1)
@@ -42,18 +42,18 @@ def _payloads():
     soup_faces = np.arange(len(soup_vertices)).reshape(-1, 3)
     extra = np.concatenate([faces, faces[:3], [[0, 0, 1]]])
     return [
-        encode_base_mesh(torus.vertices, extra, step=0.01, order="input").payload,
-        encode_base_mesh(torus.vertices, faces, step=None, order="canonical").payload,
-        encode_base_mesh(soup_vertices, soup_faces, step=0.01, order="input").payload,
-        encode_base_mesh(*seamed_sphere(subdivisions=1), step=0.01, order="vertices").payload,
-        encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices").payload,
-        _walk_payload(),
-        _face_walk_payload(),
-        _nearest_payload(),
+        encode_base_mesh(torus.vertices, extra, step=0.01, order="input"),
+        encode_base_mesh(torus.vertices, faces, step=None, order="canonical"),
+        encode_base_mesh(soup_vertices, soup_faces, step=0.01, order="input"),
+        encode_base_mesh(*seamed_sphere(subdivisions=1), step=0.01, order="vertices"),
+        encode_base_mesh(torus.vertices, extra, step=0.01, order="vertices"),
+        _walk_encoded(),
+        _face_walk_encoded(),
+        _nearest_encoded(),
     ]
 
 
-def _nearest_payload() -> bytes:
+def _nearest_encoded() -> EncodedBaseMesh:
     """Base-mesh version 4: separate squares whose vertex walk jumps by distance (spec 9.4)."""
     from rtcodec.mesh.codec import FLAG_NEAREST_VERTEX_JUMPS
 
@@ -62,23 +62,23 @@ def _nearest_payload() -> bytes:
     quads = np.arange(len(vertices)).reshape(-1, 4)
     pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
     faces = pairs[np.random.default_rng(2).permutation(len(pairs))].reshape(-1, 3)
-    payload = encode_base_mesh(vertices, faces, step=0.01, order="vertices").payload
-    assert payload[0] == 4 and payload[1] & FLAG_NEAREST_VERTEX_JUMPS
-    return payload
+    encoded = encode_base_mesh(vertices, faces, step=0.01, order="vertices")
+    assert encoded.payload[0] == 4 and encoded.payload[1] & FLAG_NEAREST_VERTEX_JUMPS
+    return encoded
 
 
-def _face_walk_payload() -> bytes:
+def _face_walk_encoded() -> EncodedBaseMesh:
     """order='input' on a sphere whose faces come in a depth-first order: a walk-coded face part."""
     from rtcodec.mesh.codec import FLAG_FACE_WALK
 
     sphere = trimesh.creation.icosphere(subdivisions=2)
     order = np.asarray(trimesh.graph.traversals(sphere.face_adjacency, mode="dfs")[0])
-    payload = encode_base_mesh(sphere.vertices, sphere.faces[order], step=0.01, order="input").payload
-    assert payload[1] & FLAG_FACE_WALK
-    return payload
+    encoded = encode_base_mesh(sphere.vertices, sphere.faces[order], step=0.01, order="input")
+    assert encoded.payload[1] & FLAG_FACE_WALK
+    return encoded
 
 
-def _walk_payload() -> bytes:
+def _walk_encoded() -> EncodedBaseMesh:
     """order='vertices' on a sphere numbered along a walk and its faces shuffled: a walk-coded vertex part."""
     from rtcodec.mesh.codec import _ORDER_HEADER, VERTEX_CODING_WALK
 
@@ -90,24 +90,33 @@ def _walk_payload() -> bytes:
     encoded = encode_base_mesh(sphere.vertices[order], faces, step=0.01, order="vertices")
     face_size, _, _ = _ORDER_HEADER.unpack_from(encoded.payload, len(encoded.payload) - encoded.order_size)
     assert face_size == 0 and encoded.payload[len(encoded.payload) - encoded.order_size + 12] == VERTEX_CODING_WALK
-    return encoded.payload
+    return encoded
 
 
-PAYLOADS = _payloads()
+ENCODED = _encoded()
+PAYLOADS = [encoded.payload for encoded in ENCODED]
 
 
 def _decode_bounded(data: bytes) -> None:
+    """Decode in under SECONDS_PER_DECODE; what decodes is a mesh: float64 (N, 3) positions and
+    int32 (F, 3) faces indexing them."""
     start = time.perf_counter()
     try:
-        decode_base_mesh(data, **LIMITS)
+        positions, faces = decode_base_mesh(data, **LIMITS)
     except RtcodecError:
-        pass
+        positions = faces = None
     assert time.perf_counter() - start < SECONDS_PER_DECODE
+    if positions is not None:
+        assert positions.dtype == np.float64 and positions.ndim == 2 and positions.shape[1] == 3
+        assert faces.dtype == np.int32 and faces.ndim == 2 and faces.shape[1] == 3
+        assert faces.size == 0 or 0 <= faces.min() <= faces.max() < len(positions)
 
 
 def test_valid_payloads_decode():
-    for payload in PAYLOADS:
-        decode_base_mesh(payload, **LIMITS)
+    for encoded in ENCODED:
+        positions, faces = decode_base_mesh(encoded.payload, **LIMITS)
+        np.testing.assert_array_equal(positions, encoded.positions)
+        np.testing.assert_array_equal(faces, encoded.faces)
 
 
 def test_every_truncation_raises():

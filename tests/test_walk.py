@@ -183,9 +183,10 @@ def test_flipped_bytes_raise_only_rtcodec_errors(version):
         mutated = bytearray(data)
         mutated[rng.integers(len(mutated))] ^= 1 << int(rng.integers(8))
         try:
-            decode_walk(bytes(mutated), lists, N, field="walk", offset=0, version=version)
+            order = decode_walk(bytes(mutated), lists, N, field="walk", offset=0, version=version)
         except RtcodecError:
-            pass
+            continue
+        assert sorted(order.tolist()) == list(range(N))  # what decodes is still an order of the N items
 
 
 @pytest.mark.parametrize("version", WALK_VERSIONS)

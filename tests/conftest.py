@@ -1,12 +1,17 @@
-"""Shared test set-up: hypothesis profiles and the path to ../shared/data.
+"""Shared test set-up: hypothesis profiles, the path to ../shared/data, the ``shared_data`` marker.
 
 Profiles: ``quick`` (default, used in CI) and ``long`` (on demand):
 ``HYPOTHESIS_PROFILE=long python -m pytest``.
+
+Markers (registered in pyproject.toml): ``slow`` (set by hand on the long tests) and
+``shared_data``, set here on every test that uses the ``shared_data`` fixture or calls
+:func:`shared_path`. ``python -m pytest -m "not slow"`` is the quick run.
 """
 
 from __future__ import annotations
 
 import os
+import types
 from pathlib import Path
 
 import pytest
@@ -36,3 +41,20 @@ def shared_path(*parts: str) -> Path:
 def shared_data() -> Path:
     """The ../shared/data folder; skips the test when it is absent."""
     return shared_path()
+
+
+def _names(code: types.CodeType) -> set[str]:
+    """Names a function's code uses (globals, locals, attributes), nested functions included."""
+    names = set(code.co_names) | set(code.co_varnames)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names |= _names(const)
+    return names
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        function = getattr(item, "function", None)
+        uses_helper = function is not None and shared_path.__name__ in _names(function.__code__)
+        if uses_helper or "shared_data" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.shared_data)

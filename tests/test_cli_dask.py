@@ -8,6 +8,8 @@ from rtcodec.samples import sample_animation
 
 distributed = pytest.importorskip("distributed", reason="the dask extra (distributed) is not installed")
 
+pytestmark = pytest.mark.slow  # a Dask cluster started, and a connection left to time out
+
 
 def test_scheduler_gives_the_same_bytes_as_one_process(tmp_path):
     animation = sample_animation(frame_count=24)

@@ -13,6 +13,8 @@ import rtcodec
 from rtcodec.cli import rtdemo
 from rtcodec.samples import sample_animation
 
+pytestmark = pytest.mark.slow  # each test runs the demo (an encode and a decode) in seconds
+
 
 def _value(text: str, name: str) -> str:
     match = re.search(rf"^{re.escape(name)}\s+(.*)$", text, re.MULTILINE)

@@ -100,6 +100,7 @@ def _soft_tube_file(tmp_path, frame_count: int):
     return source, faces, frames, 0.003 * float(np.linalg.norm(base.max(axis=0) - base.min(axis=0)))
 
 
+@pytest.mark.slow
 def test_no_skinning_reaches_the_encoder(tmp_path):
     """A soft-bending tube, where the encoder keeps a bone basis: --no-skinning writes the pieces-only file."""
     source, faces, frames, tol = _soft_tube_file(tmp_path, 120)
@@ -129,6 +130,7 @@ def _without_metadata(data: bytes) -> list[tuple[bytes, bytes]]:
     return chunks
 
 
+@pytest.mark.slow
 def test_fit_search_flags_reach_the_encoder(tmp_path):
     """--fit-search / --no-fit-search / neither give the files Encoder(fit_search=True / False / None) writes."""
     source, faces, frames, tol = _soft_tube_file(tmp_path, 40)

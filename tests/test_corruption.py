@@ -5,6 +5,8 @@ Every truncation and single-bit flip of the golden vectors (spec/vectors/), absu
 
 Bit flips: CI flips one bit of every byte of every vector (bit ``offset % 8``) and every bit of
 the smallest vector; ``RTCODEC_EXHAUSTIVE=1`` flips every bit of every vector (43,000 decodes, about 30 s of CPU).
+The truncation and bit-flip sweeps are marked ``slow`` except over the smallest vector, so
+``pytest -m "not slow"`` still sweeps one vector.
 """
 
 from __future__ import annotations
@@ -53,6 +55,13 @@ def vector(request) -> tuple[bytes, rtcodec.Animation]:
     return data, rtcodec.decode(data, smooth=False)
 
 
+@pytest.fixture(params=[pytest.param(p, id=_ids(p), marks=() if p == SMALLEST else pytest.mark.slow) for p in VECTOR_PATHS])
+def swept_vector(request) -> tuple[bytes, rtcodec.Animation]:
+    """:func:`vector` for the sweeps (a decode per byte): slow but over the smallest vector."""
+    data = request.param.read_bytes()
+    return data, rtcodec.decode(data, smooth=False)
+
+
 def _chunks(data: bytes) -> list[tuple[int, object]]:
     """``(offset, chunk)`` of every chunk of a valid stream."""
     parser = ChunkParser()
@@ -73,17 +82,17 @@ def _replace_chunk(data: bytes, tag: bytes, new_chunk: bytes) -> bytes:
 # --- truncation ------------------------------------------------------------------
 
 
-def test_every_truncation_fails_in_decode(vector):
-    data, _ = vector
+def test_every_truncation_fails_in_decode(swept_vector):
+    data, _ = swept_vector
     for size in range(len(data)):
         with pytest.raises(TruncatedError):
             rtcodec.decode(data[:size])
 
 
-def test_every_truncation_fails_in_the_reader(vector):
+def test_every_truncation_fails_in_the_reader(swept_vector):
     """Reader on a truncated file: TruncatedError, raised by open() when the cut falls in HEAD or
     MESH, else by iteration (at the cut) and by ``frame(i)`` (no END chunk at the tail)."""
-    data, _ = vector
+    data, _ = swept_vector
     for size in range(len(data)):
         source = io.BytesIO(data[:size])
         try:
@@ -117,8 +126,8 @@ def _flip_outcomes(data: bytes, original: rtcodec.Animation, flips) -> set[int]:
     return decoded_offsets
 
 
-def test_bit_flips_fail_or_decode_to_the_original(vector):
-    data, original = vector
+def test_bit_flips_fail_or_decode_to_the_original(swept_vector):
+    data, original = swept_vector
     if EXHAUSTIVE:
         flips = [(offset, bit) for offset in range(len(data)) for bit in range(8)]
     else:

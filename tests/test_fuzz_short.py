@@ -15,6 +15,8 @@ import pytest
 
 pytest.importorskip("atheris", reason="atheris is not installed (pip install .[fuzz])")
 
+pytestmark = pytest.mark.slow  # atheris runs: about a minute of CPU
+
 FUZZ = Path(__file__).resolve().parent.parent / "fuzz"
 FLAGS = ["-seed=1", "-rss_limit_mb=512", "-timeout=5", "-print_final_stats=1"]
 

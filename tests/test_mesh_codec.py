@@ -89,6 +89,7 @@ STATIC_NAMES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", STATIC_NAMES)
 def test_shared_static_mesh_round_trips(name):
     vertices, faces = _load_static(shared_path("static", *name.split("/")))
@@ -104,6 +105,7 @@ def test_static_list_covers_the_shared_folder():
     assert found == sorted(STATIC_NAMES)
 
 
+@pytest.mark.slow
 def test_shared_animation_base_meshes_round_trip_lossless_and_quantised():
     for path in sorted(shared_path("anim").glob("*/*.npz")):
         with np.load(path) as npz:
@@ -112,6 +114,7 @@ def test_shared_animation_base_meshes_round_trip_lossless_and_quantised():
         check_round_trip(vertices, faces, _step(vertices, 14), "canonical")
 
 
+@pytest.mark.slow
 def test_shared_gltf_characters_with_uv_seams_round_trip():
     for name in ("fox/Fox.glb", "cesiumman/CesiumMan.glb"):
         scene = trimesh.load(shared_path("anim", *name.split("/")), process=False)
@@ -160,6 +163,7 @@ def test_welded_duplicates_keep_their_identity():
     assert len(welded.payload) < len(plain.payload)
 
 
+@pytest.mark.slow
 def test_seams_round_trip_and_cost_under_two_bits_per_seam_corner():
     """spec 8.2: a corner inherits the copy of the face across an edge unless the edge is a seam."""
     from rtcodec.mesh.codec import _HEADER
@@ -190,6 +194,7 @@ def test_edge_predecessors_by_hand():
                                   [[-1, -1, -1], [0, -1, -1], [1, 1, 1], [-1, -1, -1], [3, -1, 0]])
 
 
+@pytest.mark.slow
 @given(st.integers(0, 2**32 - 1), st.integers(1, 4), st.sampled_from(ORDERS))
 def test_random_seams_round_trip(seed, max_copies, order):
     """Vertices split into up to ``max_copies`` copies, faces choosing among them at random."""

@@ -131,6 +131,7 @@ def test_trailing_bytes_raise():
         decode_base_mesh(PAYLOADS[0] + b"\0", **LIMITS)
 
 
+@pytest.mark.slow
 def test_random_byte_flips_raise_only_rtcodec_errors():
     rng = random.Random(1234)
     for _ in range(400):

@@ -202,6 +202,7 @@ def test_cut_extended_and_flipped_streams_raise_only_format_errors():
         SmallTable.checked_predictors(stored, piece_count, 0)  # what decodes keeps the rules or is refused here
 
 
+@pytest.mark.slow
 def test_the_encoder_writes_coding_3_where_it_is_smaller_and_every_reader_decodes_it(tmp_path):
     """8 frames: the predictors are a large share of the small table, so coding 3 saves more than
     the 2% the encoder asks of it (with 24 frames it saves less, and coding 2 is kept)."""

@@ -9,6 +9,7 @@ tests/conftest.py runs 25 examples; ``HYPOTHESIS_PROFILE=long`` runs 1000.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -62,6 +63,7 @@ def encode_options(draw, animation: rtcodec.Animation) -> dict:
     }
 
 
+@pytest.mark.slow
 @given(st.data())
 def test_decoded_error_is_within_tolerance(data):
     animation = data.draw(animations())
@@ -84,6 +86,7 @@ def test_decoded_error_is_within_tolerance(data):
             assert e2_error(original[part], decoded.vertices[part]) <= options["tol"]
 
 
+@pytest.mark.slow
 @given(st.data())
 def test_streaming_equals_one_shot_for_random_splits(data):
     animation = data.draw(animations())

@@ -65,6 +65,7 @@ def test_motion_has_holds_bends_and_a_trembling_tip():
     assert np.abs(vertices[5, tip] - vertices[0, tip]).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_encodes_to_several_pieces_small_vertices_and_held_transforms():
     animation = sample_animation(12)
     diagonal = float(np.linalg.norm(np.ptp(animation.vertices[0], axis=0)))

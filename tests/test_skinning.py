@@ -132,6 +132,7 @@ def _encode(animation, tol, skinning):
     return sink.getvalue(), encoder
 
 
+@pytest.mark.slow
 def test_encoder_keeps_bones_where_smaller_and_stays_within_tol():
     """120 frames of the soft tube at 0.3% of its diagonal: 38 pieces keyed at 72% of their frames,
     against 8 bones whose window is 44% smaller for an e2 28% higher (a smaller size x e2), and a
@@ -160,7 +161,7 @@ def test_rigid_motion_keeps_its_pieces(tol):
     assert _encode(animation, tol, True)[0] == _encode(animation, tol, False)[0]
 
 
-@pytest.mark.parametrize("thorough", [False, True])
+@pytest.mark.parametrize("thorough", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch, thorough):
     """Against a window of 200 pieces (every frame keyed) the counts allowed are those of the search
     below its share of the pieces (8 to 32, or 8 to 64 in the thorough search): the largest is tried
@@ -256,6 +257,7 @@ def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():
         np.testing.assert_allclose(new_translations[:, bone], ct - np.einsum("fij,fj->fi", r, cs), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_short_windows_keep_their_pieces():
     """Fewer than BONE_MIN_FRAMES frames: no bone basis is tried, whatever the motion."""
     from rtcodec.stream.encoder import BONE_MIN_FRAMES
@@ -268,6 +270,7 @@ def test_short_windows_keep_their_pieces():
     assert len(_encode(longer, tol, True)[0]) < len(_encode(longer, tol, False)[0])
 
 
+@pytest.mark.slow
 def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
     """encode_window with ``fixed_size`` also segments within FINE_FIT_SCALE of the fit: it keeps the
     fine window only where ``(fixed + size) x sqrt(e2)`` is smaller, so a huge fixed size buys the
@@ -287,6 +290,7 @@ def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
             assert searched.size == plain.size
 
 
+@pytest.mark.slow
 def test_a_searched_window_may_keep_coarser_bone_transforms():
     """With a fit search (``fixed_size``), encode_window keeps a bone window whose transforms are
     quantised at a coarser scale of BONE_SEARCH_THOROUGH where that wins (the soft tube at 0.2% of its
@@ -309,6 +313,7 @@ def test_a_searched_window_may_keep_coarser_bone_transforms():
     assert any(steps[0.0] == pytest.approx(scale) for scale in BONE_SEARCH_THOROUGH.scales[1:])
 
 
+@pytest.mark.slow
 @settings(max_examples=max(5, settings().max_examples // 2))
 @given(
     rings=st.integers(8, 20), sides=st.integers(5, 10), frame_count=st.integers(64, 70),

@@ -270,6 +270,7 @@ def test_recommended_smoothing_keeps_tol_and_is_the_closest(animation):
         _recommendation_checked(animation, data, tol)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("metric", ["max", "l2"])
 def test_recommended_smoothing_is_chosen_where_it_brings_frames_nearer(metric):
     from rtcodec.samples import sample_animation

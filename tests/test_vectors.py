@@ -75,7 +75,7 @@ def test_every_vector_is_present():
                                "valence-awkward", "valence-awkward-lossless", "rttc-blocks",
                                "valence-sheet-lossless", "valence-canonical", "container-extensions",
                                "criticality-swapped", "valence-sheet-rescale",
-                               "valence-face-ints"}  # added while 1.7 was current, after the 1.6 writer was frozen
+                               "valence-face-ints"}  # the vectors added in format 1.7
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
     assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}

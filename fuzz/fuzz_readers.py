@@ -3,7 +3,7 @@
 
 Run one format per process (the corpus folder is that format's)::
 
-    /tmp/venv/bin/python fuzz/fuzz_readers.py pc2 fuzz/corpus/readers/pc2 -rss_limit_mb=512 -timeout=2 -max_total_time=300
+    .venv/bin/python fuzz/fuzz_readers.py pc2 fuzz/corpus/readers/pc2 -rss_limit_mb=512 -timeout=2 -max_total_time=300
 
 :func:`fuzz_file` writes the bytes to a temporary file with the format's suffix and reads it
 with ``rtcodec.io.read_animation`` (PC2 and MDD get a one-face mesh array, so a bad point count

@@ -8,7 +8,7 @@
 #   RTB_SECONDS=600 READER_SECONDS=0 fuzz/run_short.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PYTHON="${PYTHON:-/tmp/venv/bin/python}"
+PYTHON="${PYTHON:-.venv/bin/python}"
 RTB_SECONDS="${RTB_SECONDS:-20}"
 READER_SECONDS="${READER_SECONDS:-5}"
 READER_FORMATS="${READER_FORMATS:-pc2 mdd obj glb npz}"

@@ -2,7 +2,7 @@
 
 ::
 
-    /tmp/venv/bin/python fuzz/seed_corpus.py
+    .venv/bin/python fuzz/seed_corpus.py
 
 Per vector: the vector as is; ``-raw``, the same stream with every chunk stored raw (codec 0), so
 byte mutations reach the records instead of zstd's checksum-free bit stream; and a few mutants

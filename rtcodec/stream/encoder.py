@@ -256,8 +256,8 @@ def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, v
 
 FINE_FIT_SCALE = 0.5
 """With a fit search (:func:`encode_window`'s ``fixed_size``), the pieces are also segmented within
-this share of the fit tolerance: more pieces, a lower error. On short clips, whose base mesh is
-most of the file, that costs few bytes (docs/RESULTS.md, "Session 7"); 0.7 gained less."""
+this share of the fit tolerance: more pieces, a lower error, for few bytes on short clips, whose
+base mesh is most of the file (a third candidate: docs/RESULTS.md, "Things that did not pay")."""
 FIT_SEARCH_MAX_WORK = 1 << 20
 """The encoder searches the fit (:data:`FINE_FIT_SCALE`) only in streams of at most this many
 vertex-frames with a known frame count: it segments each window twice. The cow (2904 vertices x
@@ -282,9 +282,8 @@ def _pieces_window(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budg
 
 
 L2_FIRST_SCALE = 4.0
-"""Metric l2 (:func:`encode_window`): the first max-metric tolerance tried is this many times tol.
-A max window's e2 lands 2-13 times below its tolerance on the shared sequences (docs/RESULTS.md,
-"Session 12")."""
+"""Metric l2 (:func:`encode_window`): the first max-metric tolerance tried is this many times tol,
+since a max window's e2 lands several times below its tolerance."""
 L2_SEARCH_STEPS = 3
 """Metric l2: how many max-metric tolerances a window tries."""
 L2_AIM = 0.92
@@ -310,8 +309,8 @@ def encode_window(
     :data:`L2_SEARCH_STEPS` tries in all; ``T`` stays below twice the frames' largest coordinate
     norm, past which no window changes. The smallest window that keeps e2 within tol is kept, the
     max window at tol if none did. The paper's own l2 criterion (per piece and frame,
-    :func:`rtcodec.rt.segment.segment`) left e2 3-4 times below tol and tried no bones: the cow's
-    file at tol 0.0174 was 260,607 bytes, against 26,459 this way (docs/RESULTS.md, "Session 12").
+    :func:`rtcodec.rt.segment.segment`) leaves e2 well below tol and tries no bones, so its files
+    are larger at the same e2.
     """
     if metric != "l2" or tol == 0:
         return _max_window(frames, base, faces, tol, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size)
@@ -422,16 +421,14 @@ class BoneSearch:
 
 
 BONE_SEARCH = BoneSearch(counts=(8, 16, 32, 64), pieces_per_bone=4, scales=(1.0,))
-"""The bones of every stream. Fewer than a quarter as many bones as pieces: without that rule (and
-:data:`BONE_MIN_KEY_SHARE`) the chicken at tol 0.1 was 4% smaller at twice the encode time."""
+"""The bones of every stream: fewer than a quarter as many bones as pieces (with
+:data:`BONE_MIN_KEY_SHARE`, this rule halves the encode time for a few percent of size)."""
 BONE_SEARCH_THOROUGH = BoneSearch(counts=(8, 12, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0))
 """The bones of a window whose fit is searched (short streams, :func:`encode_window`'s
-``fixed_size``). Bone transforms, keyed every frame, are most of a bone window, and the small
-vertices they predict correct what coarser steps add: on the cow the rates at KG 1 / 2 / 5 fell
-by 20 / 12 / 12% (docs/RESULTS.md, "Session 8"); the counts 20, 28 and 40 (session 12) gave the
-cow points with 20 and 40 bones and its rate at KG 2 -7%. The chicken at tol 0.01 would
-be 6.6% smaller for 30-40% more encode time (12 bones won its first window), which its encode-time
-target does not allow."""
+``fixed_size``): more counts and coarser quantisation scales. Bone transforms, keyed every frame,
+are most of a bone window, and the small vertices they predict correct what coarser steps add.
+Long streams use :data:`BONE_SEARCH`: the thorough search would cost them more encode time than
+its few percent of size are worth."""
 BONE_MIN_FRAMES = 64
 """Bones are tried only in windows of this many frames or more: a bone window pays every small
 vertex's prediction once per window, and over short windows that did not pay. The chicken's last

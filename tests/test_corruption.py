@@ -1,11 +1,14 @@
 """Damaged .rtb streams fail with the right error and never allocate what they merely declare.
 
-Every truncation and single-bit flip of the golden vectors (spec/vectors/), absurd declared sizes
+Truncations and single-bit flips of the golden vectors (spec/vectors/), absurd declared sizes
 (checked with tracemalloc), trailing bytes, short reads, and random feed splits.
 
-Bit flips: CI flips one bit of every byte of every vector (bit ``offset % 8``) and every bit of
-the smallest vector; ``RTCODEC_EXHAUSTIVE=1`` flips every bit of every vector (43,000 decodes, about 30 s of CPU).
-The truncation and bit-flip sweeps are marked ``slow`` except over the smallest vector, so
+Sweeps: the smallest vector is cut at every byte and has every bit flipped. The others are cut and
+flipped (bit ``offset % 8``) at :func:`sweep_offsets`: every byte of the file header and of each
+chunk header, the bytes around each chunk boundary and the file's end, and every
+:data:`PAYLOAD_STRIDE`-th payload byte (a payload's bytes are all checked by the same size check
+and CRC-32, wherever the cut or flip falls). ``RTCODEC_EXHAUSTIVE=1`` cuts every vector at every
+byte and flips every bit. The sweeps are marked ``slow`` except over the smallest vector, so
 ``pytest -m "not slow"`` still sweeps one vector.
 """
 
@@ -43,6 +46,7 @@ SMALLEST = min(VECTOR_PATHS, key=lambda p: p.stat().st_size)
 EXHAUSTIVE = os.environ.get("RTCODEC_EXHAUSTIVE") == "1"
 MINOR_VERSION_OFFSETS = {10, 11}  # the only bytes no checksum covers whose value a v1 reader ignores
 SMALL_PEAK_SIZE = 4 << 20  # bytes: a few MiB of Python/numpy allocations at most
+PAYLOAD_STRIDE = 5
 
 
 def _ids(path: Path) -> str:
@@ -79,21 +83,40 @@ def _replace_chunk(data: bytes, tag: bytes, new_chunk: bytes) -> bytes:
     raise LookupError(tag)
 
 
+def sweep_offsets(data: bytes) -> list[int]:
+    """The byte offsets a sweep cuts or flips (module docstring): all of them for the smallest
+    vector or with ``RTCODEC_EXHAUSTIVE=1``."""
+    if EXHAUSTIVE or len(data) == SMALLEST.stat().st_size:
+        return list(range(len(data)))
+    offsets = set(range(0, len(data), PAYLOAD_STRIDE)) | set(range(12)) | set(range(len(data) - 8, len(data)))
+    for offset, chunk in _chunks(data):
+        offsets |= set(range(max(0, offset - 4), offset + chunk.header.header_size + 4))
+    return sorted(offsets)
+
+
+def test_sweep_offsets_cover_every_header_byte():
+    data = (VECTOR_DIR / "two-windows.rtb").read_bytes()
+    offsets = set(sweep_offsets(data))
+    assert len(offsets) < len(data) and set(range(12)) <= offsets
+    for offset, chunk in _chunks(data):
+        assert set(range(offset, offset + chunk.header.header_size)) <= offsets
+
+
 # --- truncation ------------------------------------------------------------------
 
 
-def test_every_truncation_fails_in_decode(swept_vector):
+def test_truncations_fail_in_decode(swept_vector):
     data, _ = swept_vector
-    for size in range(len(data)):
+    for size in sweep_offsets(data):
         with pytest.raises(TruncatedError):
             rtcodec.decode(data[:size])
 
 
-def test_every_truncation_fails_in_the_reader(swept_vector):
+def test_truncations_fail_in_the_reader(swept_vector):
     """Reader on a truncated file: TruncatedError, raised by open() when the cut falls in HEAD or
     MESH, else by iteration (at the cut) and by ``frame(i)`` (no END chunk at the tail)."""
     data, _ = swept_vector
-    for size in range(len(data)):
+    for size in sweep_offsets(data):
         source = io.BytesIO(data[:size])
         try:
             reader = rtcodec.open(source, smooth=False)
@@ -131,7 +154,7 @@ def test_bit_flips_fail_or_decode_to_the_original(swept_vector):
     if EXHAUSTIVE:
         flips = [(offset, bit) for offset in range(len(data)) for bit in range(8)]
     else:
-        flips = [(offset, offset % 8) for offset in range(len(data))]
+        flips = [(offset, offset % 8) for offset in sweep_offsets(data)]
     assert _flip_outcomes(data, original, flips) <= MINOR_VERSION_OFFSETS
 
 

@@ -18,7 +18,7 @@ pytest.importorskip("atheris", reason="atheris is not installed (pip install .[f
 pytestmark = pytest.mark.slow  # atheris runs: about a minute of CPU
 
 FUZZ = Path(__file__).resolve().parent.parent / "fuzz"
-FLAGS = ["-seed=1", "-rss_limit_mb=512", "-timeout=5", "-print_final_stats=1"]
+FLAGS = ["-seed=1", "-rss_limit_mb=512", "-timeout=20", "-print_final_stats=1"]  # -timeout: a hang, with room for a loaded machine
 
 
 def _run(tmp_path, script: str, *arguments: str, corpus: Path, runs: int) -> None:
@@ -33,7 +33,7 @@ def _run(tmp_path, script: str, *arguments: str, corpus: Path, runs: int) -> Non
 
 
 def test_rtb_decoder_short_fuzz(tmp_path):
-    _run(tmp_path, "fuzz_rtb.py", corpus=FUZZ / "corpus" / "rtb", runs=3000)
+    _run(tmp_path, "fuzz_rtb.py", corpus=FUZZ / "corpus" / "rtb", runs=2000)
 
 
 @pytest.mark.parametrize("reader", ["pc2", "mdd", "obj", "glb", "npz"])

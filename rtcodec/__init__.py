@@ -6,7 +6,9 @@ Public API::
     data = rtcodec.encode(animation, tol=0.01)          # bytes
     animation2 = rtcodec.decode(data, smooth=False)     # Animation
     with rtcodec.open("file.rtb") as reader:            # streaming and random access
-        frame = reader.frame(10)
+        frame = reader[10]
+    with rtcodec.open("out.rtb", "wb", faces=faces, tol=0.01) as writer:
+        writer.write(frame)                             # frame by frame
 """
 
 from .api import decode, encode, encode_to, open
@@ -31,6 +33,7 @@ from .stream.decoder import Decoder
 from .stream.encoder import Encoder
 from .stream.inspect import inspect, list_chunks
 from .stream.reader import Reader
+from .stream.writer import Writer
 
 __version__ = "0.1.0"
 
@@ -46,6 +49,7 @@ __all__ = [
     "Encoder",
     "Decoder",
     "Reader",
+    "Writer",
     "Limits",
     "RtcodecError",
     "InvalidAnimationError",

@@ -13,12 +13,12 @@ from typing import BinaryIO
 import numpy as np
 
 from .errors import InvalidAnimationError, InvalidArgumentError, describe
-from .format.constants import FILE_HEADER_SIZE
 from .format.limits import DEFAULT_LIMITS, Limits
 from .model import Animation, FrameSource, start_time_of
 from .stream.decoder import Decoder
 from .stream.encoder import DEFAULT_MEMORY_BUDGET_SIZE, Encoder
 from .stream.reader import Reader
+from .stream.writer import Writer
 
 __all__ = ["encode", "decode", "open", "encode_to", "parse_tolerance", "bbox_diagonal", "as_frame_source"]
 
@@ -121,41 +121,26 @@ def encode_to(
     box diagonal of frame ``base_frame_index``. ``fps`` overrides the source's; ``metadata`` is
     added to the source's. The other parameters are :class:`~rtcodec.stream.encoder.Encoder`'s.
 
-    When ``sink`` can seek, HEAD's smoothing recommendation is rewritten at the end with the one
-    measured on the whole stream; on a pipe it stays as checked on the frames up to the first window.
+    Written through a :class:`~rtcodec.stream.writer.Writer`: when ``sink`` can seek, HEAD's
+    smoothing recommendation is rewritten at the end with the one measured on the whole stream; on
+    a pipe it stays as checked on the frames up to the first window.
     """
     source = as_frame_source(source)
     source, tolerance = _resolved_tolerance(source, tol, base_frame_index)
     frame_count = source.frame_count if isinstance(source.frame_count, int) else None
     merged = dict(getattr(source, "metadata", {}) or {})
     merged.update(metadata or {})
-    encoder = Encoder(
-        source.faces, source.vertex_count, tol=tolerance, metric=metric, order=order, window=window,
-        fps=source.fps if fps is None else fps, start_time=start_time_of(source), frame_count=frame_count,
-        metadata=merged, jobs=jobs, executor=executor, base=base, base_frame_index=base_frame_index,
-        segmenter=segmenter, skinning=skinning, fit_search=fit_search, mesh_codec=mesh_codec,
-        nearest_jumps=nearest_jumps, memory_budget_size=memory_budget_size, zstd_level=zstd_level,
-        smoothing=smoothing,
+    options = dict(
+        tol=tolerance, metric=metric, order=order, window=window, fps=source.fps if fps is None else fps,
+        start_time=start_time_of(source), frame_count=frame_count, metadata=merged, jobs=jobs, executor=executor,
+        base=base, base_frame_index=base_frame_index, segmenter=segmenter, skinning=skinning, fit_search=fit_search,
+        mesh_codec=mesh_codec, nearest_jumps=nearest_jumps, memory_budget_size=memory_budget_size,
+        zstd_level=zstd_level, smoothing=smoothing,
     )
-    start = _tell(sink)
-    for frame in source:
-        sink.write(encoder.push(frame))
-    sink.write(encoder.finish())
-    if start is not None and encoder.final_smoothing != encoder.header_smoothing:
-        # HEAD was written with the first window; put in the recommendation that held for all frames
-        end = sink.tell()
-        sink.seek(start + FILE_HEADER_SIZE)
-        sink.write(encoder.header_chunk(encoder.final_smoothing))
-        sink.seek(end)
-    return encoder
-
-
-def _tell(sink: BinaryIO) -> int | None:
-    """The sink's position if it can seek back, else None."""
-    try:
-        return sink.tell() if sink.seekable() else None
-    except (AttributeError, OSError, ValueError):
-        return None
+    with Writer(sink, source.faces, vertex_count=source.vertex_count, **options) as writer:
+        for frame in source:
+            writer.write(frame)
+    return writer.encoder
 
 
 def encode(
@@ -207,6 +192,37 @@ def decode(data: bytes, *, smooth: bool = True, sigma: int | None = None, tau: i
     return Animation(np.stack(frames), info.faces, fps=info.fps, metadata=info.metadata, start_time=info.start_time)
 
 
-def open(source: str | os.PathLike | BinaryIO, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS) -> Reader:  # noqa: A001
-    """A :class:`~rtcodec.stream.reader.Reader` over a path or binary file (a context manager)."""
-    return Reader(source, smooth=smooth, sigma=sigma, tau=tau, limits=limits)
+def open(  # noqa: A001
+    file: str | os.PathLike | BinaryIO,
+    mode: str = "rb",
+    *,
+    smooth: bool = True,
+    sigma: int | None = None,
+    tau: int | None = None,
+    limits: Limits = DEFAULT_LIMITS,
+    faces=None,
+    **encoder_options,
+) -> Reader | Writer:
+    """Open an .rtb file (a path or binary file) as ``lzma.open`` does; both results are context managers.
+
+    ``mode="rb"``: a :class:`~rtcodec.stream.reader.Reader` (``smooth``, ``sigma``, ``tau``,
+    ``limits``). ``mode="wb"``: a :class:`~rtcodec.stream.writer.Writer` taking frames one at a
+    time; ``faces`` and ``tol`` are required, the other keywords are
+    :class:`~rtcodec.stream.encoder.Encoder`'s (``vertex_count`` defaults to the first frame's).
+    """
+    if mode in ("r", "rb"):
+        if faces is not None or encoder_options:
+            given = sorted(encoder_options) + (["faces"] if faces is not None else [])
+            raise InvalidArgumentError(describe("encoder options given to a reader", expected="mode='wb' to write", found=", ".join(given)))
+        return Reader(file, smooth=smooth, sigma=sigma, tau=tau, limits=limits)
+    if mode in ("w", "wb"):
+        if faces is None:
+            raise InvalidArgumentError(describe("a writer needs the faces", expected="faces=(f, 3) ints", found="none"))
+        if sigma is not None or tau is not None or limits is not DEFAULT_LIMITS or smooth is not True:
+            raise InvalidArgumentError("smooth, sigma, tau and limits are a reader's: a writer takes the encoder's options")
+        tol = encoder_options.get("tol")
+        if isinstance(tol, str):
+            raise InvalidArgumentError(describe("a writer's tol is a length", expected="a number", found=repr(tol),
+                                                field="tol (a share such as '0.5%' needs the frames: use encode_to)"))
+        return Writer(file, faces, **encoder_options)
+    raise InvalidArgumentError(describe("unknown mode", expected="'rb' or 'wb'", found=repr(mode)))

@@ -3,6 +3,9 @@
 Profiles: ``quick`` (default, used in CI) and ``long`` (on demand):
 ``HYPOTHESIS_PROFILE=long python -m pytest``.
 
+``tools/`` is put on ``sys.path``, so tests import the evaluation peers (``baselines``) and the
+tools as their scripts do.
+
 Markers (registered in pyproject.toml): ``slow`` (set by hand on the long tests) and
 ``shared_data``, set here on every test that uses the ``shared_data`` fixture or calls
 :func:`shared_path`. ``python -m pytest -m "not slow"`` is the quick run.
@@ -11,6 +14,7 @@ Markers (registered in pyproject.toml): ``slow`` (set by hand on the long tests)
 from __future__ import annotations
 
 import os
+import sys
 import types
 from pathlib import Path
 
@@ -26,6 +30,7 @@ settings.register_profile(
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "quick"))
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO_ROOT / "tools"))
 SHARED_DATA = Path(os.environ.get("RTCODEC_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
 
 

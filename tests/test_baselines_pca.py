@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from rtcodec.baselines import pca
+from baselines import pca
 from rtcodec.errors import InvalidArgumentError, RtbFormatError
 from rtcodec.metrics import kg_error, max_error
 

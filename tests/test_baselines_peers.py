@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rtcodec.baselines import dembones, draco, framewise, meshopt
+from baselines import dembones, draco, framewise, meshopt
 from rtcodec.errors import RtbFormatError
 from rtcodec.metrics import max_error
 

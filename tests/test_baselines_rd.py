@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rtcodec.baselines.rd import pareto_front, rate_at, rate_ratios
+from baselines.rd import pareto_front, rate_at, rate_ratios
 
 
 def test_pareto_front_drops_dominated_and_unusable_points():

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import rtcodec
-from rtcodec.baselines import dembones, draco, framewise, meshopt, pca
+from baselines import dembones, draco, framewise, meshopt, pca
 from rtcodec.metrics import bbox_diagonal
 
 

@@ -14,7 +14,7 @@ error, RMSE, e2 and bpvf = 8 * bytes / (vertices * frames). Peers that store no
 connectivity are charged the bytes rtcodec's mesh coder takes for the faces and
 the user's vertex order (:func:`connectivity_size`). The target table reads each
 codec's rate off its Pareto front at KG 1, 2, 5 and 10 % by log-log
-interpolation (``rtcodec.baselines.rd.rate_ratios``).
+interpolation (``tools/baselines/rd.py``, ``rate_ratios``).
 
 Writes ``OUT/RESULTS.md`` between the GENERATED markers (text outside them is
 kept; a new file gets a title and the block), ``OUT/img/rd_<sequence>.png`` and,
@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import peers
 
 from rtcodec import metrics
-from rtcodec.baselines.rd import DEFAULT_KG_TARGETS, pareto_front, rate_ratios
+from baselines.rd import DEFAULT_KG_TARGETS, pareto_front, rate_ratios
 from rtcodec.model import Animation
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "anim"
@@ -317,7 +317,7 @@ def front_table(results: list[Measured]) -> str:
 
 
 def cheapest_table(results: list[Measured]) -> str:
-    from rtcodec.baselines.rd import rate_at
+    from baselines.rd import rate_at
 
     by_codec = {**{c: p for c, p in curves(results).items() if _is_main_rtcodec(c)}, **peer_families(results)}
     rows = []
@@ -426,7 +426,7 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
               (f"Every file keeps the user's vertex order; faces come back as the same oriented triangles in the coder's order "
                f"(rtcodec `order=\"{ORDER}\"`, as Draco does). Peers without connectivity are charged what rtcodec's mesh coder "
                f"takes for the faces coded that way (see the notices). "
-               "Rates read off each codec's Pareto front by log-log interpolation (`rtcodec.baselines.rd`; PCA as one curve per motion mode); "
+               "Rates read off each codec's Pareto front by log-log interpolation (`tools/baselines/rd.py`; PCA as one curve per motion mode); "
                "`bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
                "`unreached`: finer than the codec's finest point. "
                "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk, "

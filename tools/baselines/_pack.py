@@ -21,14 +21,14 @@ import struct
 import numpy as np
 import zstandard
 
-from ..errors import (
+from rtcodec.errors import (
     CorruptDataError,
     LimitExceededError,
     RtbFormatError,
     TruncatedError,
     describe,
 )
-from ..format import intcode
+from rtcodec.format import intcode
 
 __all__ = [
     "MAX_STREAM_VALUES",

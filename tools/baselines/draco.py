@@ -25,7 +25,7 @@ import struct
 
 import numpy as np
 
-from ..errors import (
+from rtcodec.errors import (
     CorruptDataError,
     InvalidArgumentError,
     LimitExceededError,

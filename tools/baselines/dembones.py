@@ -24,13 +24,13 @@ import struct
 
 import numpy as np
 
-from ..errors import (
+from rtcodec.errors import (
     CorruptDataError,
     InvalidArgumentError,
     LimitExceededError,
     describe,
 )
-from ..rt.basis import rotation_matrices, rotation_vectors
+from rtcodec.rt.basis import rotation_matrices, rotation_vectors
 from ._pack import (
     MAX_STREAM_VALUES,
     SectionReader,

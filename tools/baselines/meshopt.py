@@ -15,7 +15,7 @@ import struct
 import numpy as np
 import zstandard
 
-from ..errors import (
+from rtcodec.errors import (
     CorruptDataError,
     InvalidArgumentError,
     LimitExceededError,

@@ -48,13 +48,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import (
+from rtcodec.errors import (
     CorruptDataError,
     InvalidArgumentError,
     LimitExceededError,
     describe,
 )
-from ..rt.basis import rotation_matrices, rotation_vectors
+from rtcodec.rt.basis import rotation_matrices, rotation_vectors
 from ._pack import (
     SectionReader,
     SectionWriter,

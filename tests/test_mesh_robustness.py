@@ -204,22 +204,22 @@ def test_range_coder_skewed_stream_is_compact():
 
 @given(st.lists(st.integers(0, 2**64 - 1), max_size=60), st.integers(0, 1))
 def test_integer_arrays_round_trip_in_both_modes(values, mode):
-    from rtcodec.mesh.packing import _rc_pack, pack_uints, unpack_uints_best
+    from rtcodec.mesh.packing import _rc_pack, pack_zpacked, unpack_best
 
     array = np.asarray(values, dtype=np.uint64)
-    data = (b"\x00" + pack_uints(array)) if mode == 0 or not values else (b"\x01" + _rc_pack(array))
-    np.testing.assert_array_equal(unpack_uints_best(data, len(values), field="t", offset=0), array)
+    data = (b"\x00" + pack_zpacked(array)) if mode == 0 or not values else (b"\x01" + _rc_pack(array))
+    np.testing.assert_array_equal(unpack_best(data, len(values), field="t", offset=0), array)
     with pytest.raises((CorruptDataError, TruncatedError)):
-        unpack_uints_best(data + b"\x00", len(values), field="t", offset=0)
+        unpack_best(data + b"\x00", len(values), field="t", offset=0)
     with pytest.raises(CorruptDataError):
-        unpack_uints_best(b"\x07" + data[1:], len(values), field="t", offset=0)
+        unpack_best(b"\x07" + data[1:], len(values), field="t", offset=0)
 
 
 def test_best_packing_picks_the_smaller_mode():
-    from rtcodec.mesh.packing import pack_uints_best
+    from rtcodec.mesh.packing import pack_best
 
     rng = np.random.default_rng(3)
     noisy = rng.geometric(0.3, size=4000).astype(np.uint64)  # no repeats for zstd to find
     periodic = np.tile(np.arange(40, dtype=np.uint64) * 1000, 100)  # zstd finds the period
-    assert pack_uints_best(noisy)[0] == 1
-    assert pack_uints_best(periodic)[0] == 0
+    assert pack_best(noisy)[0] == 1
+    assert pack_best(periodic)[0] == 0

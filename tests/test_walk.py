@@ -10,7 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rtcodec.errors import CorruptDataError, RtcodecError, TruncatedError
-from rtcodec.mesh.packing import pack_uints_best, zigzag
+from rtcodec.format.intcode import zigzag
+from rtcodec.mesh.packing import pack_best
 from rtcodec.mesh.rangecoder import RangeEncoder
 from rtcodec.mesh.walk import (
     BACK_COUNT,
@@ -68,7 +69,7 @@ def test_face_neighbours_link_faces_along_each_edge_in_a_chain():
 def test_walk_orders_cost_far_less_than_ranks_and_random_orders_round_trip(version):
     walk = _breadth_first(FACES, N)
     walk_size = len(_round_trip(walk, FACES, N, version))
-    ranks_size = len(pack_uints_best(zigzag(np.diff(np.argsort(walk), prepend=-1) - 1)))
+    ranks_size = len(pack_best(zigzag(np.diff(np.argsort(walk), prepend=-1) - 1)))
     assert walk_size < 0.6 * ranks_size
     _round_trip(np.random.default_rng(3).permutation(N), FACES, N, version)
     _round_trip(np.arange(N), FACES, N, version)
@@ -196,7 +197,7 @@ def test_face_orders_along_the_surface_cost_less_than_deltas_and_round_trip(vers
     data = encode_walk(walk, lists, version=version)
     np.testing.assert_array_equal(decode_walk(data, lists, len(FACES), field="order.faces", offset=0,
                                               version=version), walk)
-    deltas = pack_uints_best(zigzag(np.diff(walk, prepend=-1) - 1))
+    deltas = pack_best(zigzag(np.diff(walk, prepend=-1) - 1))
     assert len(data) < 0.6 * len(deltas)
 
 

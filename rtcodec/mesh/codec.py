@@ -21,13 +21,12 @@ from rtcodec.mesh.geometry import (
     float32_to_ordered,
     ordered_to_float32,
 )
+from rtcodec.format.intcode import unzigzag, zigzag
 from rtcodec.mesh.packing import (
-    pack_uints,
-    pack_uints_best,
-    unpack_uints,
-    unpack_uints_best,
-    unzigzag,
-    zigzag,
+    pack_zpacked,
+    pack_best,
+    unpack_zpacked,
+    unpack_best,
 )
 from rtcodec.mesh.prepare import split_manifold
 from rtcodec.mesh.rangecoder import (
@@ -321,8 +320,8 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
 
     copy_index = np.flatnonzero(is_copy)
     copy_values = np.stack([np.diff(copy_index, prepend=-1) - 1, copy_of[copy_index]], axis=1)
-    copies_bytes = pack_uints(copy_values.astype(np.uint64))
-    remainder_bytes = pack_uints(zigzag(np.diff(remainder.ravel(), prepend=0)))
+    copies_bytes = pack_zpacked(copy_values.astype(np.uint64))
+    remainder_bytes = pack_zpacked(zigzag(np.diff(remainder.ravel(), prepend=0)))
 
     # Match coded faces to input faces (face_perm: input face -> coded face) and find, for every
     # coded corner, its input vertex.
@@ -428,12 +427,12 @@ def _corrupt(what: str, field: str, offset: int, expected=None, found=None) -> C
 
 def _pack_permutation(values: np.ndarray) -> bytes:
     """An ``ints`` part of section 9: ``zigzag(values[i] - values[i - 1] - 1)`` with ``values[-1] = -1``."""
-    return pack_uints_best(zigzag(np.diff(values, prepend=-1) - 1))
+    return pack_best(zigzag(np.diff(values, prepend=-1) - 1))
 
 
 def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: int) -> np.ndarray:
     """Inverse of :func:`_pack_permutation`; the values MUST be a permutation of ``0 .. count - 1``."""
-    values = np.cumsum(unzigzag(unpack_uints_best(data, count, field=field, offset=offset)) + 1) - 1
+    values = np.cumsum(unzigzag(unpack_best(data, count, field=field, offset=offset)) + 1) - 1
     if count and not _is_permutation(values, count):
         raise _corrupt(what, field, offset)
     return values
@@ -606,7 +605,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
 
     # Copies.
     copies_data, copies_off = sections["copies"]
-    copy_values = unpack_uints(copies_data, 2 * copy_count, field="copies", offset=copies_off).reshape(-1, 2)
+    copy_values = unpack_zpacked(copies_data, 2 * copy_count, field="copies", offset=copies_off).reshape(-1, 2)
     copy_of = np.full(real_count, -1, np.int64)
     if copy_count:
         gaps = copy_values[:, 0]
@@ -630,7 +629,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
 
     # Remainder faces.
     rem_data, rem_off = sections["remainder"]
-    rem_delta = unzigzag(unpack_uints(rem_data, 3 * remainder_count, field="remainder", offset=rem_off))
+    rem_delta = unzigzag(unpack_zpacked(rem_data, 3 * remainder_count, field="remainder", offset=rem_off))
     rem_flat = np.cumsum(rem_delta)
     if rem_flat.size and (rem_flat.min() < 0 or rem_flat.max() >= welded_count):
         raise _corrupt("remainder vertex index", "remainder", rem_off, expected=f"in [0, {welded_count})")

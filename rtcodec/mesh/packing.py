@@ -1,11 +1,12 @@
 """Packed integer arrays (spec/base-mesh.md section 1).
 
-*zpacked*: ``u8 width`` then one zstd frame of ``count * width`` little-endian bytes. ``width`` is
-0 (no values, nothing follows), 1, 2, 4 or 8; values are unsigned (callers zigzag signed values
-with :func:`zigzag` first). The frame must declare its content size, and it must be
-``count * width`` exactly: the decoder checks that before decompressing.
+*zpacked* (:func:`pack_zpacked`): ``u8 width`` then one zstd frame of ``count * width``
+little-endian bytes. ``width`` is 0 (no values, nothing follows), 1, 2, 4 or 8; values are
+unsigned (callers map signed values with :func:`rtcodec.format.intcode.zigzag` first). The frame
+must declare its content size, and it must be ``count * width`` exactly: the decoder checks that
+before decompressing.
 
-*best*: ``u8 mode`` then, for mode 0, a zpacked array, for mode 1, a range-coded stream of
+*best* (:func:`pack_best`): ``u8 mode`` then, for mode 0, a zpacked array, for mode 1, a range-coded stream of
 ``small`` values whose model is chosen by the bit length of the previous value (clamped to
 ``RC_CONTEXTS - 1``). The encoder writes whichever is smaller.
 """
@@ -27,22 +28,12 @@ def int_array(values: np.ndarray, typecode: str = "q") -> array:
     36, and leaves its int objects behind), indexed as fast."""
     return array(typecode, np.ascontiguousarray(values, dtype=np.dtype(typecode)).tobytes())
 
-__all__ = ["pack_uints", "pack_uints_best", "unpack_uints", "unpack_uints_best", "unzigzag", "zigzag"]
+__all__ = ["pack_zpacked", "pack_best", "unpack_zpacked", "unpack_best", "int_array"]
 
 _WIDTH_DTYPE = {1: "<u1", 2: "<u2", 4: "<u4", 8: "<u8"}
 
 
-def zigzag(values: np.ndarray) -> np.ndarray:
-    v = np.asarray(values, np.int64)
-    return ((v << 1) ^ (v >> 63)).astype(np.uint64)
-
-
-def unzigzag(values: np.ndarray) -> np.ndarray:
-    u = np.asarray(values, np.uint64)
-    return ((u >> np.uint64(1)).astype(np.int64)) ^ (-(u & np.uint64(1)).astype(np.int64))
-
-
-def pack_uints(values: np.ndarray) -> bytes:
+def pack_zpacked(values: np.ndarray) -> bytes:
     values = np.asarray(values, np.uint64).ravel()
     if values.size == 0:
         return b"\x00"
@@ -54,7 +45,7 @@ def pack_uints(values: np.ndarray) -> bytes:
     return bytes((width,)) + frame
 
 
-def unpack_uints(data: bytes, count: int, *, field: str, offset: int) -> np.ndarray:
+def unpack_zpacked(data: bytes, count: int, *, field: str, offset: int) -> np.ndarray:
     """Decode exactly ``count`` values (uint64) from all of ``data``."""
     if len(data) < 1:
         raise TruncatedError(describe("packed integers", expected=">= 1 byte", found="0 bytes",
@@ -107,23 +98,23 @@ def _rc_pack(values: np.ndarray) -> bytes:
     return enc.finish()
 
 
-def pack_uints_best(values: np.ndarray) -> bytes:
+def pack_best(values: np.ndarray) -> bytes:
     """The smaller of mode 0 (zpacked) and mode 1 (range coded)."""
     values = np.asarray(values, np.uint64).ravel()
-    zpacked = b"\x00" + pack_uints(values)
+    zpacked = b"\x00" + pack_zpacked(values)
     if values.size == 0:
         return zpacked
     coded = b"\x01" + _rc_pack(values)
     return coded if len(coded) < len(zpacked) else zpacked
 
 
-def unpack_uints_best(data: bytes, count: int, *, field: str, offset: int) -> np.ndarray:
+def unpack_best(data: bytes, count: int, *, field: str, offset: int) -> np.ndarray:
     """Decode exactly ``count`` values (uint64) from all of ``data`` (either mode)."""
     if len(data) < 1:
         raise TruncatedError(describe("integer array mode", expected=">= 1 byte", found="0 bytes",
                                       field=field, offset=offset))
     if data[0] == 0:
-        return unpack_uints(data[1:], count, field=field, offset=offset + 1)
+        return unpack_zpacked(data[1:], count, field=field, offset=offset + 1)
     if data[0] != 1:
         raise CorruptDataError(describe("integer array mode", expected="0 or 1", found=data[0],
                                         field=field, offset=offset))

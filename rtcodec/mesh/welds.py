@@ -16,7 +16,7 @@ import struct
 import numpy as np
 
 from rtcodec.errors import CorruptDataError, TruncatedError, describe
-from rtcodec.mesh.packing import unpack_uints
+from rtcodec.mesh.packing import unpack_zpacked
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
 __all__ = ["decode_welds_v1", "decode_welds_v3", "edge_predecessors", "encode_welds_v3"]
@@ -32,7 +32,7 @@ def decode_welds_v1(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
     if 4 + counts_size > len(data):
         raise TruncatedError(describe("weld split counts", expected=f"{counts_size} bytes",
                                       found=f"{len(data) - 4} bytes", field="welds.counts", offset=offset + 4))
-    extra = unpack_uints(data[4:4 + counts_size], welded_count, field="welds.counts", offset=offset + 4)
+    extra = unpack_zpacked(data[4:4 + counts_size], welded_count, field="welds.counts", offset=offset + 4)
     if extra.size and int(extra.max()) >= vertex_count:
         raise CorruptDataError(describe("weld split count", expected=f"< {vertex_count}", field="welds.counts", offset=offset + 4))
     split_count = extra.astype(np.int64) + 1

@@ -44,7 +44,18 @@ from rtcodec.format.constants import (
     TAG_META,
     TAG_SMAL,
 )
-from rtcodec.format.framing import ChunkParser, build_chunk, chunk_crc32
+from rtcodec.format.chunks import (
+    END_LAYOUT,
+    HEAD_LAYOUT,
+    LABEL_LAYOUT,
+    SMAL_LAYOUT,
+    SMAL_SECTIONS_LAYOUT,
+    TABLE_LAYOUT,
+    TIME_LAYOUT,
+)
+from rtcodec.format.framing import CHUNK_HEADER, ChunkParser, build_chunk, chunk_crc32
+from rtcodec.format.layout import fixed_fields
+from rtcodec.mesh.codec import BASE_MESH_HEADER
 from rtcodec.metrics import e2_error
 
 VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
@@ -586,23 +597,13 @@ def _hex(data: bytes) -> str:
     return " ".join(f"{b:02x}" for b in data)
 
 
-_CHUNK_FIELDS = [("tag", 0, 4, None), ("header_size", 4, 2, "<H"), ("flags", 6, 1, "<B"), ("codec", 7, 1, "<B"),
-                 ("payload_size", 8, 8, "<Q"), ("decoded_size", 16, 8, "<Q"), ("crc32", 24, 4, "<I")]
-_HEAD_FIELDS = [("vertex_count", "<I"), ("face_count", "<I"), ("frame_count", "<I"), ("fps", "<d"), ("tol", "<d"),
-                ("metric", "<B"), ("vertex_order", "<B"), ("sigma", "<B"), ("tau", "<B"), ("base_frame_index", "<I")]
-_LABEL_HEAD_FIELDS = [("first_frame", "<I"), ("frame_count", "<I"), ("piece_count", "<I"), ("small_count", "<I")]
-_TABLE_HEAD_FIELDS = [("piece_count", "<I"), ("key_count", "<I"), ("translation_step", "<d"), ("predictor_order", "<B"), ("block_frame_count", "<H"), ("key_interpolation", "<B")]
-_SMAL_SECTION_FIELDS = [("predictors_size", "<I"), ("bitmaps_size", "<I"), ("deltas_size", "<I")]  # coding 2
-_FIXED_PREFIXES = {
-    b"LABL": _LABEL_HEAD_FIELDS,
-    b"LABM": _LABEL_HEAD_FIELDS,
-    b"RTTB": _TABLE_HEAD_FIELDS,
-    b"RTTC": _TABLE_HEAD_FIELDS,
-    b"SMAL": [("coding", "<B"), ("small_count", "<I"), ("frame_count", "<I"), ("step", "<d")],
-    b"END ": [("frame_count", "<I"), ("window_count", "<I"), ("frame_index_offset", "<Q")],
-    b"HEAD": _HEAD_FIELDS,
-    b"TIME": [("start_time", "<d")],
-}
+_CHUNK_FIELDS = fixed_fields(CHUNK_HEADER)
+_SMAL_SECTION_FIELDS = [(name, fmt) for name, _, _, fmt in fixed_fields(SMAL_SECTIONS_LAYOUT)]  # codings 2 and 3
+_FIXED_PREFIXES = {tag: [(name, fmt) for name, _, _, fmt in fixed_fields(layout)] for tag, layout in (
+    (b"LABL", LABEL_LAYOUT), (b"LABM", LABEL_LAYOUT), (b"RTTB", TABLE_LAYOUT), (b"RTTC", TABLE_LAYOUT),
+    (b"SMAL", SMAL_LAYOUT), (b"END ", END_LAYOUT), (b"HEAD", HEAD_LAYOUT), (b"TIME", TIME_LAYOUT))}
+"""The fixed-layout fields at the start of each chunk's payload, from the declared layouts."""
+_BASE_MESH_FIELDS = [(name, fmt) for name, _, _, fmt in fixed_fields(BASE_MESH_HEADER)]
 
 
 def _line(offset: int, data: bytes, name: str, value: object = "") -> str:
@@ -637,11 +638,14 @@ def hex_dump(data: bytes) -> str:
         fields = _FIXED_PREFIXES.get(header.tag, [])
         if header.tag == b"SMAL" and payload[0] in (SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH):
             fields = fields + _SMAL_SECTION_FIELDS
+        if header.tag == b"MESH":
+            fields = [("mesh_codec", "<B")] + (_BASE_MESH_FIELDS if payload[0] == 1 else [])
         position = 0
         for name, fmt in fields:
             size = struct.calcsize(fmt)
             value = payload[position : position + size]
-            shown = struct.unpack(fmt, value)[0]
+            values = struct.unpack(fmt, value)
+            shown = values[0] if len(values) == 1 else values
             if header.codec == CODEC_ZSTD:
                 lines.append(f"{'(zstd)':8}  {_hex(value):<24}  payload[{position}] {name}  = {shown}")
             else:
@@ -650,7 +654,8 @@ def hex_dump(data: bytes) -> str:
         rest = len(payload) - position
         if rest:
             if header.tag == b"MESH":
-                what = f"mesh_codec {payload[0]}, then that codec's body"
+                what = ("the base-mesh sections (spec/base-mesh.md 4-9)" if payload[0] == 1
+                        else "float32 positions, then int32 faces (spec/rtb-v1.md section 4.2)")
             elif header.tag == b"META":
                 what = f"JSON {payload.decode('utf-8')}"
             elif header.tag == b"LABM":

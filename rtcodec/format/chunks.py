@@ -83,7 +83,7 @@ def _finite_positive(value: float, name: str, field_name: str, *, allow_zero: bo
 
 # --- HEAD ---------------------------------------------------------------------
 
-_HEAD = cs.Struct(
+HEAD_LAYOUT = cs.Struct(
     "vertex_count" / cs.Int32ul,
     "face_count" / cs.Int32ul,
     "frame_count" / cs.Int32ul,
@@ -113,7 +113,7 @@ class StreamHeader:
     base_frame_index: int = 0
 
     def to_payload(self) -> bytes:
-        return _HEAD.build(
+        return HEAD_LAYOUT.build(
             dict(
                 vertex_count=self.vertex_count,
                 face_count=self.face_count,
@@ -131,8 +131,8 @@ class StreamHeader:
     @classmethod
     def from_payload(cls, data: bytes, limits: Limits) -> "StreamHeader":
         name = "HEAD"
-        raw = _parse_fixed(_HEAD, data, name)
-        _exact_length(data, _HEAD.sizeof(), name)
+        raw = _parse_fixed(HEAD_LAYOUT, data, name)
+        _exact_length(data, HEAD_LAYOUT.sizeof(), name)
         if raw.vertex_count < 1:
             raise CorruptDataError(describe("stream has no vertices", expected=">= 1", found=0, chunk=name, field="vertex_count"))
         limits.check("vertex_count", raw.vertex_count, "max_vertex_count", chunk=name, field="vertex_count")
@@ -229,7 +229,7 @@ class MetadataRecord:
 
 # --- TIME -----------------------------------------------------------------------
 
-_TIME = cs.Struct("start_time" / cs.Float64l)
+TIME_LAYOUT = cs.Struct("start_time" / cs.Float64l)
 
 
 @dataclass(frozen=True)
@@ -239,13 +239,13 @@ class TimeRecord:
     start_time: float = 0.0
 
     def to_payload(self) -> bytes:
-        return _TIME.build(dict(start_time=self.start_time))
+        return TIME_LAYOUT.build(dict(start_time=self.start_time))
 
     @classmethod
     def from_payload(cls, data: bytes) -> "TimeRecord":
         name = "TIME"
-        raw = _parse_fixed(_TIME, data, name)
-        _exact_length(data, _TIME.sizeof(), name)
+        raw = _parse_fixed(TIME_LAYOUT, data, name)
+        _exact_length(data, TIME_LAYOUT.sizeof(), name)
         if not math.isfinite(raw.start_time):
             raise CorruptDataError(describe("start_time must be finite", found=raw.start_time, chunk=name, field="start_time"))
         return cls(float(raw.start_time))
@@ -253,13 +253,13 @@ class TimeRecord:
 
 # --- LABL / LABM --------------------------------------------------------------
 
-_LABL = cs.Struct(
+LABEL_LAYOUT = cs.Struct(
     "first_frame" / cs.Int32ul,
     "frame_count" / cs.Int32ul,
     "piece_count" / cs.Int32ul,
     "small_count" / cs.Int32ul,
 )
-LABEL_HEAD_SIZE = _LABL.sizeof()
+LABEL_HEAD_SIZE = LABEL_LAYOUT.sizeof()
 
 
 @dataclass(frozen=True)
@@ -272,12 +272,12 @@ class LabelHead:
     small_count: int
 
     def to_payload(self) -> bytes:
-        return _LABL.build(dict(first_frame=self.first_frame, frame_count=self.frame_count, piece_count=self.piece_count, small_count=self.small_count))
+        return LABEL_LAYOUT.build(dict(first_frame=self.first_frame, frame_count=self.frame_count, piece_count=self.piece_count, small_count=self.small_count))
 
     @classmethod
     def from_payload(cls, data: bytes, vertex_count: int, limits: Limits, name: str = "LABL") -> "LabelHead":
         """The head of a LABL or LABM payload (its first 16 bytes), checked against the stream and ``limits``."""
-        raw = _parse_fixed(_LABL, data, name)
+        raw = _parse_fixed(LABEL_LAYOUT, data, name)
         if raw.frame_count < 1:
             raise CorruptDataError(describe("window without frames", expected=">= 1", found=0, chunk=name, field="frame_count"))
         limits.check("window frame_count", raw.frame_count, "max_frame_count", chunk=name, field="frame_count")
@@ -343,7 +343,7 @@ class LabelRecord:
 
 # --- RTTB ---------------------------------------------------------------------
 
-_RTTB = cs.Struct(
+TABLE_LAYOUT = cs.Struct(
     "piece_count" / cs.Int32ul,
     "key_count" / cs.Int32ul,
     "translation_step" / cs.Float64l,
@@ -538,7 +538,7 @@ class TransformReader:
     def __init__(self, source, payload_size: int, piece_count: int, frame_count: int, tag: bytes = TAG_RTTB):
         name = tag.decode("ascii")
         step_size = 2 if tag == TAG_RTTC else 8
-        raw = _parse_fixed(_RTTB, source.read_exact(min(_RTTB.sizeof(), payload_size)), name)
+        raw = _parse_fixed(TABLE_LAYOUT, source.read_exact(min(TABLE_LAYOUT.sizeof(), payload_size)), name)
         if raw.piece_count != piece_count:
             raise CorruptDataError(describe(f"{name} piece_count differs from the window's labels", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
         _finite_positive(raw.translation_step, name, "translation_step")
@@ -548,7 +548,7 @@ class TransformReader:
             raise CorruptDataError(describe(f"{name} block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
         if raw.key_interpolation not in (KEYS_HELD, KEYS_LINEAR):
             raise UnsupportedVersionError(describe("unknown key_interpolation", expected=f"{KEYS_HELD} or {KEYS_LINEAR}", found=raw.key_interpolation, chunk=name, field="key_interpolation"))
-        smallest = _RTTB.sizeof() + step_size * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
+        smallest = TABLE_LAYOUT.sizeof() + step_size * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
         if payload_size < smallest:
             raise CorruptDataError(describe(f"{name} too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
         if step_size == 2:
@@ -738,7 +738,7 @@ class TransformTable:
         p, k = self.piece_count, self.key_count
         frame_count = self.change_mask.shape[1] + 1
         block_frame_count = self.block_frame_count or block_frame_count_for(p)
-        head = _RTTB.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count, key_interpolation=self.key_interpolation))
+        head = TABLE_LAYOUT.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count, key_interpolation=self.key_interpolation))
         starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
         key_pieces, key_frames = np.nonzero(starts_at)  # row-major: piece-major, then time: the key order
         if self.key_interpolation == KEYS_LINEAR:
@@ -795,8 +795,8 @@ class TransformTable:
 
 _PREDICTOR_FIELDS = ("references", "second references", "blend weights")
 
-_SMAL = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l)
-_SMAL_SECTIONS = cs.Struct("predictors_size" / cs.Int32ul, "bitmaps_size" / cs.Int32ul, "deltas_size" / cs.Int32ul)
+SMAL_LAYOUT = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l)
+SMAL_SECTIONS_LAYOUT = cs.Struct("predictors_size" / cs.Int32ul, "bitmaps_size" / cs.Int32ul, "deltas_size" / cs.Int32ul)
 SMALL_CODINGS = (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT, SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH)
 _SECTIONED = (SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH)
 
@@ -828,8 +828,8 @@ class SmallTable:
     blend_weights: np.ndarray | None = None  # (S,): weight of references[s] in 1/BLEND_STEPS, 0 without a second
     coded_predictors: bytes | None = None  # coding 3's predictors section
 
-    HEADER_SIZE = _SMAL.sizeof()
-    SECTIONS_SIZE = _SMAL_SECTIONS.sizeof()
+    HEADER_SIZE = SMAL_LAYOUT.sizeof()
+    SECTIONS_SIZE = SMAL_SECTIONS_LAYOUT.sizeof()
 
     def to_payload(self, zstd_level: int = 19) -> bytes:
         """The payload; ``zstd_level`` compresses coding 2's three sections (its chunk is stored raw)."""
@@ -874,14 +874,14 @@ class SmallTable:
         """``frames``: :meth:`_zstd_frames` of ``parts``, for codings 2 and 3 (coding 3 keeps
         the last two and its ``coded_predictors``)."""
         f, s, _ = self.ints.shape
-        head = _SMAL.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
+        head = SMAL_LAYOUT.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
         predictors, bitmaps, deltas = parts
         if coding not in _SECTIONED:
             return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
         if coding == SMALL_CODING_GRAPH and self.coded_predictors is None:
             raise InvalidArgumentError(describe("SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"))
         sections = [self.coded_predictors if coding == SMALL_CODING_GRAPH else frames[0], frames[1], frames[2]]
-        sizes = _SMAL_SECTIONS.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
+        sizes = SMAL_SECTIONS_LAYOUT.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
         return b"".join([head, sizes, *sections])
 
     @classmethod
@@ -889,7 +889,7 @@ class SmallTable:
         """Check the fixed header (``head``: at least its ``HEADER_SIZE`` bytes) against the
         window's shape and the payload's size bounds; return ``(coding, step)``."""
         name = "SMAL"
-        raw = _parse_fixed(_SMAL, head, name)
+        raw = _parse_fixed(SMAL_LAYOUT, head, name)
         if raw.coding not in SMALL_CODINGS:
             raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0, 1, 2 or 3", found=raw.coding, chunk=name, field="coding"))
         if raw.small_count != small_count or raw.frame_count != frame_count:
@@ -899,11 +899,11 @@ class SmallTable:
         if raw.coding != SMALL_CODING_EXACT:
             _finite_positive(raw.step, name, "step")
         if raw.coding in _SECTIONED:
-            low, high = _SMAL.sizeof() + _SMAL_SECTIONS.sizeof(), math.inf  # the sections' sizes are checked as they are opened
+            low, high = SMAL_LAYOUT.sizeof() + SMAL_SECTIONS_LAYOUT.sizeof(), math.inf  # the sections' sizes are checked as they are opened
         else:
             bitmap = (small_count + 7) // 8
-            low = _SMAL.sizeof() + 3 * (1 + small_count) + frame_count * bitmap
-            high = _SMAL.sizeof() + 3 * (1 + 8 * small_count) + frame_count * (bitmap + 30 * small_count)
+            low = SMAL_LAYOUT.sizeof() + 3 * (1 + small_count) + frame_count * bitmap
+            high = SMAL_LAYOUT.sizeof() + 3 * (1 + 8 * small_count) + frame_count * (bitmap + 30 * small_count)
         if not low <= payload_size <= high:
             raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
         return raw.coding, raw.step
@@ -987,7 +987,7 @@ class SmallReader:
         reader = chunk.reader()
         self.coding, self.step = SmallTable.parse_header(reader.read_exact(min(SmallTable.HEADER_SIZE, size)), size, small_count, frame_count)
         if self.coding in _SECTIONED:
-            sizes = _SMAL_SECTIONS.parse(reader.read_exact(SmallTable.SECTIONS_SIZE))
+            sizes = SMAL_SECTIONS_LAYOUT.parse(reader.read_exact(SmallTable.SECTIONS_SIZE))
             start = SmallTable.HEADER_SIZE + SmallTable.SECTIONS_SIZE
             stored = (sizes.predictors_size, sizes.bitmaps_size, sizes.deltas_size)
             if start + sum(stored) != size:
@@ -1080,8 +1080,8 @@ class FrameIndex:
         return cls(entries)
 
 
-_END = cs.Struct("frame_count" / cs.Int32ul, "window_count" / cs.Int32ul, "frame_index_offset" / cs.Int64ul)
-END_PAYLOAD_SIZE = _END.sizeof()
+END_LAYOUT = cs.Struct("frame_count" / cs.Int32ul, "window_count" / cs.Int32ul, "frame_index_offset" / cs.Int64ul)
+END_PAYLOAD_SIZE = END_LAYOUT.sizeof()
 
 
 @dataclass(frozen=True)
@@ -1093,12 +1093,12 @@ class EndRecord:
     frame_index_offset: int
 
     def to_payload(self) -> bytes:
-        return _END.build(dict(frame_count=self.frame_count, window_count=self.window_count, frame_index_offset=self.frame_index_offset))
+        return END_LAYOUT.build(dict(frame_count=self.frame_count, window_count=self.window_count, frame_index_offset=self.frame_index_offset))
 
     @classmethod
     def from_payload(cls, data: bytes) -> "EndRecord":
-        raw = _parse_fixed(_END, data, "END ")
-        _exact_length(data, _END.sizeof(), "END ")
+        raw = _parse_fixed(END_LAYOUT, data, "END ")
+        _exact_length(data, END_LAYOUT.sizeof(), "END ")
         return cls(raw.frame_count, raw.window_count, raw.frame_index_offset)
 
     @classmethod

@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
+import construct as cs
 import numpy as np
 
 from rtcodec.errors import (
@@ -15,13 +16,14 @@ from rtcodec.errors import (
     UnsupportedVersionError,
     describe,
 )
+from rtcodec.format.intcode import unzigzag, zigzag
+from rtcodec.format.layout import field_offsets
 from rtcodec.mesh.geometry import (
     decode_coordinates,
     encode_coordinates,
     float32_to_ordered,
     ordered_to_float32,
 )
-from rtcodec.format.intcode import unzigzag, zigzag
 from rtcodec.mesh.packing import (
     pack_zpacked,
     pack_best,
@@ -64,9 +66,31 @@ ORDERS = ("input", "vertices", "canonical")
 rotation included); ``vertices`` the vertex order, faces in the coder's order (each still the same
 oriented triangle, its corners possibly rotated) or in the input's, whichever costs less;
 ``canonical`` neither."""
-# version, flags, coordinate_bits, reserved; 8 u32 counts; origin xyz + step (f64); 6 u32 section sizes
-_HEADER = struct.Struct("<BBBB8I4d6I")
-HEADER_SIZE = _HEADER.size
+BASE_MESH_HEADER = cs.Struct(
+    "version" / cs.Int8ul,
+    "flags" / cs.Int8ul,
+    "coordinate_bits" / cs.Int8ul,
+    "reserved" / cs.Int8ul,
+    "vertex_count" / cs.Int32ul,
+    "face_count" / cs.Int32ul,
+    "welded_vertex_count" / cs.Int32ul,
+    "tg_vertex_count" / cs.Int32ul,
+    "tg_face_count" / cs.Int32ul,
+    "component_count" / cs.Int32ul,
+    "copy_count" / cs.Int32ul,
+    "remainder_face_count" / cs.Int32ul,
+    "origin" / cs.Array(3, cs.Float64l),
+    "step" / cs.Float64l,
+    "connectivity_size" / cs.Int32ul,
+    "copies_size" / cs.Int32ul,
+    "remainder_size" / cs.Int32ul,
+    "geometry_size" / cs.Int32ul,
+    "welds_size" / cs.Int32ul,
+    "order_size" / cs.Int32ul,
+)
+"""The base-mesh payload's header (spec/base-mesh.md section 2)."""
+HEADER_SIZE = BASE_MESH_HEADER.sizeof()
+_AT = field_offsets(BASE_MESH_HEADER)
 _ORDER_HEADER = struct.Struct("<3I")
 _MAX_COORDINATE_BITS = 62
 _U32_MAX = (1 << 32) - 1
@@ -396,14 +420,15 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
              | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0) | nearest_flags)
     version = (NEAREST_VERSION if nearest_flags else WELDS_VERSION if weld_bytes
                else 1 if order == "canonical" else FORMAT_VERSION)
-    header = _HEADER.pack(
-        version, flags, coordinate_bits, 0,
-        vertex_count, face_count, welded_count, tg_vertex_count, tg_face_count, component_count,
-        int(is_copy.sum()), len(remainder),
-        float(origin[0]), float(origin[1]), float(origin[2]), step_value,
-        len(conn_bytes), len(copies_bytes), len(remainder_bytes), len(geo_bytes), len(weld_bytes),
-        len(order_bytes),
-    )
+    header = BASE_MESH_HEADER.build(dict(
+        version=version, flags=flags, coordinate_bits=coordinate_bits, reserved=0,
+        vertex_count=vertex_count, face_count=face_count, welded_vertex_count=welded_count,
+        tg_vertex_count=tg_vertex_count, tg_face_count=tg_face_count, component_count=component_count,
+        copy_count=int(is_copy.sum()), remainder_face_count=len(remainder),
+        origin=[float(origin[0]), float(origin[1]), float(origin[2])], step=step_value,
+        connectivity_size=len(conn_bytes), copies_size=len(copies_bytes), remainder_size=len(remainder_bytes),
+        geometry_size=len(geo_bytes), welds_size=len(weld_bytes), order_size=len(order_bytes),
+    ))
     payload = header + conn_bytes + copies_bytes + remainder_bytes + geo_bytes + weld_bytes + order_bytes
     return EncodedBaseMesh(
         payload=payload,
@@ -510,71 +535,76 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     if len(data) < HEADER_SIZE:
         raise TruncatedError(describe("base-mesh header", expected=f"{HEADER_SIZE} bytes",
                                       found=f"{len(data)} bytes", field="header", offset=0))
-    (version, flags, coordinate_bits, reserved, vertex_count, face_count, welded_count, tg_vertex_count,
-     tg_face_count, component_count, copy_count, remainder_count, ox, oy, oz, step,
-     conn_size, copies_size, remainder_size, geo_size, weld_size, order_size) = _HEADER.unpack_from(data, 0)
+    h = BASE_MESH_HEADER.parse(data[:HEADER_SIZE])
+    version, flags, coordinate_bits, reserved = h.version, h.flags, h.coordinate_bits, h.reserved
+    vertex_count, face_count, welded_count = h.vertex_count, h.face_count, h.welded_vertex_count
+    tg_vertex_count, tg_face_count, component_count = h.tg_vertex_count, h.tg_face_count, h.component_count
+    copy_count, remainder_count = h.copy_count, h.remainder_face_count
+    (ox, oy, oz), step = h.origin, h.step
+    conn_size, copies_size, remainder_size = h.connectivity_size, h.copies_size, h.remainder_size
+    geo_size, weld_size, order_size = h.geometry_size, h.welds_size, h.order_size
     if version not in FORMAT_VERSIONS:
         raise UnsupportedVersionError(describe("base-mesh version", expected=" or ".join(map(str, FORMAT_VERSIONS)), found=version,
-                                               field="version", offset=0))
+                                               field="version", offset=_AT["version"]))
     known_flags = FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK
     if version == NEAREST_VERSION:
         known_flags |= FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS
     if flags & ~known_flags or reserved:
-        raise _corrupt("unknown flag bits", "flags", 1, found=flags)
+        raise _corrupt("unknown flag bits", "flags", _AT["flags"], found=flags)
     if version == NEAREST_VERSION and not flags & (FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS):
-        raise _corrupt("version 4 without nearest jumps", "flags", 1, found=flags)
+        raise _corrupt("version 4 without nearest jumps", "flags", _AT["flags"], found=flags)
     vertex_nearest = bool(flags & FLAG_NEAREST_VERTEX_JUMPS)
     face_nearest = bool(flags & FLAG_NEAREST_FACE_JUMPS)
     keep_order = bool(flags & FLAG_KEEP_ORDER)
     canonical_faces_flag = bool(flags & FLAG_CANONICAL_FACES)
     face_walk = bool(flags & FLAG_FACE_WALK)
     if canonical_faces_flag and not keep_order:
-        raise _corrupt("canonical_faces flag without keep_order", "flags", 1, found=flags)
+        raise _corrupt("canonical_faces flag without keep_order", "flags", _AT["flags"], found=flags)
     if face_walk and (not keep_order or canonical_faces_flag or face_count == 0):
-        raise _corrupt("face_walk flag without a face part", "flags", 1, found=flags)
+        raise _corrupt("face_walk flag without a face part", "flags", _AT["flags"], found=flags)
     if face_nearest and not face_walk:
-        raise _corrupt("nearest face jumps without face_walk", "flags", 1, found=flags)
+        raise _corrupt("nearest face jumps without face_walk", "flags", _AT["flags"], found=flags)
     if vertex_nearest and not keep_order:
-        raise _corrupt("nearest vertex jumps without keep_order", "flags", 1, found=flags)
+        raise _corrupt("nearest vertex jumps without keep_order", "flags", _AT["flags"], found=flags)
     lossless = bool(flags & FLAG_LOSSLESS)
     if vertex_count < 1:
-        raise _corrupt("vertex count", "vertex_count", 4, expected=">= 1", found=0)
-    _limit("vertex count", vertex_count, max_vertex_count, "vertex_count", 4)
-    _limit("face count", face_count, max_face_count, "face_count", 8)
+        raise _corrupt("vertex count", "vertex_count", _AT["vertex_count"], expected=">= 1", found=0)
+    _limit("vertex count", vertex_count, max_vertex_count, "vertex_count", _AT["vertex_count"])
+    _limit("face count", face_count, max_face_count, "face_count", _AT["face_count"])
     if welded_count < 1:
-        raise _corrupt("welded vertex count", "welded_vertex_count", 12, expected=">= 1", found=0)
-    _limit("welded vertex count", welded_count, vertex_count, "welded_vertex_count", 12)
-    _limit("remainder face count", remainder_count, face_count, "remainder_face_count", 32)
+        raise _corrupt("welded vertex count", "welded_vertex_count", _AT["welded_vertex_count"], expected=">= 1", found=0)
+    _limit("welded vertex count", welded_count, vertex_count, "welded_vertex_count", _AT["welded_vertex_count"])
+    _limit("remainder face count", remainder_count, face_count, "remainder_face_count", _AT["remainder_face_count"])
     tg_real_faces = face_count - remainder_count
     # Each boundary edge adds one dummy face: at most 3 per real face.
-    _limit("coded face count", tg_face_count, 4 * tg_real_faces, "tg_face_count", 20)
-    _limit("component count", component_count, tg_real_faces, "component_count", 24)
-    _limit("coded vertex count", tg_vertex_count, 3 * tg_real_faces + component_count, "tg_vertex_count", 16)
-    _limit("copy count", copy_count, tg_vertex_count, "copy_count", 28)
+    _limit("coded face count", tg_face_count, 4 * tg_real_faces, "tg_face_count", _AT["tg_face_count"])
+    _limit("component count", component_count, tg_real_faces, "component_count", _AT["component_count"])
+    _limit("coded vertex count", tg_vertex_count, 3 * tg_real_faces + component_count, "tg_vertex_count", _AT["tg_vertex_count"])
+    _limit("copy count", copy_count, tg_vertex_count, "copy_count", _AT["copy_count"])
     if (tg_real_faces > 0) != (component_count > 0):
-        raise _corrupt("component count", "component_count", 24, found=component_count)
+        raise _corrupt("component count", "component_count", _AT["component_count"], found=component_count)
     if lossless:
         if coordinate_bits != 32 or (ox, oy, oz, step) != (0.0, 0.0, 0.0, 0.0):
-            raise _corrupt("lossless header", "coordinate_bits", 2, expected="32 and zero origin/step",
+            raise _corrupt("lossless header", "coordinate_bits", _AT["coordinate_bits"], expected="32 and zero origin/step",
                            found=coordinate_bits)
     else:
         if coordinate_bits > _MAX_COORDINATE_BITS:
-            raise _corrupt("coordinate bits", "coordinate_bits", 2, expected=f"<= {_MAX_COORDINATE_BITS}",
+            raise _corrupt("coordinate bits", "coordinate_bits", _AT["coordinate_bits"], expected=f"<= {_MAX_COORDINATE_BITS}",
                            found=coordinate_bits)
         if not (np.isfinite(step) and step > 0 and np.isfinite(ox) and np.isfinite(oy) and np.isfinite(oz)):
-            raise _corrupt("grid origin/step", "step", 60, expected="finite, step > 0", found=step)
+            raise _corrupt("grid origin/step", "step", _AT["step"], expected="finite, step > 0", found=step)
     sizes = (("connectivity", conn_size), ("copies", copies_size), ("remainder", remainder_size),
              ("geometry", geo_size), ("welds", weld_size), ("order", order_size))
     total = HEADER_SIZE + sum(size for _, size in sizes)
     if total > len(data):
         raise TruncatedError(describe("base-mesh payload", expected=f"{total} bytes", found=f"{len(data)} bytes",
-                                      field="section sizes", offset=68))
+                                      field="section sizes", offset=_AT["connectivity_size"]))
     if total < len(data):
-        raise _corrupt("base-mesh payload length", "section sizes", 68, expected=total, found=len(data))
+        raise _corrupt("base-mesh payload length", "section sizes", _AT["connectivity_size"], expected=total, found=len(data))
     if keep_order != (order_size > 0):
-        raise _corrupt("order section size", "order_size", 88, found=order_size)
+        raise _corrupt("order section size", "order_size", _AT["order_size"], found=order_size)
     if (welded_count != vertex_count) != (weld_size > 0):
-        raise _corrupt("welds section size", "welds_size", 84, found=weld_size)
+        raise _corrupt("welds section size", "welds_size", _AT["welds_size"], found=weld_size)
     off = HEADER_SIZE
     sections = {}
     for name, size in sizes:
@@ -654,7 +684,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         with np.errstate(over="ignore", invalid="ignore"):
             positions = _dequantise(coords, np.array([ox, oy, oz]), step)
         if not np.all(np.isfinite(positions)):
-            raise _corrupt("dequantised position", "step", 60, expected="finite values", found="overflow")
+            raise _corrupt("dequantised position", "step", _AT["step"], expected="finite values", found="overflow")
 
     # Welds.
     if weld_size:

@@ -170,18 +170,8 @@ def staged_frames_folder(path: str) -> Iterator[Path]:
     committed to ``path`` by the rules of this module's docstring."""
     target = Path(path.rstrip("/" + os.sep) or path)
     if not target.is_dir():
-        parent = _parent(target)
-        with _output_errors(target):
-            temp_dir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
-        try:
-            staged = temp_dir / target.name
-            with _output_errors(target):
-                yield staged
-                give_default_mode(staged)
-            with committing(), _output_errors(target):
-                os.replace(staged, target)
-        finally:
-            shutil.rmtree(temp_dir, ignore_errors=True)
+        with staged_path(str(target)) as staged:
+            yield staged
         return
     # an existing folder: stage inside it (same file system), then move the frame files in
     with _output_errors(target):

@@ -6,7 +6,7 @@ module imports nothing of rtcodec).
 
     class Show:
         def stage(self, text): print(text)            # "frames 0-203: fitting 32 bones", ...
-        def detail(self, text): print(text)           # "1200/2904 vertices in pieces"
+        def detail(self, text, share): print(text)    # "1200/2904 vertices in pieces", 0.41
         def finished(self, frames): print(frames)     # frames written so far
 
     with reporting(Show()):
@@ -29,7 +29,7 @@ __all__ = ["Reporter", "reporting", "report", "report_detail", "report_finished"
 class Reporter(Protocol):
     def stage(self, text: str) -> None: ...
 
-    def detail(self, text: str) -> None: ...
+    def detail(self, text: str, share: float | None) -> None: ...
 
     def finished(self, frames: int) -> None: ...
 
@@ -44,11 +44,12 @@ def report(stage: str) -> None:
         reporter.stage(stage)
 
 
-def report_detail(text: str) -> None:
-    """Tell the current reporter (if any) how far the current stage is (called often: cheap)."""
+def report_detail(text: str, share: float | None = None) -> None:
+    """Tell the current reporter (if any) how far the current stage is (called often: cheap);
+    ``share``: the part of the stage's work done, 0 to 1, where the stage can measure it."""
     reporter = _reporter.get()
     if reporter is not None:
-        reporter.detail(text)
+        reporter.detail(text, share)
 
 
 def report_finished(frames: int) -> None:

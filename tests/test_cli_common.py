@@ -173,6 +173,25 @@ def test_progress_shows_stage_elapsed_and_estimate():
     assert "~0:30 left" in bar.line(110.0)
 
 
+def test_progress_estimates_a_stage_from_the_share_its_detail_measures():
+    clock = Clock()
+    bar = ProgressBar(200, label="rtenc", stream=Terminal(), clock=clock, delay_s=0)
+    bar.update(200)
+    clock.now = 104.0
+    bar.stage("frames 0-199: segmenting pieces")  # the stage starts at 4 s
+    bar.detail("10/200 vertices in pieces", 0.04)
+    assert "left" not in bar.line(106.0)  # below MIN_SHARE: no guess yet
+    bar.detail("50/200 vertices in pieces", 0.25)
+    line = bar.line(114.0)  # 10 s into the stage, a quarter done
+    assert "(50/200 vertices in pieces)" in line and "0:14 elapsed, ~0:30 left in this stage" in line
+    bar.stage("frames 0-199: fitting 32 bones")
+    assert "left" not in bar.line(115.0)  # a new stage forgets the old share
+    bar.detail("merging 12 pieces")
+    assert "left" not in bar.line(116.0)
+    bar.finished(100)
+    assert "~0:16 left" in bar.line(116.0) and "in this stage" not in bar.line(116.0)
+
+
 def test_format_size():
     assert format_size(1023) == "1023 B"
     assert format_size(1536) == "1.50 KiB"

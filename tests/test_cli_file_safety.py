@@ -460,13 +460,14 @@ def test_encoder_reports_the_stages_of_a_window(animation):
 
     class Log:
         def __init__(self):
-            self.stages, self.details, self.finished_frames = [], [], []
+            self.stages, self.details, self.shares, self.finished_frames = [], [], [], []
 
         def stage(self, text):
             self.stages.append(text)
 
-        def detail(self, text):
+        def detail(self, text, share):
             self.details.append(text)
+            self.shares.append(share)
 
         def finished(self, frames):
             self.finished_frames.append(frames)
@@ -477,3 +478,7 @@ def test_encoder_reports_the_stages_of_a_window(animation):
     assert any("segmenting pieces" in text for text in log.stages)
     assert log.finished_frames == [4, 8, 9]
     assert any(text.endswith(f"/{animation.vertex_count} vertices in pieces") for text in log.details)
+    for text, share in zip(log.details, log.shares):
+        if text.endswith("vertices in pieces"):  # the share is the count the text gives
+            placed, total = map(int, text.split()[0].split("/"))
+            assert share == placed / total and 0 < share <= 1

@@ -152,11 +152,14 @@ class ProgressBar:
     thread while the bar is open (so the elapsed time moves during a long stage). ``total`` may be ``None`` (no bar,
     just the count). :meth:`update` counts frames; :meth:`stage` names what runs now (a window's
     search: the frames may all be in by then) and :meth:`detail` how far it is; :meth:`finished` counts frames whose work is done,
-    from which the estimate of the time left is ``elapsed x (total - finished) / finished``.
+    from which the estimate of the time left is ``elapsed x (total - finished) / finished``. Before
+    any frame is finished (inside the first window), a detail that measures its ``share`` of the
+    stage gives the stage's estimate, ``time in stage x (1 - share) / share``.
     ``close()`` clears the line. No dependency beyond the standard library.
     """
 
     WIDTH = 24
+    MIN_SHARE = 0.05  # a stage's estimate is shown from this share of it on
 
     def __init__(self, total: int | None, *, label: str, enabled: bool = True, stream: TextIO | None = None, delay_s: float = 0.5, min_interval_s: float = 0.1, clock: Callable[[], float] = time.monotonic):
         self.stream = sys.stderr if stream is None else stream
@@ -166,8 +169,10 @@ class ProgressBar:
         self.finished_count = 0
         self.stage_text = ""
         self.detail_text = ""
+        self.detail_share: float | None = None
         self._clock = clock
         self._start = clock()
+        self._stage_start = self._start
         self._next_draw = self._start + delay_s
         self._min_interval_s = min_interval_s
         self._drawn_width = 0
@@ -198,10 +203,13 @@ class ProgressBar:
     def stage(self, text: str) -> None:
         self.stage_text = text
         self.detail_text = ""
+        self.detail_share = None
+        self._stage_start = self._clock()
         self._maybe_draw()
 
-    def detail(self, text: str) -> None:
+    def detail(self, text: str, share: float | None = None) -> None:
         self.detail_text = text
+        self.detail_share = share
         self._maybe_draw()
 
     def finished(self, count: int) -> None:
@@ -232,6 +240,9 @@ class ProgressBar:
         text += f"  {format_seconds(elapsed)} elapsed"
         if self.total and 0 < self.finished_count < self.total:
             text += f", ~{format_seconds(elapsed * (self.total - self.finished_count) / self.finished_count)} left"
+        elif self.stage_text and self.detail_share is not None and self.MIN_SHARE <= self.detail_share < 1:
+            in_stage = now - self._stage_start
+            text += f", ~{format_seconds(in_stage * (1 - self.detail_share) / self.detail_share)} left in this stage"
         return text
 
     def _draw(self, now: float) -> None:

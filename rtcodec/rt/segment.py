@@ -772,7 +772,8 @@ class _GrowSegmenter:
             piece, fit = self._grow(*seeded)
             members.append(piece)
             fits.append(fit)
-            report_detail(f"{vertex_count - int(self.free.sum())}/{vertex_count} vertices in pieces")
+            placed = vertex_count - int(self.free.sum())
+            report_detail(f"{placed}/{vertex_count} vertices in pieces", placed / vertex_count)
         return members, fits
 
     def _probe_stats(self, vertices):

@@ -368,7 +368,7 @@ def summary_line(source: TrackedSource, encoder, seconds: float) -> str:
     return (
         f"{PROG}: {frames} frames x {vertices} vertices, raw {format_size(raw_size)} -> {format_size(stats.total_size)} "
         f"({ratio:.1f}:1), max error {stats.max_error:.4g} (tol {encoder.tol:.4g}, {encoder.metric}), "
-        f"{pieces} pieces + {small} small vertices in {len(stats.windows)} windows, {seconds:.2f} s"
+        f"{pieces} pieces + {small} small vertices in {len(stats.windows)} window{'' if len(stats.windows) == 1 else 's'}, {seconds:.2f} s"
     )
 
 

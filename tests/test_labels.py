@@ -241,7 +241,7 @@ def test_encoder_graph_matches_the_decoders():
         decoder = Decoder()
         decoder.feed(data)
         assert decoder.read_info()
-        ours, theirs = encoder._label_graph, decoder.info.label_graph()
+        ours, theirs = encoder.window_settings.label_graph, decoder.info.label_graph()
         assert ours.order.tolist() == theirs.order.tolist() and ours.prior_indices.tolist() == theirs.prior_indices.tolist(), options
         assert "LABM" in rtcodec.inspect(data)["bytes_per_tag"], options
 

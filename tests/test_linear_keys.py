@@ -209,17 +209,18 @@ def test_held_or_linear_keeps_the_smaller_size_times_e2_within_tol(first_frame, 
     from rtcodec.format.chunks import block_frame_count_for
     from rtcodec.rt.interpolate import LINEAR_FIT_SHARE
     from rtcodec.rt.quantize import split_budget
-    from rtcodec.stream.encoder import _held_or_linear, _segment, _written, rate_distortion
+    from rtcodec.stream.window_search import WindowSettings, held_or_linear, rate_distortion, segment_pieces, written_window
 
     with np.load(shared_path("anim", "chicken-crossing", "chickenCrossing.npz")) as archive:
         frames = archive["vertices"][first_frame : first_frame + 40].astype(np.float64)
         base, faces = archive["vertices"][0].astype(np.float64), archive["faces"]
     budget = split_budget(tol, "max", float(np.abs(frames).max()))
-    basis = _segment(frames, base, faces, budget, "grow")
+    settings = WindowSettings(base=base, faces=faces, tol=tol)
+    basis = segment_pieces(frames, budget, settings)
     linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric="max", block_frame_count=block_frame_count_for(basis.piece_count))
-    held, linear = (_written(b, frames, base, budget, faces, 0, 19, None)[0] for b in (basis, linear_basis))
+    held, linear = (written_window(b, frames, budget, settings)[0] for b in (basis, linear_basis))
     assert held.max_error <= tol and linear.max_error <= tol
     assert linear.size > held.size and rate_distortion(linear) < rate_distortion(held)  # the two rules disagree here
-    chosen, errors = _held_or_linear(basis, frames, base, budget, faces, 0, 19, None)
+    chosen, errors = held_or_linear(basis, frames, budget, settings)
     assert (chosen.label_chunk, chosen.table_chunk, chosen.small_chunk) == (linear.label_chunk, linear.table_chunk, linear.small_chunk)
     assert chosen.key_count == linear_basis.key_count and errors.max() == chosen.max_error

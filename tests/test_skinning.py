@@ -18,7 +18,7 @@ from rtcodec.rt.basis import rotation_matrices
 from rtcodec.rt.quantize import quantise_basis, split_budget
 from rtcodec.rt.skinning import BoneFit, _assign, _by_vertex, bone_basis, fit_bones
 from rtcodec.samples import _tube
-from rtcodec.stream.encoder import decode_window_chunks, window_chunks
+from rtcodec.stream.window_search import WindowSettings, decode_window_chunks, window_chunks
 
 
 def _soft_tube(frame_count: int = 40, ring_count: int = 30, side_count: int = 12, amplitude: float = 1.0, falloff: float = 0.22):
@@ -169,19 +169,21 @@ def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch, thoro
     (the limits come from the pieces, not from the bone window that replaced them). A count's window
     is its fit quantised at the search's scales in turn while each improves on the one before; the
     window kept has the least product of those tried but the last."""
-    import rtcodec.stream.encoder as encoder_module
+    import rtcodec.stream.window_search as window_search
     from rtcodec.rt.quantize import coarser_transforms
-    from rtcodec.stream.encoder import BONE_SEARCH, BONE_SEARCH_THOROUGH, EncodedWindow, _bone_window, rate_distortion
+    from rtcodec.stream.window_search import BONE_SEARCH, BONE_SEARCH_THOROUGH, EncodedWindow, bone_window, rate_distortion
 
     search = BONE_SEARCH_THOROUGH if thorough else BONE_SEARCH
     base, faces, frames = _soft_tube(64)
     tried = []
-    real_fit = encoder_module.fit_bones
-    monkeypatch.setattr(encoder_module, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
-    budget = split_budget(0.002 * metrics.bbox_diagonal(base), "max", float(np.abs(frames).max()))
+    real_fit = window_search.fit_bones
+    monkeypatch.setattr(window_search, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
+    tol = 0.002 * metrics.bbox_diagonal(base)
+    budget = split_budget(tol, "max", float(np.abs(frames).max()))
+    window_settings = WindowSettings(base=base, faces=faces, tol=tol)
     pieces = EncodedWindow(b"x" * 10**7, b"", b"", 200, 0, 200 * len(frames), 0.0, 1.0, 0, len(frames))
     cache = {}
-    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None, search, cache)
+    chosen = bone_window(frames, budget, window_settings, pieces, pieces.key_count, search=search, tried=cache)
     allowed = [b for b in search.counts if search.pieces_per_bone * b < 200]
     assert allowed[-1] == (64 if thorough else 32)
     assert tried == allowed[::-1][: len(tried)] and len(tried) >= 2  # the largest beat the (huge) pieces
@@ -207,7 +209,7 @@ def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch, thoro
     if thorough:
         assert max(scales_kept.values()) > 1  # a coarser quantisation won somewhere
     tried.clear()
-    assert _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None, search, cache) is chosen and tried == []  # reused
+    assert bone_window(frames, budget, window_settings, pieces, pieces.key_count, search=search, tried=cache) is chosen and tried == []  # reused
 
 
 def test_coarser_transforms_keep_the_sum():
@@ -260,7 +262,7 @@ def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():
 @pytest.mark.slow
 def test_short_windows_keep_their_pieces():
     """Fewer than BONE_MIN_FRAMES frames: no bone basis is tried, whatever the motion."""
-    from rtcodec.stream.encoder import BONE_MIN_FRAMES
+    from rtcodec.stream.window_search import BONE_MIN_FRAMES
 
     base, faces, frames = _soft_tube(BONE_MIN_FRAMES - 1)
     animation = rtcodec.Animation(frames.astype(np.float32), faces)
@@ -272,16 +274,16 @@ def test_short_windows_keep_their_pieces():
 
 @pytest.mark.slow
 def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
-    """encode_window with ``fixed_size`` also segments within FINE_FIT_SCALE of the fit: it keeps the
-    fine window only where ``(fixed + size) x sqrt(e2)`` is smaller, so a huge fixed size buys the
-    lower error."""
-    from rtcodec.stream.encoder import encode_window
+    """encode_window with a fixed size per frame also segments within FINE_FIT_SCALE of the fit: it
+    keeps the fine window only where ``(fixed + size) x sqrt(e2)`` is smaller (``fixed``: the
+    window's share of the fixed size), so a huge fixed size buys the lower error."""
+    from rtcodec.stream.window_search import encode_window
 
     base, faces, frames = _soft_tube(40)
     tol = 0.003 * metrics.bbox_diagonal(base)
-    plain = encode_window(frames.astype(np.float64), base, faces, tol, "max", "grow")
+    plain = encode_window(frames.astype(np.float64), WindowSettings(base=base, faces=faces, tol=tol))
     for fixed in (0.0, 1e3, 1e9):
-        searched = encode_window(frames.astype(np.float64), base, faces, tol, "max", "grow", fixed_size=fixed)
+        searched = encode_window(frames.astype(np.float64), WindowSettings(base=base, faces=faces, tol=tol, fixed_size_per_frame=fixed / len(frames)))
         assert searched.max_error <= tol
         assert (fixed + searched.size) * np.sqrt(searched.e2) <= (fixed + plain.size) * np.sqrt(plain.e2)
         if fixed == 1e9:
@@ -292,20 +294,20 @@ def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
 
 @pytest.mark.slow
 def test_a_searched_window_may_keep_coarser_bone_transforms():
-    """With a fit search (``fixed_size``), encode_window keeps a bone window whose transforms are
+    """With a fit search (``fixed_size_per_frame``), encode_window keeps a bone window whose transforms are
     quantised at a coarser scale of BONE_SEARCH_THOROUGH where that wins (the soft tube at 0.2% of its
     diagonal); its translation step is that scale times the budget's, its decode within tol. Without
     the search the step is the budget's."""
     from rtcodec.format.framing import parse_chunk
     from rtcodec.rt.quantize import SQRT3
-    from rtcodec.stream.encoder import BONE_SEARCH_THOROUGH, encode_window
+    from rtcodec.stream.window_search import BONE_SEARCH_THOROUGH, encode_window
 
     base, faces, frames = _soft_tube(64)
     tol = 0.002 * metrics.bbox_diagonal(base)
     budget = split_budget(tol, "max", float(np.abs(frames).max()))
     steps = {}
     for fixed_size in (None, 0.0):
-        window = encode_window(frames, base, faces, tol, "max", "grow", fixed_size=fixed_size)
+        window = encode_window(frames, WindowSettings(base=base, faces=faces, tol=tol, fixed_size_per_frame=fixed_size))
         assert window.max_error <= tol
         qt = struct.unpack_from("<d", parse_chunk(window.table_chunk).data(), 8)[0]
         steps[fixed_size] = qt / (budget.transform_quantisation / SQRT3)
@@ -324,14 +326,14 @@ def test_thorough_bone_windows_keep_tol(rings, sides, frame_count, amplitude, fa
     """Random soft bending, the thorough bone search forced (against a huge window of 400 pieces,
     so every count up to a quarter of the vertices is tried, at every scale): whatever it keeps
     decodes within tol at every vertex of every frame (recomputed here from its chunks)."""
-    from rtcodec.stream.encoder import BONE_SEARCH_THOROUGH, EncodedWindow, _bone_window
+    from rtcodec.stream.window_search import BONE_SEARCH_THOROUGH, EncodedWindow, bone_window
 
     base, faces, frames = _soft_tube(frame_count, rings, sides, amplitude, falloff)
     frames = frames + np.random.default_rng(seed).normal(size=frames.shape) * noise * base[:, 2].max()
     tol = relative_tol * metrics.bbox_diagonal(base)
     budget = split_budget(tol, "max", float(np.abs(frames).max()))
     pieces = EncodedWindow(b"x" * 10**7, b"", b"", 400, 0, 400 * frame_count, 0.0, 1.0, 0, frame_count)
-    chosen = _bone_window(frames, base, faces, budget, 0, 19, pieces, pieces.key_count, None, BONE_SEARCH_THOROUGH)
+    chosen = bone_window(frames, budget, WindowSettings(base=base, faces=faces, tol=tol), pieces, pieces.key_count, search=BONE_SEARCH_THOROUGH)
     assert chosen is not pieces  # a 10 MB window always loses
     decoded = decode_window_chunks((chosen.label_chunk, chosen.table_chunk, chosen.small_chunk), base, base.shape[0])
     errors = np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))

@@ -73,7 +73,7 @@ def test_encoder_blends_skin_between_two_rigid_parts():
     """Two rigid bars turning apart, joined by a strip of "skin" vertices that follow both in proportion:
     the encoder predicts the skin by blends, which makes its small table smaller than one piece's motion would."""
     from rtcodec.rt.quantize import _rigid_part, quantise_basis, quantise_small, reference_positions, split_budget
-    from rtcodec.stream.encoder import _canonical_pieces, _segment
+    from rtcodec.stream.window_search import WindowSettings, segment_pieces
 
     xs = np.arange(11, dtype=np.float64)
     base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
@@ -89,7 +89,7 @@ def test_encoder_blends_skin_between_two_rigid_parts():
         frames.append((1 - share) * moved_left + share * moved_right)
     frames = np.array(frames)
     budget = split_budget(0.002, "max", float(np.abs(frames).max()))
-    basis = _canonical_pieces(_segment(frames, frames[0], faces, budget, "grow"))
+    basis = segment_pieces(frames, budget, WindowSettings(base=frames[0], faces=faces, tol=0.002))
     assert basis.small_vertex_count > 0
     q = quantise_basis(basis, frames, budget, faces)
     assert (q.small_second_references >= 0).any()

@@ -287,7 +287,7 @@ def test_small_vertices_predicted_by_reference_pieces():
 
     from rtcodec.rt.basis import RigidBasis
     from rtcodec.rt.quantize import quantise_basis, split_budget
-    from rtcodec.stream.encoder import decode_window_chunks, window_chunks
+    from rtcodec.stream.window_search import decode_window_chunks, window_chunks
 
     base, faces = grid_mesh(4, 6)
     frame_count = 8
@@ -319,7 +319,7 @@ def test_small_vertices_predicted_by_reference_pieces():
 
 
 def test_automatic_windows_tile_the_frames_and_never_grow_the_file():
-    from rtcodec.stream.encoder import MIN_AUTO_WINDOW
+    from rtcodec.stream.window_search import MIN_AUTO_WINDOW
 
     animation = rigid_bodies(3, 48, noise=0.001, seed=3)
     fixed = rtcodec.encode(animation, tol=0.01, window=48, mesh_codec="raw")
@@ -337,22 +337,25 @@ def test_automatic_windows_tile_the_frames_and_never_grow_the_file():
 
 def test_automatic_split_recursion(monkeypatch):
     """encode_block halves a block only where the halves are smaller, and tiles the frames."""
-    import rtcodec.stream.encoder as encoder_module
-    from rtcodec.stream.encoder import EncodedWindow, encode_block
+    from dataclasses import replace
 
-    def fake_encode_window(frames, base, faces, tol, metric, segmenter, first_frame, zstd_level, skinning, label_graph, fixed_size):
+    import rtcodec.stream.window_search as window_search
+    from rtcodec.stream.window_search import EncodedWindow, WindowSettings, encode_block
+
+    def fake_encode_window(frames, settings, first_frame):
         # windows inside frames 0-63 are cheap when short; any window reaching past frame 64 is not
         count = len(frames)
         size = count + (100 if first_frame < 64 else 0) if first_frame + count <= 64 or first_frame >= 64 else 10 * count
         return EncodedWindow(b"x" * size, b"", b"", 1, 0, 1, 0.0, 0.0, first_frame, count)
 
-    monkeypatch.setattr(encoder_module, "encode_window", fake_encode_window)
-    windows = encode_block(np.zeros((128, 1, 3)), None, None, 0.1, "max", "grow", 0, 19, True)
+    monkeypatch.setattr(window_search, "encode_window", fake_encode_window)
+    adaptive = WindowSettings(base=None, faces=None, tol=0.1, adaptive=True)
+    windows = encode_block(np.zeros((128, 1, 3)), adaptive)
     spans = [(w.first_frame, w.frame_count) for w in windows]
     # 0-127 costs 1280 > two halves (164 + 64): split; 0-63 costs 164 < its halves (132 + 132): kept;
     # 64-127 costs 64 < its halves (32 + 32 = 64, not smaller): kept
     assert spans == [(0, 64), (64, 64)]
-    assert encode_block(np.zeros((128, 1, 3)), None, None, 0.1, "max", "grow", 0, 19, False)[0].frame_count == 128
+    assert encode_block(np.zeros((128, 1, 3)), replace(adaptive, adaptive=False))[0].frame_count == 128
 
 
 def test_windows_of_several_rttb_blocks_stream_as_random_access_does(monkeypatch):

@@ -18,7 +18,7 @@ try:
     import constriction
 except ImportError:
     sys.exit("this measurement needs constriction: pip install constriction")
-from rtcodec.stream.encoder import encode_window
+from rtcodec.stream.window_search import WindowSettings, encode_window
 from rtcodec.format.chunks import LabelRecord, SmallTable, TransformTable, _predict
 from rtcodec.format.framing import parse_chunk
 from rtcodec.format.limits import DEFAULT_LIMITS
@@ -47,7 +47,7 @@ def range_coded(symbols_per_plane):
 for tol, window in ((0.1, 173), (0.01, 173), (0.01, 50)):
     ours = ranged = small_ours = small_ranged = 0
     for start in range(0, 400, window):
-        w = encode_window(v[start:start + window], base, faces, tol, 'max', 'grow')
+        w = encode_window(v[start:start + window], WindowSettings(base=base, faces=faces, tol=tol))
         label = LabelRecord.from_payload(parse_chunk(w.label_chunk).data(), 3030, DEFAULT_LIMITS)
         table = TransformTable.from_payload(parse_chunk(w.table_chunk).data(), label.piece_count, label.frame_count)
         values = np.concatenate([table.rotation_ints, table.translation_ints], 1)

@@ -19,13 +19,13 @@ import numpy as np
 
 import rtcodec
 import rtcodec.rt.quantize as quantize
-import rtcodec.stream.encoder as encoder
+import rtcodec.stream.window_search as window_search
 
 DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/chicken-crossing/chickenCrossing.npz"
 
 
-def _held_keys_only(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph):
-    return encoder._written(basis, frames, base, budget, faces, first_frame, zstd_level, label_graph)
+def _held_keys_only(basis, frames, budget, settings, first_frame=0):
+    return window_search.written_window(basis, frames, budget, settings, first_frame)
 
 
 def _touching_piece_only(choose):
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     with np.load(args.input) as archive:
         animation = rtcodec.Animation(archive["vertices"], archive["faces"])
-    held_or_linear, choose = encoder._held_or_linear, quantize.choose_references
+    held_or_linear, choose = window_search.held_or_linear, quantize.choose_references
     rows = [
         ("held keys, small vertices by one touching piece", _held_keys_only, _touching_piece_only(choose)),
         ("+ linear keys where they are the better point (size x e2)", held_or_linear, _touching_piece_only(choose)),
@@ -53,11 +53,11 @@ def main(argv=None) -> int:
     print("|---|" + "---|" * len(args.tols))
     try:
         for name, keys, predictions in rows:
-            encoder._held_or_linear, quantize.choose_references = keys, predictions
+            window_search.held_or_linear, quantize.choose_references = keys, predictions
             sizes = [len(rtcodec.encode(animation, tol=tol, jobs=1)) for tol in args.tols]
             print(f"| {name} | " + " | ".join(str(size) for size in sizes) + " |", flush=True)
     finally:
-        encoder._held_or_linear, quantize.choose_references = held_or_linear, choose
+        window_search.held_or_linear, quantize.choose_references = held_or_linear, choose
     return 0
 
 

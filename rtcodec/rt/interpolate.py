@@ -36,7 +36,7 @@ from .kabsch import fit_rigid
 __all__ = ["linear_keys"]
 
 LINEAR_FIT_SHARE = 0.5
-"""Share of the fit tolerance the encoder gives linear keys (:func:`rtcodec.stream.encoder.encode_window`).
+"""Share of the fit tolerance the encoder gives linear keys (:func:`rtcodec.stream.window_search.encode_window`).
 With the whole of it, interpolation spends the tolerance on every frame between keys where held
 keys, refitted at most frames, stay well inside it: files at a tol were smaller but the KG error
 rose more than the size fell (chicken frames 0-172, tol 0.01 / 0.02 / 0.05: held 15687 / 7804 /

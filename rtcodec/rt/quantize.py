@@ -25,7 +25,7 @@ The budget (max metric; per vertex, Euclidean)::
 For the l2 metric the same shares bound e2 by Minkowski's inequality per frame:
 ``RMSE(fit + q) <= RMSE(fit) + max|q|``, so ``e2 <= e2_fit + transform_quantisation``.
 The stream encoder takes only the base step from an l2 budget: its l2 windows are max windows
-at several times tol, checked by their measured e2 (:func:`rtcodec.stream.encoder.encode_window`).
+at several times tol, checked by their measured e2 (:func:`rtcodec.stream.window_search.encode_window`).
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ def split_budget(
     The base mesh's grid step keeps its rounding within ``base_share * tol`` (metric max) or its
     RMS, ``step / 2`` for a uniform rounding of three coordinates, at ``l2_base_share * tol``
     (metric l2, whose windows are max windows at several times tol: see
-    :func:`rtcodec.stream.encoder.encode_window`).
+    :func:`rtcodec.stream.window_search.encode_window`).
 
     ``small_step_share``: the small-vertex grid step as a share of the largest
     step that keeps one rounding within ``small_threshold``.

@@ -30,7 +30,7 @@ from .errors import (
 from .format.limits import Limits
 from .model import Animation, FrameSource
 from .stream.decoder import Decoder
-from .stream.encoder import Encoder
+from .stream.encoder import Encoder, EncoderOptions
 from .stream.inspect import inspect, list_chunks
 from .stream.reader import Reader
 from .stream.writer import Writer
@@ -47,6 +47,7 @@ __all__ = [
     "Animation",
     "FrameSource",
     "Encoder",
+    "EncoderOptions",
     "Decoder",
     "Reader",
     "Writer",

@@ -16,7 +16,7 @@ from .errors import InvalidAnimationError, InvalidArgumentError, describe
 from .format.limits import DEFAULT_LIMITS, Limits
 from .model import Animation, FrameSource, start_time_of
 from .stream.decoder import Decoder
-from .stream.encoder import DEFAULT_MEMORY_BUDGET_SIZE, Encoder
+from .stream.encoder import DEFAULT_MEMORY_BUDGET_SIZE, Encoder, EncoderOptions
 from .stream.reader import Reader
 from .stream.writer import Writer
 
@@ -119,7 +119,8 @@ def encode_to(
     ``source``: an :class:`Animation`, a frame source, or ``(vertices, faces)``. ``tol``: a length
     in the animation's units (0: lossless), or a string such as ``"0.5%"``, a share of the bounding
     box diagonal of frame ``base_frame_index``. ``fps`` overrides the source's; ``metadata`` is
-    added to the source's. The other parameters are :class:`~rtcodec.stream.encoder.Encoder`'s.
+    added to the source's. The other parameters are :class:`~rtcodec.stream.encoder.Encoder`'s and,
+    from ``base`` on, :class:`~rtcodec.stream.encoder.EncoderOptions`'s.
 
     Written through a :class:`~rtcodec.stream.writer.Writer`: when ``sink`` can seek, HEAD's
     smoothing recommendation is rewritten at the end with the one measured on the whole stream; on
@@ -130,14 +131,14 @@ def encode_to(
     frame_count = source.frame_count if isinstance(source.frame_count, int) else None
     merged = dict(getattr(source, "metadata", {}) or {})
     merged.update(metadata or {})
-    options = dict(
-        tol=tolerance, metric=metric, order=order, window=window, fps=source.fps if fps is None else fps,
-        start_time=start_time_of(source), frame_count=frame_count, metadata=merged, jobs=jobs, executor=executor,
+    tuning = EncoderOptions(
         base=base, base_frame_index=base_frame_index, segmenter=segmenter, skinning=skinning, fit_search=fit_search,
-        mesh_codec=mesh_codec, nearest_jumps=nearest_jumps, memory_budget_size=memory_budget_size,
-        zstd_level=zstd_level, smoothing=smoothing,
+        mesh_codec=mesh_codec, nearest_jumps=nearest_jumps, zstd_level=zstd_level,
+        memory_budget_size=memory_budget_size, smoothing=smoothing, jobs=jobs,
     )
-    with Writer(sink, source.faces, vertex_count=source.vertex_count, **options) as writer:
+    with Writer(sink, source.faces, vertex_count=source.vertex_count, tol=tolerance, metric=metric, order=order,
+                window=window, fps=source.fps if fps is None else fps, start_time=start_time_of(source),
+                frame_count=frame_count, metadata=merged, executor=executor, options=tuning) as writer:
         for frame in source:
             writer.write(frame)
     return writer.encoder

@@ -18,7 +18,7 @@ from rtcodec.cli import rtenc
 from rtcodec.io import read_animation, write_animation
 from rtcodec.model import Animation
 from rtcodec.samples import sample_animation
-from rtcodec.stream.encoder import Encoder
+from rtcodec.stream.encoder import Encoder, EncoderOptions
 from rtcodec.stream.inspect import inspect
 
 TOL = 0.004
@@ -109,7 +109,7 @@ def test_no_skinning_reaches_the_encoder(tmp_path):
         out = tmp_path / f"{skinning}.rtb"
         assert rtenc.main([str(source), "-o", str(out), "--tol", repr(tol), "-q", "--no-fit-search", *flag]) == 0
         pieces[skinning] = inspect(out)["big_pieces"]
-        direct = Encoder(faces, frames.shape[1], tol=tol, skinning=skinning, frame_count=len(frames), fit_search=False)
+        direct = Encoder(faces, frames.shape[1], tol=tol, frame_count=len(frames), options=EncoderOptions(skinning=skinning, fit_search=False))
         for frame in frames.astype(np.float32):
             direct.push(frame)
         direct.finish()

@@ -235,7 +235,7 @@ def test_encoder_graph_matches_the_decoders():
     from rtcodec.samples import sample_animation
 
     animation = sample_animation(6, ring_count=6, side_count=5)
-    for options in ({}, {"order": "vertices"}, {"order": "canonical"}, {"mesh_codec": "raw"}):
+    for options in ({}, {"order": "vertices"}, {"order": "canonical"}, {"options": rtcodec.EncoderOptions(mesh_codec="raw")}):
         encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=0.01, **options)
         data = b"".join(encoder.push(frame) for frame in animation.vertices) + encoder.finish()
         decoder = Decoder()

@@ -9,7 +9,7 @@ import pytest
 import rtcodec
 from rtcodec import metrics
 from rtcodec.errors import InvalidAnimationError, InvalidArgumentError
-from rtcodec.stream.encoder import Encoder
+from rtcodec.stream.encoder import Encoder, EncoderOptions
 
 from synthetic import rigid_bodies
 
@@ -150,7 +150,8 @@ def test_reader_over_unseekable_stream(encoded):
 
 
 def test_push_encoder_equals_one_shot(animation, encoded):
-    encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, window=5, fps=animation.fps, frame_count=animation.frame_count, mesh_codec="raw")
+    encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, window=5, fps=animation.fps, frame_count=animation.frame_count,
+                      options=EncoderOptions(mesh_codec="raw"))
     parts = [encoder.push(frame) for frame in animation]
     parts.append(encoder.finish())
     pushed = b"".join(parts)
@@ -191,14 +192,19 @@ def test_encoder_rejects_bad_arguments(animation):
         (dict(tol=float("nan")), "tol"),
         (dict(tol=1e160), "tol is too large"),
         (dict(tol=0.1, metric="l3"), "metric"),
-        (dict(tol=0.1, segmenter="magic"), "segmenter"),
         (dict(tol=0.1, order="faces"), "order"),
         (dict(tol=0.1, window=0), "window"),
-        (dict(tol=0.1, window=4, base_frame_index=6), "base frame"),
+        (dict(tol=0.1, window=4, options=EncoderOptions(base_frame_index=6)), "base frame"),
+        (dict(tol=0.1, options={"segmenter": "grow"}), "EncoderOptions"),
+        (dict(tol=0.1, segmenter="grow"), "segmenter"),  # tuning goes in options=
     ]:
-        with pytest.raises(InvalidArgumentError, match=message):
+        with pytest.raises((InvalidArgumentError, TypeError), match=message):
             Encoder(faces, n, **kwargs)
-    encoder = Encoder(faces, n, tol=0.1, frame_count=2, mesh_codec="raw")
+    for options, message in [(dict(segmenter="magic"), "segmenter"), (dict(smoothing=(1, 300)), "smoothing"),
+                             (dict(base_frame_index=-1), "base_frame_index")]:
+        with pytest.raises(InvalidArgumentError, match=message):
+            EncoderOptions(**options)
+    encoder = Encoder(faces, n, tol=0.1, frame_count=2, options=EncoderOptions(mesh_codec="raw"))
     encoder.push(animation.vertices[0])
     with pytest.raises(InvalidAnimationError, match="fewer frames than declared"):
         encoder.finish()
@@ -420,7 +426,8 @@ def test_a_short_last_window_joins_the_one_before(animation):
     budget = animation.vertex_count * 3 * 8 * 8 * 8
 
     def window_frames(count, **options):
-        encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, mesh_codec="raw", memory_budget_size=budget, **options)
+        encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, options=EncoderOptions(mesh_codec="raw", memory_budget_size=budget),
+                          **options)
         data = b"".join(encoder.push(frame) for frame in animation.vertices[:count]) + encoder.finish()
         decoded = rtcodec.decode(data, smooth=False).vertices
         assert metrics.max_error(animation.vertices[:count], decoded) <= 0.05

@@ -504,7 +504,10 @@ def encode_vector(vector: Vector) -> bytes:
         data = rtcodec.encode(vector.animation, tol=vector.tol, **vector.options)
         return data if vector.rewrite is None else vector.rewrite(data)
     animation = vector.animation
-    encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=vector.tol, fps=animation.fps, frame_count=None, **vector.options)
+    everyday = {key: value for key, value in vector.options.items() if key in ("metric", "order", "window", "metadata")}
+    tuning = rtcodec.EncoderOptions(**{key: value for key, value in vector.options.items() if key not in everyday})
+    encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=vector.tol, fps=animation.fps, frame_count=None,
+                              options=tuning, **everyday)
     parts = [encoder.push(frame) for frame in animation.vertices]
     parts.append(encoder.finish())
     return b"".join(parts)

@@ -46,7 +46,7 @@ from ..rt.quantize import ErrorBudget, split_budget
 from .smoothing_check import SmoothingCheck
 from .window_search import FIT_SEARCH_MAX_WORK, EncodedWindow, WindowSettings, encode_block
 
-__all__ = ["Encoder", "EncodeStats", "WindowStats", "DEFAULT_MEMORY_BUDGET_SIZE"]
+__all__ = ["Encoder", "EncoderOptions", "EncodeStats", "WindowStats", "DEFAULT_MEMORY_BUDGET_SIZE"]
 
 DEFAULT_MEMORY_BUDGET_SIZE = 96 << 20
 """Bytes the encoder plans for one window's working set (about 8 float64 copies of its frames)."""
@@ -96,6 +96,59 @@ class EncodeStats:
         return max((w.max_error for w in self.windows), default=0.0)
 
 
+@dataclass(frozen=True)
+class EncoderOptions:
+    """The encoder's tuning, for :class:`Encoder` (``options=``); every field has a default.
+
+    Args:
+        base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``, which must lie in
+            the first window.
+        base_frame_index: the frame whose positions are the base mesh (default 0).
+        segmenter: ``"grow"`` (default) or ``"paper"``.
+        skinning: also try bone bases for each window (a few pieces, most vertices blended
+            between two; :mod:`rtcodec.rt.skinning`) and keep them where smaller.
+        fit_search: also segment each window within
+            :data:`~rtcodec.stream.window_search.FINE_FIT_SCALE` of the fit tolerance and keep the
+            better (:func:`~rtcodec.stream.window_search.encode_window`); twice the segmentation
+            time. ``None`` (default): only in streams of a known frame count and at most
+            :data:`~rtcodec.stream.window_search.FIT_SEARCH_MAX_WORK` vertex-frames.
+        mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
+        nearest_jumps: let the valence coder's order walks name a jump's target by distance
+            (spec/base-mesh.md 9.4) where that is shorter (default); ``False`` keeps rank jumps:
+            a few percent more bytes for the order, a faster open.
+        zstd_level: the level of every zstd frame written (default 19).
+        memory_budget_size: bytes of working memory the default window length is chosen for.
+        smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then every candidate
+            is checked on the decoded stream (see :mod:`.smoothing_check`): HEAD, written with the
+            first window, holds the candidate nearest the input among those not failed by then;
+            the encoder's ``final_smoothing`` after :meth:`Encoder.finish` is the nearest of those
+            that held over the whole stream, which :class:`~rtcodec.stream.writer.Writer` writes
+            into HEAD when the file can seek.
+        jobs: windows in flight on the :class:`Encoder`'s ``executor`` (ignored without one).
+    """
+
+    base: object = None
+    base_frame_index: int = 0
+    segmenter: str = "grow"
+    skinning: bool = True
+    fit_search: bool | None = None
+    mesh_codec: str | None = None
+    nearest_jumps: bool = True
+    zstd_level: int = 19
+    memory_budget_size: int = DEFAULT_MEMORY_BUDGET_SIZE
+    smoothing: tuple[int, int] | None = None
+    jobs: int = 1
+
+    def __post_init__(self):
+        if self.segmenter not in ("grow", "paper"):
+            raise InvalidArgumentError(describe("unknown segmenter", expected="'grow' or 'paper'", found=self.segmenter))
+        smoothing = self.smoothing
+        if smoothing is not None and (len(smoothing) != 2 or min(smoothing) < 0 or max(smoothing) > 255):
+            raise InvalidArgumentError(describe("smoothing must be (sigma, tau) in [0, 255]", found=smoothing))
+        if self.base_frame_index < 0:
+            raise InvalidArgumentError(describe("base_frame_index must be >= 0", found=self.base_frame_index))
+
+
 class Encoder:
     """Push encoder (see the module docstring).
 
@@ -107,45 +160,24 @@ class Encoder:
             or ``"l2"`` (the paper's e2 within tol, per window; each window searched over max
             windows at several times tol, about 2.5 times the encode time:
             :func:`~rtcodec.stream.window_search.encode_window`).
-        fps: frames per second, stored in HEAD.
-        start_time: the time of the first frame in seconds, stored in a TIME chunk when not 0
-            (frame ``i`` is at ``start_time + i / fps``).
-        frame_count: total frames if known (written to HEAD; checked at finish).
-        window: frames per window; default from ``memory_budget_size`` (with ``frame_count``
-            known, a last window shorter than a quarter of that joins the one before it).
-            ``"auto"``: blocks of that size, each split where that makes the file smaller
-            (:func:`~rtcodec.stream.window_search.encode_block`).
-        base: the base mesh ``(n, 3)``; default the frame ``base_frame_index``,
-            which must lie in the first window.
-        segmenter: ``"grow"`` (default) or ``"paper"``.
-        skinning: also try bone bases for each window (a few pieces, most
-            vertices blended between two; :mod:`rtcodec.rt.skinning`) and keep them where smaller.
-        fit_search: also segment each window within
-            :data:`~rtcodec.stream.window_search.FINE_FIT_SCALE` of the fit tolerance and keep the
-            better (:func:`~rtcodec.stream.window_search.encode_window`); twice the segmentation
-            time. ``None`` (default): only in streams of a known frame count and at most
-            :data:`~rtcodec.stream.window_search.FIT_SEARCH_MAX_WORK` vertex-frames.
         order: what the decoded base mesh keeps of the input's order
             (:data:`rtcodec.mesh.ORDERS`): ``"input"`` (default) vertices and faces;
             ``"vertices"`` the vertex order, faces in the coder's order (smaller);
             ``"canonical"`` neither (smallest; HEAD's ``vertex_order`` says so).
-        mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
-        nearest_jumps: let the valence coder's order walks name a jump's target by distance
-            (spec/base-mesh.md 9.4) where that is shorter (default); ``False`` keeps rank jumps,
-            a few percent more bytes for the order and a faster open (the horse with its face
-            order: 0.4 s instead of 1.0).
-        executor: a ``concurrent.futures`` executor to segment windows in
-            parallel (``jobs`` windows in flight); ``None`` encodes in this process.
+        window: frames per window; default from ``options.memory_budget_size`` (with
+            ``frame_count`` known, a last window shorter than a quarter of that joins the one
+            before it). ``"auto"``: blocks of that size, each split where that makes the file
+            smaller (:func:`~rtcodec.stream.window_search.encode_block`).
+        fps: frames per second, stored in HEAD.
+        start_time: the time of the first frame in seconds, stored in a TIME chunk when not 0
+            (frame ``i`` is at ``start_time + i / fps``).
+        frame_count: total frames if known (written to HEAD; checked at finish).
         metadata: JSON-serialisable values for the META chunk, which also names the encoder and
             its segmenter and window (keys :data:`SETTINGS_METADATA_KEYS`, always this encoder's:
-            given ones are replaced); without other keys no META is written (70-90 bytes saved).
-        smoothing: HEAD's recommended ``(sigma, tau)``; default: measured. Then
-            every candidate is checked on the decoded stream (see
-            :mod:`.smoothing_check`): HEAD, written with the first window, holds
-            the candidate nearest the input among those not failed by then;
-            ``final_smoothing`` after :meth:`finish` is the nearest of those that
-            held over the whole stream, and
-            :func:`rtcodec.encode_to` rewrites HEAD with it when the sink can seek.
+            given ones are replaced); without other keys no META is written.
+        executor: a ``concurrent.futures`` executor to segment windows in parallel
+            (``options.jobs`` windows in flight); ``None`` encodes in this process.
+        options: the tuning (:class:`EncoderOptions`); default ``EncoderOptions()``.
 
     ``window_settings`` (a :class:`~rtcodec.stream.window_search.WindowSettings`, None until the
     base mesh is coded) is what every window is encoded with.
@@ -158,25 +190,18 @@ class Encoder:
         *,
         tol: float,
         metric: str = "max",
+        order: str = "input",
+        window: int | str | None = None,
         fps: float = 30.0,
         start_time: float = 0.0,
         frame_count: int | None = None,
-        window: int | str | None = None,
-        base=None,
-        base_frame_index: int = 0,
-        segmenter: str = "grow",
-        skinning: bool = True,
-        fit_search: bool | None = None,
-        order: str = "input",
-        mesh_codec: str | None = None,
-        nearest_jumps: bool = True,
         metadata: dict | None = None,
-        memory_budget_size: int = DEFAULT_MEMORY_BUDGET_SIZE,
-        zstd_level: int = 19,
         executor: Executor | None = None,
-        jobs: int = 1,
-        smoothing: tuple[int, int] | None = None,
+        options: EncoderOptions | None = None,
     ):
+        options = EncoderOptions() if options is None else options
+        if not isinstance(options, EncoderOptions):
+            raise InvalidArgumentError(describe("options must be an EncoderOptions", found=type(options).__name__))
         if not isinstance(vertex_count, (int, np.integer)) or vertex_count < 1:
             raise InvalidArgumentError(describe("vertex_count must be >= 1", found=vertex_count))
         self.vertex_count = int(vertex_count)
@@ -184,48 +209,47 @@ class Encoder:
         split_budget(tol, metric, 1.0)  # validates tol and metric early
         if order not in ORDERS:
             raise InvalidArgumentError(describe("unknown order", expected=" or ".join(map(repr, ORDERS)), found=order))
-        if segmenter not in ("grow", "paper"):
-            raise InvalidArgumentError(describe("unknown segmenter", expected="'grow' or 'paper'", found=segmenter))
         if not math.isfinite(fps) or fps <= 0:
             raise InvalidArgumentError(describe("fps must be positive", found=fps))
         if not math.isfinite(start_time):
             raise InvalidArgumentError(describe("start_time must be finite", found=start_time))
         if frame_count is not None and frame_count < 1:
             raise InvalidArgumentError(describe("frame_count must be >= 1", found=frame_count))
+        self.options = options
         self.adaptive_windows = window == "auto"
         self._absorbs_short_tail = window is None or window == "auto"
         if window is None or window == "auto":
             per_frame = self.vertex_count * 3 * 8 * _WORKING_COPIES
-            window = max(1, memory_budget_size // per_frame)
+            window = max(1, options.memory_budget_size // per_frame)
             if frame_count is not None and frame_count <= window:
                 window = frame_count
         if isinstance(window, str) or isinstance(window, bool) or window < 1:
             raise InvalidArgumentError(describe("window must be a frame count >= 1 or 'auto'", found=window))
-        if base is None and base_frame_index >= window:
-            raise InvalidArgumentError(describe("base frame must lie in the first window", expected=f"< {window}", found=base_frame_index))
+        if options.base is None and options.base_frame_index >= window:
+            raise InvalidArgumentError(describe("base frame must lie in the first window", expected=f"< {window}",
+                                                found=options.base_frame_index))
         self.tol = float(tol)
         self.metric = metric
         self.fps = float(fps)
         self.start_time = float(start_time)
         self.frame_count = frame_count
         self.window = int(window)
-        self.segmenter = segmenter
-        self.skinning = bool(skinning)
-        self.fit_search = None if fit_search is None else bool(fit_search)
+        self.segmenter = options.segmenter
+        self.skinning = bool(options.skinning)
+        self.fit_search = None if options.fit_search is None else bool(options.fit_search)
         self.order = order
-        self.mesh_codec = mesh_codec
-        self.nearest_jumps = bool(nearest_jumps)
+        self.mesh_codec = options.mesh_codec
+        self.nearest_jumps = bool(options.nearest_jumps)
         self.metadata = dict(metadata or {})
-        self.zstd_level = zstd_level
+        self.zstd_level = options.zstd_level
         self.executor = executor
-        self.jobs = max(1, int(jobs))
-        self.base_frame_index = int(base_frame_index)
-        if smoothing is not None and (len(smoothing) != 2 or min(smoothing) < 0 or max(smoothing) > 255):
-            raise InvalidArgumentError(describe("smoothing must be (sigma, tau) in [0, 255]", found=smoothing))
+        self.jobs = max(1, int(options.jobs))
+        self.base_frame_index = int(options.base_frame_index)
+        smoothing = options.smoothing
         self._smoothing = None if smoothing is None else (int(smoothing[0]), int(smoothing[1]))
         self.header_smoothing: tuple[int, int] | None = None  # what the HEAD written so far says
         self.final_smoothing: tuple[int, int] | None = None  # measured on the whole stream, after finish()
-        self._user_base = None if base is None else validate_frame(base, self.vertex_count, frame_index=-1)
+        self._user_base = None if options.base is None else validate_frame(options.base, self.vertex_count, frame_index=-1)
         self._base: np.ndarray | None = None  # decoded (quantised) base, in stream order
         self._stream_order: np.ndarray | None = None  # stream vertex i is input vertex _stream_order[i]
         self._pending: list[np.ndarray] = []

@@ -23,28 +23,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import CorruptDataError, InvalidArgumentError, TruncatedError, UnsupportedVersionError, describe
+from ..errors import CorruptDataError, InvalidArgumentError, TruncatedError, describe
 from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, StreamHeader, TimeRecord
-from ..format.constants import (
-    MESH_CODEC_RAW,
-    TAG_END,
-    TAG_FIDX,
-    TAG_HEAD,
-    LABEL_TAGS,
-    TAG_MESH,
-    TAG_META,
-    TAG_TIME,
-    TABLE_TAGS,
-    TAG_SMAL,
-)
+from ..format.constants import MESH_CODEC_RAW
 from ..format.framing import Chunk, ChunkParser
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..mesh.labels import LabelGraph, lazy_label_graph
 from ..rt.smooth import StreamingSmoother
+from .grammar import ChunkGrammar
 from .labels import read_label_chunk
 from .window import WindowDecoder
-
-_KNOWN_TAGS = frozenset((TAG_HEAD, TAG_MESH, TAG_META, TAG_TIME, *LABEL_TAGS, *TABLE_TAGS, TAG_SMAL, TAG_FIDX, TAG_END))
 
 __all__ = ["Decoder", "StreamInfo", "decode_mesh", "resolve_smoothing"]
 
@@ -127,16 +115,13 @@ class Decoder:
         self._time: TimeRecord | None = None
         self.end: EndRecord | None = None
         self._header: StreamHeader | None = None
-        self._label: LabelRecord | None = None
-        self._table: Chunk | None = None  # the window's RTTB, parsed as its frames are read
         self._windows: list[WindowDecoder] = []  # complete windows not yet read out
         self._frames: Iterator[np.ndarray] | None = None
         self._smoother: StreamingSmoother | None = None
         self._ready: list[np.ndarray] = []
         self._frames_decoded = 0
         self._frames_out = 0
-        self._next_first_frame = 0
-        self._window_count = 0
+        self._grammar = _DecoderChunks(self)
         self._closed = False
 
     # -- state ------------------------------------------------------------------
@@ -169,105 +154,15 @@ class Decoder:
 
     # -- chunks -----------------------------------------------------------------
 
-    def _expect(self, chunk: Chunk, allowed: str) -> None:
-        raise CorruptDataError(describe("chunk out of order", expected=allowed, found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
-
     def _handle(self, chunk: Chunk) -> None:
-        tag = chunk.tag
-        if self._header is None:
-            if tag != TAG_HEAD:
-                self._expect(chunk, "'HEAD' first")
-            self._header = StreamHeader.from_payload(chunk.data(), self._limits)
-            return
-        if self.info is None:
-            if tag == TAG_MESH:
-                key = (chunk.header.offset, chunk.header.crc32, chunk.header.payload_size)
-                if key not in self._mesh_cache:
-                    base, faces = decode_mesh(chunk, self._header, self._limits)
-                    self._mesh_cache[key] = base, faces, lazy_label_graph(base, faces)
-                base, faces, label_graph = self._mesh_cache[key]
-                start_time = 0.0 if self._time is None else self._time.start_time
-                self.info = StreamInfo(self._header, base, faces, self._metadata, start_time, label_graph)
-                sigma, tau = resolve_smoothing(self._header, *self._smooth)
-                if sigma or tau:
-                    self._smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=self._header.frame_count)
-                return
-            if tag == TAG_META:
-                return self._read_metadata(chunk)
-            if tag == TAG_TIME:
-                if self._time is not None:
-                    raise CorruptDataError(describe("second TIME chunk", expected="at most one", chunk="TIME", offset=chunk.header.offset))
-                self._time = TimeRecord.from_payload(chunk.data())
-                return
-            if chunk.header.critical:
-                if tag not in _KNOWN_TAGS:  # spec 3: an unknown critical tag is UnsupportedVersion wherever it is
-                    raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
-                self._expect(chunk, "'MESH' after 'HEAD'")
-            return
-        if tag == TAG_META:
-            return self._read_metadata(chunk)
-        if tag == TAG_TIME:  # spec 3.1: between HEAD and MESH only
-            self._expect(chunk, "'TIME' before 'MESH'")
-        if tag in LABEL_TAGS:
-            if self._label is not None:
-                self._expect(chunk, "'RTTB' or 'RTTC' after the window's labels")
-            label = read_label_chunk(chunk, self._header.vertex_count, self._limits, self.info.label_graph)
-            where = dict(chunk=chunk.header.name, offset=chunk.header.offset)
-            if label.first_frame != self._next_first_frame:
-                raise CorruptDataError(describe("window does not follow the previous one", expected=f"first_frame {self._next_first_frame}", found=label.first_frame, **where))
-            total = label.first_frame + label.frame_count
-            if self._header.frame_count is not None and total > self._header.frame_count:
-                raise CorruptDataError(describe("window runs past the stream's frame_count", expected=f"<= {self._header.frame_count}", found=total, **where))
-            self._label = label
-            return
-        if tag in TABLE_TAGS:
-            if self._label is None or self._table is not None:
-                self._expect(chunk, f"'{chunk.header.name}' right after 'LABL' or 'LABM'")
-            self._table = chunk
-            if self._label.small_count == 0:
-                self._close_window(None)
-            return
-        if tag == TAG_SMAL:
-            if self._table is None:
-                self._expect(chunk, "'SMAL' right after 'RTTB' or 'RTTC'")
-            self._close_window(chunk)
-            return
-        if tag == TAG_END:
-            if self._label is not None:
-                raise TruncatedError(describe("stream ended inside a window", expected="'RTTB' or 'RTTC', and 'SMAL'", found="'END '", chunk="END ", offset=chunk.header.offset))
-            end = EndRecord.from_chunk(chunk)
-            if end.frame_count != self._next_first_frame or end.window_count != self._window_count:
-                raise CorruptDataError(
-                    describe("END totals differ from the windows read", expected=f"{self._next_first_frame} frames in {self._window_count} windows", found=f"{end.frame_count} frames in {end.window_count} windows", chunk="END ", offset=chunk.header.offset)
-                )
-            if self._header.frame_count is not None and end.frame_count != self._header.frame_count:
-                raise TruncatedError(describe("fewer frames than HEAD declares", expected=self._header.frame_count, found=end.frame_count, chunk="END ", offset=chunk.header.offset))
-            if end.frame_count == 0:
-                raise CorruptDataError(describe("stream without frames", expected=">= 1 frame", found=0, chunk="END ", offset=chunk.header.offset))
-            self.end = end
-            return
-        if tag == TAG_FIDX or not chunk.header.critical:
-            if self._label is not None:  # spec 3.1: nothing else between the chunks of one window group
-                self._expect(chunk, "'RTTB', 'RTTC' or 'SMAL' inside a window group")
-            return
-        raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
-
-    def _read_metadata(self, chunk: Chunk) -> None:
-        self._metadata.update(MetadataRecord.from_payload(chunk.data(), self._limits).values)
-
-    def _close_window(self, small_chunk: Chunk | None) -> None:
-        window = WindowDecoder(self._label, self._table, small_chunk, self.info.base, self.info.label_graph)
-        self._next_first_frame += self._label.frame_count
-        self._window_count += 1
-        self._label = self._table = None
-        self._windows.append(window)
+        self._grammar.accept(chunk)
 
     def read_info(self) -> bool:
         """Parse the bytes fed so far up to the first window's LABL (or END), building no window.
 
         True once that far: :attr:`info` is set and holds the metadata of every META before the first
         window. False when the bytes stop short (``info`` may already be set)."""
-        while not (self.info is not None and (self._label is not None or self._windows or self.end is not None)):
+        while not (self.info is not None and (self._grammar.in_window_group or self._windows or self.end is not None)):
             chunk = self._parser.next_chunk()
             if chunk is None:
                 return False
@@ -326,3 +221,63 @@ class Decoder:
         self._parser.finish()
         if self.end is None:
             raise TruncatedError("stream ended before the end chunk")
+
+
+class _DecoderChunks(ChunkGrammar):
+    """The decoder's chunk handlers: each parses its record into ``decoder``'s state."""
+
+    def __init__(self, decoder: Decoder):
+        super().__init__()
+        self.decoder = decoder
+        self.label: LabelRecord | None = None  # the labels of the window group being read
+        self.table: Chunk | None = None  # its RTTB or RTTC, parsed as its frames are read
+
+    def chunk_HEAD(self, chunk: Chunk) -> None:  # noqa: N802
+        self.decoder._header = StreamHeader.from_payload(chunk.data(), self.decoder._limits)
+
+    def chunk_META(self, chunk: Chunk) -> None:  # noqa: N802
+        self.decoder._metadata.update(MetadataRecord.from_payload(chunk.data(), self.decoder._limits).values)
+
+    def chunk_TIME(self, chunk: Chunk) -> None:  # noqa: N802
+        self.decoder._time = TimeRecord.from_payload(chunk.data())
+
+    def chunk_MESH(self, chunk: Chunk) -> None:  # noqa: N802
+        d = self.decoder
+        key = (chunk.header.offset, chunk.header.crc32, chunk.header.payload_size)
+        if key not in d._mesh_cache:
+            base, faces = decode_mesh(chunk, d._header, d._limits)
+            d._mesh_cache[key] = base, faces, lazy_label_graph(base, faces)
+        base, faces, label_graph = d._mesh_cache[key]
+        start_time = 0.0 if d._time is None else d._time.start_time
+        d.info = StreamInfo(d._header, base, faces, d._metadata, start_time, label_graph)
+        sigma, tau = resolve_smoothing(d._header, *d._smooth)
+        if sigma or tau:
+            d._smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=d._header.frame_count)
+
+    def chunk_labels(self, chunk: Chunk) -> LabelRecord:
+        d = self.decoder
+        label = read_label_chunk(chunk, d._header.vertex_count, d._limits, d.info.label_graph)
+        total = label.first_frame + label.frame_count
+        if d._header.frame_count is not None and total > d._header.frame_count:
+            raise CorruptDataError(describe("window runs past the stream's frame_count", expected=f"<= {d._header.frame_count}", found=total, chunk=chunk.header.name, offset=chunk.header.offset))
+        self.label = label
+        return label
+
+    def chunk_table(self, chunk: Chunk) -> None:
+        self.table = chunk
+
+    def window_complete(self, small_chunk: Chunk | None) -> None:
+        info = self.decoder.info
+        self.decoder._windows.append(WindowDecoder(self.label, self.table, small_chunk, info.base, info.label_graph))
+        self.label = self.table = None
+
+    def chunk_END(self, chunk: Chunk) -> None:  # noqa: N802
+        d, where = self.decoder, dict(chunk="END ", offset=chunk.header.offset)
+        end = EndRecord.from_chunk(chunk)
+        if end.frame_count != self.frames_read or end.window_count != self.windows_read:
+            raise CorruptDataError(describe("END totals differ from the windows read", expected=f"{self.frames_read} frames in {self.windows_read} windows", found=f"{end.frame_count} frames in {end.window_count} windows", **where))
+        if d._header.frame_count is not None and end.frame_count != d._header.frame_count:
+            raise TruncatedError(describe("fewer frames than HEAD declares", expected=d._header.frame_count, found=end.frame_count, **where))
+        if end.frame_count == 0:
+            raise CorruptDataError(describe("stream without frames", expected=">= 1 frame", found=0, **where))
+        d.end = end

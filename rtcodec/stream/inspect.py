@@ -60,7 +60,6 @@ from ..errors import (
     InvalidArgumentError,
     RtbFormatError,
     TruncatedError,
-    UnsupportedVersionError,
     describe,
 )
 from ..format.chunks import (
@@ -82,23 +81,16 @@ from ..format.constants import (
     CODEC_ZSTD,
     FILE_HEADER_SIZE,
     KEYS_LINEAR,
-    LABEL_TAGS,
     MESH_CODEC_RAW,
     MESH_CODEC_VALENCE,
     TAG_END,
-    TAG_FIDX,
-    TAG_HEAD,
     TAG_LABL,
-    TAG_MESH,
-    TAG_META,
-    TAG_TIME,
-    TABLE_TAGS,
-    TAG_SMAL,
     VERTEX_ORDER_CANONICAL,
 )
 from ..format.framing import Chunk, parse_chunk_header, parse_file_header, read_chunk_at
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..mesh.codec import FLAG_CANONICAL_FACES, FLAG_KEEP_ORDER
+from .grammar import ChunkGrammar
 
 __all__ = ["inspect", "list_chunks"]
 
@@ -216,10 +208,11 @@ def _parse_index(chunk: Chunk, frame_count: int, stream_size: int) -> FrameIndex
     return FrameIndex.from_payload(chunk.data(), frame_count, stream_size)
 
 
-class _Walker:
+class _Walker(ChunkGrammar):
     """One pass over the chunks of a seekable stream starting at ``start``."""
 
     def __init__(self, stream: BinaryIO, start: int, strict: bool, limits: Limits):
+        super().__init__()
         self.stream = stream
         self.start = start
         self.strict = strict
@@ -231,6 +224,19 @@ class _Walker:
         self.bytes_per_tag: dict[str, int] = {}
         self.windows: list[dict[str, Any]] = []
         self.label_offsets: list[int] = []
+        # what the records say, filled in by the chunk handlers
+        self.header: StreamHeader | None = None
+        self.mesh_codec: str | None = None
+        self.face_order, self.mesh_version = "input", None
+        self.metadata: dict = {}
+        self.start_time: float | None = None
+        self.label: LabelHead | None = None
+        self.table: TransformTable | None = None
+        self.small_coding: int | None = None
+        self.window_start = 0  # index in chunks of the open window's label chunk
+        self.index: FrameIndex | None = None
+        self.index_offset = 0
+        self.end: EndRecord | None = None
 
     # -- reading ------------------------------------------------------------------
 
@@ -300,78 +306,44 @@ class _Walker:
         self.stream.seek(self.start)
         major, minor = parse_file_header(self.stream.read(FILE_HEADER_SIZE))
         offset = FILE_HEADER_SIZE
-        header: StreamHeader | None = None
-        mesh_codec: str | None = None
-        face_order, mesh_version = "input", None
-        metadata: dict = {}
-        start_time: float | None = None
-        label: LabelHead | None = None
-        table: TransformTable | None = None
-        window_start = 0
-        index: FrameIndex | None = None
-        index_offset = 0
-        end: EndRecord | None = None
-        while end is None:
+        while self.end is None:
             if offset >= self.size:
                 raise TruncatedError(describe("stream ended before the end chunk", expected="an 'END ' chunk", found="end of data", offset=offset))
-            chunk = self._chunk_at(offset)
-            tag, where = chunk.tag, dict(chunk=chunk.header.name, offset=offset)
-            if header is None:
-                if tag != TAG_HEAD:
-                    raise CorruptDataError(describe("chunk out of order", expected="'HEAD' first", found=chunk.header.name, **where))
-                header = self._interpret(chunk, _parse_head, self.limits)
-            elif tag == TAG_MESH:
-                if mesh_codec is not None:
-                    raise CorruptDataError(describe("second 'MESH' chunk", **where))
-                code, face_order, mesh_version = self._interpret(chunk, _parse_mesh_codec)
-                mesh_codec = _MESH_CODEC_NAMES[code]
-            elif tag == TAG_TIME:
-                if mesh_codec is not None or start_time is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected="one 'TIME' between 'HEAD' and 'MESH'", found=chunk.header.name, **where))
-                start_time = self._interpret(chunk, lambda c: TimeRecord.from_payload(c.data()).start_time)
-            elif mesh_codec is None and tag not in (TAG_META,) and chunk.header.critical:
-                raise CorruptDataError(describe("chunk out of order", expected="'MESH' after 'HEAD'", found=chunk.header.name, **where))
-            elif tag == TAG_META:
-                metadata.update(self._interpret(chunk, _parse_metadata, self.limits))
-            elif tag in LABEL_TAGS:
-                if label is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'RTTB' or 'RTTC' after the window's labels", found=chunk.header.name, **where))
-                label = self._interpret(chunk, _parse_label, header.vertex_count, self.limits)
-                expected_first = sum(w["frame_count"] for w in self.windows)
-                if label.first_frame != expected_first:
-                    raise CorruptDataError(describe("window does not follow the previous one", expected=f"first_frame {expected_first}", found=label.first_frame, **where))
-                self.label_offsets.append(offset)
-                window_start = len(self.chunks) - 1
-            elif tag in TABLE_TAGS:
-                if label is None or table is not None:
-                    raise CorruptDataError(describe("chunk out of order", expected=f"'{chunk.header.name}' right after 'LABL' or 'LABM'", found=chunk.header.name, **where))
-                table = self._interpret(chunk, _parse_table, label)
-                if label.small_count == 0:
-                    self._close_window(label, table, window_start, None)
-                    label = table = None
-            elif tag == TAG_SMAL:
-                if table is None:
-                    raise CorruptDataError(describe("chunk out of order", expected="'SMAL' right after 'RTTB' or 'RTTC'", found="'SMAL'", **where))
-                small_coding = self._interpret(chunk, _check_small_header, label)
-                self._close_window(label, table, window_start, small_coding)
-                label = table = None
-            elif label is not None:
-                raise CorruptDataError(describe("window interrupted", expected="'RTTB', 'RTTC' or 'SMAL'", found=chunk.header.name, **where))
-            elif tag == TAG_FIDX:
-                frame_total = sum(w["frame_count"] for w in self.windows)
-                index = self._interpret(chunk, _parse_index, frame_total, self.size)
-                index_offset = offset
-            elif tag == TAG_END:
-                end = self._interpret(chunk, EndRecord.from_chunk)
-                self._check_end(header, end, index, index_offset, where)
-            elif chunk.header.critical:
-                raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, **where))
-            offset += chunk.header.total_size
+            self.accept(self._chunk_at(offset))
+            offset += self.chunks[-1]["size"]
         if offset != self.size:
             raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
-        return self._summary(f"{major}.{minor}", header, mesh_codec, mesh_version, face_order, metadata, end, start_time or 0.0)
+        return self._summary(f"{major}.{minor}")
 
-    def _close_window(self, label: LabelHead, table: TransformTable, first_chunk: int, small_coding: int | None) -> None:
+    # -- chunk handlers (the order is ChunkGrammar's) -----------------------------------
+
+    def chunk_HEAD(self, chunk: Chunk) -> None:  # noqa: N802
+        self.header = self._interpret(chunk, _parse_head, self.limits)
+
+    def chunk_META(self, chunk: Chunk) -> None:  # noqa: N802
+        self.metadata.update(self._interpret(chunk, _parse_metadata, self.limits))
+
+    def chunk_TIME(self, chunk: Chunk) -> None:  # noqa: N802
+        self.start_time = self._interpret(chunk, lambda c: TimeRecord.from_payload(c.data()).start_time)
+
+    def chunk_MESH(self, chunk: Chunk) -> None:  # noqa: N802
+        code, self.face_order, self.mesh_version = self._interpret(chunk, _parse_mesh_codec)
+        self.mesh_codec = _MESH_CODEC_NAMES[code]
+
+    def chunk_labels(self, chunk: Chunk) -> LabelHead:
+        self.label = self._interpret(chunk, _parse_label, self.header.vertex_count, self.limits)
+        self.label_offsets.append(chunk.header.offset)
+        self.window_start = len(self.chunks) - 1
+        return self.label
+
+    def chunk_table(self, chunk: Chunk) -> None:
+        self.table = self._interpret(chunk, _parse_table, self.label)
+
+    def chunk_SMAL(self, chunk: Chunk) -> None:  # noqa: N802
+        self.small_coding = self._interpret(chunk, _check_small_header, self.label)
+
+    def window_complete(self, small_chunk: Chunk | None) -> None:
+        label, table = self.label, self.table
         cells = label.piece_count * label.frame_count
         self.windows.append(
             dict(
@@ -381,16 +353,26 @@ class _Walker:
                 small_vertices=label.small_count,
                 keys=table.key_count,
                 rts_kept_percent=100.0 * table.key_count / cells if cells else 0.0,
-                size=sum(c["size"] for c in self.chunks[first_chunk:]),
+                size=sum(c["size"] for c in self.chunks[self.window_start:]),
                 block_frames=table.block_frame_count,
                 referenced_pieces=int((table.references >= 0).sum()),
                 keys_between="linear" if table.key_interpolation == KEYS_LINEAR else "held",
-                small_coding=small_coding,
+                small_coding=None if small_chunk is None else self.small_coding,
             )
         )
+        self.label = self.table = None
 
-    def _check_end(self, header: StreamHeader, end: EndRecord, index: FrameIndex | None, index_offset: int, where: dict) -> None:
-        frame_total = sum(w["frame_count"] for w in self.windows)
+    def chunk_FIDX(self, chunk: Chunk) -> None:  # noqa: N802
+        self.index = self._interpret(chunk, _parse_index, self.frames_read, self.size)
+        self.index_offset = chunk.header.offset
+
+    def chunk_END(self, chunk: Chunk) -> None:  # noqa: N802
+        self.end = self._interpret(chunk, EndRecord.from_chunk)
+        self._check_end(dict(chunk=chunk.header.name, offset=chunk.header.offset))
+
+    def _check_end(self, where: dict) -> None:
+        header, end, index, index_offset = self.header, self.end, self.index, self.index_offset
+        frame_total = self.frames_read
         if end.frame_count != frame_total or end.window_count != len(self.windows):
             raise CorruptDataError(
                 describe("END totals differ from the windows", expected=f"{frame_total} frames in {len(self.windows)} windows", found=f"{end.frame_count} frames in {end.window_count} windows", **where)
@@ -404,8 +386,8 @@ class _Walker:
         if index is not None and [int(o) for o in index.entries["offset"]] != self.label_offsets:
             raise CorruptDataError(describe("frame index offsets differ from the windows' LABL chunks", expected=self.label_offsets[:8], found=[int(o) for o in index.entries["offset"][:8]], chunk="FIDX", offset=index_offset))
 
-    def _summary(self, version: str, header: StreamHeader, mesh_codec: str, mesh_version: int | None, face_order: str,
-                 metadata: dict, end: EndRecord, start_time: float) -> dict[str, Any]:
+    def _summary(self, version: str) -> dict[str, Any]:
+        header, end = self.header, self.end
         pieces = [w["pieces"] for w in self.windows]
         smalls = [w["small_vertices"] for w in self.windows]
         key_count = sum(w["keys"] for w in self.windows)
@@ -416,17 +398,17 @@ class _Walker:
             face_count=header.face_count,
             frame_count=end.frame_count,
             fps=header.fps,
-            start_time=start_time,
+            start_time=self.start_time or 0.0,
             tol=header.tol,
             metric=header.metric,
             vertex_order="canonical" if header.vertex_order == VERTEX_ORDER_CANONICAL else "user",
-            face_order=face_order,
+            face_order=self.face_order,
             sigma=header.sigma,
             tau=header.tau,
             base_frame_index=header.base_frame_index,
-            mesh_codec=mesh_codec,
-            mesh_version=mesh_version,
-            metadata=metadata,
+            mesh_codec=self.mesh_codec,
+            mesh_version=self.mesh_version,
+            metadata=self.metadata,
             window_count=len(self.windows),
             windows=self.windows,
             big_pieces=sum(pieces),

@@ -27,12 +27,13 @@ from typing import BinaryIO
 import numpy as np
 
 from ..errors import CorruptDataError, FrameIndexError, InputFileError, InvalidArgumentError, TruncatedError, describe
-from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelHead
-from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, LABEL_TAGS, TABLE_TAGS, TAG_END, TAG_FIDX, TAG_SMAL
-from ..format.framing import parse_chunk_header, read_chunk_at, read_exact
+from ..format.chunks import END_PAYLOAD_SIZE, EndRecord, FrameIndex, LabelHead, LabelRecord
+from ..format.constants import CHUNK_HEADER_SIZE, FILE_HEADER_SIZE, LABEL_TAGS, TAG_END, TAG_FIDX
+from ..format.framing import Chunk, parse_chunk_header, read_chunk_at, read_exact
 from ..format.limits import DEFAULT_LIMITS, Limits
 from ..rt.smooth import ring_mean_matrix, smooth_frame
 from .decoder import Decoder, StreamInfo, resolve_smoothing
+from .grammar import ChunkGrammar, Position
 from .labels import read_label_chunk
 from .window import WindowDecoder
 
@@ -163,23 +164,16 @@ class Reader:
             return self._windows[number]
         entry = self._index.entries[number]
         offset = self._start + int(entry["offset"])
-        label_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
-        if label_chunk.tag not in LABEL_TAGS:
-            raise CorruptDataError(describe("frame index points at the wrong chunk", expected="'LABL' or 'LABM'", found=label_chunk.header.name, offset=offset))
-        label = read_label_chunk(label_chunk, self.info.vertex_count, self._limits, self.info.label_graph)
-        if label.first_frame != entry["first_frame"] or label.frame_count != entry["frame_count"]:
-            raise CorruptDataError(describe("window differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk=label_chunk.header.name, offset=offset))
-        offset += label_chunk.header.total_size
-        table_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
-        if table_chunk.tag not in TABLE_TAGS:
-            raise CorruptDataError(describe("window labels not followed by RTTB or RTTC", expected="'RTTB' or 'RTTC'", found=table_chunk.header.name, offset=offset))
-        small_chunk = None
-        if label.small_count:
-            offset += table_chunk.header.total_size
-            small_chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
-            if small_chunk.tag != TAG_SMAL:
-                raise CorruptDataError(describe("window with small vertices lacks SMAL", expected="'SMAL'", found=small_chunk.header.name, offset=offset))
-        window = WindowDecoder(label, table_chunk, small_chunk, self.info.base, self.info.label_graph)
+        chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
+        if chunk.tag not in LABEL_TAGS:
+            raise CorruptDataError(describe("frame index points at the wrong chunk", expected="'LABL' or 'LABM'", found=chunk.header.name, offset=offset))
+        group = _WindowGroup(self, entry)
+        group.accept(chunk)
+        while group.window is None:  # ends: each chunk read is further on, and the file ends
+            offset += chunk.header.total_size
+            chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
+            group.accept(chunk)
+        window = group.window
         self._windows[number] = window
         if len(self._windows) > _CACHED_WINDOW_COUNT:
             self._windows.popitem(last=False)
@@ -264,3 +258,29 @@ def _is_seekable(f) -> bool:
         return bool(f.seekable())
     except (AttributeError, OSError, ValueError):
         return False
+
+
+class _WindowGroup(ChunkGrammar):
+    """One window group read from its label chunk on, for random access: ``window`` once complete."""
+
+    def __init__(self, reader: Reader, entry):
+        super().__init__(Position.BETWEEN_WINDOWS, frames_read=int(entry["first_frame"]))
+        self.reader, self.entry = reader, entry
+        self.label: LabelRecord | None = None
+        self.table: Chunk | None = None
+        self.window: WindowDecoder | None = None
+
+    def chunk_labels(self, chunk: Chunk) -> LabelRecord:
+        info, entry = self.reader.info, self.entry
+        label = read_label_chunk(chunk, info.vertex_count, self.reader._limits, info.label_graph)
+        if label.first_frame != entry["first_frame"] or label.frame_count != entry["frame_count"]:
+            raise CorruptDataError(describe("window differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk=chunk.header.name, offset=chunk.header.offset))
+        self.label = label
+        return label
+
+    def chunk_table(self, chunk: Chunk) -> None:
+        self.table = chunk
+
+    def window_complete(self, small_chunk: Chunk | None) -> None:
+        info = self.reader.info
+        self.window = WindowDecoder(self.label, self.table, small_chunk, info.base, info.label_graph)

@@ -20,6 +20,10 @@ from ..rt.quantize import key_frames_from_mask, piece_pivots
 __all__ = ["WindowDecoder"]
 
 _KEY_BATCH = 1024
+_BLOCK_FRAMES = 8
+"""At most this many frames are worked out together by ``iter_frames`` (one sparse product)."""
+_BLOCK_BYTES = 1 << 18
+"""... and at most this many bytes of their float64 coordinates (a block: a few frames of a large mesh)."""
 
 
 @dataclass(frozen=True)
@@ -33,12 +37,21 @@ class _RandomAccess:
     values: np.ndarray | None  # int64 (K, 6)
 
 
+def _frame_major(vertex_major: np.ndarray) -> np.ndarray:
+    """float32 ``(N, k, 3)`` -> C-contiguous ``(k, N, 3)``: a transpose of 12-byte points (one
+    copy with long inner loops, not one per coordinate triple)."""
+    n, k = vertex_major.shape[:2]
+    points = np.ascontiguousarray(vertex_major).view(np.dtype((np.void, 12))).reshape(n, k)
+    return np.ascontiguousarray(points.T).view(np.float32).reshape(k, n, 3)
+
+
 class WindowDecoder:
     """The frames of one window: ``iter_frames()`` in order or ``frame(f)`` by random access.
 
     Output is float32 ``(N, 3)``, computed in float64 as spec/rtb-v1.md section 5 says.
-    ``iter_frames`` streams both tables: it holds one RTTB block's keys (two with linear keys) and one SMAL
-    row at a time. ``frame`` parses the window's whole RTTB once and keeps its keys.
+    ``iter_frames`` streams both tables: it holds one RTTB block's keys (two with linear keys) and the
+    SMAL rows of one block of frames (:meth:`_block_size`). ``frame`` parses the window's whole RTTB
+    once and keeps its keys. Both give the same frames, bit for bit.
     The RTTB's fixed part and the SMAL header are checked on construction. ``label_graph()``
     gives the base mesh's graph, which SMAL coding 3 needs (spec 4.6.2).
     """
@@ -129,8 +142,11 @@ class WindowDecoder:
         with np.errstate(over="ignore", invalid="ignore"):
             frame = self._compose(rigid, ints)
         if not np.isfinite(frame).all():
-            raise CorruptDataError(describe("decoded frame is not finite", expected="float32 coordinates", found="inf or NaN", chunk="RTTB" if ints is None else "SMAL", offset=None if self._small_chunk is None else self._small_chunk.header.offset))
+            raise self._not_finite(ints is not None)
         return frame
+
+    def _not_finite(self, small: bool) -> CorruptDataError:
+        return CorruptDataError(describe("decoded frame is not finite", expected="float32 coordinates", found="inf or NaN", chunk="SMAL" if small else "RTTB", offset=None if self._small_chunk is None else self._small_chunk.header.offset))
 
     def _compose(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
         if ints is not None:
@@ -157,16 +173,90 @@ class WindowDecoder:
         weight = np.where(moving, (frame - start_frames) / np.where(moving, end_frames - start_frames, 1), 0.0)[:, None]
         return start + (end_values.astype(np.float64) - start) * weight
 
+    def _block_size(self) -> int:
+        """Frames worked out per numpy call in ``iter_frames``: up to :data:`_BLOCK_FRAMES`, with
+        at most :data:`_BLOCK_BYTES` of float64 coordinates (at least one frame)."""
+        return max(1, min(_BLOCK_FRAMES, _BLOCK_BYTES // max(1, 24 * self.base.shape[0])))
+
+    def _rigid_block(self, transforms: np.ndarray) -> np.ndarray:
+        """float64 ``(N, k, 3)``: :meth:`_rigid` of each of the ``(k, P, 4, 3)`` ``transforms``,
+        vertex-major (as the product gives it).
+
+        One sparse product with ``3 k`` columns: each output element is the same sum, in the same
+        order, as in the product of one frame (scipy's CSR product sums each row's entries in order, for every column alike)."""
+        k = transforms.shape[0]
+        n = self.base.shape[0]
+        if not self._moved_count:
+            return np.zeros((n, k, 3))
+        stacked = transforms.transpose(1, 2, 0, 3).reshape(4 * self._piece_count, 3 * k)
+        return (self._moves @ stacked).reshape(n, k, 3)
+
+    def _emit_block(self, transforms: np.ndarray, small_reader: SmallRows | None, running: np.ndarray | None,
+                    first_frame: int) -> Iterator[np.ndarray]:
+        """Yield the frames (float32 ``(N, 3)`` views of one block) of window frames ``first_frame``
+        onwards, one per entry of ``transforms``; reads their SMAL rows. Frames come out as
+        frame by frame: a SMAL row or a frame that fails is raised after the frames before it."""
+        k = transforms.shape[0]
+        ints = failure = None
+        if small_reader is not None:
+            ints = np.empty((self._small.size, k, 3), dtype=np.int64)
+            for f in range(k):
+                try:
+                    small_reader.read(first_frame + f, running)
+                except Exception as error:  # raised once the frames before it are out
+                    k, failure = f, error
+                    break
+                ints[:, f] = running
+            ints = ints[:, :k]
+        if k:
+            with np.errstate(over="ignore", invalid="ignore"):
+                frames = self._compose_block(transforms[:k], ints)
+            del ints
+            finite = np.isfinite(frames).all(axis=(1, 2))
+            good = k if finite.all() else int(np.argmin(finite))
+            for f in range(good):
+                yield frames[f]
+            del frames  # the consumer's frames keep the block, this generator does not
+            if good < k:
+                raise self._not_finite(small_reader is not None)
+        if failure is not None:
+            raise failure
+
+    def _compose_block(self, transforms: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
+        """:meth:`_compose` of :meth:`_rigid_block` for each frame of a block (``ints``
+        ``(S, k, 3)``): float32 ``(k, N, 3)``, C-contiguous; the float64 block is freed before the
+        float32 copy in frame order is made."""
+        rigid = self._rigid_block(transforms)
+        if ints is not None:
+            coding, step = self._small_reader.coding, self._small_reader.step
+            if coding == SMALL_CODING_EXACT:
+                vertex_major = rigid.astype(np.float32)
+                del rigid
+                vertex_major[self._small] = (ints & 0xFFFFFFFF).astype(np.uint32).view(np.float32)
+                return _frame_major(vertex_major)
+            shift = ints * step
+            shift += self._small_origin[:, None]  # origin + ints * step, as one frame's (addition commutes exactly)
+            rigid[self._small] += shift
+            del shift
+        vertex_major = rigid.astype(np.float32)
+        del rigid
+        return _frame_major(vertex_major)
+
     def iter_frames(self) -> Iterator[np.ndarray]:
-        """Yield the window's frames in order, reading RTTB one block and SMAL one row at a time."""
+        """Yield the window's frames in order, reading RTTB one block at a time.
+
+        Frames are worked out :meth:`_block_size` at a time (one sparse product) and handed out as
+        views of that block's array, a new array per block: a frame kept keeps its block."""
         table_reader = self._table_chunk.reader()
         table = TransformReader(table_reader, self._table_chunk.header.decoded_size, self._piece_count, self.frame_count, self._table_chunk.tag)
         if table.key_interpolation == KEYS_LINEAR:
             yield from self._iter_linear(table)
             table_reader.close()
             return
-        in_force = np.zeros((self._piece_count, 4, 3))
+        p = self._piece_count
+        in_force = np.zeros((p, 4, 3))
         small_reader, running = self._small_rows()
+        size = self._block_size()
         for block in table.blocks():
             pieces = block.pieces
             transforms = self._transforms(pieces, block.values)
@@ -174,13 +264,14 @@ class WindowDecoder:
             bounds = np.searchsorted(block.key_frames[by_frame], np.arange(block.first_frame, block.first_frame + block.frame_count + 1))
             first_frame, frame_count = block.first_frame, block.frame_count
             del block  # one block's keys at a time: drop them before the next block is parsed
-            for f in range(frame_count):
-                starting = by_frame[bounds[f] : bounds[f + 1]]
-                in_force[pieces[starting]] = transforms[starting]
-                rigid = self._rigid(in_force)
-                if small_reader is not None:
-                    small_reader.read(first_frame + f, running)
-                yield self._with_small(rigid, running)
+            for j in range(0, frame_count, size):
+                count = min(size, frame_count - j)
+                stack = np.empty((count, p, 4, 3))
+                for f in range(count):
+                    starting = by_frame[bounds[j + f] : bounds[j + f + 1]]
+                    in_force[pieces[starting]] = transforms[starting]
+                    stack[f] = in_force
+                yield from self._emit_block(stack, small_reader, running, first_frame + j)
             del transforms
         table_reader.close()
         if small_reader is not None:
@@ -189,7 +280,7 @@ class WindowDecoder:
     def _iter_linear(self, table: TransformReader) -> Iterator[np.ndarray]:
         """``iter_frames`` for linear keys: each block is read out with the next one parsed, where
         the pieces' next keys lie (the reader checks that none lies further ahead). Key values are
-        interpolated for a batch of frames at a time (about ``_KEY_BATCH`` piece-frames)."""
+        interpolated for a block of frames at a time (:meth:`_block_size`)."""
         p = self._piece_count
         small_reader, running = self._small_rows()
         blocks = table.blocks()
@@ -197,7 +288,7 @@ class WindowDecoder:
         upcoming = next(blocks, None)
         carried_frames = np.zeros(0, dtype=np.int64)  # the key in force of every piece when a block starts
         carried_values = np.zeros((0, 6), dtype=np.int64)
-        batch = max(1, _KEY_BATCH // max(p, 1))
+        batch = self._block_size()
         while block is not None:
             later = [block] if upcoming is None else [block, upcoming]
             pieces = np.concatenate([np.arange(p)[: carried_frames.size]] + [b.pieces for b in later])
@@ -220,11 +311,7 @@ class WindowDecoder:
                 b = np.where(m, a + 1, a)
                 values_now = self._interpolated(at, frames[a], values[a], frames[b], values[b], m)
                 transforms = self._transforms(np.tile(np.arange(p), count), values_now).reshape(count, p, 4, 3)
-                for offset in range(count):
-                    rigid = self._rigid(transforms[offset])
-                    if small_reader is not None:
-                        small_reader.read(first_frame + j + offset, running)
-                    yield self._with_small(rigid, running)
+                yield from self._emit_block(transforms, small_reader, running, first_frame + j)
             last = np.searchsorted(ordered, every_piece + first_frame + frame_count - 1, side="right") - 1
             carried_frames, carried_values = frames[last], values[last]
             block, upcoming = upcoming, next(blocks, None)

@@ -184,9 +184,15 @@ def test_rtdec_sigterm_while_writing_obj_frames_leaves_nothing(tmp_path):
     before = snapshot(tmp_path)
     process = subprocess.Popen([sys.executable, "-m", "rtcodec.cli.rtdec", str(source), "-o", str(shot), "--force", "-q"], stderr=subprocess.PIPE)
     try:
-        # the staging folder inside shot/ appears, then frames go into it
-        _wait_for(lambda: any(name.endswith(".tmp") for name in os.listdir(shot)) or process.poll() is not None)
-        time.sleep(0.2)
+        # the staging folder inside shot/ appears, then frames go into it: signalled at the first frame
+        # (a fixed wait can outlast the whole decode, the signal then finding the interpreter on its way out)
+        def staged_frames() -> bool:
+            try:
+                return any(name.endswith(".tmp") and any((shot / name).iterdir()) for name in os.listdir(shot))
+            except (FileNotFoundError, NotADirectoryError):  # renamed or removed meanwhile
+                return False
+
+        _wait_for(lambda: staged_frames() or process.poll() is not None, seconds=60.0)
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=60)
     finally:

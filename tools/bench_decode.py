@@ -1,25 +1,38 @@
 """Decode speed and memory on a real animation, beside per-frame Draco decoding.
 
     python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01] [--repeats 5] [--rss-runs 3]
+    python tools/bench_decode.py --input FILE.npz --baseline REV [--repeats 5]
 
 Encodes the input at ``--tol`` (written to a file in the system's temporary folder) and prints the
 time to open it (header and base mesh, once per file), then a markdown table: frames/s (median of
-repeats, opening excluded) for rtcodec unsmoothed, smoothed (sigma 1, tau 3), random access, and
-DracoPy decoding each frame of the same animation (14-bit positions), and the ratios. Then the
+repeats, opening excluded) for rtcodec unsmoothed, smoothed (sigma 1, tau 3), random access,
+DracoPy decoding each frame of the same animation (14-bit positions) and meshoptimizer's vertex
+codec (``rtcodec.baselines.meshopt``, grid step diagonal / 16384, all frames in one call), and the
+ratios. Then the
 memory of a streaming decode in fresh processes (medians of --rss-runs): RSS after import (cold),
 after decoding a 3-vertex stream once (warm), sampled at every frame (peak), the kernel's VmHWM
 reset at warm (high water), tracemalloc's peaks while opening and reading, against the budget
 base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames.
+
+``--baseline REV`` prints instead a before/after table: the git revision REV of this repository
+(exported to a temporary folder) against the working tree, on the same file, in fresh processes
+that alternate between the two (``--repeats`` each): time to the first frame of a new
+``rtcodec.open`` (header, base mesh, first window, first frame; the decoder's code loaded first)
+and frames/s after the first, unsmoothed and smoothed (sigma 1, tau 3); medians, and the ratios
+working tree / REV.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import statistics
 import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
@@ -67,6 +80,59 @@ print(json.dumps(dict(cold=cold, warm=warm, after_header=after_header, peak=peak
 """
 
 
+_TIMING_CHILD = r"""
+import json, sys, time
+import numpy as np, rtcodec
+tiny = rtcodec.Animation(np.random.default_rng(0).normal(size=(4, 3, 3)).astype(np.float32), np.array([[0, 1, 2]]))
+for _ in rtcodec.decode(rtcodec.encode(tiny, tol=0.01), sigma=1, tau=3):  # the decoder's code loaded
+    pass
+out = {}
+for smooth in (False, True):
+    start = time.perf_counter()
+    with rtcodec.open(sys.argv[1], smooth=smooth, sigma=1, tau=3) as reader:
+        frames = iter(reader)
+        next(frames)
+        first = time.perf_counter()
+        count = sum(1 for _ in frames)
+        end = time.perf_counter()
+    out[smooth] = dict(first=first - start, rate=count / (end - first), rtcodec=rtcodec.__file__)
+print(json.dumps(out))
+"""
+
+
+def _export(revision: str, folder: Path) -> Path:
+    """The files of ``revision`` of this repository, written under ``folder``; returns that tree."""
+    root = Path(__file__).resolve().parents[1]
+    archive = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", revision, "rtcodec"], capture_output=True, check=True).stdout
+    tree = folder / "baseline"
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(tree, filter="data")
+    return tree
+
+
+def compare(path: Path, revision: str, repeats: int) -> None:
+    """Print the before/after table of ``--baseline`` for the .rtb file ``path``."""
+    with tempfile.TemporaryDirectory(prefix="bench_decode_") as folder:
+        trees = {revision: _export(revision, Path(folder)), "working tree": Path(__file__).resolve().parents[1]}
+        runs = {name: [] for name in trees}
+        for _ in range(repeats):
+            for name, tree in trees.items():  # alternating: load changes hit both alike
+                env = dict(os.environ, PYTHONPATH=str(tree))
+                result = json.loads(subprocess.run([sys.executable, "-P", "-c", _TIMING_CHILD, str(path)], env=env, capture_output=True, text=True, check=True).stdout)
+                assert Path(result["false"]["rtcodec"]).resolve().is_relative_to(tree.resolve()), result
+                runs[name].append(result)
+    columns = [("time to first frame ms, unsmoothed", "false", "first", 1000), ("time to first frame ms, sigma 1 tau 3", "true", "first", 1000),
+               ("frames/s after the first, unsmoothed", "false", "rate", 1), ("frames/s after the first, sigma 1 tau 3", "true", "rate", 1)]
+    median = {name: [statistics.median(run[smooth][key] for run in runs[name]) * scale for _, smooth, key, scale in columns] for name in trees}
+    print(f"| code (medians of {repeats} alternating processes) | " + " | ".join(title for title, *_ in columns) + " | smoothed / unsmoothed rate |")
+    print("|---" * (len(columns) + 2) + "|")
+    for name in trees:
+        values = median[name]
+        print(f"| {name} | " + " | ".join(f"{v:,.1f}" if v < 100 else f"{v:,.0f}" for v in values) + f" | {values[3] / values[2]:.2f} |")
+    new, old = median["working tree"], median[revision]
+    print(f"| working tree / {revision} | " + " | ".join(f"{a / b:.2f}x" for a, b in zip(new, old)) + " | |")
+
+
 def frames_per_second(function, frame_count: int, repeats: int) -> float:
     times = []
     for _ in range(repeats):
@@ -84,13 +150,24 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--mesh-codec", default=None, help="raw or valence (default: valence)")
     parser.add_argument("--rss-runs", type=int, default=3, help="fresh processes per memory row (median of each column)")
+    parser.add_argument("--baseline", metavar="REV", help="before/after table against this git revision (see above)")
     args = parser.parse_args(argv)
     data = np.load(args.input)
     animation = rtcodec.Animation(data["vertices"], data["faces"])
     m, n = animation.vertices.shape[:2]
     encoded = rtcodec.encode(animation, tol=args.tol, window=args.window, mesh_codec=args.mesh_codec)
-    path = Path("/tmp/bench_decode.rtb")
-    path.write_bytes(encoded)
+    with tempfile.TemporaryDirectory(prefix="bench_decode_") as folder:
+        path = Path(folder) / "bench_decode.rtb"
+        path.write_bytes(encoded)
+        if args.baseline:
+            print(f"{args.input.name}: {n} vertices, {m} frames, tol {args.tol}, .rtb {len(encoded)} bytes\n")
+            compare(path, args.baseline, args.repeats)
+            return 0
+        return _measure(args, animation, encoded, path)
+
+
+def _measure(args, animation, encoded: bytes, path: Path) -> int:
+    m, n = animation.vertices.shape[:2]
 
     start = time.perf_counter()
     with rtcodec.open(path, smooth=False):
@@ -124,6 +201,15 @@ def main(argv=None) -> int:
     except ImportError:
         draco_note = "DracoPy not installed (pip install .[peers]): no Draco row"
     reference = rows[-1][1] if draco_note.startswith("Draco bytes") else None
+    from rtcodec.baselines import meshopt
+
+    if meshopt.available():
+        diagonal = float(np.linalg.norm(np.ptp(animation.vertices.reshape(-1, 3), axis=0)))
+        blob = meshopt.encode(animation, step=diagonal / 16384)
+        rows.append(("meshoptimizer, all frames (step diagonal / 16384)", frames_per_second(lambda: meshopt.decode(blob), m, args.repeats)))
+        draco_note += f"; meshoptimizer bytes: {len(blob)}"
+    else:
+        draco_note += "; meshoptimizer not installed: no meshoptimizer row"
     print(f"{args.input.name}: {n} vertices, {m} frames, tol {args.tol}, .rtb {len(encoded)} bytes; {draco_note}")
     print(f"opening the file (header and base mesh, once per file): {open_s * 1000:.0f} ms; frames/s below exclude it "
           "(random access includes decoding each window it touches)\n")

@@ -22,7 +22,7 @@ __all__ = ["WindowDecoder"]
 _KEY_BATCH = 1024
 _BLOCK_FRAMES = 8
 """At most this many frames are worked out together by ``iter_frames`` (one sparse product)."""
-_BLOCK_BYTES = 1 << 18
+_BLOCK_BYTES = 1 << 20
 """... and at most this many bytes of their float64 coordinates (a block: a few frames of a large mesh)."""
 
 

@@ -323,15 +323,19 @@ class _State:
     (and which neighbour the latest was), so that ``touch_x(w)`` costs O(1) per candidate.
     """
 
-    def __init__(self, lists: Lists, count: int, version: int) -> None:
+    def __init__(self, lists: Lists, count: int, version: int, ranks: bool = True) -> None:
+        """``ranks``: keep :attr:`unplaced` (version 2's rank jumps need it; nearest jumps do not)."""
         self.start, self.neighbours = lists
         self.version = version
+        self.count = count
         self.position = array("q", [-1]) * count  # where each item was placed; -1: not yet
+        self.unplaced = None
         if version == 2:
             self.latest = array("q", [-1]) * count  # position of the item's latest placed neighbour
             self.latest_item = array("q", [-1]) * count  # and which neighbour that is
             self.second = array("q", [-1]) * count  # position of the one placed before it
-            self.unplaced = _Unplaced(count)
+            if ranks:
+                self.unplaced = _Unplaced(count)
 
     def open(self, v: int) -> list[int]:
         """The first :data:`CANDIDATE_COUNT` neighbours of ``v`` not yet placed: by id (version 1);
@@ -348,8 +352,12 @@ class _State:
                         break
             return out
         latest, latest_item, second = self.latest, self.latest_item, self.second
-        keyed = sorted((-(second[w] if latest_item[w] == v else latest[w]), w) for w in neighbours if position[w] < 0)
-        return [w for _, w in keyed[:CANDIDATE_COUNT]]
+        # one int per candidate, ordered as (-touch, id): -touch * m + id with m above every id
+        m = self.count
+        keyed = [(latest[w] if latest_item[w] != v else second[w]) * -m + w for w in neighbours if position[w] < 0]
+        if len(keyed) > 1:
+            keyed.sort()
+        return [key % m for key in keyed[:CANDIDATE_COUNT]]
 
     def place(self, c: int, u: int) -> None:
         self.position[c] = u
@@ -359,7 +367,8 @@ class _State:
                 second[w] = latest[w]
                 latest[w] = u
                 latest_item[w] = c
-            self.unplaced.remove(c)
+            if self.unplaced is not None:
+                self.unplaced.remove(c)
 
 
 def _nearest(points: np.ndarray | None, count: int, version: int) -> _Nearest | None:
@@ -478,7 +487,7 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
     """Inverse of :func:`encode_walk` for ``count`` items (``points`` as given to it); raises
     CorruptDataError (or TruncatedError) on bad bytes."""
     _check_version(version)
-    state = _State(lists, count, version)
+    state = _State(lists, count, version, ranks=points is None)
     nearest = _nearest(points, count, version)
     if nearest is not None and not np.isfinite(nearest.points).all():
         raise CorruptDataError(describe("nearest jumps over points that are not all finite", field=field, offset=offset))
@@ -491,26 +500,34 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
     def corrupt(what: str, u: int) -> CorruptDataError:
         return CorruptDataError(describe(what, field=field, offset=offset + dec.pos, found=f"output item {u}"))
 
+    # the loop below is the decoder's hottest: models looked up from local lists, no method calls per item
+    # (the models are those of _Models.hit_model, back_model and index_model)
+    decode, decode_small_uint, open_, place = dec.decode, dec.decode_small_uint, state.open, state.place
+    remove = None if nearest is None else nearest.remove
+    v2 = version == 2
+    hit_models, back_models, index_models, jump_models = models.hit, models.back, models.index, models.jump
     for u in range(count):
         kind = JUMP
         if u:
-            candidates = state.open(sequence[u - 1])
-            if candidates and dec.decode(models.hit_model(last, len(candidates))):
-                kind = HIT
-                c = candidates[dec.decode(models.index_model(last, HIT, len(candidates)))]
+            candidates = open_(sequence[u - 1])
+            if candidates:
+                n = len(candidates)
+                if decode(hit_models[(3 * last if v2 else 0) + (n if n < 3 else 3) - 1]):
+                    kind = HIT
+                    c = candidates[decode(index_models[(0 if last == HIT else 1) if v2 else 0][n])]
         if kind != HIT:
-            back_symbol = dec.decode(models.back_model(last))
+            back_symbol = decode(back_models[last if v2 else 0])
             if back_symbol < BACK_COUNT:
                 kind = BACK
                 k = back_symbol + 2
                 if k > u:
                     raise corrupt("walk steps back before the first item", u)
-                candidates = state.open(sequence[u - k])
+                candidates = open_(sequence[u - k])
                 if not candidates:
                     raise corrupt("walk steps back to an item without open neighbours", u)
-                c = candidates[dec.decode(models.index_model(last, BACK, len(candidates)))]
+                c = candidates[decode(index_models[2 if v2 else 0][len(candidates)])]
             else:
-                z = dec.decode_small_uint(models.jump[jump_ctx])
+                z = decode_small_uint(jump_models[jump_ctx])
                 jump_ctx = min(z.bit_length(), _JUMP_CONTEXTS - 1)
                 previous = sequence[u - 1] if u else 0
                 delta = (z >> 1) ^ -(z & 1)
@@ -528,9 +545,9 @@ def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: in
                         raise corrupt(f"walk jumps to rank {rank} of the {state.unplaced.left} items not placed", u)
                     c = state.unplaced.select(rank)
         last = kind
-        state.place(c, u)
-        if nearest is not None:
-            nearest.remove(c)
+        place(c, u)
+        if remove is not None:
+            remove(c)
         sequence[u] = c
     if dec.consumed_size != len(data):
         raise CorruptDataError(describe("walk has unread bytes", field=field, offset=offset))

@@ -355,7 +355,7 @@ MIN_BLOCK_FRAME_COUNT = 16
 BLOCK_KEY_BUDGET = 2048
 """RTTB blocks chosen by the encoder: ``max(16, ceil(2048 / P))`` frames (at most 65535), so a
 streaming decoder holds at most ``max(16 P, 2048 + P)`` keys (twice that with linear keys), and few-piece windows keep long blocks
-(16-frame blocks made a 5-piece synthetic animation's RT tables 20% larger)."""
+(short blocks make the tables of few-piece windows larger; spec/rtb-v1.md section 9)."""
 
 
 STEP_CODE_EXPONENT_BIAS = 136

@@ -22,8 +22,8 @@ What is baked:
 * Skinning (after morphing): ``p' = sum_j w_j * (world(joint_j) * inverseBind_j) * p`` over
   every JOINTS_n / WEIGHTS_n set; the skinned mesh node's own transform is ignored, as the spec
   requires. ``skin.skeleton`` is only a hint for the hierarchy root and does not change the
-  result. Weights are normalised to sum to 1 per vertex (as three.js does; CesiumMan has 210
-  vertices whose weights sum to as little as 0.18); an all-zero row gets weight 1 on its first
+  result. Weights are normalised to sum to 1 per vertex (as three.js does; exported files hold
+  rows summing well below 1); an all-zero row gets weight 1 on its first
   influence. A note is recorded when any row needed it.
 
 ``extensionsRequired`` naming a geometry extension this reader does not decode (Draco,

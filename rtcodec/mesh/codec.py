@@ -259,8 +259,8 @@ def _weld(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 WELD_MIN_SHARE = 0.01
 """Below this share of merged vertices welding is not tried: its welds section costs more than it
-saves (the chicken and the cow each have one duplicate position; welded, their payloads were 26 and
-48 bytes larger) and trying it costs a second encode."""
+saves (a mesh with a few duplicate positions codes larger welded), and trying it costs a second
+encode (docs/BASEMESH.md, "Welding")."""
 
 
 def encode_base_mesh(positions, faces, *, step: float | None, order: str = "input",
@@ -513,8 +513,8 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
         points = None if canonical_positions is None else face_points(canonical_faces, canonical_positions)
         ranked = None
         if beat is not None and points is not None:
-            # Nearest jumps have taken 0-18% off the shared animations' face walks: not tried when
-            # only one taking off half the rank-jump walk would make this section the shorter.
+            # Nearest jumps take well under half off a face walk: not tried when even a walk half
+            # as long as the rank-jump one would not make this section the shorter.
             ranked = encode_walk(face_perm, lists, version=WALK_VERSION)
             if _ORDER_HEADER.size + len(vertex_part) + len(rotation_part) + len(ranked) // 2 > beat:
                 points = None

@@ -63,8 +63,8 @@ class _Context:
         member = labels[neighbours] >= 0
         coded = ~member & (step_of[neighbours] < steps)
         bounds = np.arange(count + 1)
-        # flat arrays, not lists of Python ints: a window's neighbourhoods would hold about 0.3 MiB
-        # more while it opens (the chicken at tol 0.01)
+        # flat arrays, not lists of Python ints (4-8 bytes an entry instead of about 36): a
+        # window's neighbourhoods are held while it opens
         self.order = int_array(position[order])
         self.members = int_array(labels[neighbours[member]])
         self.member_offsets = int_array(np.searchsorted(steps[member], bounds))

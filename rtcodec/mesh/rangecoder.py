@@ -44,8 +44,8 @@ class AdaptiveModel:
     """Adaptive frequencies of ``symbol_count`` symbols, all starting at 1 (or ``frequencies``).
 
     No cumulative table is kept: coded symbols are mostly the first few of a model, so summing
-    the frequencies below one as it is coded costs less than rebuilding a table after each update
-    (the chicken's base mesh decoded about 1.3x faster)."""
+    the frequencies below one as it is coded costs less than rebuilding a table after each
+    update."""
 
     __slots__ = ("freq", "total")
 

@@ -38,11 +38,9 @@ __all__ = ["linear_keys"]
 LINEAR_FIT_SHARE = 0.5
 """Share of the fit tolerance the encoder gives linear keys (:func:`rtcodec.stream.window_search.encode_window`).
 With the whole of it, interpolation spends the tolerance on every frame between keys where held
-keys, refitted at most frames, stay well inside it: files at a tol were smaller but the KG error
-rose more than the size fell (chicken frames 0-172, tol 0.01 / 0.02 / 0.05: held 15687 / 7804 /
-4230 bytes at KG 0.317 / 0.637 / 2.05; linear, whole tol, 13526 / 5519 / 2382 at KG 0.590 / 1.09 /
-2.62; half of it 15487 / 7467 / 3601 at KG 0.329 / 0.579 / 1.30, smaller than held at equal KG
-at every point)."""
+keys, refitted at most frames, stay well inside it: files at a tol are smaller but the error
+rises more than the size falls (spec/rtb-v1.md section 9). Within half of it, linear keys are
+smaller than held ones at equal error."""
 _VERTEX_TESTS_PER_BATCH = 1 << 17
 SENTINEL_COUNT = 8
 """With the max metric, keys are chosen on each piece's 8 worst-fitting and 8 outermost vertices
@@ -51,7 +49,8 @@ frame of a growing span each frame, and on all vertices it was most of the encod
 _VALIDATION_ROUNDS = 8
 MAX_SPAN_FRAME_COUNT = 32
 """Longest gap between two keys of a piece: each frame re-tests the frames of a growing span, so
-the work grows with its square; a key every 32 frames costs a 173-frame window a few keys."""
+the work grows with its square; the bound adds at most ``ceil(F / 32)`` keys a piece to an
+``F``-frame window."""
 
 
 def _unwrap(rotvecs: np.ndarray) -> np.ndarray:

@@ -238,8 +238,8 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
     (what the frame-delta coder pays for). Competing: no piece (the base position), each candidate
     alone, and the vertex's best single candidate blended with each other candidate at weights
     ``k / BLEND_STEPS``, ``k = 1 .. BLEND_STEPS - 1`` (linear blend skinning of two pieces: skin
-    between two rigid parts follows both; pairing every two candidates instead was 1.5% smaller on
-    the chicken's small tables and twice as slow). Ties go to the simpler prediction, then to the
+    between two rigid parts follows both; pairing every two candidates instead gives slightly
+    smaller small-vertex tables for twice the time). Ties go to the simpler prediction, then to the
     earlier candidates.
     """
     small = basis.small_vertices
@@ -349,7 +349,7 @@ def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reac
     members and for these at ``w`` times their distance, the most of the rotation error ``w``
     passes on. Blended vertices may then take up to 1.5 times the quantisation share; they are small
     vertices, whose residuals are quantised against the quantised motion (closed loop), so tol
-    holds. With unweighted distances the cow's bone windows were 5-10% larger at equal tol."""
+    holds. With unweighted distances bone windows are larger at equal tol."""
     p, f = basis.piece_count, basis.frame_count
     radii = piece_radii(basis.base, basis.labels, pivots)
     if reach is not None and len(reach[0]):

@@ -54,7 +54,8 @@ and the weights repeat, or after 100 rounds.
    edges and vertices at its base position) are mostly in another piece moves
    there when that piece's transforms already hold it within ``tol``; no piece
    drops below 3 vertices. Steps 4-7 adopt any vertex that fits, which leaves
-   islands the labels pay for (CesiumMan at tol 0.178: LABM 312 -> 196 bytes).
+   islands the labels pay for (LABM pays for every label boundary; docs/SEGMENTATION.md,
+   step 10).
 
 Rejections are cheap: candidates and seeds are first tested on 32 sampled
 "probe" frames, and only the survivors on every frame. Vertices left free at the

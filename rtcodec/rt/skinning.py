@@ -1,7 +1,7 @@
 """Bone bases: a few rigid bones, most vertices blended between two of them (linear blend skinning).
 
 The rigid segmenter (:mod:`.segment`) gives every vertex one rigid piece; skin that bends softly
-everywhere (the cow) then needs hundreds of pieces changing transform every frame. The container
+everywhere then needs hundreds of pieces changing transform every frame. The container
 can also say "this small vertex moves as ``w`` times piece ``a``'s motion plus ``1 - w`` times piece
 ``b``'s" (spec/rtb-v1.md 4.6, ``w = k / 16``), which is linear blend skinning with two influences.
 :func:`fit_bones` finds such a skin for a window, in the manner of smooth skinning decomposition
@@ -17,8 +17,8 @@ can also say "this small vertex moves as ``w`` times piece ``a``'s motion plus `
    best explains what the vertices it influences still need: for a vertex of weight ``w`` on the bone,
    target ``(v - (1 - w) P_other) / w`` with weight ``w^2``, which is the least-squares optimum for
    that bone alone.
-4. Steps 2 and 3 repeat ``iterations`` times (3: with 6, the chicken's file at tol 0.01 was 1.1%
-   smaller and the cow's at 0.0463 0.6% larger, for twice the fitting time).
+4. Steps 2 and 3 repeat ``iterations`` times (3: more rounds move file sizes by about a percent,
+   either way, for proportionally more fitting time).
 
 :func:`bone_basis` turns the fit into a :class:`~.basis.RigidBasis` the quantiser and writer take
 as they are: vertices that follow one bone within the fit tolerance become that piece's members

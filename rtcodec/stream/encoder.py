@@ -132,8 +132,8 @@ class Encoder:
         mesh_codec: ``"valence"`` (Touma-Gotsman, default) or ``"raw"`` (float32 positions, int32 faces).
         nearest_jumps: let the valence coder's order walks name a jump's target by distance
             (spec/base-mesh.md 9.4) where that is shorter (default); ``False`` keeps rank jumps,
-            a few percent more bytes for the order and a faster open (the horse with its face
-            order: 0.4 s instead of 1.0).
+            a few percent more bytes for the order and a faster open (no nearest-neighbour
+            search per jump: docs/BASEMESH.md, "Nearest-jump cost").
         executor: a ``concurrent.futures`` executor to segment windows in
             parallel (``jobs`` windows in flight); ``None`` encodes in this process.
         metadata: JSON-serialisable values for the META chunk, which also names the encoder and
@@ -262,7 +262,7 @@ class Encoder:
                                        nearest_jumps=self.nearest_jumps)
             if encoded.payload[0] == NEAREST_VERSION and len(encoded.payload) < SMALL_MESH_SIZE:
                 # A walk's nearest jumps save a few bytes of a small payload, which the chunk's zstd
-                # frame can lose again (the morph cube's MESH: 131 -> 139 stored bytes for one fewer)
+                # frame can lose again (a shorter payload can store larger): keep the smaller chunk
                 encoded = min(encoded, encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order,
                                                         nearest_jumps=False),
                               key=lambda e: len(build_chunk(TAG_MESH, MeshRecord(MESH_CODEC_VALENCE, e.payload).to_payload(),
@@ -410,8 +410,7 @@ class Encoder:
         """With the default (memory-budget) window and a known frame count: are fewer than a
         quarter window's frames left after these? They then join this window (up to 1.25 times the
         budget) instead of making a short last one, which pays a label chunk and every piece's
-        first keys: the cow's 204 frames as one window instead of 173 + 31 were smaller at lower
-        KG error at tol 0.324 and 0.232 (8,172 against 8,220 bytes, KG 8.66 against 9.07)."""
+        first keys, for no lower error."""
         if not self._absorbs_short_tail or self.frame_count is None:
             return False
         left = self.frame_count - self._frames_seen

@@ -162,10 +162,9 @@ def piece_pairs(labels: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
 
 SMALL_GRAPH_CODING_SHARE = 0.98
 """SMAL coding 3 is kept when its chunk is at most this share of the smaller of codings 0 and 2:
-its predictors decode in about 4 µs a small vertex, where zstd's take microseconds a window. At
-tol 0.01 the chicken's second window (2,413 small vertices) would save 1.7% for 11 ms of
-decoding, which took sequential decoding below 5,000 frames/s; its other windows save 11-20%, the
-cow's at tol 0.0579 12%."""
+its predictors are range-decoded, a few microseconds a small vertex, where zstd's take
+microseconds a window, so a saving of a percent or two is not worth the decoding time of a
+window of many small vertices (docs/PERFORMANCE.md, "Decode speed")."""
 
 
 def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None, label_graph: LabelGraph | None = None
@@ -185,9 +184,9 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
     if label.small_count:
         small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)
         if small.coding == SMALL_CODING_QUANTISED and zstd_level is not None:
-            # also coding 2, the three kinds of bytes in zstd frames of their own: 7-10% smaller
-            # on the chicken and the cow at fine tolerances, larger for small tables; and, given
-            # the graph, coding 3, the predictors coded over it (about half their bytes)
+            # also coding 2, the three kinds of bytes in zstd frames of their own: smaller for
+            # large tables (fine tolerances), larger for small ones; and, given the graph,
+            # coding 3, the predictors range-coded over it (fewer bytes, slower to decode)
             if label_graph is not None:
                 small = replace(small, coded_predictors=encode_predictors(*small.predictor_arrays(), q.labels, label.piece_count, label_graph))
             plain, sections, *graph = small.grid_payloads(zstd_level)
@@ -217,8 +216,9 @@ within this share of the fit tolerance: more pieces, a lower error, for few byte
 base mesh is most of the file (a third candidate: docs/RESULTS.md, "Things that did not pay")."""
 FIT_SEARCH_MAX_WORK = 1 << 20
 """The encoder searches the fit (:data:`FINE_FIT_SCALE`) only in streams of at most this many
-vertex-frames with a known frame count: it segments each window twice. The cow (2904 vertices x
-204 frames) is searched; the chicken (3030 x 400) keeps one segmentation, and its encode time."""
+vertex-frames with a known frame count: it segments each window twice, which short clips repay
+(their base mesh is most of the file) and long streams would pay in encode time
+(docs/USAGE.md, "Fit search")."""
 
 
 def _pieces_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, first_frame: int,
@@ -314,7 +314,7 @@ def _max_window(frames: np.ndarray, tol: float, settings: WindowSettings, first_
     two windows the one with the smaller ``(fixed_size + size) x sqrt(e2)`` is kept: the file's
     rate, so that a stream whose base mesh is most of the file buys error cheaply, against the
     error weighed as these curves trade it where the search runs (log-log slope about -0.5, not
-    the -1 of :func:`rate_distortion`: with size x e2 the fox's rate at KG 1 rose by 15%); bones
+    the -1 of :func:`rate_distortion`, which gives short clips larger files at equal error); bones
     are then tried as :data:`BONE_SEARCH_THOROUGH` says, else as :data:`BONE_SEARCH`.
     """
     frames = np.asarray(frames, dtype=np.float64)
@@ -388,15 +388,13 @@ Long streams use :data:`BONE_SEARCH`: the thorough search would cost them more e
 its few percent of size are worth."""
 BONE_MIN_FRAMES = 64
 """Bones are tried only in windows of this many frames or more: a bone window pays every small
-vertex's prediction once per window, and over short windows that did not pay. The chicken's last
-54 frames at tol 0.01 kept their pieces after 32 bones were tried; the cow's first 54 frames at
-tol 0.0463 took 16 bones, 21.9 KB at KG 2.00, where its pieces at tol 0.0695 give 21.2 KB at KG 2.05."""
+vertex's prediction once per window, which short windows do not repay: in them bones lost to
+the pieces, or won without being smaller at equal error, and cost their fitting time."""
 BONE_MIN_KEY_SHARE = 0.7
 """Bones are tried only when the pieces change key at this share of their frames or more (soft
-motion). Without this rule the chicken at tol 0.1 was 4% smaller at twice the encode time (one
-window of 51 pieces, 50% keyed, went to 16 bones), and its last window (32 pieces, 81% keyed)
-tried 8 and 16 bones for nothing; the cow at 4% of its diagonal (90 pieces, 86% keyed) is half the
-size with 16 bones."""
+motion). Where most pieces hold their keys, bones cost twice the encode time for a few percent
+of size, or for nothing; where nearly every piece keys every frame, bones can make a window much
+smaller."""
 
 
 def bone_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, best: EncodedWindow, piece_key_count: int,
@@ -407,8 +405,8 @@ def bone_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSetting
 
     Tried in windows of :data:`BONE_MIN_FRAMES` or more whose pieces key at least
     :data:`BONE_MIN_KEY_SHARE` of their frames, with the counts of ``search`` (:class:`BoneSearch`)
-    whose keys (one per bone and frame) are no more than the pieces': the largest first (it won
-    wherever bones won on the chicken and the cow), then smaller ones while each beats the window
+    whose keys (one per bone and frame) are no more than the pieces': the largest first (where
+    bones beat the pieces, the largest count has), then smaller ones while each beats the window
     kept so far. Same chunks, same decoder: only the encoder chooses differently.
     ``budget``: the window's split of its tolerance; ``settings``: the stream's.
     ``piece_key_count``: the pieces' keys when held (``best`` may hold linear keys, fewer).
@@ -453,10 +451,9 @@ def rate_distortion(window: EncodedWindow) -> float:
     """``size * e2``: what the encoder minimises between windows that all keep tol (pieces or bones).
 
     Bytes alone would prefer bone windows a few percent smaller whose small vertices drift up to tol
-    before each correction (the chicken at tol 0.02: 3% smaller, KG error 0.79 -> 1.15). Rate
-    times distortion weighs both as the codecs' curves do near these points, where rate falls about
-    as fast as the error rises (log-log slope about -1: the cow's pieces from tol 0.0927 to 0.0463,
-    the chicken's from 0.05 to 0.02)."""
+    before each correction, at a much larger error. Rate times distortion weighs both as the
+    codecs' curves do near these points, where rate falls about as fast as the error rises
+    (log-log slope about -1)."""
     return window.size * max(window.e2, 1e-300)
 
 
@@ -466,8 +463,8 @@ def held_or_linear(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, s
     :data:`~rtcodec.rt.interpolate.LINEAR_FIT_SHARE` of ``budget``'s fit tolerance), each written
     and decoded (:func:`written_window`): ``(window, errors)`` of the one with the smaller
     :func:`rate_distortion` among those within tol (among both when neither is). Choosing by
-    bytes alone took the chicken at tol 0.2 to a point 10% larger than the pieces' curve at its KG
-    error (at tol 0.1: 5%), where size x e2 lies on it."""
+    bytes alone can take a window off the pieces' rate-distortion curve (larger at its error);
+    size x e2 keeps it on the curve."""
     held = written_window(basis, frames, budget, settings, first_frame)
     if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
         return held

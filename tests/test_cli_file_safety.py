@@ -226,6 +226,29 @@ def test_a_signal_during_the_commit_lets_the_command_complete(tmp_path, rtb_byte
     assert signal.getsignal(signal.SIGTERM) is handler_before  # the command's handler is gone again
 
 
+@pytest.mark.parametrize("output", ["o.npz", "frames/"])
+def test_a_signal_as_the_temporary_output_is_made_leaves_nothing(tmp_path, rtb_bytes, monkeypatch, output):
+    """A signal that lands while the temporary file or folder is being created acts once its name
+    is kept, so it is removed on the way out (the gap between creating and keeping it is held)."""
+    import tempfile
+
+    source = tmp_path / "in.rtb"
+    source.write_bytes(rtb_bytes)
+    real = {"mkstemp": tempfile.mkstemp, "mkdtemp": tempfile.mkdtemp}
+
+    def signalled(name):
+        def create(*args, **kwargs):
+            made = real[name](*args, **kwargs)
+            os.kill(os.getpid(), signal.SIGTERM)  # after the file exists, before its name is returned
+            return made
+        return create
+
+    monkeypatch.setattr(tempfile, "mkstemp", signalled("mkstemp"))
+    monkeypatch.setattr(tempfile, "mkdtemp", signalled("mkdtemp"))
+    assert rtdec.main([str(source), "-o", str(tmp_path / output), "-q"]) == 143
+    assert os.listdir(tmp_path) == ["in.rtb"]
+
+
 # --- any failure or signal, any output path ---------------------------------------------------------
 
 SCENARIOS = st.fixed_dictionaries({

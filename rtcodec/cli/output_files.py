@@ -31,7 +31,7 @@ from typing import BinaryIO
 from ..errors import OutputFileError, describe
 from ..io import give_default_mode
 from ..io.obj import FRAME_FILE_PATTERN
-from .signals import committing
+from .signals import committing, held
 
 __all__ = ["STDIO", "UsageError", "refuse_inputs", "refuse_stray_frames", "check_output_free", "is_folder_name", "staged_file",
            "staged_path", "staged_frames_folder"]
@@ -112,9 +112,10 @@ def staged_file(path: str) -> Iterator[BinaryIO]:
         return
     target = Path(path)
     parent = _parent(target)
-    with _output_errors(target):
-        handle, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+    temp_name = None
     try:
+        with held(), _output_errors(target):
+            handle, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
         with _output_errors(target):
             with os.fdopen(handle, "wb") as stream:
                 yield stream
@@ -124,27 +125,37 @@ def staged_file(path: str) -> Iterator[BinaryIO]:
         with committing(), _output_errors(target):
             os.replace(temp_name, target)
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temp_name)
+        if temp_name is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(temp_name)
         raise
+
+
+@contextlib.contextmanager
+def _temporary_folder(target: Path, prefix: str, inside: Path) -> Iterator[Path]:
+    """A new folder in ``inside``, removed with what it holds when the block ends (a signal cannot
+    fall between its creation and the removal becoming due)."""
+    temp_dir = None
+    try:
+        with held(), _output_errors(target):
+            temp_dir = Path(tempfile.mkdtemp(prefix=prefix, suffix=".tmp", dir=inside))
+        yield temp_dir
+    finally:
+        if temp_dir is not None:
+            shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 @contextlib.contextmanager
 def staged_path(path: str) -> Iterator[Path]:
     """A path to write one file at (``<temporary folder>/<name>``) that becomes ``path`` on success."""
     target = Path(path)
-    parent = _parent(target)
-    with _output_errors(target):
-        temp_dir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
-    try:
+    with _temporary_folder(target, f".{target.name}.", _parent(target)) as temp_dir:
         staged = temp_dir / target.name
         with _output_errors(target):
             yield staged
             give_default_mode(staged)
         with committing(), _output_errors(target):
             os.replace(staged, target)
-    finally:
-        shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 def _stray_frames(folder: Path, names: set[str]) -> list[str]:
@@ -174,9 +185,7 @@ def staged_frames_folder(path: str) -> Iterator[Path]:
             yield staged
         return
     # an existing folder: stage inside it (same file system), then move the frame files in
-    with _output_errors(target):
-        temp_dir = Path(tempfile.mkdtemp(prefix=".rtdec-", suffix=".tmp", dir=target))
-    try:
+    with _temporary_folder(target, ".rtdec-", target) as temp_dir:
         staged = temp_dir / "frames"
         with _output_errors(target):
             yield staged
@@ -189,5 +198,3 @@ def staged_frames_folder(path: str) -> Iterator[Path]:
         with committing(), _output_errors(target):
             for name in names:
                 os.replace(staged / name, target / name)
-    finally:
-        shutil.rmtree(temp_dir, ignore_errors=True)

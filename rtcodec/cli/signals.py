@@ -17,7 +17,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Terminated", "handled", "committing", "HANDLED_SIGNALS"]
+__all__ = ["Terminated", "handled", "held", "committing", "HANDLED_SIGNALS"]
 
 HANDLED_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -67,6 +67,24 @@ def handled() -> Iterator[None]:
         for signum, old in previous.items():
             signal.signal(signum, old)
         _state.deferring, _state.deferred, _state.raised = False, None, False
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """A short step that a signal must not cut in two (creating a temporary file and keeping its
+    name, so that it is removed on the way out): a signal that arrives in the block acts at its end."""
+    if _state.deferring:  # committing already: signals stay held
+        yield
+        return
+    _state.deferring = True
+    try:
+        yield
+    finally:
+        _state.deferring = False
+    signum, _state.deferred = _state.deferred, None
+    if signum is not None and not _state.raised:
+        _state.raised = True
+        raise KeyboardInterrupt if signum == signal.SIGINT else Terminated(signum)
 
 
 @contextlib.contextmanager

@@ -121,7 +121,12 @@ def _tiny_animated_glb() -> bytes:
             {"bufferView": 2, "componentType": 5126, "count": 2, "type": "SCALAR", "min": [0], "max": [1]},
             {"bufferView": 3, "componentType": 5126, "count": 2, "type": "VEC3"},
         ],
-        "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}], "samplers": [{"input": 2, "output": 3, "interpolation": "LINEAR"}]}],
+        "animations": [
+            {
+                "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+                "samplers": [{"input": 2, "output": 3, "interpolation": "LINEAR"}],
+            }
+        ],
     }
     text = json.dumps(document, separators=(",", ":")).encode()
     text += b" " * (-len(text) % 4)

@@ -132,7 +132,9 @@ def fuzz_one(data: bytes) -> None:
     plain = _decode(data, smooth=False)
     pushed = _push(data, smooth=False)
     if (plain is None) != (pushed is None):
-        raise FuzzFinding(f"decode() {'accepts' if plain is not None else 'rejects'} an input that the push decoder {'rejects' if plain is not None else 'accepts'}")
+        raise FuzzFinding(
+            f"decode() {'accepts' if plain is not None else 'rejects'} an input that the push decoder {'rejects' if plain is not None else 'accepts'}"
+        )
     if plain is not None and not np.array_equal(plain, pushed):
         raise FuzzFinding("push decoder frames differ from decode()")
     smoothed = _decode(data, smooth=True)
@@ -168,7 +170,11 @@ def fix_crcs(data: bytes) -> bytes:
         end = offset + header_size + payload_size
         if header_size < _CHUNK_HEADER_SIZE or end > len(out):
             break
-        crc = chunk_crc32(bytes(out[offset : offset + 24]), bytes(out[offset + _CHUNK_HEADER_SIZE : offset + header_size]), bytes(out[offset + header_size : end]))
+        crc = chunk_crc32(
+            bytes(out[offset : offset + 24]),
+            bytes(out[offset + _CHUNK_HEADER_SIZE : offset + header_size]),
+            bytes(out[offset + header_size : end]),
+        )
         out[offset + 24 : offset + 28] = crc.to_bytes(4, "little")
         offset = end
     return bytes(out)

@@ -50,14 +50,23 @@ def rebuild(data: bytes, *, zstd_level: int | None, keep_index: bool = True) -> 
         if chunk.tag in LABEL_TAGS:
             labels.append(len(out))
         out += build_chunk(chunk.tag, chunk.data(), critical=chunk.header.critical, zstd_level=zstd_level)
-    old_index = next((FrameIndex.from_payload(c.data(), EndRecord.from_payload(chunks[-1].data()).frame_count, None) for c in chunks if c.tag == TAG_FIDX), None)
+    old_index = next(
+        (
+            FrameIndex.from_payload(c.data(), EndRecord.from_payload(chunks[-1].data()).frame_count, None)
+            for c in chunks
+            if c.tag == TAG_FIDX
+        ),
+        None,
+    )
     end = EndRecord.from_payload(chunks[-1].data())
     index_offset = 0
     if keep_index and old_index is not None:
         index = FrameIndex.build(old_index.entries["first_frame"], old_index.entries["frame_count"], labels)
         index_offset = len(out)
         out += build_chunk(TAG_FIDX, index.to_payload(), critical=False, zstd_level=zstd_level)
-    out += build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, index_offset).to_payload(), critical=True, zstd_level=None)
+    out += build_chunk(
+        TAG_END, EndRecord(end.frame_count, end.window_count, index_offset).to_payload(), critical=True, zstd_level=None
+    )
     return bytes(out)
 
 
@@ -65,7 +74,11 @@ def mutants(name: str, raw: bytes) -> dict[str, bytes]:
     """A few deterministic edge-value mutants of a raw-coded stream, CRCs repaired."""
     out = {}
     # HEAD fields: vertex_count, frame_count, sigma/tau set to edge values (HEAD payload at byte 40: vertex_count +0, frame_count +8, tau +31)
-    for label, offset, value in (("head-vertices-max", 40, b"\xff\xff\x00\x00"), ("head-frames-unknown", 48, b"\xff\xff\xff\xff"), ("head-tau-255", 71, b"\xff")):
+    for label, offset, value in (
+        ("head-vertices-max", 40, b"\xff\xff\x00\x00"),
+        ("head-frames-unknown", 48, b"\xff\xff\xff\xff"),
+        ("head-tau-255", 71, b"\xff"),
+    ):
         damaged = bytearray(raw)
         damaged[offset : offset + len(value)] = value
         out[f"{name}-{label}"] = fix_crcs(bytes(damaged))

@@ -31,7 +31,9 @@ def parse_tolerance(text: str) -> tuple[float, bool]:
     try:
         value = float(number)
     except ValueError:
-        raise InvalidArgumentError(describe("tol must be a number or a percentage such as '0.5%'", found=repr(text))) from None
+        raise InvalidArgumentError(
+            describe("tol must be a number or a percentage such as '0.5%'", found=repr(text))
+        ) from None
     if not math.isfinite(value) or value < 0:
         raise InvalidArgumentError(describe("tol must be a finite number >= 0", found=repr(text)))
     return (value / 100.0 if relative else value), relative
@@ -66,12 +68,18 @@ def as_frame_source(source: object) -> Animation | FrameSource:
         vertices, faces = source
         return Animation(vertices, faces)
     hint = " (an array alone has no faces: pass (vertices, faces))" if isinstance(source, np.ndarray) else ""
-    raise InvalidArgumentError(describe(f"cannot encode this source{hint}",
-                                        expected="an Animation, a frame source (rtcodec.io.open_frames) or (vertices, faces)",
-                                        found=type(source).__name__))
+    raise InvalidArgumentError(
+        describe(
+            f"cannot encode this source{hint}",
+            expected="an Animation, a frame source (rtcodec.io.open_frames) or (vertices, faces)",
+            found=type(source).__name__,
+        )
+    )
 
 
-def _resolved_tolerance(source: Animation | FrameSource, tol: float | str, base_frame_index: int) -> tuple[Animation | FrameSource, float]:
+def _resolved_tolerance(
+    source: Animation | FrameSource, tol: float | str, base_frame_index: int
+) -> tuple[Animation | FrameSource, float]:
     """``tol`` in the animation's units; a percentage is measured on frame ``base_frame_index``."""
     if isinstance(tol, str):
         value, relative = parse_tolerance(tol)
@@ -81,12 +89,20 @@ def _resolved_tolerance(source: Animation | FrameSource, tol: float | str, base_
         return source, value
     if isinstance(source, Animation):
         if base_frame_index >= source.frame_count:
-            raise InvalidArgumentError(describe("base_frame_index is past the last frame", expected=f"< {source.frame_count}", found=base_frame_index))
+            raise InvalidArgumentError(
+                describe(
+                    "base_frame_index is past the last frame",
+                    expected=f"< {source.frame_count}",
+                    found=base_frame_index,
+                )
+            )
         return source, value * bbox_diagonal(source.vertices[base_frame_index])
     frames = iter(source)
     ahead = list(itertools.islice(frames, base_frame_index + 1))
     if len(ahead) <= base_frame_index:
-        raise InvalidArgumentError(describe("base_frame_index is past the last frame", expected=f"< {len(ahead)}", found=base_frame_index))
+        raise InvalidArgumentError(
+            describe("base_frame_index is past the last frame", expected=f"< {len(ahead)}", found=base_frame_index)
+        )
     return _PeekedSource(source, ahead, frames), value * bbox_diagonal(ahead[base_frame_index])
 
 
@@ -132,13 +148,33 @@ def encode_to(
     merged = dict(getattr(source, "metadata", {}) or {})
     merged.update(metadata or {})
     tuning = EncoderOptions(
-        base=base, base_frame_index=base_frame_index, segmenter=segmenter, skinning=skinning, fit_search=fit_search,
-        mesh_codec=mesh_codec, nearest_jumps=nearest_jumps, zstd_level=zstd_level,
-        memory_budget_size=memory_budget_size, smoothing=smoothing, jobs=jobs,
+        base=base,
+        base_frame_index=base_frame_index,
+        segmenter=segmenter,
+        skinning=skinning,
+        fit_search=fit_search,
+        mesh_codec=mesh_codec,
+        nearest_jumps=nearest_jumps,
+        zstd_level=zstd_level,
+        memory_budget_size=memory_budget_size,
+        smoothing=smoothing,
+        jobs=jobs,
     )
-    with Writer(sink, source.faces, vertex_count=source.vertex_count, tol=tolerance, metric=metric, order=order,
-                window=window, fps=source.fps if fps is None else fps, start_time=start_time_of(source),
-                frame_count=frame_count, metadata=merged, executor=executor, options=tuning) as writer:
+    with Writer(
+        sink,
+        source.faces,
+        vertex_count=source.vertex_count,
+        tol=tolerance,
+        metric=metric,
+        order=order,
+        window=window,
+        fps=source.fps if fps is None else fps,
+        start_time=start_time_of(source),
+        frame_count=frame_count,
+        metadata=merged,
+        executor=executor,
+        options=tuning,
+    ) as writer:
         for frame in source:
             writer.write(frame)
     return writer.encoder
@@ -173,14 +209,39 @@ def encode(
     every vertex of every decoded frame within it (unsmoothed), ``"l2"`` the paper's e2 per window.
     """
     sink = io.BytesIO()
-    encode_to(source, sink, tol=tol, metric=metric, order=order, window=window, fps=fps, metadata=metadata,
-              jobs=jobs, executor=executor, base=base, base_frame_index=base_frame_index, segmenter=segmenter,
-              skinning=skinning, fit_search=fit_search, mesh_codec=mesh_codec, nearest_jumps=nearest_jumps,
-              memory_budget_size=memory_budget_size, zstd_level=zstd_level, smoothing=smoothing)
+    encode_to(
+        source,
+        sink,
+        tol=tol,
+        metric=metric,
+        order=order,
+        window=window,
+        fps=fps,
+        metadata=metadata,
+        jobs=jobs,
+        executor=executor,
+        base=base,
+        base_frame_index=base_frame_index,
+        segmenter=segmenter,
+        skinning=skinning,
+        fit_search=fit_search,
+        mesh_codec=mesh_codec,
+        nearest_jumps=nearest_jumps,
+        memory_budget_size=memory_budget_size,
+        zstd_level=zstd_level,
+        smoothing=smoothing,
+    )
     return sink.getvalue()
 
 
-def decode(data: bytes, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS) -> Animation:
+def decode(
+    data: bytes,
+    *,
+    smooth: bool = True,
+    sigma: int | None = None,
+    tau: int | None = None,
+    limits: Limits = DEFAULT_LIMITS,
+) -> Animation:
     """Decode complete .rtb bytes to an :class:`Animation` (raises on any defect, truncation included)."""
     decoder = Decoder(smooth=smooth, sigma=sigma, tau=tau, limits=limits)
     decoder.feed(data)
@@ -214,16 +275,26 @@ def open(  # noqa: A001
     if mode in ("r", "rb"):
         if faces is not None or encoder_options:
             given = sorted(encoder_options) + (["faces"] if faces is not None else [])
-            raise InvalidArgumentError(describe("encoder options given to a reader", expected="mode='wb' to write", found=", ".join(given)))
+            raise InvalidArgumentError(
+                describe("encoder options given to a reader", expected="mode='wb' to write", found=", ".join(given))
+            )
         return Reader(file, smooth=smooth, sigma=sigma, tau=tau, limits=limits)
     if mode in ("w", "wb"):
         if faces is None:
             raise InvalidArgumentError(describe("a writer needs the faces", expected="faces=(f, 3) ints", found="none"))
         if sigma is not None or tau is not None or limits is not DEFAULT_LIMITS or smooth is not True:
-            raise InvalidArgumentError("smooth, sigma, tau and limits are a reader's: a writer takes the encoder's options")
+            raise InvalidArgumentError(
+                "smooth, sigma, tau and limits are a reader's: a writer takes the encoder's options"
+            )
         tol = encoder_options.get("tol")
         if isinstance(tol, str):
-            raise InvalidArgumentError(describe("a writer's tol is a length", expected="a number", found=repr(tol),
-                                                field="tol (a share such as '0.5%' needs the frames: use encode_to)"))
+            raise InvalidArgumentError(
+                describe(
+                    "a writer's tol is a length",
+                    expected="a number",
+                    found=repr(tol),
+                    field="tol (a share such as '0.5%' needs the frames: use encode_to)",
+                )
+            )
         return Writer(file, faces, **encoder_options)
     raise InvalidArgumentError(describe("unknown mode", expected="'rb' or 'wb'", found=repr(mode)))

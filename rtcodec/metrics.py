@@ -33,9 +33,7 @@ def _pair(original, approximation) -> tuple[np.ndarray, np.ndarray]:
         if b.ndim == 2:
             b = b[None]
     if a.shape != b.shape or a.ndim != 3 or a.shape[2] != 3:
-        raise InvalidArgumentError(
-            describe("animations to compare differ in shape", expected=a.shape, found=b.shape)
-        )
+        raise InvalidArgumentError(describe("animations to compare differ in shape", expected=a.shape, found=b.shape))
     return a, b
 
 

@@ -60,14 +60,10 @@ def validate_faces(faces: Any, vertex_count: int, *, where: str = "faces") -> np
     if array.size == 0:
         return np.zeros((0, 3), dtype=np.int32)
     if array.ndim != 2 or array.shape[1] != 3:
-        raise InvalidAnimationError(
-            describe(f"{where} has the wrong shape", expected="(f, 3)", found=array.shape)
-        )
+        raise InvalidAnimationError(describe(f"{where} has the wrong shape", expected="(f, 3)", found=array.shape))
     if not np.issubdtype(array.dtype, np.integer):
         if not np.issubdtype(array.dtype, np.floating) or not np.all(np.mod(array, 1) == 0):
-            raise InvalidAnimationError(
-                describe(f"{where} must hold integers", found=f"dtype {array.dtype}")
-            )
+            raise InvalidAnimationError(describe(f"{where} must hold integers", found=f"dtype {array.dtype}"))
     low, high = int(array.min()), int(array.max())
     if low < 0 or high >= vertex_count:
         bad = int(np.flatnonzero((array < 0) | (array >= vertex_count))[0])
@@ -137,13 +133,9 @@ class Animation:
             )
         frame_count, vertex_count, _ = vertices.shape
         if frame_count < 1:
-            raise InvalidAnimationError(
-                describe("animation has no frames", expected="at least 1 frame", found=0)
-            )
+            raise InvalidAnimationError(describe("animation has no frames", expected="at least 1 frame", found=0))
         if vertex_count < 1:
-            raise InvalidAnimationError(
-                describe("animation has no vertices", expected="at least 1 vertex", found=0)
-            )
+            raise InvalidAnimationError(describe("animation has no vertices", expected="at least 1 vertex", found=0))
         vertices = np.ascontiguousarray(vertices, dtype=np.float32)
         finite = np.isfinite(vertices)
         if not finite.all():
@@ -191,5 +183,4 @@ class Animation:
             raise InvalidAnimationError(
                 describe("frame source yielded no frames", expected="at least 1 frame", found=0)
             )
-        return cls(np.stack(frames), source.faces, fps=source.fps, metadata=metadata,
-                   start_time=start_time_of(source))
+        return cls(np.stack(frames), source.faces, fps=source.fps, metadata=metadata, start_time=start_time_of(source))

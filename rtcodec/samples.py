@@ -129,7 +129,11 @@ def sample_animation(frame_count: int = 120, *, ring_count: int = 96, side_count
         from .errors import InvalidArgumentError, describe
 
         raise InvalidArgumentError(
-            describe("sample size too small", expected="frame_count >= 1, ring_count >= 2, side_count >= 3", found=(frame_count, ring_count, side_count))
+            describe(
+                "sample size too small",
+                expected="frame_count >= 1, ring_count >= 2, side_count >= 3",
+                found=(frame_count, ring_count, side_count),
+            )
         )
     rest, faces = _tube(ring_count, side_count)
     z = rest[:, 2]
@@ -149,15 +153,25 @@ def sample_animation(frame_count: int = 120, *, ring_count: int = 96, side_count
     shoulder_translation = np.zeros((frame_count, 3))
     elbow_local = _rotation("x", elbow)
     forearm_rotation = shoulder_rotation @ elbow_local
-    forearm_translation = shoulder_translation + np.einsum("fij,j->fi", shoulder_rotation, elbow_pivot) - np.einsum("fij,j->fi", forearm_rotation, elbow_pivot)
+    forearm_translation = (
+        shoulder_translation
+        + np.einsum("fij,j->fi", shoulder_rotation, elbow_pivot)
+        - np.einsum("fij,j->fi", forearm_rotation, elbow_pivot)
+    )
     hand_rotation = forearm_rotation @ _rotation("x", wrist)
-    hand_translation = forearm_translation + np.einsum("fij,j->fi", forearm_rotation, wrist_pivot) - np.einsum("fij,j->fi", hand_rotation, wrist_pivot)
+    hand_translation = (
+        forearm_translation
+        + np.einsum("fij,j->fi", forearm_rotation, wrist_pivot)
+        - np.einsum("fij,j->fi", hand_rotation, wrist_pivot)
+    )
 
     # the soft twist: about the tube's own axis, growing smoothly from 0 to `twist` along the tip
     twist_amount = _smoothstep((z - _TWIST_START_Z) / (_LENGTH - _TWIST_START_Z))  # (n,)
     twist_angle = twist[:, None] * twist_amount[None, :]  # (F, n)
     c, s = np.cos(twist_angle), np.sin(twist_angle)
-    twisted = np.stack([c * rest[:, 0] - s * rest[:, 1], s * rest[:, 0] + c * rest[:, 1], np.broadcast_to(rest[:, 2], c.shape)], -1)  # (F, n, 3)
+    twisted = np.stack(
+        [c * rest[:, 0] - s * rest[:, 1], s * rest[:, 0] + c * rest[:, 1], np.broadcast_to(rest[:, 2], c.shape)], -1
+    )  # (F, n, 3)
 
     # the tremor: radial, per-vertex phase from the golden ratio (deterministic, not random)
     trembling = np.zeros(rest.shape[0], dtype=bool)
@@ -177,4 +191,6 @@ def sample_animation(frame_count: int = 120, *, ring_count: int = 96, side_count
     per_bone = np.einsum("fbij,nj->fbni", rotations[:, :2], rest) + translations[:, :2, None, :]
     hand_posed = np.einsum("fij,fnj->fni", rotations[:, 2], twisted) + translations[:, 2, None, :]
     vertices = np.einsum("fbni,nb->fni", per_bone, weights[:, :2]) + hand_posed * weights[:, 2, None]
-    return Animation(vertices.astype(np.float32), faces, fps=SAMPLE_FPS, metadata={"source": "rtcodec.samples.sample_animation"})
+    return Animation(
+        vertices.astype(np.float32), faces, fps=SAMPLE_FPS, metadata={"source": "rtcodec.samples.sample_animation"}
+    )

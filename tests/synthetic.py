@@ -18,7 +18,9 @@ def grid_mesh(rows: int, cols: int, origin=(0.0, 0.0, 0.0)) -> tuple[np.ndarray,
     return vertices, faces
 
 
-def rigid_bodies(body_count: int = 3, frame_count: int = 12, *, noise: float = 0.0, seed: int = 0, size: int = 4) -> Animation:
+def rigid_bodies(
+    body_count: int = 3, frame_count: int = 12, *, noise: float = 0.0, seed: int = 0, size: int = 4
+) -> Animation:
     """``body_count`` grids, each tumbling with its own smooth rigid motion."""
     rng = np.random.default_rng(seed)
     parts, faces, offset = [], [], 0

@@ -32,11 +32,27 @@ def _encode(tmp_path, source, *extra) -> tuple[int, Path]:
 
 
 ERRORS = [
-    ("nan", lambda t: _npz(t / "a.npz", _with(lambda f: f.__setitem__((2, 1, 0), np.nan)), [[0, 1, 2]]), r"frame 2 vertex 1 coordinate x is not finite"),
-    ("inf", lambda t: _npz(t / "a.npz", _with(lambda f: f.__setitem__((1, 0, 2), np.inf)), [[0, 1, 2]]), r"frame 1 vertex 0 coordinate z is not finite"),
-    ("face out of range", lambda t: _npz(t / "a.npz", FRAMES, [[0, 1, 3]]), r"face 0 corner 2 is out of range: expected an index in \[0, 3\), found 3"),
+    (
+        "nan",
+        lambda t: _npz(t / "a.npz", _with(lambda f: f.__setitem__((2, 1, 0), np.nan)), [[0, 1, 2]]),
+        r"frame 2 vertex 1 coordinate x is not finite",
+    ),
+    (
+        "inf",
+        lambda t: _npz(t / "a.npz", _with(lambda f: f.__setitem__((1, 0, 2), np.inf)), [[0, 1, 2]]),
+        r"frame 1 vertex 0 coordinate z is not finite",
+    ),
+    (
+        "face out of range",
+        lambda t: _npz(t / "a.npz", FRAMES, [[0, 1, 3]]),
+        r"face 0 corner 2 is out of range: expected an index in \[0, 3\), found 3",
+    ),
     ("zero frames", lambda t: _npz(t / "a.npz", np.zeros((0, 3, 3)), [[0, 1, 2]]), r"animation has no frames"),
-    ("coordinates near 1e30", lambda t: _npz(t / "a.npz", FRAMES + 1e30, [[0, 1, 2]]), r"tol is below float32 precision"),
+    (
+        "coordinates near 1e30",
+        lambda t: _npz(t / "a.npz", FRAMES + 1e30, [[0, 1, 2]]),
+        r"tol is below float32 precision",
+    ),
     ("missing file", lambda t: t / "nothing.npz", r"nothing\.npz"),
 ]
 
@@ -69,7 +85,9 @@ def test_obj_directory_with_a_missing_frame(tmp_path, capsys):
 
 
 def test_obj_frames_with_different_vertex_counts(tmp_path, capsys):
-    folder = _obj_dir(tmp_path / "seq", {"a1.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "a2.obj": "v 0 0 0\nv 1 0 0\nf 1 2 2\n"})
+    folder = _obj_dir(
+        tmp_path / "seq", {"a1.obj": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "a2.obj": "v 0 0 0\nv 1 0 0\nf 1 2 2\n"}
+    )
     code, _ = _encode(tmp_path, folder)
     err = capsys.readouterr().err
     assert code == 1 and "different vertex count" in err and "a2.obj" in err
@@ -93,7 +111,9 @@ def test_degenerate_and_duplicate_faces_round_trip(tmp_path):
     np.testing.assert_array_equal(rtcodec.decode(out.read_bytes()).faces, faces)
 
 
-@pytest.mark.parametrize("frames", [FRAMES[:1], np.zeros((4, 1, 3)) + np.arange(4)[:, None, None]], ids=["one frame", "one vertex"])
+@pytest.mark.parametrize(
+    "frames", [FRAMES[:1], np.zeros((4, 1, 3)) + np.arange(4)[:, None, None]], ids=["one frame", "one vertex"]
+)
 def test_tiny_animations_encode_within_tol(tmp_path, frames):
     faces = [[0, 1, 2]] if frames.shape[1] == 3 else np.zeros((0, 3))
     code, out = _encode(tmp_path, _npz(tmp_path / "a.npz", frames, faces))
@@ -111,12 +131,17 @@ def test_huge_coordinates_are_fine_lossless(tmp_path):
 
 @pytest.mark.parametrize("source", [Path("walk.rtb"), "walk.rtb", io.BytesIO(b"")], ids=["Path", "str", "file"])
 def test_decode_given_a_path_or_a_file_points_to_open(source):
-    with pytest.raises(rtcodec.InvalidArgumentError, match=r"use rtcodec\.open\(\).*found (PosixPath|WindowsPath|str|BytesIO)"):
+    with pytest.raises(
+        rtcodec.InvalidArgumentError, match=r"use rtcodec\.open\(\).*found (PosixPath|WindowsPath|str|BytesIO)"
+    ):
         rtcodec.decode(source)
 
 
 def test_decode_takes_any_bytes_like_stream():
-    data = rtcodec.encode(rtcodec.Animation(np.zeros((1, 3, 3), np.float32) + np.eye(3, dtype=np.float32), np.array([[0, 1, 2]])), tol=0.01)
+    data = rtcodec.encode(
+        rtcodec.Animation(np.zeros((1, 3, 3), np.float32) + np.eye(3, dtype=np.float32), np.array([[0, 1, 2]])),
+        tol=0.01,
+    )
     for stream in (data, bytearray(data), memoryview(data)):
         assert rtcodec.decode(stream).vertices.shape == (1, 3, 3)
     with pytest.raises(rtcodec.InvalidArgumentError, match="found list"):

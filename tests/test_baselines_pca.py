@@ -6,8 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
-
 from baselines import pca
+
 from rtcodec.errors import InvalidArgumentError, RtbFormatError
 from rtcodec.metrics import kg_error, max_error
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from baselines import dembones, draco, framewise, meshopt
+
 from rtcodec.errors import RtbFormatError
 from rtcodec.metrics import max_error
 
@@ -16,7 +16,9 @@ def tiny_animation(frame_count: int = 6) -> tuple[np.ndarray, np.ndarray]:
     u, v = np.meshgrid(np.linspace(0, 1, side), np.linspace(0, 1, side), indexing="ij")
     grid = np.stack([u.ravel(), v.ravel(), np.zeros(side * side)], axis=1)
     index = np.arange(side * side).reshape(side, side)
-    quads = np.stack([index[:-1, :-1].ravel(), index[1:, :-1].ravel(), index[1:, 1:].ravel(), index[:-1, 1:].ravel()], axis=1)
+    quads = np.stack(
+        [index[:-1, :-1].ravel(), index[1:, :-1].ravel(), index[1:, 1:].ravel(), index[:-1, 1:].ravel()], axis=1
+    )
     faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]).astype(np.int32)
     frames = []
     for t in np.linspace(0, 1, frame_count):
@@ -79,7 +81,9 @@ def test_dembones_round_trip_follows_its_solution():
     weights, transforms = dembones.solve(frames, faces, bones=2, iterations=5)
     rest = np.concatenate([frames[0], np.ones((len(frames[0]), 1))], axis=1).astype(np.float64)
     solution = np.einsum("bv,fbvr->fvr", weights, np.einsum("fbrc,vc->fbvr", transforms[:, :, :3, :], rest))
-    decoded = dembones.decode(dembones.encode_solution(frames, weights, transforms, step=1e-4, weight_bits=14, faces=faces), faces=faces)
+    decoded = dembones.decode(
+        dembones.encode_solution(frames, weights, transforms, step=1e-4, weight_bits=14, faces=faces), faces=faces
+    )
     assert decoded.shape == frames.shape
     # the codec adds only quantisation error to Dem Bones' own fit
     assert max_error(solution, decoded) < 2e-3

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import pytest
-
 from baselines.rd import pareto_front, rate_at, rate_ratios
 
 
@@ -35,4 +34,3 @@ def test_rate_ratios_pick_cheapest_peer_per_target():
     assert rows[10.0].best_peer == "a" and rows[10.0].ratio == pytest.approx(0.5)
     assert rows[1.0].best_peer == "b" and rows[1.0].ratio == pytest.approx(2.0 / 3.0)
     assert math.isnan(rows[0.1].ratio)
-

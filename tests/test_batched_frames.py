@@ -8,6 +8,7 @@ import io
 
 import numpy as np
 import pytest
+from synthetic import rigid_bodies
 
 import rtcodec
 from rtcodec.format import chunks
@@ -16,8 +17,6 @@ from rtcodec.format.constants import KEYS_HELD, KEYS_LINEAR, TAG_RTTB
 from rtcodec.format.framing import build_chunk, parse_chunk
 from rtcodec.stream import window as window_module
 from rtcodec.stream.window import WindowDecoder
-
-from synthetic import rigid_bodies
 
 BLOCK_SIZES = [1, 2, 3, 7, 16, 32]
 
@@ -71,8 +70,15 @@ def test_blocks_stream_as_random_access_does(monkeypatch, several_blocks):
 def test_block_bytes_bound_the_block(monkeypatch):
     base = np.zeros((1000, 3))
     label = LabelRecord(0, 4, np.zeros(1000, dtype=np.int32), 1)
-    table = TransformTable(1.0, np.array([1e-3]), np.zeros((1, 3), bool), np.zeros((1, 3), dtype=np.int64),
-                           np.zeros((1, 3), dtype=np.int64), 1, 16)
+    table = TransformTable(
+        1.0,
+        np.array([1e-3]),
+        np.zeros((1, 3), bool),
+        np.zeros((1, 3), dtype=np.int64),
+        np.zeros((1, 3), dtype=np.int64),
+        1,
+        16,
+    )
     window = WindowDecoder(label, parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True)), None, base)
     assert window._block_size() == min(window_module._BLOCK_FRAMES, window_module._BLOCK_BYTES // 24000)
     monkeypatch.setattr(window_module, "_BLOCK_BYTES", 1)
@@ -90,8 +96,16 @@ def test_window_blocks_with_held_and_linear_keys(monkeypatch, interpolation):
     mask[1, [2, 5, 7, 9]] = True
     rng = np.random.default_rng(3)
     keys = 2 + int(mask.sum())
-    table = TransformTable(1e-2, np.array([1e-3, 2e-3]), mask, rng.integers(-2000, 2000, size=(keys, 3)),
-                           rng.integers(-500, 500, size=(keys, 3)), 0, 3, key_interpolation=interpolation)
+    table = TransformTable(
+        1e-2,
+        np.array([1e-3, 2e-3]),
+        mask,
+        rng.integers(-2000, 2000, size=(keys, 3)),
+        rng.integers(-500, 500, size=(keys, 3)),
+        0,
+        3,
+        key_interpolation=interpolation,
+    )
     chunk = parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True))
 
     def frames(block_frames):

@@ -53,9 +53,18 @@ def _build(name: str, edit) -> bytes:
         if i == last_index:
             old = FrameIndex.from_payload(_payload(raw), end.frame_count, None)
             index = len(out)
-            raw = build_chunk(TAG_FIDX, FrameIndex.build(old.entries["first_frame"], old.entries["frame_count"], labels).to_payload(), critical=False)
+            raw = build_chunk(
+                TAG_FIDX,
+                FrameIndex.build(old.entries["first_frame"], old.entries["frame_count"], labels).to_payload(),
+                critical=False,
+            )
         elif tag == TAG_END:
-            raw = build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, index).to_payload(), critical=True, zstd_level=None)
+            raw = build_chunk(
+                TAG_END,
+                EndRecord(end.frame_count, end.window_count, index).to_payload(),
+                critical=True,
+                zstd_level=None,
+            )
         out += raw
     return bytes(out)
 
@@ -68,20 +77,24 @@ def _payload(raw: bytes) -> bytes:
 
 def _at(tag: bytes, nth: int = 0):
     """Index of the ``nth`` chunk tagged ``tag``."""
+
     def find(tags: list[bytes]) -> int:
         return [i for i, t in enumerate(tags) if t == tag][nth]
+
     return find
 
 
 def insert(chunk: tuple[bytes, bytes], before):
     def edit(tags, chunks):
         chunks.insert(before(tags), chunk)
+
     return edit
 
 
 def drop(at):
     def edit(tags, chunks):
         del chunks[at(tags)]
+
     return edit
 
 
@@ -89,6 +102,7 @@ def swap(a, b):
     def edit(tags, chunks):
         i, j = a(tags), b(tags)
         chunks[i], chunks[j] = chunks[j], chunks[i]
+
     return edit
 
 
@@ -119,25 +133,115 @@ META = _chunk("two-windows.rtb", b"META")
 # (vector, edit, error class, words of the message): every consumer raises that, word for word alike
 OUT_OF_ORDER = {
     "no HEAD first": ("two-windows.rtb", drop(_at(b"HEAD")), CorruptDataError, "expected 'HEAD' first, found MESH"),
-    "second HEAD": ("two-windows.rtb", insert(_chunk("two-windows.rtb", b"HEAD"), _at(b"LABM")), CorruptDataError, "expected one 'HEAD', first, found HEAD"),
-    "labels before MESH": ("two-windows.rtb", swap(_at(b"MESH"), _at(b"LABM")), CorruptDataError, "expected 'MESH' after 'HEAD', found LABM"),
-    "FIDX before MESH": ("two-windows.rtb", insert((TAG_FIDX, _chunk("two-windows.rtb", TAG_FIDX)[1]), _at(b"MESH")), CorruptDataError, "expected 'MESH' after 'HEAD', found FIDX"),
-    "second MESH": ("two-windows.rtb", insert(_chunk("two-windows.rtb", b"MESH"), _at(b"META")), CorruptDataError, "expected one 'MESH' before the first window, found MESH"),
-    "TIME after MESH": ("two-windows.rtb", insert(TIME, _at(b"META")), CorruptDataError, "expected one 'TIME' between 'HEAD' and 'MESH', found TIME"),
-    "second TIME": ("start-time.rtb", insert(TIME, _at(b"MESH")), CorruptDataError, "expected one 'TIME' between 'HEAD' and 'MESH', found TIME"),
-    "table before labels": ("small-vertices.rtb", swap(_at(b"LABM"), _at(b"RTTC")), CorruptDataError, "expected a window's 'LABL' or 'LABM', 'FIDX' or 'END ', found RTTC"),
-    "second table": ("two-windows.rtb", insert(_chunk("two-windows.rtb", b"RTTC"), _at(b"LABM", 1)), CorruptDataError, "expected a window's 'LABL' or 'LABM', 'FIDX' or 'END ', found RTTC"),
-    "SMAL before the table": ("small-vertices.rtb", swap(_at(b"RTTC"), _at(b"SMAL")), CorruptDataError, "expected 'RTTB' or 'RTTC' after the window's labels, found SMAL"),
-    "labels twice": ("small-vertices.rtb", insert(_chunk("small-vertices.rtb", b"LABM"), _at(b"RTTC")), CorruptDataError, "expected 'RTTB' or 'RTTC' after the window's labels, found LABM"),
-    "SMAL without small vertices": ("two-windows.rtb", insert(_chunk("small-vertices.rtb", b"SMAL"), _at(b"LABM", 1)), CorruptDataError, "expected a window's 'LABL' or 'LABM', 'FIDX' or 'END ', found SMAL"),
-    "ancillary chunk after the labels": ("small-vertices.rtb", insert(UNKNOWN_ANCILLARY, _at(b"RTTC")), CorruptDataError, "expected 'RTTB' or 'RTTC' after the window's labels, found zzZZ"),
-    "ancillary chunk before SMAL": ("small-vertices.rtb", insert(UNKNOWN_ANCILLARY, _at(b"SMAL")), CorruptDataError, "expected 'SMAL' right after 'RTTB' or 'RTTC', found zzZZ"),
-    "FIDX inside a window group": ("two-windows.rtb", swap(_at(TAG_FIDX), _at(b"RTTC", 1)), CorruptDataError, "expected 'RTTB' or 'RTTC' after the window's labels, found FIDX"),
-    "windows swapped": ("two-windows.rtb", lambda tags, chunks: chunks[:3] + chunks[5:7] + chunks[3:5] + chunks[7:], CorruptDataError, "window does not follow the previous one"),
-    "critical chunk inside a window group": ("small-vertices.rtb", insert(UNKNOWN_CRITICAL, _at(b"SMAL")), UnsupportedVersionError, "unknown critical chunk"),
-    "critical chunk before MESH": ("two-windows.rtb", insert(UNKNOWN_CRITICAL, _at(b"MESH")), UnsupportedVersionError, "unknown critical chunk"),
+    "second HEAD": (
+        "two-windows.rtb",
+        insert(_chunk("two-windows.rtb", b"HEAD"), _at(b"LABM")),
+        CorruptDataError,
+        "expected one 'HEAD', first, found HEAD",
+    ),
+    "labels before MESH": (
+        "two-windows.rtb",
+        swap(_at(b"MESH"), _at(b"LABM")),
+        CorruptDataError,
+        "expected 'MESH' after 'HEAD', found LABM",
+    ),
+    "FIDX before MESH": (
+        "two-windows.rtb",
+        insert((TAG_FIDX, _chunk("two-windows.rtb", TAG_FIDX)[1]), _at(b"MESH")),
+        CorruptDataError,
+        "expected 'MESH' after 'HEAD', found FIDX",
+    ),
+    "second MESH": (
+        "two-windows.rtb",
+        insert(_chunk("two-windows.rtb", b"MESH"), _at(b"META")),
+        CorruptDataError,
+        "expected one 'MESH' before the first window, found MESH",
+    ),
+    "TIME after MESH": (
+        "two-windows.rtb",
+        insert(TIME, _at(b"META")),
+        CorruptDataError,
+        "expected one 'TIME' between 'HEAD' and 'MESH', found TIME",
+    ),
+    "second TIME": (
+        "start-time.rtb",
+        insert(TIME, _at(b"MESH")),
+        CorruptDataError,
+        "expected one 'TIME' between 'HEAD' and 'MESH', found TIME",
+    ),
+    "table before labels": (
+        "small-vertices.rtb",
+        swap(_at(b"LABM"), _at(b"RTTC")),
+        CorruptDataError,
+        "expected a window's 'LABL' or 'LABM', 'FIDX' or 'END ', found RTTC",
+    ),
+    "second table": (
+        "two-windows.rtb",
+        insert(_chunk("two-windows.rtb", b"RTTC"), _at(b"LABM", 1)),
+        CorruptDataError,
+        "expected a window's 'LABL' or 'LABM', 'FIDX' or 'END ', found RTTC",
+    ),
+    "SMAL before the table": (
+        "small-vertices.rtb",
+        swap(_at(b"RTTC"), _at(b"SMAL")),
+        CorruptDataError,
+        "expected 'RTTB' or 'RTTC' after the window's labels, found SMAL",
+    ),
+    "labels twice": (
+        "small-vertices.rtb",
+        insert(_chunk("small-vertices.rtb", b"LABM"), _at(b"RTTC")),
+        CorruptDataError,
+        "expected 'RTTB' or 'RTTC' after the window's labels, found LABM",
+    ),
+    "SMAL without small vertices": (
+        "two-windows.rtb",
+        insert(_chunk("small-vertices.rtb", b"SMAL"), _at(b"LABM", 1)),
+        CorruptDataError,
+        "expected a window's 'LABL' or 'LABM', 'FIDX' or 'END ', found SMAL",
+    ),
+    "ancillary chunk after the labels": (
+        "small-vertices.rtb",
+        insert(UNKNOWN_ANCILLARY, _at(b"RTTC")),
+        CorruptDataError,
+        "expected 'RTTB' or 'RTTC' after the window's labels, found zzZZ",
+    ),
+    "ancillary chunk before SMAL": (
+        "small-vertices.rtb",
+        insert(UNKNOWN_ANCILLARY, _at(b"SMAL")),
+        CorruptDataError,
+        "expected 'SMAL' right after 'RTTB' or 'RTTC', found zzZZ",
+    ),
+    "FIDX inside a window group": (
+        "two-windows.rtb",
+        swap(_at(TAG_FIDX), _at(b"RTTC", 1)),
+        CorruptDataError,
+        "expected 'RTTB' or 'RTTC' after the window's labels, found FIDX",
+    ),
+    "windows swapped": (
+        "two-windows.rtb",
+        lambda tags, chunks: chunks[:3] + chunks[5:7] + chunks[3:5] + chunks[7:],
+        CorruptDataError,
+        "window does not follow the previous one",
+    ),
+    "critical chunk inside a window group": (
+        "small-vertices.rtb",
+        insert(UNKNOWN_CRITICAL, _at(b"SMAL")),
+        UnsupportedVersionError,
+        "unknown critical chunk",
+    ),
+    "critical chunk before MESH": (
+        "two-windows.rtb",
+        insert(UNKNOWN_CRITICAL, _at(b"MESH")),
+        UnsupportedVersionError,
+        "unknown critical chunk",
+    ),
     "END before SMAL": ("small-vertices.rtb", drop(_at(b"SMAL")), TruncatedError, "stream ended inside a window"),
-    "END before the table": ("small-vertices.rtb", lambda tags, chunks: chunks[:3] + chunks[-1:], TruncatedError, "stream ended inside a window"),
+    "END before the table": (
+        "small-vertices.rtb",
+        lambda tags, chunks: chunks[:3] + chunks[-1:],
+        TruncatedError,
+        "stream ended inside a window",
+    ),
 }
 
 
@@ -154,9 +258,24 @@ def test_out_of_order_chunk_is_the_same_error_for_decoder_and_inspect(case):
 
 # the cases whose defect lies inside a window group that the reader's random access reads (its
 # opening reads up to the first window's labels; its index stays valid)
-INSIDE_A_WINDOW = ["SMAL before the table", "ancillary chunk after the labels", "ancillary chunk before SMAL", "critical chunk inside a window group", "END before SMAL", "FIDX inside a window group"]
+INSIDE_A_WINDOW = [
+    "SMAL before the table",
+    "ancillary chunk after the labels",
+    "ancillary chunk before SMAL",
+    "critical chunk inside a window group",
+    "END before SMAL",
+    "FIDX inside a window group",
+]
 # and those before the first window, which opening the reader reads
-BEFORE_THE_WINDOWS = ["no HEAD first", "labels before MESH", "FIDX before MESH", "second MESH", "TIME after MESH", "second TIME", "critical chunk before MESH"]
+BEFORE_THE_WINDOWS = [
+    "no HEAD first",
+    "labels before MESH",
+    "FIDX before MESH",
+    "second MESH",
+    "TIME after MESH",
+    "second TIME",
+    "critical chunk before MESH",
+]
 
 
 @pytest.mark.parametrize("case", INSIDE_A_WINDOW + BEFORE_THE_WINDOWS)
@@ -195,7 +314,17 @@ class _Recorder(ChunkGrammar):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.calls = []
-        for name in ("chunk_HEAD", "chunk_META", "chunk_TIME", "chunk_MESH", "chunk_table", "chunk_SMAL", "chunk_FIDX", "chunk_END", "chunk_unknown"):
+        for name in (
+            "chunk_HEAD",
+            "chunk_META",
+            "chunk_TIME",
+            "chunk_MESH",
+            "chunk_table",
+            "chunk_SMAL",
+            "chunk_FIDX",
+            "chunk_END",
+            "chunk_unknown",
+        ):
             setattr(self, name, lambda chunk, name=name: self.calls.append((name, chunk.tag)))
 
     def chunk_labels(self, chunk):
@@ -217,14 +346,36 @@ def _stub_chunk(tag: bytes, payload: bytes = b"", critical: bool = True) -> Chun
 
 def test_grammar_hands_each_chunk_to_its_handler_and_counts_windows():
     grammar = _Recorder()
-    for chunk in [_stub_chunk(b"HEAD"), _stub_chunk(b"TIME", critical=False), _stub_chunk(b"MESH"), _stub_chunk(b"xtra", critical=False), _stub_chunk(b"LABM"), _stub_chunk(b"META", critical=False), _stub_chunk(b"RTTC"),
-                  _stub_chunk(b"LABL", b"small"), _stub_chunk(b"RTTB"), _stub_chunk(b"SMAL"), _stub_chunk(b"FIDX", critical=False), _stub_chunk(b"END ")]:
+    for chunk in [
+        _stub_chunk(b"HEAD"),
+        _stub_chunk(b"TIME", critical=False),
+        _stub_chunk(b"MESH"),
+        _stub_chunk(b"xtra", critical=False),
+        _stub_chunk(b"LABM"),
+        _stub_chunk(b"META", critical=False),
+        _stub_chunk(b"RTTC"),
+        _stub_chunk(b"LABL", b"small"),
+        _stub_chunk(b"RTTB"),
+        _stub_chunk(b"SMAL"),
+        _stub_chunk(b"FIDX", critical=False),
+        _stub_chunk(b"END "),
+    ]:
         grammar.accept(chunk)
     assert grammar.calls == [
-        ("chunk_HEAD", b"HEAD"), ("chunk_TIME", b"TIME"), ("chunk_MESH", b"MESH"), ("chunk_unknown", b"xtra"),
-        ("chunk_labels", b"LABM"), ("chunk_META", b"META"), ("chunk_table", b"RTTC"), ("window_complete", 0, 0, None),
-        ("chunk_labels", b"LABL"), ("chunk_table", b"RTTB"), ("chunk_SMAL", b"SMAL"), ("window_complete", 1, 1, b"SMAL"),
-        ("chunk_FIDX", b"FIDX"), ("chunk_END", b"END "),
+        ("chunk_HEAD", b"HEAD"),
+        ("chunk_TIME", b"TIME"),
+        ("chunk_MESH", b"MESH"),
+        ("chunk_unknown", b"xtra"),
+        ("chunk_labels", b"LABM"),
+        ("chunk_META", b"META"),
+        ("chunk_table", b"RTTC"),
+        ("window_complete", 0, 0, None),
+        ("chunk_labels", b"LABL"),
+        ("chunk_table", b"RTTB"),
+        ("chunk_SMAL", b"SMAL"),
+        ("window_complete", 1, 1, b"SMAL"),
+        ("chunk_FIDX", b"FIDX"),
+        ("chunk_END", b"END "),
     ]
     assert (grammar.frames_read, grammar.windows_read, grammar.position) == (2, 2, Position.ENDED)
     for tag, critical in ((b"META", False), (b"zzZZ", False), (b"ZZZZ", True)):

@@ -68,7 +68,10 @@ def test_progress_line_content():
 
 def test_progress_off_when_not_a_terminal_or_quiet():
     clock = Clock()
-    for bar in (ProgressBar(5, label="x", stream=io.StringIO(), clock=clock), ProgressBar(5, label="x", stream=Terminal(), enabled=False, clock=clock)):
+    for bar in (
+        ProgressBar(5, label="x", stream=io.StringIO(), clock=clock),
+        ProgressBar(5, label="x", stream=Terminal(), enabled=False, clock=clock),
+    ):
         for _ in range(5):
             clock.now += 1.0
             bar.update()
@@ -208,7 +211,11 @@ def _parser():
     ("error", "status", "message"),
     [
         (CorruptDataError("bad\nbytes (chunk 'RTTB')"), EXIT_DATA, "tool: error: bad bytes (chunk 'RTTB')"),
-        (FileNotFoundError(2, "No such file or directory", "a.npz"), EXIT_DATA, "tool: error: No such file or directory (a.npz)"),
+        (
+            FileNotFoundError(2, "No such file or directory", "a.npz"),
+            EXIT_DATA,
+            "tool: error: No such file or directory (a.npz)",
+        ),
         (UsageError("nonsense"), EXIT_USAGE, "tool: error: nonsense"),
         (KeyboardInterrupt(), EXIT_INTERRUPTED, "tool: interrupted"),
         (Terminated(15), 143, "tool: terminated by SIGTERM"),

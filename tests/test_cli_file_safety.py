@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import rtcodec
-from rtcodec.cli import rtdec, rtenc, rtinfo, rtdemo
+from rtcodec.cli import rtdec, rtdemo, rtenc, rtinfo
 from rtcodec.cli.signals import Terminated
 from rtcodec.format.constants import VERSION_MAJOR, VERSION_MINOR
 from rtcodec.io import read_animation, write_animation
@@ -162,8 +162,10 @@ def test_rtenc_signal_leaves_no_temporary_file(tmp_path, signum):
     output = tmp_path / "long.rtb"
     output.write_bytes(b"old output")
     before = snapshot(tmp_path)
-    process = subprocess.Popen([sys.executable, "-m", "rtcodec.cli.rtenc", str(source), "-o", str(output), "--tol", "0.1%", "--force", "-q"],
-                               stderr=subprocess.PIPE)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rtcodec.cli.rtenc", str(source), "-o", str(output), "--tol", "0.1%", "--force", "-q"],
+        stderr=subprocess.PIPE,
+    )
     try:
         _wait_for(lambda: _temporary_entries(tmp_path) or process.poll() is not None)
         process.send_signal(signum)
@@ -191,7 +193,10 @@ def test_rtdec_sigterm_while_writing_obj_frames_leaves_nothing(tmp_path):
     shot.mkdir()
     (shot / "notes.txt").write_text("mine")
     before = snapshot(tmp_path)
-    process = subprocess.Popen([sys.executable, "-m", "rtcodec.cli.rtdec", str(source), "-o", str(shot), "--force", "-q"], stderr=subprocess.PIPE)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rtcodec.cli.rtdec", str(source), "-o", str(shot), "--force", "-q"],
+        stderr=subprocess.PIPE,
+    )
     try:
         # the staging folder inside shot/ appears, then frames go into it: signal after the first
         _wait_for(lambda: _staged_frame_written(shot) or process.poll() is not None)
@@ -241,6 +246,7 @@ def test_a_signal_as_the_temporary_output_is_made_leaves_nothing(tmp_path, rtb_b
             made = real[name](*args, **kwargs)
             os.kill(os.getpid(), signal.SIGTERM)  # after the file exists, before its name is returned
             return made
+
         return create
 
     monkeypatch.setattr(tempfile, "mkstemp", signalled("mkstemp"))
@@ -251,13 +257,15 @@ def test_a_signal_as_the_temporary_output_is_made_leaves_nothing(tmp_path, rtb_b
 
 # --- any failure or signal, any output path ---------------------------------------------------------
 
-SCENARIOS = st.fixed_dictionaries({
-    "tool": st.sampled_from(["rtenc", "rtdec"]),
-    "kind": st.sampled_from(["file", "folder"]),
-    "existing": st.sampled_from(["none", "file", "empty folder", "folder with files", "input", "link to input"]),
-    "force": st.booleans(),
-    "failure": st.sampled_from(["none", "error", "terminated", "interrupted"]),
-})
+SCENARIOS = st.fixed_dictionaries(
+    {
+        "tool": st.sampled_from(["rtenc", "rtdec"]),
+        "kind": st.sampled_from(["file", "folder"]),
+        "existing": st.sampled_from(["none", "file", "empty folder", "folder with files", "input", "link to input"]),
+        "force": st.booleans(),
+        "failure": st.sampled_from(["none", "error", "terminated", "interrupted"]),
+    }
+)
 
 
 def _run_scenario(root: Path, scenario: dict, animation, rtb_bytes, monkeypatch) -> tuple[int, dict, dict, Path]:
@@ -283,29 +291,43 @@ def _run_scenario(root: Path, scenario: dict, animation, rtb_bytes, monkeypatch)
         output.symlink_to(source)
     before = snapshot(root)
     failure = scenario["failure"]
-    raised = {"error": rtcodec.CorruptDataError("injected"), "terminated": Terminated(signal.SIGTERM), "interrupted": KeyboardInterrupt()}.get(failure)
+    raised = {
+        "error": rtcodec.CorruptDataError("injected"),
+        "terminated": Terminated(signal.SIGTERM),
+        "interrupted": KeyboardInterrupt(),
+    }.get(failure)
     with monkeypatch.context() as patch:
         if raised is not None:
+
             def fail(*args, **kwargs):
                 raise raised
+
             target = rtcodec.Encoder if tool == "rtenc" else rtcodec.Reader
             patch.setattr(target, "finish" if tool == "rtenc" else "__iter__", fail)
-        argv = [str(source), "-o", str(output), "-q"] + (["--tol", "1%"] if tool == "rtenc" else []) + (["--force"] if scenario["force"] else [])
+        argv = (
+            [str(source), "-o", str(output), "-q"]
+            + (["--tol", "1%"] if tool == "rtenc" else [])
+            + (["--force"] if scenario["force"] else [])
+        )
         status = (rtenc if tool == "rtenc" else rtdec).main(argv)
     return status, before, snapshot(root), output
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(scenario=SCENARIOS)
-def test_after_any_outcome_the_folder_holds_what_it_held_or_that_plus_the_output(tmp_path_factory, animation, rtb_bytes, monkeypatch, scenario):
+def test_after_any_outcome_the_folder_holds_what_it_held_or_that_plus_the_output(
+    tmp_path_factory, animation, rtb_bytes, monkeypatch, scenario
+):
     root = tmp_path_factory.mktemp("scenario")
     status, before, after, output = _run_scenario(root, scenario, animation, rtb_bytes, monkeypatch)
     expected_status = {"none": 0, "error": 1, "terminated": 143, "interrupted": 130}[scenario["failure"]]
     existing, tool, kind = scenario["existing"], scenario["tool"], scenario["kind"]
-    refused = (existing in ("input", "link to input")
-               or (not scenario["force"] and existing in ("file", "folder with files"))
-               or (tool == "rtenc" and "folder" in existing)  # rtenc writes one file
-               or (tool == "rtdec" and kind == "folder" and existing == "file"))  # frames need a folder
+    refused = (
+        existing in ("input", "link to input")
+        or (not scenario["force"] and existing in ("file", "folder with files"))
+        or (tool == "rtenc" and "folder" in existing)  # rtenc writes one file
+        or (tool == "rtdec" and kind == "folder" and existing == "file")
+    )  # frames need a folder
     if refused:
         assert status == 2
     else:
@@ -405,8 +427,12 @@ def test_rtenc_prints_reader_notes_as_warnings(tmp_path, capsys):
 
 def test_standard_input_names_the_format_it_found(tmp_path):
     glb = b"glTF" + struct.pack("<II", 2, 20) + bytes(8)
-    result = subprocess.run([sys.executable, "-m", "rtcodec.cli.rtenc", "-", "-o", str(tmp_path / "o.rtb"), "--tol", "1"],
-                            input=glb, capture_output=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "rtcodec.cli.rtenc", "-", "-o", str(tmp_path / "o.rtb"), "--tol", "1"],
+        input=glb,
+        capture_output=True,
+        timeout=120,
+    )
     assert result.returncode == 1
     err = result.stderr.decode()
     assert "standard input takes .npz only" in err and "binary glTF" in err and "pickle" not in err
@@ -447,7 +473,12 @@ def test_pc2_start_frame_and_rate_survive_the_round_trip(tmp_path, animation):
     cache.write_bytes(header + frames.astype("<f4").tobytes())
     base = tmp_path / "base"
     write_animation(base, rtcodec.Animation(frames[:1], animation.faces))
-    assert rtenc.main([str(cache), "--mesh", str(next(base.iterdir())), "-o", str(tmp_path / "s.rtb"), "--tol", "1%", "-q"]) == 0
+    assert (
+        rtenc.main(
+            [str(cache), "--mesh", str(next(base.iterdir())), "-o", str(tmp_path / "s.rtb"), "--tol", "1%", "-q"]
+        )
+        == 0
+    )
     assert rtcodec.open(tmp_path / "s.rtb").info.start_time == pytest.approx(101 / 30)
     assert rtdec.main([str(tmp_path / "s.rtb"), "-o", str(tmp_path / "back.pc2"), "-q"]) == 0
     assert _pc2_header(tmp_path / "back.pc2") == (101.0, 1.0, 9)
@@ -463,7 +494,7 @@ def test_mdd_and_npz_times_survive_the_round_trip(tmp_path, animation):
     part = read_animation(tmp_path / "out.npz")
     assert part.start_time == pytest.approx(2.5 + 4 / 24) and part.fps == pytest.approx(12.0)
     assert rtdec.main([str(tmp_path / "s.rtb"), "-o", str(tmp_path / "out.mdd"), "-q"]) == 0
-    times = np.frombuffer((tmp_path / "out.mdd").read_bytes()[8:8 + 4 * 9], dtype=">f4")
+    times = np.frombuffer((tmp_path / "out.mdd").read_bytes()[8 : 8 + 4 * 9], dtype=">f4")
     assert np.allclose(times, 2.5 + np.arange(9) / 24)
     assert read_animation(tmp_path / "out.mdd", mesh=animation.faces).start_time == pytest.approx(2.5)
 
@@ -501,7 +532,7 @@ def test_encoder_reports_the_stages_of_a_window(animation):
     assert any("segmenting pieces" in text for text in log.stages)
     assert log.finished_frames == [4, 8, 9]
     assert any(text.endswith(f"/{animation.vertex_count} vertices in pieces") for text in log.details)
-    for text, share in zip(log.details, log.shares):
+    for text, share in zip(log.details, log.shares, strict=False):
         if text.endswith("vertices in pieces"):  # the share is the count the text gives
             placed, total = map(int, text.split()[0].split("/"))
             assert share == placed / total and 0 < share <= 1

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import rtcodec
-from rtcodec.metrics import max_error
 from rtcodec.cli import rtdec
 from rtcodec.cli.rtdec import parse_frame_range
 from rtcodec.io import read_animation
+from rtcodec.metrics import max_error
 from rtcodec.samples import sample_animation
 from rtcodec.stream.inspect import inspect
 
@@ -66,7 +66,9 @@ def _with_recommendation(data: bytes, sigma: int, tau: int) -> bytes:
 
     size = 28 + 36
     header = StreamHeader.from_payload(parse_chunk(data[12 : 12 + size]).data(), rtcodec.Limits())
-    head = build_chunk(TAG_HEAD, dataclasses.replace(header, sigma=sigma, tau=tau).to_payload(), critical=True, zstd_level=None)
+    head = build_chunk(
+        TAG_HEAD, dataclasses.replace(header, sigma=sigma, tau=tau).to_payload(), critical=True, zstd_level=None
+    )
     return data[:12] + head + data[12 + size :]
 
 
@@ -247,7 +249,13 @@ def test_help_has_examples(capsys):
 
 
 def test_entry_point_stdin_to_stdout(rtb_bytes, animation):
-    result = subprocess.run([sys.executable, "-m", "rtcodec.cli.rtdec", "-", "-o", "-", "--no-smooth"], input=rtb_bytes, capture_output=True, check=False, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "rtcodec.cli.rtdec", "-", "-o", "-", "--no-smooth"],
+        input=rtb_bytes,
+        capture_output=True,
+        check=False,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     with np.load(io.BytesIO(result.stdout)) as archive:
         vertices = archive["vertices"]
@@ -258,6 +266,12 @@ def test_entry_point_stdin_to_stdout(rtb_bytes, animation):
 def test_entry_point_exit_status_for_bad_data(tmp_path):
     path = tmp_path / "x.rtb"
     path.write_bytes(b"\x89RTB\r\n\x1a\n\x01\x00\x00\x00")
-    result = subprocess.run([sys.executable, "-m", "rtcodec.cli.rtdec", str(path), "-o", str(tmp_path / "o.npz")], capture_output=True, text=True, check=False, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "rtcodec.cli.rtdec", str(path), "-o", str(tmp_path / "o.npz")],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
     assert result.returncode == 1
     assert result.stderr.startswith("rtdec: error: ") and "Traceback" not in result.stderr

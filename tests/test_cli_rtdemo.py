@@ -66,7 +66,13 @@ def test_usage_errors():
 
 
 def test_entry_point():
-    result = subprocess.run([sys.executable, "-m", "rtcodec.cli.rtdemo", "--frames", "8", "--metric", "l2"], capture_output=True, text=True, check=False, timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-m", "rtcodec.cli.rtdemo", "--frames", "8", "--metric", "l2"],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     assert "within tol" in result.stdout and "L2 (e2) error, unsmoothed" in result.stdout
     assert "L2 (e2) error, default decode" in result.stdout and "max error" not in result.stdout

@@ -13,9 +13,9 @@ import pytest
 from conftest import shared_path
 
 import rtcodec
-from rtcodec.metrics import max_error
 from rtcodec.cli import rtenc
 from rtcodec.io import read_animation, write_animation
+from rtcodec.metrics import max_error
 from rtcodec.model import Animation
 from rtcodec.samples import sample_animation
 from rtcodec.stream.encoder import Encoder, EncoderOptions
@@ -81,7 +81,22 @@ def test_relative_tolerance_uses_the_base_frame_diagonal(npz_path, tmp_path, ani
 
 def test_options_reach_the_encoder(npz_path, tmp_path):
     out = tmp_path / "o.rtb"
-    argv = [str(npz_path), "-o", str(out), "--tol", str(TOL), "--metric", "l2", "--window", "3", "--segmenter", "paper", "--order", "canonical", "-q"]
+    argv = [
+        str(npz_path),
+        "-o",
+        str(out),
+        "--tol",
+        str(TOL),
+        "--metric",
+        "l2",
+        "--window",
+        "3",
+        "--segmenter",
+        "paper",
+        "--order",
+        "canonical",
+        "-q",
+    ]
     assert rtenc.main(argv) == 0
     info = inspect(out)
     assert info["metric"] == "l2"
@@ -109,7 +124,13 @@ def test_no_skinning_reaches_the_encoder(tmp_path):
         out = tmp_path / f"{skinning}.rtb"
         assert rtenc.main([str(source), "-o", str(out), "--tol", repr(tol), "-q", "--no-fit-search", *flag]) == 0
         pieces[skinning] = inspect(out)["big_pieces"]
-        direct = Encoder(faces, frames.shape[1], tol=tol, frame_count=len(frames), options=EncoderOptions(skinning=skinning, fit_search=False))
+        direct = Encoder(
+            faces,
+            frames.shape[1],
+            tol=tol,
+            frame_count=len(frames),
+            options=EncoderOptions(skinning=skinning, fit_search=False),
+        )
         for frame in frames.astype(np.float32):
             direct.push(frame)
         direct.finish()
@@ -141,7 +162,9 @@ def test_fit_search_flags_reach_the_encoder(tmp_path):
         direct = rtcodec.encode(rtcodec.Animation(frames.astype(np.float32), faces), tol=tol, fit_search=fit_search)
         assert _without_metadata(out.read_bytes()) == _without_metadata(direct)
         written[fit_search] = out.read_bytes()
-    assert _without_metadata(written[None]) == _without_metadata(written[True]) != _without_metadata(written[False])  # a short stream: searched by default
+    assert (
+        _without_metadata(written[None]) == _without_metadata(written[True]) != _without_metadata(written[False])
+    )  # a short stream: searched by default
 
 
 def test_no_metadata_writes_the_apis_file_without_meta(npz_path, tmp_path, animation):
@@ -150,7 +173,9 @@ def test_no_metadata_writes_the_apis_file_without_meta(npz_path, tmp_path, anima
     assert rtenc.main([str(npz_path), "-o", str(plain), "--tol", str(TOL), "-q"]) == 0
     assert rtenc.main([str(npz_path), "-o", str(bare), "--tol", str(TOL), "-q", "--no-metadata"]) == 0
     assert "META" in inspect(plain)["bytes_per_tag"] and "META" not in inspect(bare)["bytes_per_tag"]
-    assert bare.read_bytes() == rtcodec.encode(rtcodec.Animation(animation.vertices, animation.faces, fps=animation.fps), tol=TOL)
+    assert bare.read_bytes() == rtcodec.encode(
+        rtcodec.Animation(animation.vertices, animation.faces, fps=animation.fps), tol=TOL
+    )
     assert _without_metadata(plain.read_bytes()) == _without_metadata(bare.read_bytes())
 
 
@@ -221,7 +246,12 @@ def test_nan_in_npz_is_exit_1(tmp_path, animation, capsys):
 
 def _write_raw_pc2(path, vertices: np.ndarray) -> None:
     frames, points, _ = vertices.shape
-    header = b"POINTCACHE2\0" + np.array([1, points], "<i4").tobytes() + np.array([0.0, 1.0], "<f4").tobytes() + np.array([frames], "<i4").tobytes()
+    header = (
+        b"POINTCACHE2\0"
+        + np.array([1, points], "<i4").tobytes()
+        + np.array([0.0, 1.0], "<f4").tobytes()
+        + np.array([frames], "<i4").tobytes()
+    )
     path.write_bytes(header + vertices.astype("<f4").tobytes())
 
 
@@ -234,7 +264,10 @@ def test_nan_late_in_a_stream_leaves_no_output(tmp_path, animation, capsys):
     write_animation(tmp_path / "base", Animation(animation.vertices[:1], animation.faces))
     base = next((tmp_path / "base").iterdir())
     before = sorted(os.listdir(tmp_path))
-    assert rtenc.main([str(cache), "--mesh", str(base), "-o", str(tmp_path / "o.rtb"), "--tol", "0.1", "--window", "2"]) == 1
+    assert (
+        rtenc.main([str(cache), "--mesh", str(base), "-o", str(tmp_path / "o.rtb"), "--tol", "0.1", "--window", "2"])
+        == 1
+    )
     assert "frame 6 vertex 0 coordinate x is not finite" in _only_line(capsys.readouterr().err)
     assert sorted(os.listdir(tmp_path)) == before
 
@@ -336,7 +369,22 @@ def test_entry_point_reads_stdin_and_writes_stdout(npz_path, animation):
 
 
 def test_entry_point_exit_status_for_bad_input(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "rtcodec.cli.rtenc", str(tmp_path / "x.npz"), "-o", str(tmp_path / "y.rtb"), "--tol", "1"], capture_output=True, text=True, check=False, timeout=120)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rtcodec.cli.rtenc",
+            str(tmp_path / "x.npz"),
+            "-o",
+            str(tmp_path / "y.rtb"),
+            "--tol",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
     assert result.returncode == 1
     assert result.stderr.startswith("rtenc: error: ") and "Traceback" not in result.stderr
 

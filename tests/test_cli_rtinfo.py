@@ -36,10 +36,25 @@ def test_json_keys_and_values(rtb_path, encoded, capsys):
     animation, encoder, data = encoded
     assert rtinfo.main([str(rtb_path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    for key in ("vertex_count", "frame_count", "tol", "metric", "big_pieces", "small_pieces", "rts_kept_percent", "file_bytes", "chunks"):
+    for key in (
+        "vertex_count",
+        "frame_count",
+        "tol",
+        "metric",
+        "big_pieces",
+        "small_pieces",
+        "rts_kept_percent",
+        "file_bytes",
+        "chunks",
+    ):
         assert key in info
     windows = encoder.stats.windows
-    assert (info["vertex_count"], info["frame_count"], info["tol"], info["metric"]) == (animation.vertex_count, 9, TOL, "max")
+    assert (info["vertex_count"], info["frame_count"], info["tol"], info["metric"]) == (
+        animation.vertex_count,
+        9,
+        TOL,
+        "max",
+    )
     assert info["big_pieces"] == sum(w.piece_count for w in windows)
     assert info["big_pieces_per_window"] == [w.piece_count for w in windows]
     assert info["small_pieces"] == sum(w.small_vertex_count for w in windows)
@@ -59,12 +74,22 @@ def test_table(rtb_path, encoded, capsys):
     assert f"pieces         {pieces} big, {small} small vertices (sums over 3 windows)" in text
     assert f"size           {len(data)} bytes" in text
     assert "window  first  frames  pieces  small  keys  between  % RTs  bytes" in text
-    chunk_lines = [line for line in text.splitlines() if line.startswith(("HEAD ", "MESH ", "LABL ", "LABM ", "END ")) and len(line.split()) >= 7]
+    chunk_lines = [
+        line
+        for line in text.splitlines()
+        if line.startswith(("HEAD ", "MESH ", "LABL ", "LABM ", "END ")) and len(line.split()) >= 7
+    ]
     assert chunk_lines and all(line.rstrip().endswith("ok") for line in chunk_lines)
 
 
 def test_stdin(encoded):
-    result = subprocess.run([sys.executable, "-m", "rtcodec.cli.rtinfo", "-", "--json"], input=encoded[2], capture_output=True, check=False, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "rtcodec.cli.rtinfo", "-", "--json"],
+        input=encoded[2],
+        capture_output=True,
+        check=False,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["file_bytes"] == len(encoded[2])
 

@@ -32,11 +32,11 @@ from rtcodec.format.chunks import (
     TransformTable,
 )
 from rtcodec.format.constants import (
-    LABEL_TAGS,
     CHUNK_HEADER_SIZE,
     CODEC_RAW,
     CODEC_ZSTD,
     FILE_HEADER_SIZE,
+    LABEL_TAGS,
     MAGIC,
     MESH_CODEC_RAW,
     TAG_END,
@@ -70,7 +70,18 @@ def _fails_with_other_length(payload: bytes, parse) -> None:
     "header",
     [
         StreamHeader(vertex_count=3, face_count=1, frame_count=1, fps=30.0, tol=0.0, metric="max"),
-        StreamHeader(vertex_count=1 << 20, face_count=0, frame_count=None, fps=23.976, tol=0.5, metric="l2", vertex_order=1, sigma=2, tau=7, base_frame_index=4),
+        StreamHeader(
+            vertex_count=1 << 20,
+            face_count=0,
+            frame_count=None,
+            fps=23.976,
+            tol=0.5,
+            metric="l2",
+            vertex_order=1,
+            sigma=2,
+            tau=7,
+            base_frame_index=4,
+        ),
     ],
 )
 def test_head_round_trip(header):
@@ -103,7 +114,9 @@ def test_head_rejects_bad_fields(changes, error):
 
 
 def test_head_unknown_metric_code():
-    payload = bytearray(StreamHeader(vertex_count=3, face_count=1, frame_count=1, fps=30.0, tol=0.1, metric="max").to_payload())
+    payload = bytearray(
+        StreamHeader(vertex_count=3, face_count=1, frame_count=1, fps=30.0, tol=0.1, metric="max").to_payload()
+    )
     payload[28] = 7  # metric byte
     with pytest.raises(UnsupportedVersionError):
         StreamHeader.from_payload(bytes(payload), DEFAULT_LIMITS)
@@ -219,12 +232,21 @@ def test_transform_table_round_trip(order):
 
 
 def test_transform_table_without_pieces():
-    table = TransformTable(1.0, np.zeros(0), np.zeros((0, 3), dtype=bool), np.zeros((0, 3), dtype=np.int64), np.zeros((0, 3), dtype=np.int64), 1)
+    table = TransformTable(
+        1.0,
+        np.zeros(0),
+        np.zeros((0, 3), dtype=bool),
+        np.zeros((0, 3), dtype=np.int64),
+        np.zeros((0, 3), dtype=np.int64),
+        1,
+    )
     parsed = TransformTable.from_payload(table.to_payload(), 0, 4)
     assert parsed.piece_count == 0 and parsed.key_count == 0
 
 
-@pytest.mark.parametrize("coding, step, references", [(0, 0.001, [1, -1, 0]), (1, 0.0, [-1, -1, -1]), (2, 0.001, [1, -1, 0])])
+@pytest.mark.parametrize(
+    "coding, step, references", [(0, 0.001, [1, -1, 0]), (1, 0.0, [-1, -1, -1]), (2, 0.001, [1, -1, 0])]
+)
 def test_small_table_round_trip(coding, step, references):
     rng = np.random.default_rng(2)
     ints = rng.integers(-300, 300, size=(4, 3, 3))
@@ -257,14 +279,22 @@ def test_small_table_rows_are_a_changed_bitmap_then_varints():
     np.testing.assert_array_equal(SmallTable.from_payload(payload, 3, 2, 1).ints, ints)
 
 
-def _sections_payload(predictors: bytes, bitmaps: bytes, deltas: bytes, small_count: int, frame_count: int, step: float = 0.5) -> bytes:
+def _sections_payload(
+    predictors: bytes, bitmaps: bytes, deltas: bytes, small_count: int, frame_count: int, step: float = 0.5
+) -> bytes:
     """A SMAL coding 2 payload built by hand (spec 4.6.1) from the three sections' decoded bytes."""
     import struct
 
     import zstandard
 
-    frames = [zstandard.ZstdCompressor(write_content_size=True).compress(part) for part in (predictors, bitmaps, deltas)]
-    return struct.pack("<BIId", 2, small_count, frame_count, step) + struct.pack("<III", *map(len, frames)) + b"".join(frames)
+    frames = [
+        zstandard.ZstdCompressor(write_content_size=True).compress(part) for part in (predictors, bitmaps, deltas)
+    ]
+    return (
+        struct.pack("<BIId", 2, small_count, frame_count, step)
+        + struct.pack("<III", *map(len, frames))
+        + b"".join(frames)
+    )
 
 
 _SECTIONS_EXAMPLE = dict(  # the values of the bitmap-then-varints example above
@@ -286,7 +316,10 @@ def test_small_table_sections_hold_the_same_rows_in_three_zstd_frames():
     np.testing.assert_array_equal(SmallTable.from_payload(written, 3, 2, 1).ints, ints)
 
 
-@pytest.mark.parametrize("damage", ["bitmaps short", "bitmaps long", "deltas left over", "deltas short", "predictors short", "sizes", "not zstd"])
+@pytest.mark.parametrize(
+    "damage",
+    ["bitmaps short", "bitmaps long", "deltas left over", "deltas short", "predictors short", "sizes", "not zstd"],
+)
 def test_small_table_sections_are_checked(damage):
     parts = dict(_SECTIONS_EXAMPLE)
     if damage == "bitmaps short":
@@ -383,10 +416,19 @@ def _rebuild_with(tag: bytes, payload: bytes, *, critical: bool, insert_before: 
         if chunk.tag == TAG_FIDX:
             old = FrameIndex.from_payload(chunk.data(), 8, None)
             index = len(out)
-            out += build_chunk(TAG_FIDX, FrameIndex.build(old.entries["first_frame"], old.entries["frame_count"], labels).to_payload(), critical=False)
+            out += build_chunk(
+                TAG_FIDX,
+                FrameIndex.build(old.entries["first_frame"], old.entries["frame_count"], labels).to_payload(),
+                critical=False,
+            )
         elif chunk.tag == TAG_END:
             end = EndRecord.from_payload(chunk.data())
-            out += build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, index).to_payload(), critical=True, zstd_level=None)
+            out += build_chunk(
+                TAG_END,
+                EndRecord(end.frame_count, end.window_count, index).to_payload(),
+                critical=True,
+                zstd_level=None,
+            )
         else:
             out += data[chunk.header.offset : chunk.header.offset + chunk.header.total_size]
     assert inserted, f"no {insert_before!r} chunk in the vector"
@@ -406,7 +448,9 @@ def test_unknown_ancillary_chunk_inside_a_window_group_is_out_of_order():
     with pytest.raises(CorruptDataError, match="out of order"):
         rtcodec.decode(data)
     with rtcodec.open(io.BytesIO(_rebuild_with(b"zzZZ", b"x" * 100, critical=False))) as reader:
-        np.testing.assert_array_equal(np.stack([reader.frame(i) for i in range(len(reader))]), rtcodec.decode(VECTOR.read_bytes()).vertices)
+        np.testing.assert_array_equal(
+            np.stack([reader.frame(i) for i in range(len(reader))]), rtcodec.decode(VECTOR.read_bytes()).vertices
+        )
 
 
 @pytest.mark.parametrize("before", [b"MESH", b"LABM", TAG_FIDX, TAG_END])
@@ -428,7 +472,9 @@ def test_major_version_2_is_unsupported():
 def test_minor_version_is_accepted():
     data = bytearray(VECTOR.read_bytes())
     data[10:12] = (9).to_bytes(2, "little")
-    np.testing.assert_array_equal(rtcodec.decode(bytes(data), smooth=False).vertices, rtcodec.decode(VECTOR.read_bytes(), smooth=False).vertices)
+    np.testing.assert_array_equal(
+        rtcodec.decode(bytes(data), smooth=False).vertices, rtcodec.decode(VECTOR.read_bytes(), smooth=False).vertices
+    )
 
 
 def _first_chunk_with_header(data: bytes, tag: bytes):
@@ -443,8 +489,11 @@ def _first_chunk_with_header(data: bytes, tag: bytes):
 def _refresh_crc(data: bytearray, offset: int) -> None:
     header_size = int.from_bytes(data[offset + 4 : offset + 6], "little")
     payload_size = int.from_bytes(data[offset + 8 : offset + 16], "little")
-    crc = chunk_crc32(bytes(data[offset : offset + 24]), bytes(data[offset + CHUNK_HEADER_SIZE : offset + header_size]),
-                      bytes(data[offset + header_size : offset + header_size + payload_size]))
+    crc = chunk_crc32(
+        bytes(data[offset : offset + 24]),
+        bytes(data[offset + CHUNK_HEADER_SIZE : offset + header_size]),
+        bytes(data[offset + header_size : offset + header_size + payload_size]),
+    )
     data[offset + 24 : offset + 28] = crc.to_bytes(4, "little")
 
 
@@ -481,7 +530,10 @@ def test_raw_chunk_sizes_must_agree():
         rtcodec.decode(bytes(data))
 
 
-@pytest.mark.parametrize("field_offset, value, error", [(6, 0x02, UnsupportedVersionError), (7, 0x05, UnsupportedVersionError), (4, 27, CorruptDataError)])
+@pytest.mark.parametrize(
+    "field_offset, value, error",
+    [(6, 0x02, UnsupportedVersionError), (7, 0x05, UnsupportedVersionError), (4, 27, CorruptDataError)],
+)
 def test_bad_chunk_header_fields(field_offset, value, error):
     data = bytearray(VECTOR.read_bytes())
     meta = _first_chunk_with_header(bytes(data), TAG_META)

@@ -59,7 +59,9 @@ def vector(request) -> tuple[bytes, rtcodec.Animation]:
     return data, rtcodec.decode(data, smooth=False)
 
 
-@pytest.fixture(params=[pytest.param(p, id=_ids(p), marks=() if p == SMALLEST else pytest.mark.slow) for p in VECTOR_PATHS])
+@pytest.fixture(
+    params=[pytest.param(p, id=_ids(p), marks=() if p == SMALLEST else pytest.mark.slow) for p in VECTOR_PATHS]
+)
 def swept_vector(request) -> tuple[bytes, rtcodec.Animation]:
     """:func:`vector` for the sweeps (a decode per byte): slow but over the smallest vector."""
     data = request.param.read_bytes()
@@ -202,8 +204,13 @@ def _with_head(data: bytes, **changes) -> bytes:
     return _replace_chunk(data, TAG_HEAD, head)
 
 
-HUGE_LIMITS = Limits(max_vertex_count=1 << 32, max_face_count=1 << 32, max_chunk_size=1 << 41, max_total_decoded_size=1 << 42,
-                     max_output_size=1 << 50)
+HUGE_LIMITS = Limits(
+    max_vertex_count=1 << 32,
+    max_face_count=1 << 32,
+    max_chunk_size=1 << 41,
+    max_total_decoded_size=1 << 42,
+    max_output_size=1 << 50,
+)
 
 
 @pytest.mark.parametrize("name", ["two-bodies-rigid", "valence-mesh"])
@@ -317,11 +324,11 @@ def test_an_end_chunk_with_a_header_extension_is_corrupt_data(vector):
     import struct
 
     data, _ = vector
-    end = data[-(CHUNK_HEADER_SIZE + 16):]
+    end = data[-(CHUNK_HEADER_SIZE + 16) :]
     header, extension, body = bytearray(end[:CHUNK_HEADER_SIZE]), bytes(4), end[CHUNK_HEADER_SIZE:]
     struct.pack_into("<H", header, 4, CHUNK_HEADER_SIZE + len(extension))
     struct.pack_into("<I", header, 24, chunk_crc32(bytes(header[:24]), extension, body))
-    stream = data[:-len(end)] + bytes(header) + extension + body
+    stream = data[: -len(end)] + bytes(header) + extension + body
     with pytest.raises(CorruptDataError, match="END chunk header_size"):
         rtcodec.decode(stream)
     decoder = rtcodec.Decoder()
@@ -383,7 +390,9 @@ def test_reader_over_short_reads_without_frame_index(vector):
     """END with frame_index_offset 0: the reader walks the chunk headers, through short reads too."""
     data, original = vector
     end = EndRecord.from_payload(_chunks(data)[-1][1].data())
-    end_chunk = build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, 0).to_payload(), critical=True, zstd_level=None)
+    end_chunk = build_chunk(
+        TAG_END, EndRecord(end.frame_count, end.window_count, 0).to_payload(), critical=True, zstd_level=None
+    )
     stripped = _replace_chunk(data, TAG_END, end_chunk)
     with rtcodec.open(ShortReads(stripped, seed=4), smooth=False) as reader:
         for i in range(len(reader)):
@@ -437,8 +446,14 @@ def _nan_small_vertex(payload: bytearray) -> bytes:
     return SmallTable(table.coding, table.step, table.references, ints).to_payload()
 
 
-@pytest.mark.parametrize("name, tag, edit", [("two-bodies-rigid", b"RTTC", _set_translation_step), ("v1.1/two-bodies-rigid", b"RTTB", _set_translation_step),
-                                             ("lossless", b"SMAL", _nan_small_vertex)])
+@pytest.mark.parametrize(
+    "name, tag, edit",
+    [
+        ("two-bodies-rigid", b"RTTC", _set_translation_step),
+        ("v1.1/two-bodies-rigid", b"RTTB", _set_translation_step),
+        ("lossless", b"SMAL", _nan_small_vertex),
+    ],
+)
 def test_frames_that_are_not_finite_are_corrupt_data(name, tag, edit):
     """Finite float64 transforms can overflow float32, exact small vertices can be NaN: both are errors."""
     data = _with_payload((VECTOR_DIR / f"{name}.rtb").read_bytes(), tag, edit)
@@ -458,7 +473,16 @@ def test_end_pointing_outside_the_file_is_corrupt_for_the_reader(index_offset):
     decode() skips the ancillary index, so only the reader (which needs it) rejects the stream."""
     data = (VECTOR_DIR / "two-windows.rtb").read_bytes()
     end = EndRecord.from_payload(_chunks(data)[-1][1].data())
-    stream = _replace_chunk(data, TAG_END, build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, index_offset).to_payload(), critical=True, zstd_level=None))
+    stream = _replace_chunk(
+        data,
+        TAG_END,
+        build_chunk(
+            TAG_END,
+            EndRecord(end.frame_count, end.window_count, index_offset).to_payload(),
+            critical=True,
+            zstd_level=None,
+        ),
+    )
     rtcodec.decode(stream)
     with pytest.raises(CorruptDataError, match="frame_index_offset"):
         rtcodec.open(io.BytesIO(stream))

@@ -18,7 +18,12 @@ pytest.importorskip("atheris", reason="atheris is not installed (pip install .[f
 pytestmark = pytest.mark.slow  # atheris runs: about a minute of CPU
 
 FUZZ = Path(__file__).resolve().parent.parent / "fuzz"
-FLAGS = ["-seed=1", "-rss_limit_mb=512", "-timeout=20", "-print_final_stats=1"]  # -timeout: a hang, with room for a loaded machine
+FLAGS = [
+    "-seed=1",
+    "-rss_limit_mb=512",
+    "-timeout=20",
+    "-print_final_stats=1",
+]  # -timeout: a hang, with room for a loaded machine
 
 
 def _run(tmp_path, script: str, *arguments: str, corpus: Path, runs: int) -> None:
@@ -26,7 +31,15 @@ def _run(tmp_path, script: str, *arguments: str, corpus: Path, runs: int) -> Non
     shutil.copytree(corpus, scratch)
     artifacts = tmp_path / "artifacts"
     artifacts.mkdir()
-    command = [sys.executable, str(FUZZ / script), *arguments, str(scratch), f"-runs={runs}", f"-artifact_prefix={artifacts}/", *FLAGS]
+    command = [
+        sys.executable,
+        str(FUZZ / script),
+        *arguments,
+        str(scratch),
+        f"-runs={runs}",
+        f"-artifact_prefix={artifacts}/",
+        *FLAGS,
+    ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, f"fuzzer found a crash (inputs in {artifacts}):\n{result.stderr[-4000:]}"
     assert not any(artifacts.iterdir())

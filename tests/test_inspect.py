@@ -8,8 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from rtcodec.format.chunks import block_frame_count_for
-
 import rtcodec
 from rtcodec.errors import (
     ChecksumError,
@@ -18,6 +16,7 @@ from rtcodec.errors import (
     RtbFormatError,
     TruncatedError,
 )
+from rtcodec.format.chunks import block_frame_count_for
 from rtcodec.format.constants import VERSION_MAJOR, VERSION_MINOR
 from rtcodec.model import Animation
 from rtcodec.samples import sample_animation
@@ -50,10 +49,18 @@ def test_header_fields(encoded):
     assert info["metadata"]["window"] == 4
 
 
-@pytest.mark.parametrize("order, mesh_codec, face_order, mesh_version",
-                         [("vertices", "valence", "coder", 2), ("canonical", "valence", "coder", 1),
-                          ("input", "valence", "input", 2), ("input", "raw", "input", None)])
-def test_face_order_and_base_mesh_version_are_read_from_the_base_mesh_header(order, mesh_codec, face_order, mesh_version):
+@pytest.mark.parametrize(
+    "order, mesh_codec, face_order, mesh_version",
+    [
+        ("vertices", "valence", "coder", 2),
+        ("canonical", "valence", "coder", 1),
+        ("input", "valence", "input", 2),
+        ("input", "raw", "input", None),
+    ],
+)
+def test_face_order_and_base_mesh_version_are_read_from_the_base_mesh_header(
+    order, mesh_codec, face_order, mesh_version
+):
     animation = sample_animation(3, ring_count=6, side_count=5)
     shuffled = Animation(animation.vertices, animation.faces[::-1].copy(), animation.fps)
     data = rtcodec.encode(shuffled, tol=TOL, order=order, mesh_codec=mesh_codec)
@@ -74,8 +81,12 @@ def test_totals_match_encoder_stats(encoded):
     assert info["key_count"] == sum(w.key_count for w in windows)
     cells = sum(w.piece_count * w.frame_count for w in windows)
     assert info["rts_kept_percent"] == pytest.approx(100.0 * info["key_count"] / cells)
-    for row, stats in zip(info["windows"], windows):
-        assert (row["first_frame"], row["frame_count"], row["keys"]) == (stats.first_frame, stats.frame_count, stats.key_count)
+    for row, stats in zip(info["windows"], windows, strict=False):
+        assert (row["first_frame"], row["frame_count"], row["keys"]) == (
+            stats.first_frame,
+            stats.frame_count,
+            stats.key_count,
+        )
         assert row["size"] == stats.label_size + stats.table_size + stats.small_size
         assert row["rts_kept_percent"] == pytest.approx(stats.rts_kept_percent)
         assert row["block_frames"] == block_frame_count_for(row["pieces"])

@@ -23,8 +23,7 @@ def test_missing_file_names_the_path(tmp_path: Path) -> None:
 
 def test_unknown_extension_names_the_path(tmp_path: Path) -> None:
     (tmp_path / "clip.fbx").write_bytes(b"x")
-    with pytest.raises(UnsupportedInputError,
-                       match=r"unknown animation file type.*found '\.fbx'.*clip\.fbx"):
+    with pytest.raises(UnsupportedInputError, match=r"unknown animation file type.*found '\.fbx'.*clip\.fbx"):
         read_animation(tmp_path / "clip.fbx")
     with pytest.raises(UnsupportedInputError, match=r"no writer for this file type.*\.glb"):
         write_animation(tmp_path / "out.glb", Animation(np.zeros((1, 3, 3)), FACES))
@@ -80,8 +79,9 @@ def test_every_writer_round_trips_through_every_reader(tmp_path: Path) -> None:
         assert np.array_equal(back.faces, FACES)
         # a streamed source can itself be written (copy pc2 -> obj and back)
         write_animation(tmp_path / f"copy-{name}.pc2", source)
-        assert read_animation(tmp_path / f"copy-{name}.pc2", mesh=FACES).vertices.tobytes() == \
-            animation.vertices.tobytes()
+        assert (
+            read_animation(tmp_path / f"copy-{name}.pc2", mesh=FACES).vertices.tobytes() == animation.vertices.tobytes()
+        )
 
 
 def test_preview_tool_renders_a_png(tmp_path: Path) -> None:
@@ -98,7 +98,6 @@ def test_preview_tool_renders_a_png(tmp_path: Path) -> None:
     write_animation(tmp_path / "a.npz", Animation(vertices, FACES))
     assert module.choose_frames(5, 6) == [0, 1, 2, 3, 4]
     assert module.choose_frames(100, 3) == [0, 50, 99]
-    assert module.main([str(tmp_path / "a.npz"), "--frames", "3", "-o",
-                        str(tmp_path / "p.png")]) == 0
+    assert module.main([str(tmp_path / "a.npz"), "--frames", "3", "-o", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert module.main([str(tmp_path / "missing.npz"), "-o", str(tmp_path / "q.png")]) == 1

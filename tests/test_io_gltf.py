@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_path
 
 from rtcodec.errors import InputFileError, RtcodecError, UnsupportedInputError
 from rtcodec.io import list_clips, open_frames, read_animation
-
-from conftest import shared_path
 
 DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 TRIANGLE = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
@@ -24,14 +23,20 @@ class Builder:
 
     def __init__(self) -> None:
         self.blob = bytearray()
-        self.doc: dict = {"asset": {"version": "2.0"}, "buffers": [], "bufferViews": [],
-                          "accessors": [], "nodes": [], "meshes": [], "animations": []}
+        self.doc: dict = {
+            "asset": {"version": "2.0"},
+            "buffers": [],
+            "bufferViews": [],
+            "accessors": [],
+            "nodes": [],
+            "meshes": [],
+            "animations": [],
+        }
 
     def view(self, data: bytes, **extra) -> int:
         while len(self.blob) % 4:
             self.blob.append(0)
-        self.doc["bufferViews"].append({"buffer": 0, "byteOffset": len(self.blob),
-                                        "byteLength": len(data), **extra})
+        self.doc["bufferViews"].append({"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(data), **extra})
         self.blob += data
         return len(self.doc["bufferViews"]) - 1
 
@@ -39,32 +44,36 @@ class Builder:
         array = np.asarray(values, dtype=DTYPES[component_type])
         count = len(array)
         view = self.view(array.tobytes())
-        self.doc["accessors"].append({"bufferView": view, "componentType": component_type,
-                                      "count": count, "type": type_, **extra})
+        self.doc["accessors"].append(
+            {"bufferView": view, "componentType": component_type, "count": count, "type": type_, **extra}
+        )
         return len(self.doc["accessors"]) - 1
 
     def triangle_mesh(self, positions=TRIANGLE, **primitive_extra) -> int:
         position = self.accessor(positions, "VEC3")
-        self.doc["meshes"].append({"primitives": [{"attributes": {"POSITION": position},
-                                                   **primitive_extra}]})
+        self.doc["meshes"].append({"primitives": [{"attributes": {"POSITION": position}, **primitive_extra}]})
         return len(self.doc["meshes"]) - 1
 
     def node(self, **properties) -> int:
         self.doc["nodes"].append(properties)
         return len(self.doc["nodes"]) - 1
 
-    def channel(self, node: int, path: str, times, values, interpolation="LINEAR",
-                type_="VEC3", animation=0, name=None) -> None:
+    def channel(
+        self, node: int, path: str, times, values, interpolation="LINEAR", type_="VEC3", animation=0, name=None
+    ) -> None:
         while len(self.doc["animations"]) <= animation:
             self.doc["animations"].append({"channels": [], "samplers": []})
         clip = self.doc["animations"][animation]
         if name:
             clip["name"] = name
-        clip["samplers"].append({"input": self.accessor(np.reshape(times, (-1,)), "SCALAR"),
-                                 "output": self.accessor(values, type_),
-                                 "interpolation": interpolation})
-        clip["channels"].append({"sampler": len(clip["samplers"]) - 1,
-                                 "target": {"node": node, "path": path}})
+        clip["samplers"].append(
+            {
+                "input": self.accessor(np.reshape(times, (-1,)), "SCALAR"),
+                "output": self.accessor(values, type_),
+                "interpolation": interpolation,
+            }
+        )
+        clip["channels"].append({"sampler": len(clip["samplers"]) - 1, "target": {"node": node, "path": path}})
 
     def write(self, path: Path, *, glb: bool = False, scene_roots=None) -> Path:
         doc = json.loads(json.dumps(self.doc))
@@ -119,8 +128,14 @@ def test_step_holds_the_previous_key(tmp_path: Path) -> None:
 
 def test_cubic_spline_uses_scaled_tangents(tmp_path: Path) -> None:
     # keys at t = 0 and 2; (in-tangent, value, out-tangent) per key, x only
-    values = [[0, 0, 0], [0, 0, 0], [2, 0, 0],  # key 0: value 0, out-tangent 2
-              [0, 0, 0], [1, 0, 0], [0, 0, 0]]  # key 1: in-tangent 0, value 1
+    values = [
+        [0, 0, 0],
+        [0, 0, 0],
+        [2, 0, 0],  # key 0: value 0, out-tangent 2
+        [0, 0, 0],
+        [1, 0, 0],
+        [0, 0, 0],
+    ]  # key 1: in-tangent 0, value 1
     builder = translated_triangle("CUBICSPLINE", [0, 2], values)
     animation = read_animation(builder.write(tmp_path / "a.gltf"), fps=2)
     x = animation.vertices[:, 0, 0]
@@ -157,8 +172,7 @@ def test_normalized_short_rotation_and_column_major_matrix(tmp_path: Path) -> No
     builder.node(mesh=mesh)
     quaternions = np.round(np.array([quaternion_z(0), quaternion_z(180)]) * 32767)
     builder.channel(1, "rotation", [0, 1], quaternions, type_="VEC4")
-    builder.doc["animations"][0]["samplers"][0]["output"] = builder.accessor(
-        quaternions, "VEC4", 5122, normalized=True)
+    builder.doc["animations"][0]["samplers"][0]["output"] = builder.accessor(quaternions, "VEC4", 5122, normalized=True)
     animation = read_animation(builder.write(tmp_path / "a.gltf"), fps=1)
     np.testing.assert_allclose(animation.vertices[0, 1], [2, 2, 3], atol=1e-6)
     np.testing.assert_allclose(animation.vertices[1, 1], [0, 2, 3], atol=1e-4)
@@ -171,8 +185,9 @@ def two_bone_builder(mesh_node_translation=(5.0, 5.0, 5.0)) -> Builder:
     position = builder.accessor(positions, "VEC3")
     joints = builder.accessor([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0]], "VEC4", 5121)
     weights = builder.accessor([[0.5, 0.5, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], "VEC4")
-    builder.doc["meshes"].append({"primitives": [{"attributes": {
-        "POSITION": position, "JOINTS_0": joints, "WEIGHTS_0": weights}}]})
+    builder.doc["meshes"].append(
+        {"primitives": [{"attributes": {"POSITION": position, "JOINTS_0": joints, "WEIGHTS_0": weights}}]}
+    )
     builder.node(children=[1, 2])  # 0: scene root
     builder.node(mesh=0, skin=0, translation=list(mesh_node_translation))  # 1: ignored transform
     builder.node(children=[3])  # 2: joint 0
@@ -188,8 +203,7 @@ def two_bone_builder(mesh_node_translation=(5.0, 5.0, 5.0)) -> Builder:
 def test_two_bone_skinning_matches_hand_computation(tmp_path: Path) -> None:
     animation = read_animation(two_bone_builder().write(tmp_path / "skin.glb", glb=True), fps=1)
     # t = 0: bind pose; the mesh node's translation (5, 5, 5) must be ignored
-    np.testing.assert_allclose(animation.vertices[0], [[0, 1.5, 0], [0, 1.5, 0], [0, 0.5, 0]],
-                               atol=1e-6)
+    np.testing.assert_allclose(animation.vertices[0], [[0, 1.5, 0], [0, 1.5, 0], [0, 0.5, 0]], atol=1e-6)
     # t = 1: J1 = T(0,1,0) Rz(90) T(0,-1,0): (0,1.5,0) -> (-0.5,1,0); half-half blend
     np.testing.assert_allclose(animation.vertices[1, 0], [-0.25, 1.25, 0], atol=1e-6)
     np.testing.assert_allclose(animation.vertices[1, 1], [-0.5, 1.0, 0], atol=1e-6)
@@ -213,14 +227,27 @@ def test_morph_targets_with_default_and_animated_weights_and_sparse(tmp_path: Pa
     # target b is sparse: only vertex 2 moves, by (0, 0, 4); no bufferView -> zeros elsewhere
     sparse_indices = builder.view(np.array([2], "<u2").tobytes())
     sparse_values = builder.view(np.array([[0, 0, 4]], "<f4").tobytes())
-    builder.doc["accessors"].append({
-        "componentType": 5126, "count": 3, "type": "VEC3",
-        "sparse": {"count": 1, "indices": {"bufferView": sparse_indices, "componentType": 5123},
-                   "values": {"bufferView": sparse_values}}})
+    builder.doc["accessors"].append(
+        {
+            "componentType": 5126,
+            "count": 3,
+            "type": "VEC3",
+            "sparse": {
+                "count": 1,
+                "indices": {"bufferView": sparse_indices, "componentType": 5123},
+                "values": {"bufferView": sparse_values},
+            },
+        }
+    )
     target_b = len(builder.doc["accessors"]) - 1
-    builder.doc["meshes"].append({"weights": [0.5, 0.25], "primitives": [{
-        "attributes": {"POSITION": position},
-        "targets": [{"POSITION": target_a}, {"POSITION": target_b}]}]})
+    builder.doc["meshes"].append(
+        {
+            "weights": [0.5, 0.25],
+            "primitives": [
+                {"attributes": {"POSITION": position}, "targets": [{"POSITION": target_a}, {"POSITION": target_b}]}
+            ],
+        }
+    )
     builder.node(mesh=0)
     builder.node(mesh=0, translation=[10, 0, 0])
     root = builder.node(children=[0, 1])
@@ -241,9 +268,14 @@ def test_indices_kept_and_non_triangle_primitives_skipped(tmp_path: Path) -> Non
     position = builder.accessor([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], "VEC3")
     indices = builder.accessor([3, 2, 1, 0, 2, 1], "SCALAR", 5123)
     lines = builder.accessor([[0, 0, 0], [1, 0, 0]], "VEC3")
-    builder.doc["meshes"].append({"primitives": [
-        {"attributes": {"POSITION": lines}, "mode": 1},
-        {"attributes": {"POSITION": position}, "indices": indices}]})
+    builder.doc["meshes"].append(
+        {
+            "primitives": [
+                {"attributes": {"POSITION": lines}, "mode": 1},
+                {"attributes": {"POSITION": position}, "indices": indices},
+            ]
+        }
+    )
     builder.node(mesh=0)
     builder.channel(0, "scale", [0, 1], [[1, 1, 1], [2, 2, 2]])
     source = open_frames(builder.write(tmp_path / "a.gltf"))
@@ -290,8 +322,7 @@ def test_index_out_of_range_is_our_error(tmp_path: Path) -> None:
     builder = Builder()
     position = builder.accessor(TRIANGLE, "VEC3")
     indices = builder.accessor([0, 1, 7], "SCALAR", 5123)
-    builder.doc["meshes"].append({"primitives": [{"attributes": {"POSITION": position},
-                                                  "indices": indices}]})
+    builder.doc["meshes"].append({"primitives": [{"attributes": {"POSITION": position}, "indices": indices}]})
     builder.node(mesh=0)
     builder.channel(0, "translation", [0, 1], [[0, 0, 0], [1, 0, 0]])
     with pytest.raises(InputFileError, match=r"vertex index out of range.*expected < 3, found 7"):
@@ -299,8 +330,7 @@ def test_index_out_of_range_is_our_error(tmp_path: Path) -> None:
 
 
 def test_truncated_glb_is_our_error(tmp_path: Path) -> None:
-    path = translated_triangle("LINEAR", [0, 1], [[0, 0, 0], [1, 0, 0]]).write(
-        tmp_path / "a.glb", glb=True)
+    path = translated_triangle("LINEAR", [0, 1], [[0, 0, 0], [1, 0, 0]]).write(tmp_path / "a.glb", glb=True)
     data = path.read_bytes()
     cut = tmp_path / "cut.glb"
     cut.write_bytes(data[:-10])

@@ -17,8 +17,7 @@ FACES = np.array([[0, 1, 2], [1, 3, 2]])
 
 
 def mdd_bytes(frames: np.ndarray, times: np.ndarray) -> bytes:
-    return (struct.pack(">ii", *frames.shape[:2]) + np.asarray(times, ">f4").tobytes()
-            + frames.astype(">f4").tobytes())
+    return struct.pack(">ii", *frames.shape[:2]) + np.asarray(times, ">f4").tobytes() + frames.astype(">f4").tobytes()
 
 
 def test_layout_is_big_endian_and_fps_comes_from_times(tmp_path: Path) -> None:
@@ -62,12 +61,18 @@ def test_truncation_is_reported_with_sizes(tmp_path: Path) -> None:
     data = mdd_bytes(np.zeros((2, 4, 3), np.float32), [0.0, 1 / 30])
     path = tmp_path / "cut.mdd"
     path.write_bytes(data[:6])
-    with pytest.raises(InputFileError, match=r"MDD header is truncated: expected 8 bytes, "
-                                             r"found 6 bytes.*cut\.mdd"):
+    with pytest.raises(
+        InputFileError,
+        match=r"MDD header is truncated: expected 8 bytes, "
+        r"found 6 bytes.*cut\.mdd",
+    ):
         open_frames(path, mesh=FACES)
     path.write_bytes(data[:12])
-    with pytest.raises(InputFileError, match=r"MDD file is truncated \(2 frames of 4 points\): "
-                                             r"expected 112 bytes, found 12 bytes"):
+    with pytest.raises(
+        InputFileError,
+        match=r"MDD file is truncated \(2 frames of 4 points\): "
+        r"expected 112 bytes, found 12 bytes",
+    ):
         open_frames(path, mesh=FACES)
     path.write_bytes(struct.pack(">ii", 2**31 - 1, 2**31 - 1))
     with pytest.raises(InputFileError, match=r"truncated"):

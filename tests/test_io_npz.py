@@ -6,12 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_path
 
 from rtcodec.errors import InputFileError, InvalidAnimationError
 from rtcodec.io import open_frames, read_animation, write_animation
 from rtcodec.model import Animation
-
-from conftest import shared_path
 
 
 def test_reads_the_shared_chicken() -> None:
@@ -37,22 +36,41 @@ def test_round_trip_is_bit_exact_with_fps(tmp_path: Path) -> None:
 
 
 def test_extra_keys_are_ignored(tmp_path: Path) -> None:
-    np.savez(tmp_path / "x.npz", vertices=np.zeros((1, 3, 3), np.float32),
-             faces=np.array([[0, 1, 2]]), names=np.array(["a", "b"]))
+    np.savez(
+        tmp_path / "x.npz",
+        vertices=np.zeros((1, 3, 3), np.float32),
+        faces=np.array([[0, 1, 2]]),
+        names=np.array(["a", "b"]),
+    )
     assert read_animation(tmp_path / "x.npz").vertex_count == 3
 
 
-@pytest.mark.parametrize("arrays, error, message", [
-    ({"vertices": np.zeros((1, 3, 3))}, InputFileError, r"lacks required arrays.*'vertices'"),
-    ({"vertices": np.full((1, 3, 3), np.nan), "faces": np.array([[0, 1, 2]])},
-     InvalidAnimationError, r"not finite.*bad\.npz"),
-    ({"vertices": np.zeros((1, 3, 3)), "faces": np.array([[0, 1, 3]])},
-     InvalidAnimationError, r"face 0 corner 2 is out of range.*bad\.npz"),
-    ({"vertices": np.zeros((0, 3, 3)), "faces": np.array([[0, 1, 2]])},
-     InvalidAnimationError, r"no frames.*bad\.npz"),
-    ({"vertices": np.zeros((1, 3, 3)), "faces": np.array([[0, 1, 2]]), "fps": np.ones(2)},
-     InputFileError, r"'fps' must be one number"),
-])
+@pytest.mark.parametrize(
+    "arrays, error, message",
+    [
+        ({"vertices": np.zeros((1, 3, 3))}, InputFileError, r"lacks required arrays.*'vertices'"),
+        (
+            {"vertices": np.full((1, 3, 3), np.nan), "faces": np.array([[0, 1, 2]])},
+            InvalidAnimationError,
+            r"not finite.*bad\.npz",
+        ),
+        (
+            {"vertices": np.zeros((1, 3, 3)), "faces": np.array([[0, 1, 3]])},
+            InvalidAnimationError,
+            r"face 0 corner 2 is out of range.*bad\.npz",
+        ),
+        (
+            {"vertices": np.zeros((0, 3, 3)), "faces": np.array([[0, 1, 2]])},
+            InvalidAnimationError,
+            r"no frames.*bad\.npz",
+        ),
+        (
+            {"vertices": np.zeros((1, 3, 3)), "faces": np.array([[0, 1, 2]]), "fps": np.ones(2)},
+            InputFileError,
+            r"'fps' must be one number",
+        ),
+    ],
+)
 def test_bad_contents(tmp_path: Path, arrays: dict, error: type, message: str) -> None:
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(error, match=message):

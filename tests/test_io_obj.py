@@ -7,6 +7,7 @@ from pathlib import Path
 import hypothesis.strategies as st
 import numpy as np
 import pytest
+from conftest import shared_path
 from hypothesis import given
 from hypothesis.extra.numpy import arrays
 
@@ -14,8 +15,6 @@ from rtcodec.errors import InputFileError, InvalidAnimationError
 from rtcodec.io import open_frames, read_animation, write_animation
 from rtcodec.io.obj import face_lines_text, format_obj, natural_sort_key, parse_obj
 from rtcodec.model import Animation
-
-from conftest import shared_path
 
 
 def awkward_floats(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -62,14 +61,15 @@ def test_natural_sort_order(tmp_path: Path) -> None:
 
 
 def test_faces_forms_negative_indices_and_polygons() -> None:
-    data = (b"# comment\nmtllib x.mtl\no thing\nv 0 0 0\nv 1 0 0 1.0\nv 1 1 0 0.5 0.5 0.5\n"
-            b"v 0 1 0\nvt 0 0\nvn 0 0 1\nusemtl m\ns 1\n"
-            b"f 1/1/1 2/1/1 3/1/1\r\nf -4//1 -2//1 -1//1\nf 1/1 2/1 3/1 4/1\n"
-            b"v 0 0 1\nf 1 2 3 4 -1\nl 1 2\n")
+    data = (
+        b"# comment\nmtllib x.mtl\no thing\nv 0 0 0\nv 1 0 0 1.0\nv 1 1 0 0.5 0.5 0.5\n"
+        b"v 0 1 0\nvt 0 0\nvn 0 0 1\nusemtl m\ns 1\n"
+        b"f 1/1/1 2/1/1 3/1/1\r\nf -4//1 -2//1 -1//1\nf 1/1 2/1 3/1 4/1\n"
+        b"v 0 0 1\nf 1 2 3 4 -1\nl 1 2\n"
+    )
     mesh = parse_obj(data)
     assert mesh.vertices.tolist() == [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1]]
-    assert mesh.faces.tolist() == [[0, 1, 2], [0, 2, 3], [0, 1, 2], [0, 2, 3],
-                                   [0, 1, 2], [0, 2, 3], [0, 3, 4]]
+    assert mesh.faces.tolist() == [[0, 1, 2], [0, 2, 3], [0, 1, 2], [0, 2, 3], [0, 1, 2], [0, 2, 3], [0, 3, 4]]
     assert mesh.polygon_count == 2
     assert any("fan-triangulated" in note for note in mesh.notes)
     assert any("'l' and 'p'" in note for note in mesh.notes)
@@ -79,8 +79,7 @@ def test_polygon_note_reaches_metadata(tmp_path: Path) -> None:
     (tmp_path / "1.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n")
     animation = read_animation(tmp_path)
     assert len(animation.faces) == 2
-    assert "1 polygons with more than 3 corners were fan-triangulated" in \
-        animation.metadata["notes"]
+    assert "1 polygons with more than 3 corners were fan-triangulated" in animation.metadata["notes"]
 
 
 def write_frames(folder: Path, frames: list[str]) -> None:
@@ -92,32 +91,39 @@ def write_frames(folder: Path, frames: list[str]) -> None:
 def test_different_vertex_count_names_the_first_differing_file(tmp_path: Path) -> None:
     good = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
     write_frames(tmp_path / "s", [good, good, good + "v 2 2 2\n", good + "v 3 3 3\n"])
-    with pytest.raises(InvalidAnimationError,
-                       match=r"different vertex count.*expected 3, found 4.*f_3\.obj"):
+    with pytest.raises(InvalidAnimationError, match=r"different vertex count.*expected 3, found 4.*f_3\.obj"):
         read_animation(tmp_path / "s")
 
 
 def test_different_faces_names_the_file(tmp_path: Path) -> None:
     head = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\n"
     same_but_spaced = head + "f  1 2 3\nf 2 4 3\n"
-    write_frames(tmp_path / "s", [head + "f 1 2 3\nf 2 4 3\n", same_but_spaced,
-                                  head + "f 1 2 3\nf 2 3 4\n"])
+    write_frames(tmp_path / "s", [head + "f 1 2 3\nf 2 4 3\n", same_but_spaced, head + "f 1 2 3\nf 2 3 4\n"])
     with pytest.raises(InvalidAnimationError, match=r"different faces.*f_3\.obj"):
         read_animation(tmp_path / "s")
 
 
-@pytest.mark.parametrize("text, error, message", [
-    ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", InvalidAnimationError,
-     r"vertex 0 coordinate z is not finite.*bad\.obj"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", InvalidAnimationError,
-     r"'f' line 1: vertex index out of range: expected an index in \[1, 3\], found 4"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -4\n", InvalidAnimationError, r"out of range"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", InputFileError, r"index 0"),
-    ("v 0 0\nv 1 0 0\nv 0 1 0\n", InputFileError, r"'v' line 1 has too few coordinates"),
-    ("v 0 0 x\nv 1 0 0\nv 0 1 0\n", InputFileError, r"not a number.*bad\.obj"),
-    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", InputFileError, r"'f' line 1 has too few corners"),
-    ("# nothing\n", InvalidAnimationError, r"no vertices.*bad\.obj"),
-])
+@pytest.mark.parametrize(
+    "text, error, message",
+    [
+        (
+            "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+            InvalidAnimationError,
+            r"vertex 0 coordinate z is not finite.*bad\.obj",
+        ),
+        (
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",
+            InvalidAnimationError,
+            r"'f' line 1: vertex index out of range: expected an index in \[1, 3\], found 4",
+        ),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -4\n", InvalidAnimationError, r"out of range"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", InputFileError, r"index 0"),
+        ("v 0 0\nv 1 0 0\nv 0 1 0\n", InputFileError, r"'v' line 1 has too few coordinates"),
+        ("v 0 0 x\nv 1 0 0\nv 0 1 0\n", InputFileError, r"not a number.*bad\.obj"),
+        ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n", InputFileError, r"'f' line 1 has too few corners"),
+        ("# nothing\n", InvalidAnimationError, r"no vertices.*bad\.obj"),
+    ],
+)
 def test_bad_obj_content(tmp_path: Path, text: str, error: type, message: str) -> None:
     (tmp_path / "bad.obj").write_text(text)
     with pytest.raises(error, match=message):
@@ -153,8 +159,13 @@ def test_writer_refuses_non_empty_directory(tmp_path: Path) -> None:
     assert (tmp_path / "fresh" / "frame_0001.obj").read_text().endswith("f 1 2 3\n")
 
 
-@given(arrays(np.float32, st.tuples(st.integers(1, 30), st.just(3)),
-              elements=st.floats(width=32, allow_nan=False, allow_infinity=False)))
+@given(
+    arrays(
+        np.float32,
+        st.tuples(st.integers(1, 30), st.just(3)),
+        elements=st.floats(width=32, allow_nan=False, allow_infinity=False),
+    )
+)
 def test_formatted_floats_parse_back_bit_exact(vertices: np.ndarray) -> None:
     face_text = face_lines_text(np.zeros((1, 3), np.int64))
     mesh = parse_obj(format_obj(vertices, face_text, comment="x"))

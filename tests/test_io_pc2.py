@@ -16,8 +16,7 @@ BASE_OBJ = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n"
 
 
 def pc2_bytes(frames: np.ndarray, *, start: float = 1.0, rate: float = 1.0) -> bytes:
-    header = struct.pack("<12siiffi", b"POINTCACHE2\0", 1, frames.shape[1], start, rate,
-                         frames.shape[0])
+    header = struct.pack("<12siiffi", b"POINTCACHE2\0", 1, frames.shape[1], start, rate, frames.shape[0])
     return header + frames.astype("<f4").tobytes()
 
 
@@ -57,12 +56,18 @@ def test_header_and_body_truncation_name_sizes_and_path(tmp_path: Path, base_mes
     data = pc2_bytes(np.zeros((3, 4, 3), np.float32))
     path = tmp_path / "cut.pc2"
     path.write_bytes(data[:20])
-    with pytest.raises(InputFileError, match=r"PC2 header is truncated: expected 32 bytes, "
-                                             r"found 20 bytes.*cut\.pc2"):
+    with pytest.raises(
+        InputFileError,
+        match=r"PC2 header is truncated: expected 32 bytes, "
+        r"found 20 bytes.*cut\.pc2",
+    ):
         read_animation(path, mesh=base_mesh)
     path.write_bytes(data[:-1])
-    with pytest.raises(InputFileError, match=r"PC2 file is truncated \(3 samples of 4 points\): "
-                                             r"expected 176 bytes, found 175 bytes.*cut\.pc2"):
+    with pytest.raises(
+        InputFileError,
+        match=r"PC2 file is truncated \(3 samples of 4 points\): "
+        r"expected 176 bytes, found 175 bytes.*cut\.pc2",
+    ):
         open_frames(path, mesh=base_mesh)
     path.write_bytes(data + b"\0")
     with pytest.raises(InputFileError, match=r"trailing bytes"):
@@ -76,13 +81,16 @@ def test_huge_declared_counts_are_refused_before_reading(tmp_path: Path, base_me
         open_frames(path, mesh=base_mesh)
 
 
-@pytest.mark.parametrize("header, message", [
-    ((b"POINTCACHE3\0", 1, 4, 0.0, 1.0, 0), r"not a PC2 file"),
-    ((b"POINTCACHE2\0", 2, 4, 0.0, 1.0, 0), r"unsupported PC2 version"),
-    ((b"POINTCACHE2\0", 1, 0, 0.0, 1.0, 0), r"point count must be positive"),
-    ((b"POINTCACHE2\0", 1, 4, 0.0, 0.0, 0), r"sample rate must be positive"),
-    ((b"POINTCACHE2\0", 1, 4, 0.0, 1.0, 0), r"holds no samples"),
-])
+@pytest.mark.parametrize(
+    "header, message",
+    [
+        ((b"POINTCACHE3\0", 1, 4, 0.0, 1.0, 0), r"not a PC2 file"),
+        ((b"POINTCACHE2\0", 2, 4, 0.0, 1.0, 0), r"unsupported PC2 version"),
+        ((b"POINTCACHE2\0", 1, 0, 0.0, 1.0, 0), r"point count must be positive"),
+        ((b"POINTCACHE2\0", 1, 4, 0.0, 0.0, 0), r"sample rate must be positive"),
+        ((b"POINTCACHE2\0", 1, 4, 0.0, 1.0, 0), r"holds no samples"),
+    ],
+)
 def test_bad_headers(tmp_path: Path, base_mesh: Path, header: tuple, message: str) -> None:
     path = tmp_path / "bad.pc2"
     path.write_bytes(struct.pack("<12siiffi", *header))
@@ -92,9 +100,11 @@ def test_bad_headers(tmp_path: Path, base_mesh: Path, header: tuple, message: st
 
 def test_point_count_must_match_base_mesh(tmp_path: Path, base_mesh: Path) -> None:
     (tmp_path / "a.pc2").write_bytes(pc2_bytes(np.zeros((2, 5, 3), np.float32)))
-    with pytest.raises(InvalidAnimationError,
-                       match=r"a\.pc2.*base\.obj.*expected 4 \(base mesh vertices\), "
-                             r"found 5 \(cache points\)"):
+    with pytest.raises(
+        InvalidAnimationError,
+        match=r"a\.pc2.*base\.obj.*expected 4 \(base mesh vertices\), "
+        r"found 5 \(cache points\)",
+    ):
         open_frames(tmp_path / "a.pc2", mesh=base_mesh)
     with pytest.raises(InvalidArgumentError, match=r"give a base mesh \(mesh=, rtenc --mesh"):
         open_frames(tmp_path / "a.pc2")
@@ -105,8 +115,7 @@ def test_non_finite_sample_names_frame_and_offset(tmp_path: Path, base_mesh: Pat
     frames[2, 1, 2] = np.inf
     (tmp_path / "a.pc2").write_bytes(pc2_bytes(frames))
     source = open_frames(tmp_path / "a.pc2", mesh=base_mesh)
-    with pytest.raises(InvalidAnimationError,
-                       match=r"frame 2 vertex 1 coordinate z is not finite.*byte offset 148"):
+    with pytest.raises(InvalidAnimationError, match=r"frame 2 vertex 1 coordinate z is not finite.*byte offset 148"):
         list(source)
 
 
@@ -133,13 +142,20 @@ def test_base_mesh_formats_keep_vertex_order(tmp_path: Path, suffix: str) -> Non
     faces = [[4, 2, 1], [0, 3, 2]]
     path = tmp_path / f"base{suffix}"
     if suffix == ".ply":
-        lines = ["ply", "format ascii 1.0", "element vertex 5", "property float x",
-                 "property float y", "property float z", "element face 2",
-                 "property list uchar int vertex_indices", "end_header"]
+        lines = [
+            "ply",
+            "format ascii 1.0",
+            "element vertex 5",
+            "property float x",
+            "property float y",
+            "property float z",
+            "element face 2",
+            "property list uchar int vertex_indices",
+            "end_header",
+        ]
     else:
         lines = ["OFF", "5 2 0"]
-    lines += [" ".join(map(str, v)) for v in vertices] + ["3 " + " ".join(map(str, f))
-                                                          for f in faces]
+    lines += [" ".join(map(str, v)) for v in vertices] + ["3 " + " ".join(map(str, f)) for f in faces]
     path.write_text("\n".join(lines) + "\n")
     (tmp_path / "a.pc2").write_bytes(pc2_bytes(np.ones((1, 5, 3), np.float32)))
     animation = read_animation(tmp_path / "a.pc2", mesh=path)
@@ -149,8 +165,9 @@ def test_base_mesh_formats_keep_vertex_order(tmp_path: Path, suffix: str) -> Non
 def test_stl_base_mesh_has_three_corners_per_face(tmp_path: Path) -> None:
     import trimesh
 
-    trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
-                    faces=[[0, 1, 2], [1, 3, 2]], process=False).export(tmp_path / "base.stl")
+    trimesh.Trimesh(
+        vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], faces=[[0, 1, 2], [1, 3, 2]], process=False
+    ).export(tmp_path / "base.stl")
     (tmp_path / "a.pc2").write_bytes(pc2_bytes(np.ones((1, 6, 3), np.float32)))
     animation = read_animation(tmp_path / "a.pc2", mesh=tmp_path / "base.stl")
     assert animation.faces.tolist() == [[0, 1, 2], [3, 4, 5]]

@@ -9,9 +9,9 @@ import rtcodec
 from rtcodec.errors import CorruptDataError, RtbFormatError, TruncatedError
 from rtcodec.format.chunks import LabelRecord
 from rtcodec.format.framing import chunk_crc32, parse_chunk, parse_chunk_header
+from rtcodec.format.limits import DEFAULT_LIMITS
 from rtcodec.mesh.labels import LabelGraph, decode_labels, encode_labels
 from rtcodec.stream.labels import label_chunk, read_label_chunk
-from rtcodec.format.limits import DEFAULT_LIMITS
 
 
 def grid_mesh(side: int) -> tuple[np.ndarray, np.ndarray]:
@@ -47,7 +47,7 @@ def spec_graph(positions: np.ndarray, faces: np.ndarray) -> tuple[list[int], lis
     for j in range(n):
         groups.setdefault(positions[j].tobytes(), []).append(j)
     for members in groups.values():
-        for a, b in zip(members, members[1:]):
+        for a, b in zip(members, members[1:], strict=False):
             neighbours[a].add(b)
             neighbours[b].add(a)
     visited, order = [False] * n, []
@@ -87,7 +87,9 @@ def test_graph_follows_the_spec(seed):
     graph = LabelGraph(positions, faces)
     order, prior = spec_graph(positions, faces)
     assert graph.order.tolist() == order
-    assert [graph.prior_indices[graph.prior_offsets[i] : graph.prior_offsets[i + 1]].tolist() for i in range(len(order))] == prior
+    assert [
+        graph.prior_indices[graph.prior_offsets[i] : graph.prior_offsets[i + 1]].tolist() for i in range(len(order))
+    ] == prior
 
 
 def test_twins_are_bit_identical_positions_only():
@@ -101,7 +103,11 @@ def test_twins_are_bit_identical_positions_only():
 def test_round_trip(piece_count):
     positions, faces = grid_mesh(20)
     graph = LabelGraph(positions, faces)
-    stored = patch_labels(positions, piece_count, seed=piece_count) if piece_count else np.zeros(len(positions), dtype=np.int64)
+    stored = (
+        patch_labels(positions, piece_count, seed=piece_count)
+        if piece_count
+        else np.zeros(len(positions), dtype=np.int64)
+    )
     data = encode_labels(stored, piece_count, graph)
     np.testing.assert_array_equal(decode_labels(data, piece_count, graph, chunk="LABM", offset=0), stored)
 
@@ -124,7 +130,10 @@ def test_patches_cost_only_their_boundaries():
     scramble = np.random.default_rng(0).permutation(len(positions))
     inverse = np.argsort(scramble)
     sizes = {}
-    for name, (p, f, s) in {"rows": (positions, faces, stored), "scrambled": (positions[scramble], inverse[faces], stored[scramble])}.items():
+    for name, (p, f, s) in {
+        "rows": (positions, faces, stored),
+        "scrambled": (positions[scramble], inverse[faces], stored[scramble]),
+    }.items():
         coded = len(encode_labels(s, 12, LabelGraph(p, f)))
         packed = len(label_chunk(LabelRecord(0, 1, (s - 1).astype(np.int32), 12), None, 19)) - 28 - 16
         sizes[name] = coded, packed
@@ -142,7 +151,9 @@ def test_bad_streams_raise_format_errors():
     with pytest.raises(TruncatedError):
         decode_labels(data[:3], 3, graph, chunk="LABM", offset=0)
     with pytest.raises(CorruptDataError, match="out of range"):
-        decode_labels(encode_labels(np.full(len(positions), 3), 3, graph), 2, graph, chunk="LABM", offset=0)  # same raw width
+        decode_labels(
+            encode_labels(np.full(len(positions), 3), 3, graph), 2, graph, chunk="LABM", offset=0
+        )  # same raw width
     for position in range(len(data)):  # every flipped bit: a format error or other labels, never another exception
         for bit in range(8):
             damaged = bytearray(data)
@@ -151,7 +162,9 @@ def test_bad_streams_raise_format_errors():
                 labels = decode_labels(bytes(damaged), 3, graph, chunk="LABM", offset=0)
             except RtbFormatError:
                 continue
-            assert labels.shape == (len(positions),) and 0 <= labels.min() and labels.max() <= 3  # one label in 0..piece_count per vertex
+            assert (
+                labels.shape == (len(positions),) and 0 <= labels.min() and labels.max() <= 3
+            )  # one label in 0..piece_count per vertex
 
 
 def _hand_coded(steps) -> bytes:
@@ -223,7 +236,9 @@ def test_labm_record_rules_are_labl_rules():
     graph = LabelGraph(positions, faces)
     stored = np.ones(16, dtype=np.int64)
     for head, message in ((LabelHead(0, 1, 1, 2), "small vertex count"), (LabelHead(0, 1, 2, 0), "no vertex")):
-        chunk = build_chunk(TAG_LABM, head.to_payload() + encode_labels(stored, head.piece_count, graph), critical=True, zstd_level=None)
+        chunk = build_chunk(
+            TAG_LABM, head.to_payload() + encode_labels(stored, head.piece_count, graph), critical=True, zstd_level=None
+        )
         with pytest.raises(CorruptDataError, match=message):
             read_label_chunk(parse_chunk(chunk), 16, DEFAULT_LIMITS, lambda: graph)
 
@@ -231,18 +246,26 @@ def test_labm_record_rules_are_labl_rules():
 def test_encoder_graph_matches_the_decoders():
     """The encoder builds its graph from its own copy of the decoded base mesh: it must be the
     decoder's (bit-identical positions decide the twins)."""
-    from rtcodec.stream.decoder import Decoder
     from rtcodec.samples import sample_animation
+    from rtcodec.stream.decoder import Decoder
 
     animation = sample_animation(6, ring_count=6, side_count=5)
-    for options in ({}, {"order": "vertices"}, {"order": "canonical"}, {"options": rtcodec.EncoderOptions(mesh_codec="raw")}):
+    for options in (
+        {},
+        {"order": "vertices"},
+        {"order": "canonical"},
+        {"options": rtcodec.EncoderOptions(mesh_codec="raw")},
+    ):
         encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=0.01, **options)
         data = b"".join(encoder.push(frame) for frame in animation.vertices) + encoder.finish()
         decoder = Decoder()
         decoder.feed(data)
         assert decoder.read_info()
         ours, theirs = encoder.window_settings.label_graph, decoder.info.label_graph()
-        assert ours.order.tolist() == theirs.order.tolist() and ours.prior_indices.tolist() == theirs.prior_indices.tolist(), options
+        assert (
+            ours.order.tolist() == theirs.order.tolist()
+            and ours.prior_indices.tolist() == theirs.prior_indices.tolist()
+        ), options
         assert "LABM" in rtcodec.inspect(data)["bytes_per_tag"], options
 
 
@@ -260,8 +283,11 @@ def test_flipped_labm_payload_with_fixed_crc_raises_only_format_errors():
     for position in range(payload_start + 16, payload_start + header.payload_size):
         damaged = bytearray(data)
         damaged[position] ^= 0x5A
-        crc = chunk_crc32(bytes(damaged[start : start + 24]), bytes(damaged[start + CHUNK_HEADER_SIZE : payload_start]),
-                          bytes(damaged[payload_start : payload_start + header.payload_size]))
+        crc = chunk_crc32(
+            bytes(damaged[start : start + 24]),
+            bytes(damaged[start + CHUNK_HEADER_SIZE : payload_start]),
+            bytes(damaged[payload_start : payload_start + header.payload_size]),
+        )
         damaged[start + 24 : start + CHUNK_HEADER_SIZE] = crc.to_bytes(4, "little")
         try:
             decoded = rtcodec.decode(bytes(damaged))

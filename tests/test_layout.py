@@ -16,10 +16,26 @@ from rtcodec.mesh.codec import BASE_MESH_HEADER, HEADER_SIZE
 
 # spec/base-mesh.md section 2, as its table gives them
 SPEC_BASE_MESH_OFFSETS = {
-    "version": 0, "flags": 1, "coordinate_bits": 2, "reserved": 3, "vertex_count": 4, "face_count": 8,
-    "welded_vertex_count": 12, "tg_vertex_count": 16, "tg_face_count": 20, "component_count": 24,
-    "copy_count": 28, "remainder_face_count": 32, "origin": 36, "step": 60, "connectivity_size": 68,
-    "copies_size": 72, "remainder_size": 76, "geometry_size": 80, "welds_size": 84, "order_size": 88,
+    "version": 0,
+    "flags": 1,
+    "coordinate_bits": 2,
+    "reserved": 3,
+    "vertex_count": 4,
+    "face_count": 8,
+    "welded_vertex_count": 12,
+    "tg_vertex_count": 16,
+    "tg_face_count": 20,
+    "component_count": 24,
+    "copy_count": 28,
+    "remainder_face_count": 32,
+    "origin": 36,
+    "step": 60,
+    "connectivity_size": 68,
+    "copies_size": 72,
+    "remainder_size": 76,
+    "geometry_size": 80,
+    "welds_size": 84,
+    "order_size": 88,
 }
 
 
@@ -36,12 +52,15 @@ def _payload() -> bytes:
     return encode_base_mesh(np.asarray(box.vertices), np.asarray(box.faces), step=0.01, order="input").payload
 
 
-@pytest.mark.parametrize("name, value, message", [
-    ("vertex_count", 0, "vertex count"),
-    ("welded_vertex_count", 0, "welded vertex count"),
-    ("step", -1.0, "grid origin/step"),
-    ("coordinate_bits", 63, "coordinate bits"),
-])
+@pytest.mark.parametrize(
+    "name, value, message",
+    [
+        ("vertex_count", 0, "vertex count"),
+        ("welded_vertex_count", 0, "welded vertex count"),
+        ("step", -1.0, "grid origin/step"),
+        ("coordinate_bits", 63, "coordinate bits"),
+    ],
+)
 def test_a_bad_header_field_is_named_at_its_offset(name, value, message):
     payload = bytearray(_payload())
     offset = SPEC_BASE_MESH_OFFSETS[name]

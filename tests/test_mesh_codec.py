@@ -7,14 +7,13 @@ import math
 import numpy as np
 import pytest
 import trimesh
-
-from rtcodec.io.mesh_file import read_base_mesh
 from conftest import shared_path
-from synthetic import seamed_sphere
 from hypothesis import given
 from hypothesis import strategies as st
+from synthetic import seamed_sphere
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError
+from rtcodec.io.mesh_file import read_base_mesh
 from rtcodec.mesh import ORDERS, decode_base_mesh, encode_base_mesh
 
 
@@ -26,7 +25,7 @@ def _normalised(faces: np.ndarray) -> np.ndarray:
     best = rots[:, 0]
     for k in (1, 2):
         cand = rots[:, k]
-        less = [tuple(a) < tuple(b) for a, b in zip(cand.tolist(), best.tolist())]
+        less = [tuple(a) < tuple(b) for a, b in zip(cand.tolist(), best.tolist(), strict=False)]
         best = np.where(np.asarray(less, bool)[:, None], cand, best)
     return best[np.lexsort(best.T[::-1])]
 
@@ -37,8 +36,7 @@ def check_round_trip(vertices, faces, step, order):
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     order_mode = order
     enc = encode_base_mesh(vertices, faces, step=step, order=order_mode)
-    positions, out_faces = decode_base_mesh(enc.payload, max_vertex_count=len(vertices),
-                                            max_face_count=len(faces))
+    positions, out_faces = decode_base_mesh(enc.payload, max_vertex_count=len(vertices), max_face_count=len(faces))
     assert positions.dtype == np.float64 and out_faces.dtype == np.int32
     np.testing.assert_array_equal(positions, enc.positions)
     np.testing.assert_array_equal(out_faces, enc.faces)
@@ -73,19 +71,46 @@ def _step(vertices, bits):
 
 
 STATIC_NAMES = [
-    "draco-testdata/cube_att.obj", "draco-testdata/cube_quads.obj", "draco-testdata/deg_faces.obj",
-    "draco-testdata/degenerate_mesh.obj", "draco-testdata/extra_vertex.obj",
-    "draco-testdata/multiple_isolated_triangles.obj", "draco-testdata/multiple_tetrahedrons.obj",
-    "draco-testdata/non_manifold_wrap.obj", "draco-testdata/octagon.obj", "draco-testdata/test_nm.obj",
-    "draco-testdata/test_nm_trans.obj", "draco-testdata/three_faces_123.obj", "draco-testdata/two_faces_123.obj",
-    "libigl/2triangles.off", "libigl/3holes.off", "libigl/beetle.off", "libigl/bumpy.off", "libigl/bunny.off",
-    "libigl/camelhead.off", "libigl/cow.off", "libigl/decimated-knight.off", "libigl/fertility.off",
-    "libigl/halftunnel.off", "libigl/horse_quad.obj", "libigl/lion.off", "libigl/planexy.off",
-    "trimesh-models/7_8ths_cube.stl", "trimesh-models/featuretype.STL", "trimesh-models/fixed_top.ply",
-    "trimesh-models/jacked.obj", "trimesh-models/joined_tetrahedra.obj", "trimesh-models/multibody.stl",
-    "trimesh-models/not_convex.obj", "trimesh-models/plate_holes.STL", "trimesh-models/quadknot.obj",
-    "trimesh-models/soup.stl", "trimesh-models/teapot.stl", "trimesh-models/tube.obj",
-    "trimesh-models/two_objects.obj", "trimesh-models/wallhole.obj",
+    "draco-testdata/cube_att.obj",
+    "draco-testdata/cube_quads.obj",
+    "draco-testdata/deg_faces.obj",
+    "draco-testdata/degenerate_mesh.obj",
+    "draco-testdata/extra_vertex.obj",
+    "draco-testdata/multiple_isolated_triangles.obj",
+    "draco-testdata/multiple_tetrahedrons.obj",
+    "draco-testdata/non_manifold_wrap.obj",
+    "draco-testdata/octagon.obj",
+    "draco-testdata/test_nm.obj",
+    "draco-testdata/test_nm_trans.obj",
+    "draco-testdata/three_faces_123.obj",
+    "draco-testdata/two_faces_123.obj",
+    "libigl/2triangles.off",
+    "libigl/3holes.off",
+    "libigl/beetle.off",
+    "libigl/bumpy.off",
+    "libigl/bunny.off",
+    "libigl/camelhead.off",
+    "libigl/cow.off",
+    "libigl/decimated-knight.off",
+    "libigl/fertility.off",
+    "libigl/halftunnel.off",
+    "libigl/horse_quad.obj",
+    "libigl/lion.off",
+    "libigl/planexy.off",
+    "trimesh-models/7_8ths_cube.stl",
+    "trimesh-models/featuretype.STL",
+    "trimesh-models/fixed_top.ply",
+    "trimesh-models/jacked.obj",
+    "trimesh-models/joined_tetrahedra.obj",
+    "trimesh-models/multibody.stl",
+    "trimesh-models/not_convex.obj",
+    "trimesh-models/plate_holes.STL",
+    "trimesh-models/quadknot.obj",
+    "trimesh-models/soup.stl",
+    "trimesh-models/teapot.stl",
+    "trimesh-models/tube.obj",
+    "trimesh-models/two_objects.obj",
+    "trimesh-models/wallhole.obj",
 ]
 
 
@@ -134,8 +159,9 @@ def test_genus_and_components():
     torus = trimesh.creation.torus(1.0, 0.3, major_sections=16, minor_sections=9)
     box = trimesh.creation.box()
     vertices = np.concatenate([torus.vertices, box.vertices + 5, torus.vertices + 10])
-    faces = np.concatenate([torus.faces, box.faces + len(torus.vertices),
-                            torus.faces + len(torus.vertices) + len(box.vertices)])
+    faces = np.concatenate(
+        [torus.faces, box.faces + len(torus.vertices), torus.faces + len(torus.vertices) + len(box.vertices)]
+    )
     for order in ORDERS:
         check_round_trip(vertices, faces, 1e-3, order)
 
@@ -158,8 +184,9 @@ def test_welded_duplicates_keep_their_identity():
     welded = check_round_trip(vertices, faces, 1e-3, "input")
     check_round_trip(vertices, faces, 1e-3, "canonical")
     check_round_trip(vertices, faces, 1e-3, "vertices")
-    plain = encode_base_mesh(vertices[: len(vertices)] + np.arange(len(vertices))[:, None] * 1e-9,
-                             faces, step=1e-3, order="input")
+    plain = encode_base_mesh(
+        vertices[: len(vertices)] + np.arange(len(vertices))[:, None] * 1e-9, faces, step=1e-3, order="input"
+    )
     assert len(welded.payload) < len(plain.payload)
 
 
@@ -185,13 +212,18 @@ def test_seams_round_trip_and_cost_under_two_bits_per_seam_corner():
 def test_edge_predecessors_by_hand():
     from rtcodec.mesh.welds import edge_predecessors
 
-    faces = np.array([[0, 1, 2],    # no earlier faces
-                      [2, 1, 3],    # edge {2, 1} is face 0's
-                      [3, 1, 2],    # {3, 1} and {1, 2}: face 1's (the latest), {2, 3}: face 1's
-                      [4, 4, 2],    # {4, 4} never counts; {4, 2} new twice
-                      [2, 4, 0]])   # {2, 4}: face 3's; {4, 0} new; {0, 2}: face 0's
-    np.testing.assert_array_equal(edge_predecessors(faces, 5),
-                                  [[-1, -1, -1], [0, -1, -1], [1, 1, 1], [-1, -1, -1], [3, -1, 0]])
+    faces = np.array(
+        [
+            [0, 1, 2],  # no earlier faces
+            [2, 1, 3],  # edge {2, 1} is face 0's
+            [3, 1, 2],  # {3, 1} and {1, 2}: face 1's (the latest), {2, 3}: face 1's
+            [4, 4, 2],  # {4, 4} never counts; {4, 2} new twice
+            [2, 4, 0],
+        ]
+    )  # {2, 4}: face 3's; {4, 0} new; {0, 2}: face 0's
+    np.testing.assert_array_equal(
+        edge_predecessors(faces, 5), [[-1, -1, -1], [0, -1, -1], [1, 1, 1], [-1, -1, -1], [3, -1, 0]]
+    )
 
 
 @pytest.mark.slow
@@ -228,8 +260,7 @@ def test_a_few_duplicate_positions_are_not_welded():
 
 
 def test_lossless_keeps_special_float_bit_patterns():
-    vertices = np.array([[0.0, -0.0, 1.5], [np.inf, -np.inf, 3.0], [np.nan, 1e-45, -2.0], [1.0, 2.0, 3.0]],
-                        np.float32)
+    vertices = np.array([[0.0, -0.0, 1.5], [np.inf, -np.inf, 3.0], [np.nan, 1e-45, -2.0], [1.0, 2.0, 3.0]], np.float32)
     check_round_trip(vertices, [[0, 1, 2], [0, 2, 3]], None, "input")
 
 
@@ -310,8 +341,90 @@ GOLDEN_WELDED_SOUP = bytes.fromhex(
     "48000001ba4ba1c0f81345d83639227b8ea2809ca8ef84488d37fa54aa6142de1d9f68dee4feb7fb07d27dcf436b0cf7"
     "0f06a1538247ec7b2afb7c5cba2600120000000128b52ffd200c45000010040401001bc00200000000000000000000"
 )
-GOLDEN_SOUP_ORDER = [0, 3, 6, 9, 12, 1, 14, 21, 50, 19, 2, 4, 18, 47, 16, 5, 7, 15, 59, 28, 8, 10, 27, 56, 25, 11, 13, 22, 24, 53, 23, 48, 52, 37, 35, 49, 20, 45, 32, 34, 46, 17, 57, 44, 31, 58, 29, 54, 41, 43, 55, 26, 51, 38, 40, 36, 39, 42, 30, 33]
-GOLDEN_SOUP_FACES = [[0, 5, 10], [1, 11, 15], [2, 16, 20], [3, 21, 25], [6, 4, 26], [7, 27, 30], [8, 31, 35], [12, 9, 36], [13, 37, 40], [17, 14, 41], [18, 42, 45], [22, 19, 46], [23, 47, 50], [28, 24, 51], [32, 29, 52], [33, 53, 55], [56, 54, 48], [57, 49, 43], [58, 44, 38], [34, 59, 39]]
+GOLDEN_SOUP_ORDER = [
+    0,
+    3,
+    6,
+    9,
+    12,
+    1,
+    14,
+    21,
+    50,
+    19,
+    2,
+    4,
+    18,
+    47,
+    16,
+    5,
+    7,
+    15,
+    59,
+    28,
+    8,
+    10,
+    27,
+    56,
+    25,
+    11,
+    13,
+    22,
+    24,
+    53,
+    23,
+    48,
+    52,
+    37,
+    35,
+    49,
+    20,
+    45,
+    32,
+    34,
+    46,
+    17,
+    57,
+    44,
+    31,
+    58,
+    29,
+    54,
+    41,
+    43,
+    55,
+    26,
+    51,
+    38,
+    40,
+    36,
+    39,
+    42,
+    30,
+    33,
+]
+GOLDEN_SOUP_FACES = [
+    [0, 5, 10],
+    [1, 11, 15],
+    [2, 16, 20],
+    [3, 21, 25],
+    [6, 4, 26],
+    [7, 27, 30],
+    [8, 31, 35],
+    [12, 9, 36],
+    [13, 37, 40],
+    [17, 14, 41],
+    [18, 42, 45],
+    [22, 19, 46],
+    [23, 47, 50],
+    [28, 24, 51],
+    [32, 29, 52],
+    [33, 53, 55],
+    [56, 54, 48],
+    [57, 49, 43],
+    [58, 44, 38],
+    [34, 59, 39],
+]
 
 
 def _golden_box():
@@ -359,8 +472,13 @@ def test_geometry_order_makes_parallelograms_available_and_keeps_copies_next_to_
     assert (in_order >= 2).mean() > 0.85 > 0.5 > (by_id >= 2).mean()
 
 
-@pytest.mark.parametrize("mesh", [trimesh.creation.box().subdivide().subdivide().subdivide(),
-                                  trimesh.creation.cylinder(1, 2, sections=24).subdivide()])
+@pytest.mark.parametrize(
+    "mesh",
+    [
+        trimesh.creation.box().subdivide().subdivide().subdivide(),
+        trimesh.creation.cylinder(1, 2, sections=24).subdivide(),
+    ],
+)
 def test_selected_parallelograms_win_on_creased_meshes_and_both_modes_decode(mesh):
     from rtcodec.mesh.geometry import MODE_FIXED, MODE_SELECTED, decode_coordinates, encode_coordinates
 
@@ -459,8 +577,11 @@ def test_payloads_with_nearest_jumps_are_version_4_with_welds_3_keeping_an_order
     soup_faces = np.arange(3 * len(sphere.faces)).reshape(-1, 3)
     soup = np.asarray(sphere.vertices)[sphere.faces.ravel()]  # every position used by 5 or 6 vertices
     limits = dict(max_vertex_count=len(soup), max_face_count=len(sphere.faces))
-    cases = [(sphere.vertices, sphere.faces, "input", 2), (sphere.vertices, sphere.faces, "vertices", 2),
-             (sphere.vertices, sphere.faces, "canonical", 1)]
+    cases = [
+        (sphere.vertices, sphere.faces, "input", 2),
+        (sphere.vertices, sphere.faces, "vertices", 2),
+        (sphere.vertices, sphere.faces, "canonical", 1),
+    ]
     cases += [(soup, soup_faces, order, 3) for order in ORDERS]
     for vertices, faces, order, version in cases:
         encoded = check_round_trip(vertices, faces, 1e-3, order)
@@ -492,7 +613,7 @@ def _grid_by_alternate_rows(width=8, height=30):
     vertices = np.c_[xy, 0.2 * np.sin(xy[:, 0]) * np.cos(xy[:, 1])]
     faces = []
     for row in [*range(0, height, 2), *range(1, height, 2)]:
-        for column in (range(width) if row // 2 % 2 == 0 else range(width - 1, -1, -1)):
+        for column in range(width) if row // 2 % 2 == 0 else range(width - 1, -1, -1):
             a, b, c, d = ij[row, column], ij[row, column + 1], ij[row + 1, column + 1], ij[row + 1, column]
             faces += [[a, b, c], [a, c, d]]
     return vertices, np.array(faces)
@@ -503,8 +624,10 @@ def test_nearest_jumps_are_written_where_they_pay_and_their_flags_are_checked():
     from rtcodec.errors import UnsupportedVersionError
     from rtcodec.mesh.codec import FLAG_FACE_WALK, FLAG_NEAREST_FACE_JUMPS, FLAG_NEAREST_VERTEX_JUMPS
 
-    for (vertices, faces), order, flags in ((_separate_squares(), "vertices", FLAG_NEAREST_VERTEX_JUMPS),
-                                            (_grid_by_alternate_rows(), "input", FLAG_NEAREST_FACE_JUMPS)):
+    for (vertices, faces), order, flags in (
+        (_separate_squares(), "vertices", FLAG_NEAREST_VERTEX_JUMPS),
+        (_grid_by_alternate_rows(), "input", FLAG_NEAREST_FACE_JUMPS),
+    ):
         limits = dict(max_vertex_count=len(vertices), max_face_count=len(faces))
         encoded = check_round_trip(vertices, faces, 1e-3, order)
         assert encoded.payload[0] == 4 and encoded.payload[1] & flags == flags, order
@@ -555,10 +678,14 @@ def test_version_2_rotation_contexts_follow_the_corners_shared_and_used_before()
 
     # spec 9 step 3, by hand: corners g_0..g_2 from each face's smallest rotation; state 2: in the
     # face before, 1: in an earlier face only, 0: new; context = state_0 + 3 state_1 + 9 state_2
-    faces = np.array([[5, 1, 2],   # g = 1 2 5; all new
-                      [2, 1, 3],   # g = 1 3 2; 1 and 2 in the face before: 2 0 2
-                      [4, 0, 3],   # g = 0 3 4; 3 in the face before: 0 2 0
-                      [0, 5, 4]])  # g = 0 5 4; 0 and 4 in the face before, 5 in face 0: 2 1 2
+    faces = np.array(
+        [
+            [5, 1, 2],  # g = 1 2 5; all new
+            [2, 1, 3],  # g = 1 3 2; 1 and 2 in the face before: 2 0 2
+            [4, 0, 3],  # g = 0 3 4; 3 in the face before: 0 2 0
+            [0, 5, 4],
+        ]
+    )  # g = 0 5 4; 0 and 4 in the face before, 5 in face 0: 2 1 2
     lexmin, _ = _lexmin_rotation(faces)
     np.testing.assert_array_equal(_rotation_contexts(faces, lexmin, 6), [0, 2 + 9 * 2, 3 * 2, 2 + 3 + 9 * 2])
 
@@ -572,8 +699,9 @@ def test_welds_are_the_same_bytes_whatever_the_table_chunk(monkeypatch):
     monkeypatch.setattr(welds, "_CHUNK_FACE_COUNT", 5)
     chunked = encode_base_mesh(vertices, faces, step=1e-3, order="input").payload
     assert chunked == whole
-    np.testing.assert_array_equal(decode_base_mesh(whole, max_vertex_count=len(vertices), max_face_count=len(faces))[1],
-                                  faces)  # decoded five faces' tables at a time
+    np.testing.assert_array_equal(
+        decode_base_mesh(whole, max_vertex_count=len(vertices), max_face_count=len(faces))[1], faces
+    )  # decoded five faces' tables at a time
 
 
 def test_a_walk_whose_nearest_search_would_go_past_the_budget_keeps_rank_jumps(monkeypatch):

@@ -11,7 +11,6 @@ import pytest
 import trimesh
 from hypothesis import given
 from hypothesis import strategies as st
-
 from synthetic import seamed_sphere
 
 from rtcodec.errors import (
@@ -150,7 +149,7 @@ def test_arbitrary_bytes_after_a_valid_header_raise_only_rtcodec_errors(tail, wh
 
 
 def _with_u32(payload: bytes, offset: int, value: int) -> bytes:
-    return payload[:offset] + struct.pack("<I", value) + payload[offset + 4:]
+    return payload[:offset] + struct.pack("<I", value) + payload[offset + 4 :]
 
 
 def test_absurd_counts_are_refused_before_allocation():
@@ -173,8 +172,11 @@ def test_unknown_version_is_refused():
         decode_base_mesh(b"\x09" + PAYLOADS[0][1:], **LIMITS)
 
 
-@given(st.lists(st.integers(0, 17), max_size=300), st.lists(st.integers(0, 2**40), max_size=50),
-       st.lists(st.integers(0, 5000), max_size=50))
+@given(
+    st.lists(st.integers(0, 17), max_size=300),
+    st.lists(st.integers(0, 2**40), max_size=50),
+    st.lists(st.integers(0, 5000), max_size=50),
+)
 def test_range_coder_round_trips(symbols, big, small):
     enc = RangeEncoder()
     model, buckets, smalls = AdaptiveModel(18), uint_model(), small_uint_model()

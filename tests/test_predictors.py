@@ -31,7 +31,11 @@ def path_graph() -> LabelGraph:
 
 
 def spec_models():
-    return ([AdaptiveModel(5) for _ in range(5)], [AdaptiveModel(6) for _ in range(25)], [AdaptiveModel(15) for _ in range(16)])
+    return (
+        [AdaptiveModel(5) for _ in range(5)],
+        [AdaptiveModel(6) for _ in range(25)],
+        [AdaptiveModel(15) for _ in range(16)],
+    )
 
 
 def test_the_spec_example_decodes_as_the_text_says():
@@ -60,11 +64,15 @@ def grid_graph(side: int) -> tuple[np.ndarray, np.ndarray]:
     xs, ys = np.meshgrid(np.arange(side, dtype=np.float64), np.arange(side, dtype=np.float64))
     positions = np.stack([xs.ravel(), ys.ravel(), np.zeros(side * side)], axis=1)
     faces = [[y * side + x, y * side + x + 1, (y + 1) * side + x + 1] for y in range(side - 1) for x in range(side - 1)]
-    faces += [[y * side + x, (y + 1) * side + x + 1, (y + 1) * side + x] for y in range(side - 1) for x in range(side - 1)]
+    faces += [
+        [y * side + x, (y + 1) * side + x + 1, (y + 1) * side + x] for y in range(side - 1) for x in range(side - 1)
+    ]
     return positions, np.array(faces)
 
 
-def random_predictors(rng: np.random.Generator, small_count: int, piece_count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def random_predictors(
+    rng: np.random.Generator, small_count: int, piece_count: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predictors that keep the SMAL rules: refs -1 or a piece, a different second piece or -1, weights 1-15 with a second."""
     first = rng.integers(-1, piece_count, small_count) if piece_count else np.full(small_count, -1)
     second = np.full(small_count, -1)
@@ -77,8 +85,13 @@ def random_predictors(rng: np.random.Generator, small_count: int, piece_count: i
 
 
 @settings(deadline=None)
-@given(side=st.integers(1, 7), piece_count=st.integers(0, 9), small_share=st.floats(0, 1), seed=st.integers(0, 2**32 - 1),
-       twins=st.booleans())
+@given(
+    side=st.integers(1, 7),
+    piece_count=st.integers(0, 9),
+    small_share=st.floats(0, 1),
+    seed=st.integers(0, 2**32 - 1),
+    twins=st.booleans(),
+)
 def test_any_predictors_round_trip(side, piece_count, small_share, seed, twins):
     rng = np.random.default_rng(seed)
     positions, faces = grid_graph(side)
@@ -114,7 +127,9 @@ def patch_window(seed: int = 1) -> tuple[LabelGraph, np.ndarray, int, tuple]:
 def test_predictors_of_skin_cost_far_fewer_bytes_than_zstd_of_the_packed_arrays():
     graph, labels, piece_count, (first, second, weights) = patch_window()
     stream = encode_predictors(first, second, weights, labels, piece_count, graph)
-    table = SmallTable(0, 0.1, first.astype(np.int32), np.zeros((1, first.size, 3), dtype=np.int64), second.astype(np.int32), weights)
+    table = SmallTable(
+        0, 0.1, first.astype(np.int32), np.zeros((1, first.size, 3), dtype=np.int64), second.astype(np.int32), weights
+    )
     packed_zstd = table.grid_payloads()[1]  # coding 2: its predictors section is the packed arrays in zstd
     predictors_size = int.from_bytes(packed_zstd[17:21], "little")
     assert len(stream) < 0.8 * predictors_size
@@ -124,12 +139,22 @@ def test_coding_3_round_trips_through_the_small_reader_and_needs_the_graph():
     graph, labels, piece_count, (first, second, weights) = patch_window()
     rng = np.random.default_rng(5)
     ints = np.cumsum(rng.integers(-1, 2, (6, first.size, 3)) * (rng.random((6, first.size, 1)) < 0.2), axis=0)
-    table = SmallTable(0, 0.1, first.astype(np.int32), ints, second.astype(np.int32), weights,
-                       coded_predictors=encode_predictors(first, second, weights, labels, piece_count, graph))
+    table = SmallTable(
+        0,
+        0.1,
+        first.astype(np.int32),
+        ints,
+        second.astype(np.int32),
+        weights,
+        coded_predictors=encode_predictors(first, second, weights, labels, piece_count, graph),
+    )
     payloads = table.grid_payloads()
     assert [p[0] for p in payloads] == [0, SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH]
     coded = payloads[2]
-    decoder = lambda data, offset: decode_predictors(data, labels, piece_count, graph, chunk="SMAL", offset=offset)
+
+    def decoder(data, offset):
+        return decode_predictors(data, labels, piece_count, graph, chunk="SMAL", offset=offset)
+
     parsed = SmallTable.from_payload(coded, first.size, 6, piece_count, decoder)
     reference = SmallTable.from_payload(payloads[1], first.size, 6, piece_count)
     for name in ("references", "second_references", "blend_weights", "ints"):
@@ -144,25 +169,32 @@ def test_a_coding_3_payload_without_coded_predictors_is_refused():
     table = SmallTable(0, 0.1, np.zeros(1, dtype=np.int32), np.zeros((1, 1, 3), dtype=np.int64))
     assert len(table.grid_payloads()) == 2
     with pytest.raises(rtcodec.errors.InvalidArgumentError, match="coded predictors"):
-        SmallTable(SMALL_CODING_GRAPH, 0.1, np.zeros(1, dtype=np.int32), np.zeros((1, 1, 3), dtype=np.int64)).to_payload()
+        SmallTable(
+            SMALL_CODING_GRAPH, 0.1, np.zeros(1, dtype=np.int32), np.zeros((1, 1, 3), dtype=np.int64)
+        ).to_payload()
 
 
-@pytest.mark.parametrize("first, second, weights", [
-    ([0, 0], [1, 1], [0, 7]),  # a blend without a weight
-    ([0, 0], [1, 1], [16, 7]),  # a weight past 15
-    ([-1, 0], [1, 1], [5, 7]),  # a second piece without a first
-    ([0, 2], [1, -1], [5, 0]),  # piece 2 of P = 2
-    ([0, 0], [0, -1], [5, 0]),  # the same piece twice
-    ([0], [1], [5]),  # one small vertex short
-])
+@pytest.mark.parametrize(
+    "first, second, weights",
+    [
+        ([0, 0], [1, 1], [0, 7]),  # a blend without a weight
+        ([0, 0], [1, 1], [16, 7]),  # a weight past 15
+        ([-1, 0], [1, 1], [5, 7]),  # a second piece without a first
+        ([0, 2], [1, -1], [5, 0]),  # piece 2 of P = 2
+        ([0, 0], [0, -1], [5, 0]),  # the same piece twice
+        ([0], [1], [5]),  # one small vertex short
+    ],
+)
 def test_the_encoder_refuses_predictors_that_break_the_rules(first, second, weights):
     with pytest.raises(rtcodec.errors.InvalidArgumentError):
-        encode_predictors(np.array(first), np.array(second), np.array(weights), np.array([0, -1, -1, 1]), 2, path_graph())
+        encode_predictors(
+            np.array(first), np.array(second), np.array(weights), np.array([0, -1, -1, 1]), 2, path_graph()
+        )
 
 
 def hand_stream(*steps) -> bytes:
     """A stream of ``(model kind, index, symbol)`` or ``("raw", bits, value)`` steps with fresh spec models."""
-    models = dict(zip(("first", "second", "weight"), spec_models()))
+    models = dict(zip(("first", "second", "weight"), spec_models(), strict=False))
     encoder = RangeEncoder()
     for kind, index, value in steps:
         if kind == "raw":
@@ -172,13 +204,16 @@ def hand_stream(*steps) -> bytes:
     return encoder.finish()
 
 
-@pytest.mark.parametrize("steps, match", [
-    ([("first", 1, 2)], "reference rank past the candidates"),  # vertex 1 has one candidate: ranks 0 and 4 only
-    ([("first", 1, 4), ("raw", 2, 3)], "reference piece out of range"),  # stored 3 > P = 2
-    ([("first", 1, 0), ("second", 0, 2)], "second reference rank past the candidates"),  # no second candidate
-    ([("first", 1, 0), ("second", 0, 5), ("raw", 2, 1)], "must differ from the first"),  # ref2 = 0 = ref
-    ([("first", 1, 0), ("second", 0, 5), ("raw", 2, 3)], "second reference piece out of range"),
-])
+@pytest.mark.parametrize(
+    "steps, match",
+    [
+        ([("first", 1, 2)], "reference rank past the candidates"),  # vertex 1 has one candidate: ranks 0 and 4 only
+        ([("first", 1, 4), ("raw", 2, 3)], "reference piece out of range"),  # stored 3 > P = 2
+        ([("first", 1, 0), ("second", 0, 2)], "second reference rank past the candidates"),  # no second candidate
+        ([("first", 1, 0), ("second", 0, 5), ("raw", 2, 1)], "must differ from the first"),  # ref2 = 0 = ref
+        ([("first", 1, 0), ("second", 0, 5), ("raw", 2, 3)], "second reference piece out of range"),
+    ],
+)
 def test_breaches_of_the_rules_are_corrupt(steps, match):
     with pytest.raises(CorruptDataError, match=match):
         decode_predictors(hand_stream(*steps), np.array([0, -1, -1, 1]), 2, path_graph(), chunk="SMAL", offset=0)

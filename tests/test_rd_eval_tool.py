@@ -20,9 +20,21 @@ def animation():
 
 
 def _point(codec, size, faces_size=0, kg=1.0):
-    return rd_eval.Measured(codec=codec, parameter="p", size_bytes=size, bpvf=8.0 * size, kg=kg, snr_db=40.0,
-                            max_error=0.1, rmse=0.01, e2=0.01, encode_s=1.0, decode_fps=100.0, stats={},
-                            faces_size=faces_size)
+    return rd_eval.Measured(
+        codec=codec,
+        parameter="p",
+        size_bytes=size,
+        bpvf=8.0 * size,
+        kg=kg,
+        snr_db=40.0,
+        max_error=0.1,
+        rmse=0.01,
+        e2=0.01,
+        encode_s=1.0,
+        decode_fps=100.0,
+        stats={},
+        faces_size=faces_size,
+    )
 
 
 def test_the_face_charge_follows_the_order_mode(animation):
@@ -43,8 +55,12 @@ def test_recharged_swaps_only_the_charge_of_peers_without_connectivity(animation
 
 def test_the_strict_table_compares_input_order_files_with_input_order_charges(animation):
     charge = rd_eval.connectivity_size(animation, "input")
-    points = [_point("pca", 1000 + charge, faces_size=charge, kg=2.0), _point("pca", 2000 + charge, faces_size=charge, kg=0.5),
-              _point(rd_eval.STRICT_LABEL, 300, kg=2.0), _point(rd_eval.STRICT_LABEL, 600, kg=0.5)]
+    points = [
+        _point("pca", 1000 + charge, faces_size=charge, kg=2.0),
+        _point("pca", 2000 + charge, faces_size=charge, kg=0.5),
+        _point(rd_eval.STRICT_LABEL, 300, kg=2.0),
+        _point(rd_eval.STRICT_LABEL, 600, kg=0.5),
+    ]
     for p in points:  # bpvf as measure() computes it
         p.bpvf = 8.0 * p.size_bytes / (animation.vertex_count * animation.frame_count)
     rows = {row[1]: row for row in rd_eval.strict_ratio_table("bodies", animation, points)}

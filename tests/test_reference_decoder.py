@@ -47,10 +47,12 @@ def _vector_id(path: Path) -> str:
 def test_the_reference_decoder_imports_nothing_from_rtcodec():
     """Its imports: the standard library, numpy and zstandard only."""
     tree = ast.parse(SCRIPT.read_text())
-    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
-                for alias in node.names}
-    imported |= {node.module.split(".")[0] for node in ast.walk(tree)
-                 if isinstance(node, ast.ImportFrom) and node.module}
+    imported = {
+        alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names
+    }
+    imported |= {
+        node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module
+    }
     assert "rtcodec" not in imported and "scipy" not in imported
     assert imported - set(sys.stdlib_module_names) == {"numpy", "zstandard"}
     assert len(VECTOR_PATHS) >= 100
@@ -83,14 +85,14 @@ def _rewrite_payload(data: bytes, tag: bytes, edit) -> bytes:
     out, pos = bytearray(data[:12]), 12
     while pos < len(data):
         header_size, flags, codec, payload_size, _ = struct.unpack_from("<HBBQQ", data, pos + 4)
-        extension = data[pos + 28:pos + header_size]
-        stored = data[pos + header_size:pos + header_size + payload_size]
-        if data[pos:pos + 4] == tag:
+        extension = data[pos + 28 : pos + header_size]
+        stored = data[pos + header_size : pos + header_size + payload_size]
+        if data[pos : pos + 4] == tag:
             payload = edit(zstandard.ZstdDecompressor().decompress(stored) if codec else stored)
             stored = zstandard.ZstdCompressor(write_content_size=True).compress(payload) if codec else payload
-            head = data[pos:pos + 4] + struct.pack("<HBBQQ", header_size, flags, codec, len(stored), len(payload))
+            head = data[pos : pos + 4] + struct.pack("<HBBQQ", header_size, flags, codec, len(stored), len(payload))
         else:
-            head = data[pos:pos + 24]
+            head = data[pos : pos + 24]
         crc = zlib.crc32(stored, zlib.crc32(extension, zlib.crc32(head)))
         out += head + struct.pack("<I", crc) + extension + stored
         pos += header_size + payload_size
@@ -116,8 +118,11 @@ def test_large_pivots_decode_like_rtcodec():
     assert out.tobytes() != np.load(VECTOR_DIR / "blended-skin-graph.npz")["vertices"].tobytes()
 
 
-@pytest.mark.parametrize("payload", [struct.pack("<d", math.nan), struct.pack("<d", math.inf), struct.pack("<f", 1.0)],
-                         ids=["nan", "inf", "four-bytes"])
+@pytest.mark.parametrize(
+    "payload",
+    [struct.pack("<d", math.nan), struct.pack("<d", math.inf), struct.pack("<f", 1.0)],
+    ids=["nan", "inf", "four-bytes"],
+)
 def test_a_bad_time_chunk_is_corrupt_for_both_decoders(payload: bytes):
     data = _rewrite_payload((VECTOR_DIR / "start-time.rtb").read_bytes(), b"TIME", lambda _: payload)
     with pytest.raises(ref.Corrupt, match="TIME"):
@@ -169,7 +174,8 @@ def test_command_line(tmp_path: Path):
         assert "smoothed_vertices" not in got.files
     bad = tmp_path / "bad.rtb"
     bad.write_bytes(path.read_bytes()[:-3])
-    run = subprocess.run([sys.executable, str(SCRIPT), str(bad), str(tmp_path / "bad.npz")],
-                         capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, str(SCRIPT), str(bad), str(tmp_path / "bad.npz")], capture_output=True, text=True
+    )
     assert run.returncode == 1
     assert run.stderr.count("\n") == 1 and run.stderr.startswith("Truncated")

@@ -68,7 +68,7 @@ def test_aggregation_holds_keys_per_piece_and_basis_reconstructs():
     frames[:, :4] = np.einsum("fij,nj->fni", still, base[:4])  # piece 0 never moves
     frames[:, 4:] = np.einsum("fij,nj->fni", turn, base[4:]) + 5.0  # piece 1 turns every frame
     fits = []
-    for vertices, rotations in zip(members, (still, turn)):
+    for vertices, rotations in zip(members, (still, turn), strict=False):
         offset = 0.0 if vertices[0] == 0 else 5.0
         fits.append((np.array(rotations), np.zeros((frame_count, 3)), np.full((frame_count, 3), offset)))
     is_key = aggregate_keys(base, frames, members, fits, tol_squared=1e-12, metric="max")
@@ -85,7 +85,12 @@ def test_aggregation_holds_keys_per_piece_and_basis_reconstructs():
 def test_loose_tolerance_keeps_one_key(metric):
     base = np.eye(3) * 2.0
     frames = base[None] + np.linspace(0.0, 0.1, 5)[:, None, None]
-    fits = [(np.broadcast_to(np.eye(3), (5, 3, 3)).copy(), np.zeros((5, 3)),
-             np.linspace(0.0, 0.1, 5)[:, None].repeat(3, axis=1))]
+    fits = [
+        (
+            np.broadcast_to(np.eye(3), (5, 3, 3)).copy(),
+            np.zeros((5, 3)),
+            np.linspace(0.0, 0.1, 5)[:, None].repeat(3, axis=1),
+        )
+    ]
     is_key = aggregate_keys(base, frames, [np.arange(3)], fits, tol_squared=1.0, metric=metric)
     assert is_key.sum() == 1

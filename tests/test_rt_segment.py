@@ -220,8 +220,13 @@ def test_zero_tolerance_is_lossless(segmenter):
 
 @pytest.mark.parametrize(
     "kwargs",
-    [dict(tol=-0.1), dict(tol=float("nan")), dict(tol="x"), dict(tol=0.1, metric="l1"),
-     dict(tol=0.1, segmenter="magic")],
+    [
+        dict(tol=-0.1),
+        dict(tol=float("nan")),
+        dict(tol="x"),
+        dict(tol=0.1, metric="l1"),
+        dict(tol=0.1, segmenter="magic"),
+    ],
 )
 def test_bad_arguments_raise(kwargs):
     frames, base, faces, _ = tumbling_bodies(1, 2, seed=12)
@@ -249,8 +254,16 @@ def test_deterministic(segmenter):
     frames, base, faces, _ = tumbling_bodies(3, 6, seed=13, noise=5e-3)
     first = segment(frames, base, faces, tol=0.01, segmenter=segmenter)
     second = segment(frames.copy(), base.copy(), faces.copy(), tol=0.01, segmenter=segmenter)
-    for name in ("labels", "pivots", "key_offsets", "key_frames", "rotvecs", "translations",
-                 "small_vertices", "small_displacements"):
+    for name in (
+        "labels",
+        "pivots",
+        "key_offsets",
+        "key_frames",
+        "rotvecs",
+        "translations",
+        "small_vertices",
+        "small_displacements",
+    ):
         np.testing.assert_array_equal(getattr(first, name), getattr(second, name))
 
 
@@ -289,19 +302,24 @@ def _leftover_scene(frame_count=40, tol=0.01, seed=17):
     rng = np.random.default_rng(seed)
     sphere = trimesh.creation.icosphere(subdivisions=1)
     rotations = Rotation.random(frame_count, random_state=seed).as_matrix()
+
     def with_sphere(points):
         return np.einsum("fij,nj->fni", rotations, points)
+
     cloud = rng.uniform(-6.0, 6.0, size=(200, 3)) + [0.0, 0.0, 10.0]
     corners_a = np.array([[-5.0, -5, 5], [5, -5, 5], [0, 5, 15]])
     corners_b = np.array([[-5.0, 5, 15], [5, 5, 5], [0, -5, 15]])
     drift = np.linspace(0.0, 10.0 * tol, frame_count)[:, None, None] * [1.0, 0.0, 0.0]
     own = Rotation.random(frame_count, random_state=seed + 1).as_matrix()
-    frames = np.concatenate([
-        with_sphere(sphere.vertices),
-        cloud[None] + rng.normal(size=(frame_count, cloud.shape[0], 3)),
-        with_sphere(corners_a) + drift,
-        np.einsum("fij,nj->fni", own, corners_b - corners_b.mean(axis=0)) + rng.normal(size=(frame_count, 1, 3)),
-    ], axis=1)
+    frames = np.concatenate(
+        [
+            with_sphere(sphere.vertices),
+            cloud[None] + rng.normal(size=(frame_count, cloud.shape[0], 3)),
+            with_sphere(corners_a) + drift,
+            np.einsum("fij,nj->fni", own, corners_b - corners_b.mean(axis=0)) + rng.normal(size=(frame_count, 1, 3)),
+        ],
+        axis=1,
+    )
     base = np.concatenate([sphere.vertices, cloud, corners_a, corners_b - corners_b.mean(axis=0)])
     first_a = len(sphere.vertices) + cloud.shape[0]
     ties = np.array([[first_a + k, k, k + 1] for k in range(3)], np.int32)
@@ -309,11 +327,14 @@ def _leftover_scene(frame_count=40, tol=0.01, seed=17):
     return _f32(frames), _f32(base), faces, np.arange(first_a, first_a + 3), np.arange(first_a + 3, first_a + 6)
 
 
-@pytest.mark.parametrize("small_groups, prune, found_a, found_b", [
-    (True, False, True, True),  # step 8 finds both
-    (True, True, False, True),  # A's keys (one a frame) cost more than its 3 held vertices; B's do not
-    (False, False, False, False),  # the earlier steps cannot find either
-])
+@pytest.mark.parametrize(
+    "small_groups, prune, found_a, found_b",
+    [
+        (True, False, True, True),  # step 8 finds both
+        (True, True, False, True),  # A's keys (one a frame) cost more than its 3 held vertices; B's do not
+        (False, False, False, False),  # the earlier steps cannot find either
+    ],
+)
 def test_small_groups_find_rigid_triples_hidden_among_leftovers(small_groups, prune, found_a, found_b):
     tol = 0.01
     frames, base, faces, triple_a, triple_b = _leftover_scene(tol=tol)
@@ -348,7 +369,9 @@ def test_pruning_demotes_a_small_piece_whose_keys_cost_more_than_held_small_vert
     base = np.concatenate([sphere.vertices, cap])
     frames = np.einsum("fij,nj->fni", rotations, base)
     frames[:, 42:] += drift
-    faces = np.concatenate([sphere.faces, [[42, 43, 44], [42, 44, 45]], [[v, 0, 1] for v in range(42, 46)]]).astype(np.int32)
+    faces = np.concatenate([sphere.faces, [[42, 43, 44], [42, 44, 45]], [[v, 0, 1] for v in range(42, 46)]]).astype(
+        np.int32
+    )
     frames, base = _f32(frames), _f32(base)
     kept = segment(frames, base, faces, tol=tol)
     pruned = segment(frames, base, faces, tol=tol, prune_small_pieces=True)
@@ -371,8 +394,7 @@ def test_pruning_demotes_a_small_piece_whose_keys_cost_more_than_held_small_vert
 @given(case=piecewise_rigid())
 def test_bound_holds_with_every_flag_setting(metric, small_groups, prune, case):
     frames, base, faces, tol = case
-    basis = segment(frames, base, faces, tol=tol, metric=metric, small_groups=small_groups,
-                    prune_small_pieces=prune)
+    basis = segment(frames, base, faces, tol=tol, metric=metric, small_groups=small_groups, prune_small_pieces=prune)
     assert_bound(basis, frames, tol, metric)
     assert np.all(np.bincount(basis.labels[basis.labels >= 0], minlength=basis.piece_count) >= 3)
 
@@ -380,10 +402,10 @@ def test_bound_holds_with_every_flag_setting(metric, small_groups, prune, case):
 def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
     """Step 10: vertex ``pivot`` (labelled piece 1 inside piece 0's region) fits both pieces'
     motions, so it moves to piece 0; vertex ``follower`` moves with piece 1 only, so it stays."""
+    from synthetic import grid_mesh
+
     from rtcodec.mesh.labels import neighbour_csr
     from rtcodec.rt.segment import _adjacency, _GrowSegmenter
-
-    from synthetic import grid_mesh
 
     base, faces = grid_mesh(6, 6)
     pivot, follower = 13, 19  # (row 2, column 1) and (row 3, column 1): deep in the left half
@@ -395,8 +417,14 @@ def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
         frames[f, right] = moved[right]
         frames[f, follower] = moved[follower]
     tol = 0.01
-    segmenter = _GrowSegmenter(base, np.ascontiguousarray(frames.transpose(1, 0, 2)), _adjacency(faces, base),
-                               tol ** 2, "max", label_neighbours=neighbour_csr(base, faces))
+    segmenter = _GrowSegmenter(
+        base,
+        np.ascontiguousarray(frames.transpose(1, 0, 2)),
+        _adjacency(faces, base),
+        tol**2,
+        "max",
+        label_neighbours=neighbour_csr(base, faces),
+    )
     piece_1 = np.flatnonzero(right | (np.arange(36) == pivot) | (np.arange(36) == follower))
     members = [np.setdiff1d(np.arange(36), piece_1), piece_1]
     fits = [segmenter._fit(m) for m in members]
@@ -404,4 +432,4 @@ def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
     assert pivot in tidy[0] and follower in tidy[1]
     assert sorted(np.concatenate(tidy).tolist()) == list(range(36))
     for piece, vertices in enumerate(tidy):  # the transforms still hold every member
-        assert (segmenter._sq(fits[piece], vertices) <= tol ** 2).all()
+        assert (segmenter._sq(fits[piece], vertices) <= tol**2).all()

@@ -7,6 +7,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from conftest import shared_path
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -19,8 +20,6 @@ from rtcodec.rt.smooth import (
     smooth_iter,
 )
 
-from conftest import shared_path
-
 # Strip of two triangles:  0 --- 1
 #                           \  / |
 #                            2 - 3
@@ -28,9 +27,7 @@ STRIP_FACES = np.array([[0, 1, 2], [1, 3, 2]], dtype=np.int32)
 
 
 def stream(frames, base, faces, *, sigma, tau, known_count=True, chunks_seen=None):
-    smoother = StreamingSmoother(
-        base, faces, sigma=sigma, tau=tau, frame_count=len(frames) if known_count else None
-    )
+    smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=len(frames) if known_count else None)
     out = []
     for frame in frames:
         got = smoother.push(frame)
@@ -174,7 +171,7 @@ def test_streaming_random_access_and_whole_array_agree(case, known_count):
     for index in range(frame_count):
         reads = []
 
-        def get_frame(k):
+        def get_frame(k, reads=reads):
             reads.append(k)
             return frames[k]
 
@@ -244,7 +241,9 @@ def test_float64_frames_are_kept_in_float64():
     out.extend(smoother.finish())
     np.testing.assert_array_equal(np.stack(out), smooth_all(np.stack(mixed), base, STRIP_FACES, sigma=1, tau=2))
     for index in range(6):
-        np.testing.assert_array_equal(out[index], smooth_frame(mixed.__getitem__, index, 6, base, ring_mean_matrix(STRIP_FACES, 4, 1), 2))
+        np.testing.assert_array_equal(
+            out[index], smooth_frame(mixed.__getitem__, index, 6, base, ring_mean_matrix(STRIP_FACES, 4, 1), 2)
+        )
 
 
 def test_chicken_streaming_matches_cumsum_formula():

@@ -21,7 +21,9 @@ from rtcodec.samples import _tube
 from rtcodec.stream.window_search import WindowSettings, decode_window_chunks, window_chunks
 
 
-def _soft_tube(frame_count: int = 40, ring_count: int = 30, side_count: int = 12, amplitude: float = 1.0, falloff: float = 0.22):
+def _soft_tube(
+    frame_count: int = 40, ring_count: int = 30, side_count: int = 12, amplitude: float = 1.0, falloff: float = 0.22
+):
     """A tube along z skinned to three bones whose weights fade smoothly along it (no part rigid
     but the ends), the middle and top bones swinging about x and y: soft motion everywhere."""
     base, faces = _tube(ring_count=ring_count, side_count=side_count)
@@ -33,7 +35,9 @@ def _soft_tube(frame_count: int = 40, ring_count: int = 30, side_count: int = 12
     frames = []
     for t in phase:
         moved = []
-        swings = amplitude * np.array([(0.0, 0.0), (0.35 * np.sin(t), 0.2 * np.cos(t)), (0.7 * np.sin(t), -0.4 * np.sin(2 * t))])
+        swings = amplitude * np.array(
+            [(0.0, 0.0), (0.35 * np.sin(t), 0.2 * np.cos(t)), (0.7 * np.sin(t), -0.4 * np.sin(2 * t))]
+        )
         for bone, (ax, ay) in enumerate(swings):
             rotation = rotation_matrices(np.array([ax, ay, 0.0]))
             pivot = np.array([0.0, 0.0, centres[bone] - 0.25 * length * (bone > 0)])
@@ -55,7 +59,9 @@ def _brute_force_assign(frames, base, fit_rotations, fit_translations):
                 if c != a:
                     for k in range(1, BLEND_STEPS):
                         x = k / BLEND_STEPS
-                        options.append((np.sum((x * moved[:, j, a] + (1 - x) * moved[:, j, c] - frames[:, j]) ** 2), a, c, k))
+                        options.append(
+                            (np.sum((x * moved[:, j, a] + (1 - x) * moved[:, j, c] - frames[:, j]) ** 2), a, c, k)
+                        )
         best.append(min(options, key=lambda o: o[0]))
     return best
 
@@ -69,7 +75,11 @@ def test_closed_form_weights_match_brute_force():
     translations = rng.normal(scale=0.2, size=(6, 4, 3))
     share = rng.uniform(size=12)
     moved = np.einsum("fbij,nj->fnbi", rotations, base) + translations[:, None]
-    frames = share[None, :, None] * moved[:, :, 0] + (1 - share[None, :, None]) * moved[:, :, 2] + rng.normal(scale=0.01, size=(6, 12, 3))
+    frames = (
+        share[None, :, None] * moved[:, :, 0]
+        + (1 - share[None, :, None]) * moved[:, :, 2]
+        + rng.normal(scale=0.01, size=(6, 12, 3))
+    )
     first, second, steps, single = _assign(_by_vertex(frames), base, rotations, translations)
     fit = BoneFit(rotations, translations, first, second, steps)
     errors = np.sum((fit.predict(base) - frames) ** 2, axis=(0, 2))
@@ -85,7 +95,10 @@ def test_fit_recovers_a_soft_skin():
     one = fit_bones(frames, base, 1)
     three = fit_bones(frames, base, 3)
     six = fit_bones(frames, base, 6)
-    error = lambda fit: float(np.sqrt(np.mean(np.sum((fit.predict(base) - frames) ** 2, axis=2))))
+
+    def error(fit):
+        return float(np.sqrt(np.mean(np.sum((fit.predict(base) - frames) ** 2, axis=2))))
+
     assert error(three) < 0.25 * error(one)
     assert error(six) <= error(three) * 1.01
     blended = six.second >= 0
@@ -128,7 +141,9 @@ def test_bone_basis_makes_valid_pieces_and_predictions():
 
 def _encode(animation, tol, skinning):
     sink = io.BytesIO()
-    encoder = rtcodec.encode_to(animation, sink, tol=tol, skinning=skinning, fit_search=False)  # bones against one segmentation
+    encoder = rtcodec.encode_to(
+        animation, sink, tol=tol, skinning=skinning, fit_search=False
+    )  # bones against one segmentation
     return sink.getvalue(), encoder
 
 
@@ -146,7 +161,9 @@ def test_encoder_keeps_bones_where_smaller_and_stays_within_tol():
     assert len(with_bones) < 0.8 * len(pieces_only)
     bones, pieces = encoder.stats.windows[0], rigid_encoder.stats.windows[0]
     assert bones.piece_count < pieces.piece_count
-    assert (bones.label_size + bones.table_size + bones.small_size) * bones.e2 < (pieces.label_size + pieces.table_size + pieces.small_size) * pieces.e2
+    assert (bones.label_size + bones.table_size + bones.small_size) * bones.e2 < (
+        pieces.label_size + pieces.table_size + pieces.small_size
+    ) * pieces.e2
     decoded = rtcodec.decode(with_bones, smooth=False).vertices
     assert metrics.max_error(frames, decoded) <= tol
     assert len(with_bones) < len(coarser)
@@ -171,13 +188,21 @@ def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch, thoro
     window kept has the least product of those tried but the last."""
     import rtcodec.stream.window_search as window_search
     from rtcodec.rt.quantize import coarser_transforms
-    from rtcodec.stream.window_search import BONE_SEARCH, BONE_SEARCH_THOROUGH, EncodedWindow, bone_window, rate_distortion
+    from rtcodec.stream.window_search import (
+        BONE_SEARCH,
+        BONE_SEARCH_THOROUGH,
+        EncodedWindow,
+        bone_window,
+        rate_distortion,
+    )
 
     search = BONE_SEARCH_THOROUGH if thorough else BONE_SEARCH
     base, faces, frames = _soft_tube(64)
     tried = []
     real_fit = window_search.fit_bones
-    monkeypatch.setattr(window_search, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1])
+    monkeypatch.setattr(
+        window_search, "fit_bones", lambda f, b, count, **kw: (tried.append(count), real_fit(f, b, count, **kw))[1]
+    )
     tol = 0.002 * metrics.bbox_diagonal(base)
     budget = split_budget(tol, "max", float(np.abs(frames).max()))
     window_settings = WindowSettings(base=base, faces=faces, tol=tol)
@@ -202,14 +227,19 @@ def test_bone_counts_descend_from_the_largest_while_each_wins(monkeypatch, thoro
             products.append(product)
         merits[count], scales_kept[count] = products[-1], len(products)
     kept = tried if len(tried) == len(allowed) and merits[tried[-1]] < merits[tried[-2]] else tried[:-1]
-    assert all(merits[a] > merits[b] for a, b in zip(kept, kept[1:]))  # each kept count improved on the one before
+    assert all(
+        merits[a] > merits[b] for a, b in zip(kept, kept[1:], strict=False)
+    )  # each kept count improved on the one before
     assert rate_distortion(chosen) == pytest.approx(merits[kept[-1]], rel=1e-6)
     if kept != tried:
         assert merits[tried[-1]] >= merits[kept[-1]]  # the last tried did not
     if thorough:
         assert max(scales_kept.values()) > 1  # a coarser quantisation won somewhere
     tried.clear()
-    assert bone_window(frames, budget, window_settings, pieces, pieces.key_count, search=search, tried=cache) is chosen and tried == []  # reused
+    assert (
+        bone_window(frames, budget, window_settings, pieces, pieces.key_count, search=search, tried=cache) is chosen
+        and tried == []
+    )  # reused
 
 
 def test_coarser_transforms_keep_the_sum():
@@ -222,7 +252,11 @@ def test_coarser_transforms_keep_the_sum():
     coarse = coarser_transforms(budget, 3.0)
     assert coarse.transform_quantisation == pytest.approx(3 * budget.transform_quantisation)
     assert coarse.fit + coarse.transform_quantisation + coarse.output_rounding == pytest.approx(budget.tol)
-    assert (coarse.small_threshold, coarse.small_step, coarse.base_step) == (budget.small_threshold, budget.small_step, budget.base_step)
+    assert (coarse.small_threshold, coarse.small_step, coarse.base_step) == (
+        budget.small_threshold,
+        budget.small_step,
+        budget.base_step,
+    )
     with pytest.raises(InvalidArgumentError, match="fit > 0"):
         coarser_transforms(budget, 1 + budget.fit / budget.transform_quantisation)
     with pytest.raises(InvalidArgumentError, match="metric"):
@@ -253,7 +287,10 @@ def test_closed_form_refit_matches_weighted_kabsch_on_the_targets():
         other = np.concatenate([second[a], first[b]])
         target = frames[:, vertices].copy()
         blended = other >= 0
-        target[:, blended] = (target[:, blended] - (1 - weight[blended])[None, :, None] * _moved(fit, base, vertices[blended], other[blended])) / weight[blended][None, :, None]
+        target[:, blended] = (
+            target[:, blended]
+            - (1 - weight[blended])[None, :, None] * _moved(fit, base, vertices[blended], other[blended])
+        ) / weight[blended][None, :, None]
         r, cs, ct = fit_rigid(base[vertices], target, weight**2)
         np.testing.assert_allclose(new_rotations[:, bone], r, atol=1e-9)
         np.testing.assert_allclose(new_translations[:, bone], ct - np.einsum("fij,fj->fi", r, cs), atol=1e-9)
@@ -283,7 +320,10 @@ def test_fit_search_keeps_the_window_with_the_smaller_file_rate_distortion():
     tol = 0.003 * metrics.bbox_diagonal(base)
     plain = encode_window(frames.astype(np.float64), WindowSettings(base=base, faces=faces, tol=tol))
     for fixed in (0.0, 1e3, 1e9):
-        searched = encode_window(frames.astype(np.float64), WindowSettings(base=base, faces=faces, tol=tol, fixed_size_per_frame=fixed / len(frames)))
+        searched = encode_window(
+            frames.astype(np.float64),
+            WindowSettings(base=base, faces=faces, tol=tol, fixed_size_per_frame=fixed / len(frames)),
+        )
         assert searched.max_error <= tol
         assert (fixed + searched.size) * np.sqrt(searched.e2) <= (fixed + plain.size) * np.sqrt(plain.e2)
         if fixed == 1e9:
@@ -318,9 +358,14 @@ def test_a_searched_window_may_keep_coarser_bone_transforms():
 @pytest.mark.slow
 @settings(max_examples=max(5, settings().max_examples // 2))
 @given(
-    rings=st.integers(8, 20), sides=st.integers(5, 10), frame_count=st.integers(64, 70),
-    amplitude=st.floats(0.1, 1.5), falloff=st.floats(0.1, 0.4), noise=st.sampled_from([0.0, 1e-4, 3e-3]),
-    relative_tol=st.sampled_from([1e-3, 3e-3, 1e-2, 3e-2]), seed=st.integers(0, 2**16),
+    rings=st.integers(8, 20),
+    sides=st.integers(5, 10),
+    frame_count=st.integers(64, 70),
+    amplitude=st.floats(0.1, 1.5),
+    falloff=st.floats(0.1, 0.4),
+    noise=st.sampled_from([0.0, 1e-4, 3e-3]),
+    relative_tol=st.sampled_from([1e-3, 3e-3, 1e-2, 3e-2]),
+    seed=st.integers(0, 2**16),
 )
 def test_thorough_bone_windows_keep_tol(rings, sides, frame_count, amplitude, falloff, noise, relative_tol, seed):
     """Random soft bending, the thorough bone search forced (against a huge window of 400 pieces,
@@ -333,7 +378,14 @@ def test_thorough_bone_windows_keep_tol(rings, sides, frame_count, amplitude, fa
     tol = relative_tol * metrics.bbox_diagonal(base)
     budget = split_budget(tol, "max", float(np.abs(frames).max()))
     pieces = EncodedWindow(b"x" * 10**7, b"", b"", 400, 0, 400 * frame_count, 0.0, 1.0, 0, frame_count)
-    chosen = bone_window(frames, budget, WindowSettings(base=base, faces=faces, tol=tol), pieces, pieces.key_count, search=BONE_SEARCH_THOROUGH)
+    chosen = bone_window(
+        frames,
+        budget,
+        WindowSettings(base=base, faces=faces, tol=tol),
+        pieces,
+        pieces.key_count,
+        search=BONE_SEARCH_THOROUGH,
+    )
     assert chosen is not pieces  # a 10 MB window always loses
     decoded = decode_window_chunks((chosen.label_chunk, chosen.table_chunk, chosen.small_chunk), base, base.shape[0])
     errors = np.sqrt(np.sum((decoded.astype(np.float64) - frames) ** 2, axis=2))

@@ -19,7 +19,9 @@ from rtcodec.stream.window import WindowDecoder
 
 def _table(references, second, weights, coding=0) -> SmallTable:
     ints = np.arange(2 * len(references) * 3).reshape(2, len(references), 3)
-    return SmallTable(coding, 0.25, np.array(references, dtype=np.int32), ints, np.array(second, dtype=np.int32), np.array(weights))
+    return SmallTable(
+        coding, 0.25, np.array(references, dtype=np.int32), ints, np.array(second, dtype=np.int32), np.array(weights)
+    )
 
 
 def test_blends_round_trip():
@@ -31,14 +33,17 @@ def test_blends_round_trip():
     np.testing.assert_array_equal(parsed.ints, table.ints)
 
 
-@pytest.mark.parametrize("references, second, weights, match", [
-    ([-1], [0], [5], "second reference needs a first"),
-    ([1], [1], [5], "different"),
-    ([0], [1], [0], "blend weight"),
-    ([0], [1], [BLEND_STEPS], "blend weight"),
-    ([0], [-1], [3], "blend weight"),
-    ([0], [2], [3], "out of range"),
-])
+@pytest.mark.parametrize(
+    "references, second, weights, match",
+    [
+        ([-1], [0], [5], "second reference needs a first"),
+        ([1], [1], [5], "different"),
+        ([0], [1], [0], "blend weight"),
+        ([0], [1], [BLEND_STEPS], "blend weight"),
+        ([0], [-1], [3], "blend weight"),
+        ([0], [2], [3], "out of range"),
+    ],
+)
 def test_bad_blends_are_corrupt(references, second, weights, match):
     with pytest.raises(CorruptDataError, match=match):
         SmallTable.from_payload(_table(references, second, weights).to_payload(), 1, 2, 2)
@@ -57,9 +62,15 @@ def test_a_blended_small_vertex_decodes_as_the_spec_says():
     rotations = np.array([[0, 0, 30], [0, 0, 0]])
     translations = np.array([[0, 0, 0], [0, 40, 0]])
     table = TransformTable(0.05, rotation_steps, np.zeros((2, 0), dtype=bool), rotations, translations, 1, 16)
-    small = SmallTable(0, 0.125, np.array([0], dtype=np.int32), np.array([[[1, 2, 3]]]), np.array([1], dtype=np.int32), np.array([5]))
-    window = WindowDecoder(LabelRecord(0, 1, labels, 2), parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True)),
-                           parse_chunk(build_chunk(TAG_SMAL, small.to_payload(), critical=True)), base)
+    small = SmallTable(
+        0, 0.125, np.array([0], dtype=np.int32), np.array([[[1, 2, 3]]]), np.array([1], dtype=np.int32), np.array([5])
+    )
+    window = WindowDecoder(
+        LabelRecord(0, 1, labels, 2),
+        parse_chunk(build_chunk(TAG_RTTB, table.to_payload(), critical=True)),
+        parse_chunk(build_chunk(TAG_SMAL, small.to_payload(), critical=True)),
+        base,
+    )
     frame = np.stack(list(window.iter_frames()))[0]
     pivot_a = base[:3].mean(axis=0)
     moved_a = rotation_matrices(np.array([0, 0, 0.3])) @ (base[6] - pivot_a) + pivot_a
@@ -77,7 +88,10 @@ def test_encoder_blends_skin_between_two_rigid_parts():
 
     xs = np.arange(11, dtype=np.float64)
     base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
-    faces = np.array([[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)], dtype=np.int32)
+    faces = np.array(
+        [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)],
+        dtype=np.int32,
+    )
     frames = []
     for step in range(40):
         angle = 0.02 * step
@@ -98,7 +112,10 @@ def test_encoder_blends_skin_between_two_rigid_parts():
     rigid = _rigid_part(q, basis.base)
     single = reference_positions(rigid, basis.small_vertices, q.small_references)  # the blends' first pieces alone
     _, _, single_ints = quantise_small(frames, single, basis.small_vertices, budget)
-    size = lambda ints, second, weights: len(SmallTable(0, q.small_step, q.small_references, ints, second, weights).to_payload())
+
+    def size(ints, second, weights):
+        return len(SmallTable(0, q.small_step, q.small_references, ints, second, weights).to_payload())
+
     assert size(q.small_ints, q.small_second_references, q.small_blend_weights) < size(single_ints, None, None)
     data = rtcodec.encode(rtcodec.Animation(frames.astype(np.float32), faces), tol=0.002)
     assert metrics.max_error(frames, rtcodec.decode(data, smooth=False).vertices) <= 0.002
@@ -113,7 +130,10 @@ def test_references_survive_a_batch_of_small_vertices_with_no_piece_nearby(monke
 
     xs = np.arange(11, dtype=np.float64)
     base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
-    faces = np.array([[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)], dtype=np.int32)
+    faces = np.array(
+        [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)],
+        dtype=np.int32,
+    )
     frame_count = 4
     shift = np.zeros((frame_count, 1, 3))
     shift[:, 0, 1] = np.arange(frame_count) * 0.5
@@ -121,10 +141,18 @@ def test_references_survive_a_batch_of_small_vertices_with_no_piece_nearby(monke
     labels = np.full(22, -1, dtype=np.int32)
     labels[:3] = 0
     small = np.flatnonzero(labels < 0).astype(np.int32)
-    basis = RigidBasis(base=base, frame_count=frame_count, labels=labels, pivots=base[:3].mean(axis=0, keepdims=True),
-                       key_offsets=np.array([0, frame_count]), key_frames=np.arange(frame_count, dtype=np.int32),
-                       rotvecs=np.zeros((frame_count, 3)), translations=shift[:, 0], small_vertices=small,
-                       small_displacements=frames[:, small] - base[small][None])
+    basis = RigidBasis(
+        base=base,
+        frame_count=frame_count,
+        labels=labels,
+        pivots=base[:3].mean(axis=0, keepdims=True),
+        key_offsets=np.array([0, frame_count]),
+        key_frames=np.arange(frame_count, dtype=np.int32),
+        rotvecs=np.zeros((frame_count, 3)),
+        translations=shift[:, 0],
+        small_vertices=small,
+        small_displacements=frames[:, small] - base[small][None],
+    )
     monkeypatch.setattr(quantize, "_CANDIDATE_BATCH_SIZE", 1)
     references, second, weights = quantize.choose_references(basis, frames, faces)
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
@@ -150,10 +178,18 @@ def test_rotation_steps_serve_blended_vertices_by_their_weight():
     frame_count = 3
     frames = np.repeat(base[None], frame_count, axis=0)
     small = np.array([4, 5], dtype=np.int32)
-    basis = RigidBasis(base=base, frame_count=frame_count, labels=labels, pivots=piece_pivots(base, labels, 2),
-                       key_offsets=np.array([0, frame_count, 2 * frame_count]), key_frames=np.tile(np.arange(frame_count, dtype=np.int32), 2),
-                       rotvecs=np.zeros((2 * frame_count, 3)), translations=np.zeros((2 * frame_count, 3)), small_vertices=small,
-                       small_displacements=np.zeros((frame_count, 2, 3)))
+    basis = RigidBasis(
+        base=base,
+        frame_count=frame_count,
+        labels=labels,
+        pivots=piece_pivots(base, labels, 2),
+        key_offsets=np.array([0, frame_count, 2 * frame_count]),
+        key_frames=np.tile(np.arange(frame_count, dtype=np.int32), 2),
+        rotvecs=np.zeros((2 * frame_count, 3)),
+        translations=np.zeros((2 * frame_count, 3)),
+        small_vertices=small,
+        small_displacements=np.zeros((frame_count, 2, 3)),
+    )
     budget = split_budget(0.05, "max", 10.1)
     # vertex 4: a quarter piece 0, three quarters piece 1; vertex 5: piece 0 alone
     references = (np.array([0, 0], dtype=np.int32), np.array([1, -1], dtype=np.int32), np.array([4, 0], dtype=np.int32))

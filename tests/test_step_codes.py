@@ -39,26 +39,45 @@ def test_codes_give_the_largest_step_not_above_the_asked_one(translation_step, l
 
 def test_code_formula_by_hand():
     # code 0x7F00: e = 127, m = 0, factor ldexp(256, -9) = 0.5; 0x8001: e = 128, m = 1, factor 257 / 256
-    np.testing.assert_array_equal(decode_rotation_step_codes(np.array([0x7F00, 0x8001, 0, 0xFFFF]), 2.0),
-                                  [1.0, 2.0 * 257 / 256, 2.0 * 2.0**-128, 2.0 * 511 * 2.0**119])
+    np.testing.assert_array_equal(
+        decode_rotation_step_codes(np.array([0x7F00, 0x8001, 0, 0xFFFF]), 2.0),
+        [1.0, 2.0 * 257 / 256, 2.0 * 2.0**-128, 2.0 * 511 * 2.0**119],
+    )
 
 
-@pytest.mark.parametrize("steps, translation_step", [
-    ([2.0**-140], 1.0),  # factor below the smallest code
-    ([2.0**130], 1.0),  # above the largest
-    ([0.0], 1.0), ([math.inf], 1.0), ([math.nan], 1.0), ([-0.5], 1.0),
-    ([0.5], 0.0), ([0.5], math.inf),
-])
+@pytest.mark.parametrize(
+    "steps, translation_step",
+    [
+        ([2.0**-140], 1.0),  # factor below the smallest code
+        ([2.0**130], 1.0),  # above the largest
+        ([0.0], 1.0),
+        ([math.inf], 1.0),
+        ([math.nan], 1.0),
+        ([-0.5], 1.0),
+        ([0.5], 0.0),
+        ([0.5], math.inf),
+    ],
+)
 def test_steps_without_codes(steps, translation_step):
     assert rotation_step_codes(np.array(steps), translation_step) is None
     assert not steps_have_codes(np.array(steps), translation_step)
-    np.testing.assert_array_equal(representable_rotation_steps(np.array(steps), translation_step), steps)  # left for RTTB
+    np.testing.assert_array_equal(
+        representable_rotation_steps(np.array(steps), translation_step), steps
+    )  # left for RTTB
 
 
 def _table(steps, compact: bool) -> TransformTable:
     rotation = np.array([[5, 0, 0], [7, 0, 0], [10, 0, 0]])
-    return TransformTable(0.5, np.array(steps), np.array([[True, True]]), rotation, np.zeros((3, 3), dtype=np.int64), 2, 2,
-                          compact_steps=compact)
+    return TransformTable(
+        0.5,
+        np.array(steps),
+        np.array([[True, True]]),
+        rotation,
+        np.zeros((3, 3), dtype=np.int64),
+        2,
+        2,
+        compact_steps=compact,
+    )
 
 
 def test_bytes_of_spec_4_5_1_example():
@@ -66,7 +85,7 @@ def test_bytes_of_spec_4_5_1_example():
     rttc, rttb = _table([0.25], True), _table([0.25], False)
     assert rttc.tag == TAG_RTTC and rttb.tag == TAG_RTTB
     fixed = struct.pack("<IIdBHB", 1, 3, 0.5, 2, 2, 0)
-    assert rttc.to_payload() == fixed + bytes([0x00, 0x7F]) + rttb.to_payload()[len(fixed) + 8:]
+    assert rttc.to_payload() == fixed + bytes([0x00, 0x7F]) + rttb.to_payload()[len(fixed) + 8 :]
     parsed = TransformTable.from_payload(rttc.to_payload(), 1, 3, TAG_RTTC)
     assert parsed.compact_steps and parsed.rotation_steps.tolist() == [0.25]
     np.testing.assert_array_equal(parsed.rotation_ints, rttc.rotation_ints)
@@ -91,7 +110,11 @@ def test_the_encoder_writes_rttc_with_its_steps_on_the_grid():
     animation = sample_animation(12, ring_count=12, side_count=8)
     data = rtcodec.encode(animation, tol=0.01)
     info = rtcodec.inspect(data)
-    assert "RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] and info["format_version"] == f"{VERSION_MAJOR}.{VERSION_MINOR}"
+    assert (
+        "RTTC" in info["bytes_per_tag"]
+        and "RTTB" not in info["bytes_per_tag"]
+        and info["format_version"] == f"{VERSION_MAJOR}.{VERSION_MINOR}"
+    )
     decoded = rtcodec.decode(data, smooth=False).vertices
     assert np.linalg.norm(decoded - animation.vertices, axis=2).max() <= 0.01
 
@@ -103,7 +126,9 @@ def test_the_encoder_falls_back_to_rttb_for_steps_without_codes(monkeypatch):
     animation = sample_animation(12, ring_count=12, side_count=8)
     # without the fit search, whose choice of window weighs bytes against error, the pieces are the same
     compact = rtcodec.encode(animation, tol=0.01, fit_search=False)
-    monkeypatch.setattr(quantize, "representable_rotation_steps", lambda steps, translation_step: steps * (1 - 2.0**-20))
+    monkeypatch.setattr(
+        quantize, "representable_rotation_steps", lambda steps, translation_step: steps * (1 - 2.0**-20)
+    )
     plain = rtcodec.encode(animation, tol=0.01, fit_search=False)
     info = rtcodec.inspect(plain)
     assert "RTTB" in info["bytes_per_tag"] and "RTTC" not in info["bytes_per_tag"]

@@ -5,13 +5,12 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
+from synthetic import rigid_bodies
 
 import rtcodec
 from rtcodec import metrics
 from rtcodec.errors import InvalidAnimationError, InvalidArgumentError
 from rtcodec.stream.encoder import Encoder, EncoderOptions
-
-from synthetic import rigid_bodies
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +71,7 @@ def test_l2_recommended_smoothing_keeps_each_window():
     decoded = (originals + rng.normal(scale=0.3 * tol / np.sqrt(3), size=originals.shape)).astype(np.float32)
     windows = [0] * 200 + [1]
     check = SmoothingCheck(base, faces, tol, "l2")
-    for frame, original, window in zip(decoded, originals, windows):
+    for frame, original, window in zip(decoded, originals, windows, strict=False):
         check.push(frame, original, window)
     sigma, tau = check.finish()
     smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=None)
@@ -150,8 +149,15 @@ def test_reader_over_unseekable_stream(encoded):
 
 
 def test_push_encoder_equals_one_shot(animation, encoded):
-    encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, window=5, fps=animation.fps, frame_count=animation.frame_count,
-                      options=EncoderOptions(mesh_codec="raw"))
+    encoder = Encoder(
+        animation.faces,
+        animation.vertex_count,
+        tol=0.05,
+        window=5,
+        fps=animation.fps,
+        frame_count=animation.frame_count,
+        options=EncoderOptions(mesh_codec="raw"),
+    )
     parts = [encoder.push(frame) for frame in animation]
     parts.append(encoder.finish())
     pushed = b"".join(parts)
@@ -200,8 +206,11 @@ def test_encoder_rejects_bad_arguments(animation):
     ]:
         with pytest.raises((InvalidArgumentError, TypeError), match=message):
             Encoder(faces, n, **kwargs)
-    for options, message in [(dict(segmenter="magic"), "segmenter"), (dict(smoothing=(1, 300)), "smoothing"),
-                             (dict(base_frame_index=-1), "base_frame_index")]:
+    for options, message in [
+        (dict(segmenter="magic"), "segmenter"),
+        (dict(smoothing=(1, 300)), "smoothing"),
+        (dict(base_frame_index=-1), "base_frame_index"),
+    ]:
         with pytest.raises(InvalidArgumentError, match=message):
             EncoderOptions(**options)
     encoder = Encoder(faces, n, tol=0.1, frame_count=2, options=EncoderOptions(mesh_codec="raw"))
@@ -304,10 +313,16 @@ def test_small_vertices_predicted_by_reference_pieces():
     labels = np.zeros(len(base), dtype=np.int32)
     labels[small] = -1
     basis = RigidBasis(
-        base=base, frame_count=frame_count, labels=labels, pivots=base[labels == 0].mean(axis=0, keepdims=True),
-        key_offsets=np.array([0, frame_count]), key_frames=np.arange(frame_count, dtype=np.int32),
-        rotvecs=np.zeros((frame_count, 3)), translations=lift[:, 0, :].copy(),
-        small_vertices=small, small_displacements=frames[:, small] - base[small],
+        base=base,
+        frame_count=frame_count,
+        labels=labels,
+        pivots=base[labels == 0].mean(axis=0, keepdims=True),
+        key_offsets=np.array([0, frame_count]),
+        key_frames=np.arange(frame_count, dtype=np.int32),
+        rotvecs=np.zeros((frame_count, 3)),
+        translations=lift[:, 0, :].copy(),
+        small_vertices=small,
+        small_displacements=frames[:, small] - base[small],
     )
     basis.check()
     budget = split_budget(0.01, "max", float(np.abs(frames).max()))
@@ -351,7 +366,9 @@ def test_automatic_split_recursion(monkeypatch):
     def fake_encode_window(frames, settings, first_frame):
         # windows inside frames 0-63 are cheap when short; any window reaching past frame 64 is not
         count = len(frames)
-        size = count + (100 if first_frame < 64 else 0) if first_frame + count <= 64 or first_frame >= 64 else 10 * count
+        size = (
+            count + (100 if first_frame < 64 else 0) if first_frame + count <= 64 or first_frame >= 64 else 10 * count
+        )
         return EncodedWindow(b"x" * size, b"", b"", 1, 0, 1, 0.0, 0.0, first_frame, count)
 
     monkeypatch.setattr(window_search, "encode_window", fake_encode_window)
@@ -426,8 +443,13 @@ def test_a_short_last_window_joins_the_one_before(animation):
     budget = animation.vertex_count * 3 * 8 * 8 * 8
 
     def window_frames(count, **options):
-        encoder = Encoder(animation.faces, animation.vertex_count, tol=0.05, options=EncoderOptions(mesh_codec="raw", memory_budget_size=budget),
-                          **options)
+        encoder = Encoder(
+            animation.faces,
+            animation.vertex_count,
+            tol=0.05,
+            options=EncoderOptions(mesh_codec="raw", memory_budget_size=budget),
+            **options,
+        )
         data = b"".join(encoder.push(frame) for frame in animation.vertices[:count]) + encoder.finish()
         decoded = rtcodec.decode(data, smooth=False).vertices
         assert metrics.max_error(animation.vertices[:count], decoded) <= 0.05
@@ -455,7 +477,9 @@ def test_a_small_base_mesh_keeps_whichever_mesh_chunk_is_smaller_with_or_without
     pairs = np.stack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]], axis=1)
     faces = pairs[np.random.default_rng(seed).permutation(len(pairs))].reshape(-1, 3)
     frames = np.stack([base + [0.1 * f, 0, 0] for f in range(3)]).astype(np.float32)
-    mesh_size = inspect(rtcodec.encode(rtcodec.Animation(frames, faces), tol=0.01, order="vertices"))["bytes_per_tag"]["MESH"]
+    mesh_size = inspect(rtcodec.encode(rtcodec.Animation(frames, faces), tol=0.01, order="vertices"))["bytes_per_tag"][
+        "MESH"
+    ]
     step = split_budget(0.01, "max", float(np.abs(frames[0]).max())).base_step
 
     def chunk_size(nearest_jumps):

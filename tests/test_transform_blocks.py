@@ -18,13 +18,23 @@ from rtcodec.format.intcode import ByteCursor
 def _one_piece_table(order: int, block_frame_count: int) -> TransformTable:
     # one piece, keys at frames 0, 1 and 2 whose rx is 5, 7, 10 (every other component 0)
     rotation = np.array([[5, 0, 0], [7, 0, 0], [10, 0, 0]])
-    return TransformTable(0.5, np.array([0.25]), np.array([[True, True]]), rotation, np.zeros((3, 3), dtype=np.int64), order, block_frame_count)
+    return TransformTable(
+        0.5,
+        np.array([0.25]),
+        np.array([[True, True]]),
+        rotation,
+        np.zeros((3, 3), dtype=np.int64),
+        order,
+        block_frame_count,
+    )
 
 
 def test_bytes_match_the_spec_example():
     """spec 4.5's worked example: order 2 residuals 5, 2, 1; blocks of 2 frames."""
     payload = _one_piece_table(2, 2).to_payload()
-    fixed = struct.pack("<IIdBHB", 1, 3, 0.5, 2, 2, 0) + struct.pack("<d", 0.25) + bytes([1, 0])  # references: width 1, none
+    fixed = (
+        struct.pack("<IIdBHB", 1, 3, 0.5, 2, 2, 0) + struct.pack("<d", 0.25) + bytes([1, 0])
+    )  # references: width 1, none
     block0 = bytes([0b1]) + bytes([10, 4]) + bytes(10)  # mask of frame 1; rx zigzag(5), zigzag(2); 5 more planes of 2
     block1 = bytes([0b1]) + bytes([2]) + bytes(5)  # mask of frame 2; rx zigzag(1); 5 more planes of 1
     assert payload == fixed + block0 + block1
@@ -40,7 +50,12 @@ def test_order_1_and_one_block():
 def tables(draw):
     piece_count = draw(st.integers(0, 5))
     frame_count = draw(st.integers(1, 30))
-    mask = np.array(draw(st.lists(st.booleans(), min_size=piece_count * (frame_count - 1), max_size=piece_count * (frame_count - 1))), dtype=bool)
+    mask = np.array(
+        draw(
+            st.lists(st.booleans(), min_size=piece_count * (frame_count - 1), max_size=piece_count * (frame_count - 1))
+        ),
+        dtype=bool,
+    )
     mask = mask.reshape(piece_count, frame_count - 1)
     key_count = piece_count + int(mask.sum())
     seed = draw(st.integers(0, 2**32 - 1))
@@ -60,7 +75,9 @@ def tables(draw):
     compact = draw(st.booleans())  # RTTC (spec 4.5.1): the steps on its codes' grid
     if compact:
         steps = representable_rotation_steps(steps, 1e-3)
-    table = TransformTable(1e-3, steps, mask, ints[:, :3], ints[:, 3:], order, block, references, pairs, compact_steps=compact)
+    table = TransformTable(
+        1e-3, steps, mask, ints[:, :3], ints[:, 3:], order, block, references, pairs, compact_steps=compact
+    )
     return table, frame_count
 
 
@@ -95,8 +112,12 @@ def test_streaming_blocks_from_a_zstd_chunk_equal_the_table(case):
         assert block.first_frame == next_frame
         next_frame += block.frame_count
         assert np.all((block.key_frames >= block.first_frame) & (block.key_frames < next_frame))
-        for piece, key_frame, value in zip(block.pieces, block.key_frames, block.values):
-            keys = offsets[piece] + np.flatnonzero(np.concatenate([[True], table.change_mask[piece]])[: key_frame + 1]).size - 1
+        for piece, key_frame, value in zip(block.pieces, block.key_frames, block.values, strict=False):
+            keys = (
+                offsets[piece]
+                + np.flatnonzero(np.concatenate([[True], table.change_mask[piece]])[: key_frame + 1]).size
+                - 1
+            )
             np.testing.assert_array_equal(value, values[keys])
         seen += block.pieces.size
     assert next_frame == frame_count and seen == table.key_count
@@ -144,8 +165,16 @@ def test_payload_reader_varints_across_reads():
 
 
 def _two_piece_payload(references) -> bytes:
-    table = TransformTable(0.5, np.array([0.25, 0.5]), np.zeros((2, 2), dtype=bool), np.zeros((2, 3), dtype=np.int64),
-                           np.array([[10, 20, 30], [11, 19, 33]]), 1, 16, np.array(references, dtype=np.int32))
+    table = TransformTable(
+        0.5,
+        np.array([0.25, 0.5]),
+        np.zeros((2, 2), dtype=bool),
+        np.zeros((2, 3), dtype=np.int64),
+        np.array([[10, 20, 30], [11, 19, 33]]),
+        1,
+        16,
+        np.array(references, dtype=np.int32),
+    )
     return table.to_payload()
 
 
@@ -153,7 +182,9 @@ def test_translation_reference_stores_the_difference():
     """spec 4.5: piece 1 refers to piece 0, so its stored tx ty tz are (11-10, 19-20, 33-30)."""
     payload = _two_piece_payload([-1, 0])
     fixed = struct.pack("<IIdBHB", 2, 2, 0.5, 1, 16, 0) + struct.pack("<dd", 0.25, 0.5) + bytes([1, 0, 1])
-    planes = bytes([0]) + bytes(2) * 3 + bytes([20, 2]) + bytes([40, 1]) + bytes([60, 6])  # empty mask; rx ry rz; tx ty tz zigzag 10, 1 / 20, -1 / 30, 3
+    planes = (
+        bytes([0]) + bytes(2) * 3 + bytes([20, 2]) + bytes([40, 1]) + bytes([60, 6])
+    )  # empty mask; rx ry rz; tx ty tz zigzag 10, 1 / 20, -1 / 30, 3
     assert payload == fixed + planes
     parsed = TransformTable.from_payload(payload, 2, 3)
     np.testing.assert_array_equal(parsed.translation_ints, [[10, 20, 30], [11, 19, 33]])
@@ -182,7 +213,9 @@ def test_reference_chains_longer_than_the_limit_are_corrupt():
 def test_mask_size_formula_matches_the_blocks(piece_count, frame_count, block_frame_count):
     from rtcodec.format.chunks import _block_ranges, _mask_size
 
-    walked = sum((piece_count * (end - max(start, 1)) + 7) // 8 for start, end in _block_ranges(frame_count, block_frame_count))
+    walked = sum(
+        (piece_count * (end - max(start, 1)) + 7) // 8 for start, end in _block_ranges(frame_count, block_frame_count)
+    )
     assert _mask_size(piece_count, frame_count, block_frame_count) == walked
 
 

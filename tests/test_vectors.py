@@ -71,14 +71,26 @@ def test_every_vector_is_present():
         assert path.with_suffix(".npz").exists() and path.with_name(path.stem + ".hex.txt").exists()
     before_1_8 = EXPECTED_NAMES - {"start-time"}
     assert {p.stem for p in V1_7_PATHS} == before_1_8
-    before_1_7 = before_1_8 - {"valence-nearest-faces", "valence-nearest-vertices",
-                               "valence-awkward", "valence-awkward-lossless", "rttc-blocks",
-                               "valence-sheet-lossless", "valence-canonical", "container-extensions",
-                               "criticality-swapped", "valence-sheet-rescale",
-                               "valence-face-ints"}  # the vectors added in format 1.7
+    before_1_7 = before_1_8 - {
+        "valence-nearest-faces",
+        "valence-nearest-vertices",
+        "valence-awkward",
+        "valence-awkward-lossless",
+        "rttc-blocks",
+        "valence-sheet-lossless",
+        "valence-canonical",
+        "container-extensions",
+        "criticality-swapped",
+        "valence-sheet-rescale",
+        "valence-face-ints",
+    }  # the vectors added in format 1.7
     before_1_6 = before_1_7 - {"valence-welds"}
     before_1_5 = before_1_6 - {"blended-skin-graph"}
-    assert {p.stem for p in V1_0_PATHS} == before_1_5 - {"flat-shaded-twins", "translation-references", "small-vertices-sections"}
+    assert {p.stem for p in V1_0_PATHS} == before_1_5 - {
+        "flat-shaded-twins",
+        "translation-references",
+        "small-vertices-sections",
+    }
     assert {p.stem for p in V1_1_PATHS} == before_1_5 - {"translation-references", "small-vertices-sections"}
     assert {p.stem for p in V1_2_PATHS} == before_1_5 - {"small-vertices-sections"}
     assert {p.stem for p in V1_3_PATHS} == before_1_5
@@ -97,10 +109,14 @@ def test_versions_and_chunk_kinds():
     assert all("RTTC" in info["bytes_per_tag"] and "RTTB" not in info["bytes_per_tag"] for info in current)
     for path in V1_0_PATHS:
         info = rtcodec.inspect(path)
-        assert info["format_version"] == "1.0" and "LABM" not in info["bytes_per_tag"] and "LABL" in info["bytes_per_tag"]
+        assert (
+            info["format_version"] == "1.0" and "LABM" not in info["bytes_per_tag"] and "LABL" in info["bytes_per_tag"]
+        )
     for path in V1_1_PATHS:
         info = rtcodec.inspect(path)
-        assert info["format_version"] == "1.1" and "RTTC" not in info["bytes_per_tag"] and "RTTB" in info["bytes_per_tag"]
+        assert (
+            info["format_version"] == "1.1" and "RTTC" not in info["bytes_per_tag"] and "RTTB" in info["bytes_per_tag"]
+        )
     for path in V1_2_PATHS:
         info = rtcodec.inspect(path)
         assert info["format_version"] == "1.2" and "RTTC" in info["bytes_per_tag"]
@@ -149,12 +165,18 @@ def test_a_vector_rescales_range_coder_models(monkeypatch):
 def test_known_tags_with_the_other_criticality_are_read_as_those_tags():
     """spec 3: a reader SHOULD read a known tag flagged with the other criticality as that tag; the
     vector is two-windows' stream with META and FIDX flagged critical, its second window ancillary."""
+
     def criticality(path):
         return [(c["tag"], c["critical"]) for c in rtcodec.inspect(path)["chunks"]]
+
     swapped, plain = VECTOR_DIR / "criticality-swapped.rtb", VECTOR_DIR / "two-windows.rtb"
-    changed = [(a, b) for a, b in zip(criticality(swapped), criticality(plain)) if a != b]
-    assert changed == [(("META", True), ("META", False)), (("LABM", False), ("LABM", True)),
-                       (("RTTC", False), ("RTTC", True)), (("FIDX", True), ("FIDX", False))]
+    changed = [(a, b) for a, b in zip(criticality(swapped), criticality(plain), strict=False) if a != b]
+    assert changed == [
+        (("META", True), ("META", False)),
+        (("LABM", False), ("LABM", True)),
+        (("RTTC", False), ("RTTC", True)),
+        (("FIDX", True), ("FIDX", False)),
+    ]
     expected = rtcodec.decode(plain.read_bytes())
     assert np.array_equal(rtcodec.decode(swapped.read_bytes()).vertices, expected.vertices)
     with rtcodec.open(swapped) as reader:  # the seeking reader trusts the critical FIDX
@@ -228,7 +250,9 @@ def test_reader_without_frame_index_walks_the_chunks(vector):
     _, data, expected = vector
     end_size = CHUNK_HEADER_SIZE + len(EndRecord(0, 0, 0).to_payload())
     end = EndRecord.from_payload(data[-end_size + CHUNK_HEADER_SIZE :])
-    stripped = data[:-end_size] + build_chunk(TAG_END, EndRecord(end.frame_count, end.window_count, 0).to_payload(), critical=True, zstd_level=None)
+    stripped = data[:-end_size] + build_chunk(
+        TAG_END, EndRecord(end.frame_count, end.window_count, 0).to_payload(), critical=True, zstd_level=None
+    )
     with rtcodec.open(io.BytesIO(stripped), smooth=False) as reader:
         for i in range(len(reader)):
             np.testing.assert_array_equal(reader.frame(i), expected["vertices"][i])

@@ -44,25 +44,29 @@ def _round_trip(sequence, faces, n, version=2):
 
 def test_neighbour_lists_are_sorted_distinct_and_skip_the_vertex_itself():
     start, neighbours = vertex_neighbours(np.array([[0, 1, 2], [2, 1, 3], [3, 3, 0]]), 5)
-    lists = [list(neighbours[start[v]:start[v + 1]]) for v in range(5)]
+    lists = [list(neighbours[start[v] : start[v + 1]]) for v in range(5)]
     assert lists == [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2], []]
     # ids of 2**16 and more take 64-bit pair keys
     start, neighbours = vertex_neighbours(np.array([[0, 69_999, 65_536]]), 70_000)
-    assert [list(neighbours[start[v]:start[v + 1]]) for v in (0, 65_536, 69_999, 1)] == [
-        [65_536, 69_999], [0, 69_999], [0, 65_536], []]
+    assert [list(neighbours[start[v] : start[v + 1]]) for v in (0, 65_536, 69_999, 1)] == [
+        [65_536, 69_999],
+        [0, 69_999],
+        [0, 65_536],
+        [],
+    ]
 
 
 def test_face_neighbours_link_faces_along_each_edge_in_a_chain():
     # faces 0-3 share edge (0, 1); face 4 shares edge (1, 2) with face 0; face 5 touches no edge
     faces = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [1, 0, 5], [2, 1, 6], [7, 8, 9]])
     start, neighbours = face_neighbours(faces)
-    lists = [list(neighbours[start[f]:start[f + 1]]) for f in range(6)]
+    lists = [list(neighbours[start[f] : start[f + 1]]) for f in range(6)]
     assert lists == [[1, 4], [0, 2], [1, 3], [2], [0], []]
     assert [list(part) for part in face_neighbours(np.zeros((0, 3), np.int64))] == [[0], []]
     # spec 9.2: corner pairs with equal ends count ({3, 3} links faces 0 and 1), and a face holding
     # a pair twice (face 2: {5, 6} from (5, 6) and (6, 5)) is linked past itself, not to itself
     start, neighbours = face_neighbours(np.array([[1, 3, 3], [4, 3, 3], [5, 6, 5], [6, 5, 7]]))
-    assert [list(neighbours[start[f]:start[f + 1]]) for f in range(4)] == [[1], [0], [3], [2]]
+    assert [list(neighbours[start[f] : start[f + 1]]) for f in range(4)] == [[1], [0], [3], [2]]
 
 
 @pytest.mark.parametrize("version", WALK_VERSIONS)
@@ -95,20 +99,33 @@ def _stream(symbols, version):
     return enc.finish()
 
 
-@pytest.mark.parametrize("version, symbols, message", [
-    (1, [("back", (JUMP,), 0)], "steps back before the first item"),
-    (2, [("back", (JUMP,), 0)], "steps back before the first item"),
-    (1, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 2 * 5000)], "jumps outside the mesh"),
-    (2, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 2 * N)], f"jumps to rank {N} of the {N} items not placed"),
-    (2, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 1)], f"jumps to rank -1 of the {N} items not placed"),
-    # vertex 0, then a miss among its open neighbours and a jump of 0: back to vertex 0
-    (1, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 0), ("hit", (JUMP, 3), 0), ("back", (JUMP,), BACK_COUNT),
-         ("jump", 0, 0)], "to a placed item"),
-])
+@pytest.mark.parametrize(
+    "version, symbols, message",
+    [
+        (1, [("back", (JUMP,), 0)], "steps back before the first item"),
+        (2, [("back", (JUMP,), 0)], "steps back before the first item"),
+        (1, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 2 * 5000)], "jumps outside the mesh"),
+        (2, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 2 * N)], f"jumps to rank {N} of the {N} items not placed"),
+        (2, [("back", (JUMP,), BACK_COUNT), ("jump", 0, 1)], f"jumps to rank -1 of the {N} items not placed"),
+        # vertex 0, then a miss among its open neighbours and a jump of 0: back to vertex 0
+        (
+            1,
+            [
+                ("back", (JUMP,), BACK_COUNT),
+                ("jump", 0, 0),
+                ("hit", (JUMP, 3), 0),
+                ("back", (JUMP,), BACK_COUNT),
+                ("jump", 0, 0),
+            ],
+            "to a placed item",
+        ),
+    ],
+)
 def test_bad_walks_are_corrupt_data(version, symbols, message):
     with pytest.raises(CorruptDataError, match=message):
-        decode_walk(_stream(symbols, version), vertex_neighbours(FACES, N), N, field="order.vertices", offset=0,
-                    version=version)
+        decode_walk(
+            _stream(symbols, version), vertex_neighbours(FACES, N), N, field="order.vertices", offset=0, version=version
+        )
 
 
 @pytest.mark.parametrize("version", WALK_VERSIONS)
@@ -116,11 +133,22 @@ def test_a_back_step_to_an_item_without_open_neighbours_is_corrupt_data(version)
     # three items without neighbours: jumps to items 0 and 1 (version 1: a step of +1 in id; version 2:
     # rank 0 of the items left), then a back step to item 0 (k = 2), whose open list is empty
     second_jump = 2 if version == 1 else 0
-    symbols = [("back", (JUMP,), BACK_COUNT), ("jump", 0, 0), ("back", (JUMP,), BACK_COUNT), ("jump", 0, second_jump),
-               ("back", (JUMP,), 0)]
+    symbols = [
+        ("back", (JUMP,), BACK_COUNT),
+        ("jump", 0, 0),
+        ("back", (JUMP,), BACK_COUNT),
+        ("jump", 0, second_jump),
+        ("back", (JUMP,), 0),
+    ]
     with pytest.raises(CorruptDataError, match="without open neighbours"):
-        decode_walk(_stream(symbols, version), vertex_neighbours(np.zeros((0, 3), np.int64), 3), 3, field="walk",
-                    offset=0, version=version)
+        decode_walk(
+            _stream(symbols, version),
+            vertex_neighbours(np.zeros((0, 3), np.int64), 3),
+            3,
+            field="walk",
+            offset=0,
+            version=version,
+        )
 
 
 def test_version_2_jumps_step_in_rank_among_the_items_not_placed():
@@ -195,8 +223,9 @@ def test_face_orders_along_the_surface_cost_less_than_deltas_and_round_trip(vers
     lists = face_neighbours(FACES)
     walk = _depth_first_over(lists, len(FACES))
     data = encode_walk(walk, lists, version=version)
-    np.testing.assert_array_equal(decode_walk(data, lists, len(FACES), field="order.faces", offset=0,
-                                              version=version), walk)
+    np.testing.assert_array_equal(
+        decode_walk(data, lists, len(FACES), field="order.faces", offset=0, version=version), walk
+    )
     deltas = pack_best(zigzag(np.diff(walk, prepend=-1) - 1))
     assert len(data) < 0.6 * len(deltas)
 
@@ -214,7 +243,7 @@ def _breadth_first_over(lists, count, seed=0):
         while queue:
             v = queue.pop(0)
             order.append(v)
-            for w in rng.permutation(neighbours[start[v]:start[v + 1]]):
+            for w in rng.permutation(neighbours[start[v] : start[v + 1]]):
                 if not seen[w]:
                     seen[w] = True
                     queue.append(int(w))
@@ -234,7 +263,7 @@ def _depth_first_over(lists, count, seed=0):
                 continue
             seen[v] = True
             order.append(v)
-            stack.extend(int(w) for w in rng.permutation(neighbours[start[v]:start[v + 1]]) if not seen[w])
+            stack.extend(int(w) for w in rng.permutation(neighbours[start[v] : start[v + 1]]) if not seen[w])
     return np.asarray(order)
 
 
@@ -284,8 +313,11 @@ def test_walk_streams_are_the_golden_bytes(key):
     faces, vertex_count = _golden_mesh()
     lists = vertex_neighbours(faces, vertex_count) if items == "vertices" else face_neighbours(faces)
     count = vertex_count if items == "vertices" else len(faces)
-    sequence = {"dfs": lambda: _depth_first_over(lists, count, seed=5), "bfs": lambda: _breadth_first_over(lists, count, seed=6),
-                "random": lambda: np.random.default_rng(8).permutation(count)}[order]()
+    sequence = {
+        "dfs": lambda: _depth_first_over(lists, count, seed=5),
+        "bfs": lambda: _breadth_first_over(lists, count, seed=6),
+        "random": lambda: np.random.default_rng(8).permutation(count),
+    }[order]()
     data = encode_walk(sequence, lists, version=version)
     assert (len(data), hashlib.sha256(data).hexdigest()[:16]) == GOLDEN_WALKS[key]
     np.testing.assert_array_equal(decode_walk(data, lists, count, field="walk", offset=0, version=version), sequence)
@@ -301,8 +333,9 @@ def test_nearest_jumps_follow_the_spec_example():
         jump_context = z.bit_length()
     data = _stream(symbols, 2)
     lists = vertex_neighbours(np.zeros((0, 3), np.int64), 4)
-    np.testing.assert_array_equal(decode_walk(data, lists, 4, field="walk", offset=0, version=2, points=points),
-                                  [0, 3, 1, 2])
+    np.testing.assert_array_equal(
+        decode_walk(data, lists, 4, field="walk", offset=0, version=2, points=points), [0, 3, 1, 2]
+    )
     assert encode_walk(np.array([0, 3, 1, 2]), lists, version=2, points=points) == data
 
 
@@ -313,7 +346,9 @@ def _grid(side):
     quads = np.stack([ij[:-1, :-1].ravel(), ij[:-1, 1:].ravel(), ij[1:, 1:].ravel(), ij[1:, :-1].ravel()], axis=1)
     faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
     scramble = np.random.default_rng(2).permutation(ij.size)
-    points = np.stack(np.meshgrid(np.arange(side + 1.0), np.arange(side + 1.0), [0.0], indexing="ij"), -1).reshape(-1, 3)
+    points = np.stack(np.meshgrid(np.arange(side + 1.0), np.arange(side + 1.0), [0.0], indexing="ij"), -1).reshape(
+        -1, 3
+    )
     points_scrambled = np.empty_like(points)
     points_scrambled[scramble] = points
     return scramble[faces], points_scrambled, scramble[ij]
@@ -334,8 +369,9 @@ def test_nearest_jumps_cost_less_where_an_order_restarts_near_where_it_left_off(
     lists = vertex_neighbours(faces, len(points))
     ranked = encode_walk(order, lists, version=2)
     nearest = encode_walk(order, lists, version=2, points=points)
-    np.testing.assert_array_equal(decode_walk(nearest, lists, len(points), field="walk", offset=0, version=2,
-                                              points=points), order)
+    np.testing.assert_array_equal(
+        decode_walk(nearest, lists, len(points), field="walk", offset=0, version=2, points=points), order
+    )
     assert len(nearest) < 0.8 * len(ranked)
 
 
@@ -351,7 +387,9 @@ def nearest_search(request, monkeypatch):
     return request.param
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])  # the patch holds for every example
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)  # the patch holds for every example
 @given(st.integers(1, 60), st.integers(0, 2**32 - 1), st.sampled_from([1.0, 1e-3, 1e200, 0.0]))
 def test_any_permutation_round_trips_with_nearest_jumps(nearest_search, n, seed, scale):
     # few distinct points (many ties in d), huge ones (d overflows to inf) and all points equal
@@ -361,8 +399,9 @@ def test_any_permutation_round_trips_with_nearest_jumps(nearest_search, n, seed,
     sequence = rng.permutation(n)
     lists = vertex_neighbours(faces, n)
     data = encode_walk(sequence, lists, version=2, points=points)
-    np.testing.assert_array_equal(decode_walk(data, lists, n, field="walk", offset=0, version=2, points=points),
-                                  sequence)
+    np.testing.assert_array_equal(
+        decode_walk(data, lists, n, field="walk", offset=0, version=2, points=points), sequence
+    )
 
 
 @settings(max_examples=60, deadline=None)
@@ -374,8 +413,10 @@ def test_a_jump_target_is_the_index_th_by_distance_then_id_sorted_or_partitioned
     d = rng.integers(0, 4, size=count).astype(np.float64)  # many ties: the id decides
     ids = rng.permutation(3 * count)[:count]
     index = int(rng.integers(0, count))
-    expected = sorted(zip(d.tolist(), ids.tolist()))[index][1]
-    assert walk._select_by_distance_then_id(ids, d, index) == expected  # sorted up to _SORT_COUNT (128), else partitioned
+    expected = sorted(zip(d.tolist(), ids.tolist(), strict=False))[index][1]
+    assert (
+        walk._select_by_distance_then_id(ids, d, index) == expected
+    )  # sorted up to _SORT_COUNT (128), else partitioned
 
 
 def test_nearest_jumps_search_the_same_either_way(monkeypatch):
@@ -390,15 +431,23 @@ def test_nearest_jumps_search_the_same_either_way(monkeypatch):
     monkeypatch.setattr(walk._Nearest, "SCAN_SHARE", 1)
     monkeypatch.setattr(walk._Nearest, "REBUILD_COUNT", 5)
     assert encode_walk(order, lists, version=2, points=points) == scanned
-    np.testing.assert_array_equal(decode_walk(scanned, lists, len(points), field="walk", offset=0, version=2,
-                                              points=points), order)
+    np.testing.assert_array_equal(
+        decode_walk(scanned, lists, len(points), field="walk", offset=0, version=2, points=points), order
+    )
 
 
 def test_a_nearest_jump_past_the_items_left_is_corrupt_data():
     data = _stream([("back", (JUMP,), BACK_COUNT), ("jump", 0, 3)], 2)
     with pytest.raises(CorruptDataError, match="jumps to nearest 3 of the 3 items not placed"):
-        decode_walk(data, vertex_neighbours(np.zeros((0, 3), np.int64), 3), 3, field="walk", offset=0, version=2,
-                    points=np.zeros((3, 3)))
+        decode_walk(
+            data,
+            vertex_neighbours(np.zeros((0, 3), np.int64), 3),
+            3,
+            field="walk",
+            offset=0,
+            version=2,
+            points=np.zeros((3, 3)),
+        )
 
 
 def test_nearest_points_must_match_the_items_and_version_2():
@@ -418,8 +467,10 @@ def test_walks_coded_in_one_pass_are_those_coded_one_at_a_time():
     lists = vertex_neighbours(faces, len(points))
     order = np.random.default_rng(6).permutation(len(points))
     assert encode_walks(order, lists, 2, [None, points, None]) == [
-        encode_walk(order, lists, version=2), encode_walk(order, lists, version=2, points=points),
-        encode_walk(order, lists, version=2)]
+        encode_walk(order, lists, version=2),
+        encode_walk(order, lists, version=2, points=points),
+        encode_walk(order, lists, version=2),
+    ]
 
 
 def test_the_encoder_spends_the_search_budget_exactly_as_the_decoder_does(monkeypatch):

@@ -41,10 +41,25 @@ except ImportError:  # optional peer
 BITS = (8, 11, 14)
 # The manifold (or nearly manifold) meshes of the summary table: the libigl meshes but the two tiny
 # ones, fixed_top.ply, the three animation base meshes and the two glTF characters.
-MANIFOLD_SET = ("3holes.off", "beetle.off", "bumpy.off", "bunny.off", "camelhead.off", "cow.off",
-                "decimated-knight.off", "fertility.off", "halftunnel.off", "horse_quad.obj", "lion.off",
-                "fixed_top.ply", "chickenCrossing.npz[0]", "horse-gallop.npz[0]", "pcow.npz[0]",
-                "CesiumMan.glb[0]", "Fox.glb[0]")
+MANIFOLD_SET = (
+    "3holes.off",
+    "beetle.off",
+    "bumpy.off",
+    "bunny.off",
+    "camelhead.off",
+    "cow.off",
+    "decimated-knight.off",
+    "fertility.off",
+    "halftunnel.off",
+    "horse_quad.obj",
+    "lion.off",
+    "fixed_top.ply",
+    "chickenCrossing.npz[0]",
+    "horse-gallop.npz[0]",
+    "pcow.npz[0]",
+    "CesiumMan.glb[0]",
+    "Fox.glb[0]",
+)
 
 
 def load_meshes(data: Path):
@@ -59,8 +74,9 @@ def load_meshes(data: Path):
             meshes.append((path.name + "[0]", npz["vertices"][0].astype(np.float64), npz["faces"].astype(np.int64)))
     for path in sorted((data / "anim").glob("*/*.glb")):  # bind-pose meshes, split at UV seams
         for index, mesh in enumerate(trimesh.load(path, process=False).dump()):
-            meshes.append((f"{path.name}[{index}]", np.asarray(mesh.vertices, np.float64),
-                           np.asarray(mesh.faces, np.int64)))
+            meshes.append(
+                (f"{path.name}[{index}]", np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64))
+            )
     return meshes
 
 
@@ -73,8 +89,9 @@ def draco_blob(vertices, faces, bits, preserve_order=False):
     if DracoPy is None or len(faces) == 0:
         return None
     try:
-        return DracoPy.encode(vertices, faces, quantization_bits=bits, compression_level=10,
-                              preserve_order=preserve_order)
+        return DracoPy.encode(
+            vertices, faces, quantization_bits=bits, compression_level=10, preserve_order=preserve_order
+        )
     except DracoPy.EncodingFailedException:  # Draco refuses some meshes (all faces degenerate)
         return None
 
@@ -120,32 +137,55 @@ def main(argv=None) -> int:
         n = len(v)
         per_v = 8.0 / n
         canon = {b: encode_base_mesh(v, f, step=step_for(v, b), order="canonical") for b in BITS}
-        kept, enc_s = timed(lambda v=v, f=f: encode_base_mesh(v, f, step=step_for(v, 11), order="input"),
-                            args.repeat)
-        (pos, faces), dec_s = timed(lambda kept=kept, n=n, f=f: decode_base_mesh(
-            kept.payload, max_vertex_count=n, max_face_count=len(f)), args.repeat)
+        kept, enc_s = timed(lambda v=v, f=f: encode_base_mesh(v, f, step=step_for(v, 11), order="input"), args.repeat)
+        (pos, faces), dec_s = timed(
+            lambda kept=kept, n=n, f=f: decode_base_mesh(kept.payload, max_vertex_count=n, max_face_count=len(f)),
+            args.repeat,
+        )
         if not (np.array_equal(faces, f) and np.array_equal(pos, kept.positions)):
             print(f"ROUND TRIP FAILED: {name}", file=sys.stderr)
             return 1
         conn = canon[11].connectivity_size * per_v
         d1 = draco_size(v, f, 1)
-        dgeo = {b: (None if d1 is None or draco_size(v, f, b) is None else (draco_size(v, f, b) - d1) * per_v)
-                for b in BITS}
+        dgeo = {
+            b: (None if d1 is None or draco_size(v, f, b) is None else (draco_size(v, f, b) - d1) * per_v) for b in BITS
+        }
         d11 = draco_size(v, f, 11)
         d11_kept = draco_size(v, f, 11, preserve_order=True)
         order = (len(kept.payload) - len(canon[11].payload)) * per_v
         dorder = None if d11 is None or d11_kept is None else (d11_kept - d11) * per_v
         zidx = len(zstandard.ZstdCompressor(level=19).compress(f.astype(np.int32).tobytes())) / 1024
         dn = draco_point_count(v, f)
-        row = [name, str(n), str(len(f)), "-" if dn is None else str(dn), fmt(conn),
-               fmt(None if d1 is None else d1 * per_v)]
+        row = [
+            name,
+            str(n),
+            str(len(f)),
+            "-" if dn is None else str(dn),
+            fmt(conn),
+            fmt(None if d1 is None else d1 * per_v),
+        ]
         row += [fmt(canon[b].geometry_size * per_v) for b in BITS] + [fmt(dgeo[b]) for b in BITS]
-        row += [fmt(order), fmt(dorder), fmt(len(kept.payload) / 1024),
-                fmt(None if d11_kept is None else d11_kept / 1024), fmt(zidx), fmt(enc_s, 3), fmt(dec_s, 3)]
+        row += [
+            fmt(order),
+            fmt(dorder),
+            fmt(len(kept.payload) / 1024),
+            fmt(None if d11_kept is None else d11_kept / 1024),
+            fmt(zidx),
+            fmt(enc_s, 3),
+            fmt(dec_s, 3),
+        ]
         print("| " + " | ".join(row) + " |")
         if name in MANIFOLD_SET and d1 is not None and all(dgeo[b] is not None for b in BITS):
-            manifold.append((name, canon[11].connectivity_size, d1, {b: canon[b].geometry_size for b in BITS},
-                             {b: draco_size(v, f, b) - d1 for b in BITS}, dec_s))
+            manifold.append(
+                (
+                    name,
+                    canon[11].connectivity_size,
+                    d1,
+                    {b: canon[b].geometry_size for b in BITS},
+                    {b: draco_size(v, f, b) - d1 for b in BITS},
+                    dec_s,
+                )
+            )
         if d1 is not None and dgeo[11] is not None:
             sums["conn"].append(canon[11].connectivity_size)
             sums["dconn"].append(d1)
@@ -153,9 +193,11 @@ def main(argv=None) -> int:
             sums["dgeo11"].append(d11 - d1)
     if sums["conn"]:
         print()
-        print(f"Totals over meshes Draco accepts: connectivity {sum(sums['conn'])} B vs Draco <= "
-              f"{sum(sums['dconn'])} B; geometry at 11 bits {sum(sums['geo11'])} B vs Draco "
-              f"{sum(sums['dgeo11'])} B")
+        print(
+            f"Totals over meshes Draco accepts: connectivity {sum(sums['conn'])} B vs Draco <= "
+            f"{sum(sums['dconn'])} B; geometry at 11 bits {sum(sums['geo11'])} B vs Draco "
+            f"{sum(sums['dgeo11'])} B"
+        )
     if manifold:
         print()
         print(f"Summary over the {len(manifold)} manifold meshes (bytes; 'wins' = meshes where ours <= Draco):")

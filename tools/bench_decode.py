@@ -103,7 +103,9 @@ print(json.dumps(out))
 def _export(revision: str, folder: Path) -> Path:
     """The files of ``revision`` of this repository, written under ``folder``; returns that tree."""
     root = Path(__file__).resolve().parents[1]
-    archive = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", revision, "rtcodec"], capture_output=True, check=True).stdout
+    archive = subprocess.run(
+        ["git", "-C", str(root), "archive", "--format=tar", revision, "rtcodec"], capture_output=True, check=True
+    ).stdout
     tree = folder / "baseline"
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
         tar.extractall(tree, filter="data")
@@ -118,19 +120,44 @@ def compare(path: Path, revision: str, repeats: int) -> None:
         for _ in range(repeats):
             for name, tree in trees.items():  # alternating: load changes hit both alike
                 env = dict(os.environ, PYTHONPATH=str(tree))
-                result = json.loads(subprocess.run([sys.executable, "-P", "-c", _TIMING_CHILD, str(path)], env=env, capture_output=True, text=True, check=True).stdout)
+                result = json.loads(
+                    subprocess.run(
+                        [sys.executable, "-P", "-c", _TIMING_CHILD, str(path)],
+                        env=env,
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    ).stdout
+                )
                 assert Path(result["false"]["rtcodec"]).resolve().is_relative_to(tree.resolve()), result
                 runs[name].append(result)
-    columns = [("time to first frame ms, unsmoothed", "false", "first", 1000), ("time to first frame ms, sigma 1 tau 3", "true", "first", 1000),
-               ("frames/s after the first, unsmoothed", "false", "rate", 1), ("frames/s after the first, sigma 1 tau 3", "true", "rate", 1)]
-    median = {name: [statistics.median(run[smooth][key] for run in runs[name]) * scale for _, smooth, key, scale in columns] for name in trees}
-    print(f"| code (medians of {repeats} alternating processes) | " + " | ".join(title for title, *_ in columns) + " | smoothed / unsmoothed rate |")
+    columns = [
+        ("time to first frame ms, unsmoothed", "false", "first", 1000),
+        ("time to first frame ms, sigma 1 tau 3", "true", "first", 1000),
+        ("frames/s after the first, unsmoothed", "false", "rate", 1),
+        ("frames/s after the first, sigma 1 tau 3", "true", "rate", 1),
+    ]
+    median = {
+        name: [statistics.median(run[smooth][key] for run in runs[name]) * scale for _, smooth, key, scale in columns]
+        for name in trees
+    }
+    print(
+        f"| code (medians of {repeats} alternating processes) | "
+        + " | ".join(title for title, *_ in columns)
+        + " | smoothed / unsmoothed rate |"
+    )
     print("|---" * (len(columns) + 2) + "|")
     for name in trees:
         values = median[name]
-        print(f"| {name} | " + " | ".join(f"{v:,.1f}" if v < 100 else f"{v:,.0f}" for v in values) + f" | {values[3] / values[2]:.2f} |")
+        print(
+            f"| {name} | "
+            + " | ".join(f"{v:,.1f}" if v < 100 else f"{v:,.0f}" for v in values)
+            + f" | {values[3] / values[2]:.2f} |"
+        )
     new, old = median["working tree"], median[revision]
-    print(f"| working tree / {revision} | " + " | ".join(f"{a / b:.2f}x" for a, b in zip(new, old)) + " | |")
+    print(
+        f"| working tree / {revision} | " + " | ".join(f"{a / b:.2f}x" for a, b in zip(new, old, strict=False)) + " | |"
+    )
 
 
 def frames_per_second(function, frame_count: int, repeats: int) -> float:
@@ -149,7 +176,9 @@ def main(argv=None) -> int:
     parser.add_argument("--window", type=int, default=None)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--mesh-codec", default=None, help="raw or valence (default: valence)")
-    parser.add_argument("--rss-runs", type=int, default=3, help="fresh processes per memory row (median of each column)")
+    parser.add_argument(
+        "--rss-runs", type=int, default=3, help="fresh processes per memory row (median of each column)"
+    )
     parser.add_argument("--baseline", metavar="REV", help="before/after table against this git revision (see above)")
     args = parser.parse_args(argv)
     data = np.load(args.input)
@@ -179,6 +208,7 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
         def run():
             for _ in readers[smooth]:
                 pass
+
         return run
 
     def random_access():
@@ -195,8 +225,16 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
     try:
         import DracoPy
 
-        blobs = [DracoPy.encode(frame, animation.faces, quantization_bits=14, compression_level=7) for frame in animation.vertices]
-        rows.append(("DracoPy per frame, 14 bits", frames_per_second(lambda: [DracoPy.decode(b) for b in blobs], m, args.repeats)))
+        blobs = [
+            DracoPy.encode(frame, animation.faces, quantization_bits=14, compression_level=7)
+            for frame in animation.vertices
+        ]
+        rows.append(
+            (
+                "DracoPy per frame, 14 bits",
+                frames_per_second(lambda: [DracoPy.decode(b) for b in blobs], m, args.repeats),
+            )
+        )
         draco_note = f"Draco bytes: {sum(map(len, blobs))}"
     except ImportError:
         draco_note = "DracoPy not installed (pip install .[peers]): no Draco row"
@@ -206,13 +244,20 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
     if meshopt.available():
         diagonal = float(np.linalg.norm(np.ptp(animation.vertices.reshape(-1, 3), axis=0)))
         blob = meshopt.encode(animation, step=diagonal / 16384)
-        rows.append(("meshoptimizer, all frames (step diagonal / 16384)", frames_per_second(lambda: meshopt.decode(blob), m, args.repeats)))
+        rows.append(
+            (
+                "meshoptimizer, all frames (step diagonal / 16384)",
+                frames_per_second(lambda: meshopt.decode(blob), m, args.repeats),
+            )
+        )
         draco_note += f"; meshoptimizer bytes: {len(blob)}"
     else:
         draco_note += "; meshoptimizer not installed: no meshoptimizer row"
     print(f"{args.input.name}: {n} vertices, {m} frames, tol {args.tol}, .rtb {len(encoded)} bytes; {draco_note}")
-    print(f"opening the file (header and base mesh, once per file): {open_s * 1000:.0f} ms; frames/s below exclude it "
-          "(random access includes decoding each window it touches)\n")
+    print(
+        f"opening the file (header and base mesh, once per file): {open_s * 1000:.0f} ms; frames/s below exclude it "
+        "(random access includes decoding each window it touches)\n"
+    )
     print("| decoder | frames/s (median of %d) | vs Draco |" % args.repeats)
     print("|---|---|---|")
     for name, fps in rows:
@@ -222,19 +267,37 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
     mib = 1 << 20
     frame_size = n * 3 * 4
     budget = (n * 3 * 8 + animation.faces.size * 4 + 3 * 7 * frame_size) / mib
-    print("Peak RSS of a streaming decode (`rtcodec.open`, iteration) in a fresh process. cold: after `import rtcodec`; "
-          "warm: after decoding a 3-vertex stream once (the decoder's code loaded, as in a player). peak: RSS sampled at "
-          "every frame; high water: the kernel's VmHWM, reset at warm, so opening and the moments between frames count (both "
-          f"medians of {args.rss_runs} processes without tracemalloc). traced: Python "
-          "allocations (tracemalloc) while opening (header, base mesh, smoothing rings) and while reading the frames. "
-          f"budget: base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames = {budget:.2f} MiB.\n")
-    print("| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | high water - warm MiB | peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |")
+    print(
+        "Peak RSS of a streaming decode (`rtcodec.open`, iteration) in a fresh process. cold: after `import rtcodec`; "
+        "warm: after decoding a 3-vertex stream once (the decoder's code loaded, as in a player). peak: RSS sampled at "
+        "every frame; high water: the kernel's VmHWM, reset at warm, so opening and the moments between frames count (both "
+        f"medians of {args.rss_runs} processes without tracemalloc). traced: Python "
+        "allocations (tracemalloc) while opening (header, base mesh, smoothing rings) and while reading the frames. "
+        f"budget: base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames = {budget:.2f} MiB.\n"
+    )
+    print(
+        "| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | high water - warm MiB | peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
-    child_env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(rtcodec.__file__).parents[1]), os.environ.get("PYTHONPATH")])))
+    child_env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(
+            filter(None, [str(Path(rtcodec.__file__).parents[1]), os.environ.get("PYTHONPATH")])
+        ),
+    )
     for smooth in ("0", "1"):
-        def child(traced):
+
+        def child(traced, smooth=smooth):
             # -P and PYTHONPATH: the child imports the rtcodec this process imported, whatever the working directory
-            return json.loads(subprocess.run([sys.executable, "-P", "-c", _RSS_CHILD, str(path), smooth, traced], env=child_env, capture_output=True, text=True, check=True).stdout)
+            return json.loads(
+                subprocess.run(
+                    [sys.executable, "-P", "-c", _RSS_CHILD, str(path), smooth, traced],
+                    env=child_env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout
+            )
 
         runs = [child("0") for _ in range(args.rss_runs)]
         for run in runs:  # differences within each process, then medians
@@ -245,8 +308,10 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
         r.update({key: value for key, value in child("1").items() if key in ("open_peak", "frames_peak")})
         label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
         high_water = "n/a" if r["high_water_above_warm"] is None else f"{r['high_water_above_warm'] / mib:.2f}"
-        print(f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {r['above_warm'] / mib:.2f} | {high_water} | {r['above_cold'] / mib:.1f} | "
-              f"{r['open_peak'] / mib:.2f} | {r['frames_peak'] / mib:.2f} | {budget:.2f} |")
+        print(
+            f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {r['above_warm'] / mib:.2f} | {high_water} | {r['above_cold'] / mib:.1f} | "
+            f"{r['open_peak'] / mib:.2f} | {r['frames_peak'] / mib:.2f} | {budget:.2f} |"
+        )
     return 0
 
 

@@ -67,7 +67,9 @@ class GeneratedFrames:
             angle = 0.8 * np.sin(0.7 * t) * (x > 0.5)  # the right half hinges rigidly
             frame = self.grid.copy()
             frame[:, 0] = np.where(x > 0.5, 0.5 + (x - 0.5) * np.cos(angle), x)
-            frame[:, 2] = np.where(x > 0.5, (x - 0.5) * np.sin(angle), 0.02 * np.sin(6 * y + 2 * t))  # left half ripples
+            frame[:, 2] = np.where(
+                x > 0.5, (x - 0.5) * np.sin(angle), 0.02 * np.sin(6 * y + 2 * t)
+            )  # left half ripples
             yield (frame + [0.1 * t, 0.0, 0.0]).astype(np.float32)
 
 
@@ -90,16 +92,33 @@ def main(argv=None) -> int:
         (folder / "base.obj").write_bytes(format_obj(first, face_lines_text(source.faces)))
         written = time.perf_counter() - start
         pc2_size = (folder / "anim.pc2").stat().st_size
-        out = subprocess.run([sys.executable, "-c", _CHILD, str(folder / "anim.pc2"), str(folder / "base.obj"), str(folder / "out.rtb"), str(args.tol), str(args.window)], capture_output=True, text=True)
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                _CHILD,
+                str(folder / "anim.pc2"),
+                str(folder / "base.obj"),
+                str(folder / "out.rtb"),
+                str(args.tol),
+                str(args.window),
+            ],
+            capture_output=True,
+            text=True,
+        )
         if out.returncode:
             print(out.stderr)
             return 1
         r = json.loads(out.stdout)
     mib = 1 << 20
-    print(f"{args.frames} frames x {args.vertices} vertices, PC2 {pc2_size / mib:.0f} MiB (written in {written:.0f} s), tol {args.tol}\n")
+    print(
+        f"{args.frames} frames x {args.vertices} vertices, PC2 {pc2_size / mib:.0f} MiB (written in {written:.0f} s), tol {args.tol}\n"
+    )
     print("| window | windows | RSS after imports MiB | peak RSS MiB | .rtb bytes | encode s |")
     print("|---|---|---|---|---|---|")
-    print(f"| {r['window']} | {r['windows']} | {r['after_imports'] / mib:.0f} | {r['peak'] / mib:.0f} | {r['size']} | {r['seconds']:.0f} |")
+    print(
+        f"| {r['window']} | {r['windows']} | {r['after_imports'] / mib:.0f} | {r['peak'] / mib:.0f} | {r['size']} | {r['seconds']:.0f} |"
+    )
     return 0
 
 

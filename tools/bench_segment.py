@@ -41,22 +41,39 @@ PAPER_ROWS = {
 }
 
 
-def size_formula_bits(key_count: int, small_count: int, frame_count: int, vertex_count: int,
-                      piece_count: int, quant_bits: int = 16) -> float:
+def size_formula_bits(
+    key_count: int, small_count: int, frame_count: int, vertex_count: int, piece_count: int, quant_bits: int = 16
+) -> float:
     """The paper's size proxy for one window, in bits."""
     return (key_count * 6 + small_count * frame_count * 3) * quant_bits + vertex_count * math.log2(piece_count + 1)
 
 
-def run(frames: np.ndarray, faces: np.ndarray, tol: float, segmenter: str, window: int, metric: str,
-        base_choice: str = "animation", codec_mode: bool = False) -> dict:
+def run(
+    frames: np.ndarray,
+    faces: np.ndarray,
+    tol: float,
+    segmenter: str,
+    window: int,
+    metric: str,
+    base_choice: str = "animation",
+    codec_mode: bool = False,
+) -> dict:
     """Segment ``frames`` in windows of ``window`` frames; totals over windows (pieces/small summed)."""
     totals = dict(time_s=0.0, cpu_s=0.0, big=0, small=0, keys=0, transforms=0, max_error=0.0, e2=0.0, bits=0.0)
     for start in range(0, frames.shape[0], window):
         chunk = frames[start : start + window].astype(np.float64)
         base = (frames[0] if base_choice == "animation" else chunk[0]).astype(np.float64)
         began, began_cpu = time.perf_counter(), time.process_time()
-        basis = segment(chunk, base, faces, tol=tol, metric=metric, segmenter=segmenter,
-                        small_groups=not codec_mode, prune_small_pieces=codec_mode)
+        basis = segment(
+            chunk,
+            base,
+            faces,
+            tol=tol,
+            metric=metric,
+            segmenter=segmenter,
+            small_groups=not codec_mode,
+            prune_small_pieces=codec_mode,
+        )
         totals["time_s"] += time.perf_counter() - began
         totals["cpu_s"] += time.process_time() - began_cpu
         error = np.linalg.norm(basis.reconstruct() - chunk, axis=2)
@@ -77,18 +94,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="npz with vertices (F,N,3) and faces")
     parser.add_argument("--tols", type=float, nargs="+", default=[1.0, 0.5, 0.1, 0.01])
     parser.add_argument("--segmenter", nargs="+", default=["grow", "paper"], choices=["grow", "paper"])
-    parser.add_argument("--window", type=int, nargs="+", default=[0, 50],
-                        help="frames per window; 0 = the whole animation as one window")
+    parser.add_argument(
+        "--window",
+        type=int,
+        nargs="+",
+        default=[0, 50],
+        help="frames per window; 0 = the whole animation as one window",
+    )
     parser.add_argument("--metric", default="max", choices=["max", "l2"])
-    parser.add_argument("--base", default="animation", choices=["animation", "window"],
-                        help="base mesh of every window: the animation's frame 0, or the window's first frame")
-    parser.add_argument("--codec-mode", action="store_true",
-                        help="segment as the encoder does: small_groups=False, prune_small_pieces=True")
+    parser.add_argument(
+        "--base",
+        default="animation",
+        choices=["animation", "window"],
+        help="base mesh of every window: the animation's frame 0, or the window's first frame",
+    )
+    parser.add_argument(
+        "--codec-mode",
+        action="store_true",
+        help="segment as the encoder does: small_groups=False, prune_small_pieces=True",
+    )
     args = parser.parse_args(argv)
     data = np.load(args.data)
     frames, faces = data["vertices"], data["faces"]
     frame_count, vertex_count = frames.shape[:2]
-    print(f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}, codec mode {args.codec_mode}\n")
+    print(
+        f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}, codec mode {args.codec_mode}\n"
+    )
     print("| tol | segmenter | window | time s | cpu s | big | small | % RTs | max error | e2 | size KiB |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for tol in args.tols:
@@ -97,8 +128,11 @@ def main(argv: list[str] | None = None) -> int:
             for segmenter in args.segmenter:
                 r = run(frames, faces, tol, segmenter, window, args.metric, args.base, args.codec_mode)
                 rts = 100.0 * r["keys"] / r["transforms"] if r["transforms"] else 0.0
-                print(f"| {tol:g} | {segmenter} | {window} | {r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['big']} | {r['small']} | "
-                      f"{rts:.1f} | {r['max_error']:.4g} | {r['e2']:.4g} | {r['bits'] / 8192:.1f} |", flush=True)
+                print(
+                    f"| {tol:g} | {segmenter} | {window} | {r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['big']} | {r['small']} | "
+                    f"{rts:.1f} | {r['max_error']:.4g} | {r['e2']:.4g} | {r['bits'] / 8192:.1f} |",
+                    flush=True,
+                )
         if tol in PAPER_ROWS:
             big, small, rts, size = PAPER_ROWS[tol]
             print(f"| {tol:g} | paper table 1 | hand cut | | | {big} | {small} | {rts} | | | {size} K |", flush=True)

@@ -25,29 +25,51 @@ from rtcodec import metrics
 from rtcodec.api import encode_to
 
 DEFAULT_INPUT = Path(__file__).resolve().parents[1].parent / "shared/data/anim/chicken-crossing/chickenCrossing.npz"
-PAPER_TABLE_1 = {1.0: (37.2, 6, 0, 13.4), 0.5: (42.7, 20, 2, 20.3), 0.1: (129.9, 113, 48, 55.3), 0.01: (1085.8, 216, 547, 84.3)}
+PAPER_TABLE_1 = {
+    1.0: (37.2, 6, 0, 13.4),
+    0.5: (42.7, 20, 2, 20.3),
+    0.1: (129.9, 113, 48, 55.3),
+    0.01: (1085.8, 216, 547, 84.3),
+}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--input", type=Path, default=DEFAULT_INPUT)
     parser.add_argument("--tols", type=float, nargs="+", default=[1.0, 0.5, 0.1, 0.01])
-    parser.add_argument("--windows", nargs="+", default=["0", "50", "20"], help="frames per window; 0: one window; auto: the encoder's automatic split")
+    parser.add_argument(
+        "--windows",
+        nargs="+",
+        default=["0", "50", "20"],
+        help="frames per window; 0: one window; auto: the encoder's automatic split",
+    )
     parser.add_argument("--metric", default="max")
     parser.add_argument("--mesh-codec", default=None)
     parser.add_argument("--segmenter", default="grow")
     args = parser.parse_args(argv)
     data = np.load(args.input)
     animation = rtcodec.Animation(data["vertices"], data["faces"])
-    print(f"{args.input.name}: {animation.vertex_count} vertices, {animation.frame_count} frames, metric {args.metric}, segmenter {args.segmenter}\n")
-    print("| tol | window (count) | bytes | KiB | paper K | ratio | max err | pieces | small | % RTs | mesh | labels | RT tables | small tab | encode s |")
+    print(
+        f"{args.input.name}: {animation.vertex_count} vertices, {animation.frame_count} frames, metric {args.metric}, segmenter {args.segmenter}\n"
+    )
+    print(
+        "| tol | window (count) | bytes | KiB | paper K | ratio | max err | pieces | small | % RTs | mesh | labels | RT tables | small tab | encode s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for tol in args.tols:
         for window in args.windows:
             sink = io.BytesIO()
             start = time.perf_counter()
             chosen = "auto" if window == "auto" else (int(window) or animation.frame_count)
-            encoder = encode_to(animation, sink, tol=tol, metric=args.metric, window=chosen, mesh_codec=args.mesh_codec, segmenter=args.segmenter)
+            encoder = encode_to(
+                animation,
+                sink,
+                tol=tol,
+                metric=args.metric,
+                window=chosen,
+                mesh_codec=args.mesh_codec,
+                segmenter=args.segmenter,
+            )
             seconds = time.perf_counter() - start
             size = len(sink.getvalue())
             decoded = rtcodec.decode(sink.getvalue(), smooth=False).vertices
@@ -65,7 +87,9 @@ def main(argv=None) -> int:
                 f"{stats.mesh_size} | {sum(w.label_size for w in windows)} | {sum(w.table_size for w in windows)} | {sum(w.small_size for w in windows)} | {seconds:.1f} |"
             )
             sys.stdout.flush()
-    print("\nratio = KiB / paper K (the paper's K read as KiB; read as 1000 bytes the ratios are 2.4% larger). Pieces and small vertices are summed over windows.")
+    print(
+        "\nratio = KiB / paper K (the paper's K read as KiB; read as 1000 bytes the ratios are 2.4% larger). Pieces and small vertices are summed over windows."
+    )
     return 0
 
 

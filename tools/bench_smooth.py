@@ -21,8 +21,7 @@ import numpy as np
 from rtcodec.rt.smooth import StreamingSmoother, ring_mean_matrix, smooth_frame
 
 DEFAULT_PATH = (
-    Path(__file__).resolve().parents[1].parent
-    / "shared" / "data" / "anim" / "chicken-crossing" / "chickenCrossing.npz"
+    Path(__file__).resolve().parents[1].parent / "shared" / "data" / "anim" / "chicken-crossing" / "chickenCrossing.npz"
 )
 
 
@@ -60,20 +59,22 @@ def main() -> None:
     frame_count, vertex_count = vertices.shape[:2]
     rng = np.random.default_rng(0)
     indices = rng.integers(0, frame_count, size=args.random_count)
-    print(f"{args.path.name}: {vertex_count} vertices, {frame_count} frames, {len(faces)} faces; "
-          f"median of {args.runs} runs")
+    print(
+        f"{args.path.name}: {vertex_count} vertices, {frame_count} frames, {len(faces)} faces; "
+        f"median of {args.runs} runs"
+    )
     print(f"{'sigma':>5} {'tau':>4} {'stream fps':>11} {'us/frame':>9} {'random fps':>11}")
     for sigma in (0, 1, 2):
         ring = ring_mean_matrix(faces, vertex_count, sigma)
         for tau in (0, 3, 7):
-            seconds = statistics.median(
-                stream_seconds(frames, base, faces, sigma, tau) for _ in range(args.runs)
-            )
+            seconds = statistics.median(stream_seconds(frames, base, faces, sigma, tau) for _ in range(args.runs))
             random_seconds = statistics.median(
                 random_access_seconds(frames, base, ring, tau, indices) for _ in range(args.runs)
             )
-            print(f"{sigma:5d} {tau:4d} {frame_count / seconds:11.0f} "
-                  f"{1e6 * seconds / frame_count:9.1f} {len(indices) / random_seconds:11.0f}")
+            print(
+                f"{sigma:5d} {tau:4d} {frame_count / seconds:11.0f} "
+                f"{1e6 * seconds / frame_count:9.1f} {len(indices) / random_seconds:11.0f}"
+            )
     print(f"{'sigma':>5} {'ring nnz':>9} {'build ms':>9}")
     for sigma in (0, 1, 2, 3):
         times = []

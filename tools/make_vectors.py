@@ -31,6 +31,15 @@ from pathlib import Path
 import numpy as np
 
 import rtcodec
+from rtcodec.format.chunks import (
+    END_LAYOUT,
+    HEAD_LAYOUT,
+    LABEL_LAYOUT,
+    SMAL_LAYOUT,
+    SMAL_SECTIONS_LAYOUT,
+    TABLE_LAYOUT,
+    TIME_LAYOUT,
+)
 from rtcodec.format.constants import (
     CHUNK_HEADER_SIZE,
     CODEC_ZSTD,
@@ -43,15 +52,6 @@ from rtcodec.format.constants import (
     TAG_FIDX,
     TAG_META,
     TAG_SMAL,
-)
-from rtcodec.format.chunks import (
-    END_LAYOUT,
-    HEAD_LAYOUT,
-    LABEL_LAYOUT,
-    SMAL_LAYOUT,
-    SMAL_SECTIONS_LAYOUT,
-    TABLE_LAYOUT,
-    TIME_LAYOUT,
 )
 from rtcodec.format.framing import CHUNK_HEADER, ChunkParser, build_chunk, chunk_crc32
 from rtcodec.format.layout import fixed_fields
@@ -67,8 +67,20 @@ VECTOR_DIR = Path(__file__).resolve().parent.parent / "spec" / "vectors"
 def _cube(centre, size: float, offset: int) -> tuple[np.ndarray, np.ndarray]:
     corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=np.float64)
     faces = np.array(
-        [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-         [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]],
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ],
         dtype=np.int32,
     )
     return (corners - 0.5) * size + np.asarray(centre, dtype=np.float64), faces + offset
@@ -150,7 +162,9 @@ def _strip() -> tuple[np.ndarray, list[list[int]]]:
     """A flat 2 x 11 strip along x: vertices ``2 i`` (y = 0) and ``2 i + 1`` (y = 1) at x = i, 20 faces."""
     xs = np.arange(11, dtype=np.float64)
     base = np.stack([np.repeat(xs, 2), np.tile([0.0, 1.0], 11), np.zeros(22)], axis=1)
-    return base, [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)]
+    return base, [[2 * i, 2 * i + 2, 2 * i + 1] for i in range(10)] + [
+        [2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(10)
+    ]
 
 
 def bending_strip(frame_count: int) -> rtcodec.Animation:
@@ -174,8 +188,12 @@ def bending_grid(columns: int, frame_count: int, seed: int = 0) -> rtcodec.Anima
     xs, ys = np.meshgrid(np.linspace(0, 10, columns), np.linspace(0, 2, columns // 4 + 2))
     base = np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
     rows, width = xs.shape
-    faces = [[y * width + x, y * width + x + 1, (y + 1) * width + x + 1] for y in range(rows - 1) for x in range(width - 1)]
-    faces += [[y * width + x, (y + 1) * width + x + 1, (y + 1) * width + x] for y in range(rows - 1) for x in range(width - 1)]
+    faces = [
+        [y * width + x, y * width + x + 1, (y + 1) * width + x + 1] for y in range(rows - 1) for x in range(width - 1)
+    ]
+    faces += [
+        [y * width + x, (y + 1) * width + x + 1, (y + 1) * width + x] for y in range(rows - 1) for x in range(width - 1)
+    ]
     share = np.clip((base[:, 0] - 3) / 4 + 0.15 * np.random.default_rng(seed).random(len(base)), 0, 1)[:, None]
     frames = []
     for f in range(frame_count):
@@ -233,8 +251,11 @@ def sheet_by_alternate_rows(side: int, frame_count: int) -> rtcodec.Animation:
     animation = _turning_sheet(side, frame_count, lambda frame: None)
     squares = _sheet(side)[1].reshape(side - 1, side - 1, 2, 3)  # (row, column, triangle, corner)
     rows = [*range(0, side - 1, 2), *range(1, side - 1, 2)]
-    faces = [squares[row, column] for k, row in enumerate(rows)
-             for column in (range(side - 1) if k % 2 == 0 else range(side - 2, -1, -1))]
+    faces = [
+        squares[row, column]
+        for k, row in enumerate(rows)
+        for column in (range(side - 1) if k % 2 == 0 else range(side - 2, -1, -1))
+    ]
     return rtcodec.Animation(animation.vertices, np.concatenate(faces).astype(np.int32), fps=animation.fps)
 
 
@@ -269,7 +290,9 @@ def spinning_triangles(count: int, frame_count: int) -> rtcodec.Animation:
             centre = base[corners].mean(axis=0)
             frame[corners] = (base[corners] - centre) @ _rotation_z((0.02 + 0.004 * k) * f).T + centre
         frames.append(frame)
-    return rtcodec.Animation(np.stack(frames).astype(np.float32), np.arange(3 * count, dtype=np.int32).reshape(count, 3), fps=30.0)
+    return rtcodec.Animation(
+        np.stack(frames).astype(np.float32), np.arange(3 * count, dtype=np.int32).reshape(count, 3), fps=30.0
+    )
 
 
 def flat_sheet(side: int, *, noise_seed: int | None = None, face_seed: int | None = None) -> rtcodec.Animation:
@@ -297,8 +320,8 @@ def _rewrite_chunks(data: bytes, rewrite: Callable[[bytes, bytes], list[bytes]])
         header = chunk.header
         if header.header_size != CHUNK_HEADER_SIZE:
             raise ValueError(f"chunk {header.name} already has a header extension")
-        head = data[header.offset:header.offset + CHUNK_HEADER_SIZE]
-        out += rewrite(head, data[header.offset + CHUNK_HEADER_SIZE:header.offset + header.total_size])
+        head = data[header.offset : header.offset + CHUNK_HEADER_SIZE]
+        out += rewrite(head, data[header.offset + CHUNK_HEADER_SIZE : header.offset + header.total_size])
     parser.finish()
     return b"".join(out)
 
@@ -317,11 +340,16 @@ def _chunk_header(head: bytes, extension: bytes, stored: bytes, flags: int | Non
 def with_extensions(data: bytes) -> bytes:
     """``data`` (one window, no FIDX) with a 4-byte header extension on its MESH chunk (inside the
     CRC) and an unknown ancillary chunk ``XTRA`` right after MESH: readers skip both (spec 3)."""
+
     def rewrite(head: bytes, stored: bytes) -> list[bytes]:
         if head[:4] != b"MESH":
             return [head, stored]
-        return [_chunk_header(head, b"ext!", stored), stored,
-                build_chunk(b"XTRA", b"an ancillary chunk no reader knows", critical=False, zstd_level=None)]
+        return [
+            _chunk_header(head, b"ext!", stored),
+            stored,
+            build_chunk(b"XTRA", b"an ancillary chunk no reader knows", critical=False, zstd_level=None),
+        ]
+
     return _rewrite_chunks(data, rewrite)
 
 
@@ -338,6 +366,7 @@ def with_swapped_criticality(data: bytes) -> bytes:
         if tag in (*LABEL_TAGS, *TABLE_TAGS, TAG_SMAL) and seen[tag] == 2:
             return [_chunk_header(head, b"", stored, flags=head[6] & ~FLAG_CRITICAL), stored]
         return [head, stored]
+
     return _rewrite_chunks(data, rewrite)
 
 
@@ -352,8 +381,12 @@ def awkward_mesh(frame_count: int) -> rtcodec.Animation:
     a, b = 2 * np.pi * u / nu, 2 * np.pi * v / nv
     torus = np.stack([(1 + 0.35 * np.cos(b)) * np.cos(a), (1 + 0.35 * np.cos(b)) * np.sin(a), 0.35 * np.sin(b)], axis=1)
     at = lambda i, j: (i % nu) * nv + (j % nv)  # noqa: E731
-    torus_faces = [f for i in range(nu) for j in range(nv)
-                   for f in ([at(i, j), at(i + 1, j), at(i + 1, j + 1)], [at(i, j), at(i + 1, j + 1), at(i, j + 1)])]
+    torus_faces = [
+        f
+        for i in range(nu)
+        for j in range(nv)
+        for f in ([at(i, j), at(i + 1, j), at(i + 1, j + 1)], [at(i, j), at(i + 1, j + 1), at(i, j + 1)])
+    ]
     rim = 2 * np.pi * np.arange(20) / 20
     fan = np.concatenate([[[0, 0, 0.1]], np.stack([np.cos(rim), np.sin(rim), np.zeros(20)], axis=1)])
     fan_faces = [[0, 1 + k, 1 + (k + 1) % 20] for k in range(20)]
@@ -402,7 +435,9 @@ class Vector:
     options: dict = field(default_factory=dict)
     streamed: bool = False  # encode with frame_count unknown (HEAD frame_count = 0xFFFFFFFF)
     expect: dict = field(default_factory=dict)  # (tag, field) -> value every such chunk must hold
-    rewrite: Callable[[bytes], bytes] | None = None  # applied to the encoded stream (a stream the writer would not write)
+    rewrite: Callable[[bytes], bytes] | None = (
+        None  # applied to the encoded stream (a stream the writer would not write)
+    )
 
     @property
     def metric(self) -> str:
@@ -412,90 +447,256 @@ class Vector:
 def vectors() -> list[Vector]:
     raw = {"mesh_codec": "raw"}
     return [
-        Vector("single-triangle-static", "the smallest stream: 3 vertices, 1 face, 1 frame, one rigid piece", single_triangle(), 1e-3, raw,
-               expect={("LABL|LABM", "piece_count"): 1, ("LABL|LABM", "small_count"): 0, ("END ", "window_count"): 1}),
-        Vector("two-bodies-rigid", "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTC (2-byte rotation step codes) differences, linear keys (key_interpolation 1)", two_bodies(10), 0.01, raw,
-               expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0, ("HEAD", "metric"): 0, ("RTTC", "key_interpolation"): 1}),
-        Vector("small-vertices", "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)", noisy_sheet(6, seed=7), 0.01, raw,
-               expect={("LABL|LABM", "small_count"): 3, ("SMAL", "coding"): 0}),
-        Vector("small-vertices-sections", "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 3, the bitmaps and deltas in zstd frames of their own (spec 4.6.1), "
-               "the predictors range-coded over the base mesh's graph (4.6.2)",
-               wandering_sheet(6, 24, 12, seed=3), 0.01, raw, expect={("SMAL", "coding"): 3}),
-        Vector("lossless", "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output", two_bodies(4), 0.0, raw,
-               expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1}),
-        Vector("two-windows", "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries, META (metadata given: it and the encoder's settings)", two_bodies(8), 0.01, dict(raw, window=4, metadata={"name": "2w"}),
-               expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
-        Vector("l2", "metric l2 (HEAD metric 1): e2 within tol", noisy_sheet(6, seed=11), 0.02, dict(raw, metric="l2"),
-               expect={("HEAD", "metric"): 1}),
-        Vector("valence-mesh", "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk (base-mesh version 2, flags keep_order | face_walk)", two_bodies(5), 0.01, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_codec"): 1, ("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 9}),
-        Vector("valence-vertex-order", "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh version 2, flags keep_order | canonical_faces)",
-               reversed_faces(two_bodies(5)), 0.01, {"mesh_codec": "valence", "order": "vertices"},
-               expect={("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 5}),
-        Vector("valence-welds", "a sheet cut along a seam (vertices doubled there, one copy used by no face): welded for coding, "
-               "the welds section of spec base-mesh.md 8.2 (version 4 since format 1.7: its face walk takes nearest jumps; v1.6/ holds it as version 3)",
-               seamed_sheet(4), 0.01, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_version"): 4}),
-        Vector("valence-nearest-faces", "a 7 x 7 sheet whose squares are listed along alternate rows: the face walk's jumps named by distance "
-               "(base-mesh version 4, flags keep_order | face_walk | nearest_faces; spec base-mesh.md 9.4)",
-               sheet_by_alternate_rows(7, 4), 0.01, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 41}),
-        Vector("valence-nearest-vertices", "4 x 4 squares with vertices of their own, faces in a random order, order='vertices': the vertex walk's "
-               "jumps named by distance (base-mesh version 4, flags keep_order | canonical_faces | nearest_vertices; spec base-mesh.md 9.4)",
-               scattered_squares(4, 4, seed=1), 0.01, {"mesh_codec": "valence", "order": "vertices"},
-               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 21}),
-        Vector("valence-awkward", "the valence coder's rarer paths (spec base-mesh.md 4-6): a torus (MERGE, SPLIT), a 20-triangle fan (a component "
-               "starting with an escaped ADD, a dummy), two pyramids sharing their apex (a copy), a vertex in no face (an extra welded vertex), "
-               "a degenerate face (the remainder), in the input's face order (base-mesh version 4); HEAD recommends sigma 1, tau 1 (set by the writer), "
-               "so smoothed_vertices average over rings that meet these (spec 6)",
-               awkward_mesh(6), 0.01, {"mesh_codec": "valence", "smoothing": (1, 1)},
-               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 41, ("HEAD", "sigma"): 1, ("HEAD", "tau"): 1}),
-        Vector("valence-awkward-lossless", "the same at tol 0: the base mesh's coordinates coded losslessly (flag lossless, spec base-mesh.md 7), "
-               "every vertex small (SMAL coding 1)",
-               awkward_mesh(6), 0.0, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
-        Vector("valence-sheet-lossless", "a 12 x 12 sheet with seeded noise, one frame, tol 0: lossless base-mesh coordinates with "
-               "residuals wider than 16 bits (raw(n), n > 16: spec base-mesh.md 3)",
-               flat_sheet(12, noise_seed=5), 0.0, {"mesh_codec": "valence"},
-               expect={("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1}),
-        Vector("valence-sheet-rescale", "a flat 53 x 53 grid, one frame: range-coder models that code over 2,730 symbols "
-               "and so rescale, halving their counts rounded up (spec base-mesh.md 3)",
-               flat_sheet(53), 0.01, {"mesh_codec": "valence", "order": "vertices"}),
-        Vector("valence-face-ints", "a flat 5 x 5 grid with its faces in a seeded random order: the input's face order as ints "
-               "(flags keep_order without face_walk: spec base-mesh.md 9 step 1, ints[F] deltas of the permutation)",
-               flat_sheet(5, face_seed=1), 0.01, {"mesh_codec": "valence"}, expect={("MESH", "mesh_flags"): 1}),
-        Vector("valence-canonical", "order='canonical': the base mesh without its vertex or face order (no keep_order flag), "
-               "HEAD vertex_order 1: vertices and faces come out in the coder's order",
-               two_bodies(5), 0.01, {"mesh_codec": "valence", "order": "canonical"},
-               expect={("HEAD", "vertex_order"): 1, ("MESH", "mesh_flags"): 0}),
-        Vector("container-extensions", "two-bodies-rigid's stream with a 4-byte header extension on its MESH chunk and an unknown "
-               "ancillary chunk XTRA after it (written by tools/make_vectors.py, not by the encoder): a reader skips both (spec 3)",
-               two_bodies(10), 0.01, raw, rewrite=with_extensions,
-               expect={("LABL|LABM", "piece_count"): 2}),
-        Vector("criticality-swapped", "two-windows' stream with its META and FIDX chunks flagged critical and its second window's "
-               "label and RTTC chunks flagged ancillary (written by tools/make_vectors.py, not by the encoder): known tags with the "
-               "other criticality, which a reader SHOULD read as those tags (spec 3); decodes as two-windows",
-               two_bodies(8), 0.01, dict(raw, window=4, metadata={"name": "2w"}), rewrite=with_swapped_criticality,
-               expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2}),
-        Vector("rttc-blocks", "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame blocks, "
-               "two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next key lies in the next block",
-               spinning_triangles(130, 17), 0.01, raw,
-               expect={("LABL|LABM", "piece_count"): 130, ("RTTC", "block_frame_count"): 16, ("RTTC", "key_interpolation"): 1}),
-        Vector("blended-skin", "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys", bending_strip(12), 0.002, raw,
-               expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0}),
-        Vector("blended-skin-graph", "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
-               "(their references ranked among the pieces around them, weights in neighbours' contexts: spec 4.6.2)",
-               bending_grid(25, 6), 0.002, raw, expect={("SMAL", "coding"): 3}),
-        Vector("flat-shaded-twins", "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)", flat_shaded_cubes(6), 0.01, raw,
-               expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0}),
-        Vector("translation-references", "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",
-               hinged_bars(8), 0.01, raw, expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0}),
-        Vector("start-time", "an animation whose first frame is at 4.25 s (24 fps): the TIME chunk after HEAD (ancillary, spec 4.9)",
-               with_start_time(two_bodies(4), 4.25), 0.01, raw, expect={("TIME", "start_time"): 4.25}),
-        Vector("streamed-unknown-count", "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window; "
-               "HEAD recommends sigma 1, tau 7 (set by the writer, not measured), so smoothed_vertices are smoothed across window borders and at the stream's end",
-               two_bodies(7), 0.01, dict(raw, window=3, smoothing=(1, 7)), streamed=True,
-               expect={("HEAD", "frame_count"): 0xFFFFFFFF, ("END ", "window_count"): 3, ("HEAD", "sigma"): 1, ("HEAD", "tau"): 7}),
+        Vector(
+            "single-triangle-static",
+            "the smallest stream: 3 vertices, 1 face, 1 frame, one rigid piece",
+            single_triangle(),
+            1e-3,
+            raw,
+            expect={("LABL|LABM", "piece_count"): 1, ("LABL|LABM", "small_count"): 0, ("END ", "window_count"): 1},
+        ),
+        Vector(
+            "two-bodies-rigid",
+            "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTC (2-byte rotation step codes) differences, linear keys (key_interpolation 1)",
+            two_bodies(10),
+            0.01,
+            raw,
+            expect={
+                ("LABL|LABM", "piece_count"): 2,
+                ("LABL|LABM", "small_count"): 0,
+                ("HEAD", "metric"): 0,
+                ("RTTC", "key_interpolation"): 1,
+            },
+        ),
+        Vector(
+            "small-vertices",
+            "noise-driven vertices coded as small vertices (SMAL coding 0, quantised)",
+            noisy_sheet(6, seed=7),
+            0.01,
+            raw,
+            expect={("LABL|LABM", "small_count"): 3, ("SMAL", "coding"): 0},
+        ),
+        Vector(
+            "small-vertices-sections",
+            "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 3, the bitmaps and deltas in zstd frames of their own (spec 4.6.1), "
+            "the predictors range-coded over the base mesh's graph (4.6.2)",
+            wandering_sheet(6, 24, 12, seed=3),
+            0.01,
+            raw,
+            expect={("SMAL", "coding"): 3},
+        ),
+        Vector(
+            "lossless",
+            "tol 0: every vertex small, SMAL coding 1 (float32 bit patterns), exact output",
+            two_bodies(4),
+            0.0,
+            raw,
+            expect={("LABL|LABM", "piece_count"): 0, ("LABL|LABM", "small_count"): 16, ("SMAL", "coding"): 1},
+        ),
+        Vector(
+            "two-windows",
+            "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries, META (metadata given: it and the encoder's settings)",
+            two_bodies(8),
+            0.01,
+            dict(raw, window=4, metadata={"name": "2w"}),
+            expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2},
+        ),
+        Vector(
+            "l2",
+            "metric l2 (HEAD metric 1): e2 within tol",
+            noisy_sheet(6, seed=11),
+            0.02,
+            dict(raw, metric="l2"),
+            expect={("HEAD", "metric"): 1},
+        ),
+        Vector(
+            "valence-mesh",
+            "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk (base-mesh version 2, flags keep_order | face_walk)",
+            two_bodies(5),
+            0.01,
+            {"mesh_codec": "valence"},
+            expect={("MESH", "mesh_codec"): 1, ("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 9},
+        ),
+        Vector(
+            "valence-vertex-order",
+            "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh version 2, flags keep_order | canonical_faces)",
+            reversed_faces(two_bodies(5)),
+            0.01,
+            {"mesh_codec": "valence", "order": "vertices"},
+            expect={("MESH", "mesh_version"): 2, ("MESH", "mesh_flags"): 5},
+        ),
+        Vector(
+            "valence-welds",
+            "a sheet cut along a seam (vertices doubled there, one copy used by no face): welded for coding, "
+            "the welds section of spec base-mesh.md 8.2 (version 4 since format 1.7: its face walk takes nearest jumps; v1.6/ holds it as version 3)",
+            seamed_sheet(4),
+            0.01,
+            {"mesh_codec": "valence"},
+            expect={("MESH", "mesh_version"): 4},
+        ),
+        Vector(
+            "valence-nearest-faces",
+            "a 7 x 7 sheet whose squares are listed along alternate rows: the face walk's jumps named by distance "
+            "(base-mesh version 4, flags keep_order | face_walk | nearest_faces; spec base-mesh.md 9.4)",
+            sheet_by_alternate_rows(7, 4),
+            0.01,
+            {"mesh_codec": "valence"},
+            expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 41},
+        ),
+        Vector(
+            "valence-nearest-vertices",
+            "4 x 4 squares with vertices of their own, faces in a random order, order='vertices': the vertex walk's "
+            "jumps named by distance (base-mesh version 4, flags keep_order | canonical_faces | nearest_vertices; spec base-mesh.md 9.4)",
+            scattered_squares(4, 4, seed=1),
+            0.01,
+            {"mesh_codec": "valence", "order": "vertices"},
+            expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 21},
+        ),
+        Vector(
+            "valence-awkward",
+            "the valence coder's rarer paths (spec base-mesh.md 4-6): a torus (MERGE, SPLIT), a 20-triangle fan (a component "
+            "starting with an escaped ADD, a dummy), two pyramids sharing their apex (a copy), a vertex in no face (an extra welded vertex), "
+            "a degenerate face (the remainder), in the input's face order (base-mesh version 4); HEAD recommends sigma 1, tau 1 (set by the writer), "
+            "so smoothed_vertices average over rings that meet these (spec 6)",
+            awkward_mesh(6),
+            0.01,
+            {"mesh_codec": "valence", "smoothing": (1, 1)},
+            expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 41, ("HEAD", "sigma"): 1, ("HEAD", "tau"): 1},
+        ),
+        Vector(
+            "valence-awkward-lossless",
+            "the same at tol 0: the base mesh's coordinates coded losslessly (flag lossless, spec base-mesh.md 7), "
+            "every vertex small (SMAL coding 1)",
+            awkward_mesh(6),
+            0.0,
+            {"mesh_codec": "valence"},
+            expect={("MESH", "mesh_version"): 4, ("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1},
+        ),
+        Vector(
+            "valence-sheet-lossless",
+            "a 12 x 12 sheet with seeded noise, one frame, tol 0: lossless base-mesh coordinates with "
+            "residuals wider than 16 bits (raw(n), n > 16: spec base-mesh.md 3)",
+            flat_sheet(12, noise_seed=5),
+            0.0,
+            {"mesh_codec": "valence"},
+            expect={("MESH", "mesh_flags"): 43, ("SMAL", "coding"): 1},
+        ),
+        Vector(
+            "valence-sheet-rescale",
+            "a flat 53 x 53 grid, one frame: range-coder models that code over 2,730 symbols "
+            "and so rescale, halving their counts rounded up (spec base-mesh.md 3)",
+            flat_sheet(53),
+            0.01,
+            {"mesh_codec": "valence", "order": "vertices"},
+        ),
+        Vector(
+            "valence-face-ints",
+            "a flat 5 x 5 grid with its faces in a seeded random order: the input's face order as ints "
+            "(flags keep_order without face_walk: spec base-mesh.md 9 step 1, ints[F] deltas of the permutation)",
+            flat_sheet(5, face_seed=1),
+            0.01,
+            {"mesh_codec": "valence"},
+            expect={("MESH", "mesh_flags"): 1},
+        ),
+        Vector(
+            "valence-canonical",
+            "order='canonical': the base mesh without its vertex or face order (no keep_order flag), "
+            "HEAD vertex_order 1: vertices and faces come out in the coder's order",
+            two_bodies(5),
+            0.01,
+            {"mesh_codec": "valence", "order": "canonical"},
+            expect={("HEAD", "vertex_order"): 1, ("MESH", "mesh_flags"): 0},
+        ),
+        Vector(
+            "container-extensions",
+            "two-bodies-rigid's stream with a 4-byte header extension on its MESH chunk and an unknown "
+            "ancillary chunk XTRA after it (written by tools/make_vectors.py, not by the encoder): a reader skips both (spec 3)",
+            two_bodies(10),
+            0.01,
+            raw,
+            rewrite=with_extensions,
+            expect={("LABL|LABM", "piece_count"): 2},
+        ),
+        Vector(
+            "criticality-swapped",
+            "two-windows' stream with its META and FIDX chunks flagged critical and its second window's "
+            "label and RTTC chunks flagged ancillary (written by tools/make_vectors.py, not by the encoder): known tags with the "
+            "other criticality, which a reader SHOULD read as those tags (spec 3); decodes as two-windows",
+            two_bodies(8),
+            0.01,
+            dict(raw, window=4, metadata={"name": "2w"}),
+            rewrite=with_swapped_criticality,
+            expect={("LABL|LABM", "frame_count"): 4, ("END ", "window_count"): 2},
+        ),
+        Vector(
+            "rttc-blocks",
+            "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame blocks, "
+            "two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next key lies in the next block",
+            spinning_triangles(130, 17),
+            0.01,
+            raw,
+            expect={
+                ("LABL|LABM", "piece_count"): 130,
+                ("RTTC", "block_frame_count"): 16,
+                ("RTTC", "key_interpolation"): 1,
+            },
+        ),
+        Vector(
+            "blended-skin",
+            "small vertices predicted by a blend of two pieces (SMAL second references, weights), held keys",
+            bending_strip(12),
+            0.002,
+            raw,
+            expect={("LABL|LABM", "piece_count"): 2, ("SMAL", "coding"): 0, ("RTTC", "key_interpolation"): 0},
+        ),
+        Vector(
+            "blended-skin-graph",
+            "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
+            "(their references ranked among the pieces around them, weights in neighbours' contexts: spec 4.6.2)",
+            bending_grid(25, 6),
+            0.002,
+            raw,
+            expect={("SMAL", "coding"): 3},
+        ),
+        Vector(
+            "flat-shaded-twins",
+            "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)",
+            flat_shaded_cubes(6),
+            0.01,
+            raw,
+            expect={("LABM", "piece_count"): 2, ("LABM", "small_count"): 0},
+        ),
+        Vector(
+            "translation-references",
+            "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",
+            hinged_bars(8),
+            0.01,
+            raw,
+            expect={("LABL|LABM", "piece_count"): 2, ("LABL|LABM", "small_count"): 0},
+        ),
+        Vector(
+            "start-time",
+            "an animation whose first frame is at 4.25 s (24 fps): the TIME chunk after HEAD (ancillary, spec 4.9)",
+            with_start_time(two_bodies(4), 4.25),
+            0.01,
+            raw,
+            expect={("TIME", "start_time"): 4.25},
+        ),
+        Vector(
+            "streamed-unknown-count",
+            "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window; "
+            "HEAD recommends sigma 1, tau 7 (set by the writer, not measured), so smoothed_vertices are smoothed across window borders and at the stream's end",
+            two_bodies(7),
+            0.01,
+            dict(raw, window=3, smoothing=(1, 7)),
+            streamed=True,
+            expect={
+                ("HEAD", "frame_count"): 0xFFFFFFFF,
+                ("END ", "window_count"): 3,
+                ("HEAD", "sigma"): 1,
+                ("HEAD", "tau"): 7,
+            },
+        ),
     ]
 
 
@@ -506,8 +707,15 @@ def encode_vector(vector: Vector) -> bytes:
     animation = vector.animation
     everyday = {key: value for key, value in vector.options.items() if key in ("metric", "order", "window", "metadata")}
     tuning = rtcodec.EncoderOptions(**{key: value for key, value in vector.options.items() if key not in everyday})
-    encoder = rtcodec.Encoder(animation.faces, animation.vertex_count, tol=vector.tol, fps=animation.fps, frame_count=None,
-                              options=tuning, **everyday)
+    encoder = rtcodec.Encoder(
+        animation.faces,
+        animation.vertex_count,
+        tol=vector.tol,
+        fps=animation.fps,
+        frame_count=None,
+        options=tuning,
+        **everyday,
+    )
     parts = [encoder.push(frame) for frame in animation.vertices]
     parts.append(encoder.finish())
     return b"".join(parts)
@@ -574,7 +782,9 @@ def canonical_permutation(vector: Vector, decoded: rtcodec.Animation) -> np.ndar
     """Input vertex of each decoded vertex of an ``order="canonical"`` vector (its vertices in the
     coder's order), matched through the base frame: the vectors' vertices are distinct there."""
     source = vector.animation.vertices[0].astype(np.float64)
-    permutation = np.array([int(np.argmin(np.abs(source - v).sum(axis=1))) for v in decoded.vertices[0].astype(np.float64)])
+    permutation = np.array(
+        [int(np.argmin(np.abs(source - v).sum(axis=1))) for v in decoded.vertices[0].astype(np.float64)]
+    )
     if sorted(permutation.tolist()) != list(range(len(source))):
         raise SystemExit(f"{vector.name}: decoded vertices do not match the input's one to one")
     return permutation
@@ -602,9 +812,19 @@ def _hex(data: bytes) -> str:
 
 _CHUNK_FIELDS = fixed_fields(CHUNK_HEADER)
 _SMAL_SECTION_FIELDS = [(name, fmt) for name, _, _, fmt in fixed_fields(SMAL_SECTIONS_LAYOUT)]  # codings 2 and 3
-_FIXED_PREFIXES = {tag: [(name, fmt) for name, _, _, fmt in fixed_fields(layout)] for tag, layout in (
-    (b"LABL", LABEL_LAYOUT), (b"LABM", LABEL_LAYOUT), (b"RTTB", TABLE_LAYOUT), (b"RTTC", TABLE_LAYOUT),
-    (b"SMAL", SMAL_LAYOUT), (b"END ", END_LAYOUT), (b"HEAD", HEAD_LAYOUT), (b"TIME", TIME_LAYOUT))}
+_FIXED_PREFIXES = {
+    tag: [(name, fmt) for name, _, _, fmt in fixed_fields(layout)]
+    for tag, layout in (
+        (b"LABL", LABEL_LAYOUT),
+        (b"LABM", LABEL_LAYOUT),
+        (b"RTTB", TABLE_LAYOUT),
+        (b"RTTC", TABLE_LAYOUT),
+        (b"SMAL", SMAL_LAYOUT),
+        (b"END ", END_LAYOUT),
+        (b"HEAD", HEAD_LAYOUT),
+        (b"TIME", TIME_LAYOUT),
+    )
+}
 """The fixed-layout fields at the start of each chunk's payload, from the declared layouts."""
 _BASE_MESH_FIELDS = [(name, fmt) for name, _, _, fmt in fixed_fields(BASE_MESH_HEADER)]
 
@@ -629,7 +849,9 @@ def hex_dump(data: bytes) -> str:
             break
         header = chunk.header
         raw_header = data[offset : offset + CHUNK_HEADER_SIZE]
-        lines.append(f"# chunk {header.name!r} ({'critical' if header.critical else 'ancillary'}, {'zstd' if header.codec == CODEC_ZSTD else 'raw'})")
+        lines.append(
+            f"# chunk {header.name!r} ({'critical' if header.critical else 'ancillary'}, {'zstd' if header.codec == CODEC_ZSTD else 'raw'})"
+        )
         for name, start, size, fmt in _CHUNK_FIELDS:
             value = raw_header[start : start + size]
             shown = repr(value) if fmt is None else struct.unpack(fmt, value)[0]
@@ -657,8 +879,11 @@ def hex_dump(data: bytes) -> str:
         rest = len(payload) - position
         if rest:
             if header.tag == b"MESH":
-                what = ("the base-mesh sections (spec/base-mesh.md 4-9)" if payload[0] == 1
-                        else "float32 positions, then int32 faces (spec/rtb-v1.md section 4.2)")
+                what = (
+                    "the base-mesh sections (spec/base-mesh.md 4-9)"
+                    if payload[0] == 1
+                    else "float32 positions, then int32 faces (spec/rtb-v1.md section 4.2)"
+                )
             elif header.tag == b"META":
                 what = f"JSON {payload.decode('utf-8')}"
             elif header.tag == b"LABM":
@@ -669,7 +894,9 @@ def hex_dump(data: bytes) -> str:
                 what = "range-coded predictors, then two zstd frames: bitmaps, deltas (spec/rtb-v1.md sections 4.6.1, 4.6.2)"
             else:
                 what = "packed arrays (spec/rtb-v1.md section 4)"
-            lines.append(f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}")
+            lines.append(
+                f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}"
+            )
         offset += header.total_size
     parser.finish()
     lines.append(f"{offset:08x}  end of stream ({len(data)} bytes, CRC-32 of the whole file {zlib.crc32(data):#010x})")
@@ -764,7 +991,12 @@ def build_all() -> dict[str, bytes]:
         if sorted_triangles(faces) != sorted_triangles(vector.animation.faces):
             raise SystemExit(f"{vector.name}: decoded triangles differ from the input's")
         files[f"{vector.name}.rtb"] = data
-        outputs = {"vertices": plain.vertices, "smoothed_vertices": smoothed.vertices, "faces": plain.faces, "fps": np.float64(plain.fps)}
+        outputs = {
+            "vertices": plain.vertices,
+            "smoothed_vertices": smoothed.vertices,
+            "faces": plain.faces,
+            "fps": np.float64(plain.fps),
+        }
         if plain.start_time:
             outputs["start_time"] = np.float64(plain.start_time)
         files[f"{vector.name}.npz"] = npz_bytes(outputs)
@@ -783,7 +1015,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     files = build_all()
     if args.check:
-        differing = [name for name, content in files.items() if not (args.out / name).exists() or (args.out / name).read_bytes() != content]
+        differing = [
+            name
+            for name, content in files.items()
+            if not (args.out / name).exists() or (args.out / name).read_bytes() != content
+        ]
         for name in differing:
             print(f"differs: {name}")
         print(f"{len(files) - len(differing)}/{len(files)} files identical")

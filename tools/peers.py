@@ -13,9 +13,9 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+from baselines import dembones, draco, framewise, meshopt, pca
 
 import rtcodec
-from baselines import dembones, draco, framewise, meshopt, pca
 from rtcodec.metrics import bbox_diagonal
 
 
@@ -79,7 +79,9 @@ def sweep_draco(animation, quick: bool) -> Iterator[Point | Notice]:
         yield Notice("draco", "not run: DracoPy is not installed (pip install .[peers])")
         return
     for bits in (8, 12) if quick else (6, 7, 8, 10, 12, 14, 16):
-        data, encode_s = _timed(draco.encode, animation.vertices, animation.faces, quantization_bits=bits, compression_level=7)
+        data, encode_s = _timed(
+            draco.encode, animation.vertices, animation.faces, quantization_bits=bits, compression_level=7
+        )
         decoded, decode_s = _timed(draco.decode, data)
         yield Point("draco", f"{bits} bits", len(data), decoded, encode_s, decode_s)
 
@@ -112,22 +114,39 @@ def sweep_dembones(animation, quick: bool) -> Iterator[Point | Notice]:
     bone_counts = (8,) if quick else (4, 6, 8, 12, 16, 24, 32)
     for bones in sorted({min(b, animation.vertex_count) for b in bone_counts}):
         try:
-            (weights, transforms), solve_s = _timed(dembones.solve, animation.vertices, animation.faces, bones=bones, iterations=10 if quick else 20)
+            (weights, transforms), solve_s = _timed(
+                dembones.solve, animation.vertices, animation.faces, bones=bones, iterations=10 if quick else 20
+            )
         except Exception as error:  # noqa: BLE001  the native solver's failures are its own types
             yield Notice("dembones", f"{bones} bones failed: {type(error).__name__}: {error}")
             continue
         for divisor in (4096,) if quick else (64, 128, 256, 1024, 8192):
-            data, encode_s = _timed(dembones.encode_solution, animation.vertices, weights, transforms, step=diagonal / divisor, faces=animation.faces)
+            data, encode_s = _timed(
+                dembones.encode_solution,
+                animation.vertices,
+                weights,
+                transforms,
+                step=diagonal / divisor,
+                faces=animation.faces,
+            )
             decoded, decode_s = _timed(dembones.decode, data, faces=animation.faces)
-            yield Point("dembones", f"B={weights.shape[0]} step diag/{divisor}", len(data), decoded, encode_s + solve_s, decode_s)
+            yield Point(
+                "dembones",
+                f"B={weights.shape[0]} step diag/{divisor}",
+                len(data),
+                decoded,
+                encode_s + solve_s,
+                decode_s,
+            )
 
 
 def rtcodec_available() -> bool:
     return hasattr(rtcodec, "encode") and hasattr(rtcodec, "decode")
 
 
-def sweep_rtcodec(animation, quick: bool, tols, *, order: str = "input", label: str = "rtcodec",
-                  unsmoothed: bool = True) -> Iterator[Point | Notice]:
+def sweep_rtcodec(
+    animation, quick: bool, tols, *, order: str = "input", label: str = "rtcodec", unsmoothed: bool = True
+) -> Iterator[Point | Notice]:
     """rtcodec at each tolerance (max metric), encoded with ``order``; points named ``label``, each
     with its unsmoothed decode too when ``unsmoothed``."""
     if not rtcodec_available():

@@ -67,11 +67,13 @@ def shade(vertices: np.ndarray, faces: np.ndarray, colours: np.ndarray, light=(0
 
 
 def draw_mesh(axis, vertices, faces, face_colours, *, elev, azim, vertical, centre=None, half_size=None) -> None:
-    polygons = Poly3DCollection(vertices[faces], facecolors=shade(vertices, faces, face_colours), edgecolors="none", linewidths=0)
+    polygons = Poly3DCollection(
+        vertices[faces], facecolors=shade(vertices, faces, face_colours), edgecolors="none", linewidths=0
+    )
     axis.add_collection3d(polygons)
     centre = vertices.mean(axis=0) if centre is None else centre
     half_size = 0.5 * np.ptp(vertices, axis=0).max() if half_size is None else half_size
-    for setter, c in zip((axis.set_xlim, axis.set_ylim, axis.set_zlim), centre):
+    for setter, c in zip((axis.set_xlim, axis.set_ylim, axis.set_zlim), centre, strict=False):
         setter(c - half_size, c + half_size)
     axis.set_box_aspect((1, 1, 1), zoom=1.45)
     axis.view_init(elev=elev, azim=azim, vertical_axis=vertical)
@@ -95,7 +97,9 @@ def segments_picture(name: str, animation, out: Path) -> Path:
         axis = figure.add_subplot(1, len(tols), index + 1, projection="3d")
         draw_mesh(axis, base, faces, face_colours, elev=elev, azim=azim, vertical=vertical)
         axis.set_title(f"tol {tol:g}: {basis.piece_count} pieces, {basis.small_vertex_count} small", fontsize=9)
-    figure.suptitle(f"{name}: rigid pieces of frames 0-{len(frames) - 1} on the base mesh (small vertices black)", fontsize=9)
+    figure.suptitle(
+        f"{name}: rigid pieces of frames 0-{len(frames) - 1} on the base mesh (small vertices black)", fontsize=9
+    )
     figure.subplots_adjust(left=0, right=1, bottom=0, top=0.88, wspace=0)
     path = out / f"segments_{name}.png"
     figure.savefig(path)
@@ -123,18 +127,26 @@ def error_time_picture(name: str, animation, decoded, tol: float, out: Path) -> 
     frames = np.arange(animation.frame_count)
     same = np.array_equal(default, unsmoothed)
     sigma, tau = PAPER_SMOOTHING
-    versions = [("smooth=False" + (" = default decode" if same else ""), unsmoothed, "tab:blue"),
-                (f"sigma {sigma} tau {tau} (paper's smoothing)", forced, "tab:red")]
+    versions = [
+        ("smooth=False" + (" = default decode" if same else ""), unsmoothed, "tab:blue"),
+        (f"sigma {sigma} tau {tau} (paper's smoothing)", forced, "tab:red"),
+    ]
     if not same:
         versions.insert(0, ("default decode", default, "tab:green"))
     for label, decoded_frames, colour in versions:
         errors = metrics.vertex_errors(original, decoded_frames)
         axis.plot(frames, errors.max(axis=1), color=colour, lw=1.2, label=f"max error, {label}")
-        axis.plot(frames, metrics.frame_rmse(original, decoded_frames), color=colour, lw=1.0, ls="--", label=f"RMSE, {label}")
+        axis.plot(
+            frames, metrics.frame_rmse(original, decoded_frames), color=colour, lw=1.0, ls="--", label=f"RMSE, {label}"
+        )
     axis.axhline(tol, color="0.3", lw=0.8, ls=":", label=f"tol {tol:g}")
-    axis.set(xlabel="frame", ylabel="error (model units)", yscale="log",
-             title=f"{name}: error per frame at tol {tol:g} ({len(data) / 1024:.1f} KiB, "
-                   f"{metrics.bits_per_vertex_frame(len(data), animation.vertex_count, animation.frame_count):.3f} bpvf)")
+    axis.set(
+        xlabel="frame",
+        ylabel="error (model units)",
+        yscale="log",
+        title=f"{name}: error per frame at tol {tol:g} ({len(data) / 1024:.1f} KiB, "
+        f"{metrics.bits_per_vertex_frame(len(data), animation.vertex_count, animation.frame_count):.3f} bpvf)",
+    )
     axis.grid(True, which="both", color="0.92")
     axis.legend(fontsize=7, ncol=2, loc="lower center")
     figure.tight_layout()
@@ -159,13 +171,36 @@ def strip_picture(name: str, animation, decoded, tol: float, out: Path, count: i
         centre = 0.5 * (original[frame].min(axis=0) + original[frame].max(axis=0))
         half_size = 0.5 * np.ptp(original[frame], axis=0).max()
         top = figure.add_subplot(2, count, column + 1, projection="3d")
-        draw_mesh(top, original[frame], faces, grey, elev=elev, azim=azim, vertical=vertical, centre=centre, half_size=half_size)
+        draw_mesh(
+            top,
+            original[frame],
+            faces,
+            grey,
+            elev=elev,
+            azim=azim,
+            vertical=vertical,
+            centre=centre,
+            half_size=half_size,
+        )
         top.set_title(f"frame {frame} original", fontsize=8)
         bottom = figure.add_subplot(2, count, count + column + 1, projection="3d")
         face_error = errors[frame][faces].mean(axis=1) / scale
-        draw_mesh(bottom, smoothed[frame], faces, cmap(face_error)[:, :3], elev=elev, azim=azim, vertical=vertical, centre=centre, half_size=half_size)
+        draw_mesh(
+            bottom,
+            smoothed[frame],
+            faces,
+            cmap(face_error)[:, :3],
+            elev=elev,
+            azim=azim,
+            vertical=vertical,
+            centre=centre,
+            half_size=half_size,
+        )
         bottom.set_title(f"decoded, max err {errors[frame].max():.3g}", fontsize=8)
-    figure.suptitle(f"{name} at tol {tol:g}: original (top), default decode (bottom, colour = error, pale 0 to red {scale:.3g})", fontsize=9)
+    figure.suptitle(
+        f"{name} at tol {tol:g}: original (top), default decode (bottom, colour = error, pale 0 to red {scale:.3g})",
+        fontsize=9,
+    )
     figure.subplots_adjust(left=0, right=1, bottom=0, top=0.9, wspace=0, hspace=0.08)
     path = out / f"strip_{name}.png"
     figure.savefig(path)

@@ -36,8 +36,7 @@ def choose_frames(frame_count: int, panels: int) -> list[int]:
     return sorted(set(spaced.tolist()))
 
 
-def render(frames: dict[int, np.ndarray], faces: np.ndarray, *, title: str, up: str,
-           view: str, output: Path) -> None:
+def render(frames: dict[int, np.ndarray], faces: np.ndarray, *, title: str, up: str, view: str, output: Path) -> None:
     axes_order = _UP_PERMUTATIONS[up]
     flip_depth = -1.0 if up == "y" else 1.0  # y-up right-handed: +z towards the viewer
     mapped = {}
@@ -61,8 +60,7 @@ def render(frames: dict[int, np.ndarray], faces: np.ndarray, *, title: str, up: 
         shade = 0.25 + 0.75 * np.abs(normals @ light)
         colours = np.clip(shade[:, None] * np.array([0.85, 0.6, 0.35]), 0, 1)
         if len(faces):
-            axes.add_collection3d(Poly3DCollection(triangles, facecolors=colours,
-                                                   edgecolors="none", linewidths=0))
+            axes.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolors="none", linewidths=0))
         else:
             axes.scatter(points[:, 0], points[:, 1], points[:, 2], s=1)
         for setter, c in zip((axes.set_xlim, axes.set_ylim, axes.set_zlim), centre, strict=True):
@@ -103,9 +101,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"preview_bake: {error}", file=sys.stderr)
         return 1
     clip = getattr(source, "metadata", {}).get("clip")
-    title = (f"{Path(args.input).name}" + (f" clip {clip!r}" if clip else "") +
-             f": {source.vertex_count} vertices, {len(source.faces)} faces, "
-             f"{frame_count} frames at {source.fps:g} fps")
+    title = (
+        f"{Path(args.input).name}"
+        + (f" clip {clip!r}" if clip else "")
+        + f": {source.vertex_count} vertices, {len(source.faces)} faces, "
+        f"{frame_count} frames at {source.fps:g} fps"
+    )
     render(frames, source.faces, title=title, up=args.up, view=args.view, output=args.output)
     print(f"wrote {args.output} ({title})")
     return 0

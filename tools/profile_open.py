@@ -65,7 +65,14 @@ def _instrumented():
         (codec, "face_neighbours", "order walks: neighbour lists and points"),
         (codec, "vertex_neighbours", "order walks: neighbour lists and points"),
         (codec, "face_points", "order walks: neighbour lists and points"),
-        (codec, "decode_walk", lambda kw: f"order walks: {kw['field'].split('.')[1]} walk" + (" (nearest jumps)" if kw.get("points") is not None else "")),
+        (
+            codec,
+            "decode_walk",
+            lambda kw: (
+                f"order walks: {kw['field'].split('.')[1]} walk"
+                + (" (nearest jumps)" if kw.get("points") is not None else "")
+            ),
+        ),
         (codec, "_decode_rotations", "order walks: face rotations"),
         (mesh, "decode_base_mesh", "base mesh: header, copies, remainder, the rest"),
         (decoder, "read_label_chunk", "labels (LABL, label graph)"),
@@ -94,7 +101,9 @@ def _one_run(path: Path, smooth: bool) -> dict[str, float]:
         frames = iter(reader)
         next(frames)
         first = time.perf_counter()
-        times = dict(_TIMES)  # the stages up to the first frame; later windows' labels and set-up go to the frames after it
+        times = dict(
+            _TIMES
+        )  # the stages up to the first frame; later windows' labels and set-up go to the frames after it
         count = 1 + sum(1 for _ in frames)
     end = time.perf_counter()
     times["_first"] = first - start
@@ -131,7 +140,9 @@ def main(argv=None) -> int:
         # time to the first frame not in a stage: container, header, chunk parsing, the frame itself
         frame_stages = sum(value for key, value in median.items() if not key.startswith("_"))
         count = runs[0]["_count"]
-        print(f"{path.name}: {count} frames, {'sigma 1, tau 3' if args.smooth else 'unsmoothed'}, medians of {args.repeats} runs\n")
+        print(
+            f"{path.name}: {count} frames, {'sigma 1, tau 3' if args.smooth else 'unsmoothed'}, medians of {args.repeats} runs\n"
+        )
         print("| stage | ms | share of the first frame |")
         print("|---|---|---|")
         for key in stages:
@@ -143,7 +154,9 @@ def main(argv=None) -> int:
         rate = (count - 1) / after if after > 0 else float("inf")
         print(f"| frames after the first ({count - 1}) | {after * 1000:.1f} | {rate:,.0f} frames/s |")
         if args.cprofile:
-            print(f"\nrange decoder's own calls (cProfile): {_range_decoder_share(path, args.smooth):.0%} of the time to the first frame")
+            print(
+                f"\nrange decoder's own calls (cProfile): {_range_decoder_share(path, args.smooth):.0%} of the time to the first frame"
+            )
         print()
     return 0
 

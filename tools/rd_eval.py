@@ -37,9 +37,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import peers
+from baselines.rd import DEFAULT_KG_TARGETS, pareto_front, rate_ratios
 
 from rtcodec import metrics
-from baselines.rd import DEFAULT_KG_TARGETS, pareto_front, rate_ratios
 from rtcodec.model import Animation
 
 DATA = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "anim"
@@ -58,7 +58,27 @@ SEQUENCES = {
 }
 CHICKEN_TOLS = (1.0, 0.5, 0.3, 0.2, 0.14, 0.1, 0.07, 0.05, 0.03, 0.02, 0.01)
 CHICKEN_TOLS_QUICK = (1.0, 0.5, 0.1)
-RELATIVE_TOLS = (0.4, 0.3, 0.2, 0.17, 0.14, 0.12, 0.1, 0.085, 0.07, 0.06, 0.05, 0.04, 0.035, 0.03, 0.025, 0.02, 0.014, 0.01, 0.004)
+RELATIVE_TOLS = (
+    0.4,
+    0.3,
+    0.2,
+    0.17,
+    0.14,
+    0.12,
+    0.1,
+    0.085,
+    0.07,
+    0.06,
+    0.05,
+    0.04,
+    0.035,
+    0.03,
+    0.025,
+    0.02,
+    0.014,
+    0.01,
+    0.004,
+)
 RELATIVE_TOLS_QUICK = (0.2, 0.04, 0.01)
 PAPER_CHICKEN = {  # ALGORITHM.md, table 1: tol -> (max err, SNR dB, big, small, % RTs, size K)
     1.0: (0.853, 12.4, 6, 0, 13.4, 37.2),
@@ -158,17 +178,27 @@ def tolerances(name: str, animation: Animation, quick: bool) -> list[float]:
     return [float(f"{fraction * diagonal:.3g}") for fraction in (RELATIVE_TOLS_QUICK if quick else RELATIVE_TOLS)]
 
 
-def evaluate(name: str, animation: Animation, codec_names: list[str], quick: bool, log) -> tuple[list[Measured], list[str]]:
+def evaluate(
+    name: str, animation: Animation, codec_names: list[str], quick: bool, log
+) -> tuple[list[Measured], list[str]]:
     """Run the sweeps named in ``codec_names`` (peers and/or ``"rtcodec"``) and measure every point."""
     results, notices = [], []
     faces_size = connectivity_size(animation)
-    notices.append(f"{name}: peers without connectivity are charged {faces_size} bytes for the faces "
-                   f"({connectivity_size(animation, STRICT_ORDER)} with the user's face order)")
+    notices.append(
+        f"{name}: peers without connectivity are charged {faces_size} bytes for the faces "
+        f"({connectivity_size(animation, STRICT_ORDER)} with the user's face order)"
+    )
     sweeps = [(peer, peers.PEER_SWEEPS[peer]) for peer in codec_names if peer in peers.PEER_SWEEPS]
     if "rtcodec" in codec_names:
         sweeps.append(("rtcodec", lambda a, q: peers.sweep_rtcodec(a, q, tolerances(name, a, q), order=ORDER)))
-        sweeps.append((STRICT_LABEL, lambda a, q: peers.sweep_rtcodec(
-            a, q, tolerances(name, a, q), order=STRICT_ORDER, label=STRICT_LABEL, unsmoothed=False)))
+        sweeps.append(
+            (
+                STRICT_LABEL,
+                lambda a, q: peers.sweep_rtcodec(
+                    a, q, tolerances(name, a, q), order=STRICT_ORDER, label=STRICT_LABEL, unsmoothed=False
+                ),
+            )
+        )
     for label, sweep in sweeps:
         start = time.perf_counter()
         count = 0
@@ -229,8 +259,16 @@ def recharged(results: list[Measured], animation: Animation, faces_size: int) ->
             out.append(r)
             continue
         size = r.size_bytes - r.faces_size + faces_size
-        out.append(Measured(**{**r.__dict__, "size_bytes": size, "faces_size": faces_size,
-                               "bpvf": metrics.bits_per_vertex_frame(size, animation.vertex_count, animation.frame_count)}))
+        out.append(
+            Measured(
+                **{
+                    **r.__dict__,
+                    "size_bytes": size,
+                    "faces_size": faces_size,
+                    "bpvf": metrics.bits_per_vertex_frame(size, animation.vertex_count, animation.frame_count),
+                }
+            )
+        )
     return out
 
 
@@ -239,11 +277,22 @@ def strict_ratio_table(name: str, animation: Animation, results: list[Measured])
     strict = [r for r in results if r.codec == STRICT_LABEL]
     if not strict or not any(r.codec in NEEDS_FACES and r.faces_size for r in results):
         return []
-    peer_results = recharged([r for r in results if not r.codec.startswith("rtcodec")], animation,
-                             connectivity_size(animation, STRICT_ORDER))
+    peer_results = recharged(
+        [r for r in results if not r.codec.startswith("rtcodec")], animation, connectivity_size(animation, STRICT_ORDER)
+    )
     rows = rate_ratios(curves(strict)[STRICT_LABEL], peer_families(peer_results), DEFAULT_KG_TARGETS)
-    return [[name, row.distortion, row.rate, row.best_peer, row.best_peer_rate, row.ratio,
-             ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-"] for row in rows]
+    return [
+        [
+            name,
+            row.distortion,
+            row.rate,
+            row.best_peer,
+            row.best_peer_rate,
+            row.ratio,
+            ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-",
+        ]
+        for row in rows
+    ]
 
 
 # ---------------------------------------------------------------- output
@@ -279,14 +328,50 @@ def paper_layout(results: list[Measured]) -> str:
     for r in smoothed:
         u = raw.get(r.parameter)
         s = r.stats
-        rows.append([
-            s.get("tol"), r.max_error, u.max_error if u else None, r.snr_db, u.snr_db if u else None,
-            r.rmse, r.kg, u.kg if u else None, s.get("windows"), s.get("big"), s.get("small"), s.get("rts_percent"),
-            r.size_bytes / 1024, _kib(s.get("mesh_size")), _kib(s.get("label_size"), s.get("table_size")), _kib(s.get("small_size")),
-            r.bpvf, r.encode_s, r.decode_fps,
-        ])
-    header = ["tol", "max err", "max err unsm.", "SNR dB", "SNR unsm.", "RMSE", "KG %", "KG unsm.",
-              "windows", "big", "small", "% RTs", "size K", "mesh K", "RT K", "small K", "bpvf", "encode s", "decode frames/s"]
+        rows.append(
+            [
+                s.get("tol"),
+                r.max_error,
+                u.max_error if u else None,
+                r.snr_db,
+                u.snr_db if u else None,
+                r.rmse,
+                r.kg,
+                u.kg if u else None,
+                s.get("windows"),
+                s.get("big"),
+                s.get("small"),
+                s.get("rts_percent"),
+                r.size_bytes / 1024,
+                _kib(s.get("mesh_size")),
+                _kib(s.get("label_size"), s.get("table_size")),
+                _kib(s.get("small_size")),
+                r.bpvf,
+                r.encode_s,
+                r.decode_fps,
+            ]
+        )
+    header = [
+        "tol",
+        "max err",
+        "max err unsm.",
+        "SNR dB",
+        "SNR unsm.",
+        "RMSE",
+        "KG %",
+        "KG unsm.",
+        "windows",
+        "big",
+        "small",
+        "% RTs",
+        "size K",
+        "mesh K",
+        "RT K",
+        "small K",
+        "bpvf",
+        "encode s",
+        "decode frames/s",
+    ]
     return table(header, rows)
 
 
@@ -296,12 +381,42 @@ def chicken_beside_paper(results: list[Measured]) -> str:
     rows = []
     for tol, (max_err, snr, big, small, rts, size_k) in PAPER_CHICKEN.items():
         r, u = ours.get(tol), unsmoothed.get(tol)
-        rows.append([tol, max_err, r.max_error if r else None, u.max_error if u else None, snr,
-                     r.snr_db if r else None, u.snr_db if u else None, big,
-                     r.stats.get("big") if r else None, small, r.stats.get("small") if r else None,
-                     rts, r.stats.get("rts_percent") if r else None, size_k, r.size_bytes / 1024 if r else None])
-    header = ["tol", "max err paper", "max err ours", "max err ours unsm.", "SNR paper", "SNR ours", "SNR ours unsm.", "big paper", "big ours",
-              "small paper", "small ours", "% RTs paper", "% RTs ours", "size K paper", "size K ours"]
+        rows.append(
+            [
+                tol,
+                max_err,
+                r.max_error if r else None,
+                u.max_error if u else None,
+                snr,
+                r.snr_db if r else None,
+                u.snr_db if u else None,
+                big,
+                r.stats.get("big") if r else None,
+                small,
+                r.stats.get("small") if r else None,
+                rts,
+                r.stats.get("rts_percent") if r else None,
+                size_k,
+                r.size_bytes / 1024 if r else None,
+            ]
+        )
+    header = [
+        "tol",
+        "max err paper",
+        "max err ours",
+        "max err ours unsm.",
+        "SNR paper",
+        "SNR ours",
+        "SNR ours unsm.",
+        "big paper",
+        "big ours",
+        "small paper",
+        "small ours",
+        "% RTs paper",
+        "% RTs ours",
+        "size K paper",
+        "size K ours",
+    ]
     return table(header, rows)
 
 
@@ -312,8 +427,22 @@ def front_table(results: list[Measured]) -> str:
         front = set(pareto_front((r.bpvf, r.kg) for r in mine))
         shown = [r for r in mine if (r.bpvf, r.kg) in front or not (r.kg > 0)]
         for r in sorted(shown, key=lambda r: r.bpvf):
-            rows.append([f"{codec} ({len(mine)} tried)", r.parameter, r.size_bytes, r.bpvf, r.kg, r.snr_db, r.max_error, r.encode_s, r.decode_fps])
-    return table(["codec", "parameter", "bytes", "bpvf", "KG %", "SNR dB", "max err", "encode s", "decode frames/s"], rows)
+            rows.append(
+                [
+                    f"{codec} ({len(mine)} tried)",
+                    r.parameter,
+                    r.size_bytes,
+                    r.bpvf,
+                    r.kg,
+                    r.snr_db,
+                    r.max_error,
+                    r.encode_s,
+                    r.decode_fps,
+                ]
+            )
+    return table(
+        ["codec", "parameter", "bytes", "bpvf", "KG %", "SNR dB", "max err", "encode s", "decode frames/s"], rows
+    )
 
 
 def cheapest_table(results: list[Measured]) -> str:
@@ -323,7 +452,9 @@ def cheapest_table(results: list[Measured]) -> str:
     rows = []
     for target in DEFAULT_KG_TARGETS:
         # drop unreached (nan) before sorting: nan breaks the order of everything around it
-        rates = sorted((rate, c) for rate, c in ((rate_at(p, target)[0], c) for c, p in by_codec.items()) if math.isfinite(rate))
+        rates = sorted(
+            (rate, c) for rate, c in ((rate_at(p, target)[0], c) for c, p in by_codec.items()) if math.isfinite(rate)
+        )
         rows.append([target] + [f"{c} {rate:.3g}" for rate, c in rates[:5]])
     return table(["KG %", "cheapest (bpvf)", "2nd", "3rd", "4th", "5th"], rows)
 
@@ -366,9 +497,23 @@ def ratio_table(name: str, results: list[Measured]) -> list[list]:
         for row in ratio_rows:
             floor = fixed_rate(results, codec, row.distortion) / row.best_peer_rate if row.best_peer_rate else math.nan
             room, now = window_room(results, codec, row.distortion, row.best_peer_rate)
-            rows.append([name, codec, row.distortion, row.rate, row.rate_how, row.best_peer, row.best_peer_rate,
-                         row.best_peer_how, row.ratio, ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-", floor,
-                         round(room) if math.isfinite(room) else room, round(now) if math.isfinite(now) else now])
+            rows.append(
+                [
+                    name,
+                    codec,
+                    row.distortion,
+                    row.rate,
+                    row.rate_how,
+                    row.best_peer,
+                    row.best_peer_rate,
+                    row.best_peer_how,
+                    row.ratio,
+                    ("yes" if row.ratio <= 0.5 else "no") if math.isfinite(row.ratio) else "-",
+                    floor,
+                    round(room) if math.isfinite(room) else room,
+                    round(now) if math.isfinite(now) else now,
+                ]
+            )
     return rows
 
 
@@ -386,10 +531,16 @@ def plot(name: str, animation: Animation, results: list[Measured], path: Path) -
             continue
         colour = colours(index % 10)
         style = "--" if "unsmoothed" in codec else "-"
-        line = {"lw": 2.6, "zorder": 5} if codec == "rtcodec" else {"lw": 1.2, "zorder": 6 if codec.startswith("rtcodec") else 3}
+        line = (
+            {"lw": 2.6, "zorder": 5}
+            if codec == "rtcodec"
+            else {"lw": 1.2, "zorder": 6 if codec.startswith("rtcodec") else 3}
+        )
         front = pareto_front((r.bpvf, r.kg) for r in mine)
         left.scatter([r.bpvf for r in mine], [r.kg for r in mine], s=9, color=colour, alpha=0.35)
-        left.plot([p[0] for p in front], [p[1] for p in front], style, marker="o", ms=3, color=colour, label=codec, **line)
+        left.plot(
+            [p[0] for p in front], [p[1] for p in front], style, marker="o", ms=3, color=colour, label=codec, **line
+        )
         snr_front = sorted((r.bpvf, r.snr_db) for r in mine)
         best, kept = -math.inf, []
         for rate, snr in snr_front:
@@ -397,18 +548,37 @@ def plot(name: str, animation: Animation, results: list[Measured], path: Path) -
                 kept.append((rate, snr))
                 best = snr
         right.scatter([r.bpvf for r in mine], [r.snr_db for r in mine], s=9, color=colour, alpha=0.35)
-        right.plot([p[0] for p in kept], [p[1] for p in kept], style, marker="o", ms=3, color=colour, label=codec, **line)
+        right.plot(
+            [p[0] for p in kept], [p[1] for p in kept], style, marker="o", ms=3, color=colour, label=codec, **line
+        )
     for kg in DEFAULT_KG_TARGETS:
         left.axhline(kg, color="0.85", lw=0.8, zorder=0)
-    left.set(xscale="log", yscale="log", xlabel="bits per vertex per frame", ylabel="KG error %", title=f"{name}: rate vs KG error (lower left is better)")
-    right.set(xscale="log", xlabel="bits per vertex per frame", ylabel="SNR dB", title=f"{name}: rate vs SNR (upper left is better)")
+    left.set(
+        xscale="log",
+        yscale="log",
+        xlabel="bits per vertex per frame",
+        ylabel="KG error %",
+        title=f"{name}: rate vs KG error (lower left is better)",
+    )
+    right.set(
+        xscale="log",
+        xlabel="bits per vertex per frame",
+        ylabel="SNR dB",
+        title=f"{name}: rate vs SNR (upper left is better)",
+    )
     for axis in (left, right):
         axis.grid(True, which="both", color="0.92")
     handles, labels = left.get_legend_handles_labels()
     figure.legend(handles, labels, fontsize=7, loc="center right")
     figure.suptitle(f"{name}: {animation.vertex_count} vertices x {animation.frame_count} frames", fontsize=9)
-    figure.text(0.005, 0.01, "faint dots: every point measured; lines: each codec's Pareto front (left), "
-                "its points that raise the best SNR so far (right)", fontsize=7, color="0.4")
+    figure.text(
+        0.005,
+        0.01,
+        "faint dots: every point measured; lines: each codec's Pareto front (left), "
+        "its points that raise the best SNR so far (right)",
+        fontsize=7,
+        color="0.4",
+    )
     figure.tight_layout(rect=(0, 0.03, 0.86, 1))
     figure.savefig(path)
     plt.close(figure)
@@ -422,41 +592,96 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
     for name, animation, results in per_sequence:
         ratio_rows += ratio_table(name, results)
         strict_rows += strict_ratio_table(name, animation, results)
-    lines += ["### Target: rtcodec bpvf / best peer bpvf at equal KG error (target <= 0.5)", "",
-              (f"Every file keeps the user's vertex order; faces come back as the same oriented triangles in the coder's order "
-               f"(rtcodec `order=\"{ORDER}\"`, as Draco does). Peers without connectivity are charged what rtcodec's mesh coder "
-               f"takes for the faces coded that way (see the notices). "
-               "Rates read off each codec's Pareto front by log-log interpolation (`tools/baselines/rd.py`; PCA as one curve per motion mode); "
-               "`bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
-               "`unreached`: finer than the codec's finest point. "
-               "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk, "
-               "headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
-               "above 0.5 the target cannot be met with the base mesh coded as it is. "
-               "`window room B`: the most rtcodec's windows may cost there for ratio 0.5 (half the best peer's bytes minus "
-               "rtcodec's bytes outside its windows; negative: out of reach whatever the windows cost); "
-               "`windows B`: what they cost at that point."), "",
-              table(["sequence", "codec", "KG %", "bpvf", "how", "best peer", "peer bpvf", "how", "ratio", "<= 0.5", "floor",
-                     "window room B", "windows B"], ratio_rows)
-              if ratio_rows else "rtcodec was not run (see notices).", ""]
+    lines += [
+        "### Target: rtcodec bpvf / best peer bpvf at equal KG error (target <= 0.5)",
+        "",
+        (
+            f"Every file keeps the user's vertex order; faces come back as the same oriented triangles in the coder's order "
+            f'(rtcodec `order="{ORDER}"`, as Draco does). Peers without connectivity are charged what rtcodec\'s mesh coder '
+            f"takes for the faces coded that way (see the notices). "
+            "Rates read off each codec's Pareto front by log-log interpolation (`tools/baselines/rd.py`; PCA as one curve per motion mode); "
+            "`bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
+            "`unreached`: finer than the codec's finest point. "
+            "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk, "
+            "headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
+            "above 0.5 the target cannot be met with the base mesh coded as it is. "
+            "`window room B`: the most rtcodec's windows may cost there for ratio 0.5 (half the best peer's bytes minus "
+            "rtcodec's bytes outside its windows; negative: out of reach whatever the windows cost); "
+            "`windows B`: what they cost at that point."
+        ),
+        "",
+        table(
+            [
+                "sequence",
+                "codec",
+                "KG %",
+                "bpvf",
+                "how",
+                "best peer",
+                "peer bpvf",
+                "how",
+                "ratio",
+                "<= 0.5",
+                "floor",
+                "window room B",
+                "windows B",
+            ],
+            ratio_rows,
+        )
+        if ratio_rows
+        else "rtcodec was not run (see notices).",
+        "",
+    ]
     if strict_rows:
-        lines += ["### The same with the user's face order kept", "",
-                  (f"rtcodec encoded again with `order=\"{STRICT_ORDER}\"` (faces in the user's order, corner rotation included); "
-                   "the peers without connectivity charged for faces coded that way; Draco's points unchanged (it reorders faces). "),
-                  "", table(["sequence", "KG %", "bpvf", "best peer", "peer bpvf", "ratio", "<= 0.5"], strict_rows), ""]
-    for name, animation, results in per_sequence:
+        lines += [
+            "### The same with the user's face order kept",
+            "",
+            (
+                f'rtcodec encoded again with `order="{STRICT_ORDER}"` (faces in the user\'s order, corner rotation included); '
+                "the peers without connectivity charged for faces coded that way; Draco's points unchanged (it reorders faces). "
+            ),
+            "",
+            table(["sequence", "KG %", "bpvf", "best peer", "peer bpvf", "ratio", "<= 0.5"], strict_rows),
+            "",
+        ]
+    for name, _animation, results in per_sequence:
         if name == "chicken":
-            lines += ["### Chicken beside the paper's table 1", "",
-                      ("Paper sizes in its \"K\" (read as KiB here); ours are the real .rtb bytes / 1024; "
-                       "\"ours\" errors are after smoothing (the default decode), \"unsm.\" with `decode(smooth=False)`."), "",
-                      chicken_beside_paper(results), ""]
+            lines += [
+                "### Chicken beside the paper's table 1",
+                "",
+                (
+                    'Paper sizes in its "K" (read as KiB here); ours are the real .rtb bytes / 1024; '
+                    '"ours" errors are after smoothing (the default decode), "unsm." with `decode(smooth=False)`.'
+                ),
+                "",
+                chicken_beside_paper(results),
+                "",
+            ]
     for name, animation, results in per_sequence:
         diagonal = metrics.bbox_diagonal(animation.vertices[0])
-        lines += [f"### {name} ({animation.vertex_count} vertices x {animation.frame_count} frames, base diagonal {diagonal:.3g})", ""]
+        lines += [
+            f"### {name} ({animation.vertex_count} vertices x {animation.frame_count} frames, base diagonal {diagonal:.3g})",
+            "",
+        ]
         if any(r.codec == "rtcodec" for r in results):
-            lines += ["rtcodec in the paper's layout (max metric; errors smoothed and unsmoothed):", "", paper_layout(results), ""]
-        lines += [f"![rate-distortion {name}](img/rd_{name}.png)", "",
-                  "Cheapest codecs at each KG error (PCA per motion mode):", "", cheapest_table(results), "",
-                  "Pareto-front points of every codec (and lossless points):", "", front_table(results), ""]
+            lines += [
+                "rtcodec in the paper's layout (max metric; errors smoothed and unsmoothed):",
+                "",
+                paper_layout(results),
+                "",
+            ]
+        lines += [
+            f"![rate-distortion {name}](img/rd_{name}.png)",
+            "",
+            "Cheapest codecs at each KG error (PCA per motion mode):",
+            "",
+            cheapest_table(results),
+            "",
+            "Pareto-front points of every codec (and lossless points):",
+            "",
+            front_table(results),
+            "",
+        ]
     if notices:
         lines += ["### Notices", ""] + [f"- {n}" for n in notices] + [""]
     lines.append(END)
@@ -473,7 +698,15 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
     return path
 
 
-_SWEEP_LABELS = {"pca": "pca", "meshopt": "meshopt-delta", "draco": "draco", "quant": "quant+zstd", "raw": "raw-f32+zstd", "dembones": "dembones", "rtcodec": "rtcodec"}
+_SWEEP_LABELS = {
+    "pca": "pca",
+    "meshopt": "meshopt-delta",
+    "draco": "draco",
+    "quant": "quant+zstd",
+    "raw": "raw-f32+zstd",
+    "dembones": "dembones",
+    "rtcodec": "rtcodec",
+}
 
 
 def _label(sweep_name: str) -> str:
@@ -483,17 +716,27 @@ def _label(sweep_name: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sequences", default=",".join(SEQUENCES), help=f"comma-separated, of {','.join(SEQUENCES)}")
-    parser.add_argument("--peers", default=",".join(peers.PEER_SWEEPS), help=f"comma-separated, of {','.join(peers.PEER_SWEEPS)}")
+    parser.add_argument(
+        "--peers", default=",".join(peers.PEER_SWEEPS), help=f"comma-separated, of {','.join(peers.PEER_SWEEPS)}"
+    )
     parser.add_argument("--quick", action="store_true", help="few points per codec (smoke run)")
     parser.add_argument("--out", default="docs/", help="folder for RESULTS.md and img/")
     parser.add_argument("--json", default=None, help="also write every measured point to this JSON file")
-    parser.add_argument("--from-json", default=None, help="rebuild tables and plots from a --json file instead of encoding")
-    parser.add_argument("--rerun", default="", help="with --from-json: codecs to measure again (e.g. rtcodec), the rest kept from the file")
+    parser.add_argument(
+        "--from-json", default=None, help="rebuild tables and plots from a --json file instead of encoding"
+    )
+    parser.add_argument(
+        "--rerun",
+        default="",
+        help="with --from-json: codecs to measure again (e.g. rtcodec), the rest kept from the file",
+    )
     args = parser.parse_args(argv)
     names = [n for n in args.sequences.split(",") if n]
     peer_names = [p for p in args.peers.split(",") if p]
     rerun = [c for c in args.rerun.split(",") if c]
-    unknown = [n for n in names if n not in SEQUENCES] + [p for p in peer_names + rerun if p not in peers.PEER_SWEEPS and p != "rtcodec"]
+    unknown = [n for n in names if n not in SEQUENCES] + [
+        p for p in peer_names + rerun if p not in peers.PEER_SWEEPS and p != "rtcodec"
+    ]
     if unknown:
         parser.error(f"unknown sequence or peer: {', '.join(unknown)}")
     out = Path(args.out)
@@ -527,7 +770,9 @@ def main(argv: list[str] | None = None) -> int:
             results += fresh
             notices += sequence_notices
         else:
-            results, sequence_notices = evaluate(name, animation, [*peer_names, "rtcodec"], args.quick, lambda m: print(m, flush=True))
+            results, sequence_notices = evaluate(
+                name, animation, [*peer_names, "rtcodec"], args.quick, lambda m: print(m, flush=True)
+            )
             notices += sequence_notices
         plot(name, animation, results, out / "img" / f"rd_{name}.png")
         per_sequence.append((name, animation, results))

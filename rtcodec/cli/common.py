@@ -67,10 +67,17 @@ def version_text(prog: str) -> str:
 
 
 def add_version(parser: argparse.ArgumentParser, prog: str) -> None:
-    parser.add_argument("--version", action="version", version=version_text(prog), help="print the version and the newest .rtb format version written, and exit")
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=version_text(prog),
+        help="print the version and the newest .rtb format version written, and exit",
+    )
 
 
-def run(prog: str, parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None) -> int:
+def run(
+    prog: str, parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None
+) -> int:
     """Parse ``argv`` and run ``body``; turn every expected failure into an exit status.
 
     ``RtcodecError`` and ``OSError`` print ``<prog>: error: <message>`` and give 1;
@@ -161,7 +168,17 @@ class ProgressBar:
     WIDTH = 24
     MIN_SHARE = 0.05  # a stage's estimate is shown from this share of it on
 
-    def __init__(self, total: int | None, *, label: str, enabled: bool = True, stream: TextIO | None = None, delay_s: float = 0.5, min_interval_s: float = 0.1, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        total: int | None,
+        *,
+        label: str,
+        enabled: bool = True,
+        stream: TextIO | None = None,
+        delay_s: float = 0.5,
+        min_interval_s: float = 0.1,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         self.stream = sys.stderr if stream is None else stream
         self.total = total
         self.label = label

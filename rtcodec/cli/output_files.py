@@ -33,8 +33,17 @@ from ..io import give_default_mode
 from ..io.obj import FRAME_FILE_PATTERN
 from .signals import committing, held
 
-__all__ = ["STDIO", "UsageError", "refuse_inputs", "refuse_stray_frames", "check_output_free", "is_folder_name", "staged_file",
-           "staged_path", "staged_frames_folder"]
+__all__ = [
+    "STDIO",
+    "UsageError",
+    "refuse_inputs",
+    "refuse_stray_frames",
+    "check_output_free",
+    "is_folder_name",
+    "staged_file",
+    "staged_path",
+    "staged_frames_folder",
+]
 
 STDIO = "-"
 
@@ -160,7 +169,11 @@ def staged_path(path: str) -> Iterator[Path]:
 
 def _stray_frames(folder: Path, names: set[str]) -> list[str]:
     """Files in ``folder`` named like OBJ frames but not among ``names``."""
-    return sorted(entry.name for entry in os.scandir(folder) if FRAME_FILE_PATTERN.fullmatch(entry.name) and entry.name not in names)
+    return sorted(
+        entry.name
+        for entry in os.scandir(folder)
+        if FRAME_FILE_PATTERN.fullmatch(entry.name) and entry.name not in names
+    )
 
 
 def refuse_stray_frames(folder: str, names: Iterable[str]) -> None:
@@ -171,8 +184,10 @@ def refuse_stray_frames(folder: str, names: Iterable[str]) -> None:
     stray = _stray_frames(Path(folder), set(names))
     if stray:
         shown = ", ".join(stray[:3]) + (f" and {len(stray) - 3} more" if len(stray) > 3 else "")
-        raise UsageError(f"output folder {folder} holds frame files that this decode would not replace ({shown}): "
-                         "remove them or choose another folder")
+        raise UsageError(
+            f"output folder {folder} holds frame files that this decode would not replace ({shown}): "
+            "remove them or choose another folder"
+        )
 
 
 @contextlib.contextmanager
@@ -193,7 +208,9 @@ def staged_frames_folder(path: str) -> Iterator[Path]:
             refuse_stray_frames(str(target), names)
             clashes = [name for name in names if (target / name).is_dir() and not (target / name).is_symlink()]
             if clashes:
-                raise UsageError(f"output folder {target} holds a folder named {clashes[0]}, which a frame file would replace")
+                raise UsageError(
+                    f"output folder {target} holds a folder named {clashes[0]}, which a frame file would replace"
+                )
             give_default_mode(staged)
         with committing(), _output_errors(target):
             for name in names:

@@ -70,15 +70,38 @@ Exit status: 0 done, 1 bad input or data, 2 bad usage, 128+N ended by signal N.
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Decode an .rtb file to a mesh animation file.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Decode an .rtb file to a mesh animation file.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("input", metavar="IN.rtb", help=".rtb file, or - for stdin")
-    parser.add_argument("-o", "--output", metavar="OUTPUT", required=True, help="output .npz, .pc2, .mdd or OBJ directory; - for .npz on stdout")
-    parser.add_argument("--no-smooth", action="store_true", help="no decoder smoothing (the reconstruction the tolerance is about)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        metavar="OUTPUT",
+        required=True,
+        help="output .npz, .pc2, .mdd or OBJ directory; - for .npz on stdout",
+    )
+    parser.add_argument(
+        "--no-smooth", action="store_true", help="no decoder smoothing (the reconstruction the tolerance is about)"
+    )
     parser.add_argument("--sigma", type=_byte, metavar="S", help="smoothing edge rings (default: the file's)")
     parser.add_argument("--tau", type=_byte, metavar="T", help="smoothing half window in frames (default: the file's)")
-    parser.add_argument("--frames", type=parse_frame_range, metavar="A:B", help="decode only these frames (Python slice rules, see below)")
+    parser.add_argument(
+        "--frames",
+        type=parse_frame_range,
+        metavar="A:B",
+        help="decode only these frames (Python slice rules, see below)",
+    )
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar and no summary")
-    parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file, or write frame files into a folder that is not empty")
+    parser.add_argument(
+        "--force",
+        "-f",
+        action="store_true",
+        help="replace an existing output file, or write frame files into a folder that is not empty",
+    )
     add_version(parser, PROG)
     return parser
 
@@ -150,8 +173,10 @@ def output_kind(path: str) -> str:
         return "folder"
     if suffix in (".npz", ".pc2", ".mdd"):
         return suffix[1:]
-    raise UsageError(f"unknown output type {suffix!r} in -o {path}: use .npz, .pc2, .mdd, or a folder for OBJ frames "
-                     "(end a folder's name with / when it has a dot)")
+    raise UsageError(
+        f"unknown output type {suffix!r} in -o {path}: use .npz, .pc2, .mdd, or a folder for OBJ frames "
+        "(end a folder's name with / when it has a dot)"
+    )
 
 
 def decode_main(args: argparse.Namespace) -> int:
@@ -159,7 +184,9 @@ def decode_main(args: argparse.Namespace) -> int:
         raise UsageError("--no-smooth excludes --sigma and --tau")
     kind = output_kind(args.output)
     if kind == "folder" and os.path.lexists(args.output.rstrip("/" + os.sep)) and not os.path.isdir(args.output):
-        raise UsageError(f"-o {args.output} is a file, and OBJ frames need a folder: choose another name, or give a file name ending in .npz, .pc2 or .mdd")
+        raise UsageError(
+            f"-o {args.output} is a file, and OBJ frames need a folder: choose another name, or give a file name ending in .npz, .pc2 or .mdd"
+        )
     refuse_inputs(args.output, [args.input])
     check_output_free(args.output, args.force)
     if kind != "folder" and args.output != STDIO:
@@ -177,7 +204,12 @@ def decode_main(args: argparse.Namespace) -> int:
         indices = None
         if args.frames is not None:
             if reader.frame_count is None:
-                raise TruncatedError(describe("--frames needs the end chunk and frame index, not found at the end of the file", path=args.input))
+                raise TruncatedError(
+                    describe(
+                        "--frames needs the end chunk and frame index, not found at the end of the file",
+                        path=args.input,
+                    )
+                )
             indices = range(reader.frame_count)[args.frames]
             if len(indices) == 0:
                 raise UsageError(f"--frames selects no frame of the {reader.frame_count} in the file")

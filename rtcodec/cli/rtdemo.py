@@ -33,18 +33,33 @@ unsmoothed) or the L2 error is (metric l2); 1 otherwise.
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Encode and decode rtcodec's sample animation; print sizes, errors and speeds.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tol", type=parse_tolerance, default=parse_tolerance(DEFAULT_TOL), metavar="TOL", help=f"a length, or a percentage of the bbox diagonal (default {DEFAULT_TOL.replace('%', '%%')})")
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Encode and decode rtcodec's sample animation; print sizes, errors and speeds.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--tol",
+        type=parse_tolerance,
+        default=parse_tolerance(DEFAULT_TOL),
+        metavar="TOL",
+        help=f"a length, or a percentage of the bbox diagonal (default {DEFAULT_TOL.replace('%', '%%')})",
+    )
     parser.add_argument("--metric", choices=("max", "l2"), default="max", help="error metric (default max)")
     parser.add_argument("--frames", type=int, default=120, metavar="N", help="frames of the sample (default 120)")
-    parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
+    parser.add_argument(
+        "--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)"
+    )
     parser.add_argument("--out", metavar="FILE.rtb", help="also write the encoded file here")
     parser.add_argument("--force", "-f", action="store_true", help="replace an existing --out file")
     add_version(parser, PROG)
     return parser
 
 
-def demo(*, tol: float, relative: bool, metric: str = "max", frame_count: int = 120, mesh_codec: str | None = None) -> dict:
+def demo(
+    *, tol: float, relative: bool, metric: str = "max", frame_count: int = 120, mesh_codec: str | None = None
+) -> dict:
     """Encode and decode the sample; return the numbers the table shows."""
     from .. import decode, encode
     from ..samples import sample_animation
@@ -113,14 +128,29 @@ def demo_main(args: argparse.Namespace) -> int:
         ("frames", f"{result['frame_count']}"),
         ("raw size", f"{result['raw_size']} bytes ({format_size(result['raw_size'])}, float32 xyz)"),
         ("encoded size", f"{result['encoded_size']} bytes ({format_size(result['encoded_size'])})"),
-        ("compression ratio", f"{result['ratio']:.1f} : 1   ({8 * result['encoded_size'] / (result['vertex_count'] * result['frame_count']):.3f} bits per vertex per frame)"),
-        ("tolerance", f"{result['tol']:.6g} ({args.metric})" + (f" = {100 * tol:g}% of the diagonal" if relative else "")),
+        (
+            "compression ratio",
+            f"{result['ratio']:.1f} : 1   ({8 * result['encoded_size'] / (result['vertex_count'] * result['frame_count']):.3f} bits per vertex per frame)",
+        ),
+        (
+            "tolerance",
+            f"{result['tol']:.6g} ({args.metric})" + (f" = {100 * tol:g}% of the diagonal" if relative else ""),
+        ),
         (f"{measure} error, unsmoothed", f"{measured:.6g}   {verdict}"),
-        (f"{measure} error, default decode", f"{measured_smoothed:.6g}   (smoothing sigma {result['smoothing'][0]}, tau {result['smoothing'][1]}: "
-         "the encoder's pick: within tol and nearest the input)"),
-        ("pieces", f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% of RTs kept"),
+        (
+            f"{measure} error, default decode",
+            f"{measured_smoothed:.6g}   (smoothing sigma {result['smoothing'][0]}, tau {result['smoothing'][1]}: "
+            "the encoder's pick: within tol and nearest the input)",
+        ),
+        (
+            "pieces",
+            f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% of RTs kept",
+        ),
         ("encode time", f"{result['encode_seconds']:.2f} s"),
-        ("decode speed", f"{result['decode_frames_per_second']:.0f} frames/s (unsmoothed, whole file: base mesh included)"),
+        (
+            "decode speed",
+            f"{result['decode_frames_per_second']:.0f} frames/s (unsmoothed, whole file: base mesh included)",
+        ),
     ]
     width = max(len(name) for name, _ in rows)
     for name, value in rows:

@@ -58,32 +58,124 @@ USAGE = """rtenc INPUT --tol TOL [-o OUT.rtb] [options]
        rtenc INPUT --list-clips"""
 
 # metadata of the input copied into META; long per-frame lists (e.g. OBJ file names) stay out
-_METADATA_KEYS = ("source", "format", "clip", "clip_index", "start_time", "base_mesh", "notes", "pc2_start_frame", "pc2_sample_rate")
+_METADATA_KEYS = (
+    "source",
+    "format",
+    "clip",
+    "clip_index",
+    "start_time",
+    "base_mesh",
+    "notes",
+    "pc2_start_frame",
+    "pc2_sample_rate",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, usage=USAGE, description="Encode a mesh animation (constant connectivity) to an .rtb file.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        usage=USAGE,
+        description="Encode a mesh animation (constant connectivity) to an .rtb file.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("input", metavar="INPUT", help="animation file, OBJ directory or glob, or - for .npz on stdin")
-    parser.add_argument("-o", "--output", metavar="OUT.rtb", help="output file, or - for stdout (default: INPUT's name with .rtb)")
-    parser.add_argument("--tol", type=parse_tolerance, metavar="TOL", help="required: the tolerance, a length or a percentage of the base frame's bbox diagonal (e.g. 0.5%%)")
-    parser.add_argument("--metric", choices=("max", "l2"), default="max", help="max: every vertex within tol (default); l2: the paper's mean per-frame RMSE")
-    parser.add_argument("--window", type=_window, metavar="N|auto", help="frames per window (default: from a memory budget); auto: split each such block where that makes the file smaller (slower)")
-    parser.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="windows encoded in parallel by N processes (default 1); with --scheduler, windows in flight on the cluster")
-    parser.add_argument("--scheduler", metavar="ADDRESS", help="encode windows as tasks on a Dask cluster (e.g. tcp://10.0.0.5:8786); needs pip install rtcodec[dask]")
-    parser.add_argument("--base-frame", type=_non_negative_int, default=0, metavar="K", help="frame used as the base mesh (default 0; must lie in the first window)")
-    parser.add_argument("--segmenter", choices=("grow", "paper"), default="grow", help="grow: region growing (default); paper: the paper's shrinking sets")
-    parser.add_argument("--no-skinning", dest="skinning", action="store_false", help="pieces only: do not try bone bases (a few pieces, most vertices blended between two), which suit soft motion")
-    parser.add_argument("--fit-search", dest="fit_search", action="store_const", const=True, default=None,
-                        help="also segment every window within half the fit tolerance and keep the better (twice the time); default: only for short streams")
-    parser.add_argument("--no-fit-search", dest="fit_search", action="store_const", const=False, help="one segmentation per window, whatever the stream's size")
-    parser.add_argument("--order", choices=("input", "vertices", "canonical"), default="input", help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither (smallest; decoded vertex order differs from the input)")
-    parser.add_argument("--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)")
-    parser.add_argument("--rank-jumps", action="store_true", help="code the base mesh's order walks with rank jumps only, not nearest jumps: a few %% more bytes for the order, faster to open")
+    parser.add_argument(
+        "-o", "--output", metavar="OUT.rtb", help="output file, or - for stdout (default: INPUT's name with .rtb)"
+    )
+    parser.add_argument(
+        "--tol",
+        type=parse_tolerance,
+        metavar="TOL",
+        help="required: the tolerance, a length or a percentage of the base frame's bbox diagonal (e.g. 0.5%%)",
+    )
+    parser.add_argument(
+        "--metric",
+        choices=("max", "l2"),
+        default="max",
+        help="max: every vertex within tol (default); l2: the paper's mean per-frame RMSE",
+    )
+    parser.add_argument(
+        "--window",
+        type=_window,
+        metavar="N|auto",
+        help="frames per window (default: from a memory budget); auto: split each such block where that makes the file smaller (slower)",
+    )
+    parser.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="windows encoded in parallel by N processes (default 1); with --scheduler, windows in flight on the cluster",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="encode windows as tasks on a Dask cluster (e.g. tcp://10.0.0.5:8786); needs pip install rtcodec[dask]",
+    )
+    parser.add_argument(
+        "--base-frame",
+        type=_non_negative_int,
+        default=0,
+        metavar="K",
+        help="frame used as the base mesh (default 0; must lie in the first window)",
+    )
+    parser.add_argument(
+        "--segmenter",
+        choices=("grow", "paper"),
+        default="grow",
+        help="grow: region growing (default); paper: the paper's shrinking sets",
+    )
+    parser.add_argument(
+        "--no-skinning",
+        dest="skinning",
+        action="store_false",
+        help="pieces only: do not try bone bases (a few pieces, most vertices blended between two), which suit soft motion",
+    )
+    parser.add_argument(
+        "--fit-search",
+        dest="fit_search",
+        action="store_const",
+        const=True,
+        default=None,
+        help="also segment every window within half the fit tolerance and keep the better (twice the time); default: only for short streams",
+    )
+    parser.add_argument(
+        "--no-fit-search",
+        dest="fit_search",
+        action="store_const",
+        const=False,
+        help="one segmentation per window, whatever the stream's size",
+    )
+    parser.add_argument(
+        "--order",
+        choices=("input", "vertices", "canonical"),
+        default="input",
+        help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither (smallest; decoded vertex order differs from the input)",
+    )
+    parser.add_argument(
+        "--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)"
+    )
+    parser.add_argument(
+        "--rank-jumps",
+        action="store_true",
+        help="code the base mesh's order walks with rank jumps only, not nearest jumps: a few %% more bytes for the order, faster to open",
+    )
     parser.add_argument("--mesh", metavar="BASE", help="base mesh file with the faces, for .pc2 and .mdd inputs")
     parser.add_argument("--clip", metavar="NAME", help="glTF clip to bake: name or index (default: the first)")
-    parser.add_argument("--fps", type=_positive_float, metavar="F", help="frames per second (overrides the input's; for glTF the bake rate)")
+    parser.add_argument(
+        "--fps",
+        type=_positive_float,
+        metavar="F",
+        help="frames per second (overrides the input's; for glTF the bake rate)",
+    )
     parser.add_argument("--list-clips", action="store_true", help="print the glTF file's clips and exit")
-    parser.add_argument("--no-metadata", dest="metadata", action="store_false", help="write no META chunk (the input's path, format and clip, and the encoder's settings): a smaller file, the same frames")
+    parser.add_argument(
+        "--no-metadata",
+        dest="metadata",
+        action="store_false",
+        help="write no META chunk (the input's path, format and clip, and the encoder's settings): a smaller file, the same frames",
+    )
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress, no warnings and no summary")
     parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file")
     add_version(parser, PROG)
@@ -149,13 +241,26 @@ def read_npz_bytes(data: bytes, fps: float | None, where: str = "<stdin>") -> An
 
     kind = sniff(data)
     if kind != "npz":
-        found = "no bytes" if not data else (f"what looks like {kind}" if kind != "unknown" else "bytes of no known format")
-        raise InputFileError(describe("standard input takes .npz only; for other formats give the file's path as INPUT",
-                                      expected="npz (zip) bytes", found=found, path=where))
+        found = (
+            "no bytes" if not data else (f"what looks like {kind}" if kind != "unknown" else "bytes of no known format")
+        )
+        raise InputFileError(
+            describe(
+                "standard input takes .npz only; for other formats give the file's path as INPUT",
+                expected="npz (zip) bytes",
+                found=found,
+                path=where,
+            )
+        )
     stored = read_npz(data, where=where)
     fps = fps if fps is not None else (stored.fps if stored.fps is not None else DEFAULT_FPS)
-    return Animation(stored.vertices, stored.faces, fps=fps, metadata={"source": where, "format": "npz"},
-                     start_time=stored.start_time)
+    return Animation(
+        stored.vertices,
+        stored.faces,
+        fps=fps,
+        metadata={"source": where, "format": "npz"},
+        start_time=stored.start_time,
+    )
 
 
 class TrackedSource:
@@ -234,8 +339,10 @@ def check_output_name(output: str) -> None:
     if output == STDIO:
         return
     if is_folder_name(output):
-        raise UsageError(f"-o {output} is a folder: rtenc writes one .rtb file (give a file name, e.g. "
-                         f"{os.path.join(output.rstrip('/' + os.sep) or output, 'walk.rtb')})")
+        raise UsageError(
+            f"-o {output} is a folder: rtenc writes one .rtb file (give a file name, e.g. "
+            f"{os.path.join(output.rstrip('/' + os.sep) or output, 'walk.rtb')})"
+        )
     parent = os.path.dirname(output)
     if parent and not os.path.isdir(parent):
         raise UsageError(f"-o {output}: the folder {parent} does not exist")

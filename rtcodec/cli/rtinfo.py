@@ -24,10 +24,21 @@ exit status 1. Any other defect is reported on one line, exit status 1.
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description="Describe an .rtb file without decoding its frames.", epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Describe an .rtb file without decoding its frames.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("input", metavar="FILE", help=".rtb file, or - for stdin")
     parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
-    parser.add_argument("--max-windows", type=int, default=20, metavar="N", help="windows listed in the table (default 20; the JSON lists all)")
+    parser.add_argument(
+        "--max-windows",
+        type=int,
+        default=20,
+        metavar="N",
+        help="windows listed in the table (default 20; the JSON lists all)",
+    )
     add_version(parser, PROG)
     return parser
 
@@ -37,7 +48,9 @@ def _table(header: list[str], rows: list[list[object]], right: set[int]) -> list
     widths = [max([len(h)] + [len(r[i]) for r in cells]) for i, h in enumerate(header)]
 
     def line(row):
-        return "  ".join(c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths))).rstrip()
+        return "  ".join(
+            c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths, strict=False))
+        ).rstrip()
 
     return [line(header), line(["-" * w for w in widths])] + [line(r) for r in cells]
 
@@ -62,8 +75,25 @@ def format_report(info: dict, *, max_windows: int = 20) -> str:
         lines.append("metadata       " + json.dumps(info["metadata"], sort_keys=True)[:200])
     lines.append("")
     windows = info["windows"]
-    rows = [[i, w["first_frame"], w["frame_count"], w["pieces"], w["small_vertices"], w["keys"], w["keys_between"], f"{w['rts_kept_percent']:.1f}", w["size"]] for i, w in enumerate(windows[:max_windows])]
-    lines += _table(["window", "first", "frames", "pieces", "small", "keys", "between", "% RTs", "bytes"], rows, {0, 1, 2, 3, 4, 5, 7, 8})
+    rows = [
+        [
+            i,
+            w["first_frame"],
+            w["frame_count"],
+            w["pieces"],
+            w["small_vertices"],
+            w["keys"],
+            w["keys_between"],
+            f"{w['rts_kept_percent']:.1f}",
+            w["size"],
+        ]
+        for i, w in enumerate(windows[:max_windows])
+    ]
+    lines += _table(
+        ["window", "first", "frames", "pieces", "small", "keys", "between", "% RTs", "bytes"],
+        rows,
+        {0, 1, 2, 3, 4, 5, 7, 8},
+    )
     if len(windows) > max_windows:
         lines.append(f"... {len(windows) - max_windows} more windows")
     lines.append("")
@@ -81,7 +111,18 @@ def format_report(info: dict, *, max_windows: int = 20) -> str:
 
 
 def chunk_rows(chunks: list[dict]) -> list[list[object]]:
-    return [[c["tag"], c["offset"], c["size"], c["decoded_size"], c["codec"], "yes" if c["critical"] else "no", "ok" if c["crc_ok"] else "BAD"] for c in chunks]
+    return [
+        [
+            c["tag"],
+            c["offset"],
+            c["size"],
+            c["decoded_size"],
+            c["codec"],
+            "yes" if c["critical"] else "no",
+            "ok" if c["crc_ok"] else "BAD",
+        ]
+        for c in chunks
+    ]
 
 
 CHUNK_COLUMNS = ["chunk", "offset", "bytes", "decoded", "codec", "critical", "crc"]

@@ -67,18 +67,24 @@ __all__ = [
 
 def _parse_fixed(struct: cs.Struct, data: bytes, name: str):
     if len(data) < struct.sizeof():
-        raise CorruptDataError(describe(f"{name} payload too short", expected=f">= {struct.sizeof()} bytes", found=len(data), chunk=name))
+        raise CorruptDataError(
+            describe(f"{name} payload too short", expected=f">= {struct.sizeof()} bytes", found=len(data), chunk=name)
+        )
     return struct.parse(bytes(data[: struct.sizeof()]))
 
 
 def _exact_length(data: bytes, used: int, name: str) -> None:
     if len(data) != used:
-        raise CorruptDataError(describe(f"{name} payload has trailing bytes", expected=f"{used} bytes", found=len(data), chunk=name))
+        raise CorruptDataError(
+            describe(f"{name} payload has trailing bytes", expected=f"{used} bytes", found=len(data), chunk=name)
+        )
 
 
 def _finite_positive(value: float, name: str, field_name: str, *, allow_zero: bool = False) -> None:
     if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        raise CorruptDataError(describe(f"{field_name} must be a finite positive number", found=value, chunk=name, field=field_name))
+        raise CorruptDataError(
+            describe(f"{field_name} must be a finite positive number", found=value, chunk=name, field=field_name)
+        )
 
 
 # --- HEAD ---------------------------------------------------------------------
@@ -134,7 +140,9 @@ class StreamHeader:
         raw = _parse_fixed(HEAD_LAYOUT, data, name)
         _exact_length(data, HEAD_LAYOUT.sizeof(), name)
         if raw.vertex_count < 1:
-            raise CorruptDataError(describe("stream has no vertices", expected=">= 1", found=0, chunk=name, field="vertex_count"))
+            raise CorruptDataError(
+                describe("stream has no vertices", expected=">= 1", found=0, chunk=name, field="vertex_count")
+            )
         limits.check("vertex_count", raw.vertex_count, "max_vertex_count", chunk=name, field="vertex_count")
         limits.check("face_count", raw.face_count, "max_face_count", chunk=name, field="face_count")
         frame_count = None if raw.frame_count == UNKNOWN_FRAME_COUNT else raw.frame_count
@@ -145,11 +153,25 @@ class StreamHeader:
         _finite_positive(raw.tol, name, "tol", allow_zero=True)
         metrics = {code: metric for metric, code in METRIC_CODES.items()}
         if raw.metric not in metrics:
-            raise UnsupportedVersionError(describe("unknown metric code", expected=sorted(metrics), found=raw.metric, chunk=name, field="metric"))
+            raise UnsupportedVersionError(
+                describe("unknown metric code", expected=sorted(metrics), found=raw.metric, chunk=name, field="metric")
+            )
         if raw.vertex_order not in (VERTEX_ORDER_USER, VERTEX_ORDER_CANONICAL):
-            raise UnsupportedVersionError(describe("unknown vertex_order", expected="0 or 1", found=raw.vertex_order, chunk=name, field="vertex_order"))
+            raise UnsupportedVersionError(
+                describe(
+                    "unknown vertex_order", expected="0 or 1", found=raw.vertex_order, chunk=name, field="vertex_order"
+                )
+            )
         if frame_count is not None and raw.base_frame_index >= max(frame_count, 1):
-            raise CorruptDataError(describe("base_frame_index past the last frame", expected=f"< {frame_count}", found=raw.base_frame_index, chunk=name, field="base_frame_index"))
+            raise CorruptDataError(
+                describe(
+                    "base_frame_index past the last frame",
+                    expected=f"< {frame_count}",
+                    found=raw.base_frame_index,
+                    chunk=name,
+                    field="base_frame_index",
+                )
+            )
         return cls(
             vertex_count=raw.vertex_count,
             face_count=raw.face_count,
@@ -180,26 +202,47 @@ class MeshRecord:
     @classmethod
     def from_payload(cls, data: bytes) -> "MeshRecord":
         if not data:
-            raise CorruptDataError(describe("MESH payload empty", expected="a mesh_codec byte", found="0 bytes", chunk="MESH"))
+            raise CorruptDataError(
+                describe("MESH payload empty", expected="a mesh_codec byte", found="0 bytes", chunk="MESH")
+            )
         if data[0] not in (MESH_CODEC_RAW, MESH_CODEC_VALENCE):
-            raise UnsupportedVersionError(describe("unknown mesh_codec", expected="0 or 1", found=data[0], chunk="MESH", field="mesh_codec"))
+            raise UnsupportedVersionError(
+                describe("unknown mesh_codec", expected="0 or 1", found=data[0], chunk="MESH", field="mesh_codec")
+            )
         return cls(data[0], bytes(data[1:]))
 
     @staticmethod
     def raw_body(positions: np.ndarray, faces: np.ndarray) -> bytes:
-        return np.ascontiguousarray(positions, dtype="<f4").tobytes() + np.ascontiguousarray(faces, dtype="<i4").tobytes()
+        return (
+            np.ascontiguousarray(positions, dtype="<f4").tobytes() + np.ascontiguousarray(faces, dtype="<i4").tobytes()
+        )
 
     @staticmethod
     def parse_raw_body(body: bytes, vertex_count: int, face_count: int) -> tuple[np.ndarray, np.ndarray]:
         expected = vertex_count * 12 + face_count * 12
         if len(body) != expected:
-            raise CorruptDataError(describe("raw MESH body size", expected=f"{expected} bytes for {vertex_count} vertices and {face_count} faces", found=len(body), chunk="MESH"))
+            raise CorruptDataError(
+                describe(
+                    "raw MESH body size",
+                    expected=f"{expected} bytes for {vertex_count} vertices and {face_count} faces",
+                    found=len(body),
+                    chunk="MESH",
+                )
+            )
         positions = np.frombuffer(body, dtype="<f4", count=vertex_count * 3).reshape(vertex_count, 3).astype(np.float64)
         faces = np.frombuffer(body, dtype="<i4", offset=vertex_count * 12).reshape(face_count, 3).astype(np.int32)
         if not np.isfinite(positions).all():
             raise CorruptDataError(describe("MESH position is not finite", chunk="MESH", field="positions"))
         if face_count and (faces.min() < 0 or faces.max() >= vertex_count):
-            raise CorruptDataError(describe("MESH face index out of range", expected=f"[0, {vertex_count})", found=f"[{faces.min()}, {faces.max()}]", chunk="MESH", field="faces"))
+            raise CorruptDataError(
+                describe(
+                    "MESH face index out of range",
+                    expected=f"[0, {vertex_count})",
+                    found=f"[{faces.min()}, {faces.max()}]",
+                    chunk="MESH",
+                    field="faces",
+                )
+            )
         return positions, faces
 
 
@@ -247,7 +290,9 @@ class TimeRecord:
         raw = _parse_fixed(TIME_LAYOUT, data, name)
         _exact_length(data, TIME_LAYOUT.sizeof(), name)
         if not math.isfinite(raw.start_time):
-            raise CorruptDataError(describe("start_time must be finite", found=raw.start_time, chunk=name, field="start_time"))
+            raise CorruptDataError(
+                describe("start_time must be finite", found=raw.start_time, chunk=name, field="start_time")
+            )
         return cls(float(raw.start_time))
 
 
@@ -272,19 +317,38 @@ class LabelHead:
     small_count: int
 
     def to_payload(self) -> bytes:
-        return LABEL_LAYOUT.build(dict(first_frame=self.first_frame, frame_count=self.frame_count, piece_count=self.piece_count, small_count=self.small_count))
+        return LABEL_LAYOUT.build(
+            dict(
+                first_frame=self.first_frame,
+                frame_count=self.frame_count,
+                piece_count=self.piece_count,
+                small_count=self.small_count,
+            )
+        )
 
     @classmethod
     def from_payload(cls, data: bytes, vertex_count: int, limits: Limits, name: str = "LABL") -> "LabelHead":
         """The head of a LABL or LABM payload (its first 16 bytes), checked against the stream and ``limits``."""
         raw = _parse_fixed(LABEL_LAYOUT, data, name)
         if raw.frame_count < 1:
-            raise CorruptDataError(describe("window without frames", expected=">= 1", found=0, chunk=name, field="frame_count"))
+            raise CorruptDataError(
+                describe("window without frames", expected=">= 1", found=0, chunk=name, field="frame_count")
+            )
         limits.check("window frame_count", raw.frame_count, "max_frame_count", chunk=name, field="frame_count")
-        limits.check("window end frame", raw.first_frame + raw.frame_count, "max_frame_count", chunk=name, field="first_frame")
+        limits.check(
+            "window end frame", raw.first_frame + raw.frame_count, "max_frame_count", chunk=name, field="first_frame"
+        )
         limits.check_output(raw.first_frame + raw.frame_count, vertex_count, chunk=name, field="frame_count")
         if raw.piece_count > vertex_count or raw.small_count > vertex_count:
-            raise CorruptDataError(describe("more pieces or small vertices than vertices", expected=f"<= {vertex_count}", found=f"{raw.piece_count} pieces, {raw.small_count} small", chunk=name, field="piece_count"))
+            raise CorruptDataError(
+                describe(
+                    "more pieces or small vertices than vertices",
+                    expected=f"<= {vertex_count}",
+                    found=f"{raw.piece_count} pieces, {raw.small_count} small",
+                    chunk=name,
+                    field="piece_count",
+                )
+            )
         return cls(raw.first_frame, raw.frame_count, raw.piece_count, raw.small_count)
 
 
@@ -331,13 +395,37 @@ class LabelRecord:
     def from_stored(cls, head: LabelHead, stored: np.ndarray, name: str) -> "LabelRecord":
         """The record of ``head`` and the stored labels, checked: every value <= P, S zeros, no piece empty."""
         if stored.size and int(stored.max()) > head.piece_count:
-            raise CorruptDataError(describe("label out of range", expected=f"<= {head.piece_count}", found=int(stored.max()), chunk=name, field="labels"))
+            raise CorruptDataError(
+                describe(
+                    "label out of range",
+                    expected=f"<= {head.piece_count}",
+                    found=int(stored.max()),
+                    chunk=name,
+                    field="labels",
+                )
+            )
         labels = stored.astype(np.int64) - 1
         counts = np.bincount(labels + 1, minlength=head.piece_count + 1)
         if counts[0] != head.small_count:
-            raise CorruptDataError(describe("small vertex count differs from the labels", expected=head.small_count, found=int(counts[0]), chunk=name, field="small_count"))
+            raise CorruptDataError(
+                describe(
+                    "small vertex count differs from the labels",
+                    expected=head.small_count,
+                    found=int(counts[0]),
+                    chunk=name,
+                    field="small_count",
+                )
+            )
         if head.piece_count and counts[1:].min() < 1:
-            raise CorruptDataError(describe("a piece has no vertex", expected="every piece in use", found=f"piece {int(np.argmin(counts[1:]))} empty", chunk=name, field="labels"))
+            raise CorruptDataError(
+                describe(
+                    "a piece has no vertex",
+                    expected="every piece in use",
+                    found=f"piece {int(np.argmin(counts[1:]))} empty",
+                    chunk=name,
+                    field="labels",
+                )
+            )
         return cls(head.first_frame, head.frame_count, labels.astype(np.int32), head.piece_count)
 
 
@@ -366,7 +454,9 @@ a factor ``(1 + m / 256) * 2**(e - 128)`` that float64 holds exactly, so one rou
 def decode_rotation_step_codes(codes: np.ndarray, translation_step: float) -> np.ndarray:
     """float64 rotation steps of RTTC step ``codes`` (spec 4.5.1)."""
     codes = np.asarray(codes, dtype=np.int64)
-    factors = np.ldexp((256 + (codes & 255)).astype(np.float64), ((codes >> 8) - STEP_CODE_EXPONENT_BIAS).astype(np.int32))
+    factors = np.ldexp(
+        (256 + (codes & 255)).astype(np.float64), ((codes >> 8) - STEP_CODE_EXPONENT_BIAS).astype(np.int32)
+    )
     return np.float64(translation_step) * factors
 
 
@@ -386,7 +476,9 @@ def rotation_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarra
     # factor = mantissa * 2**exponent, mantissa in [0.5, 1), is (512 mantissa) * 2**(exponent - 9):
     # 256 + m = 512 mantissa (rounded down) and e - bias = exponent - 9
     mantissa, exponent = np.frexp(factors)
-    codes = (exponent.astype(np.int64) - 9 + STEP_CODE_EXPONENT_BIAS) * 256 + np.floor(512 * mantissa - 256).astype(np.int64)
+    codes = (exponent.astype(np.int64) - 9 + STEP_CODE_EXPONENT_BIAS) * 256 + np.floor(512 * mantissa - 256).astype(
+        np.int64
+    )
     with np.errstate(over="ignore"):  # the quotient's rounding can put the estimate one code off either way
         codes += decode_rotation_step_codes(np.clip(codes + 1, 0, 65535), translation_step) <= steps
         codes -= decode_rotation_step_codes(np.clip(codes, 0, 65535), translation_step) > steps
@@ -398,7 +490,11 @@ def rotation_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarra
 def _exact_step_codes(steps: np.ndarray, translation_step: float) -> np.ndarray | None:
     """The codes of ``steps`` if they give exactly ``steps``, else None."""
     codes = rotation_step_codes(steps, translation_step)
-    return codes if codes is not None and np.array_equal(decode_rotation_step_codes(codes, translation_step), steps) else None
+    return (
+        codes
+        if codes is not None and np.array_equal(decode_rotation_step_codes(codes, translation_step), steps)
+        else None
+    )
 
 
 def steps_have_codes(steps: np.ndarray, translation_step: float) -> bool:
@@ -415,6 +511,8 @@ def representable_rotation_steps(steps: np.ndarray, translation_step: float) -> 
 def block_frame_count_for(piece_count: int) -> int:
     """The encoder's RTTB block length for a window of ``piece_count`` pieces (see :data:`BLOCK_KEY_BUDGET`)."""
     return int(min(65535, max(MIN_BLOCK_FRAME_COUNT, -(-BLOCK_KEY_BUDGET // max(piece_count, 1)))))
+
+
 MAX_REFERENCE_DEPTH = 8
 """Longest chain of translation references (spec 4.5): a decoder resolves them in that many passes."""
 
@@ -485,7 +583,9 @@ def choose_translation_references(residual: np.ndarray, starts_at: np.ndarray, p
     cost = np.empty(len(pairs), dtype=np.int64)
     for start in range(0, len(pairs), 256):  # (pairs, F, 3) temporaries in batches
         earlier, later = pairs[start : start + 256, 0], pairs[start : start + 256, 1]
-        cost[start : start + 256] = np.abs(dense[later] - dense[earlier] * starts_at[later][:, :, None]).sum(axis=(1, 2))
+        cost[start : start + 256] = np.abs(dense[later] - dense[earlier] * starts_at[later][:, :, None]).sum(
+            axis=(1, 2)
+        )
     bounds = np.searchsorted(pairs[:, 1], np.arange(p + 1))
     depth = np.zeros(p, dtype=np.int64)
     for q in np.flatnonzero(bounds[1:] > bounds[:-1]):
@@ -500,7 +600,9 @@ def choose_translation_references(residual: np.ndarray, starts_at: np.ndarray, p
     return references
 
 
-def _reference_keys(references: np.ndarray, pieces: np.ndarray, key_frames: np.ndarray, first_frame: int, frame_count: int) -> np.ndarray:
+def _reference_keys(
+    references: np.ndarray, pieces: np.ndarray, key_frames: np.ndarray, first_frame: int, frame_count: int
+) -> np.ndarray:
     """For each key (pieces/key_frames, piece-major), the index of its reference piece's key at the
     same frame among these keys, or -1 (no reference, or the reference has no key there)."""
     grid = np.full((references.size, frame_count), -1, dtype=np.int64)
@@ -512,7 +614,11 @@ def _reference_keys(references: np.ndarray, pieces: np.ndarray, key_frames: np.n
 
 def _segment_starts(pieces: np.ndarray) -> np.ndarray:
     """Indices where a run of equal ``pieces`` begins (pieces sorted piece-major)."""
-    return np.flatnonzero(np.concatenate([[True], pieces[1:] != pieces[:-1]])) if pieces.size else np.zeros(0, dtype=np.int64)
+    return (
+        np.flatnonzero(np.concatenate([[True], pieces[1:] != pieces[:-1]]))
+        if pieces.size
+        else np.zeros(0, dtype=np.int64)
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -540,33 +646,96 @@ class TransformReader:
         step_size = 2 if tag == TAG_RTTC else 8
         raw = _parse_fixed(TABLE_LAYOUT, source.read_exact(min(TABLE_LAYOUT.sizeof(), payload_size)), name)
         if raw.piece_count != piece_count:
-            raise CorruptDataError(describe(f"{name} piece_count differs from the window's labels", expected=piece_count, found=raw.piece_count, chunk=name, field="piece_count"))
+            raise CorruptDataError(
+                describe(
+                    f"{name} piece_count differs from the window's labels",
+                    expected=piece_count,
+                    found=raw.piece_count,
+                    chunk=name,
+                    field="piece_count",
+                )
+            )
         _finite_positive(raw.translation_step, name, "translation_step")
         if raw.predictor_order not in (1, 2):
-            raise CorruptDataError(describe("unknown predictor_order", expected="1 or 2", found=raw.predictor_order, chunk=name, field="predictor_order"))
+            raise CorruptDataError(
+                describe(
+                    "unknown predictor_order",
+                    expected="1 or 2",
+                    found=raw.predictor_order,
+                    chunk=name,
+                    field="predictor_order",
+                )
+            )
         if raw.block_frame_count < 1:
-            raise CorruptDataError(describe(f"{name} block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count"))
+            raise CorruptDataError(
+                describe(f"{name} block_frame_count must be at least 1", found=0, chunk=name, field="block_frame_count")
+            )
         if raw.key_interpolation not in (KEYS_HELD, KEYS_LINEAR):
-            raise UnsupportedVersionError(describe("unknown key_interpolation", expected=f"{KEYS_HELD} or {KEYS_LINEAR}", found=raw.key_interpolation, chunk=name, field="key_interpolation"))
-        smallest = TABLE_LAYOUT.sizeof() + step_size * piece_count + 1 + piece_count + _mask_size(piece_count, frame_count, raw.block_frame_count) + 6 * raw.key_count
+            raise UnsupportedVersionError(
+                describe(
+                    "unknown key_interpolation",
+                    expected=f"{KEYS_HELD} or {KEYS_LINEAR}",
+                    found=raw.key_interpolation,
+                    chunk=name,
+                    field="key_interpolation",
+                )
+            )
+        smallest = (
+            TABLE_LAYOUT.sizeof()
+            + step_size * piece_count
+            + 1
+            + piece_count
+            + _mask_size(piece_count, frame_count, raw.block_frame_count)
+            + 6 * raw.key_count
+        )
         if payload_size < smallest:
-            raise CorruptDataError(describe(f"{name} too short for its steps, references, masks and keys", expected=f">= {smallest} bytes", found=payload_size, chunk=name))
+            raise CorruptDataError(
+                describe(
+                    f"{name} too short for its steps, references, masks and keys",
+                    expected=f">= {smallest} bytes",
+                    found=payload_size,
+                    chunk=name,
+                )
+            )
         if step_size == 2:
             with np.errstate(over="ignore"):
-                steps = decode_rotation_step_codes(np.frombuffer(source.read_exact(2 * piece_count), dtype="<u2"), raw.translation_step)
+                steps = decode_rotation_step_codes(
+                    np.frombuffer(source.read_exact(2 * piece_count), dtype="<u2"), raw.translation_step
+                )
         else:
             steps = np.frombuffer(source.read_exact(8 * piece_count), dtype="<f8").astype(np.float64)
         if piece_count and (not np.isfinite(steps).all() or steps.min() <= 0):
-            raise CorruptDataError(describe("rotation step must be finite and positive", chunk=name, field="rotation_step_codes" if step_size == 2 else "rotation_steps"))
+            raise CorruptDataError(
+                describe(
+                    "rotation step must be finite and positive",
+                    chunk=name,
+                    field="rotation_step_codes" if step_size == 2 else "rotation_steps",
+                )
+            )
         stored = read_packed_uints(source.read_exact, piece_count, chunk=name, field="references")
         if stored.size and int(stored.max()) > piece_count:
-            raise CorruptDataError(describe("translation reference out of range", expected=f"<= {piece_count}", found=int(stored.max()), chunk=name, field="references"))
+            raise CorruptDataError(
+                describe(
+                    "translation reference out of range",
+                    expected=f"<= {piece_count}",
+                    found=int(stored.max()),
+                    chunk=name,
+                    field="references",
+                )
+            )
         references = stored.astype(np.int64) - 1
         if np.any(references == np.arange(piece_count)):
             raise CorruptDataError(describe("a piece references itself", chunk=name, field="references"))
         depths = reference_depths(references)
         if depths is None:
-            raise CorruptDataError(describe("translation references loop or chain too deep", expected=f"depth <= {MAX_REFERENCE_DEPTH}", chunk=name, field="references"))
+            raise CorruptDataError(
+                describe(
+                    "translation references loop or chain too deep",
+                    expected=f"depth <= {MAX_REFERENCE_DEPTH}",
+                    chunk=name,
+                    field="references",
+                )
+            )
         self.references = references.astype(np.int32)
         self._depths = depths
         self._max_depth = int(depths.max(initial=0))
@@ -592,7 +761,11 @@ class TransformReader:
         for number, (start, end) in enumerate(_block_ranges(self.frame_count, self.block_frame_count)):
             changes_from = max(start, 1)
             bit_count = p * (end - changes_from)
-            bits = np.unpackbits(np.frombuffer(self._source.read_exact((bit_count + 7) // 8), dtype=np.uint8), bitorder="little", count=bit_count)
+            bits = np.unpackbits(
+                np.frombuffer(self._source.read_exact((bit_count + 7) // 8), dtype=np.uint8),
+                bitorder="little",
+                count=bit_count,
+            )
             starts_here = np.zeros((p, end - start), dtype=bool)
             starts_here[:, changes_from - start :] = bits.reshape(p, end - changes_from)
             if start == 0:
@@ -600,18 +773,37 @@ class TransformReader:
             pieces, offsets = np.nonzero(starts_here)
             total += pieces.size
             if total > self.key_count:
-                raise CorruptDataError(describe(f"{self.name} change masks hold more keys than key_count", expected=self.key_count, found=f"> {total - pieces.size}", chunk=self.name, field=f"block {number} mask"))
+                raise CorruptDataError(
+                    describe(
+                        f"{self.name} change masks hold more keys than key_count",
+                        expected=self.key_count,
+                        found=f"> {total - pieces.size}",
+                        chunk=self.name,
+                        field=f"block {number} mask",
+                    )
+                )
             if self.key_interpolation == KEYS_LINEAR and pieces.size:
                 late = last_block[pieces] < number - 1
                 if late.any():
                     piece = int(pieces[np.argmax(late)])
-                    raise CorruptDataError(describe("linear keys: a piece's next key lies more than one block ahead", expected=f"a key of piece {piece} in block {number - 1} or none after block {int(last_block[piece])}", found=f"a key in block {number}", chunk=self.name, field=f"block {number} mask"))
+                    raise CorruptDataError(
+                        describe(
+                            "linear keys: a piece's next key lies more than one block ahead",
+                            expected=f"a key of piece {piece} in block {number - 1} or none after block {int(last_block[piece])}",
+                            found=f"a key in block {number}",
+                            chunk=self.name,
+                            field=f"block {number} mask",
+                        )
+                    )
                 last_block[pieces] = number
             values = np.empty((pieces.size, 6), dtype=np.int64)
             if pieces.size:
                 layout = _block_layout(pieces, keys_seen)
                 levels = self._reference_levels(pieces, offsets + start, start, end - start)
-                for part in (slice(0, 3), slice(3, 6)):  # rotation planes, then translation planes: half the block's temporaries
+                for part in (
+                    slice(0, 3),
+                    slice(3, 6),
+                ):  # rotation planes, then translation planes: half the block's temporaries
                     residual = self._source.read_varints(3 * pieces.size, field=f"block {number} keys").reshape(3, -1).T
                     if part.start:
                         for keys, reference_keys in levels:  # references first: their depth is lower
@@ -620,7 +812,15 @@ class TransformReader:
                 keys_seen[pieces[layout.starts]] += layout.lengths
             yield TransformBlock(start, end - start, pieces.astype(np.int64), offsets.astype(np.int64) + start, values)
         if total != self.key_count:
-            raise CorruptDataError(describe(f"{self.name} key_count differs from the change masks", expected=total, found=self.key_count, chunk=self.name, field="key_count"))
+            raise CorruptDataError(
+                describe(
+                    f"{self.name} key_count differs from the change masks",
+                    expected=total,
+                    found=self.key_count,
+                    chunk=self.name,
+                    field="key_count",
+                )
+            )
 
     def _reference_levels(self, pieces, key_frames, first_frame, frame_count) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per reference depth 1, 2, ...: (keys predicted by a reference key, those reference keys)."""
@@ -676,7 +876,14 @@ def _block_layout(pieces: np.ndarray, keys_seen: np.ndarray) -> _BlockLayout:
     lengths = np.diff(np.append(starts, pieces.size))
     index_in_piece = keys_seen[pieces] + np.arange(pieces.size) - np.repeat(starts, lengths)
     restarts = np.union1d(starts, np.flatnonzero(index_in_piece <= 1))
-    return _BlockLayout(starts, lengths, starts + lengths - 1, restarts, np.diff(np.append(restarts, pieces.size)), index_in_piece[restarts] >= 2)
+    return _BlockLayout(
+        starts,
+        lengths,
+        starts + lengths - 1,
+        restarts,
+        np.diff(np.append(restarts, pieces.size)),
+        index_in_piece[restarts] >= 2,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -723,7 +930,13 @@ class TransformTable:
             return steps.astype("<f8").tobytes()
         codes = _exact_step_codes(steps, self.translation_step)
         if codes is None:
-            raise InvalidArgumentError(describe("RTTC rotation steps must be exactly what their codes give", expected="representable_rotation_steps(steps, translation_step)", found=steps[:4]))
+            raise InvalidArgumentError(
+                describe(
+                    "RTTC rotation steps must be exactly what their codes give",
+                    expected="representable_rotation_steps(steps, translation_step)",
+                    found=steps[:4],
+                )
+            )
         return codes.astype("<u2").tobytes()
 
     @property
@@ -738,14 +951,28 @@ class TransformTable:
         p, k = self.piece_count, self.key_count
         frame_count = self.change_mask.shape[1] + 1
         block_frame_count = self.block_frame_count or block_frame_count_for(p)
-        head = TABLE_LAYOUT.build(dict(piece_count=p, key_count=k, translation_step=self.translation_step, predictor_order=order, block_frame_count=block_frame_count, key_interpolation=self.key_interpolation))
+        head = TABLE_LAYOUT.build(
+            dict(
+                piece_count=p,
+                key_count=k,
+                translation_step=self.translation_step,
+                predictor_order=order,
+                block_frame_count=block_frame_count,
+                key_interpolation=self.key_interpolation,
+            )
+        )
         starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
         key_pieces, key_frames = np.nonzero(starts_at)  # row-major: piece-major, then time: the key order
         if self.key_interpolation == KEYS_LINEAR:
             blocks = key_frames // block_frame_count
             same_piece = key_pieces[1:] == key_pieces[:-1]
             if np.any(same_piece & (blocks[1:] - blocks[:-1] > 1)):
-                raise InvalidArgumentError(describe("linear keys: a piece's next key lies more than one block ahead", expected=f"keys of a piece at most one {block_frame_count}-frame block apart"))
+                raise InvalidArgumentError(
+                    describe(
+                        "linear keys: a piece's next key lies more than one block ahead",
+                        expected=f"keys of a piece at most one {block_frame_count}-frame block apart",
+                    )
+                )
         values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
         residual = _predict(values, self.key_offsets()[:-1], order) if k else values
         references = self.references
@@ -760,7 +987,9 @@ class TransformTable:
         residual = stored
         parts = [head, self._step_bytes(), pack_uints(references + 1)]
         for start, end in _block_ranges(frame_count, block_frame_count):
-            parts.append(np.packbits(starts_at[:, max(start, 1) : end].astype(np.uint8).ravel(), bitorder="little").tobytes())
+            parts.append(
+                np.packbits(starts_at[:, max(start, 1) : end].astype(np.uint8).ravel(), bitorder="little").tobytes()
+            )
             in_block = (key_frames >= start) & (key_frames < end)
             parts.append(pack_varints(residual[in_block].T.ravel()))
         return b"".join(parts)
@@ -787,16 +1016,30 @@ class TransformTable:
         later = key_frames > 0
         mask[pieces[later], key_frames[later] - 1] = True
         values = values[order]
-        return cls(reader.translation_step, reader.rotation_steps, mask, values[:, :3].copy(), values[:, 3:].copy(), reader.predictor_order, reader.block_frame_count, reader.references,
-                   key_interpolation=reader.key_interpolation, compact_steps=tag == TAG_RTTC)
+        return cls(
+            reader.translation_step,
+            reader.rotation_steps,
+            mask,
+            values[:, :3].copy(),
+            values[:, 3:].copy(),
+            reader.predictor_order,
+            reader.block_frame_count,
+            reader.references,
+            key_interpolation=reader.key_interpolation,
+            compact_steps=tag == TAG_RTTC,
+        )
 
 
 # --- SMAL ---------------------------------------------------------------------
 
 _PREDICTOR_FIELDS = ("references", "second references", "blend weights")
 
-SMAL_LAYOUT = cs.Struct("coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l)
-SMAL_SECTIONS_LAYOUT = cs.Struct("predictors_size" / cs.Int32ul, "bitmaps_size" / cs.Int32ul, "deltas_size" / cs.Int32ul)
+SMAL_LAYOUT = cs.Struct(
+    "coding" / cs.Int8ul, "small_count" / cs.Int32ul, "frame_count" / cs.Int32ul, "step" / cs.Float64l
+)
+SMAL_SECTIONS_LAYOUT = cs.Struct(
+    "predictors_size" / cs.Int32ul, "bitmaps_size" / cs.Int32ul, "deltas_size" / cs.Int32ul
+)
 SMALL_CODINGS = (SMALL_CODING_QUANTISED, SMALL_CODING_EXACT, SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH)
 _SECTIONED = (SMALL_CODING_SECTIONS, SMALL_CODING_GRAPH)
 
@@ -842,14 +1085,24 @@ class SmallTable:
         grid residuals, packed and compressed once."""
         parts = self._parts()
         frames = self._zstd_frames(parts, zstd_level)
-        codings = [SMALL_CODING_QUANTISED, SMALL_CODING_SECTIONS] + ([SMALL_CODING_GRAPH] if self.coded_predictors is not None else [])
+        codings = [SMALL_CODING_QUANTISED, SMALL_CODING_SECTIONS] + (
+            [SMALL_CODING_GRAPH] if self.coded_predictors is not None else []
+        )
         return [self._payload(coding, parts, frames) for coding in codings]
 
     def predictor_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """int64 ``(references, second references, blend weights)``, -1 and 0 where absent."""
         s = self.ints.shape[1]
-        second = np.full(s, -1, dtype=np.int64) if self.second_references is None else np.asarray(self.second_references, dtype=np.int64)
-        weights = np.zeros(s, dtype=np.int64) if self.blend_weights is None else np.asarray(self.blend_weights, dtype=np.int64)
+        second = (
+            np.full(s, -1, dtype=np.int64)
+            if self.second_references is None
+            else np.asarray(self.second_references, dtype=np.int64)
+        )
+        weights = (
+            np.zeros(s, dtype=np.int64)
+            if self.blend_weights is None
+            else np.asarray(self.blend_weights, dtype=np.int64)
+        )
         return np.asarray(self.references, dtype=np.int64), second, weights
 
     def _parts(self) -> tuple[bytes, list[bytes], list[bytes]]:
@@ -860,7 +1113,7 @@ class SmallTable:
         predictors = pack_uints(references + 1) + pack_uints(second + 1) + pack_uints(weights)
         changed = np.any(delta != 0, axis=2)
         bitmaps = [np.packbits(row_changed, bitorder="little").tobytes() for row_changed in changed]
-        deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed)]
+        deltas = [pack_varints(row[row_changed].T.ravel()) for row, row_changed in zip(delta, changed, strict=False)]
         return predictors, bitmaps, deltas
 
     @staticmethod
@@ -877,11 +1130,17 @@ class SmallTable:
         head = SMAL_LAYOUT.build(dict(coding=coding, small_count=s, frame_count=f, step=self.step))
         predictors, bitmaps, deltas = parts
         if coding not in _SECTIONED:
-            return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas) for part in pair)])
+            return b"".join([head, predictors, *(part for pair in zip(bitmaps, deltas, strict=False) for part in pair)])
         if coding == SMALL_CODING_GRAPH and self.coded_predictors is None:
-            raise InvalidArgumentError(describe("SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"))
+            raise InvalidArgumentError(
+                describe(
+                    "SMAL coding 3 needs the coded predictors", expected="coded_predictors", found=None, chunk="SMAL"
+                )
+            )
         sections = [self.coded_predictors if coding == SMALL_CODING_GRAPH else frames[0], frames[1], frames[2]]
-        sizes = SMAL_SECTIONS_LAYOUT.build(dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2])))
+        sizes = SMAL_SECTIONS_LAYOUT.build(
+            dict(predictors_size=len(sections[0]), bitmaps_size=len(sections[1]), deltas_size=len(sections[2]))
+        )
         return b"".join([head, sizes, *sections])
 
     @classmethod
@@ -891,55 +1150,115 @@ class SmallTable:
         name = "SMAL"
         raw = _parse_fixed(SMAL_LAYOUT, head, name)
         if raw.coding not in SMALL_CODINGS:
-            raise UnsupportedVersionError(describe("unknown SMAL coding", expected="0, 1, 2 or 3", found=raw.coding, chunk=name, field="coding"))
+            raise UnsupportedVersionError(
+                describe("unknown SMAL coding", expected="0, 1, 2 or 3", found=raw.coding, chunk=name, field="coding")
+            )
         if raw.small_count != small_count or raw.frame_count != frame_count:
             raise CorruptDataError(
-                describe("SMAL shape differs from LABL", expected=f"{small_count} small x {frame_count} frames", found=f"{raw.small_count} x {raw.frame_count}", chunk=name, field="small_count")
+                describe(
+                    "SMAL shape differs from LABL",
+                    expected=f"{small_count} small x {frame_count} frames",
+                    found=f"{raw.small_count} x {raw.frame_count}",
+                    chunk=name,
+                    field="small_count",
+                )
             )
         if raw.coding != SMALL_CODING_EXACT:
             _finite_positive(raw.step, name, "step")
         if raw.coding in _SECTIONED:
-            low, high = SMAL_LAYOUT.sizeof() + SMAL_SECTIONS_LAYOUT.sizeof(), math.inf  # the sections' sizes are checked as they are opened
+            low, high = (
+                SMAL_LAYOUT.sizeof() + SMAL_SECTIONS_LAYOUT.sizeof(),
+                math.inf,
+            )  # the sections' sizes are checked as they are opened
         else:
             bitmap = (small_count + 7) // 8
             low = SMAL_LAYOUT.sizeof() + 3 * (1 + small_count) + frame_count * bitmap
             high = SMAL_LAYOUT.sizeof() + 3 * (1 + 8 * small_count) + frame_count * (bitmap + 30 * small_count)
         if not low <= payload_size <= high:
-            raise CorruptDataError(describe("SMAL size does not fit its shape", expected=f"{low} to {high} bytes", found=payload_size, chunk=name, field="values"))
+            raise CorruptDataError(
+                describe(
+                    "SMAL size does not fit its shape",
+                    expected=f"{low} to {high} bytes",
+                    found=payload_size,
+                    chunk=name,
+                    field="values",
+                )
+            )
         return raw.coding, raw.step
 
     @staticmethod
-    def read_predictors(read_exact, small_count: int, piece_count: int, coding: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def read_predictors(
+        read_exact, small_count: int, piece_count: int, coding: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The three packed arrays after the header (spec 4.6), checked: ``(references,
         second_references, blend_weights)``, int32 pieces or -1 and int32 weights."""
         stored = [read_packed_uints(read_exact, small_count, chunk="SMAL", field=name) for name in _PREDICTOR_FIELDS]
         return SmallTable.checked_predictors(stored, piece_count, coding)
 
     @staticmethod
-    def checked_predictors(stored: list[np.ndarray], piece_count: int, coding: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def checked_predictors(
+        stored: list[np.ndarray], piece_count: int, coding: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``stored`` (references + 1, second references + 1, blend weights) checked against the
         rules of spec 4.6, as :meth:`read_predictors` returns them."""
         fields = _PREDICTOR_FIELDS
-        for name, values in zip(fields[:2], stored[:2]):
+        for name, values in zip(fields[:2], stored[:2], strict=False):
             if values.size and int(values.max()) > piece_count:
-                raise CorruptDataError(describe(f"small vertex {name[:-1]} piece out of range", expected=f"<= {piece_count}", found=int(values.max()), chunk="SMAL", field=name))
+                raise CorruptDataError(
+                    describe(
+                        f"small vertex {name[:-1]} piece out of range",
+                        expected=f"<= {piece_count}",
+                        found=int(values.max()),
+                        chunk="SMAL",
+                        field=name,
+                    )
+                )
             if coding == SMALL_CODING_EXACT and values.size and int(values.max()) > 0:
-                raise CorruptDataError(describe("exact small vertices cannot have reference pieces", chunk="SMAL", field=name))
+                raise CorruptDataError(
+                    describe("exact small vertices cannot have reference pieces", chunk="SMAL", field=name)
+                )
         references, second = (values.astype(np.int32) - 1 for values in stored[:2])
         weights = stored[2]
         blended = second >= 0
         if np.any(blended & ((references < 0) | (references == second))):
-            raise CorruptDataError(describe("a second reference needs a first, different reference piece", chunk="SMAL", field="second references"))
+            raise CorruptDataError(
+                describe(
+                    "a second reference needs a first, different reference piece",
+                    chunk="SMAL",
+                    field="second references",
+                )
+            )
         if np.any(blended & ((weights < 1) | (weights >= BLEND_STEPS))) or np.any(~blended & (weights != 0)):
-            raise CorruptDataError(describe("blend weight out of range", expected=f"1 to {BLEND_STEPS - 1} with a second reference, else 0", found=int(weights.max(initial=0)), chunk="SMAL", field="blend weights"))
+            raise CorruptDataError(
+                describe(
+                    "blend weight out of range",
+                    expected=f"1 to {BLEND_STEPS - 1} with a second reference, else 0",
+                    found=int(weights.max(initial=0)),
+                    chunk="SMAL",
+                    field="blend weights",
+                )
+            )
         return references, second, weights.astype(np.int32)
 
     @classmethod
-    def from_payload(cls, data: bytes, small_count: int, frame_count: int, piece_count: int,
-                     predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None) -> "SmallTable":
+    def from_payload(
+        cls,
+        data: bytes,
+        small_count: int,
+        frame_count: int,
+        piece_count: int,
+        predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None,
+    ) -> "SmallTable":
         reader = SmallReader(_raw_chunk(TAG_SMAL, data, None), small_count, frame_count, piece_count, predictor_decoder)
-        return cls(reader.coding, reader.step, reader.references, reader.all_ints(), reader.second_references, reader.blend_weights,
-                   coded_predictors=reader.coded_predictors)
+        return cls(
+            reader.coding,
+            reader.step,
+            reader.references,
+            reader.all_ints(),
+            reader.second_references,
+            reader.blend_weights,
+            coded_predictors=reader.coded_predictors,
+        )
 
 
 def _raw_chunk(tag: bytes, data: bytes | memoryview, offset: int | None) -> Chunk:
@@ -957,7 +1276,11 @@ class SmallRows:
         self._bitmaps, self._deltas, self._small_count = bitmaps, deltas, small_count
 
     def read(self, frame: int, out: np.ndarray) -> None:
-        bits = np.unpackbits(np.frombuffer(self._bitmaps.read_exact((self._small_count + 7) // 8), dtype=np.uint8), bitorder="little", count=self._small_count)
+        bits = np.unpackbits(
+            np.frombuffer(self._bitmaps.read_exact((self._small_count + 7) // 8), dtype=np.uint8),
+            bitorder="little",
+            count=self._small_count,
+        )
         changed = np.flatnonzero(bits)
         if changed.size:
             out[changed] += self._deltas.read_varints(3 * changed.size, field=f"frame {frame}").reshape(3, -1).T
@@ -975,8 +1298,14 @@ class SmallReader:
     Coding 2's sections are zstd frames read as streams: each frame's declared content size is
     checked against what the window's shape allows before anything is read from it."""
 
-    def __init__(self, chunk: Chunk, small_count: int, frame_count: int, piece_count: int,
-                 predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None):
+    def __init__(
+        self,
+        chunk: Chunk,
+        small_count: int,
+        frame_count: int,
+        piece_count: int,
+        predictor_decoder: Callable[[bytes, int | None], list[np.ndarray]] | None = None,
+    ):
         """``predictor_decoder(data, offset)`` decodes coding 3's predictors section (``data``, at
         stream ``offset``) to the three stored arrays; without it coding 3 is UnsupportedVersion."""
         self._chunk = chunk
@@ -985,28 +1314,52 @@ class SmallReader:
         self.coded_predictors: bytes | None = None  # coding 3's predictors section
         size = chunk.header.decoded_size
         reader = chunk.reader()
-        self.coding, self.step = SmallTable.parse_header(reader.read_exact(min(SmallTable.HEADER_SIZE, size)), size, small_count, frame_count)
+        self.coding, self.step = SmallTable.parse_header(
+            reader.read_exact(min(SmallTable.HEADER_SIZE, size)), size, small_count, frame_count
+        )
         if self.coding in _SECTIONED:
             sizes = SMAL_SECTIONS_LAYOUT.parse(reader.read_exact(SmallTable.SECTIONS_SIZE))
             start = SmallTable.HEADER_SIZE + SmallTable.SECTIONS_SIZE
             stored = (sizes.predictors_size, sizes.bitmaps_size, sizes.deltas_size)
             if start + sum(stored) != size:
-                raise CorruptDataError(describe("SMAL section sizes do not add up to the payload", expected=size - start, found=sum(stored), chunk="SMAL", field="predictors_size", offset=chunk.header.offset))
+                raise CorruptDataError(
+                    describe(
+                        "SMAL section sizes do not add up to the payload",
+                        expected=size - start,
+                        found=sum(stored),
+                        chunk="SMAL",
+                        field="predictors_size",
+                        offset=chunk.header.offset,
+                    )
+                )
             self._section_bounds = np.cumsum((start,) + stored)
             self._payload = memoryview(chunk.data())  # decoded once (a raw chunk: its stored bytes)
             if self.coding == SMALL_CODING_GRAPH:
                 if predictor_decoder is None:
-                    raise UnsupportedVersionError(describe("SMAL coding 3 needs the base mesh's graph to decode", chunk="SMAL", field="coding", offset=chunk.header.offset))
+                    raise UnsupportedVersionError(
+                        describe(
+                            "SMAL coding 3 needs the base mesh's graph to decode",
+                            chunk="SMAL",
+                            field="coding",
+                            offset=chunk.header.offset,
+                        )
+                    )
                 offset = None if chunk.header.offset is None else chunk.header.offset + chunk.header.header_size + start
                 self.coded_predictors = bytes(self._payload[start : self._section_bounds[1]])
                 stored_predictors = predictor_decoder(self.coded_predictors, offset)
-                self.references, self.second_references, self.blend_weights = SmallTable.checked_predictors(stored_predictors, piece_count, self.coding)
+                self.references, self.second_references, self.blend_weights = SmallTable.checked_predictors(
+                    stored_predictors, piece_count, self.coding
+                )
             else:
                 predictors = self._section(0, 3 * (1 + small_count), 3 * (1 + 8 * small_count))
-                self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(predictors.read_exact, small_count, piece_count, self.coding)
+                self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(
+                    predictors.read_exact, small_count, piece_count, self.coding
+                )
                 predictors.close()
         else:
-            self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(reader.read_exact, small_count, piece_count, self.coding)
+            self.references, self.second_references, self.blend_weights = SmallTable.read_predictors(
+                reader.read_exact, small_count, piece_count, self.coding
+            )
             self._values_offset = reader.position
 
     def _section(self, index: int, low: int, high: int) -> PayloadReader:
@@ -1020,8 +1373,19 @@ class SmallReader:
         except zstandard.ZstdError as exc:
             raise CorruptDataError(describe(f"zstd frame header unreadable ({exc})", **where)) from None
         if not low <= declared <= high:
-            raise CorruptDataError(describe("SMAL section size does not fit the window's shape", expected=f"{low} to {high} bytes", found=declared, **where))
-        return PayloadReader(Chunk(ChunkHeader(TAG_SMAL, 0, 0, CODEC_ZSTD, len(payload), declared, 0, self._chunk.header.offset), payload))
+            raise CorruptDataError(
+                describe(
+                    "SMAL section size does not fit the window's shape",
+                    expected=f"{low} to {high} bytes",
+                    found=declared,
+                    **where,
+                )
+            )
+        return PayloadReader(
+            Chunk(
+                ChunkHeader(TAG_SMAL, 0, 0, CODEC_ZSTD, len(payload), declared, 0, self._chunk.header.offset), payload
+            )
+        )
 
     def all_ints(self) -> np.ndarray:
         """int64 ``(F, S, 3)``: every frame's values (the running sums of the rows), read to the end."""
@@ -1040,7 +1404,11 @@ class SmallReader:
             reader.read_exact(self._values_offset)
             return SmallRows(reader, reader, self._small_count)
         bitmap_size = self._frame_count * ((self._small_count + 7) // 8)
-        return SmallRows(self._section(1, bitmap_size, bitmap_size), self._section(2, 0, 30 * self._small_count * self._frame_count), self._small_count)
+        return SmallRows(
+            self._section(1, bitmap_size, bitmap_size),
+            self._section(2, 0, 30 * self._small_count * self._frame_count),
+            self._small_count,
+        )
 
 
 # --- FIDX and END -------------------------------------------------------------
@@ -1067,15 +1435,29 @@ class FrameIndex:
     def from_payload(cls, data: bytes, frame_count: int, file_size: int | None) -> "FrameIndex":
         name = "FIDX"
         if len(data) < 4:
-            raise CorruptDataError(describe("FIDX payload too short", expected=">= 4 bytes", found=len(data), chunk=name))
+            raise CorruptDataError(
+                describe("FIDX payload too short", expected=">= 4 bytes", found=len(data), chunk=name)
+            )
         count = int.from_bytes(data[:4], "little")
         _exact_length(data, 4 + count * _FIDX_ENTRY.itemsize, name)
         entries = np.frombuffer(data, dtype=_FIDX_ENTRY, count=count, offset=4).copy()
         ends = entries["first_frame"].astype(np.int64) + entries["frame_count"]
         starts = np.concatenate([[0], ends[:-1]])
-        if count and (np.any(entries["first_frame"] != starts) or ends[-1] != frame_count or np.any(entries["frame_count"] == 0)):
-            raise CorruptDataError(describe("FIDX windows do not tile the frames", expected=f"consecutive windows covering {frame_count} frames", chunk=name, field="entries"))
-        if count and (np.any(np.diff(entries["offset"].astype(np.int64)) <= 0) or (file_size is not None and int(entries["offset"].max()) >= file_size)):
+        if count and (
+            np.any(entries["first_frame"] != starts) or ends[-1] != frame_count or np.any(entries["frame_count"] == 0)
+        ):
+            raise CorruptDataError(
+                describe(
+                    "FIDX windows do not tile the frames",
+                    expected=f"consecutive windows covering {frame_count} frames",
+                    chunk=name,
+                    field="entries",
+                )
+            )
+        if count and (
+            np.any(np.diff(entries["offset"].astype(np.int64)) <= 0)
+            or (file_size is not None and int(entries["offset"].max()) >= file_size)
+        ):
             raise CorruptDataError(describe("FIDX offsets not increasing inside the file", chunk=name, field="offset"))
         return cls(entries)
 
@@ -1093,7 +1475,11 @@ class EndRecord:
     frame_index_offset: int
 
     def to_payload(self) -> bytes:
-        return END_LAYOUT.build(dict(frame_count=self.frame_count, window_count=self.window_count, frame_index_offset=self.frame_index_offset))
+        return END_LAYOUT.build(
+            dict(
+                frame_count=self.frame_count, window_count=self.window_count, frame_index_offset=self.frame_index_offset
+            )
+        )
 
     @classmethod
     def from_payload(cls, data: bytes) -> "EndRecord":
@@ -1106,6 +1492,14 @@ class EndRecord:
         """:meth:`from_payload` of an END chunk, whose header_size must be 28 (spec 4.8: END is the
         file's last 44 bytes, where a seeking reader looks for it)."""
         if chunk.header.header_size != CHUNK_HEADER_SIZE:
-            raise CorruptDataError(describe("END chunk header_size", expected=CHUNK_HEADER_SIZE, found=chunk.header.header_size,
-                                            chunk="END ", field="header_size", offset=chunk.header.offset))
+            raise CorruptDataError(
+                describe(
+                    "END chunk header_size",
+                    expected=CHUNK_HEADER_SIZE,
+                    found=chunk.header.header_size,
+                    chunk="END ",
+                    field="header_size",
+                    offset=chunk.header.offset,
+                )
+            )
         return cls.from_payload(chunk.data())

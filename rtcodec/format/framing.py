@@ -90,7 +90,9 @@ def parse_file_header(data: bytes) -> tuple[int, int]:
             raise TruncatedError(
                 describe("file header is cut short", expected=f"{FILE_HEADER_SIZE} bytes", found=len(data), offset=0)
             )
-        raise RtbFormatError(describe("not an .rtb stream", expected=f"magic {MAGIC!r}", found=bytes(data[:8]), offset=0))
+        raise RtbFormatError(
+            describe("not an .rtb stream", expected=f"magic {MAGIC!r}", found=bytes(data[:8]), offset=0)
+        )
     header = FILE_HEADER.parse(bytes(data[:FILE_HEADER_SIZE]))
     if header.magic != MAGIC:
         raise RtbFormatError(describe("not an .rtb stream", expected=f"magic {MAGIC!r}", found=header.magic, offset=0))
@@ -190,13 +192,23 @@ class PayloadReader:
                 parts.append(block)
                 remaining -= len(block)
         except zstandard.ZstdError as exc:
-            raise CorruptDataError(describe(f"zstd payload does not decode ({exc})", field="payload", **self._where)) from None
+            raise CorruptDataError(
+                describe(f"zstd payload does not decode ({exc})", field="payload", **self._where)
+            ) from None
         return b"".join(parts)
 
     def read_exact(self, size: int) -> bytes:
         end = self._position + size
         if end > self._chunk.header.decoded_size:
-            raise CorruptDataError(describe("read past the decoded payload", expected=f"<= {self._chunk.header.decoded_size} bytes", found=end, field="payload", **self._where))
+            raise CorruptDataError(
+                describe(
+                    "read past the decoded payload",
+                    expected=f"<= {self._chunk.header.decoded_size} bytes",
+                    found=end,
+                    field="payload",
+                    **self._where,
+                )
+            )
         if self._cursor is not None:
             out = self._cursor.read_exact(size)
         else:
@@ -209,7 +221,15 @@ class PayloadReader:
                 out += more[:need]
                 self._pending = more[need:]
             if len(out) < size:
-                raise CorruptDataError(describe("zstd payload ended early", expected=f"{size} bytes", found=len(out), field="payload", **self._where))
+                raise CorruptDataError(
+                    describe(
+                        "zstd payload ended early",
+                        expected=f"{size} bytes",
+                        found=len(out),
+                        field="payload",
+                        **self._where,
+                    )
+                )
         self._position = end
         return out
 
@@ -236,14 +256,24 @@ class PayloadReader:
     def close(self) -> None:
         """Raise unless the whole payload was read and the zstd frame ended there."""
         if self._position != self._chunk.header.decoded_size:
-            raise CorruptDataError(describe("payload longer than its content", expected=f"{self._position} bytes", found=self._chunk.header.decoded_size, field="payload", **self._where))
+            raise CorruptDataError(
+                describe(
+                    "payload longer than its content",
+                    expected=f"{self._position} bytes",
+                    found=self._chunk.header.decoded_size,
+                    field="payload",
+                    **self._where,
+                )
+            )
         if self._stream is not None:
             if self._pending:
                 raise CorruptDataError(describe("zstd frame longer than decoded_size", field="payload", **self._where))
             try:
                 extra = self._stream.read(1)
             except zstandard.ZstdError as exc:
-                raise CorruptDataError(describe(f"zstd payload does not decode ({exc})", field="payload", **self._where)) from None
+                raise CorruptDataError(
+                    describe(f"zstd payload does not decode ({exc})", field="payload", **self._where)
+                ) from None
             if extra:
                 raise CorruptDataError(describe("zstd frame longer than decoded_size", field="payload", **self._where))
             self._stream.close()
@@ -254,10 +284,20 @@ def _terminator_count(data: bytes) -> int:
     return int(np.count_nonzero(np.frombuffer(data, dtype=np.uint8) < 0x80))
 
 
-def _header_bytes(tag: bytes, header_size: int, flags: int, codec: int, payload_size: int, decoded_size: int, crc32: int = 0) -> bytes:
+def _header_bytes(
+    tag: bytes, header_size: int, flags: int, codec: int, payload_size: int, decoded_size: int, crc32: int = 0
+) -> bytes:
     """The fixed 28 header bytes (the CRC is computed over the first 24 with crc32 still 0)."""
     return CHUNK_HEADER.build(
-        dict(tag=tag, header_size=header_size, flags=flags, codec=codec, payload_size=payload_size, decoded_size=decoded_size, crc32=crc32)
+        dict(
+            tag=tag,
+            header_size=header_size,
+            flags=flags,
+            codec=codec,
+            payload_size=payload_size,
+            decoded_size=decoded_size,
+            crc32=crc32,
+        )
     )
 
 
@@ -277,7 +317,9 @@ def build_chunk(tag: bytes, payload: bytes, *, critical: bool, zstd_level: int |
         packed = zstandard.ZstdCompressor(level=zstd_level, write_content_size=True).compress(payload)
         if len(packed) < len(payload):
             stored, codec = packed, CODEC_ZSTD
-    header = bytearray(_header_bytes(tag, CHUNK_HEADER_SIZE, FLAG_CRITICAL if critical else 0, codec, len(stored), len(payload)))
+    header = bytearray(
+        _header_bytes(tag, CHUNK_HEADER_SIZE, FLAG_CRITICAL if critical else 0, codec, len(stored), len(payload))
+    )
     header[_CRC_FIELD] = chunk_crc32(bytes(header[:24]), b"", stored).to_bytes(4, "little")
     return bytes(header) + stored
 
@@ -298,7 +340,13 @@ def parse_chunk_header(data: bytes, offset: int, limits: Limits) -> ChunkHeader:
     )
     if header.header_size < CHUNK_HEADER_SIZE:
         raise CorruptDataError(
-            describe("chunk header_size too small", expected=f">= {CHUNK_HEADER_SIZE}", found=header.header_size, field="header_size", **where)
+            describe(
+                "chunk header_size too small",
+                expected=f">= {CHUNK_HEADER_SIZE}",
+                found=header.header_size,
+                field="header_size",
+                **where,
+            )
         )
     limits.check("chunk payload_size", header.payload_size, "max_chunk_size", field="payload_size", **where)
     limits.check("chunk decoded_size", header.decoded_size, "max_chunk_size", field="decoded_size", **where)
@@ -307,19 +355,41 @@ def parse_chunk_header(data: bytes, offset: int, limits: Limits) -> ChunkHeader:
 
 def _check_and_decode(header: ChunkHeader, extension: bytes, stored: bytes) -> Chunk:
     where = dict(chunk=header.name, offset=header.offset)
-    prefix = _header_bytes(header.tag, header.header_size, header.flags, header.codec, header.payload_size, header.decoded_size)[:24]
+    prefix = _header_bytes(
+        header.tag, header.header_size, header.flags, header.codec, header.payload_size, header.decoded_size
+    )[:24]
     crc = chunk_crc32(prefix, extension, stored)
     if crc != header.crc32:
-        raise ChecksumError(describe("chunk CRC-32 mismatch", expected=f"{header.crc32:#010x}", found=f"{crc:#010x}", field="crc32", **where))
+        raise ChecksumError(
+            describe(
+                "chunk CRC-32 mismatch", expected=f"{header.crc32:#010x}", found=f"{crc:#010x}", field="crc32", **where
+            )
+        )
     # checked after the CRC: a flipped flag bit is a checksum error, an unknown value in a valid chunk is not
     if header.flags & ~KNOWN_FLAGS:
-        raise UnsupportedVersionError(describe("unknown chunk flags", expected=f"bits {KNOWN_FLAGS:#x}", found=f"{header.flags:#x}", field="flags", **where))
+        raise UnsupportedVersionError(
+            describe(
+                "unknown chunk flags",
+                expected=f"bits {KNOWN_FLAGS:#x}",
+                found=f"{header.flags:#x}",
+                field="flags",
+                **where,
+            )
+        )
     if header.codec not in KNOWN_CODECS:
-        raise UnsupportedVersionError(describe("unknown chunk codec", expected=KNOWN_CODECS, found=header.codec, field="codec", **where))
+        raise UnsupportedVersionError(
+            describe("unknown chunk codec", expected=KNOWN_CODECS, found=header.codec, field="codec", **where)
+        )
     if header.codec == CODEC_RAW:
         if header.decoded_size != header.payload_size:
             raise CorruptDataError(
-                describe("raw chunk sizes differ", expected=f"decoded_size == payload_size {header.payload_size}", found=header.decoded_size, field="decoded_size", **where)
+                describe(
+                    "raw chunk sizes differ",
+                    expected=f"decoded_size == payload_size {header.payload_size}",
+                    found=header.decoded_size,
+                    field="decoded_size",
+                    **where,
+                )
             )
     return Chunk(header, stored)
 
@@ -331,7 +401,13 @@ def _check_zstd_frame_header(stored: bytes, decoded_size: int, where: dict) -> N
         raise CorruptDataError(describe(f"zstd frame header unreadable ({exc})", field="payload", **where)) from None
     if params.content_size != decoded_size:
         raise CorruptDataError(
-            describe("zstd frame content size differs from the chunk's decoded_size", expected=decoded_size, found=params.content_size, field="payload", **where)
+            describe(
+                "zstd frame content size differs from the chunk's decoded_size",
+                expected=decoded_size,
+                found=params.content_size,
+                field="payload",
+                **where,
+            )
         )
 
 
@@ -344,7 +420,13 @@ def _zstd_decode(stored: bytes, decoded_size: int, where: dict) -> bytes:
         raise CorruptDataError(describe(f"zstd payload does not decode ({exc})", field="payload", **where)) from None
     if not decoder.eof or decoder.unused_data or len(out) != decoded_size:
         raise CorruptDataError(
-            describe("zstd payload is not exactly one complete frame", expected=f"{decoded_size} bytes", found=f"{len(out)} bytes", field="payload", **where)
+            describe(
+                "zstd payload is not exactly one complete frame",
+                expected=f"{decoded_size} bytes",
+                found=f"{len(out)} bytes",
+                field="payload",
+                **where,
+            )
         )
     return out
 
@@ -396,7 +478,14 @@ class ChunkParser:
             self._position += FILE_HEADER_SIZE
         if self.end_seen:
             if self._available():
-                raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self._available()} more bytes", offset=self.offset))
+                raise CorruptDataError(
+                    describe(
+                        "bytes after the end chunk",
+                        expected="end of stream",
+                        found=f"{self._available()} more bytes",
+                        offset=self.offset,
+                    )
+                )
             return None
         if self._available() < CHUNK_HEADER_SIZE:
             return None
@@ -408,7 +497,13 @@ class ChunkParser:
             extension = bytes(view[start + CHUNK_HEADER_SIZE : start + header.header_size])
             stored = bytes(view[start + header.header_size : start + header.total_size])
         self.decoded_total_size += header.decoded_size
-        self.limits.check("decoded bytes of the stream", self.decoded_total_size, "max_total_decoded_size", chunk=header.name, offset=header.offset)
+        self.limits.check(
+            "decoded bytes of the stream",
+            self.decoded_total_size,
+            "max_total_decoded_size",
+            chunk=header.name,
+            offset=header.offset,
+        )
         chunk = _check_and_decode(header, extension, stored)
         self._position += header.total_size
         self._compact()  # the chunk holds its bytes now: drop the buffer's copy while it is the larger part
@@ -419,25 +514,58 @@ class ChunkParser:
     def finish(self) -> None:
         """Raise unless the stream was complete: end chunk seen, no bytes left over."""
         if self.version is None:
-            raise TruncatedError(describe("stream ended inside the file header", expected=f"{FILE_HEADER_SIZE} bytes", found=self._available(), offset=0))
+            raise TruncatedError(
+                describe(
+                    "stream ended inside the file header",
+                    expected=f"{FILE_HEADER_SIZE} bytes",
+                    found=self._available(),
+                    offset=0,
+                )
+            )
         if not self.end_seen:
             where = ""
             if self._available() >= CHUNK_HEADER_SIZE:
-                header = parse_chunk_header(self._buffer[self._position : self._position + CHUNK_HEADER_SIZE], self.offset, self.limits)
-                raise TruncatedError(
-                    describe("stream ended inside a chunk", expected=f"{header.total_size} bytes", found=f"{self._available()} bytes", chunk=header.name, offset=self.offset)
+                header = parse_chunk_header(
+                    self._buffer[self._position : self._position + CHUNK_HEADER_SIZE], self.offset, self.limits
                 )
-            raise TruncatedError(describe(f"stream ended before the end chunk{where}", expected="an 'END ' chunk", found=f"{self._available()} stray bytes", offset=self.offset))
+                raise TruncatedError(
+                    describe(
+                        "stream ended inside a chunk",
+                        expected=f"{header.total_size} bytes",
+                        found=f"{self._available()} bytes",
+                        chunk=header.name,
+                        offset=self.offset,
+                    )
+                )
+            raise TruncatedError(
+                describe(
+                    f"stream ended before the end chunk{where}",
+                    expected="an 'END ' chunk",
+                    found=f"{self._available()} stray bytes",
+                    offset=self.offset,
+                )
+            )
         if self._available():
-            raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self._available()} more bytes", offset=self.offset))
+            raise CorruptDataError(
+                describe(
+                    "bytes after the end chunk",
+                    expected="end of stream",
+                    found=f"{self._available()} more bytes",
+                    offset=self.offset,
+                )
+            )
 
 
 def parse_chunk(data: bytes, *, offset: int = 0, limits: Limits = DEFAULT_LIMITS) -> Chunk:
     """Check one complete chunk held in ``data`` (exactly its bytes); ``offset`` is only for messages."""
     header = parse_chunk_header(data[:CHUNK_HEADER_SIZE], offset, limits)
     if len(data) != header.total_size:
-        raise TruncatedError(describe("chunk bytes", expected=header.total_size, found=len(data), chunk=header.name, offset=offset))
-    return _check_and_decode(header, bytes(data[CHUNK_HEADER_SIZE : header.header_size]), bytes(data[header.header_size :]))
+        raise TruncatedError(
+            describe("chunk bytes", expected=header.total_size, found=len(data), chunk=header.name, offset=offset)
+        )
+    return _check_and_decode(
+        header, bytes(data[CHUNK_HEADER_SIZE : header.header_size]), bytes(data[header.header_size :])
+    )
 
 
 def read_exact(stream: BinaryIO, size: int, what: str, offset: int, chunk: str | None = None) -> bytes:
@@ -447,21 +575,39 @@ def read_exact(stream: BinaryIO, size: int, what: str, offset: int, chunk: str |
     while remaining:
         block = stream.read(min(remaining, _READ_BLOCK_SIZE))
         if not block:
-            raise TruncatedError(describe(f"stream ended inside {what}", expected=f"{size} bytes", found=f"{size - remaining} bytes", chunk=chunk, offset=offset))
+            raise TruncatedError(
+                describe(
+                    f"stream ended inside {what}",
+                    expected=f"{size} bytes",
+                    found=f"{size - remaining} bytes",
+                    chunk=chunk,
+                    offset=offset,
+                )
+            )
         parts.append(block)
         remaining -= len(block)
     return b"".join(parts)
 
 
-def read_chunk_at(stream: BinaryIO, offset: int, *, limits: Limits = DEFAULT_LIMITS, file_size: int | None = None) -> Chunk:
+def read_chunk_at(
+    stream: BinaryIO, offset: int, *, limits: Limits = DEFAULT_LIMITS, file_size: int | None = None
+) -> Chunk:
     """Read, check and decode the chunk at ``offset`` of a seekable binary file."""
     stream.seek(offset)
     raw = read_exact(stream, CHUNK_HEADER_SIZE, "a chunk header", offset)
     header = parse_chunk_header(raw, offset, limits)
     if file_size is not None and offset + header.total_size > file_size:
         raise TruncatedError(
-            describe("chunk runs past the end of the file", expected=f"{header.total_size} bytes", found=f"{file_size - offset} bytes", chunk=header.name, offset=offset)
+            describe(
+                "chunk runs past the end of the file",
+                expected=f"{header.total_size} bytes",
+                found=f"{file_size - offset} bytes",
+                chunk=header.name,
+                offset=offset,
+            )
         )
-    extension = read_exact(stream, header.header_size - CHUNK_HEADER_SIZE, "a chunk header extension", offset, header.name)
+    extension = read_exact(
+        stream, header.header_size - CHUNK_HEADER_SIZE, "a chunk header extension", offset, header.name
+    )
     stored = read_exact(stream, header.payload_size, "a chunk payload", offset, header.name)
     return _check_and_decode(header, extension, stored)

@@ -14,7 +14,16 @@ import numpy as np
 
 from ..errors import CorruptDataError, TruncatedError, describe
 
-__all__ = ["zigzag", "unzigzag", "pack_uints", "unpack_uints", "packed_size", "pack_varints", "unpack_varints", "ByteCursor"]
+__all__ = [
+    "zigzag",
+    "unzigzag",
+    "pack_uints",
+    "unpack_uints",
+    "packed_size",
+    "pack_varints",
+    "unpack_varints",
+    "ByteCursor",
+]
 
 _WIDTH_DTYPES = {1: np.dtype("<u1"), 2: np.dtype("<u2"), 4: np.dtype("<u4"), 8: np.dtype("<u8")}
 
@@ -40,7 +49,9 @@ def pack_uints(values: np.ndarray) -> bytes:
 def width_dtype(width: int, *, chunk: str, field: str, offset: int | None = None) -> np.dtype:
     """The little-endian unsigned dtype of a packed width byte; raise if it is not 1, 2, 4 or 8."""
     if width not in _WIDTH_DTYPES:
-        raise CorruptDataError(describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=chunk, field=field, offset=offset))
+        raise CorruptDataError(
+            describe("bad integer width", expected="1, 2, 4 or 8", found=width, chunk=chunk, field=field, offset=offset)
+        )
     return _WIDTH_DTYPES[width]
 
 
@@ -53,17 +64,35 @@ def read_packed_uints(read_exact, count: int, *, chunk: str, field: str, offset:
 def packed_size(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> int:
     """Bytes that ``count`` packed values take at ``data[offset:]`` (header byte included); checks the width."""
     if offset >= len(data):
-        raise TruncatedError(describe("packed integers missing", expected="a width byte", found="end of payload", chunk=chunk, field=field, offset=offset))
+        raise TruncatedError(
+            describe(
+                "packed integers missing",
+                expected="a width byte",
+                found="end of payload",
+                chunk=chunk,
+                field=field,
+                offset=offset,
+            )
+        )
     width = width_dtype(data[offset], chunk=chunk, field=field, offset=offset).itemsize
     size = 1 + count * width
     if offset + size > len(data):
         raise CorruptDataError(
-            describe("packed integers run past the payload", expected=f"{size} bytes", found=f"{len(data) - offset} bytes", chunk=chunk, field=field, offset=offset)
+            describe(
+                "packed integers run past the payload",
+                expected=f"{size} bytes",
+                found=f"{len(data) - offset} bytes",
+                chunk=chunk,
+                field=field,
+                offset=offset,
+            )
         )
     return size
 
 
-def unpack_uints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
+def unpack_uints(
+    data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str
+) -> tuple[np.ndarray, int]:
     """Inverse of :func:`pack_uints`; returns ``(uint64 values, bytes used)``."""
     size = packed_size(data, offset, count, chunk=chunk, field=field)
     width = data[offset]
@@ -93,7 +122,9 @@ def pack_varints(values: np.ndarray) -> bytes:
     return out.tobytes()
 
 
-def unpack_varints(data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str) -> tuple[np.ndarray, int]:
+def unpack_varints(
+    data: bytes | memoryview, offset: int, count: int, *, chunk: str, field: str
+) -> tuple[np.ndarray, int]:
     """Inverse of :func:`pack_varints`: ``(int64 values, bytes used)``; errors name chunk and field."""
     raw = np.frombuffer(data, dtype=np.uint8, offset=offset)
     if count == 0:
@@ -103,7 +134,16 @@ def unpack_varints(data: bytes | memoryview, offset: int, count: int, *, chunk: 
         return unzigzag(head.astype(np.uint64)), count
     ends = np.flatnonzero(raw < 0x80)[:count]
     if ends.size < count:
-        raise CorruptDataError(describe("varints run past the payload", expected=f"{count} values", found=f"{ends.size} values", chunk=chunk, field=field, offset=offset))
+        raise CorruptDataError(
+            describe(
+                "varints run past the payload",
+                expected=f"{count} values",
+                found=f"{ends.size} values",
+                chunk=chunk,
+                field=field,
+                offset=offset,
+            )
+        )
     starts = np.concatenate([[0], ends[:-1] + 1])
     sizes = ends - starts + 1
     if sizes.max() > _VARINT_MAX_SIZE:
@@ -134,7 +174,15 @@ class ByteCursor:
 
     def read_exact(self, size: int) -> bytes:
         if size > self.remaining:
-            raise CorruptDataError(describe("read past the payload", expected=f"{size} more bytes", found=self.remaining, chunk=self._chunk, offset=self.position))
+            raise CorruptDataError(
+                describe(
+                    "read past the payload",
+                    expected=f"{size} more bytes",
+                    found=self.remaining,
+                    chunk=self._chunk,
+                    offset=self.position,
+                )
+            )
         out = bytes(self._data[self.position : self.position + size])
         self.position += size
         return out

@@ -41,8 +41,12 @@ class Limits:
 
     def check_output(self, frame_count: int, vertex_count: int, **where) -> None:
         """Raise unless ``frame_count`` frames of ``vertex_count`` vertices fit :attr:`max_output_size`."""
-        self.check(f"decoded output ({frame_count} frames x {vertex_count} vertices x 12 bytes)",
-                   frame_count * vertex_count * 12, "max_output_size", **where)
+        self.check(
+            f"decoded output ({frame_count} frames x {vertex_count} vertices x 12 bytes)",
+            frame_count * vertex_count * 12,
+            "max_output_size",
+            **where,
+        )
 
 
 DEFAULT_LIMITS = Limits()

@@ -34,8 +34,9 @@ def file_size(path: Path) -> int:
         raise InputFileError(describe(f"cannot stat file ({error.strerror})", path=path)) from error
 
 
-def iter_point_frames(path: Path, *, data_offset: int, frame_count: int, point_count: int, dtype: str,
-                      what: str) -> Iterator[np.ndarray]:
+def iter_point_frames(
+    path: Path, *, data_offset: int, frame_count: int, point_count: int, dtype: str, what: str
+) -> Iterator[np.ndarray]:
     """Yield float32 ``(point_count, 3)`` frames stored back to back from ``data_offset``, one read
     per frame (PC2 and MDD bodies). A short frame or a non-finite coordinate is an error naming the
     frame (``what`` is its name: "frame" or "sample"), the offset and the file."""
@@ -50,17 +51,28 @@ def iter_point_frames(path: Path, *, data_offset: int, frame_count: int, point_c
             offset = data_offset + index * frame_size
             raw = read_exactly(stream, frame_size)
             if len(raw) != frame_size:
-                raise InputFileError(describe(f"{what} {index} is truncated (file shrank?)",
-                                              expected=f"{frame_size} bytes", found=f"{len(raw)} bytes",
-                                              offset=offset, path=path))
+                raise InputFileError(
+                    describe(
+                        f"{what} {index} is truncated (file shrank?)",
+                        expected=f"{frame_size} bytes",
+                        found=f"{len(raw)} bytes",
+                        offset=offset,
+                        path=path,
+                    )
+                )
             frame = np.frombuffer(raw, dtype=dtype).astype(np.float32).reshape(-1, 3)
             finite = np.isfinite(frame)
             if not finite.all():
                 vertex, axis = divmod(int(np.flatnonzero(~finite)[0]), 3)
-                raise InvalidAnimationError(describe(
-                    f"frame {index} vertex {vertex} coordinate {'xyz'[axis]} is not finite",
-                    expected="a finite float32", found=float(frame[vertex, axis]),
-                    offset=offset + 12 * vertex + 4 * axis, path=path))
+                raise InvalidAnimationError(
+                    describe(
+                        f"frame {index} vertex {vertex} coordinate {'xyz'[axis]} is not finite",
+                        expected="a finite float32",
+                        found=float(frame[vertex, axis]),
+                        offset=offset + 12 * vertex + 4 * axis,
+                        path=path,
+                    )
+                )
             yield frame
 
 
@@ -133,8 +145,7 @@ def atomic_directory(path: Path) -> Iterator[Path]:
             raise InputFileError(describe("output path exists and is not a directory", path=path))
         if any(path.iterdir()):
             raise InputFileError(
-                describe("output directory is not empty", expected="a new or empty directory",
-                         path=path)
+                describe("output directory is not empty", expected="a new or empty directory", path=path)
             )
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():

@@ -40,7 +40,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputFileError, UnsupportedInputError, describe
-
 from .gltf_container import GltfDocument, get_index, get_item, get_list, load_gltf, read_accessor
 
 __all__ = ["GltfBake", "bake_gltf", "list_gltf_clips", "DEFAULT_BAKE_FPS"]
@@ -51,7 +50,7 @@ MAX_BAKED_NODE_FRAMES = 2**22  # node transforms kept for the whole clip: 128 by
 MAX_MORPH_VALUES = 2**26  # morph targets x vertices held in memory, per primitive
 APPLIED_EXTENSIONS = {
     "KHR_mesh_quantization": "required extension 'KHR_mesh_quantization' applied (integer and normalized "
-                             "attributes read as floats)",
+    "attributes read as floats)",
 }
 """Required extensions this reader implements, with the note it makes of each."""
 
@@ -113,17 +112,21 @@ class GltfBake:
                 joint_matrices = self._joint_matrices[primitive.skin_index][frame_index, :, :3]
                 blended = np.zeros((len(positions), 3, 4))
                 for influence in range(primitive.joints.shape[1]):  # a few (4 per set)
-                    blended += (primitive.weights[:, influence, None, None]
-                                * joint_matrices[primitive.joints[:, influence]])
+                    blended += (
+                        primitive.weights[:, influence, None, None] * joint_matrices[primitive.joints[:, influence]]
+                    )
                 moved = np.einsum("nij,nj->ni", blended[:, :, :3], positions) + blended[:, :, 3]
             else:
                 matrix = self._world[frame_index, primitive.node_index]
                 moved = positions @ matrix[:3, :3].T + matrix[:3, 3]
-            out[primitive.vertex_offset:primitive.vertex_offset + len(positions)] = moved
+            out[primitive.vertex_offset : primitive.vertex_offset + len(positions)] = moved
         frame = out.astype(np.float32)
         if not np.isfinite(frame).all():
-            raise InputFileError(describe(f"baked frame {frame_index} has non-finite positions "
-                                          "(overflow or bad transforms)", path=self.path))
+            raise InputFileError(
+                describe(
+                    f"baked frame {frame_index} has non-finite positions (overflow or bad transforms)", path=self.path
+                )
+            )
         return frame
 
     def __iter__(self) -> Iterator[np.ndarray]:
@@ -140,11 +143,14 @@ def quaternion_matrices(quaternions: np.ndarray) -> np.ndarray:
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     q = np.where(norm > 0, q / np.where(norm > 0, norm, 1), np.array([0, 0, 0, 1.0]))
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def trs_matrices(translation: np.ndarray, rotation: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -174,8 +180,9 @@ def slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
     return result / np.linalg.norm(result, axis=1, keepdims=True).clip(1e-300)
 
 
-def sample_channel(key_times: np.ndarray, values: np.ndarray, interpolation: str,
-                   times: np.ndarray, *, rotation: bool) -> np.ndarray:
+def sample_channel(
+    key_times: np.ndarray, values: np.ndarray, interpolation: str, times: np.ndarray, *, rotation: bool
+) -> np.ndarray:
     """Values (m, c) at ``times`` of a sampler with keys ``key_times`` (k,).
 
     ``values`` is (k, c), or (k, 3, c) = (in-tangent, value, out-tangent) for CUBICSPLINE.
@@ -201,10 +208,12 @@ def sample_channel(key_times: np.ndarray, values: np.ndarray, interpolation: str
         s2, s3 = s * s, s * s * s
         out_tangent = values[segment, 2] * span[:, None]
         in_tangent = values[segment + 1, 0] * span[:, None]
-        result = ((2 * s3 - 3 * s2 + 1)[:, None] * points[segment]
-                  + (s3 - 2 * s2 + s)[:, None] * out_tangent
-                  + (-2 * s3 + 3 * s2)[:, None] * points[segment + 1]
-                  + (s3 - s2)[:, None] * in_tangent)
+        result = (
+            (2 * s3 - 3 * s2 + 1)[:, None] * points[segment]
+            + (s3 - 2 * s2 + s)[:, None] * out_tangent
+            + (-2 * s3 + 3 * s2)[:, None] * points[segment + 1]
+            + (s3 - s2)[:, None] * in_tangent
+        )
         if rotation:
             result = result / np.linalg.norm(result, axis=1, keepdims=True).clip(1e-300)
     result = np.where(before[:, None], points[0], result)
@@ -216,8 +225,11 @@ def sample_channel(key_times: np.ndarray, values: np.ndarray, interpolation: str
 
 
 def _number_list(value: Any, length: int, doc: GltfDocument, where: str) -> np.ndarray:
-    if not isinstance(value, list) or len(value) != length or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+    if (
+        not isinstance(value, list)
+        or len(value) != length
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
         raise doc.error(f"{where} must be {length} numbers", found=repr(value)[:80])
     array = np.array(value, dtype=np.float64)
     if not np.isfinite(array).all():
@@ -229,11 +241,15 @@ def _check_extensions(doc: GltfDocument) -> list[str]:
     required = get_list(doc.json, "extensionsRequired", doc, "glTF")
     unsupported = sorted(set(map(str, required)) & UNSUPPORTED_EXTENSIONS)
     if unsupported:
-        raise UnsupportedInputError(describe("glTF requires extensions this reader does not "
-                                             "decode", found=", ".join(unsupported),
-                                             path=doc.path))
-    return [APPLIED_EXTENSIONS.get(str(name), f"required extension {name!r} ignored (does not affect positions)")
-            for name in required]
+        raise UnsupportedInputError(
+            describe(
+                "glTF requires extensions this reader does not decode", found=", ".join(unsupported), path=doc.path
+            )
+        )
+    return [
+        APPLIED_EXTENSIONS.get(str(name), f"required extension {name!r} ignored (does not affect positions)")
+        for name in required
+    ]
 
 
 def _hierarchy(doc: GltfDocument) -> tuple[list[int], list[int | None], list[list[int]]]:
@@ -246,11 +262,11 @@ def _hierarchy(doc: GltfDocument) -> tuple[list[int], list[int | None], list[lis
         kids = get_list(node, "children", doc, f"nodes[{index}]")
         checked = []
         for position in range(len(kids)):
-            child = get_index({"c": kids[position]}, "c", doc,
-                              f"nodes[{index}].children[{position}]", "nodes")
+            child = get_index({"c": kids[position]}, "c", doc, f"nodes[{index}].children[{position}]", "nodes")
             if parent[child] is not None or child == index:
-                raise doc.error(f"node {child} has more than one parent or is its own child "
-                                "(the node hierarchy must be a forest)")
+                raise doc.error(
+                    f"node {child} has more than one parent or is its own child (the node hierarchy must be a forest)"
+                )
             parent[child] = index
             checked.append(child)
         children.append(checked)
@@ -258,8 +274,10 @@ def _hierarchy(doc: GltfDocument) -> tuple[list[int], list[int | None], list[lis
     if scenes:
         scene_index = doc.json.get("scene", 0)
         scene = get_item(doc, "scenes", scene_index)
-        roots = [get_index({"n": n}, "n", doc, f"scenes[{scene_index}].nodes", "nodes")
-                 for n in get_list(scene, "nodes", doc, f"scenes[{scene_index}]")]
+        roots = [
+            get_index({"n": n}, "n", doc, f"scenes[{scene_index}].nodes", "nodes")
+            for n in get_list(scene, "nodes", doc, f"scenes[{scene_index}]")
+        ]
         for root in roots:
             if parent[root] is not None:
                 raise doc.error(f"scene root node {root} has a parent")
@@ -273,8 +291,7 @@ def _hierarchy(doc: GltfDocument) -> tuple[list[int], list[int | None], list[lis
         seen.add(node)
         stack.extend(children[node])
     if len(seen) != len(nodes):
-        raise doc.error("the node hierarchy has a cycle",
-                        found=f"nodes {sorted(set(range(len(nodes))) - seen)[:8]}")
+        raise doc.error("the node hierarchy has a cycle", found=f"nodes {sorted(set(range(len(nodes))) - seen)[:8]}")
     return roots, parent, children
 
 
@@ -306,9 +323,14 @@ def _clip_names(doc: GltfDocument) -> list[str]:
 def _select_clip(doc: GltfDocument, clip: str | int | None) -> int:
     names = _clip_names(doc)
     if not names:
-        raise UnsupportedInputError(describe("glTF file has no animation to bake",
-                                             expected="at least 1 entry in 'animations'",
-                                             found=0, path=doc.path))
+        raise UnsupportedInputError(
+            describe(
+                "glTF file has no animation to bake",
+                expected="at least 1 entry in 'animations'",
+                found=0,
+                path=doc.path,
+            )
+        )
     if clip is None:
         return 0
     if isinstance(clip, str):
@@ -317,31 +339,31 @@ def _select_clip(doc: GltfDocument, clip: str | int | None) -> int:
         if clip.strip().lstrip("-").isdigit():
             clip = int(clip)
         else:
-            raise InputFileError(describe("no glTF animation has that name",
-                                          expected=f"one of {names}", found=repr(clip),
-                                          path=doc.path))
-    if isinstance(clip, bool) or not isinstance(clip, (int, np.integer)) \
-            or not 0 <= clip < len(names):
-        raise InputFileError(describe("glTF animation index out of range",
-                                      expected=f"[0, {len(names)})", found=repr(clip),
-                                      path=doc.path))
+            raise InputFileError(
+                describe("no glTF animation has that name", expected=f"one of {names}", found=repr(clip), path=doc.path)
+            )
+    if isinstance(clip, bool) or not isinstance(clip, (int, np.integer)) or not 0 <= clip < len(names):
+        raise InputFileError(
+            describe(
+                "glTF animation index out of range", expected=f"[0, {len(names)})", found=repr(clip), path=doc.path
+            )
+        )
     return int(clip)
 
 
-def _read_primitives(doc: GltfDocument, order: list[int], notes: list[str]
-                     ) -> tuple[list[_Primitive], np.ndarray, list[dict[str, int]]]:
+def _read_primitives(
+    doc: GltfDocument, order: list[int], notes: list[str]
+) -> tuple[list[_Primitive], np.ndarray, list[dict[str, int]]]:
     primitives: list[_Primitive] = []
     faces_parts = []
     table = []
     offset = 0
     for node_index in order:
         node = get_item(doc, "nodes", node_index)
-        mesh_index = get_index(node, "mesh", doc, f"nodes[{node_index}]", "meshes",
-                               required=False)
+        mesh_index = get_index(node, "mesh", doc, f"nodes[{node_index}]", "meshes", required=False)
         if mesh_index is None:
             continue
-        skin_index = get_index(node, "skin", doc, f"nodes[{node_index}]", "skins",
-                               required=False)
+        skin_index = get_index(node, "skin", doc, f"nodes[{node_index}]", "skins", required=False)
         mesh = get_item(doc, "meshes", mesh_index)
         mesh_prims = get_list(mesh, "primitives", doc, f"meshes[{mesh_index}]")
         for prim_index in range(len(mesh_prims)):
@@ -351,8 +373,7 @@ def _read_primitives(doc: GltfDocument, order: list[int], notes: list[str]
                 raise doc.error(f"{where} must be an object")
             mode = prim.get("mode", TRIANGLES)
             if mode != TRIANGLES:
-                notes.append(f"{where} (node {node_index}) skipped: mode {mode!r} is not "
-                             "TRIANGLES (4)")
+                notes.append(f"{where} (node {node_index}) skipped: mode {mode!r} is not TRIANGLES (4)")
                 continue
             attributes = prim.get("attributes")
             if not isinstance(attributes, dict) or "POSITION" not in attributes:
@@ -361,63 +382,91 @@ def _read_primitives(doc: GltfDocument, order: list[int], notes: list[str]
             vertex_count = len(positions)
             if "indices" in prim:
                 indices_index = get_index(prim, "indices", doc, where, "accessors")
-                indices = read_accessor(doc, indices_index, where=f"{where}.indices",
-                                        as_float=False)
+                indices = read_accessor(doc, indices_index, where=f"{where}.indices", as_float=False)
                 if indices.shape[1] != 1 or indices.dtype.kind != "u":
                     raise doc.error(f"{where}.indices must be unsigned integer scalars")
                 indices = indices[:, 0].astype(np.int64)
             else:
                 indices = np.arange(vertex_count, dtype=np.int64)
             if len(indices) % 3:
-                raise doc.error(f"{where}: index count is not a multiple of 3",
-                                found=len(indices))
+                raise doc.error(f"{where}: index count is not a multiple of 3", found=len(indices))
             if len(indices) and int(indices.max()) >= vertex_count:
-                raise doc.error(f"{where}: vertex index out of range",
-                                expected=f"< {vertex_count}", found=int(indices.max()))
+                raise doc.error(
+                    f"{where}: vertex index out of range", expected=f"< {vertex_count}", found=int(indices.max())
+                )
             targets_json = get_list(prim, "targets", doc, where)
             if len(targets_json) * vertex_count > MAX_MORPH_VALUES:
-                raise UnsupportedInputError(describe(f"{where}: too many morph target values",
-                                             expected=f"targets x vertices <= {MAX_MORPH_VALUES}",
-                                             found=f"{len(targets_json)} x {vertex_count}",
-                                             path=doc.path))
+                raise UnsupportedInputError(
+                    describe(
+                        f"{where}: too many morph target values",
+                        expected=f"targets x vertices <= {MAX_MORPH_VALUES}",
+                        found=f"{len(targets_json)} x {vertex_count}",
+                        path=doc.path,
+                    )
+                )
             targets = np.zeros((len(targets_json), vertex_count, 3))
             for target_index, target in enumerate(targets_json):
                 if not isinstance(target, dict):
                     raise doc.error(f"{where}.targets[{target_index}] must be an object")
                 if "POSITION" in target:
-                    displacement = _vec3(doc, target["POSITION"],
-                                         f"{where}.targets[{target_index}].POSITION")
+                    displacement = _vec3(doc, target["POSITION"], f"{where}.targets[{target_index}].POSITION")
                     if len(displacement) != vertex_count:
-                        raise doc.error(f"{where}.targets[{target_index}].POSITION count differs "
-                                        "from POSITION", expected=vertex_count,
-                                        found=len(displacement))
+                        raise doc.error(
+                            f"{where}.targets[{target_index}].POSITION count differs from POSITION",
+                            expected=vertex_count,
+                            found=len(displacement),
+                        )
                     targets[target_index] = displacement
             default_weights = np.zeros(len(targets_json))
             for owner, label in ((node, f"nodes[{node_index}]"), (mesh, f"meshes[{mesh_index}]")):
                 if "weights" in owner:
-                    default_weights = _number_list(owner["weights"], len(targets_json), doc,
-                                                   f"{label}.weights")
+                    default_weights = _number_list(owner["weights"], len(targets_json), doc, f"{label}.weights")
                     break
             joints, weights = _skin_attributes(doc, attributes, vertex_count, where)
             if skin_index is not None and joints is None:
-                notes.append(f"{where}: node {node_index} has a skin but the primitive has no "
-                             "JOINTS_0/WEIGHTS_0; node transform used")
+                notes.append(
+                    f"{where}: node {node_index} has a skin but the primitive has no "
+                    "JOINTS_0/WEIGHTS_0; node transform used"
+                )
             if skin_index is None and joints is not None:
                 notes.append(f"{where}: JOINTS/WEIGHTS ignored, node {node_index} has no skin")
                 joints = weights = None
             if joints is not None:
                 weights = _normalised_weights(weights, where, notes)
-            primitives.append(_Primitive(node_index, mesh_index, prim_index, positions, targets,
-                                         default_weights, joints, weights,
-                                         skin_index if joints is not None else None, offset))
+            primitives.append(
+                _Primitive(
+                    node_index,
+                    mesh_index,
+                    prim_index,
+                    positions,
+                    targets,
+                    default_weights,
+                    joints,
+                    weights,
+                    skin_index if joints is not None else None,
+                    offset,
+                )
+            )
             faces_parts.append(indices.reshape(-1, 3) + offset)
-            table.append({"node": node_index, "mesh": mesh_index, "primitive": prim_index,
-                          "vertex_offset": offset, "vertex_count": vertex_count})
+            table.append(
+                {
+                    "node": node_index,
+                    "mesh": mesh_index,
+                    "primitive": prim_index,
+                    "vertex_offset": offset,
+                    "vertex_count": vertex_count,
+                }
+            )
             offset += vertex_count
     if not primitives:
-        raise UnsupportedInputError(describe("glTF scene has no triangle mesh primitive to bake",
-                                             expected="a primitive with mode 4", found=0,
-                                             path=doc.path))
+        raise UnsupportedInputError(
+            describe(
+                "glTF scene has no triangle mesh primitive to bake",
+                expected="a primitive with mode 4",
+                found=0,
+                path=doc.path,
+            )
+        )
     faces = np.concatenate(faces_parts).astype(np.int32) if faces_parts else np.zeros((0, 3))
     return primitives, faces, table
 
@@ -432,22 +481,26 @@ def _vec3(doc: GltfDocument, index: Any, where: str) -> np.ndarray:
     return values
 
 
-def _skin_attributes(doc: GltfDocument, attributes: dict[str, Any], vertex_count: int,
-                     where: str) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _skin_attributes(
+    doc: GltfDocument, attributes: dict[str, Any], vertex_count: int, where: str
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     joint_sets, weight_sets = [], []
     set_index = 0
     while f"JOINTS_{set_index}" in attributes and f"WEIGHTS_{set_index}" in attributes:
-        for name, sets, as_float in ((f"JOINTS_{set_index}", joint_sets, False),
-                                     (f"WEIGHTS_{set_index}", weight_sets, True)):
+        for name, sets, as_float in (
+            (f"JOINTS_{set_index}", joint_sets, False),
+            (f"WEIGHTS_{set_index}", weight_sets, True),
+        ):
             accessor_index = get_index(attributes, name, doc, where, "accessors")
-            values = read_accessor(doc, accessor_index, where=f"{where}.{name}",
-                                   as_float=as_float)
+            values = read_accessor(doc, accessor_index, where=f"{where}.{name}", as_float=as_float)
             if values.shape != (vertex_count, 4):
-                raise doc.error(f"{where}.{name} must be VEC4 with one element per vertex",
-                                expected=(vertex_count, 4), found=values.shape)
+                raise doc.error(
+                    f"{where}.{name} must be VEC4 with one element per vertex",
+                    expected=(vertex_count, 4),
+                    found=values.shape,
+                )
             if not as_float and values.dtype.kind != "u":
-                raise doc.error(f"{where}.{name} must be unsigned integers",
-                                found=str(values.dtype))
+                raise doc.error(f"{where}.{name} must be unsigned integers", found=str(values.dtype))
             sets.append(values)
         set_index += 1
     if not joint_sets:
@@ -465,8 +518,10 @@ def _normalised_weights(weights: np.ndarray, where: str, notes: list[str]) -> np
         raise InputFileError(describe(f"{where}: negative skin weights"))
     off = np.abs(sums - 1) > 1e-3
     if off.any():
-        notes.append(f"{where}: {int(off.sum())} vertices' skin weights did not sum to 1 (largest "
-                     f"deviation {float(np.abs(sums - 1).max()):.3g}); normalised")
+        notes.append(
+            f"{where}: {int(off.sum())} vertices' skin weights did not sum to 1 (largest "
+            f"deviation {float(np.abs(sums - 1).max()):.3g}); normalised"
+        )
     zero = sums <= 0
     weights = weights / np.where(zero, 1.0, sums)[:, None]
     weights[zero, 0] = 1.0
@@ -487,24 +542,34 @@ def _channels(doc: GltfDocument, clip_index: int, notes: list[str]) -> list[tupl
         if path not in ("translation", "rotation", "scale", "weights"):
             notes.append(f"{channel_where}: target path {path!r} ignored")
             continue
-        node_index = get_index(target, "node", doc, f"{channel_where}.target", "nodes",
-                               required=False)
+        node_index = get_index(target, "node", doc, f"{channel_where}.target", "nodes", required=False)
         if node_index is None:
             notes.append(f"{channel_where}: no target node, ignored")
             continue
         sampler_index = channel.get("sampler")
-        if isinstance(sampler_index, bool) or not isinstance(sampler_index, int) \
-                or not 0 <= sampler_index < len(samplers) or not isinstance(
-                    samplers[sampler_index], dict):
-            raise doc.error(f"{channel_where}.sampler is not a valid sampler index",
-                            expected=f"[0, {len(samplers)})", found=repr(sampler_index))
+        if (
+            isinstance(sampler_index, bool)
+            or not isinstance(sampler_index, int)
+            or not 0 <= sampler_index < len(samplers)
+            or not isinstance(samplers[sampler_index], dict)
+        ):
+            raise doc.error(
+                f"{channel_where}.sampler is not a valid sampler index",
+                expected=f"[0, {len(samplers)})",
+                found=repr(sampler_index),
+            )
         sampler = samplers[sampler_index]
         sampler_where = f"{where}.samplers[{sampler_index}]"
         interpolation = sampler.get("interpolation", "LINEAR")
         if interpolation not in INTERPOLATIONS:
-            raise UnsupportedInputError(describe(f"{sampler_where}: unknown interpolation",
-                                                 expected=" ".join(INTERPOLATIONS),
-                                                 found=repr(interpolation), path=doc.path))
+            raise UnsupportedInputError(
+                describe(
+                    f"{sampler_where}: unknown interpolation",
+                    expected=" ".join(INTERPOLATIONS),
+                    found=repr(interpolation),
+                    path=doc.path,
+                )
+            )
         input_index = get_index(sampler, "input", doc, sampler_where, "accessors")
         output_index = get_index(sampler, "output", doc, sampler_where, "accessors")
         key_times = read_accessor(doc, input_index, where=f"{sampler_where}.input")
@@ -516,13 +581,11 @@ def _channels(doc: GltfDocument, clip_index: int, notes: list[str]) -> list[tupl
         output = read_accessor(doc, output_index, where=f"{sampler_where}.output")
         channels.append((node_index, path, interpolation, key_times, output, sampler_where))
     if not channels:
-        raise UnsupportedInputError(describe(f"{where} has no channel that moves nodes",
-                                             path=doc.path))
+        raise UnsupportedInputError(describe(f"{where} has no channel that moves nodes", path=doc.path))
     return channels
 
 
-def bake_gltf(path: str | Path, *, clip: str | int | None = None,
-              fps: float | None = None) -> GltfBake:
+def bake_gltf(path: str | Path, *, clip: str | int | None = None, fps: float | None = None) -> GltfBake:
     """Bake clip ``clip`` (name or index; default the first) of a ``.gltf``/``.glb`` at ``fps``."""
     doc = load_gltf(path)
     fps = DEFAULT_BAKE_FPS if fps is None else float(fps)
@@ -532,8 +595,7 @@ def bake_gltf(path: str | Path, *, clip: str | int | None = None,
         return _bake(doc, clip, fps)
     except (KeyError, TypeError, AttributeError, IndexError) as error:
         # structure errors our checks did not foresee still become the project's own error
-        raise InputFileError(describe(f"malformed glTF ({type(error).__name__}: {error})",
-                                      path=doc.path)) from error
+        raise InputFileError(describe(f"malformed glTF ({type(error).__name__}: {error})", path=doc.path)) from error
 
 
 def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
@@ -549,10 +611,14 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
     node_count = len(parent)
     frames_wanted = np.floor((end - start) * fps + 1e-6) + 1
     if frames_wanted * max(node_count, 1) > MAX_BAKED_NODE_FRAMES:
-        raise UnsupportedInputError(describe(
-            f"clip of {end - start:g} s at {fps:g} fps is too long to bake for {node_count} nodes",
-            expected=f"frames x nodes <= {MAX_BAKED_NODE_FRAMES}",
-            found=f"{frames_wanted:g} x {node_count}", path=doc.path))
+        raise UnsupportedInputError(
+            describe(
+                f"clip of {end - start:g} s at {fps:g} fps is too long to bake for {node_count} nodes",
+                expected=f"frames x nodes <= {MAX_BAKED_NODE_FRAMES}",
+                found=f"{frames_wanted:g} x {node_count}",
+                path=doc.path,
+            )
+        )
     frame_count = int(frames_wanted)
     times = start + np.arange(frame_count) / fps
 
@@ -564,20 +630,16 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
         node = get_item(doc, "nodes", index)
         where = f"nodes[{index}]"
         if "matrix" in node:
-            fixed_matrix[index] = _number_list(node["matrix"], 16, doc,
-                                               f"{where}.matrix").reshape(4, 4).T
-        translation[index] = _number_list(node.get("translation", [0, 0, 0]), 3, doc,
-                                          f"{where}.translation")
-        rotation[index] = _number_list(node.get("rotation", [0, 0, 0, 1]), 4, doc,
-                                       f"{where}.rotation")
+            fixed_matrix[index] = _number_list(node["matrix"], 16, doc, f"{where}.matrix").reshape(4, 4).T
+        translation[index] = _number_list(node.get("translation", [0, 0, 0]), 3, doc, f"{where}.translation")
+        rotation[index] = _number_list(node.get("rotation", [0, 0, 0, 1]), 4, doc, f"{where}.rotation")
         scale[index] = _number_list(node.get("scale", [1, 1, 1]), 3, doc, f"{where}.scale")
 
     target_counts: dict[int, int] = {}
     for primitive in primitives:
         previous = target_counts.setdefault(primitive.node_index, len(primitive.targets))
         if previous != len(primitive.targets):
-            raise doc.error(f"mesh {primitive.mesh_index}: primitives have different morph "
-                            "target counts")
+            raise doc.error(f"mesh {primitive.mesh_index}: primitives have different morph target counts")
     node_weights: dict[int, np.ndarray] = {}
     for node_index, path, interpolation, key_times, output, where in channels:
         cubic = interpolation == "CUBICSPLINE"
@@ -587,29 +649,34 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
         if path == "weights":
             target_count = target_counts.get(node_index)
             if not target_count:
-                notes.append(f"{where}: weights for node {node_index}, which has no baked morph "
-                             "targets, ignored")
+                notes.append(f"{where}: weights for node {node_index}, which has no baked morph targets, ignored")
                 continue
             if output.shape[1] != 1 or len(output) != keys * target_count:
-                raise doc.error(f"{where}.output has the wrong size for {target_count} morph "
-                                "weights", expected=keys * target_count, found=output.size)
-            values = output.reshape(len(key_times), 3, target_count) if cubic else \
-                output.reshape(len(key_times), target_count)
-            node_weights[node_index] = sample_channel(key_times, values, interpolation, times,
-                                                      rotation=False)
+                raise doc.error(
+                    f"{where}.output has the wrong size for {target_count} morph weights",
+                    expected=keys * target_count,
+                    found=output.size,
+                )
+            values = (
+                output.reshape(len(key_times), 3, target_count)
+                if cubic
+                else output.reshape(len(key_times), target_count)
+            )
+            node_weights[node_index] = sample_channel(key_times, values, interpolation, times, rotation=False)
             continue
         width = 4 if path == "rotation" else 3
         if output.shape != (keys, width):
-            raise doc.error(f"{where}.output has the wrong shape for {path}",
-                            expected=(keys, width), found=output.shape)
+            raise doc.error(
+                f"{where}.output has the wrong shape for {path}", expected=(keys, width), found=output.shape
+            )
         if node_index in fixed_matrix:
-            raise doc.error(f"{where}: animates node {node_index}, which has a matrix (the spec "
-                            "allows only translation/rotation/scale on animated nodes)")
+            raise doc.error(
+                f"{where}: animates node {node_index}, which has a matrix (the spec "
+                "allows only translation/rotation/scale on animated nodes)"
+            )
         values = output.reshape(len(key_times), 3, width) if cubic else output
-        sampled = sample_channel(key_times, values, interpolation, times,
-                                 rotation=path == "rotation")
-        {"translation": translation, "rotation": rotation, "scale": scale}[path][node_index] = \
-            sampled
+        sampled = sample_channel(key_times, values, interpolation, times, rotation=path == "rotation")
+        {"translation": translation, "rotation": rotation, "scale": scale}[path][node_index] = sampled
 
     world = np.zeros((frame_count, node_count, 4, 4))
     for node_index in _preorder([i for i in range(node_count) if parent[i] is None], children):
@@ -624,8 +691,9 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
     for skin_index in {p.skin_index for p in primitives if p.skin_index is not None}:
         skin = get_item(doc, "skins", skin_index)
         where = f"skins[{skin_index}]"
-        joints = [get_index({"j": j}, "j", doc, f"{where}.joints", "nodes")
-                  for j in get_list(skin, "joints", doc, where)]
+        joints = [
+            get_index({"j": j}, "j", doc, f"{where}.joints", "nodes") for j in get_list(skin, "joints", doc, where)
+        ]
         if not joints:
             raise doc.error(f"{where} has no joints")
         get_index(skin, "skeleton", doc, where, "nodes", required=False)
@@ -633,21 +701,36 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
             ibm_index = get_index(skin, "inverseBindMatrices", doc, where, "accessors")
             ibm = read_accessor(doc, ibm_index, where=f"{where}.inverseBindMatrices")
             if ibm.shape != (len(joints), 16):
-                raise doc.error(f"{where}.inverseBindMatrices must be one MAT4 per joint",
-                                expected=(len(joints), 16), found=ibm.shape)
+                raise doc.error(
+                    f"{where}.inverseBindMatrices must be one MAT4 per joint",
+                    expected=(len(joints), 16),
+                    found=ibm.shape,
+                )
             inverse_bind = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major storage
         else:
             inverse_bind = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
         joint_matrices[skin_index] = world[:, joints] @ inverse_bind
         for primitive in primitives:
             if primitive.skin_index == skin_index and int(primitive.joints.max()) >= len(joints):
-                raise doc.error(f"meshes[{primitive.mesh_index}].primitives"
-                                f"[{primitive.primitive_index}]: joint index out of range",
-                                expected=f"< {len(joints)}", found=int(primitive.joints.max()))
+                raise doc.error(
+                    f"meshes[{primitive.mesh_index}].primitives[{primitive.primitive_index}]: joint index out of range",
+                    expected=f"< {len(joints)}",
+                    found=int(primitive.joints.max()),
+                )
 
     names = _clip_names(doc)
-    return GltfBake(faces=faces, vertex_count=sum(len(p.positions) for p in primitives),
-                    times=times, fps=fps, clip_name=names[clip_index], clip_index=clip_index,
-                    notes=notes, primitives=table, path=str(doc.path), _world=world,
-                    _node_weights=node_weights, _primitives=primitives,
-                    _joint_matrices=joint_matrices)
+    return GltfBake(
+        faces=faces,
+        vertex_count=sum(len(p.positions) for p in primitives),
+        times=times,
+        fps=fps,
+        clip_name=names[clip_index],
+        clip_index=clip_index,
+        notes=notes,
+        primitives=table,
+        path=str(doc.path),
+        _world=world,
+        _node_weights=node_weights,
+        _primitives=primitives,
+        _joint_matrices=joint_matrices,
+    )

@@ -69,24 +69,36 @@ def read_mdd_header(path: str | Path) -> MddHeader:
     path = Path(path)
     size = file_size(path)
     if size < COUNTS.size:
-        raise InputFileError(describe("MDD header is truncated", expected=f"{COUNTS.size} bytes",
-                                      found=f"{size} bytes", path=path))
+        raise InputFileError(
+            describe("MDD header is truncated", expected=f"{COUNTS.size} bytes", found=f"{size} bytes", path=path)
+        )
     try:
         with open(path, "rb") as stream:
             frame_count, point_count = COUNTS.unpack(stream.read(COUNTS.size))
             if frame_count < 0 or point_count <= 0:
-                raise InputFileError(describe(
-                    "MDD counts out of range", expected="frame count >= 0, point count > 0",
-                    found=f"frame count {frame_count}, point count {point_count}", path=path))
+                raise InputFileError(
+                    describe(
+                        "MDD counts out of range",
+                        expected="frame count >= 0, point count > 0",
+                        found=f"frame count {frame_count}, point count {point_count}",
+                        path=path,
+                    )
+                )
             expected = COUNTS.size + 4 * frame_count + 12 * point_count * frame_count
             if size != expected:
                 what = "MDD file is truncated" if size < expected else "MDD file has trailing bytes"
-                raise InputFileError(describe(
-                    f"{what} ({frame_count} frames of {point_count} points)",
-                    expected=f"{expected} bytes", found=f"{size} bytes", path=path))
+                raise InputFileError(
+                    describe(
+                        f"{what} ({frame_count} frames of {point_count} points)",
+                        expected=f"{expected} bytes",
+                        found=f"{size} bytes",
+                        path=path,
+                    )
+                )
             if frame_count == 0:
-                raise InvalidAnimationError(describe("MDD file holds no frames",
-                                                     expected="at least 1", found=0, path=path))
+                raise InvalidAnimationError(
+                    describe("MDD file holds no frames", expected="at least 1", found=0, path=path)
+                )
             times = np.frombuffer(stream.read(4 * frame_count), dtype=">f4").astype(np.float64)
     except OSError as error:
         if isinstance(error, InputFileError):
@@ -99,24 +111,38 @@ def read_mdd_header(path: str | Path) -> MddHeader:
 
 def iter_mdd_frames(path: str | Path, header: MddHeader) -> Iterator[np.ndarray]:
     """Yield float32 ``(point_count, 3)`` frames, reading one frame per step."""
-    return iter_point_frames(Path(path), data_offset=header.data_offset, frame_count=header.frame_count,
-                             point_count=header.point_count, dtype=">f4", what="MDD frame")
+    return iter_point_frames(
+        Path(path),
+        data_offset=header.data_offset,
+        frame_count=header.frame_count,
+        point_count=header.point_count,
+        dtype=">f4",
+        what="MDD frame",
+    )
 
 
-def write_mdd(path: str | Path, frames: Iterable[np.ndarray], point_count: int, *, fps: float,
-              frame_count: int | None = None, start_time: float = 0.0) -> int:
+def write_mdd(
+    path: str | Path,
+    frames: Iterable[np.ndarray],
+    point_count: int,
+    *,
+    fps: float,
+    frame_count: int | None = None,
+    start_time: float = 0.0,
+) -> int:
     """Write frames as MDD atomically, frame ``i`` at ``start_time + i / fps``; return the frame count.
 
     With ``frame_count`` unknown the frames are spooled to a temporary file first, since the
     times precede the frames.
     """
+
     def encoded() -> Iterator[bytes]:
         for index, frame in enumerate(frames):
             frame = np.asarray(frame, dtype=np.float32)
             if frame.shape != (point_count, 3):
-                raise InvalidAnimationError(describe(f"frame {index} has the wrong shape",
-                                                     expected=(point_count, 3),
-                                                     found=frame.shape))
+                raise InvalidAnimationError(
+                    describe(f"frame {index} has the wrong shape", expected=(point_count, 3), found=frame.shape)
+                )
             yield frame.astype(">f4").tobytes()
 
     def header(count: int) -> bytes:
@@ -132,13 +158,13 @@ def write_mdd(path: str | Path, frames: Iterable[np.ndarray], point_count: int, 
             written = 0
             for raw in encoded():
                 if written == frame_count:
-                    raise InvalidAnimationError(describe("frame source yielded too many frames",
-                                                         expected=frame_count))
+                    raise InvalidAnimationError(describe("frame source yielded too many frames", expected=frame_count))
                 stream.write(raw)
                 written += 1
             if written != frame_count:
-                raise InvalidAnimationError(describe("frame source yielded too few frames",
-                                                     expected=frame_count, found=written))
+                raise InvalidAnimationError(
+                    describe("frame source yielded too few frames", expected=frame_count, found=written)
+                )
         else:
             with tempfile.TemporaryFile(dir=path.parent if str(path.parent) else None) as spool:
                 written = 0

@@ -25,9 +25,9 @@ def read_base_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in BASE_MESH_SUFFIXES:
-        raise UnsupportedInputError(describe("unknown base mesh format",
-                                             expected=" ".join(BASE_MESH_SUFFIXES),
-                                             found=repr(suffix), path=path))
+        raise UnsupportedInputError(
+            describe("unknown base mesh format", expected=" ".join(BASE_MESH_SUFFIXES), found=repr(suffix), path=path)
+        )
     require_file(path)
     if suffix == ".obj":
         mesh = read_obj(path)
@@ -35,11 +35,9 @@ def read_base_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     try:
-        loaded = trimesh.load(str(path), file_type=suffix[1:], process=False,
-                              maintain_order=True, force="mesh")
+        loaded = trimesh.load(str(path), file_type=suffix[1:], process=False, maintain_order=True, force="mesh")
     except Exception as error:  # trimesh raises many unrelated types on bad files
-        raise InputFileError(describe(f"cannot read mesh ({type(error).__name__}: {error})",
-                                      path=path)) from error
+        raise InputFileError(describe(f"cannot read mesh ({type(error).__name__}: {error})", path=path)) from error
     vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float32)
     faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64)
     if len(vertices) == 0:

@@ -41,13 +41,28 @@ def _read_array(archive: zipfile.ZipFile, name: str, path: Path, archive_size: i
     info = archive.getinfo(name + ".npy")
     where = dict(path=path)
     if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
-        raise InputFileError(describe(f"npz member {name!r} uses an unsupported compression method",
-                                      expected="stored or deflated", found=info.compress_type, **where))
-    ceiling = info.compress_size if info.compress_type == zipfile.ZIP_STORED else info.compress_size * _DEFLATE_MAX_RATIO + 1024
+        raise InputFileError(
+            describe(
+                f"npz member {name!r} uses an unsupported compression method",
+                expected="stored or deflated",
+                found=info.compress_type,
+                **where,
+            )
+        )
+    ceiling = (
+        info.compress_size
+        if info.compress_type == zipfile.ZIP_STORED
+        else info.compress_size * _DEFLATE_MAX_RATIO + 1024
+    )
     if info.compress_size > archive_size or info.file_size > ceiling:
-        raise InputFileError(describe(f"npz member {name!r} declares more bytes than the file can hold",
-                                      expected=f"<= {min(ceiling, archive_size * _DEFLATE_MAX_RATIO)} bytes",
-                                      found=info.file_size, **where))
+        raise InputFileError(
+            describe(
+                f"npz member {name!r} declares more bytes than the file can hold",
+                expected=f"<= {min(ceiling, archive_size * _DEFLATE_MAX_RATIO)} bytes",
+                found=info.file_size,
+                **where,
+            )
+        )
     with archive.open(info) as member:
         version = np.lib.format.read_magic(member)
         if version == (1, 0):
@@ -61,20 +76,28 @@ def _read_array(archive: zipfile.ZipFile, name: str, path: Path, archive_size: i
         header_size = member.tell()
         data_size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         if data_size != info.file_size - header_size:
-            raise InputFileError(describe(f"npz member {name!r}: declared shape does not match its data",
-                                          expected=f"{info.file_size - header_size} bytes",
-                                          found=f"shape {shape} of {dtype} = {data_size} bytes", **where))
+            raise InputFileError(
+                describe(
+                    f"npz member {name!r}: declared shape does not match its data",
+                    expected=f"{info.file_size - header_size} bytes",
+                    found=f"shape {shape} of {dtype} = {data_size} bytes",
+                    **where,
+                )
+            )
         data = member.read(data_size)
     if len(data) != data_size:
-        raise InputFileError(describe(f"npz member {name!r} is truncated", expected=data_size, found=len(data), **where))
+        raise InputFileError(
+            describe(f"npz member {name!r} is truncated", expected=data_size, found=len(data), **where)
+        )
     return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
 
 
 def _one_number(archive: zipfile.ZipFile, name: str, path: object, size: int) -> float:
     array = _read_array(archive, name, path, size)
     if array.size != 1 or not np.issubdtype(array.dtype, np.number):
-        raise InputFileError(describe(f"npz {name!r} must be one number",
-                                      found=f"shape {array.shape}, dtype {array.dtype}", path=path))
+        raise InputFileError(
+            describe(f"npz {name!r} must be one number", found=f"shape {array.shape}, dtype {array.dtype}", path=path)
+        )
     value = float(array.reshape(()))
     if not np.isfinite(value):
         raise InputFileError(describe(f"npz {name!r} must be finite", found=value, path=path))
@@ -96,9 +119,12 @@ def read_npz(source: str | Path | bytes, *, where: str = "<stdin>") -> NpzAnimat
             missing = [key for key in ("vertices", "faces") if key not in members]
             if missing:
                 raise InputFileError(
-                    describe("npz animation lacks required arrays",
-                             expected="keys 'vertices' and 'faces'",
-                             found=f"keys {sorted(members)}", path=path)
+                    describe(
+                        "npz animation lacks required arrays",
+                        expected="keys 'vertices' and 'faces'",
+                        found=f"keys {sorted(members)}",
+                        path=path,
+                    )
                 )
             if isinstance(path, Path):
                 size = path.stat().st_size
@@ -108,24 +134,37 @@ def read_npz(source: str | Path | bytes, *, where: str = "<stdin>") -> NpzAnimat
             start_time = _one_number(archive, "start_time", path, size) if "start_time" in members else 0.0
     except InputFileError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError,
-            NotImplementedError, zlib.error) as error:
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        KeyError,
+        RuntimeError,
+        NotImplementedError,
+        zlib.error,
+    ) as error:
         what = "file" if isinstance(path, Path) else "data"
-        raise InputFileError(describe(f"cannot read npz {what} ({type(error).__name__}: {error})", path=path)) from error
+        raise InputFileError(
+            describe(f"cannot read npz {what} ({type(error).__name__}: {error})", path=path)
+        ) from error
     return NpzAnimation(vertices, faces, fps, start_time)
 
 
 def save_npz(stream: BinaryIO, vertices: np.ndarray, faces: np.ndarray, fps: float, *, start_time: float = 0.0) -> None:
     """Write the ``.npz`` of an animation to a binary ``stream``: ``vertices`` float32, ``faces``
     int32, ``fps`` float64, and ``start_time`` float64 when not 0."""
-    arrays = dict(vertices=np.asarray(vertices, dtype=np.float32), faces=np.asarray(faces, dtype=np.int32),
-                  fps=np.float64(fps))
+    arrays = dict(
+        vertices=np.asarray(vertices, dtype=np.float32), faces=np.asarray(faces, dtype=np.int32), fps=np.float64(fps)
+    )
     if start_time:
         arrays["start_time"] = np.float64(start_time)
     np.savez(stream, **arrays)
 
 
-def write_npz(path: str | Path, vertices: np.ndarray, faces: np.ndarray, fps: float, *, start_time: float = 0.0) -> None:
+def write_npz(
+    path: str | Path, vertices: np.ndarray, faces: np.ndarray, fps: float, *, start_time: float = 0.0
+) -> None:
     """:func:`save_npz` to ``path`` atomically."""
     with atomic_write(Path(path)) as stream:
         save_npz(stream, vertices, faces, fps, start_time=start_time)

@@ -107,8 +107,7 @@ def _parse_vertex_lines(lines: list[bytes], path: object) -> np.ndarray:
     if counts.min() < 3:
         line = int(np.argmin(counts))
         raise InputFileError(
-            describe(f"'v' line {line + 1} has too few coordinates", expected="3",
-                     found=int(counts[line]), path=path)
+            describe(f"'v' line {line + 1} has too few coordinates", expected="3", found=int(counts[line]), path=path)
         )
     if np.all(counts == 3):
         coords = values.reshape(-1, 3)
@@ -120,8 +119,12 @@ def _parse_vertex_lines(lines: list[bytes], path: object) -> np.ndarray:
     if not finite.all():
         vertex, axis = divmod(int(np.flatnonzero(~finite)[0]), 3)
         raise InvalidAnimationError(
-            describe(f"vertex {vertex} coordinate {'xyz'[axis]} is not finite",
-                     expected="a finite float32", found=float(coords[vertex, axis]), path=path)
+            describe(
+                f"vertex {vertex} coordinate {'xyz'[axis]} is not finite",
+                expected="a finite float32",
+                found=float(coords[vertex, axis]),
+                path=path,
+            )
         )
     return vertices
 
@@ -133,14 +136,12 @@ def _join_continuations(data: bytes) -> bytes:
 
 def _vertex_count_before_faces(data: bytes) -> np.ndarray:
     """For each ``f`` line, in order, the number of ``v`` lines before it (for negative indices)."""
-    kinds = np.frombuffer(b"".join(m.group(1) for m in _VERTEX_OR_FACE_LINE.finditer(data)),
-                          dtype=np.uint8)
+    kinds = np.frombuffer(b"".join(m.group(1) for m in _VERTEX_OR_FACE_LINE.finditer(data)), dtype=np.uint8)
     is_vertex = kinds == ord("v")
     return np.cumsum(is_vertex)[~is_vertex]
 
 
-def _parse_face_lines(data: bytes, lines: list[bytes], vertex_count: int,
-                      path: object) -> tuple[np.ndarray, int]:
+def _parse_face_lines(data: bytes, lines: list[bytes], vertex_count: int, path: object) -> tuple[np.ndarray, int]:
     """Return (int32 (f, 3) 0-based triangles, polygons fan-triangulated)."""
     if not lines:
         return np.zeros((0, 3), dtype=np.int32), 0
@@ -153,18 +154,17 @@ def _parse_face_lines(data: bytes, lines: list[bytes], vertex_count: int,
         flat = np.array(text.split(), dtype=np.int64)
     except (ValueError, OverflowError) as error:
         raise InputFileError(
-            describe("an 'f' line holds a token that is not an integer index",
-                     found=str(error), path=path)
+            describe("an 'f' line holds a token that is not an integer index", found=str(error), path=path)
         ) from error
     if counts.min() < 3:
         line = int(np.argmin(counts))
         raise InputFileError(
-            describe(f"'f' line {line + 1} has too few corners", expected="at least 3",
-                     found=int(counts[line]), path=path)
+            describe(
+                f"'f' line {line + 1} has too few corners", expected="at least 3", found=int(counts[line]), path=path
+            )
         )
     if (flat == 0).any():
-        raise InputFileError(describe("an 'f' line holds index 0", expected="1-based indices",
-                                      path=path))
+        raise InputFileError(describe("an 'f' line holds index 0", expected="1-based indices", path=path))
     negative = flat < 0
     if negative.any():
         defined = np.repeat(_vertex_count_before_faces(data), counts)
@@ -176,9 +176,12 @@ def _parse_face_lines(data: bytes, lines: list[bytes], vertex_count: int,
         first = int(np.flatnonzero(bad)[0])
         line = int(np.searchsorted(np.cumsum(counts), first, side="right"))
         raise InvalidAnimationError(
-            describe(f"'f' line {line + 1}: vertex index out of range",
-                     expected=f"an index in [1, {vertex_count}]",
-                     found=int(flat[first]) + 1, path=path)
+            describe(
+                f"'f' line {line + 1}: vertex index out of range",
+                expected=f"an index in [1, {vertex_count}]",
+                found=int(flat[first]) + 1,
+                path=path,
+            )
         )
     starts = np.cumsum(counts) - counts
     if np.all(counts == 3):
@@ -235,8 +238,7 @@ def find_obj_sequence(path_or_pattern: str | Path) -> list[Path]:
         files = [Path(p) for p in globlib.glob(text) if Path(p).is_file()]
         where = f"pattern {text!r}"
     if not files:
-        raise InputFileError(describe(f"no OBJ frame files found in {where}",
-                                      expected="at least one file"))
+        raise InputFileError(describe(f"no OBJ frame files found in {where}", expected="at least one file"))
     files = sorted(files, key=lambda p: natural_sort_key(str(p)))
     if Path(text).is_dir():
         _check_no_missing_frame(files)
@@ -261,10 +263,14 @@ def _check_no_missing_frame(files: list[Path]) -> None:
     gap = np.flatnonzero(steps != step)
     if gap.size:
         before, after = files[gap[0]], files[gap[0] + 1]
-        raise InputFileError(describe(
-            f"OBJ sequence is missing a frame between {before.name!r} and {after.name!r}",
-            expected=f"frame numbers advancing by {step}",
-            found=f"{numbers[gap[0]]} then {numbers[gap[0] + 1]}", path=after.parent))
+        raise InputFileError(
+            describe(
+                f"OBJ sequence is missing a frame between {before.name!r} and {after.name!r}",
+                expected=f"frame numbers advancing by {step}",
+                found=f"{numbers[gap[0]]} then {numbers[gap[0] + 1]}",
+                path=after.parent,
+            )
+        )
 
 
 @dataclass
@@ -284,10 +290,12 @@ def read_obj_sequence_first(files: list[Path]) -> ObjSequenceHeader:
     data = _read_bytes(files[0])
     mesh = parse_obj(data, path=files[0])
     if len(mesh.vertices) == 0:
-        raise InvalidAnimationError(describe("OBJ frame has no vertices",
-                                             expected="at least 1 'v' line", path=files[0]))
-    return ObjSequenceHeader(files, mesh.faces, len(mesh.vertices),
-                             b"\n".join(_FACE_LINE.findall(data)), mesh.vertices, mesh.notes)
+        raise InvalidAnimationError(
+            describe("OBJ frame has no vertices", expected="at least 1 'v' line", path=files[0])
+        )
+    return ObjSequenceHeader(
+        files, mesh.faces, len(mesh.vertices), b"\n".join(_FACE_LINE.findall(data)), mesh.vertices, mesh.notes
+    )
 
 
 def iter_obj_sequence(header: ObjSequenceHeader) -> Iterator[np.ndarray]:
@@ -298,27 +306,36 @@ def iter_obj_sequence(header: ObjSequenceHeader) -> Iterator[np.ndarray]:
         vertices = _parse_vertex_lines(_VERTEX_LINE.findall(data), path)
         if len(vertices) != header.vertex_count:
             raise InvalidAnimationError(
-                describe("OBJ frame has a different vertex count from the first frame "
-                         f"{str(header.files[0])!r}", expected=header.vertex_count,
-                         found=len(vertices), path=path)
+                describe(
+                    f"OBJ frame has a different vertex count from the first frame {str(header.files[0])!r}",
+                    expected=header.vertex_count,
+                    found=len(vertices),
+                    path=path,
+                )
             )
         face_lines = _FACE_LINE.findall(data)
         if b"\n".join(face_lines) != header.face_text:
             faces, _ = _parse_face_lines(data, face_lines, len(vertices), path)
             if faces.shape != header.faces.shape:
                 raise InvalidAnimationError(
-                    describe("OBJ frame has a different face count from the first frame "
-                             f"{str(header.files[0])!r}", expected=f"{len(header.faces)} triangles",
-                             found=f"{len(faces)} triangles", path=path)
+                    describe(
+                        f"OBJ frame has a different face count from the first frame {str(header.files[0])!r}",
+                        expected=f"{len(header.faces)} triangles",
+                        found=f"{len(faces)} triangles",
+                        path=path,
+                    )
                 )
             differ = np.flatnonzero((faces != header.faces).any(axis=1))
             if len(differ):
                 first = int(differ[0])
                 raise InvalidAnimationError(
-                    describe(f"OBJ frame has different faces from the first frame {str(header.files[0])!r}: "
-                             f"{len(differ)} of {len(faces)} triangles differ, the first is triangle {first}",
-                             expected=f"corners {(header.faces[first] + 1).tolist()} (1-based)",
-                             found=f"{(faces[first] + 1).tolist()}", path=path)
+                    describe(
+                        f"OBJ frame has different faces from the first frame {str(header.files[0])!r}: "
+                        f"{len(differ)} of {len(faces)} triangles differ, the first is triangle {first}",
+                        expected=f"corners {(header.faces[first] + 1).tolist()} (1-based)",
+                        found=f"{(faces[first] + 1).tolist()}",
+                        path=path,
+                    )
                 )
         yield vertices
 
@@ -327,9 +344,7 @@ def format_obj(vertices: np.ndarray, face_text: bytes, *, comment: str = "") -> 
     """OBJ bytes for one frame: ``v`` lines in order with ``%.9g``, then ``face_text``."""
     vertex_count = len(vertices)
     head = f"# {comment}\n" if comment else ""
-    body = ("v %.9g %.9g %.9g\n" * vertex_count) % tuple(
-        np.asarray(vertices, dtype=np.float32).ravel().tolist()
-    )
+    body = ("v %.9g %.9g %.9g\n" * vertex_count) % tuple(np.asarray(vertices, dtype=np.float32).ravel().tolist())
     return (head + body).encode("ascii") + face_text
 
 
@@ -345,8 +360,9 @@ def frame_file_name(index: int, frame_count: int | None) -> str:
     return f"frame_{index + 1:0{digits}d}.obj"
 
 
-def write_obj_sequence(directory: str | Path, frames: Iterable[np.ndarray], faces: np.ndarray,
-                       *, frame_count: int | None = None) -> list[Path]:
+def write_obj_sequence(
+    directory: str | Path, frames: Iterable[np.ndarray], faces: np.ndarray, *, frame_count: int | None = None
+) -> list[Path]:
     """Write one OBJ per frame (``frame_0001.obj`` ...) into a new or empty ``directory``.
 
     Frames are written into a temporary directory beside it which is renamed at the end, so
@@ -358,9 +374,7 @@ def write_obj_sequence(directory: str | Path, frames: Iterable[np.ndarray], face
     with atomic_directory(directory) as temp_dir:
         for index, frame in enumerate(frames):
             name = frame_file_name(index, frame_count)
-            (temp_dir / name).write_bytes(
-                format_obj(frame, face_text, comment=f"rtcodec frame {index + 1}")
-            )
+            (temp_dir / name).write_bytes(format_obj(frame, face_text, comment=f"rtcodec frame {index + 1}"))
             names.append(name)
         if not names:
             raise InvalidAnimationError(describe("no frames to write", expected="at least 1"))

@@ -66,8 +66,9 @@ def read_pc2_header(path: str | Path) -> Pc2Header:
     path = Path(path)
     size = file_size(path)
     if size < HEADER.size:
-        raise InputFileError(describe("PC2 header is truncated", expected=f"{HEADER.size} bytes",
-                                      found=f"{size} bytes", path=path))
+        raise InputFileError(
+            describe("PC2 header is truncated", expected=f"{HEADER.size} bytes", found=f"{size} bytes", path=path)
+        )
     try:
         with open(path, "rb") as stream:
             raw = stream.read(HEADER.size)
@@ -75,41 +76,63 @@ def read_pc2_header(path: str | Path) -> Pc2Header:
         raise InputFileError(describe(f"cannot read file ({error.strerror})", path=path)) from error
     signature, version, point_count, start_frame, sample_rate, sample_count = HEADER.unpack(raw)
     if signature != SIGNATURE:
-        raise InputFileError(describe("not a PC2 file", expected=repr(SIGNATURE),
-                                      found=repr(signature), field="signature", offset=0,
-                                      path=path))
+        raise InputFileError(
+            describe(
+                "not a PC2 file",
+                expected=repr(SIGNATURE),
+                found=repr(signature),
+                field="signature",
+                offset=0,
+                path=path,
+            )
+        )
     if version != 1:
-        raise InputFileError(describe("unsupported PC2 version", expected=1, found=version,
-                                      field="version", offset=12, path=path))
+        raise InputFileError(
+            describe("unsupported PC2 version", expected=1, found=version, field="version", offset=12, path=path)
+        )
     if point_count <= 0:
-        raise InputFileError(describe("PC2 point count must be positive", found=point_count,
-                                      field="point count", offset=16, path=path))
+        raise InputFileError(
+            describe("PC2 point count must be positive", found=point_count, field="point count", offset=16, path=path)
+        )
     if not np.isfinite(sample_rate) or sample_rate <= 0:
-        raise InputFileError(describe("PC2 sample rate must be positive", found=sample_rate,
-                                      field="sample rate", offset=24, path=path))
+        raise InputFileError(
+            describe("PC2 sample rate must be positive", found=sample_rate, field="sample rate", offset=24, path=path)
+        )
     if sample_count < 0:
-        raise InputFileError(describe("PC2 sample count is negative", found=sample_count,
-                                      field="sample count", offset=28, path=path))
+        raise InputFileError(
+            describe("PC2 sample count is negative", found=sample_count, field="sample count", offset=28, path=path)
+        )
     expected = HEADER.size + sample_count * point_count * 12
     if size != expected:
         what = "PC2 file is truncated" if size < expected else "PC2 file has trailing bytes"
-        raise InputFileError(describe(
-            f"{what} ({sample_count} samples of {point_count} points)",
-            expected=f"{expected} bytes", found=f"{size} bytes", path=path))
+        raise InputFileError(
+            describe(
+                f"{what} ({sample_count} samples of {point_count} points)",
+                expected=f"{expected} bytes",
+                found=f"{size} bytes",
+                path=path,
+            )
+        )
     if sample_count == 0:
-        raise InvalidAnimationError(describe("PC2 file holds no samples",
-                                             expected="at least 1", found=0, path=path))
+        raise InvalidAnimationError(describe("PC2 file holds no samples", expected="at least 1", found=0, path=path))
     return Pc2Header(point_count, float(start_frame), float(sample_rate), sample_count)
 
 
 def iter_pc2_frames(path: str | Path, header: Pc2Header) -> Iterator[np.ndarray]:
     """Yield float32 ``(point_count, 3)`` samples, reading one sample per step."""
-    return iter_point_frames(Path(path), data_offset=HEADER.size, frame_count=header.sample_count,
-                             point_count=header.point_count, dtype="<f4", what="PC2 sample")
+    return iter_point_frames(
+        Path(path),
+        data_offset=HEADER.size,
+        frame_count=header.sample_count,
+        point_count=header.point_count,
+        dtype="<f4",
+        what="PC2 sample",
+    )
 
 
-def write_pc2(path: str | Path, frames: Iterable[np.ndarray], point_count: int, *,
-              fps: float, start_time: float = 0.0) -> int:
+def write_pc2(
+    path: str | Path, frames: Iterable[np.ndarray], point_count: int, *, fps: float, start_time: float = 0.0
+) -> int:
     """Write frames as PC2 atomically (sample count patched at the end); return the count.
 
     On a 30 fps scene: start frame ``30 x start_time``, sample rate ``30 / fps``."""
@@ -119,9 +142,9 @@ def write_pc2(path: str | Path, frames: Iterable[np.ndarray], point_count: int, 
         for frame in frames:
             frame = np.asarray(frame, dtype=np.float32)
             if frame.shape != (point_count, 3):
-                raise InvalidAnimationError(describe(f"frame {sample_count} has the wrong shape",
-                                                     expected=(point_count, 3),
-                                                     found=frame.shape))
+                raise InvalidAnimationError(
+                    describe(f"frame {sample_count} has the wrong shape", expected=(point_count, 3), found=frame.shape)
+                )
             stream.write(frame.astype("<f4").tobytes())
             sample_count += 1
         if sample_count == 0:

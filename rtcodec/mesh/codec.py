@@ -25,10 +25,10 @@ from rtcodec.mesh.geometry import (
     ordered_to_float32,
 )
 from rtcodec.mesh.packing import (
-    pack_zpacked,
     pack_best,
-    unpack_zpacked,
+    pack_zpacked,
     unpack_best,
+    unpack_zpacked,
 )
 from rtcodec.mesh.prepare import split_manifold
 from rtcodec.mesh.rangecoder import (
@@ -40,7 +40,14 @@ from rtcodec.mesh.valence import decode_connectivity, encode_connectivity
 from rtcodec.mesh.walk import decode_walk, encode_walk, encode_walks, face_neighbours, face_points, vertex_neighbours
 from rtcodec.mesh.welds import decode_welds_v1, decode_welds_v3, encode_welds_v3
 
-__all__ = ["FORMAT_VERSION", "FORMAT_VERSIONS", "HEADER_SIZE", "EncodedBaseMesh", "decode_base_mesh", "encode_base_mesh"]
+__all__ = [
+    "FORMAT_VERSION",
+    "FORMAT_VERSIONS",
+    "HEADER_SIZE",
+    "EncodedBaseMesh",
+    "decode_base_mesh",
+    "encode_base_mesh",
+]
 
 FORMAT_VERSION = 2
 """The version written when the order is kept and no vertices are welded: its walks are version 2
@@ -178,7 +185,7 @@ def _code_rotations(shifts: np.ndarray, contexts: np.ndarray) -> bytes:
     enc = RangeEncoder()
     models = _rotation_models()
     previous = 0
-    for s, context in zip(shifts.tolist(), contexts.tolist()):
+    for s, context in zip(shifts.tolist(), contexts.tolist(), strict=False):
         enc.encode(models[3 * context + previous], s)
         previous = s
     return enc.finish()
@@ -213,14 +220,16 @@ def _check_inputs(positions, faces, step):
         raise InvalidArgumentError(describe("faces dtype", expected="integers", found=f.dtype))
     f = f.astype(np.int64)
     if f.size and (f.min() < 0 or f.max() >= pos.shape[0]):
-        raise InvalidArgumentError(describe("face index", expected=f"in [0, {pos.shape[0]})",
-                                            found=f"[{f.min()}, {f.max()}]"))
+        raise InvalidArgumentError(
+            describe("face index", expected=f"in [0, {pos.shape[0]})", found=f"[{f.min()}, {f.max()}]")
+        )
     if step is not None:
         if not (isinstance(step, (int, float, np.integer, np.floating)) and np.isfinite(step) and step > 0):
             raise InvalidArgumentError(describe("step", expected="a finite number > 0 or None", found=step))
         if not np.all(np.isfinite(pos)):
-            raise InvalidArgumentError(describe("positions", expected="finite values when quantised",
-                                                found="NaN or infinity"))
+            raise InvalidArgumentError(
+                describe("positions", expected="finite values when quantised", found="NaN or infinity")
+            )
     return pos, f
 
 
@@ -234,9 +243,8 @@ def _quantise(pos: np.ndarray, step: float | None):
     step = float(step)
     scaled = np.rint((pos64 - origin) / step)
     top = float(scaled.max()) if scaled.size else 0.0
-    if top >= 2.0 ** _MAX_COORDINATE_BITS:
-        raise InvalidArgumentError(describe("step", expected=f"extent / step < 2**{_MAX_COORDINATE_BITS}",
-                                            found=step))
+    if top >= 2.0**_MAX_COORDINATE_BITS:
+        raise InvalidArgumentError(describe("step", expected=f"extent / step < 2**{_MAX_COORDINATE_BITS}", found=step))
     q = scaled.astype(np.int64)
     bits = int(q.max()).bit_length()
     return q, origin, step, bits, _dequantise(q, origin, step)
@@ -263,8 +271,9 @@ saves (a mesh with a few duplicate positions codes larger welded), and trying it
 encode (docs/BASEMESH.md, "Welding")."""
 
 
-def encode_base_mesh(positions, faces, *, step: float | None, order: str = "input",
-                     nearest_jumps: bool = True) -> EncodedBaseMesh:
+def encode_base_mesh(
+    positions, faces, *, step: float | None, order: str = "input", nearest_jumps: bool = True
+) -> EncodedBaseMesh:
     """Code one triangle mesh. ``step=None``: positions lossless as float32; else every coordinate
     within ``step / 2`` of the input (grid origin = per-axis minimum). Every face round-trips
     exactly, in the input's order or, as ``order`` (one of :data:`ORDERS`) allows, the coder's.
@@ -277,8 +286,9 @@ def encode_base_mesh(positions, faces, *, step: float | None, order: str = "inpu
         raise InvalidArgumentError(describe("order", expected=" or ".join(ORDERS), found=order))
     pos, in_faces = _check_inputs(positions, faces, step)
     if pos.shape[0] > _U32_MAX or len(in_faces) > _U32_MAX:
-        raise InvalidArgumentError(describe("vertex or face count", expected=f"<= {_U32_MAX}",
-                                            found=(pos.shape[0], len(in_faces))))
+        raise InvalidArgumentError(
+            describe("vertex or face count", expected=f"<= {_U32_MAX}", found=(pos.shape[0], len(in_faces)))
+        )
     quantised = _quantise(pos, step)
     coords = quantised[0]
     # Weld vertices at bit-identical input positions (float32 bits when lossless).
@@ -305,7 +315,8 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
     mv = split.manifold_vertex_count
     if len(split.accepted_face_index):
         conn_bytes, res, component_count = encode_connectivity(
-            split.closed_faces, mv + split.dummy_count, mv, len(split.accepted_face_index))
+            split.closed_faces, mv + split.dummy_count, mv, len(split.accepted_face_index)
+        )
         add_vertices = res.vertex_order
         add_faces = res.faces
     else:
@@ -332,8 +343,9 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
 
     real_faces_mask = ~is_dummy[add_faces].any(axis=1) if tg_face_count else np.zeros(0, bool)
     tg_real_faces = add_faces[real_faces_mask]
-    tg_canonical = welded_to_canonical[source[add_to_real[tg_real_faces]]] if len(tg_real_faces) else \
-        np.zeros((0, 3), np.int64)
+    tg_canonical = (
+        welded_to_canonical[source[add_to_real[tg_real_faces]]] if len(tg_real_faces) else np.zeros((0, 3), np.int64)
+    )
     remainder = welded_to_canonical[w_faces[split.remainder_face_index]].reshape(-1, 3)
     welded_faces = np.concatenate([tg_canonical, remainder]).reshape(-1, 3)
 
@@ -391,8 +403,9 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
         vertex_order = canonical_to_input
     else:
         canonical_positions = dequantised[canonical_to_input] if nearest_jumps else None
-        walk, vertex_nearest = _shorter_walk(input_to_canonical, vertex_neighbours(canonical_faces, vertex_count),
-                                             canonical_positions)
+        walk, vertex_nearest = _shorter_walk(
+            input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), canonical_positions
+        )
         vertex_walk = bytes((VERTEX_CODING_WALK,)) + walk
         vertices_only = None
         if order == "vertices":
@@ -401,9 +414,16 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
             rank = _first_appearance_rank(canonical_faces, vertex_count)
             vertex_part, vertices_only_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
             vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
-        whole = _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
-                                     vertex_walk, canonical_positions,
-                                     beat=None if vertices_only is None else len(vertices_only))
+        whole = _input_order_section(
+            canonical_faces,
+            face_perm,
+            canonical_to_input,
+            input_to_canonical,
+            in_faces,
+            vertex_walk,
+            canonical_positions,
+            beat=None if vertices_only is None else len(vertices_only),
+        )
         if whole is not None and (vertices_only is None or len(whole[0]) <= len(vertices_only)):
             order_bytes, face_walk, face_nearest, vertex_part_walk = whole
             out_faces = in_faces.astype(np.int32)
@@ -414,21 +434,49 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
         out_positions = dequantised
         vertex_order = np.arange(vertex_count, dtype=np.int64)
 
-    nearest_flags = ((FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0)
-                     | (FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0))
-    flags = ((0 if order == "canonical" else FLAG_KEEP_ORDER) | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
-             | (FLAG_FACE_WALK if face_walk else 0) | (FLAG_LOSSLESS if step is None else 0) | nearest_flags)
-    version = (NEAREST_VERSION if nearest_flags else WELDS_VERSION if weld_bytes
-               else 1 if order == "canonical" else FORMAT_VERSION)
-    header = BASE_MESH_HEADER.build(dict(
-        version=version, flags=flags, coordinate_bits=coordinate_bits, reserved=0,
-        vertex_count=vertex_count, face_count=face_count, welded_vertex_count=welded_count,
-        tg_vertex_count=tg_vertex_count, tg_face_count=tg_face_count, component_count=component_count,
-        copy_count=int(is_copy.sum()), remainder_face_count=len(remainder),
-        origin=[float(origin[0]), float(origin[1]), float(origin[2])], step=step_value,
-        connectivity_size=len(conn_bytes), copies_size=len(copies_bytes), remainder_size=len(remainder_bytes),
-        geometry_size=len(geo_bytes), welds_size=len(weld_bytes), order_size=len(order_bytes),
-    ))
+    nearest_flags = (FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0) | (
+        FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0
+    )
+    flags = (
+        (0 if order == "canonical" else FLAG_KEEP_ORDER)
+        | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
+        | (FLAG_FACE_WALK if face_walk else 0)
+        | (FLAG_LOSSLESS if step is None else 0)
+        | nearest_flags
+    )
+    version = (
+        NEAREST_VERSION
+        if nearest_flags
+        else WELDS_VERSION
+        if weld_bytes
+        else 1
+        if order == "canonical"
+        else FORMAT_VERSION
+    )
+    header = BASE_MESH_HEADER.build(
+        dict(
+            version=version,
+            flags=flags,
+            coordinate_bits=coordinate_bits,
+            reserved=0,
+            vertex_count=vertex_count,
+            face_count=face_count,
+            welded_vertex_count=welded_count,
+            tg_vertex_count=tg_vertex_count,
+            tg_face_count=tg_face_count,
+            component_count=component_count,
+            copy_count=int(is_copy.sum()),
+            remainder_face_count=len(remainder),
+            origin=[float(origin[0]), float(origin[1]), float(origin[2])],
+            step=step_value,
+            connectivity_size=len(conn_bytes),
+            copies_size=len(copies_bytes),
+            remainder_size=len(remainder_bytes),
+            geometry_size=len(geo_bytes),
+            welds_size=len(weld_bytes),
+            order_size=len(order_bytes),
+        )
+    )
     payload = header + conn_bytes + copies_bytes + remainder_bytes + geo_bytes + weld_bytes + order_bytes
     return EncodedBaseMesh(
         payload=payload,
@@ -463,8 +511,9 @@ def _unpack_permutation(data: bytes, count: int, what: str, field: str, offset: 
     return values
 
 
-def _shorter_walk(sequence: np.ndarray, lists, points: np.ndarray | None,
-                  ranked: bytes | None = None) -> tuple[bytes, bool]:
+def _shorter_walk(
+    sequence: np.ndarray, lists, points: np.ndarray | None, ranked: bytes | None = None
+) -> tuple[bytes, bool]:
     """The walk of ``sequence`` with rank jumps (spec 9.3; ``ranked`` if already coded) or nearest
     jumps over ``points`` (9.4, only when given, all finite, and the decoder's search stays within
     its budget), whichever is shorter (rank jumps on a tie), and whether it is the nearest one."""
@@ -484,9 +533,16 @@ def _vertex_part(ranks: np.ndarray, walk: bytes) -> tuple[bytes, bool]:
     return (walk, True) if len(walk) < len(coded_ranks) else (coded_ranks, False)
 
 
-def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_to_canonical, in_faces,
-                         vertex_walk: bytes, canonical_positions: np.ndarray | None,
-                         beat: int | None = None) -> tuple[bytes, bool, bool, bool] | None:
+def _input_order_section(
+    canonical_faces,
+    face_perm,
+    canonical_to_input,
+    input_to_canonical,
+    in_faces,
+    vertex_walk: bytes,
+    canonical_positions: np.ndarray | None,
+    beat: int | None = None,
+) -> tuple[bytes, bool, bool, bool] | None:
     """Section 9 restoring the input's vertex and face order (corner rotation included); whether
     its face part is a walk (flag ``face_walk``) rather than deltas, whichever is shorter, and if
     so with nearest jumps; whether the vertex part is ``vertex_walk`` rather than ranks, whichever
@@ -521,7 +577,12 @@ def _input_order_section(canonical_faces, face_perm, canonical_to_input, input_t
         walk, nearest = _shorter_walk(face_perm, lists, points, ranked)
         face_walk = len(walk) < len(face_part)
         face_part = walk if face_walk else face_part
-    section = _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part)) + face_part + vertex_part + rotation_part
+    section = (
+        _ORDER_HEADER.pack(len(face_part), len(vertex_part), len(rotation_part))
+        + face_part
+        + vertex_part
+        + rotation_part
+    )
     return section, face_walk, face_walk and nearest, vertex_part_walk
 
 
@@ -533,8 +594,15 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     """
     data = bytes(payload)
     if len(data) < HEADER_SIZE:
-        raise TruncatedError(describe("base-mesh header", expected=f"{HEADER_SIZE} bytes",
-                                      found=f"{len(data)} bytes", field="header", offset=0))
+        raise TruncatedError(
+            describe(
+                "base-mesh header",
+                expected=f"{HEADER_SIZE} bytes",
+                found=f"{len(data)} bytes",
+                field="header",
+                offset=0,
+            )
+        )
     h = BASE_MESH_HEADER.parse(data[:HEADER_SIZE])
     version, flags, coordinate_bits, reserved = h.version, h.flags, h.coordinate_bits, h.reserved
     vertex_count, face_count, welded_count = h.vertex_count, h.face_count, h.welded_vertex_count
@@ -544,8 +612,15 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     conn_size, copies_size, remainder_size = h.connectivity_size, h.copies_size, h.remainder_size
     geo_size, weld_size, order_size = h.geometry_size, h.welds_size, h.order_size
     if version not in FORMAT_VERSIONS:
-        raise UnsupportedVersionError(describe("base-mesh version", expected=" or ".join(map(str, FORMAT_VERSIONS)), found=version,
-                                               field="version", offset=_AT["version"]))
+        raise UnsupportedVersionError(
+            describe(
+                "base-mesh version",
+                expected=" or ".join(map(str, FORMAT_VERSIONS)),
+                found=version,
+                field="version",
+                offset=_AT["version"],
+            )
+        )
     known_flags = FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK
     if version == NEAREST_VERSION:
         known_flags |= FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS
@@ -572,35 +647,68 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     _limit("vertex count", vertex_count, max_vertex_count, "vertex_count", _AT["vertex_count"])
     _limit("face count", face_count, max_face_count, "face_count", _AT["face_count"])
     if welded_count < 1:
-        raise _corrupt("welded vertex count", "welded_vertex_count", _AT["welded_vertex_count"], expected=">= 1", found=0)
+        raise _corrupt(
+            "welded vertex count", "welded_vertex_count", _AT["welded_vertex_count"], expected=">= 1", found=0
+        )
     _limit("welded vertex count", welded_count, vertex_count, "welded_vertex_count", _AT["welded_vertex_count"])
     _limit("remainder face count", remainder_count, face_count, "remainder_face_count", _AT["remainder_face_count"])
     tg_real_faces = face_count - remainder_count
     # Each boundary edge adds one dummy face: at most 3 per real face.
     _limit("coded face count", tg_face_count, 4 * tg_real_faces, "tg_face_count", _AT["tg_face_count"])
     _limit("component count", component_count, tg_real_faces, "component_count", _AT["component_count"])
-    _limit("coded vertex count", tg_vertex_count, 3 * tg_real_faces + component_count, "tg_vertex_count", _AT["tg_vertex_count"])
+    _limit(
+        "coded vertex count",
+        tg_vertex_count,
+        3 * tg_real_faces + component_count,
+        "tg_vertex_count",
+        _AT["tg_vertex_count"],
+    )
     _limit("copy count", copy_count, tg_vertex_count, "copy_count", _AT["copy_count"])
     if (tg_real_faces > 0) != (component_count > 0):
         raise _corrupt("component count", "component_count", _AT["component_count"], found=component_count)
     if lossless:
         if coordinate_bits != 32 or (ox, oy, oz, step) != (0.0, 0.0, 0.0, 0.0):
-            raise _corrupt("lossless header", "coordinate_bits", _AT["coordinate_bits"], expected="32 and zero origin/step",
-                           found=coordinate_bits)
+            raise _corrupt(
+                "lossless header",
+                "coordinate_bits",
+                _AT["coordinate_bits"],
+                expected="32 and zero origin/step",
+                found=coordinate_bits,
+            )
     else:
         if coordinate_bits > _MAX_COORDINATE_BITS:
-            raise _corrupt("coordinate bits", "coordinate_bits", _AT["coordinate_bits"], expected=f"<= {_MAX_COORDINATE_BITS}",
-                           found=coordinate_bits)
+            raise _corrupt(
+                "coordinate bits",
+                "coordinate_bits",
+                _AT["coordinate_bits"],
+                expected=f"<= {_MAX_COORDINATE_BITS}",
+                found=coordinate_bits,
+            )
         if not (np.isfinite(step) and step > 0 and np.isfinite(ox) and np.isfinite(oy) and np.isfinite(oz)):
             raise _corrupt("grid origin/step", "step", _AT["step"], expected="finite, step > 0", found=step)
-    sizes = (("connectivity", conn_size), ("copies", copies_size), ("remainder", remainder_size),
-             ("geometry", geo_size), ("welds", weld_size), ("order", order_size))
+    sizes = (
+        ("connectivity", conn_size),
+        ("copies", copies_size),
+        ("remainder", remainder_size),
+        ("geometry", geo_size),
+        ("welds", weld_size),
+        ("order", order_size),
+    )
     total = HEADER_SIZE + sum(size for _, size in sizes)
     if total > len(data):
-        raise TruncatedError(describe("base-mesh payload", expected=f"{total} bytes", found=f"{len(data)} bytes",
-                                      field="section sizes", offset=_AT["connectivity_size"]))
+        raise TruncatedError(
+            describe(
+                "base-mesh payload",
+                expected=f"{total} bytes",
+                found=f"{len(data)} bytes",
+                field="section sizes",
+                offset=_AT["connectivity_size"],
+            )
+        )
     if total < len(data):
-        raise _corrupt("base-mesh payload length", "section sizes", _AT["connectivity_size"], expected=total, found=len(data))
+        raise _corrupt(
+            "base-mesh payload length", "section sizes", _AT["connectivity_size"], expected=total, found=len(data)
+        )
     if keep_order != (order_size > 0):
         raise _corrupt("order section size", "order_size", _AT["order_size"], found=order_size)
     if (welded_count != vertex_count) != (weld_size > 0):
@@ -608,14 +716,19 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     off = HEADER_SIZE
     sections = {}
     for name, size in sizes:
-        sections[name] = (data[off:off + size], off)
+        sections[name] = (data[off : off + size], off)
         off += size
 
     # Connectivity.
     if component_count:
         conn, conn_off = sections["connectivity"]
-        res = decode_connectivity(conn, offset=conn_off, component_count=component_count,
-                                  vertex_total=tg_vertex_count, face_total=tg_face_count)
+        res = decode_connectivity(
+            conn,
+            offset=conn_off,
+            component_count=component_count,
+            vertex_total=tg_vertex_count,
+            face_total=tg_face_count,
+        )
         is_dummy = res.is_dummy
         add_faces = res.faces
     else:
@@ -628,8 +741,13 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     real_count = int((~is_dummy).sum())
     real_faces_mask = ~is_dummy[add_faces].any(axis=1) if len(add_faces) else np.zeros(0, bool)
     if int(real_faces_mask.sum()) != tg_real_faces:
-        raise _corrupt("coded real face count", "connectivity", HEADER_SIZE, expected=tg_real_faces,
-                       found=int(real_faces_mask.sum()))
+        raise _corrupt(
+            "coded real face count",
+            "connectivity",
+            HEADER_SIZE,
+            expected=tg_real_faces,
+            found=int(real_faces_mask.sum()),
+        )
     if copy_count > real_count or real_count - copy_count > welded_count:
         raise _corrupt("copy count", "copy_count", 28, found=copy_count)
 
@@ -672,8 +790,9 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     # Geometry.
     geo_copy = np.concatenate([copy_of, np.full(extra_count, -1, np.int64)])
     geo_data, geo_off = sections["geometry"]
-    coords = decode_coordinates(geo_data, offset=geo_off, faces=coded_faces, copy_of=geo_copy,
-                                value_bits=coordinate_bits)
+    coords = decode_coordinates(
+        geo_data, offset=geo_off, faces=coded_faces, copy_of=geo_copy, value_bits=coordinate_bits
+    )
     del coded_faces
     coords = coords[geo_copy < 0]
     if lossless:
@@ -688,8 +807,13 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
 
     # Welds.
     if weld_size:
-        positions, canonical_faces = _decode_welds(sections["welds"], positions, welded_faces, vertex_count,
-                                                   decode_welds_v3 if version >= WELDS_VERSION else decode_welds_v1)
+        positions, canonical_faces = _decode_welds(
+            sections["welds"],
+            positions,
+            welded_faces,
+            vertex_count,
+            decode_welds_v3 if version >= WELDS_VERSION else decode_welds_v1,
+        )
     else:
         canonical_faces = welded_faces
     if not keep_order:
@@ -698,25 +822,48 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     # Order.
     order_data, order_off = sections["order"]
     if len(order_data) < _ORDER_HEADER.size:
-        raise TruncatedError(describe("order header", expected=f"{_ORDER_HEADER.size} bytes",
-                                      found=f"{len(order_data)} bytes", field="order", offset=order_off))
+        raise TruncatedError(
+            describe(
+                "order header",
+                expected=f"{_ORDER_HEADER.size} bytes",
+                found=f"{len(order_data)} bytes",
+                field="order",
+                offset=order_off,
+            )
+        )
     face_size, vertex_size, rotation_size = _ORDER_HEADER.unpack_from(order_data, 0)
     if _ORDER_HEADER.size + face_size + vertex_size + rotation_size != len(order_data):
-        raise _corrupt("order part sizes", "order", order_off, expected=len(order_data) - _ORDER_HEADER.size,
-                       found=face_size + vertex_size + rotation_size)
+        raise _corrupt(
+            "order part sizes",
+            "order",
+            order_off,
+            expected=len(order_data) - _ORDER_HEADER.size,
+            found=face_size + vertex_size + rotation_size,
+        )
     p = _ORDER_HEADER.size
-    face_part = order_data[p:p + face_size]
-    vertex_part = order_data[p + face_size:p + face_size + vertex_size]
-    rotation_part = order_data[p + face_size + vertex_size:]
+    face_part = order_data[p : p + face_size]
+    vertex_part = order_data[p + face_size : p + face_size + vertex_size]
+    rotation_part = order_data[p + face_size + vertex_size :]
     if canonical_faces_flag:
         if face_size or rotation_size:
-            raise _corrupt("face or rotation part with canonical faces", "order", order_off,
-                           expected="0 and 0", found=(face_size, rotation_size))
+            raise _corrupt(
+                "face or rotation part with canonical faces",
+                "order",
+                order_off,
+                expected="0 and 0",
+                found=(face_size, rotation_size),
+            )
         face_perm = np.arange(face_count, dtype=np.int64)
     elif face_walk:
-        face_perm = decode_walk(face_part, face_neighbours(canonical_faces), face_count, field="order.faces",
-                                offset=order_off + p, version=min(version, WALK_VERSION),
-                                points=face_points(canonical_faces, positions) if face_nearest else None)
+        face_perm = decode_walk(
+            face_part,
+            face_neighbours(canonical_faces),
+            face_count,
+            field="order.faces",
+            offset=order_off + p,
+            version=min(version, WALK_VERSION),
+            points=face_points(canonical_faces, positions) if face_nearest else None,
+        )
     else:
         face_perm = _unpack_permutation(face_part, face_count, "face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
@@ -724,22 +871,37 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     coding = VERTEX_CODING_RANKS
     if canonical_faces_flag or version >= 2:
         if not vertex_part:
-            raise TruncatedError(describe("vertex coding byte", expected="1 byte", found="0 bytes",
-                                          field="order.vertices", offset=vertex_off))
+            raise TruncatedError(
+                describe(
+                    "vertex coding byte", expected="1 byte", found="0 bytes", field="order.vertices", offset=vertex_off
+                )
+            )
         coding, vertex_part, vertex_off = vertex_part[0], vertex_part[1:], vertex_off + 1
         if coding not in (VERTEX_CODING_RANKS, VERTEX_CODING_WALK):
             raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
     if vertex_nearest and coding != VERTEX_CODING_WALK:
-        raise _corrupt("nearest vertex jumps without a vertex walk", "order.vertices", vertex_off - 1,
-                       expected=VERTEX_CODING_WALK, found=coding)
+        raise _corrupt(
+            "nearest vertex jumps without a vertex walk",
+            "order.vertices",
+            vertex_off - 1,
+            expected=VERTEX_CODING_WALK,
+            found=coding,
+        )
     if coding == VERTEX_CODING_WALK:
-        canonical_of_user = decode_walk(vertex_part, vertex_neighbours(canonical_faces, vertex_count), vertex_count,
-                                        field="order.vertices", offset=vertex_off,
-                                        version=min(version, WALK_VERSION),
-                                        points=positions if vertex_nearest else None)
+        canonical_of_user = decode_walk(
+            vertex_part,
+            vertex_neighbours(canonical_faces, vertex_count),
+            vertex_count,
+            field="order.vertices",
+            offset=vertex_off,
+            version=min(version, WALK_VERSION),
+            points=positions if vertex_nearest else None,
+        )
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
-        ranks_by_user = _unpack_permutation(vertex_part, vertex_count, "vertex permutation", "order.vertices", vertex_off)
+        ranks_by_user = _unpack_permutation(
+            vertex_part, vertex_count, "vertex permutation", "order.vertices", vertex_off
+        )
         canonical_of_rank = np.empty(vertex_count, np.int64)
         canonical_of_rank[rank] = np.arange(vertex_count)
         canonical_of_user = canonical_of_rank[ranks_by_user]

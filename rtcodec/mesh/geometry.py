@@ -284,8 +284,15 @@ def _get_residual(dec: RangeDecoder, model: AdaptiveModel, mantissa: _Mantissa, 
     s = dec.decode(model)
     k = s.bit_length() if s < SMALL_DIRECT else s - SMALL_DIRECT + SMALL_K0
     if k > max_bits:
-        raise CorruptDataError(describe("coordinate residual too wide", expected=f"<= {max_bits} bits",
-                                        found=f"{k} bits", field=_FIELD, offset=offset + dec.pos))
+        raise CorruptDataError(
+            describe(
+                "coordinate residual too wide",
+                expected=f"<= {max_bits} bits",
+                found=f"{k} bits",
+                field=_FIELD,
+                offset=offset + dec.pos,
+            )
+        )
     if s < SMALL_DIRECT:
         return s
     value = 1
@@ -391,7 +398,7 @@ def _encode_stream(xs, copies, pr, mode) -> bytes:
     mantissa = _Mantissa()
     select = _selection_models()
     prev = (0, 0, 0)
-    for i, (row, c) in enumerate(zip(xs, copies)):
+    for i, (row, c) in enumerate(zip(xs, copies, strict=False)):
         if c < 0:
             k = pr.par_start[i + 1] - pr.par_start[i]
             if mode == MODE_SELECTED and k >= 2:
@@ -430,8 +437,7 @@ def _relabel(faces: np.ndarray, copy_of: np.ndarray, order: np.ndarray):
     return pos_faces, pos_copy
 
 
-def encode_coordinates(coords: np.ndarray, faces: np.ndarray, copy_of: np.ndarray, *,
-                       mode: int | None = None) -> bytes:
+def encode_coordinates(coords: np.ndarray, faces: np.ndarray, copy_of: np.ndarray, *, mode: int | None = None) -> bytes:
     """Code ``coords`` (V, 3) int64 of the vertices of ``faces`` (T, 3; ``-1`` = dummy);
     ``copy_of[i] >= 0`` marks vertex i as a copy of an earlier vertex (no residual). Returns the
     mode byte and the range-coded stream, in ``mode`` (:data:`MODE_FIXED` or :data:`MODE_SELECTED`),
@@ -454,19 +460,22 @@ def encode_coordinates(coords: np.ndarray, faces: np.ndarray, copy_of: np.ndarra
     return selected if len(selected) < len(fixed) else fixed
 
 
-def decode_coordinates(data: bytes, *, offset: int, faces: np.ndarray, copy_of: np.ndarray,
-                       value_bits: int) -> np.ndarray:
+def decode_coordinates(
+    data: bytes, *, offset: int, faces: np.ndarray, copy_of: np.ndarray, value_bits: int
+) -> np.ndarray:
     """Inverse of :func:`encode_coordinates`; residuals wider than ``value_bits + 2`` bits are
     corrupt (keeps the integers bounded). Returns (V, 3) int64, ``V = len(copy_of)``, in vertex-id order."""
     copy_of = np.asarray(copy_of, np.int64)
     vertex_count = len(copy_of)
     if not data:
-        raise TruncatedError(describe("geometry mode byte", expected="1 byte", found="0 bytes", field=_FIELD,
-                                      offset=offset))
+        raise TruncatedError(
+            describe("geometry mode byte", expected="1 byte", found="0 bytes", field=_FIELD, offset=offset)
+        )
     mode = data[0]
     if mode not in (MODE_FIXED, MODE_SELECTED):
-        raise CorruptDataError(describe("geometry mode", expected="0 or 1", found=str(mode), field=_FIELD,
-                                        offset=offset))
+        raise CorruptDataError(
+            describe("geometry mode", expected="0 or 1", found=str(mode), field=_FIELD, offset=offset)
+        )
     order = geometry_order(faces, vertex_count, copy_of)
     pos_faces, pos_copy = _relabel(faces, copy_of, order)
     pr = build_predictors(pos_faces, vertex_count)
@@ -499,9 +508,14 @@ def decode_coordinates(data: bytes, *, offset: int, faces: np.ndarray, copy_of: 
         xs.append(row)
         prev = row
     if dec.consumed_size != len(data) - 1:
-        raise CorruptDataError(describe("geometry stream has unread bytes",
-                                        found=f"{len(data) - 1 - dec.consumed_size} bytes", field=_FIELD,
-                                        offset=offset))
+        raise CorruptDataError(
+            describe(
+                "geometry stream has unread bytes",
+                found=f"{len(data) - 1 - dec.consumed_size} bytes",
+                field=_FIELD,
+                offset=offset,
+            )
+        )
     if not xs:
         return np.zeros((0, 3), np.int64)
     out = np.empty((vertex_count, 3), np.int64)

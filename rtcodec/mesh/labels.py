@@ -23,7 +23,15 @@ import numpy as np
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, uint_model
 
-__all__ = ["LabelGraph", "lazy_label_graph", "neighbour_csr", "encode_labels", "decode_labels", "RANK_SYMBOL_COUNT", "RANK_MODEL_COUNT"]
+__all__ = [
+    "LabelGraph",
+    "lazy_label_graph",
+    "neighbour_csr",
+    "encode_labels",
+    "decode_labels",
+    "RANK_SYMBOL_COUNT",
+    "RANK_MODEL_COUNT",
+]
 
 RANK_SYMBOL_COUNT = 4
 """Symbols of a rank model: ranks 0, 1, 2 among the coded neighbours' labels, and 3 = escape."""
@@ -45,7 +53,15 @@ class LabelGraph:
     the neighbours of each vertex ``v``, in increasing index.
     """
 
-    __slots__ = ("vertex_count", "order", "prior_offsets", "prior_indices", "neighbour_offsets", "neighbour_indices", "_prior_lists")
+    __slots__ = (
+        "vertex_count",
+        "order",
+        "prior_offsets",
+        "prior_indices",
+        "neighbour_offsets",
+        "neighbour_indices",
+        "_prior_lists",
+    )
 
     def __init__(self, positions: np.ndarray, faces: np.ndarray) -> None:
         positions = np.ascontiguousarray(positions, dtype=np.float64)
@@ -85,9 +101,18 @@ def neighbour_csr(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray,
     bits = positions.view(np.uint64).reshape(n, 3)
     by_position = np.lexsort((np.arange(n), bits[:, 2], bits[:, 1], bits[:, 0]))
     twins = (bits[by_position[1:]] == bits[by_position[:-1]]).all(axis=1)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]], np.stack([by_position[:-1][twins], by_position[1:][twins]], axis=1)])
+    edges = np.concatenate(
+        [
+            faces[:, [0, 1]],
+            faces[:, [1, 2]],
+            faces[:, [2, 0]],
+            np.stack([by_position[:-1][twins], by_position[1:][twins]], axis=1),
+        ]
+    )
     edges = edges[edges[:, 0] != edges[:, 1]]
-    keys = np.unique(np.concatenate([edges[:, 0] * n + edges[:, 1], edges[:, 1] * n + edges[:, 0]]))  # from * n + to, sorted
+    keys = np.unique(
+        np.concatenate([edges[:, 0] * n + edges[:, 1], edges[:, 1] * n + edges[:, 0]])
+    )  # from * n + to, sorted
     return np.searchsorted(keys // n, np.arange(n + 1)), keys % n
 
 
@@ -132,7 +157,13 @@ def encode_labels(stored: np.ndarray, piece_count: int, graph: LabelGraph) -> by
     """The range-coded stream of ``stored`` (``(N,)`` ints in ``[0, piece_count]``) over ``graph``."""
     values = np.asarray(stored, dtype=np.int64)
     if values.shape != (graph.vertex_count,) or (values.size and (values.min() < 0 or values.max() > piece_count)):
-        raise InvalidArgumentError(describe("labels do not fit the graph", expected=f"{graph.vertex_count} values in [0, {piece_count}]", found=f"shape {values.shape}"))
+        raise InvalidArgumentError(
+            describe(
+                "labels do not fit the graph",
+                expected=f"{graph.vertex_count} values in [0, {piece_count}]",
+                found=f"shape {values.shape}",
+            )
+        )
     raw_bits = int(piece_count).bit_length()
     by_position = values[graph.order].tolist()
     prior_labels = values[graph.prior_indices].tolist()
@@ -164,7 +195,7 @@ def encode_labels(stored: np.ndarray, piece_count: int, graph: LabelGraph) -> by
     models = [AdaptiveModel(RANK_SYMBOL_COUNT) for _ in range(RANK_MODEL_COUNT)]
     runs = iter(run_lengths)
     left = -1  # one-label vertices still to take their label; -1: the next run not coded yet
-    for label, step in zip(by_position, steps):
+    for label, step in zip(by_position, steps, strict=False):
         if step is None:
             encoder.encode_bits(label, raw_bits)
         elif step is True or step is False:
@@ -193,7 +224,7 @@ def decode_labels(data: bytes, piece_count: int, graph: LabelGraph, *, chunk: st
     labels = [0] * graph.vertex_count
     left = -1
     where = dict(chunk=chunk, field="labels", offset=offset)
-    for v, neighbours in zip(graph.order.tolist(), graph.prior_lists()):
+    for v, neighbours in zip(graph.order.tolist(), graph.prior_lists(), strict=False):
         if not neighbours:
             label = decoder.decode_bits(raw_bits)
         else:
@@ -215,12 +246,25 @@ def decode_labels(data: bytes, piece_count: int, graph: LabelGraph, *, chunk: st
                 elif rank < len(ranked):
                     label = ranked[rank]
                 else:
-                    raise CorruptDataError(describe("label rank past the neighbours' labels", expected=f"< {len(ranked)}", found=rank, **where))
+                    raise CorruptDataError(
+                        describe(
+                            "label rank past the neighbours' labels", expected=f"< {len(ranked)}", found=rank, **where
+                        )
+                    )
         if label > piece_count:
             raise CorruptDataError(describe("label out of range", expected=f"<= {piece_count}", found=label, **where))
         labels[v] = label
     if left > 0:
-        raise CorruptDataError(describe("run of labels past the last vertex", expected="0 left", found=f"{left} left", **where))
+        raise CorruptDataError(
+            describe("run of labels past the last vertex", expected="0 left", found=f"{left} left", **where)
+        )
     if decoder.consumed_size != len(data):
-        raise CorruptDataError(describe("bytes after the labels' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", **where))
+        raise CorruptDataError(
+            describe(
+                "bytes after the labels' stream",
+                expected=f"{decoder.consumed_size} bytes",
+                found=f"{len(data)} bytes",
+                **where,
+            )
+        )
     return np.asarray(labels, dtype=np.int64)

@@ -28,6 +28,7 @@ def int_array(values: np.ndarray, typecode: str = "q") -> array:
     36, and leaves its int objects behind), indexed as fast."""
     return array(typecode, np.ascontiguousarray(values, dtype=np.dtype(typecode)).tobytes())
 
+
 __all__ = ["pack_zpacked", "pack_best", "unpack_zpacked", "unpack_best", "int_array"]
 
 _WIDTH_DTYPE = {1: "<u1", 2: "<u2", 4: "<u4", 8: "<u8"}
@@ -48,17 +49,26 @@ def pack_zpacked(values: np.ndarray) -> bytes:
 def unpack_zpacked(data: bytes, count: int, *, field: str, offset: int) -> np.ndarray:
     """Decode exactly ``count`` values (uint64) from all of ``data``."""
     if len(data) < 1:
-        raise TruncatedError(describe("packed integers", expected=">= 1 byte", found="0 bytes",
-                                      field=field, offset=offset))
+        raise TruncatedError(
+            describe("packed integers", expected=">= 1 byte", found="0 bytes", field=field, offset=offset)
+        )
     width = data[0]
     if width == 0:
         if count != 0 or len(data) != 1:
-            raise CorruptDataError(describe("packed integers of width 0", expected=f"{count} values",
-                                            found=f"{len(data)} bytes", field=field, offset=offset))
+            raise CorruptDataError(
+                describe(
+                    "packed integers of width 0",
+                    expected=f"{count} values",
+                    found=f"{len(data)} bytes",
+                    field=field,
+                    offset=offset,
+                )
+            )
         return np.zeros(0, np.uint64)
     if width not in _WIDTH_DTYPE:
-        raise CorruptDataError(describe("packed integer width", expected="0, 1, 2, 4 or 8", found=width,
-                                        field=field, offset=offset))
+        raise CorruptDataError(
+            describe("packed integer width", expected="0, 1, 2, 4 or 8", found=width, field=field, offset=offset)
+        )
     expected = count * width
     frame = data[1:]
     try:
@@ -66,8 +76,11 @@ def unpack_zpacked(data: bytes, count: int, *, field: str, offset: int) -> np.nd
     except zstandard.ZstdError as exc:
         raise CorruptDataError(describe(f"zstd frame header ({exc})", field=field, offset=offset + 1)) from None
     if params.content_size != expected:
-        raise CorruptDataError(describe("zstd frame content size", expected=expected,
-                                        found=params.content_size, field=field, offset=offset + 1))
+        raise CorruptDataError(
+            describe(
+                "zstd frame content size", expected=expected, found=params.content_size, field=field, offset=offset + 1
+            )
+        )
     try:
         stream = zstandard.ZstdDecompressor().decompressobj()
         raw = stream.decompress(frame)
@@ -76,11 +89,18 @@ def unpack_zpacked(data: bytes, count: int, *, field: str, offset: int) -> np.nd
     if not stream.eof:
         raise TruncatedError(describe("zstd frame ended early", field=field, offset=offset + len(data)))
     if stream.unused_data:
-        raise CorruptDataError(describe("bytes after the zstd frame", found=f"{len(stream.unused_data)} bytes",
-                                        field=field, offset=offset + len(data) - len(stream.unused_data)))
+        raise CorruptDataError(
+            describe(
+                "bytes after the zstd frame",
+                found=f"{len(stream.unused_data)} bytes",
+                field=field,
+                offset=offset + len(data) - len(stream.unused_data),
+            )
+        )
     if len(raw) != expected:
-        raise CorruptDataError(describe("zstd frame size", expected=expected, found=len(raw),
-                                        field=field, offset=offset + 1))
+        raise CorruptDataError(
+            describe("zstd frame size", expected=expected, found=len(raw), field=field, offset=offset + 1)
+        )
     return np.frombuffer(raw, dtype=_WIDTH_DTYPE[width]).astype(np.uint64)
 
 
@@ -111,13 +131,15 @@ def pack_best(values: np.ndarray) -> bytes:
 def unpack_best(data: bytes, count: int, *, field: str, offset: int) -> np.ndarray:
     """Decode exactly ``count`` values (uint64) from all of ``data`` (either mode)."""
     if len(data) < 1:
-        raise TruncatedError(describe("integer array mode", expected=">= 1 byte", found="0 bytes",
-                                      field=field, offset=offset))
+        raise TruncatedError(
+            describe("integer array mode", expected=">= 1 byte", found="0 bytes", field=field, offset=offset)
+        )
     if data[0] == 0:
         return unpack_zpacked(data[1:], count, field=field, offset=offset + 1)
     if data[0] != 1:
-        raise CorruptDataError(describe("integer array mode", expected="0 or 1", found=data[0],
-                                        field=field, offset=offset))
+        raise CorruptDataError(
+            describe("integer array mode", expected="0 or 1", found=data[0], field=field, offset=offset)
+        )
     dec = RangeDecoder(data[1:], field=field, offset=offset + 1)
     models = [small_uint_model() for _ in range(RC_CONTEXTS)]
     out = [0] * count

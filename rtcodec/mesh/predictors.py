@@ -59,7 +59,9 @@ class _Context:
         starts = graph.neighbour_offsets[order]
         counts = graph.neighbour_offsets[order + 1] - starts
         steps = np.repeat(np.arange(count), counts)
-        neighbours = graph.neighbour_indices[np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))]
+        neighbours = graph.neighbour_indices[
+            np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+        ]
         member = labels[neighbours] >= 0
         coded = ~member & (step_of[neighbours] < steps)
         bounds = np.arange(count + 1)
@@ -76,8 +78,10 @@ class _Context:
 
     def neighbourhood(self, step: int) -> tuple[list[int], list[int]]:
         """``(labels of the members around, small indices of the coded small vertices around)``."""
-        return (self.members[self.member_offsets[step] : self.member_offsets[step + 1]].tolist(),
-                self.coded[self.coded_offsets[step] : self.coded_offsets[step + 1]].tolist())
+        return (
+            self.members[self.member_offsets[step] : self.member_offsets[step + 1]].tolist(),
+            self.coded[self.coded_offsets[step] : self.coded_offsets[step + 1]].tolist(),
+        )
 
     def first_candidates(self, members: list[int], coded: list[int]) -> list[int]:
         refs = self.refs
@@ -112,29 +116,62 @@ class _Models:
         self.weight = [AdaptiveModel(BLEND_STEPS - 1) for _ in range(BLEND_STEPS)]
 
 
-def _check_predictors(labels: np.ndarray, graph: LabelGraph, piece_count: int, references: np.ndarray, second: np.ndarray, weights: np.ndarray) -> None:
+def _check_predictors(
+    labels: np.ndarray,
+    graph: LabelGraph,
+    piece_count: int,
+    references: np.ndarray,
+    second: np.ndarray,
+    weights: np.ndarray,
+) -> None:
     """InvalidArgumentError unless the arrays keep the SMAL rules (spec 4.6) for these labels."""
     if labels.shape != (graph.vertex_count,):
-        raise InvalidArgumentError(describe("labels do not fit the graph", expected=f"{graph.vertex_count} labels", found=labels.shape))
+        raise InvalidArgumentError(
+            describe("labels do not fit the graph", expected=f"{graph.vertex_count} labels", found=labels.shape)
+        )
     small_count = int((labels < 0).sum())
     if not references.shape == second.shape == weights.shape == (small_count,):
-        raise InvalidArgumentError(describe("predictors do not fit the labels", expected=f"{small_count} small vertices",
-                                            found=f"{references.shape}, {second.shape}, {weights.shape}"))
+        raise InvalidArgumentError(
+            describe(
+                "predictors do not fit the labels",
+                expected=f"{small_count} small vertices",
+                found=f"{references.shape}, {second.shape}, {weights.shape}",
+            )
+        )
     if references.size and min(references.min(), second.min()) < -1:
-        raise InvalidArgumentError(describe("predictors break the SMAL rules", expected="pieces >= -1", found=int(min(references.min(), second.min()))))
+        raise InvalidArgumentError(
+            describe(
+                "predictors break the SMAL rules",
+                expected="pieces >= -1",
+                found=int(min(references.min(), second.min())),
+            )
+        )
     try:  # the rules a decoder checks (spec 4.6), on what the stream would store
         SmallTable.checked_predictors([references + 1, second + 1, weights], piece_count, SMALL_CODING_GRAPH)
     except CorruptDataError as error:
         raise InvalidArgumentError(describe("predictors break the SMAL rules", found=str(error))) from None
 
 
-def encode_predictors(references: np.ndarray, second_references: np.ndarray, blend_weights: np.ndarray, labels: np.ndarray,
-                      piece_count: int, graph: LabelGraph) -> bytes:
+def encode_predictors(
+    references: np.ndarray,
+    second_references: np.ndarray,
+    blend_weights: np.ndarray,
+    labels: np.ndarray,
+    piece_count: int,
+    graph: LabelGraph,
+) -> bytes:
     """The range-coded stream of one window's small-vertex predictors (``(S,)`` each, pieces or -1,
     weights 0 or 1-15, as SMAL holds them) given the window's ``labels`` over ``graph``."""
     labels = np.asarray(labels, dtype=np.int64)
-    _check_predictors(labels, graph, piece_count, *(np.asarray(a, dtype=np.int64) for a in (references, second_references, blend_weights)))
-    references, second_references, blend_weights = (np.asarray(a, dtype=np.int64).tolist() for a in (references, second_references, blend_weights))
+    _check_predictors(
+        labels,
+        graph,
+        piece_count,
+        *(np.asarray(a, dtype=np.int64) for a in (references, second_references, blend_weights)),
+    )
+    references, second_references, blend_weights = (
+        np.asarray(a, dtype=np.int64).tolist() for a in (references, second_references, blend_weights)
+    )
     raw_bits = int(piece_count).bit_length()
     context, models, encoder = _Context(labels, graph), _Models(), RangeEncoder()
     for step, s in enumerate(context.order):
@@ -147,7 +184,9 @@ def encode_predictors(references: np.ndarray, second_references: np.ndarray, ble
             encoder.encode_bits(first + 1, raw_bits)
         if first >= 0:
             seconds = context.second_candidates(members, coded, first)
-            second_symbol = _SECOND_NONE if second < 0 else 1 + seconds.index(second) if second in seconds else _SECOND_RAW
+            second_symbol = (
+                _SECOND_NONE if second < 0 else 1 + seconds.index(second) if second in seconds else _SECOND_RAW
+            )
             encoder.encode(models.second[(CANDIDATE_COUNT + 1) * len(seconds) + symbol], second_symbol)
             if second_symbol == _SECOND_RAW:
                 encoder.encode_bits(second + 1, raw_bits)
@@ -157,8 +196,9 @@ def encode_predictors(references: np.ndarray, second_references: np.ndarray, ble
     return encoder.finish()
 
 
-def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: LabelGraph, *, chunk: str, offset: int | None
-                      ) -> list[np.ndarray]:
+def decode_predictors(
+    data: bytes, labels: np.ndarray, piece_count: int, graph: LabelGraph, *, chunk: str, offset: int | None
+) -> list[np.ndarray]:
     """``(stored references, stored second references, blend weights)``, int64 ``(S,)`` each
     (stored = piece + 1, 0: none), from the stream ``data``, read exactly; the caller checks the
     SMAL rules. Raises CorruptData or Truncated on a bad stream."""
@@ -174,11 +214,25 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
         if symbol == _FIRST_RAW:
             first = decoder.decode_bits(raw_bits) - 1
             if first >= piece_count:
-                raise CorruptDataError(describe("small vertex reference piece out of range", expected=f"<= {piece_count}", found=first + 1, **where))
+                raise CorruptDataError(
+                    describe(
+                        "small vertex reference piece out of range",
+                        expected=f"<= {piece_count}",
+                        found=first + 1,
+                        **where,
+                    )
+                )
         elif symbol < len(candidates):
             first = candidates[symbol]
         else:
-            raise CorruptDataError(describe("reference rank past the candidates", expected=f"< {len(candidates)} or {_FIRST_RAW}", found=symbol, **where))
+            raise CorruptDataError(
+                describe(
+                    "reference rank past the candidates",
+                    expected=f"< {len(candidates)} or {_FIRST_RAW}",
+                    found=symbol,
+                    **where,
+                )
+            )
         second, weight = -1, 0
         if first >= 0:
             seconds = context.second_candidates(members, coded, first)
@@ -186,16 +240,43 @@ def decode_predictors(data: bytes, labels: np.ndarray, piece_count: int, graph: 
             if second_symbol == _SECOND_RAW:
                 second = decoder.decode_bits(raw_bits) - 1
                 if second >= piece_count:
-                    raise CorruptDataError(describe("small vertex second reference piece out of range", expected=f"<= {piece_count}", found=second + 1, **where))
+                    raise CorruptDataError(
+                        describe(
+                            "small vertex second reference piece out of range",
+                            expected=f"<= {piece_count}",
+                            found=second + 1,
+                            **where,
+                        )
+                    )
             elif second_symbol > len(seconds):
-                raise CorruptDataError(describe("second reference rank past the candidates", expected=f"<= {len(seconds)} or {_SECOND_RAW}", found=second_symbol, **where))
+                raise CorruptDataError(
+                    describe(
+                        "second reference rank past the candidates",
+                        expected=f"<= {len(seconds)} or {_SECOND_RAW}",
+                        found=second_symbol,
+                        **where,
+                    )
+                )
             elif second_symbol != _SECOND_NONE:
                 second = seconds[second_symbol - 1]
             if second == first:
-                raise CorruptDataError(describe("a second reference must differ from the first", found=f"both {first}", **where))
+                raise CorruptDataError(
+                    describe("a second reference must differ from the first", found=f"both {first}", **where)
+                )
             if second >= 0:
                 weight = decoder.decode(models.weight[context.weight_context(coded, first, second)]) + 1
         context.set(s, first, second, weight)
     if decoder.consumed_size != len(data):
-        raise CorruptDataError(describe("bytes after the predictors' stream", expected=f"{decoder.consumed_size} bytes", found=f"{len(data)} bytes", **where))
-    return [np.asarray(context.refs, dtype=np.int64) + 1, np.asarray(context.refs2, dtype=np.int64) + 1, np.asarray(context.weights, dtype=np.int64)]
+        raise CorruptDataError(
+            describe(
+                "bytes after the predictors' stream",
+                expected=f"{decoder.consumed_size} bytes",
+                found=f"{len(data)} bytes",
+                **where,
+            )
+        )
+    return [
+        np.asarray(context.refs, dtype=np.int64) + 1,
+        np.asarray(context.refs2, dtype=np.int64) + 1,
+        np.asarray(context.weights, dtype=np.int64),
+    ]

@@ -63,7 +63,7 @@ def _accept_faces(faces: np.ndarray, vertex_count: int) -> np.ndarray:
     used_directed: set[int] = set()
     undirected_count: dict[int, int] = {}
     for i, (is_degenerate, d_edges, u_edges) in enumerate(
-        zip(degenerate.tolist(), directed.tolist(), undirected.tolist())
+        zip(degenerate.tolist(), directed.tolist(), undirected.tolist(), strict=False)
     ):
         if is_degenerate:
             continue
@@ -87,8 +87,7 @@ def split_manifold(faces: np.ndarray, vertex_count: int) -> ManifoldSplit:
     acc = faces[accepted_index]
     face_count = len(acc)
     if face_count == 0:
-        return ManifoldSplit(np.zeros((0, 3), np.int64), accepted_index, remainder_index,
-                             np.zeros(0, np.int64), 0, 0)
+        return ManifoldSplit(np.zeros((0, 3), np.int64), accepted_index, remainder_index, np.zeros(0, np.int64), 0, 0)
     # Corner k of face j is node 3j+k. Half-edge j,k runs from corner k to corner (k+1)%3.
     n = np.int64(vertex_count)
     tail = acc.ravel()
@@ -144,5 +143,4 @@ def split_manifold(faces: np.ndarray, vertex_count: int) -> ManifoldSplit:
     closed = split_faces
     if dummy_faces:
         closed = np.concatenate([split_faces, np.asarray(dummy_faces, np.int64)])
-    return ManifoldSplit(closed, accepted_index, remainder_index, source_vertex,
-                         manifold_vertex_count, dummy_count)
+    return ManifoldSplit(closed, accepted_index, remainder_index, source_vertex, manifold_vertex_count, dummy_count)

@@ -52,7 +52,9 @@ class AdaptiveModel:
     def __init__(self, symbol_count: int, frequencies: list[int] | None = None) -> None:
         self.freq = [1] * symbol_count if frequencies is None else list(frequencies)
         if len(self.freq) != symbol_count or min(self.freq, default=1) < 1:
-            raise InvalidArgumentError(describe("model frequencies", expected=f"{symbol_count} values >= 1", found=self.freq[:8]))
+            raise InvalidArgumentError(
+                describe("model frequencies", expected=f"{symbol_count} values >= 1", found=self.freq[:8])
+            )
         self.total = sum(self.freq)
 
     def update(self, symbol: int) -> None:
@@ -160,8 +162,9 @@ class RangeDecoder:
         self.offset = offset
         if len(data) < 4:
             raise TruncatedError(
-                describe("range-coded stream", expected=">= 4 bytes", found=f"{len(data)} bytes",
-                         field=field, offset=offset)
+                describe(
+                    "range-coded stream", expected=">= 4 bytes", found=f"{len(data)} bytes", field=field, offset=offset
+                )
             )
         self.data = data
         self.pos = 4
@@ -170,8 +173,7 @@ class RangeDecoder:
 
     def _fail_value(self) -> CorruptDataError:
         return CorruptDataError(
-            describe("range coder value outside the coded interval", field=self.field,
-                     offset=self.offset + self.pos)
+            describe("range coder value outside the coded interval", field=self.field, offset=self.offset + self.pos)
         )
 
     def _normalise(self, code: int, rng: int) -> None:
@@ -180,8 +182,13 @@ class RangeDecoder:
         while rng < _TOP:
             if pos >= len(data):
                 raise TruncatedError(
-                    describe("range-coded stream ended early", expected="more bytes",
-                             found=f"{len(data)} bytes", field=self.field, offset=self.offset + pos)
+                    describe(
+                        "range-coded stream ended early",
+                        expected="more bytes",
+                        found=f"{len(data)} bytes",
+                        field=self.field,
+                        offset=self.offset + pos,
+                    )
                 )
             code = (code << 8) | data[pos]
             pos += 1

@@ -255,11 +255,12 @@ def _third_table(faces: np.ndarray, vertex_total: int) -> dict[int, int]:
     n = np.int64(vertex_total)
     keys = np.concatenate([a * n + b, b * n + c, c * n + a])
     third = np.concatenate([c, a, b])
-    return dict(zip(keys.tolist(), third.tolist()))
+    return dict(zip(keys.tolist(), third.tolist(), strict=False))
 
 
-def encode_connectivity(closed_faces: np.ndarray, vertex_total: int, dummy_start: int,
-                        real_face_count: int) -> tuple[bytes, ConnectivityResult, int]:
+def encode_connectivity(
+    closed_faces: np.ndarray, vertex_total: int, dummy_start: int, real_face_count: int
+) -> tuple[bytes, ConnectivityResult, int]:
     """Code a closed oriented manifold. Ids ``>= dummy_start`` are dummies; the first
     ``real_face_count`` faces are real (components start on them). Returns (bytes, result, component count).
     """
@@ -384,8 +385,9 @@ def encode_connectivity(closed_faces: np.ndarray, vertex_total: int, dummy_start
     return data, result, component_count
 
 
-def decode_connectivity(data: bytes, *, offset: int, component_count: int, vertex_total: int,
-                        face_total: int) -> ConnectivityResult:
+def decode_connectivity(
+    data: bytes, *, offset: int, component_count: int, vertex_total: int, face_total: int
+) -> ConnectivityResult:
     """Decode ``component_count`` components: exactly ``vertex_total`` ADDs (dummies included)
     and ``face_total`` faces, else :class:`CorruptDataError`."""
     dec = RangeDecoder(data, field=_FIELD, offset=offset)
@@ -416,7 +418,7 @@ def decode_connectivity(data: bytes, *, offset: int, component_count: int, verte
     for _ in range(component_count):
         context = 0
         frees = []
-        for k in range(3):
+        for _ in range(3):
             symbol = dec.decode(op_models[context])
             context = symbol
             if symbol > OP_DUMMY:
@@ -442,8 +444,10 @@ def decode_connectivity(data: bytes, *, offset: int, component_count: int, verte
                 first_free = dec.decode_uint(models.merge_free)
                 st.merge(len(st.stack) - 1 - from_top, offset_in, first_free)
     if len(is_dummy) != vertex_total or len(faces) != 3 * face_total:
-        raise _corrupt(f"connectivity decoded {len(is_dummy)} vertices and {len(faces) // 3} faces, "
-                       f"declared {vertex_total} and {face_total}")
+        raise _corrupt(
+            f"connectivity decoded {len(is_dummy)} vertices and {len(faces) // 3} faces, "
+            f"declared {vertex_total} and {face_total}"
+        )
     if dec.consumed_size != len(data):
         raise _corrupt(f"connectivity stream has {len(data) - dec.consumed_size} unread bytes")
     return ConnectivityResult(None, np.asarray(is_dummy, bool), np.asarray(faces, np.int64).reshape(-1, 3))

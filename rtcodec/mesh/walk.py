@@ -31,15 +31,26 @@ from array import array
 from contextlib import nullcontext
 
 import numpy as np
-
 from scipy.spatial import cKDTree
 
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, LimitExceededError, describe
 from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, small_uint_model
 
-__all__ = ["BACK", "BACK_COUNT", "CANDIDATE_COUNT", "HIT", "JUMP", "WALK_VERSIONS", "decode_walk", "encode_walk",
-           "encode_walks", "face_neighbours", "face_points", "vertex_neighbours"]
+__all__ = [
+    "BACK",
+    "BACK_COUNT",
+    "CANDIDATE_COUNT",
+    "HIT",
+    "JUMP",
+    "WALK_VERSIONS",
+    "decode_walk",
+    "encode_walk",
+    "encode_walks",
+    "face_neighbours",
+    "face_points",
+    "vertex_neighbours",
+]
 
 CANDIDATE_COUNT = 16
 """Candidates of one step: the first of the not yet placed neighbours (version 1: by canonical id;
@@ -191,8 +202,9 @@ class _Nearest:
         """The unplaced ids within ``radius`` of the anchor by the tree's distance (a superset of
         those with ``d < radius**2 (1 - margin)``; the tree holds every unplaced item, however
         stale); ``rebuild``: first (re)build the tree if it is stale."""
-        if rebuild and (self._tree is None
-                        or self._tree_size - self.left > max(self.REBUILD_COUNT, self._tree_size // 16)):
+        if rebuild and (
+            self._tree is None or self._tree_size - self.left > max(self.REBUILD_COUNT, self._tree_size // 16)
+        ):
             ids, _ = self._scan(anchor)
             self._tree_ids, self._tree_size = ids, len(ids)
             self._tree = cKDTree(self.points[ids], balanced_tree=False, compact_nodes=False)
@@ -240,8 +252,11 @@ class _Nearest:
     def _spend(self, count: int) -> None:
         self.examined += count
         if self.examined > self.budget:
-            raise LimitExceededError(describe("nearest-jump searches", expected=f"<= {self.budget} items looked at",
-                                              found=f"{self.examined}"))
+            raise LimitExceededError(
+                describe(
+                    "nearest-jump searches", expected=f"<= {self.budget} items looked at", found=f"{self.examined}"
+                )
+            )
 
     def needs_counting(self) -> bool:
         """Whether select() could go past the budget at all (every jump can look at 25 times the items)."""
@@ -342,7 +357,7 @@ class _State:
         by decreasing ``touch_v`` (the latest position of a placed neighbour other than ``v``, -1
         if none), ties by id (version 2)."""
         position, start = self.position, self.start
-        neighbours = self.neighbours[start[v]:start[v + 1]]
+        neighbours = self.neighbours[start[v] : start[v + 1]]
         if self.version == 1:
             out = []
             for w in neighbours:
@@ -363,7 +378,7 @@ class _State:
         self.position[c] = u
         if self.version == 2:
             latest, latest_item, second, start = self.latest, self.latest_item, self.second, self.start
-            for w in self.neighbours[start[c]:start[c + 1]]:
+            for w in self.neighbours[start[c] : start[c + 1]]:
                 second[w] = latest[w]
                 latest[w] = u
                 latest_item[w] = c
@@ -375,14 +390,21 @@ def _nearest(points: np.ndarray | None, count: int, version: int) -> _Nearest | 
     if points is None:
         return None
     if version != 2 or np.shape(points) != (count, 3):
-        raise InvalidArgumentError(describe("nearest-jump points", expected=f"({count}, 3) with walk version 2",
-                                            found=f"{np.shape(points)}, version {version}"))
+        raise InvalidArgumentError(
+            describe(
+                "nearest-jump points",
+                expected=f"({count}, 3) with walk version 2",
+                found=f"{np.shape(points)}, version {version}",
+            )
+        )
     return _Nearest(points)
 
 
 def _check_version(version: int) -> None:
     if version not in WALK_VERSIONS:
-        raise InvalidArgumentError(describe("walk version", expected=" or ".join(map(str, WALK_VERSIONS)), found=version))
+        raise InvalidArgumentError(
+            describe("walk version", expected=" or ".join(map(str, WALK_VERSIONS)), found=version)
+        )
 
 
 class _WalkCoder:
@@ -405,13 +427,19 @@ def encode_walk(sequence: np.ndarray, lists: Lists, version: int, points: np.nda
     decoding those would go past the search budget (:attr:`_Nearest.BUDGET_PER_ITEM`)."""
     stream = encode_walks(sequence, lists, version, [points])[0]
     if stream is None:
-        raise LimitExceededError(describe("nearest-jump searches", expected="within the decoder's budget",
-                                          found=f"a walk of {len(sequence)} items past it"))
+        raise LimitExceededError(
+            describe(
+                "nearest-jump searches",
+                expected="within the decoder's budget",
+                found=f"a walk of {len(sequence)} items past it",
+            )
+        )
     return stream
 
 
-def encode_walks(sequence: np.ndarray, lists: Lists, version: int,
-                 point_sets: list[np.ndarray | None]) -> list[bytes | None]:
+def encode_walks(
+    sequence: np.ndarray, lists: Lists, version: int, point_sets: list[np.ndarray | None]
+) -> list[bytes | None]:
     """:func:`encode_walk` once per entry of ``point_sets`` (``None``: rank jumps), in one pass:
     the walks differ only in how their jumps are coded. A walk with nearest jumps whose decoding
     would go past the search budget comes back as ``None``."""
@@ -443,7 +471,7 @@ def encode_walks(sequence: np.ndarray, lists: Lists, version: int,
         if kind != HIT:
             back_symbol = BACK_COUNT
             # Only c's placed neighbours can list c (neighbour lists are symmetric): try them by step.
-            steps = sorted(u - position[w] for w in neighbours[start[c]:start[c + 1]] if 0 <= position[w] < u - 1)
+            steps = sorted(u - position[w] for w in neighbours[start[c] : start[c + 1]] if 0 <= position[w] < u - 1)
             for k in steps:
                 if k > BACK_COUNT + 1:
                     break
@@ -482,15 +510,18 @@ def encode_walks(sequence: np.ndarray, lists: Lists, version: int,
     return [None if coder.failed else coder.encoder.finish() for coder in coders]
 
 
-def decode_walk(data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int,
-                points: np.ndarray | None = None) -> np.ndarray:
+def decode_walk(
+    data: bytes, lists: Lists, count: int, *, field: str, offset: int, version: int, points: np.ndarray | None = None
+) -> np.ndarray:
     """Inverse of :func:`encode_walk` for ``count`` items (``points`` as given to it); raises
     CorruptDataError (or TruncatedError) on bad bytes."""
     _check_version(version)
     state = _State(lists, count, version, ranks=points is None)
     nearest = _nearest(points, count, version)
     if nearest is not None and not np.isfinite(nearest.points).all():
-        raise CorruptDataError(describe("nearest jumps over points that are not all finite", field=field, offset=offset))
+        raise CorruptDataError(
+            describe("nearest jumps over points that are not all finite", field=field, offset=offset)
+        )
     position = state.position
     models = _Models(version)
     dec = RangeDecoder(data, field=field, offset=offset)

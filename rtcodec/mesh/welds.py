@@ -22,27 +22,45 @@ from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder, s
 __all__ = ["decode_welds_v1", "decode_welds_v3", "edge_predecessors", "encode_welds_v3"]
 
 
-def decode_welds_v1(data: bytes, offset: int, welded_faces: np.ndarray, vertex_count: int,
-                    welded_count: int) -> tuple[np.ndarray, np.ndarray]:
+def decode_welds_v1(
+    data: bytes, offset: int, welded_faces: np.ndarray, vertex_count: int, welded_count: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Section 8.1: ``(split_count[W], corner_copy[F, 3])`` from a version 1 or 2 welds section."""
     if len(data) < 4:
-        raise TruncatedError(describe("weld header", expected="4 bytes", found=f"{len(data)} bytes",
-                                      field="welds", offset=offset))
+        raise TruncatedError(
+            describe("weld header", expected="4 bytes", found=f"{len(data)} bytes", field="welds", offset=offset)
+        )
     (counts_size,) = struct.unpack_from("<I", data, 0)
     if 4 + counts_size > len(data):
-        raise TruncatedError(describe("weld split counts", expected=f"{counts_size} bytes",
-                                      found=f"{len(data) - 4} bytes", field="welds.counts", offset=offset + 4))
-    extra = unpack_zpacked(data[4:4 + counts_size], welded_count, field="welds.counts", offset=offset + 4)
+        raise TruncatedError(
+            describe(
+                "weld split counts",
+                expected=f"{counts_size} bytes",
+                found=f"{len(data) - 4} bytes",
+                field="welds.counts",
+                offset=offset + 4,
+            )
+        )
+    extra = unpack_zpacked(data[4 : 4 + counts_size], welded_count, field="welds.counts", offset=offset + 4)
     if extra.size and int(extra.max()) >= vertex_count:
-        raise CorruptDataError(describe("weld split count", expected=f"< {vertex_count}", field="welds.counts", offset=offset + 4))
+        raise CorruptDataError(
+            describe("weld split count", expected=f"< {vertex_count}", field="welds.counts", offset=offset + 4)
+        )
     split_count = extra.astype(np.int64) + 1
     if int(split_count.sum()) != vertex_count:
-        raise CorruptDataError(describe("weld split counts sum", expected=vertex_count, found=int(split_count.sum()),
-                                        field="welds.counts", offset=offset + 4))
+        raise CorruptDataError(
+            describe(
+                "weld split counts sum",
+                expected=vertex_count,
+                found=int(split_count.sum()),
+                field="welds.counts",
+                offset=offset + 4,
+            )
+        )
     flat = welded_faces.ravel()
     multi = split_count[flat] > 1
     sym_off = offset + 4 + counts_size
-    dec = RangeDecoder(data[4 + counts_size:], field="welds.corners", offset=sym_off)
+    dec = RangeDecoder(data[4 + counts_size :], field="welds.corners", offset=sym_off)
     models = [small_uint_model() for _ in range(6)]
     splits = split_count.tolist()
     used: dict[int, int] = {}
@@ -52,8 +70,15 @@ def decode_welds_v1(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
         back = dec.decode_small_uint(models[min(2, u) + (3 if u >= splits[w] else 0)])
         c = u - back
         if back > u or c >= splits[w]:
-            raise CorruptDataError(describe("weld corner copy", expected=f"0..{min(u, splits[w] - 1)}", found=c,
-                                            field="welds.corners", offset=sym_off + dec.pos))
+            raise CorruptDataError(
+                describe(
+                    "weld corner copy",
+                    expected=f"0..{min(u, splits[w] - 1)}",
+                    found=c,
+                    field="welds.corners",
+                    offset=sym_off + dec.pos,
+                )
+            )
         if c == u:
             used[w] = u + 1
         copies.append(c)
@@ -96,8 +121,9 @@ def _first_position(faces: np.ndarray, rows: np.ndarray, vertex: np.ndarray) -> 
     """``first(g, v)`` of spec 8.2: the first corner of face ``rows`` holding ``vertex`` (both
     arrays of one shape; rows -1 give -1, as does a vertex the face lacks)."""
     held = faces[np.maximum(rows, 0)]
-    position = np.where(held[..., 0] == vertex, 0, np.where(held[..., 1] == vertex, 1,
-                                                            np.where(held[..., 2] == vertex, 2, -1)))
+    position = np.where(
+        held[..., 0] == vertex, 0, np.where(held[..., 1] == vertex, 1, np.where(held[..., 2] == vertex, 2, -1))
+    )
     return np.where((rows >= 0) & (position >= 0), position, -1)
 
 
@@ -116,7 +142,7 @@ def _corner_tables(faces: np.ndarray, pred: np.ndarray, start: int, stop: int) -
     k = np.arange(3)[None, :]
     others = (np.roll(rows, -1, axis=1), np.roll(rows, -2, axis=1))  # face[k+1], face[k+2]
     tables = [rows.ravel().tolist(), others[0].ravel().tolist(), others[1].ravel().tolist()]
-    for o, edge in zip(others, (k, (k + 2) % 3)):
+    for o, edge in zip(others, (k, (k + 2) % 3), strict=False):
         g = np.where(o != rows, np.take_along_axis(pred[start:stop], np.broadcast_to(edge, rows.shape), axis=1), -1)
         here = _first_position(rows, np.broadcast_to(face_index - start, rows.shape), o)
         known = (g >= 0) & (here < k)
@@ -136,7 +162,7 @@ def _code_corners(welded_faces: np.ndarray, welded_count: int, code) -> tuple[li
     used = [0] * welded_count
     copy = [0] * faces.size
     for start in range(0, len(faces), _CHUNK_FACE_COUNT):
-        rows = zip(*_corner_tables(faces, pred, start, min(start + _CHUNK_FACE_COUNT, len(faces))))
+        rows = zip(*_corner_tables(faces, pred, start, min(start + _CHUNK_FACE_COUNT, len(faces))), strict=False)
         for i, (w, a, b, w1, h1, t1, w2, h2, t2) in enumerate(rows, 3 * start):
             u = used[w]
             if not u:
@@ -183,13 +209,14 @@ def encode_welds_v3(welded_faces: np.ndarray, corner_copy: np.ndarray, split_cou
     if copy != flat_copy:
         raise ValueError("corner copies not numbered by first use in corner order")
     spare_model = small_uint_model()
-    for count, split in zip(used, np.asarray(split_count).tolist()):
+    for count, split in zip(used, np.asarray(split_count).tolist(), strict=False):
         enc.encode_small_uint(spare_model, split - max(count, 1))
     return enc.finish()
 
 
-def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_count: int,
-                    welded_count: int) -> tuple[np.ndarray, np.ndarray]:
+def decode_welds_v3(
+    data: bytes, offset: int, welded_faces: np.ndarray, vertex_count: int, welded_count: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Section 8.2: ``(split_count[W], corner_copy[F, 3])``."""
     dec = RangeDecoder(data, field="welds.corners", offset=offset)
     back_models = [small_uint_model() for _ in range(_BACK_CONTEXTS)]
@@ -202,8 +229,11 @@ def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
             return u
         c = u - 1 - dec.decode_small_uint(back_models[min(u, _BACK_CONTEXTS) - 1])
         if c < 0:
-            raise CorruptDataError(describe("weld corner copy", expected=f"0..{u - 1}", found=c, field="welds.corners",
-                                            offset=offset + dec.pos))
+            raise CorruptDataError(
+                describe(
+                    "weld corner copy", expected=f"0..{u - 1}", found=c, field="welds.corners", offset=offset + dec.pos
+                )
+            )
         return c
 
     copy, used = _code_corners(welded_faces, welded_count, code)
@@ -214,13 +244,24 @@ def decode_welds_v3(data: bytes, offset: int, welded_faces: np.ndarray, vertex_c
         count = max(count, 1) + dec.decode_small_uint(spare_model)
         total += count
         if total > vertex_count:
-            raise CorruptDataError(describe("weld copy counts sum", expected=vertex_count, found=f"more than {vertex_count}",
-                                            field="welds.spare", offset=offset + dec.pos))
+            raise CorruptDataError(
+                describe(
+                    "weld copy counts sum",
+                    expected=vertex_count,
+                    found=f"more than {vertex_count}",
+                    field="welds.spare",
+                    offset=offset + dec.pos,
+                )
+            )
         split.append(count)
     if total != vertex_count:
-        raise CorruptDataError(describe("weld copy counts sum", expected=vertex_count, found=total, field="welds.spare",
-                                        offset=offset + dec.pos))
+        raise CorruptDataError(
+            describe(
+                "weld copy counts sum", expected=vertex_count, found=total, field="welds.spare", offset=offset + dec.pos
+            )
+        )
     if dec.consumed_size != len(data):
-        raise CorruptDataError(describe("weld corner stream has unread bytes", field="welds.corners",
-                                        offset=offset + dec.consumed_size))
+        raise CorruptDataError(
+            describe("weld corner stream has unread bytes", field="welds.corners", offset=offset + dec.consumed_size)
+        )
     return np.asarray(split, np.int64), np.asarray(copy, np.int64).reshape(-1, 3)

@@ -67,7 +67,7 @@ def refit_pieces(
     kept_members: list[np.ndarray] = []
     kept_fits: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     dropped: list[np.ndarray] = []
-    for vertices, fallback in zip(members, fallbacks):
+    for vertices, fallback in zip(members, fallbacks, strict=False):
         vertices = np.asarray(vertices, dtype=np.int64)
         while True:
             if vertices.size < 3:
@@ -82,7 +82,7 @@ def refit_pieces(
                 sq_fb = rigid_squared_errors(*fallback, source[None], targets)
                 ok_fb = frames_fit(sq_fb, tol_squared, metric) & ~ok
                 if ok_fb.any():
-                    fit = tuple(np.where(_expand(ok_fb, a), b, a) for a, b in zip(fit, fallback))
+                    fit = tuple(np.where(_expand(ok_fb, a), b, a) for a, b in zip(fit, fallback, strict=False))
                     sq = np.where(ok_fb[:, None], sq_fb, sq)
                     ok = ok | ok_fb
             if ok.all():
@@ -171,7 +171,7 @@ def build_basis(
     key_frames = np.zeros(int(key_offsets[-1]), dtype=np.int32)
     key_rotations = np.zeros((int(key_offsets[-1]), 3, 3))
     translations = np.zeros((int(key_offsets[-1]), 3))
-    for piece, (vertices, (rot, c_source, c_target)) in enumerate(zip(members, fits)):
+    for piece, (vertices, (rot, c_source, c_target)) in enumerate(zip(members, fits, strict=False)):
         labels[vertices] = piece
         pivot = base[vertices].mean(axis=0)
         pivots[piece] = pivot

@@ -201,7 +201,7 @@ class RigidBasis:
         if self.linear and index.size:
             piece_of_key = np.repeat(np.arange(self.piece_count), np.diff(self.key_offsets))
             nxt = np.minimum(index + 1, self.key_count - 1)
-            moving = (index + 1 < self.key_offsets[1:][piece_of_key[index]])
+            moving = index + 1 < self.key_offsets[1:][piece_of_key[index]]
             start = self.key_frames[index].astype(np.float64)
             span = np.where(moving, self.key_frames[nxt] - start, 1.0)
             weight = np.where(moving, (np.arange(self.frame_count)[:, None] - start) / span, 0.0)[..., None]
@@ -229,11 +229,14 @@ class RigidBasis:
         order = np.argsort(which, kind="stable")
         bounds = np.searchsorted(which[order], np.arange(len(used) + 1))
         for u in range(len(used)):
-            members = order[bounds[u]:bounds[u + 1]]
+            members = order[bounds[u] : bounds[u + 1]]
             rel = relative[members]  # (n_u, 3)
             rot = rotations[:, u]  # (F', 3, 3)
-            out[:, members] = (rot[:, None, :, 0] * rel[None, :, 0, None] + rot[:, None, :, 1] * rel[None, :, 1, None]
-                               + rot[:, None, :, 2] * rel[None, :, 2, None]) + shift[:, u, None]
+            out[:, members] = (
+                rot[:, None, :, 0] * rel[None, :, 0, None]
+                + rot[:, None, :, 1] * rel[None, :, 1, None]
+                + rot[:, None, :, 2] * rel[None, :, 2, None]
+            ) + shift[:, u, None]
         return out
 
     def reconstruct(self, frames: slice | None = None) -> np.ndarray:

@@ -66,7 +66,9 @@ def _unwrap(rotvecs: np.ndarray) -> np.ndarray:
 class _Pieces:
     """Big vertices grouped by piece, for batched error tests of per-piece transforms."""
 
-    def __init__(self, basis: RigidBasis, frames: np.ndarray, tol_squared: float, metric: str, vertices: np.ndarray | None = None):
+    def __init__(
+        self, basis: RigidBasis, frames: np.ndarray, tol_squared: float, metric: str, vertices: np.ndarray | None = None
+    ):
         labels = basis.labels
         self.vertices = np.flatnonzero(labels >= 0) if vertices is None else np.asarray(vertices, dtype=np.int64)
         self.vertices = self.vertices[np.argsort(labels[self.vertices], kind="stable")]
@@ -80,15 +82,24 @@ class _Pieces:
         self.tol_squared = tol_squared
         self.metric = metric
 
-    def meet(self, pieces: np.ndarray, frame_of: np.ndarray, rotvecs: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    def meet(
+        self, pieces: np.ndarray, frame_of: np.ndarray, rotvecs: np.ndarray, translations: np.ndarray
+    ) -> np.ndarray:
         """bool per test ``i``: does piece ``pieces[i]`` moved by ``rotvecs[i]``, ``translations[i]``
         meet the criterion at frame ``frame_of[i]``?"""
         counts = self.sizes[pieces]
         total = np.cumsum(counts)
         if pieces.size and total[-1] > _VERTEX_TESTS_PER_BATCH:  # bounded temporaries: about 200 bytes per vertex test
-            cuts = np.searchsorted(total, np.arange(_VERTEX_TESTS_PER_BATCH, total[-1], _VERTEX_TESTS_PER_BATCH), side="right")
+            cuts = np.searchsorted(
+                total, np.arange(_VERTEX_TESTS_PER_BATCH, total[-1], _VERTEX_TESTS_PER_BATCH), side="right"
+            )
             bounds = np.unique(np.concatenate([[0], cuts, [pieces.size]]))
-            return np.concatenate([self._meet(pieces[a:b], frame_of[a:b], rotvecs[a:b], translations[a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
+            return np.concatenate(
+                [
+                    self._meet(pieces[a:b], frame_of[a:b], rotvecs[a:b], translations[a:b])
+                    for a, b in zip(bounds[:-1], bounds[1:], strict=False)
+                ]
+            )
         return self._meet(pieces, frame_of, rotvecs, translations)
 
     def squared_errors(self, pieces, frame_of, rotvecs, translations) -> np.ndarray:
@@ -99,7 +110,9 @@ class _Pieces:
         first = np.repeat(self.starts[pieces] - (np.cumsum(counts) - counts), counts)
         slot = np.arange(test.size) + first  # position of each tested vertex in self.vertices
         rotations = rotation_matrices(rotvecs)
-        moved = np.einsum("tij,tj->ti", rotations[test], self.relative[slot]) + (self.pivots[pieces] + translations)[test]
+        moved = (
+            np.einsum("tij,tj->ti", rotations[test], self.relative[slot]) + (self.pivots[pieces] + translations)[test]
+        )
         diff = moved - self.targets[slot * self.frame_count + frame_of[test]]
         return np.einsum("ti,ti->t", diff, diff)
 
@@ -147,7 +160,12 @@ def _fits_and_worst(pieces: _Pieces, rotvecs: np.ndarray, translations: np.ndarr
     for first in range(0, f, step):
         frames_here = np.arange(first, min(first + step, f))
         tests = np.tile(np.arange(p), frames_here.size)
-        squared = pieces.squared_errors(tests, np.repeat(frames_here, p), rotvecs[frames_here].reshape(-1, 3), translations[frames_here].reshape(-1, 3))
+        squared = pieces.squared_errors(
+            tests,
+            np.repeat(frames_here, p),
+            rotvecs[frames_here].reshape(-1, 3),
+            translations[frames_here].reshape(-1, 3),
+        )
         squared = squared.reshape(frames_here.size, -1)  # (frames, vertices in piece order)
         np.maximum(worst, squared.max(axis=0), out=worst)
         if p:
@@ -167,7 +185,9 @@ def _sentinels(pieces: _Pieces, worst: np.ndarray) -> np.ndarray:
     return np.unique(np.concatenate(chosen))
 
 
-def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, metric: str, block_frame_count: int) -> RigidBasis:
+def linear_keys(
+    basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, metric: str, block_frame_count: int
+) -> RigidBasis:
     """``basis``'s pieces with linear keys chosen as the module docstring says.
 
     ``basis`` holds its keys (each meets the criterion where it holds); ``frames``
@@ -210,21 +230,35 @@ def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, me
         test_frame = test_start + 1 + np.arange(spans.sum()) - np.repeat(np.cumsum(spans) - spans, spans)
         weight = ((test_frame - test_start) / (g - test_start))[:, None]
         test_rv = start_rotvecs[test_piece] + (rotvecs[g, test_piece] - start_rotvecs[test_piece]) * weight
-        test_t = start_translations[test_piece] + (translations[g, test_piece] - start_translations[test_piece]) * weight
+        test_t = (
+            start_translations[test_piece] + (translations[g, test_piece] - start_translations[test_piece]) * weight
+        )
         failed_tests = ~pieces.meet(test_piece, test_frame, test_rv, test_t)
         failed = np.unique(test_piece[failed_tests])
         if failed.size:
             # key at g - 1: the held value if it still held there, else that frame's candidate
             previous = np.full(failed.size, g - 1)
             kept = was_holding[failed][:, None]
-            place(failed, previous, np.where(kept, start_rotvecs[failed], rotvecs[g - 1, failed]),
-                  np.where(kept, start_translations[failed], translations[g - 1, failed]))
-            holding[failed] = pieces.meet(failed, np.full(failed.size, g), start_rotvecs[failed], start_translations[failed])
-        capped = np.flatnonzero(g == np.minimum((start // block_frame_count + 2) * block_frame_count - 1, start + MAX_SPAN_FRAME_COUNT))
+            place(
+                failed,
+                previous,
+                np.where(kept, start_rotvecs[failed], rotvecs[g - 1, failed]),
+                np.where(kept, start_translations[failed], translations[g - 1, failed]),
+            )
+            holding[failed] = pieces.meet(
+                failed, np.full(failed.size, g), start_rotvecs[failed], start_translations[failed]
+            )
+        capped = np.flatnonzero(
+            g == np.minimum((start // block_frame_count + 2) * block_frame_count - 1, start + MAX_SPAN_FRAME_COUNT)
+        )
         if capped.size:
             kept = holding[capped][:, None]
-            place(capped, np.full(capped.size, g), np.where(kept, start_rotvecs[capped], rotvecs[g, capped]),
-                  np.where(kept, start_translations[capped], translations[g, capped]))
+            place(
+                capped,
+                np.full(capped.size, g),
+                np.where(kept, start_rotvecs[capped], rotvecs[g, capped]),
+                np.where(kept, start_translations[capped], translations[g, capped]),
+            )
             holding[capped] = True
     ends = np.flatnonzero(~holding & (start < f - 1))
     place(ends, np.full(ends.size, f - 1), rotvecs[f - 1, ends], translations[f - 1, ends])
@@ -238,7 +272,12 @@ def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, me
         linear = _basis_of(basis, is_key, key_rotvecs, key_translations)
         now_rotvecs, now_translations = linear.frame_transforms(checked)
         grid_pieces = np.tile(checked, f)
-        meets = every_vertex.meet(grid_pieces, np.repeat(np.arange(f), checked.size), now_rotvecs.reshape(-1, 3), now_translations.reshape(-1, 3))
+        meets = every_vertex.meet(
+            grid_pieces,
+            np.repeat(np.arange(f), checked.size),
+            now_rotvecs.reshape(-1, 3),
+            now_translations.reshape(-1, 3),
+        )
         misses = ~meets.reshape(f, checked.size) & ~is_key[:, checked]
         segment = linear.key_index_per_frame()[:, checked]
         frame_of_miss, column = np.nonzero(misses)
@@ -250,12 +289,20 @@ def linear_keys(basis: RigidBasis, frames: np.ndarray, *, tol_squared: float, me
     return _basis_of(basis, is_key, key_rotvecs, key_translations)
 
 
-def _basis_of(basis: RigidBasis, is_key: np.ndarray, key_rotvecs: np.ndarray, key_translations: np.ndarray) -> RigidBasis:
+def _basis_of(
+    basis: RigidBasis, is_key: np.ndarray, key_rotvecs: np.ndarray, key_translations: np.ndarray
+) -> RigidBasis:
     """``basis``'s pieces with linear keys where ``is_key`` ``(F, P)``, of the values ``(F, P, 3)`` there."""
     key_pieces, key_frames = np.nonzero(is_key.T)  # piece-major, frames ascending
     counts = np.bincount(key_pieces, minlength=basis.piece_count)
-    return replace(basis, key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), key_frames=key_frames.astype(np.int32),
-                   rotvecs=key_rotvecs[key_frames, key_pieces], translations=key_translations[key_frames, key_pieces], linear=True)
+    return replace(
+        basis,
+        key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        key_frames=key_frames.astype(np.int32),
+        rotvecs=key_rotvecs[key_frames, key_pieces],
+        translations=key_translations[key_frames, key_pieces],
+        linear=True,
+    )
 
 
 def _drop_trailing_repeats(is_key: np.ndarray, rotvecs: np.ndarray, translations: np.ndarray) -> None:

@@ -107,7 +107,9 @@ def split_budget(
     if tol == 0:
         return ErrorBudget(0.0, metric, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if tol > MAX_TOL:
-        raise InvalidArgumentError(describe("tol is too large (the fits square it in float64)", expected=f"<= {MAX_TOL:g}", found=tol))
+        raise InvalidArgumentError(
+            describe("tol is too large (the fits square it in float64)", expected=f"<= {MAX_TOL:g}", found=tol)
+        )
     if tol <= 4 * output:
         raise InvalidArgumentError(
             describe(
@@ -132,7 +134,13 @@ def coarser_transforms(budget: ErrorBudget, scale: float) -> ErrorBudget:
     motion, correct what coarser steps add (bone bases). The fit must stay > 0."""
     extra = (scale - 1.0) * budget.transform_quantisation
     if budget.metric != "max" or not budget.fit - extra > 0:
-        raise InvalidArgumentError(describe("cannot coarsen these transforms", expected="metric 'max', fit > 0 left", found=(budget.metric, budget.fit - extra)))
+        raise InvalidArgumentError(
+            describe(
+                "cannot coarsen these transforms",
+                expected="metric 'max', fit > 0 left",
+                found=(budget.metric, budget.fit - extra),
+            )
+        )
     return replace(budget, transform_quantisation=budget.transform_quantisation + extra, fit=budget.fit - extra)
 
 
@@ -201,8 +209,13 @@ def _unwrap_rotvecs(rotvecs: np.ndarray, key_offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.ndarray,
-                        second: np.ndarray | None = None, weights: np.ndarray | None = None) -> np.ndarray:
+def reference_positions(
+    basis: RigidBasis,
+    vertices: np.ndarray,
+    references: np.ndarray,
+    second: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
     """float64 ``(F, n, 3)``: ``vertices`` moved by the pieces ``references`` (-1: not moved) or, where
     ``second`` >= 0, blended: ``w`` times moved by ``references`` plus ``1 - w`` times moved by
     ``second``, ``w = weights / BLEND_STEPS`` (spec 4.6)."""
@@ -211,7 +224,9 @@ def reference_positions(basis: RigidBasis, vertices: np.ndarray, references: np.
         blended = np.flatnonzero(second >= 0)
         if blended.size:
             share = (np.asarray(weights)[blended] / BLEND_STEPS)[None, :, None]
-            out[:, blended] = share * out[:, blended] + (1.0 - share) * _moved_by(basis, vertices[blended], second[blended])
+            out[:, blended] = share * out[:, blended] + (1.0 - share) * _moved_by(
+                basis, vertices[blended], second[blended]
+            )
     return out
 
 
@@ -229,7 +244,9 @@ _CANDIDATE_BATCH_SIZE = 1 << 22
 """Float64 values of per-candidate motion a batch of small vertices may hold while predictions are chosen."""
 
 
-def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray | None, *, ring_count: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def choose_references(
+    basis: RigidBasis, frames: np.ndarray, faces: np.ndarray | None, *, ring_count: int = 4
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each small vertex, the prediction from nearby pieces' motion that leaves the least to code:
     ``(references, second_references, blend_weights)`` as :class:`SmallTable` stores them.
 
@@ -260,7 +277,9 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
     reach = reach.tocoo()
     neighbour_labels = basis.labels[reach.col]
     keep = neighbour_labels >= 0
-    pairs = np.unique(np.stack([reach.row[keep], neighbour_labels[keep]], axis=1), axis=0)  # (small index, piece), sorted
+    pairs = np.unique(
+        np.stack([reach.row[keep], neighbour_labels[keep]], axis=1), axis=0
+    )  # (small index, piece), sorted
     if pairs.size == 0:
         return result
     references, second, weights = result
@@ -274,7 +293,9 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
         local = candidates[:, 0] - first
         # frame-to-frame motion: of each small vertex, and of each candidate's prediction for it
         step_target = np.diff(frames[:, small[first:last]], axis=0)  # (F-1, b, 3)
-        step_moved = np.diff(_moved_by(basis, small[candidates[:, 0]], candidates[:, 1].astype(np.int32)), axis=0)  # (F-1, c, 3)
+        step_moved = np.diff(
+            _moved_by(basis, small[candidates[:, 0]], candidates[:, 1].astype(np.int32)), axis=0
+        )  # (F-1, c, 3)
         best = np.linalg.norm(step_target, axis=2).sum(axis=0)  # no piece: the residual moves as the vertex
         single = np.linalg.norm(step_target[:, local] - step_moved, axis=2).sum(axis=0)
         starts = bounds[first:last] - bounds[first]
@@ -306,12 +327,18 @@ def choose_references(basis: RigidBasis, frames: np.ndarray, faces: np.ndarray |
                 v = o[pair]
                 if cost[pair] < best[v]:
                     best[v] = cost[pair]
-                    references[first + v], second[first + v], weights[first + v] = candidates[ia[pair], 1], candidates[ib[pair], 1], k[pair] + 1
+                    references[first + v], second[first + v], weights[first + v] = (
+                        candidates[ia[pair], 1],
+                        candidates[ib[pair], 1],
+                        k[pair] + 1,
+                    )
     weights[second < 0] = 0
     return references, second, weights
 
 
-def quantise_small(frames: np.ndarray, prediction: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget) -> tuple[int, float, np.ndarray]:
+def quantise_small(
+    frames: np.ndarray, prediction: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget
+) -> tuple[int, float, np.ndarray]:
     """Small vertices' per-frame values: ``(coding, step, ints (F, S, 3))``.
 
     Grid coding stores ``v - prediction`` on a grid and holds the previous frame's
@@ -340,8 +367,12 @@ def quantise_small(frames: np.ndarray, prediction: np.ndarray, small_vertices: n
     return SMALL_CODING_QUANTISED, step, ints
 
 
-def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reach: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-                ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _transforms(
+    basis: RigidBasis,
+    pivots: np.ndarray,
+    budget: ErrorBudget,
+    reach: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(translation_step, rotation_steps, change_mask, rotation_ints, translation_ints)``.
 
     ``reach``: ``(vertices, pieces, weights)``: small vertices the pieces also move, each by its
@@ -358,7 +389,9 @@ def _transforms(basis: RigidBasis, pivots: np.ndarray, budget: ErrorBudget, reac
     translation_step = budget.transform_quantisation / SQRT3 if p else 1.0
     # a piece whose vertices all sit on its pivot has any rotation step; cap it at 1 radian
     # rounded down to RTTC's 2-byte codes (spec 4.5.1): finer by at most 1/256, so still within the share
-    rotation_steps = representable_rotation_steps(np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0), translation_step)
+    rotation_steps = representable_rotation_steps(
+        np.minimum(translation_step / np.maximum(radii, 1e-300), 1.0), translation_step
+    )
     change_mask = np.zeros((p, max(f - 1, 0)), dtype=bool)
     if not p:
         empty = np.zeros((0, 3), dtype=np.int64)
@@ -403,8 +436,13 @@ def _rigid_part(q: QuantisedBasis, base: np.ndarray) -> RigidBasis:
     )
 
 
-def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, faces: np.ndarray | None = None,
-                   references: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> QuantisedBasis:
+def quantise_basis(
+    basis: RigidBasis,
+    frames: np.ndarray,
+    budget: ErrorBudget,
+    faces: np.ndarray | None = None,
+    references: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> QuantisedBasis:
     """Quantise ``basis`` (fitted on ``frames`` against ``basis.base``) within ``budget``.
 
     With ``faces``, small vertices are predicted by a neighbouring piece's motion
@@ -418,8 +456,14 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
         first, second = references[0], references[1]
         vertices = np.concatenate([basis.small_vertices[first >= 0], basis.small_vertices[second >= 0]])
         share = np.where(second >= 0, np.asarray(references[2]) / BLEND_STEPS, 1.0)  # of the first reference
-        reach = (vertices, np.concatenate([first[first >= 0], second[second >= 0]]), np.concatenate([share[first >= 0], 1.0 - share[second >= 0]]))
-    translation_step, rotation_steps, change_mask, rotation_ints, translation_ints = _transforms(basis, pivots, budget, reach)
+        reach = (
+            vertices,
+            np.concatenate([first[first >= 0], second[second >= 0]]),
+            np.concatenate([share[first >= 0], 1.0 - share[second >= 0]]),
+        )
+    translation_step, rotation_steps, change_mask, rotation_ints, translation_ints = _transforms(
+        basis, pivots, budget, reach
+    )
     q = QuantisedBasis(
         labels=basis.labels,
         frame_count=basis.frame_count,
@@ -444,5 +488,12 @@ def quantise_basis(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, f
         references, second, weights = choose_references(rigid, frames, faces)
     prediction = reference_positions(rigid, basis.small_vertices, references, second, weights)
     coding, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
-    return replace(q, small_coding=coding, small_step=float(small_step), small_references=references, small_ints=small_ints,
-                   small_second_references=second, small_blend_weights=weights)
+    return replace(
+        q,
+        small_coding=coding,
+        small_step=float(small_step),
+        small_references=references,
+        small_ints=small_ints,
+        small_second_references=second,
+        small_blend_weights=weights,
+    )

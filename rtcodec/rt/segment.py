@@ -72,8 +72,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InvalidArgumentError, describe
-from ..progress import report_detail
 from ..mesh.labels import neighbour_csr
+from ..progress import report_detail
 from .aggregate import aggregate_keys, build_basis, frames_fit, refit_pieces
 from .basis import RigidBasis
 from .kabsch import fit_rigid, proper_rotations, rigid_squared_errors
@@ -149,12 +149,16 @@ def segment(
     else:
         adjacency = _adjacency(faces, base)
         members, fallbacks = _GrowSegmenter(
-            base, frames_by_vertex, adjacency, tol_squared, metric, bool(small_groups), bool(prune_small_pieces),
+            base,
+            frames_by_vertex,
+            adjacency,
+            tol_squared,
+            metric,
+            bool(small_groups),
+            bool(prune_small_pieces),
             label_neighbours=neighbour_csr(base, faces),
         ).run()
-    members, fits, _ = refit_pieces(
-        base, frames_by_vertex, members, fallbacks, tol_squared=tol_squared, metric=metric
-    )
+    members, fits, _ = refit_pieces(base, frames_by_vertex, members, fallbacks, tol_squared=tol_squared, metric=metric)
     is_key = aggregate_keys(base, frames, members, fits, tol_squared=tol_squared, metric=metric)
     basis = _enforce_bound(base, frames, members, fits, is_key, tol, metric)
     basis.check()
@@ -168,9 +172,7 @@ def _validate(frames, base, faces, tol, metric, segmenter):
     if metric not in METRICS:
         raise InvalidArgumentError(describe("metric", expected=" or ".join(METRICS), found=repr(metric)))
     if segmenter not in SEGMENTERS:
-        raise InvalidArgumentError(
-            describe("segmenter", expected=" or ".join(SEGMENTERS), found=repr(segmenter))
-        )
+        raise InvalidArgumentError(describe("segmenter", expected=" or ".join(SEGMENTERS), found=repr(segmenter)))
     try:
         tol = float(tol)
     except (TypeError, ValueError):
@@ -198,8 +200,9 @@ def _validate(frames, base, faces, tol, metric, segmenter):
         raise InvalidArgumentError(describe("faces", expected="int array of shape (f, 3)", found=faces.shape))
     if faces.size and (faces.min() < 0 or faces.max() >= base.shape[0]):
         raise InvalidArgumentError(
-            describe("faces", expected=f"vertex indices in [0, {base.shape[0]})",
-                     found=f"[{faces.min()}, {faces.max()}]")
+            describe(
+                "faces", expected=f"vertex indices in [0, {base.shape[0]})", found=f"[{faces.min()}, {faces.max()}]"
+            )
         )
     return frames, base, faces.astype(np.int64), tol
 
@@ -296,7 +299,7 @@ def _minimax_fits(source, targets, squared_errors, tol_squared, rounds):
         worst = sq.max(axis=1)
         better = worst < best_worst[active]
         chosen = active[better]
-        for part, new in zip(best, fit):
+        for part, new in zip(best, fit, strict=False):
             part[chosen] = new[better]
         best_sq[chosen], best_worst[chosen] = sq[better], worst[better]
         going = best_worst[active] > tol_squared
@@ -382,8 +385,17 @@ class _GrowSegmenter:
     # passes of the label tidy (metric max): a vertex moves to the piece most of its neighbours are in
     TIDY_PASSES = 3
 
-    def __init__(self, base, frames_by_vertex, graph, tol_squared, metric, small_groups=True,
-                 prune_small_pieces=False, label_neighbours=None):
+    def __init__(
+        self,
+        base,
+        frames_by_vertex,
+        graph,
+        tol_squared,
+        metric,
+        small_groups=True,
+        prune_small_pieces=False,
+        label_neighbours=None,
+    ):
         vertex_count, frame_count = frames_by_vertex.shape[:2]
         self.shift = base.mean(axis=0)
         self.base = base - self.shift
@@ -465,9 +477,13 @@ class _GrowSegmenter:
             tested += list(range(len(members), len(members) + len(groups)))
             members, fits = members + groups, fits + group_fits
             references = sorted(set(range(len(members))) - set(tested))
-            pays = self._pieces_pay([members[p] for p in references], [fits[p] for p in references],
-                                    [members[p] for p in tested], [fits[p] for p in tested])
-            dropped = {p for p, keep in zip(tested, pays) if not keep}
+            pays = self._pieces_pay(
+                [members[p] for p in references],
+                [fits[p] for p in references],
+                [members[p] for p in tested],
+                [fits[p] for p in tested],
+            )
+            dropped = {p for p, keep in zip(tested, pays, strict=False) if not keep}
             for p in dropped:
                 self.free[members[p]] = True
             members = [m for p, m in enumerate(members) if p not in dropped]
@@ -477,7 +493,7 @@ class _GrowSegmenter:
         if self.TIDY_PASSES and self.metric == "max" and self.label_neighbours is not None:
             members = self._tidy(members, fits)
         out_members, out_fits = [], []
-        for piece, (rotations, translations) in zip(members, fits):
+        for piece, (rotations, translations) in zip(members, fits, strict=False):
             out_members.append(np.sort(piece))
             # back to original coordinates in centred form: u = R (b - shift) + (t + shift)
             source_centres = np.broadcast_to(self.shift, translations.shape).copy()
@@ -550,8 +566,9 @@ class _GrowSegmenter:
         frames = self.targets.reshape(vertex_count, frame_count, 3).transpose(1, 0, 2)
         zero = np.zeros((frame_count, 3))
         centred = [(rotations, zero, translations) for rotations, translations in group_fits]
-        key_counts = aggregate_keys(self.base, frames, groups, centred,
-                                    tol_squared=self.tol_squared, metric=self.metric).sum(axis=0)
+        key_counts = aggregate_keys(
+            self.base, frames, groups, centred, tol_squared=self.tol_squared, metric=self.metric
+        ).sum(axis=0)
         labels = np.full(vertex_count, -1, dtype=np.int64)
         for piece, vertices in enumerate(members):
             labels[vertices] = piece
@@ -836,8 +853,9 @@ class _GrowSegmenter:
                     merged = True
             if merged:
                 member_ss = self._sq(fits[a], members[a]).sum(axis=1)
-                adopted, _ = self._accept(fits[a], np.flatnonzero(self.free), member_ss, members[a].size,
-                                          self.tol_squared)
+                adopted, _ = self._accept(
+                    fits[a], np.flatnonzero(self.free), member_ss, members[a].size, self.tol_squared
+                )
                 self.free[adopted] = False
                 members[a] = np.concatenate([members[a], adopted])
                 stats[a], samples[a] = self._probe_stats(members[a]), self._sample(members[a])
@@ -880,7 +898,8 @@ class _GrowSegmenter:
         e = (n_a * e_a[None] + n_b[:, :, None] * e_b) / n[:, :, None]  # (B, Fp, 3)
         d_a, d_b = c_a - c, c_b - c
         cross = (
-            h_a[None] + h_b
+            h_a[None]
+            + h_b
             + n_a * d_a[:, None, :, None] * (e_a[None] - e)[:, :, None, :]
             + n_b[:, :, None, None] * d_b[:, None, :, None] * (e_b - e)[:, :, None, :]
         )
@@ -926,7 +945,7 @@ class _GrowSegmenter:
             return None
         vertices = np.concatenate([[seed], ring]).astype(np.int64)
         # shrink on the probe frames first (cheap), then on every frame
-        for probe in ((True, False) if self.use_probe else (False,)):
+        for probe in (True, False) if self.use_probe else (False,):
             while vertices.size >= 3:
                 fit = self._fit(vertices, probe=probe)
                 sq = self._sq(fit, vertices, probe=probe, fit_on_probe=True)
@@ -1112,7 +1131,7 @@ def _enforce_bound(base, frames, members, fits, is_key, tol, metric):
         if not over.any():
             return basis
         kept_members, kept_fits, kept_keys = [], [], []
-        for piece, (vertices, fit) in enumerate(zip(members, fits)):
+        for piece, (vertices, fit) in enumerate(zip(members, fits, strict=False)):
             vertices = vertices[~over[vertices]]
             if vertices.size >= 3:
                 kept_members.append(vertices)

@@ -83,7 +83,9 @@ def _moved(fit: BoneFit, base: np.ndarray, vertices: np.ndarray, bones: np.ndarr
     out = np.empty((fit.rotations.shape[0], len(vertices), 3))
     for bone in np.unique(bones):
         which = np.flatnonzero(bones == bone)
-        out[:, which] = np.einsum("fij,nj->fni", fit.rotations[:, bone], base[vertices[which]]) + fit.translations[:, bone, None]
+        out[:, which] = (
+            np.einsum("fij,nj->fni", fit.rotations[:, bone], base[vertices[which]]) + fit.translations[:, bone, None]
+        )
     return out
 
 
@@ -101,13 +103,17 @@ def _farthest_point_clusters(features: np.ndarray, count: int) -> np.ndarray:
         # |x - m|^2 = |x|^2 - 2 x.m + |m|^2; |x|^2 is the same for every cluster of a point
         labels = np.argmin(np.sum(means**2, axis=1)[None] - 2.0 * features @ means.T, axis=1)
         counts = np.bincount(labels, minlength=count)
-        sums = np.stack([np.bincount(labels, weights=features[:, d], minlength=count) for d in range(features.shape[1])], axis=1)
+        sums = np.stack(
+            [np.bincount(labels, weights=features[:, d], minlength=count) for d in range(features.shape[1])], axis=1
+        )
         filled = counts > 0
         means[filled] = sums[filled] / counts[filled, None]
     return labels
 
 
-def _fit_clusters(frames: np.ndarray, base: np.ndarray, labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+def _fit_clusters(
+    frames: np.ndarray, base: np.ndarray, labels: np.ndarray, count: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Each cluster's rigid transform per frame, as ``(rotations (F, B, 3, 3), translations (F, B, 3))``."""
     f = frames.shape[0]
     rotations = np.tile(np.eye(3), (f, count, 1, 1))
@@ -128,8 +134,9 @@ def _by_vertex(frames: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.swapaxes(frames, 0, 1).reshape(n, 3 * f))
 
 
-def _assign(by_vertex: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _assign(
+    by_vertex: np.ndarray, base: np.ndarray, rotations: np.ndarray, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Step 2: ``(first, second, steps, single)`` per vertex (frames as :func:`_by_vertex` gives
     them); ``single`` ``(N, B)`` is each vertex's squared error summed over frames under each bone alone.
 
@@ -154,12 +161,20 @@ def _assign(by_vertex: np.ndarray, base: np.ndarray, rotations: np.ndarray, tran
 
     def pp(j, a, c):  # sum_f P_a . P_c for vertices j and bones a, c
         b = base[j]
-        return (np.einsum("ni,nik,nk->n", b, k_pairs[a, c], b) + np.sum(b * (m_pairs[a, c] + m_pairs[c, a]), axis=1) + s_pairs[a, c])
+        return (
+            np.einsum("ni,nik,nk->n", b, k_pairs[a, c], b)
+            + np.sum(b * (m_pairs[a, c] + m_pairs[c, a]), axis=1)
+            + s_pairs[a, c]
+        )
 
     everyone = np.arange(n)
     diagonal = np.arange(bone_count)
     # sum_f |P_a|^2 = F |b|^2 + 2 b . m_aa + s_aa, since R_a^T R_a = I
-    own = f * np.sum(base**2, axis=1)[:, None] + 2.0 * base @ m_pairs[diagonal, diagonal].T + s_pairs[diagonal, diagonal][None]  # (N, B)
+    own = (
+        f * np.sum(base**2, axis=1)[:, None]
+        + 2.0 * base @ m_pairs[diagonal, diagonal].T
+        + s_pairs[diagonal, diagonal][None]
+    )  # (N, B)
     single = own - 2 * pv + vv[:, None]
     candidate_count = min(_CANDIDATE_COUNT, bone_count)
     best = np.argsort(single, axis=1, kind="stable")[:, :candidate_count]
@@ -205,14 +220,28 @@ def _refit(by_vertex: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.nd
     total = np.bincount(bone, weights=weight**2, minlength=bone_count)
     moving = total > 0
     points = base[vertex]
-    centre = np.stack([np.bincount(bone, weights=weight**2 * points[:, d], minlength=bone_count) for d in range(3)], axis=1)
+    centre = np.stack(
+        [np.bincount(bone, weights=weight**2 * points[:, d], minlength=bone_count) for d in range(3)], axis=1
+    )
     centre /= np.where(moving, total, 1.0)[:, None]
     offset = points - centre[bone]
-    spread = sp.csr_matrix(((weight[:, None] * offset).ravel(), ((3 * bone)[:, None] + np.arange(3)).ravel(), np.arange(0, 3 * vertex.size + 1, 3)),
-                           shape=(vertex.size, 3 * bone_count))  # row m: w (b - c) in bone m's three columns
-    cross = (spread.T @ sp.csr_matrix((np.ones(vertex.size), (np.arange(vertex.size), vertex)), shape=(vertex.size, n)) @ by_vertex)
+    spread = sp.csr_matrix(
+        (
+            (weight[:, None] * offset).ravel(),
+            ((3 * bone)[:, None] + np.arange(3)).ravel(),
+            np.arange(0, 3 * vertex.size + 1, 3),
+        ),
+        shape=(vertex.size, 3 * bone_count),
+    )  # row m: w (b - c) in bone m's three columns
+    cross = (
+        spread.T
+        @ sp.csr_matrix((np.ones(vertex.size), (np.arange(vertex.size), vertex)), shape=(vertex.size, n))
+        @ by_vertex
+    )
     cross = np.asarray(cross).reshape(bone_count, 3, f, 3).transpose(0, 2, 1, 3)  # (B, F, 3, 3): [x, f, k, i]
-    target_centre = np.asarray(sp.csr_matrix((weight, (bone, vertex)), shape=(bone_count, n)) @ by_vertex).reshape(bone_count, f, 3)
+    target_centre = np.asarray(sp.csr_matrix((weight, (bone, vertex)), shape=(bone_count, n)) @ by_vertex).reshape(
+        bone_count, f, 3
+    )
     pair = np.flatnonzero(other >= 0)
     if pair.size:
         share = weight[pair] * (1 - weight[pair])
@@ -232,7 +261,9 @@ def _refit(by_vertex: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.nd
     rotation = proper_rotations(cross[moving])  # (B', F, 3, 3)
     rotations, translations = fit.rotations.copy(), fit.translations.copy()
     rotations[:, moving] = np.swapaxes(rotation, 0, 1)
-    translations[:, moving] = np.swapaxes(target_centre[moving] - np.einsum("xfij,xj->xfi", rotation, centre[moving]), 0, 1)
+    translations[:, moving] = np.swapaxes(
+        target_centre[moving] - np.einsum("xfij,xj->xfi", rotation, centre[moving]), 0, 1
+    )
     return rotations, translations
 
 
@@ -254,7 +285,9 @@ def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iteratio
     return fit
 
 
-def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: float) -> tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def bone_basis(
+    fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: float
+) -> tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The fit as a window basis and its small vertices' predictions ``(references, second_references,
     blend_weights)`` (as :func:`.quantize.choose_references` returns them).
 
@@ -268,14 +301,19 @@ def bone_basis(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tol: floa
     return next(bone_bases(fit, frames, base, (fit_tol,)))
 
 
-def bone_bases(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tols: Iterable[float]
-               ) -> Iterator[tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+def bone_bases(
+    fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tols: Iterable[float]
+) -> Iterator[tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
     """:func:`bone_basis` for each of ``fit_tols`` in turn, lazily: the anchors and the weighing
     again, which do not depend on the tolerance, are done once."""
     frames = np.asarray(frames, dtype=np.float64)
     n = frames.shape[1]
     by_vertex = _by_vertex(frames)
-    single = fit.single_errors if fit.single_errors is not None else _assign(by_vertex, base, fit.rotations, fit.translations)[3]
+    single = (
+        fit.single_errors
+        if fit.single_errors is not None
+        else _assign(by_vertex, base, fit.rotations, fit.translations)[3]
+    )
     anchors = np.full(fit.bone_count, -1, dtype=np.int64)
     for bone in range(fit.bone_count):
         errors = single[:, bone].copy()
@@ -290,8 +328,9 @@ def bone_bases(fit: BoneFit, frames: np.ndarray, base: np.ndarray, fit_tols: Ite
         yield _split_members(fit, frames, base, anchors, worst_single, fit_tol)
 
 
-def _split_members(fit: BoneFit, frames: np.ndarray, base: np.ndarray, anchors: np.ndarray, worst_single: np.ndarray, fit_tol: float
-                   ) -> tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _split_members(
+    fit: BoneFit, frames: np.ndarray, base: np.ndarray, anchors: np.ndarray, worst_single: np.ndarray, fit_tol: float
+) -> tuple[RigidBasis, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The anchored ``fit`` as :func:`bone_basis` returns it, members within ``fit_tol``
     (``worst_single``: each vertex's largest squared error under its first bone alone)."""
     f = frames.shape[0]

@@ -87,8 +87,9 @@ def _as_base(base: object) -> np.ndarray:
     array = np.asarray(base)
     if array.ndim != 2 or array.shape[1] != 3 or array.dtype.kind not in "fiu":
         raise InvalidArgumentError(
-            describe("base mesh has the wrong shape or type", expected="real (N, 3)",
-                     found=f"{array.dtype} {array.shape}")
+            describe(
+                "base mesh has the wrong shape or type", expected="real (N, 3)", found=f"{array.dtype} {array.shape}"
+            )
         )
     return np.ascontiguousarray(array, dtype=np.float64)
 
@@ -97,8 +98,11 @@ def _check_frame(frame: object, vertex_count: int, frame_index: int) -> np.ndarr
     array = np.asarray(frame)
     if array.shape != (vertex_count, 3) or array.dtype.kind not in "fiu":
         raise InvalidArgumentError(
-            describe(f"frame {frame_index} has the wrong shape or type",
-                     expected=f"real {(vertex_count, 3)}", found=f"{array.dtype} {array.shape}")
+            describe(
+                f"frame {frame_index} has the wrong shape or type",
+                expected=f"real {(vertex_count, 3)}",
+                found=f"{array.dtype} {array.shape}",
+            )
         )
     return array
 
@@ -108,9 +112,11 @@ def _check_ring(ring: object, vertex_count: int) -> sp.csr_matrix | None:
         return None
     if not sp.issparse(ring) or ring.shape != (vertex_count, vertex_count):
         raise InvalidArgumentError(
-            describe("ring must be a sparse matrix from ring_mean_matrix, or None",
-                     expected=f"shape {(vertex_count, vertex_count)}",
-                     found=getattr(ring, "shape", type(ring).__name__))
+            describe(
+                "ring must be a sparse matrix from ring_mean_matrix, or None",
+                expected=f"shape {(vertex_count, vertex_count)}",
+                found=getattr(ring, "shape", type(ring).__name__),
+            )
         )
     return ring.tocsr()
 
@@ -155,9 +161,7 @@ def ring_mean_matrix(
     a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
     rows = np.concatenate([a, b, b, c, c, a])
     cols = np.concatenate([b, a, c, b, a, c])
-    step = sp.csr_matrix(
-        (np.ones(rows.size, dtype=np.float64), (rows, cols)), shape=(vertex_count, vertex_count)
-    )
+    step = sp.csr_matrix((np.ones(rows.size, dtype=np.float64), (rows, cols)), shape=(vertex_count, vertex_count))
     step = (step + identity).tocsr()
     step.data[:] = 1.0  # merged duplicates and self-loops count once
     reach = step
@@ -166,8 +170,11 @@ def ring_mean_matrix(
         grown.data[:] = 1.0
         if grown.nnz > max_entry_count:
             raise InvalidArgumentError(
-                describe(f"ring matrix for sigma={sigma} is too large",
-                         expected=f"at most {max_entry_count} entries", found=f"{grown.nnz} or more")
+                describe(
+                    f"ring matrix for sigma={sigma} is too large",
+                    expected=f"at most {max_entry_count} entries",
+                    found=f"{grown.nnz} or more",
+                )
             )
         if grown.nnz == reach.nnz:
             break  # patterns only grow, so equal size means saturated
@@ -208,8 +215,7 @@ class StreamingSmoother:
     and :func:`smooth_all`.
     """
 
-    def __init__(self, base: object, faces: object, *, sigma: int, tau: int,
-                 frame_count: int | None) -> None:
+    def __init__(self, base: object, faces: object, *, sigma: int, tau: int, frame_count: int | None) -> None:
         self._base = _as_base(base)
         vertex_count = self._base.shape[0]
         self._sigma = _non_negative_int(sigma, "sigma")
@@ -251,8 +257,7 @@ class StreamingSmoother:
             raise InvalidArgumentError(describe("push after finish()", found=f"frame {index}"))
         if self._frame_count is not None and index >= self._frame_count:
             raise InvalidArgumentError(
-                describe("too many frames pushed", expected=f"{self._frame_count} frames",
-                         found=f"frame {index}")
+                describe("too many frames pushed", expected=f"{self._frame_count} frames", found=f"frame {index}")
             )
         frame = _check_frame(frame, self.vertex_count, index)
         self._pushed_count = index + 1
@@ -279,8 +284,9 @@ class StreamingSmoother:
             return []
         if self._frame_count is not None and self._pushed_count != self._frame_count:
             raise InvalidArgumentError(
-                describe("stream ended early", expected=f"{self._frame_count} frames",
-                         found=f"{self._pushed_count} frames")
+                describe(
+                    "stream ended early", expected=f"{self._frame_count} frames", found=f"{self._pushed_count} frames"
+                )
             )
         self._finished = True
         return self._flush()
@@ -328,9 +334,7 @@ def smooth_frame(
     tau = _non_negative_int(tau, "tau")
     index = _non_negative_int(index, "index")
     if index >= frame_count:
-        raise InvalidArgumentError(
-            describe("frame index out of range", expected=f"[0, {frame_count})", found=index)
-        )
+        raise InvalidArgumentError(describe("frame index out of range", expected=f"[0, {frame_count})", found=index))
     ring = _check_ring(ring, vertex_count)
     if ring is not None and _is_identity(ring):
         ring = None  # so the bits match a smoother built with sigma = 0
@@ -354,8 +358,11 @@ def smooth_all(frames: object, base: object, faces: object, *, sigma: int, tau: 
     frames = np.asarray(frames)
     if frames.ndim != 3 or frames.shape[1:] != (vertex_count, 3) or frames.dtype.kind not in "fiu":
         raise InvalidArgumentError(
-            describe("frames have the wrong shape or type", expected=f"real (M, {vertex_count}, 3)",
-                     found=f"{frames.dtype} {frames.shape}")
+            describe(
+                "frames have the wrong shape or type",
+                expected=f"real (M, {vertex_count}, 3)",
+                found=f"{frames.dtype} {frames.shape}",
+            )
         )
     sigma = _non_negative_int(sigma, "sigma")
     tau = _non_negative_int(tau, "tau")
@@ -381,8 +388,9 @@ def smooth_all(frames: object, base: object, faces: object, *, sigma: int, tau: 
     return (total + base).astype(np.float32)
 
 
-def smooth_iter(frames: Iterable[object], base: object, faces: object, *, sigma: int, tau: int,
-                frame_count: int | None = None) -> Iterator[np.ndarray]:
+def smooth_iter(
+    frames: Iterable[object], base: object, faces: object, *, sigma: int, tau: int, frame_count: int | None = None
+) -> Iterator[np.ndarray]:
     """Yield smoothed frames of an iterable of decoded frames, in order (wraps the smoother)."""
     smoother = StreamingSmoother(base, faces, sigma=sigma, tau=tau, frame_count=frame_count)
     for frame in frames:

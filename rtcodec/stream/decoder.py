@@ -74,10 +74,18 @@ def decode_mesh(chunk: Chunk, header: StreamHeader, limits: Limits) -> tuple[np.
         return MeshRecord.parse_raw_body(record.body, header.vertex_count, header.face_count)
     from ..mesh import decode_base_mesh
 
-    positions, faces = decode_base_mesh(record.body, max_vertex_count=limits.max_vertex_count, max_face_count=limits.max_face_count)
+    positions, faces = decode_base_mesh(
+        record.body, max_vertex_count=limits.max_vertex_count, max_face_count=limits.max_face_count
+    )
     if positions.shape != (header.vertex_count, 3) or faces.shape != (header.face_count, 3):
         raise CorruptDataError(
-            describe("base mesh size differs from HEAD", expected=f"{header.vertex_count} vertices, {header.face_count} faces", found=f"{positions.shape[0]} vertices, {faces.shape[0]} faces", chunk="MESH", offset=chunk.header.offset)
+            describe(
+                "base mesh size differs from HEAD",
+                expected=f"{header.vertex_count} vertices, {header.face_count} faces",
+                found=f"{positions.shape[0]} vertices, {faces.shape[0]} faces",
+                chunk="MESH",
+                offset=chunk.header.offset,
+            )
         )
     return np.asarray(positions, dtype=np.float64), np.asarray(faces, dtype=np.int32)
 
@@ -103,7 +111,15 @@ class Decoder:
         limits: bounds checked before anything a stream declares is allocated.
     """
 
-    def __init__(self, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS, mesh_cache: dict | None = None):
+    def __init__(
+        self,
+        *,
+        smooth: bool = True,
+        sigma: int | None = None,
+        tau: int | None = None,
+        limits: Limits = DEFAULT_LIMITS,
+        mesh_cache: dict | None = None,
+    ):
         self._parser = ChunkParser(limits=limits)
         # decoded base meshes by (stream offset, CRC) of their MESH chunk: a Reader shares one between
         # the decoders it starts, so iterating again does not decode the base mesh again
@@ -148,8 +164,18 @@ class Decoder:
         if self._closed:
             raise InvalidArgumentError("feed() after close()")
         if not isinstance(data, (bytes, bytearray, memoryview)):
-            hint = "; for a path or a binary file use rtcodec.open()" if hasattr(data, "read") or isinstance(data, (str, os.PathLike)) else ""
-            raise InvalidArgumentError(describe(f"the .rtb stream's bytes{hint}", expected="bytes, bytearray or memoryview", found=type(data).__name__))
+            hint = (
+                "; for a path or a binary file use rtcodec.open()"
+                if hasattr(data, "read") or isinstance(data, (str, os.PathLike))
+                else ""
+            )
+            raise InvalidArgumentError(
+                describe(
+                    f"the .rtb stream's bytes{hint}",
+                    expected="bytes, bytearray or memoryview",
+                    found=type(data).__name__,
+                )
+            )
         self._parser.feed(data)
 
     # -- chunks -----------------------------------------------------------------
@@ -203,7 +229,13 @@ class Decoder:
                 self._pump()
                 if self._windows:
                     continue
-                if self.end is not None and self._smoother is not None and self._smoother.pushed_count == self._frames_decoded and self._header.frame_count is None and self._smoother.emitted_count < self._frames_decoded:
+                if (
+                    self.end is not None
+                    and self._smoother is not None
+                    and self._smoother.pushed_count == self._frames_decoded
+                    and self._header.frame_count is None
+                    and self._smoother.emitted_count < self._frames_decoded
+                ):
                     self._ready.extend(self._smoother.finish())
                     if self._ready:
                         continue
@@ -259,7 +291,15 @@ class _DecoderChunks(ChunkGrammar):
         label = read_label_chunk(chunk, d._header.vertex_count, d._limits, d.info.label_graph)
         total = label.first_frame + label.frame_count
         if d._header.frame_count is not None and total > d._header.frame_count:
-            raise CorruptDataError(describe("window runs past the stream's frame_count", expected=f"<= {d._header.frame_count}", found=total, chunk=chunk.header.name, offset=chunk.header.offset))
+            raise CorruptDataError(
+                describe(
+                    "window runs past the stream's frame_count",
+                    expected=f"<= {d._header.frame_count}",
+                    found=total,
+                    chunk=chunk.header.name,
+                    offset=chunk.header.offset,
+                )
+            )
         self.label = label
         return label
 
@@ -275,9 +315,20 @@ class _DecoderChunks(ChunkGrammar):
         d, where = self.decoder, dict(chunk="END ", offset=chunk.header.offset)
         end = EndRecord.from_chunk(chunk)
         if end.frame_count != self.frames_read or end.window_count != self.windows_read:
-            raise CorruptDataError(describe("END totals differ from the windows read", expected=f"{self.frames_read} frames in {self.windows_read} windows", found=f"{end.frame_count} frames in {end.window_count} windows", **where))
+            raise CorruptDataError(
+                describe(
+                    "END totals differ from the windows read",
+                    expected=f"{self.frames_read} frames in {self.windows_read} windows",
+                    found=f"{end.frame_count} frames in {end.window_count} windows",
+                    **where,
+                )
+            )
         if d._header.frame_count is not None and end.frame_count != d._header.frame_count:
-            raise TruncatedError(describe("fewer frames than HEAD declares", expected=d._header.frame_count, found=end.frame_count, **where))
+            raise TruncatedError(
+                describe(
+                    "fewer frames than HEAD declares", expected=d._header.frame_count, found=end.frame_count, **where
+                )
+            )
         if end.frame_count == 0:
             raise CorruptDataError(describe("stream without frames", expected=">= 1 frame", found=0, **where))
         d.end = end

@@ -83,7 +83,9 @@ class WindowStats:
 class EncodeStats:
     """What the encoder did; sizes are stored chunk bytes with framing."""
 
-    budget: ErrorBudget | None = None  # the stream's split of tol (its base step); each window splits its own (max) tolerance
+    budget: ErrorBudget | None = (
+        None  # the stream's split of tol (its base step); each window splits its own (max) tolerance
+    )
     header_size: int = 0
     mesh_size: int = 0
     windows: list[WindowStats] = field(default_factory=list)
@@ -142,7 +144,9 @@ class EncoderOptions:
 
     def __post_init__(self):
         if self.segmenter not in ("grow", "paper"):
-            raise InvalidArgumentError(describe("unknown segmenter", expected="'grow' or 'paper'", found=self.segmenter))
+            raise InvalidArgumentError(
+                describe("unknown segmenter", expected="'grow' or 'paper'", found=self.segmenter)
+            )
         smoothing = self.smoothing
         if smoothing is not None and (len(smoothing) != 2 or min(smoothing) < 0 or max(smoothing) > 255):
             raise InvalidArgumentError(describe("smoothing must be (sigma, tau) in [0, 255]", found=smoothing))
@@ -227,8 +231,11 @@ class Encoder:
         if isinstance(window, str) or isinstance(window, bool) or window < 1:
             raise InvalidArgumentError(describe("window must be a frame count >= 1 or 'auto'", found=window))
         if options.base is None and options.base_frame_index >= window:
-            raise InvalidArgumentError(describe("base frame must lie in the first window", expected=f"< {window}",
-                                                found=options.base_frame_index))
+            raise InvalidArgumentError(
+                describe(
+                    "base frame must lie in the first window", expected=f"< {window}", found=options.base_frame_index
+                )
+            )
         self.tol = float(tol)
         self.metric = metric
         self.fps = float(fps)
@@ -250,7 +257,9 @@ class Encoder:
         self._smoothing = None if smoothing is None else (int(smoothing[0]), int(smoothing[1]))
         self.header_smoothing: tuple[int, int] | None = None  # what the HEAD written so far says
         self.final_smoothing: tuple[int, int] | None = None  # measured on the whole stream, after finish()
-        self._user_base = None if options.base is None else validate_frame(options.base, self.vertex_count, frame_index=-1)
+        self._user_base = (
+            None if options.base is None else validate_frame(options.base, self.vertex_count, frame_index=-1)
+        )
         self._base: np.ndarray | None = None  # decoded (quantised) base, in stream order
         self._stream_order: np.ndarray | None = None  # stream vertex i is input vertex _stream_order[i]
         self._pending: list[np.ndarray] = []
@@ -283,15 +292,26 @@ class Encoder:
         if codec == "valence":
             from ..mesh import encode_base_mesh
 
-            encoded = encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order,
-                                       nearest_jumps=self.nearest_jumps)
+            encoded = encode_base_mesh(
+                base, self.faces, step=budget.base_step or None, order=self.order, nearest_jumps=self.nearest_jumps
+            )
             if encoded.payload[0] == NEAREST_VERSION and len(encoded.payload) < SMALL_MESH_SIZE:
                 # A walk's nearest jumps save a few bytes of a small payload, which the chunk's zstd
                 # frame can lose again (a shorter payload can store larger): keep the smaller chunk
-                encoded = min(encoded, encode_base_mesh(base, self.faces, step=budget.base_step or None, order=self.order,
-                                                        nearest_jumps=False),
-                              key=lambda e: len(build_chunk(TAG_MESH, MeshRecord(MESH_CODEC_VALENCE, e.payload).to_payload(),
-                                                            critical=True, zstd_level=self.zstd_level)))
+                encoded = min(
+                    encoded,
+                    encode_base_mesh(
+                        base, self.faces, step=budget.base_step or None, order=self.order, nearest_jumps=False
+                    ),
+                    key=lambda e: len(
+                        build_chunk(
+                            TAG_MESH,
+                            MeshRecord(MESH_CODEC_VALENCE, e.payload).to_payload(),
+                            critical=True,
+                            zstd_level=self.zstd_level,
+                        )
+                    ),
+                )
             mesh = MeshRecord(MESH_CODEC_VALENCE, encoded.payload)
             self._base = np.asarray(encoded.positions, dtype=np.float64)
             self._stream_order = np.asarray(encoded.vertex_order) if self.order == "canonical" else None
@@ -307,9 +327,16 @@ class Encoder:
         self._smoothing_check = SmoothingCheck(self._base, stream_faces, self.tol, self.metric)
         self._mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
         self.window_settings = WindowSettings(
-            base=self._base, faces=stream_faces, tol=self.tol, metric=self.metric, segmenter=self.segmenter,
-            zstd_level=self.zstd_level, skinning=self.skinning, label_graph=LabelGraph(self._base, stream_faces),
-            adaptive=self.adaptive_windows, fixed_size_per_frame=self._fixed_size_per_frame(),
+            base=self._base,
+            faces=stream_faces,
+            tol=self.tol,
+            metric=self.metric,
+            segmenter=self.segmenter,
+            zstd_level=self.zstd_level,
+            skinning=self.skinning,
+            label_graph=LabelGraph(self._base, stream_faces),
+            adaptive=self.adaptive_windows,
+            fixed_size_per_frame=self._fixed_size_per_frame(),
         )
 
     def header_chunk(self, smoothing: tuple[int, int]) -> bytes:
@@ -333,7 +360,9 @@ class Encoder:
         self.header_smoothing = smoothing
         parts = [build_file_header(), self.header_chunk(smoothing)]
         if self.start_time != 0:
-            parts.append(build_chunk(TAG_TIME, TimeRecord(self.start_time).to_payload(), critical=False, zstd_level=None))
+            parts.append(
+                build_chunk(TAG_TIME, TimeRecord(self.start_time).to_payload(), critical=False, zstd_level=None)
+            )
         self.stats.header_size = sum(map(len, parts))
         self.stats.mesh_size = len(self._mesh_chunk)
         parts.append(self._mesh_chunk)
@@ -344,7 +373,9 @@ class Encoder:
             metadata["encoder"] = "rtcodec"
             metadata["segmenter"] = self.segmenter
             metadata["window"] = f"auto, blocks of {self.window}" if self.adaptive_windows else self.window
-            parts.append(build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level))
+            parts.append(
+                build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level)
+            )
         return b"".join(parts)
 
     # -- windows ------------------------------------------------------------------
@@ -361,7 +392,9 @@ class Encoder:
         unknown) if the windows search the fit (``fit_search``), else None."""
         if self.fit_search is False:
             return None
-        if self.fit_search is None and (self.frame_count is None or self.frame_count * self.vertex_count > FIT_SEARCH_MAX_WORK):
+        if self.fit_search is None and (
+            self.frame_count is None or self.frame_count * self.vertex_count > FIT_SEARCH_MAX_WORK
+        ):
             return None
         return len(self._mesh_chunk) / (self.frame_count or self.window)
 
@@ -376,9 +409,11 @@ class Encoder:
     def _write_window(self, first_frame: int, frames: np.ndarray, window: EncodedWindow) -> bytes:
         frame_count = len(frames)
         if self._smoothing is None:
-            for decoded_frame, original in zip(window.decoded, frames):
+            for decoded_frame, original in zip(window.decoded, frames, strict=False):
                 self._smoothing_check.push(decoded_frame, original, len(self._index))
-        header = self._header_chunks(self._smoothing or self._smoothing_check.provisional()) if first_frame == 0 else b""
+        header = (
+            self._header_chunks(self._smoothing or self._smoothing_check.provisional()) if first_frame == 0 else b""
+        )
         self._index.append((first_frame, frame_count, self._written_size + len(header)))
         self.stats.windows.append(
             WindowStats(
@@ -407,7 +442,9 @@ class Encoder:
             if self.executor is None:
                 out.append(self._write_block(first, frames, encode_block(frames, self.window_settings, first)))
             else:
-                self._in_flight.append((first, frames, self.executor.submit(encode_block, frames, self.window_settings, first)))
+                self._in_flight.append(
+                    (first, frames, self.executor.submit(encode_block, frames, self.window_settings, first))
+                )
         while self._in_flight and (drain or len(self._in_flight) >= self.jobs):
             first, frames, future = self._in_flight.pop(0)
             out.append(self._write_block(first, frames, future.result()))
@@ -419,7 +456,9 @@ class Encoder:
             raise InvalidArgumentError("push() after finish()")
         frame = validate_frame(frame, self.vertex_count, frame_index=self._frames_seen)
         if self.frame_count is not None and self._frames_seen >= self.frame_count:
-            raise InvalidAnimationError(describe("more frames than declared", expected=self.frame_count, found=self._frames_seen + 1))
+            raise InvalidAnimationError(
+                describe("more frames than declared", expected=self.frame_count, found=self._frames_seen + 1)
+            )
         self._pending.append(frame)
         self._frames_seen += 1
         out = b""
@@ -449,17 +488,30 @@ class Encoder:
         if self._frames_seen == 0:
             raise InvalidAnimationError(describe("no frames to encode", expected="at least 1 frame", found=0))
         if self._base is None:
-            raise InvalidArgumentError(describe("base frame never arrived", expected=f"frame {self.base_frame_index}", found=f"{self._frames_seen} frames"))
+            raise InvalidArgumentError(
+                describe(
+                    "base frame never arrived",
+                    expected=f"frame {self.base_frame_index}",
+                    found=f"{self._frames_seen} frames",
+                )
+            )
         if self.frame_count is not None and self._frames_seen != self.frame_count:
-            raise InvalidAnimationError(describe("fewer frames than declared", expected=self.frame_count, found=self._frames_seen))
+            raise InvalidAnimationError(
+                describe("fewer frames than declared", expected=self.frame_count, found=self._frames_seen)
+            )
         out = self._flush_window(drain=True)
         self.final_smoothing = self._smoothing or self._smoothing_check.finish()
         self.stats.smoothing = self.final_smoothing
         index_chunk, index_offset = b"", 0
         if len(self._index) > 1:
-            firsts, counts, offsets = zip(*self._index)
+            firsts, counts, offsets = zip(*self._index, strict=False)
             index_offset = self._written_size  # _flush_window already counted its bytes
-            index_chunk = build_chunk(TAG_FIDX, FrameIndex.build(firsts, counts, offsets).to_payload(), critical=False, zstd_level=self.zstd_level)
+            index_chunk = build_chunk(
+                TAG_FIDX,
+                FrameIndex.build(firsts, counts, offsets).to_payload(),
+                critical=False,
+                zstd_level=self.zstd_level,
+            )
         end = EndRecord(self._frames_seen, len(self._index), index_offset)
         end_chunk = build_chunk(TAG_END, end.to_payload(), critical=True, zstd_level=None)
         self.stats.index_size = len(index_chunk) + len(end_chunk)
@@ -467,4 +519,3 @@ class Encoder:
         self._finished = True
         self.stats.total_size = self._written_size
         return out + tail
-

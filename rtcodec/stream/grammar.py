@@ -24,7 +24,17 @@ import enum
 
 from ..errors import CorruptDataError, TruncatedError, UnsupportedVersionError, describe
 from ..format.chunks import LabelHead
-from ..format.constants import LABEL_TAGS, TABLE_TAGS, TAG_END, TAG_FIDX, TAG_HEAD, TAG_MESH, TAG_META, TAG_SMAL, TAG_TIME
+from ..format.constants import (
+    LABEL_TAGS,
+    TABLE_TAGS,
+    TAG_END,
+    TAG_FIDX,
+    TAG_HEAD,
+    TAG_MESH,
+    TAG_META,
+    TAG_SMAL,
+    TAG_TIME,
+)
 from ..format.framing import Chunk
 
 __all__ = ["ChunkGrammar", "Position", "KNOWN_TAGS"]
@@ -86,7 +96,14 @@ class ChunkGrammar:
             self._out_of_order(chunk)
         elif tag not in KNOWN_TAGS:
             if chunk.header.critical:
-                raise UnsupportedVersionError(describe("unknown critical chunk", found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
+                raise UnsupportedVersionError(
+                    describe(
+                        "unknown critical chunk",
+                        found=chunk.header.name,
+                        chunk=chunk.header.name,
+                        offset=chunk.header.offset,
+                    )
+                )
             if self.in_window_group:  # nothing else between the chunks of one window group
                 self._out_of_order(chunk)
             self.chunk_unknown(chunk)
@@ -105,12 +122,28 @@ class ChunkGrammar:
             self.chunk_MESH(chunk)
             self.position = Position.BETWEEN_WINDOWS
         elif tag == TAG_END and self.in_window_group:
-            raise TruncatedError(describe("stream ended inside a window", expected="'RTTB' or 'RTTC', and 'SMAL'", found="'END '", chunk="END ", offset=chunk.header.offset))
+            raise TruncatedError(
+                describe(
+                    "stream ended inside a window",
+                    expected="'RTTB' or 'RTTC', and 'SMAL'",
+                    found="'END '",
+                    chunk="END ",
+                    offset=chunk.header.offset,
+                )
+            )
         elif tag in LABEL_TAGS:
             self._expect(chunk, Position.BETWEEN_WINDOWS)
             window = self.chunk_labels(chunk)
             if window.first_frame != self.frames_read:
-                raise CorruptDataError(describe("window does not follow the previous one", expected=f"first_frame {self.frames_read}", found=window.first_frame, chunk=chunk.header.name, offset=chunk.header.offset))
+                raise CorruptDataError(
+                    describe(
+                        "window does not follow the previous one",
+                        expected=f"first_frame {self.frames_read}",
+                        found=window.first_frame,
+                        chunk=chunk.header.name,
+                        offset=chunk.header.offset,
+                    )
+                )
             self._window = window
             self.position = Position.AFTER_LABELS
         elif tag in TABLE_TAGS:
@@ -137,7 +170,15 @@ class ChunkGrammar:
             self._out_of_order(chunk)
 
     def _out_of_order(self, chunk: Chunk, expected: str | None = None) -> None:
-        raise CorruptDataError(describe("chunk out of order", expected=expected or _EXPECTED[self.position], found=chunk.header.name, chunk=chunk.header.name, offset=chunk.header.offset))
+        raise CorruptDataError(
+            describe(
+                "chunk out of order",
+                expected=expected or _EXPECTED[self.position],
+                found=chunk.header.name,
+                chunk=chunk.header.name,
+                offset=chunk.header.offset,
+            )
+        )
 
     def _complete_window(self, small_chunk: Chunk | None) -> None:
         window, self._window = self._window, None

@@ -63,8 +63,8 @@ from ..errors import (
     describe,
 )
 from ..format.chunks import (
-    EndRecord,
     LABEL_HEAD_SIZE,
+    EndRecord,
     FrameIndex,
     LabelHead,
     LabelRecord,
@@ -98,7 +98,12 @@ _CODEC_NAMES = {CODEC_RAW: "raw", CODEC_ZSTD: "zstd"}
 _MESH_CODEC_NAMES = {MESH_CODEC_RAW: "raw", MESH_CODEC_VALENCE: "valence"}
 
 
-def inspect(source: bytes | bytearray | memoryview | str | os.PathLike | BinaryIO, *, strict: bool = True, limits: Limits = DEFAULT_LIMITS) -> dict[str, Any]:
+def inspect(
+    source: bytes | bytearray | memoryview | str | os.PathLike | BinaryIO,
+    *,
+    strict: bool = True,
+    limits: Limits = DEFAULT_LIMITS,
+) -> dict[str, Any]:
     """Describe an .rtb stream without decoding frames (keys: see the module docstring).
 
     ``source``: the bytes, a path, or a binary file (read from its current
@@ -117,7 +122,9 @@ def inspect(source: bytes | bytearray | memoryview | str | os.PathLike | BinaryI
             raise type(exc)(f"{exc} (file {str(path)!r})") from None
 
 
-def list_chunks(source: bytes | bytearray | memoryview | str | os.PathLike | BinaryIO, *, limits: Limits = DEFAULT_LIMITS) -> dict[str, Any]:
+def list_chunks(
+    source: bytes | bytearray | memoryview | str | os.PathLike | BinaryIO, *, limits: Limits = DEFAULT_LIMITS
+) -> dict[str, Any]:
     """The chunk table of a possibly damaged stream: ``{"chunks", "problems", "file_bytes"}``.
 
     Walks chunk headers only (rows as in :func:`inspect`, CRCs checked); payloads
@@ -201,7 +208,12 @@ def _parse_table(chunk: Chunk, label: LabelHead) -> TransformTable:
 def _check_small_header(chunk: Chunk, label: LabelHead) -> int:
     """The SMAL fixed header against the window's shape and the payload size (values are not
     decoded): its coding."""
-    return SmallTable.parse_header(chunk.reader().read_exact(SmallTable.HEADER_SIZE), chunk.header.decoded_size, label.small_count, label.frame_count)[0]
+    return SmallTable.parse_header(
+        chunk.reader().read_exact(SmallTable.HEADER_SIZE),
+        chunk.header.decoded_size,
+        label.small_count,
+        label.frame_count,
+    )[0]
 
 
 def _parse_index(chunk: Chunk, frame_count: int, stream_size: int) -> FrameIndex:
@@ -243,14 +255,31 @@ class _Walker(ChunkGrammar):
     def _chunk_at(self, offset: int) -> Chunk:
         """The chunk at stream ``offset``; a CRC mismatch is raised or, if not strict, recorded."""
         if self.size - offset < CHUNK_HEADER_SIZE:
-            raise TruncatedError(describe("stream ended inside a chunk header", expected=f"{CHUNK_HEADER_SIZE} bytes", found=f"{self.size - offset} bytes", offset=offset))
+            raise TruncatedError(
+                describe(
+                    "stream ended inside a chunk header",
+                    expected=f"{CHUNK_HEADER_SIZE} bytes",
+                    found=f"{self.size - offset} bytes",
+                    offset=offset,
+                )
+            )
         self.stream.seek(self.start + offset)
         header = parse_chunk_header(self.stream.read(CHUNK_HEADER_SIZE), offset, self.limits)
         if offset + header.total_size > self.size:
-            raise TruncatedError(describe("chunk runs past the end of the stream", expected=f"{header.total_size} bytes", found=f"{self.size - offset} bytes", chunk=header.name, offset=offset))
+            raise TruncatedError(
+                describe(
+                    "chunk runs past the end of the stream",
+                    expected=f"{header.total_size} bytes",
+                    found=f"{self.size - offset} bytes",
+                    chunk=header.name,
+                    offset=offset,
+                )
+            )
         crc_ok = True
         try:
-            chunk = read_chunk_at(self.stream, self.start + offset, limits=self.limits, file_size=self.start + self.size)
+            chunk = read_chunk_at(
+                self.stream, self.start + offset, limits=self.limits, file_size=self.start + self.size
+            )
             # read_chunk_at reports absolute offsets; keep them relative to the stream
             chunk = Chunk(header, chunk.stored)
         except ChecksumError as exc:
@@ -294,13 +323,27 @@ class _Walker(ChunkGrammar):
         offset = FILE_HEADER_SIZE
         while True:
             if offset >= self.size:
-                raise TruncatedError(describe("stream ended before the end chunk", expected="an 'END ' chunk", found="end of data", offset=offset))
+                raise TruncatedError(
+                    describe(
+                        "stream ended before the end chunk",
+                        expected="an 'END ' chunk",
+                        found="end of data",
+                        offset=offset,
+                    )
+                )
             chunk = self._chunk_at(offset)
             offset += chunk.header.total_size
             if chunk.tag == TAG_END:
                 break
         if offset != self.size:
-            raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
+            raise CorruptDataError(
+                describe(
+                    "bytes after the end chunk",
+                    expected="end of stream",
+                    found=f"{self.size - offset} more bytes",
+                    offset=offset,
+                )
+            )
 
     def run(self) -> dict[str, Any]:
         self.stream.seek(self.start)
@@ -308,11 +351,25 @@ class _Walker(ChunkGrammar):
         offset = FILE_HEADER_SIZE
         while self.end is None:
             if offset >= self.size:
-                raise TruncatedError(describe("stream ended before the end chunk", expected="an 'END ' chunk", found="end of data", offset=offset))
+                raise TruncatedError(
+                    describe(
+                        "stream ended before the end chunk",
+                        expected="an 'END ' chunk",
+                        found="end of data",
+                        offset=offset,
+                    )
+                )
             self.accept(self._chunk_at(offset))
             offset += self.chunks[-1]["size"]
         if offset != self.size:
-            raise CorruptDataError(describe("bytes after the end chunk", expected="end of stream", found=f"{self.size - offset} more bytes", offset=offset))
+            raise CorruptDataError(
+                describe(
+                    "bytes after the end chunk",
+                    expected="end of stream",
+                    found=f"{self.size - offset} more bytes",
+                    offset=offset,
+                )
+            )
         return self._summary(f"{major}.{minor}")
 
     # -- chunk handlers (the order is ChunkGrammar's) -----------------------------------
@@ -353,7 +410,7 @@ class _Walker(ChunkGrammar):
                 small_vertices=label.small_count,
                 keys=table.key_count,
                 rts_kept_percent=100.0 * table.key_count / cells if cells else 0.0,
-                size=sum(c["size"] for c in self.chunks[self.window_start:]),
+                size=sum(c["size"] for c in self.chunks[self.window_start :]),
                 block_frames=table.block_frame_count,
                 referenced_pieces=int((table.references >= 0).sum()),
                 keys_between="linear" if table.key_interpolation == KEYS_LINEAR else "held",
@@ -375,16 +432,39 @@ class _Walker(ChunkGrammar):
         frame_total = self.frames_read
         if end.frame_count != frame_total or end.window_count != len(self.windows):
             raise CorruptDataError(
-                describe("END totals differ from the windows", expected=f"{frame_total} frames in {len(self.windows)} windows", found=f"{end.frame_count} frames in {end.window_count} windows", **where)
+                describe(
+                    "END totals differ from the windows",
+                    expected=f"{frame_total} frames in {len(self.windows)} windows",
+                    found=f"{end.frame_count} frames in {end.window_count} windows",
+                    **where,
+                )
             )
         if frame_total == 0:
             raise CorruptDataError(describe("stream without frames", expected=">= 1 frame", found=0, **where))
         if header.frame_count is not None and header.frame_count != frame_total:
-            raise CorruptDataError(describe("frame count differs from HEAD", expected=header.frame_count, found=frame_total, **where))
+            raise CorruptDataError(
+                describe("frame count differs from HEAD", expected=header.frame_count, found=frame_total, **where)
+            )
         if end.frame_index_offset and end.frame_index_offset != index_offset:
-            raise CorruptDataError(describe("END points at no frame index", expected=f"'FIDX' at byte {end.frame_index_offset}", found=f"'FIDX' at byte {index_offset}" if index else "no 'FIDX'", field="frame_index_offset", **where))
+            raise CorruptDataError(
+                describe(
+                    "END points at no frame index",
+                    expected=f"'FIDX' at byte {end.frame_index_offset}",
+                    found=f"'FIDX' at byte {index_offset}" if index else "no 'FIDX'",
+                    field="frame_index_offset",
+                    **where,
+                )
+            )
         if index is not None and [int(o) for o in index.entries["offset"]] != self.label_offsets:
-            raise CorruptDataError(describe("frame index offsets differ from the windows' LABL chunks", expected=self.label_offsets[:8], found=[int(o) for o in index.entries["offset"][:8]], chunk="FIDX", offset=index_offset))
+            raise CorruptDataError(
+                describe(
+                    "frame index offsets differ from the windows' LABL chunks",
+                    expected=self.label_offsets[:8],
+                    found=[int(o) for o in index.entries["offset"][:8]],
+                    chunk="FIDX",
+                    offset=index_offset,
+                )
+            )
 
     def _summary(self, version: str) -> dict[str, Any]:
         header, end = self.header, self.end

@@ -26,7 +26,12 @@ def label_chunk(record: LabelRecord, graph: LabelGraph | None, zstd_level: int |
     packed = build_chunk(TAG_LABL, record.to_payload(), critical=True, zstd_level=zstd_level)
     if graph is None:
         return packed
-    coded = build_chunk(TAG_LABM, record.head.to_payload() + encode_labels(record.stored, record.piece_count, graph), critical=True, zstd_level=None)
+    coded = build_chunk(
+        TAG_LABM,
+        record.head.to_payload() + encode_labels(record.stored, record.piece_count, graph),
+        critical=True,
+        zstd_level=None,
+    )
     return coded if len(coded) < len(packed) else packed
 
 
@@ -36,5 +41,11 @@ def read_label_chunk(chunk: Chunk, vertex_count: int, limits: Limits, graph: Cal
     if chunk.tag == TAG_LABL:
         return LabelRecord.from_payload(data, vertex_count, limits)
     head = LabelHead.from_payload(data, vertex_count, limits, name="LABM")
-    stored = decode_labels(bytes(data[LABEL_HEAD_SIZE:]), head.piece_count, graph(), chunk="LABM", offset=chunk.header.offset + chunk.header.header_size + LABEL_HEAD_SIZE)
+    stored = decode_labels(
+        bytes(data[LABEL_HEAD_SIZE:]),
+        head.piece_count,
+        graph(),
+        chunk="LABM",
+        offset=chunk.header.offset + chunk.header.header_size + LABEL_HEAD_SIZE,
+    )
     return LabelRecord.from_stored(head, stored, "LABM")

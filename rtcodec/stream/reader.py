@@ -46,7 +46,15 @@ _CACHED_WINDOW_COUNT = 3
 class Reader:
     """See the module docstring. A path is closed by the reader; a file object is left open."""
 
-    def __init__(self, source: str | os.PathLike | BinaryIO, *, smooth: bool = True, sigma: int | None = None, tau: int | None = None, limits: Limits = DEFAULT_LIMITS):
+    def __init__(
+        self,
+        source: str | os.PathLike | BinaryIO,
+        *,
+        smooth: bool = True,
+        sigma: int | None = None,
+        tau: int | None = None,
+        limits: Limits = DEFAULT_LIMITS,
+    ):
         if isinstance(source, (str, os.PathLike)):
             try:
                 self._file: BinaryIO = open(source, "rb")
@@ -57,7 +65,9 @@ class Reader:
             self._file = source
             self._owns_file = False
         else:
-            raise InvalidArgumentError(describe("open() needs a path or a binary file object", found=type(source).__name__))
+            raise InvalidArgumentError(
+                describe("open() needs a path or a binary file object", found=type(source).__name__)
+            )
         self._limits = limits
         self._smooth_arguments = (smooth, sigma, tau)
         self._seekable = _is_seekable(self._file)
@@ -113,18 +123,44 @@ class Reader:
         end_chunk = read_chunk_at(f, end_offset, limits=self._limits, file_size=self._file_size)
         self._end = EndRecord.from_chunk(end_chunk)
         if self.info.header.frame_count is not None and self._end.frame_count != self.info.header.frame_count:
-            raise CorruptDataError(describe("END frame_count differs from HEAD", expected=self.info.header.frame_count, found=self._end.frame_count, chunk="END ", offset=end_offset))
+            raise CorruptDataError(
+                describe(
+                    "END frame_count differs from HEAD",
+                    expected=self.info.header.frame_count,
+                    found=self._end.frame_count,
+                    chunk="END ",
+                    offset=end_offset,
+                )
+            )
         index = None
         if self._end.frame_index_offset:
             if not FILE_HEADER_SIZE <= self._end.frame_index_offset < end_offset - self._start:
                 # the index lies between the file header and END; a u64 beyond the file cannot even be seeked to
-                raise CorruptDataError(describe("END frame_index_offset outside the file", expected=f"[{FILE_HEADER_SIZE}, {end_offset - self._start})", found=self._end.frame_index_offset, chunk="END ", field="frame_index_offset", offset=end_offset))
-            chunk = read_chunk_at(f, self._start + self._end.frame_index_offset, limits=self._limits, file_size=self._file_size)
+                raise CorruptDataError(
+                    describe(
+                        "END frame_index_offset outside the file",
+                        expected=f"[{FILE_HEADER_SIZE}, {end_offset - self._start})",
+                        found=self._end.frame_index_offset,
+                        chunk="END ",
+                        field="frame_index_offset",
+                        offset=end_offset,
+                    )
+                )
+            chunk = read_chunk_at(
+                f, self._start + self._end.frame_index_offset, limits=self._limits, file_size=self._file_size
+            )
             if chunk.tag == TAG_FIDX:
                 index = FrameIndex.from_payload(chunk.data(), self._end.frame_count, self._file_size - self._start)
         self._index = index if index is not None else self._walk_index(end_offset)
         if len(self._index.entries) != self._end.window_count:
-            raise CorruptDataError(describe("frame index window count differs from END", expected=self._end.window_count, found=len(self._index.entries), chunk="FIDX"))
+            raise CorruptDataError(
+                describe(
+                    "frame index window count differs from END",
+                    expected=self._end.window_count,
+                    found=len(self._index.entries),
+                    chunk="FIDX",
+                )
+            )
 
     def _walk_index(self, end_offset: int) -> FrameIndex:
         """Rebuild the frame index from the windows' label chunks (LABL or LABM; FIDX missing)."""
@@ -135,14 +171,25 @@ class Reader:
             if offset >= end_offset:
                 break
             f.seek(offset)
-            header = parse_chunk_header(read_exact(f, CHUNK_HEADER_SIZE, "a chunk header", offset - self._start), offset - self._start, self._limits)
+            header = parse_chunk_header(
+                read_exact(f, CHUNK_HEADER_SIZE, "a chunk header", offset - self._start),
+                offset - self._start,
+                self._limits,
+            )
             if header.tag in LABEL_TAGS:
-                label = LabelHead.from_payload(read_chunk_at(f, offset, limits=self._limits).data(), self.info.vertex_count, self._limits, name=header.name)
+                label = LabelHead.from_payload(
+                    read_chunk_at(f, offset, limits=self._limits).data(),
+                    self.info.vertex_count,
+                    self._limits,
+                    name=header.name,
+                )
                 firsts.append(label.first_frame)
                 counts.append(label.frame_count)
                 offsets.append(offset - self._start)
             offset += header.total_size
-        return FrameIndex.from_payload(FrameIndex.build(firsts, counts, offsets).to_payload(), self._end.frame_count, None)
+        return FrameIndex.from_payload(
+            FrameIndex.build(firsts, counts, offsets).to_payload(), self._end.frame_count, None
+        )
 
     # -- random access ----------------------------------------------------------
 
@@ -166,7 +213,14 @@ class Reader:
         offset = self._start + int(entry["offset"])
         chunk = read_chunk_at(self._file, offset, limits=self._limits, file_size=self._file_size)
         if chunk.tag not in LABEL_TAGS:
-            raise CorruptDataError(describe("frame index points at the wrong chunk", expected="'LABL' or 'LABM'", found=chunk.header.name, offset=offset))
+            raise CorruptDataError(
+                describe(
+                    "frame index points at the wrong chunk",
+                    expected="'LABL' or 'LABM'",
+                    found=chunk.header.name,
+                    offset=offset,
+                )
+            )
         group = _WindowGroup(self, entry)
         group.accept(chunk)
         while group.window is None:  # ends: each chunk read is further on, and the file ends
@@ -189,7 +243,9 @@ class Reader:
             return np.stack([self.frame(i) for i in indices])
         if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
             return self.frame(int(key))
-        raise InvalidArgumentError(describe("a reader is indexed by a frame number or a slice", found=type(key).__name__))
+        raise InvalidArgumentError(
+            describe("a reader is indexed by a frame number or a slice", found=type(key).__name__)
+        )
 
     def _raw_frame(self, index: int) -> np.ndarray:
         firsts = self._index.entries["first_frame"]
@@ -202,7 +258,13 @@ class Reader:
         if not self._seekable:
             raise InvalidArgumentError("random access needs a seekable input")
         if self._index is None:
-            raise TruncatedError(describe("no end chunk at the tail of the file (truncated?)", expected="'END ' as the last chunk", found=f"{self._file_size} bytes without it"))
+            raise TruncatedError(
+                describe(
+                    "no end chunk at the tail of the file (truncated?)",
+                    expected="'END ' as the last chunk",
+                    found=f"{self._file_size} bytes without it",
+                )
+            )
         count = self.frame_count
         if not isinstance(index, (int, np.integer)):
             raise InvalidArgumentError(describe("frame index must be an integer", found=type(index).__name__))
@@ -252,7 +314,6 @@ class Reader:
         self.close()
 
 
-
 def _is_seekable(f) -> bool:
     try:
         return bool(f.seekable())
@@ -274,7 +335,15 @@ class _WindowGroup(ChunkGrammar):
         info, entry = self.reader.info, self.entry
         label = read_label_chunk(chunk, info.vertex_count, self.reader._limits, info.label_graph)
         if label.first_frame != entry["first_frame"] or label.frame_count != entry["frame_count"]:
-            raise CorruptDataError(describe("window differs from its frame index entry", expected=f"frames {entry['first_frame']}+{entry['frame_count']}", found=f"{label.first_frame}+{label.frame_count}", chunk=chunk.header.name, offset=chunk.header.offset))
+            raise CorruptDataError(
+                describe(
+                    "window differs from its frame index entry",
+                    expected=f"frames {entry['first_frame']}+{entry['frame_count']}",
+                    found=f"{label.first_frame}+{label.frame_count}",
+                    chunk=chunk.header.name,
+                    offset=chunk.header.offset,
+                )
+            )
         self.label = label
         return label
 

@@ -35,11 +35,23 @@ class SmoothingCheck:
         self.tol = tol
         self.metric = metric
         enabled = tol > 0
-        self._candidates = [
-            dict(smoothing=pair, smoother=StreamingSmoother(base, faces, sigma=pair[0], tau=pair[1], frame_count=None),
-                 ok=enabled, emitted=0, window=0, window_rmse_sum=0.0, window_frames=0, squared_sum=0.0)
-            for pair in SMOOTHING_CANDIDATES
-        ] if enabled else []
+        self._candidates = (
+            [
+                dict(
+                    smoothing=pair,
+                    smoother=StreamingSmoother(base, faces, sigma=pair[0], tau=pair[1], frame_count=None),
+                    ok=enabled,
+                    emitted=0,
+                    window=0,
+                    window_rmse_sum=0.0,
+                    window_frames=0,
+                    squared_sum=0.0,
+                )
+                for pair in SMOOTHING_CANDIDATES
+            ]
+            if enabled
+            else []
+        )
         self._unsmoothed_squared_sum = 0.0
         self._originals: dict[int, np.ndarray] = {}
         self._windows: dict[int, int] = {}  # frame index -> its encoder window, while its original is kept
@@ -102,8 +114,15 @@ class SmoothingCheck:
 
     def provisional(self) -> tuple[int, int]:
         """The closest candidate not failed by the frames pushed so far (its last tau frames unchecked)."""
-        return self._closest([c for c in self._candidates if c["ok"] and c["emitted"] > 0 and (
-            self.metric == "max" or c["window_rmse_sum"] <= self.tol * c["window_frames"])])
+        return self._closest(
+            [
+                c
+                for c in self._candidates
+                if c["ok"]
+                and c["emitted"] > 0
+                and (self.metric == "max" or c["window_rmse_sum"] <= self.tol * c["window_frames"])
+            ]
+        )
 
     def finish(self) -> tuple[int, int]:
         """Flush every candidate; return the closest of those that kept ``tol`` over the whole stream."""

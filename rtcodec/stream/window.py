@@ -56,8 +56,14 @@ class WindowDecoder:
     gives the base mesh's graph, which SMAL coding 3 needs (spec 4.6.2).
     """
 
-    def __init__(self, label: LabelRecord, table_chunk: Chunk, small_chunk: Chunk | None, base: np.ndarray,
-                 label_graph: Callable[[], LabelGraph] | None = None):
+    def __init__(
+        self,
+        label: LabelRecord,
+        table_chunk: Chunk,
+        small_chunk: Chunk | None,
+        base: np.ndarray,
+        label_graph: Callable[[], LabelGraph] | None = None,
+    ):
         self.first_frame = label.first_frame
         self.frame_count = label.frame_count
         self.base = base
@@ -67,7 +73,9 @@ class WindowDecoder:
         self._small = np.flatnonzero(labels < 0)
         self._pivots = piece_pivots(base, labels, p)
         self._table_chunk = table_chunk
-        fixed = TransformReader(table_chunk.reader(), table_chunk.header.decoded_size, p, self.frame_count, table_chunk.tag)
+        fixed = TransformReader(
+            table_chunk.reader(), table_chunk.header.decoded_size, p, self.frame_count, table_chunk.tag
+        )
         self._translation_step = fixed.translation_step
         self._rotation_steps = fixed.rotation_steps
         self._random_access: _RandomAccess | None = None
@@ -77,13 +85,33 @@ class WindowDecoder:
         references = second = np.zeros(0, dtype=np.int32)
         if self._small.size:
             if small_chunk is None:
-                raise CorruptDataError(describe("window with small vertices has no SMAL chunk", expected="a 'SMAL' chunk", found="none", chunk="LABL"))
-            decoder = None if label_graph is None else (
-                lambda data, offset: decode_predictors(data, labels, p, label_graph(), chunk="SMAL", offset=offset))
+                raise CorruptDataError(
+                    describe(
+                        "window with small vertices has no SMAL chunk",
+                        expected="a 'SMAL' chunk",
+                        found="none",
+                        chunk="LABL",
+                    )
+                )
+            decoder = (
+                None
+                if label_graph is None
+                else (
+                    lambda data, offset: decode_predictors(data, labels, p, label_graph(), chunk="SMAL", offset=offset)
+                )
+            )
             self._small_reader = SmallReader(small_chunk, self._small.size, self.frame_count, p, decoder)
-            references, second, weights = self._small_reader.references, self._small_reader.second_references, self._small_reader.blend_weights
+            references, second, weights = (
+                self._small_reader.references,
+                self._small_reader.second_references,
+                self._small_reader.blend_weights,
+            )
         elif small_chunk is not None:
-            raise CorruptDataError(describe("SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset))
+            raise CorruptDataError(
+                describe(
+                    "SMAL chunk in a window without small vertices", chunk="SMAL", offset=small_chunk.header.offset
+                )
+            )
         # (vertex, piece, weight) for each piece moving a vertex: its own; a small vertex's reference piece;
         # for a blended small vertex also its second piece, the two weighted w and 1 - w (spec 4.6)
         moved = np.flatnonzero(labels >= 0)
@@ -121,7 +149,9 @@ class WindowDecoder:
         out = np.empty((pieces.size, 4, 3))
         for start in range(0, pieces.size, _KEY_BATCH):
             batch = slice(start, start + _KEY_BATCH)
-            with np.errstate(over="ignore", invalid="ignore"):  # huge stored values: checked just below, without warnings
+            with np.errstate(
+                over="ignore", invalid="ignore"
+            ):  # huge stored values: checked just below, without warnings
                 rotations = rotation_matrices(values[batch, :3] * self._rotation_steps[pieces[batch]][:, None])
                 translations = values[batch, 3:] * self._translation_step + self._pivots[pieces[batch]]
             if not (np.isfinite(rotations).all() and np.isfinite(translations).all()):
@@ -146,7 +176,15 @@ class WindowDecoder:
         return frame
 
     def _not_finite(self, small: bool) -> CorruptDataError:
-        return CorruptDataError(describe("decoded frame is not finite", expected="float32 coordinates", found="inf or NaN", chunk="SMAL" if small else "RTTB", offset=None if self._small_chunk is None else self._small_chunk.header.offset))
+        return CorruptDataError(
+            describe(
+                "decoded frame is not finite",
+                expected="float32 coordinates",
+                found="inf or NaN",
+                chunk="SMAL" if small else "RTTB",
+                offset=None if self._small_chunk is None else self._small_chunk.header.offset,
+            )
+        )
 
     def _compose(self, rigid: np.ndarray, ints: np.ndarray | None) -> np.ndarray:
         if ints is not None:
@@ -191,8 +229,9 @@ class WindowDecoder:
         stacked = transforms.transpose(1, 2, 0, 3).reshape(4 * self._piece_count, 3 * k)
         return (self._moves @ stacked).reshape(n, k, 3)
 
-    def _emit_block(self, transforms: np.ndarray, small_reader: SmallRows | None, running: np.ndarray | None,
-                    first_frame: int) -> Iterator[np.ndarray]:
+    def _emit_block(
+        self, transforms: np.ndarray, small_reader: SmallRows | None, running: np.ndarray | None, first_frame: int
+    ) -> Iterator[np.ndarray]:
         """Yield the frames (float32 ``(N, 3)`` views of one block) of window frames ``first_frame``
         onwards, one per entry of ``transforms``; reads their SMAL rows. Frames come out as
         frame by frame: a SMAL row or a frame that fails is raised after the frames before it."""
@@ -248,7 +287,13 @@ class WindowDecoder:
         Frames are worked out :meth:`_block_size` at a time (one sparse product) and handed out as
         views of that block's array, a new array per block: a frame kept keeps its block."""
         table_reader = self._table_chunk.reader()
-        table = TransformReader(table_reader, self._table_chunk.header.decoded_size, self._piece_count, self.frame_count, self._table_chunk.tag)
+        table = TransformReader(
+            table_reader,
+            self._table_chunk.header.decoded_size,
+            self._piece_count,
+            self.frame_count,
+            self._table_chunk.tag,
+        )
         if table.key_interpolation == KEYS_LINEAR:
             yield from self._iter_linear(table)
             table_reader.close()
@@ -261,7 +306,9 @@ class WindowDecoder:
             pieces = block.pieces
             transforms = self._transforms(pieces, block.values)
             by_frame = np.argsort(block.key_frames, kind="stable")
-            bounds = np.searchsorted(block.key_frames[by_frame], np.arange(block.first_frame, block.first_frame + block.frame_count + 1))
+            bounds = np.searchsorted(
+                block.key_frames[by_frame], np.arange(block.first_frame, block.first_frame + block.frame_count + 1)
+            )
             first_frame, frame_count = block.first_frame, block.frame_count
             del block  # one block's keys at a time: drop them before the next block is parsed
             for j in range(0, frame_count, size):
@@ -323,11 +370,15 @@ class WindowDecoder:
         if not 0 <= index < self.frame_count:
             raise IndexError(index)
         if self._random_access is None:
-            table = TransformTable.from_payload(self._table_chunk.data(), self._piece_count, self.frame_count, self._table_chunk.tag)
+            table = TransformTable.from_payload(
+                self._table_chunk.data(), self._piece_count, self.frame_count, self._table_chunk.tag
+            )
             offsets, key_frames = key_frames_from_mask(table.change_mask)
             values = np.concatenate([table.rotation_ints, table.translation_ints], axis=1)
             if table.key_interpolation == KEYS_LINEAR:  # evaluated per frame
-                self._random_access = _RandomAccess(offsets, table.change_mask, None, key_frames.astype(np.int64), values)
+                self._random_access = _RandomAccess(
+                    offsets, table.change_mask, None, key_frames.astype(np.int64), values
+                )
             else:
                 held = self._transforms(np.repeat(np.arange(self._piece_count), np.diff(offsets)), values)
                 self._random_access = _RandomAccess(offsets, table.change_mask, held, None, None)
@@ -338,7 +389,14 @@ class WindowDecoder:
         else:
             moving = keys + 1 < keys_of.offsets[1:]
             ending = np.where(moving, keys + 1, keys)
-            values_now = self._interpolated(np.full(keys.size, index), keys_of.key_frames[keys], keys_of.values[keys], keys_of.key_frames[ending], keys_of.values[ending], moving)
+            values_now = self._interpolated(
+                np.full(keys.size, index),
+                keys_of.key_frames[keys],
+                keys_of.values[keys],
+                keys_of.key_frames[ending],
+                keys_of.values[ending],
+                moving,
+            )
             transforms = self._transforms(np.arange(self._piece_count), values_now)
         ints = None
         if self._small.size:

@@ -36,8 +36,19 @@ from .labels import label_chunk, read_label_chunk
 from .window import WindowDecoder
 
 __all__ = [
-    "WindowSettings", "EncodedWindow", "BoneSearch", "encode_block", "encode_window", "segment_pieces", "held_or_linear",
-    "written_window", "bone_window", "rate_distortion", "window_chunks", "decode_window_chunks", "piece_pairs",
+    "WindowSettings",
+    "EncodedWindow",
+    "BoneSearch",
+    "encode_block",
+    "encode_window",
+    "segment_pieces",
+    "held_or_linear",
+    "written_window",
+    "bone_window",
+    "rate_distortion",
+    "window_chunks",
+    "decode_window_chunks",
+    "piece_pairs",
 ]
 
 
@@ -90,7 +101,9 @@ class EncodedWindow:
         return len(self.label_chunk) + len(self.table_chunk) + len(self.small_chunk)
 
 
-def _segment(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: ErrorBudget, segmenter: str) -> RigidBasis:
+def _segment(
+    frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: ErrorBudget, segmenter: str
+) -> RigidBasis:
     n = base.shape[0]
     if budget.exact:
         return RigidBasis(
@@ -109,8 +122,16 @@ def _segment(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, budget: Er
 
     # small vertices are held while within tol, so small pieces often cost more than their vertices as small
     # ones (docs/SEGMENTATION.md, "In the container"): keep only those that pay; step 8's groups do not
-    return segment(frames, base, faces, tol=budget.fit, metric=budget.metric, segmenter=segmenter,
-                   small_groups=False, prune_small_pieces=True)
+    return segment(
+        frames,
+        base,
+        faces,
+        tol=budget.fit,
+        metric=budget.metric,
+        segmenter=segmenter,
+        small_groups=False,
+        prune_small_pieces=True,
+    )
 
 
 def segment_pieces(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings) -> RigidBasis:
@@ -133,8 +154,13 @@ def _demote_to_small(basis: RigidBasis, frames: np.ndarray, vertices: np.ndarray
     labels = basis.labels.copy()
     labels[vertices] = -1
     small = np.flatnonzero(labels < 0).astype(np.int32)
-    return _keep_pieces(basis, np.unique(labels[labels >= 0]), labels,
-                        small_vertices=small, small_displacements=frames[:, small] - basis.base[small][None])
+    return _keep_pieces(
+        basis,
+        np.unique(labels[labels >= 0]),
+        labels,
+        small_vertices=small,
+        small_displacements=frames[:, small] - basis.base[small][None],
+    )
 
 
 def _keep_pieces(basis: RigidBasis, old: np.ndarray, labels: np.ndarray, **changes) -> RigidBasis:
@@ -145,9 +171,21 @@ def _keep_pieces(basis: RigidBasis, old: np.ndarray, labels: np.ndarray, **chang
     new_of_old[old] = np.arange(len(old), dtype=np.int32)
     labels = np.where(labels >= 0, new_of_old[np.maximum(labels, 0)], -1).astype(np.int32)
     counts = np.diff(basis.key_offsets)[old]
-    take = np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in old]) if len(old) else np.zeros(0, np.int64)
-    return replace(basis, labels=labels, pivots=basis.pivots[old], key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-                   key_frames=basis.key_frames[take], rotvecs=basis.rotvecs[take], translations=basis.translations[take], **changes)
+    take = (
+        np.concatenate([np.arange(basis.key_offsets[o], basis.key_offsets[o + 1]) for o in old])
+        if len(old)
+        else np.zeros(0, np.int64)
+    )
+    return replace(
+        basis,
+        labels=labels,
+        pivots=basis.pivots[old],
+        key_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        key_frames=basis.key_frames[take],
+        rotvecs=basis.rotvecs[take],
+        translations=basis.translations[take],
+        **changes,
+    )
 
 
 def piece_pairs(labels: np.ndarray, faces: np.ndarray | None) -> np.ndarray:
@@ -167,31 +205,58 @@ microseconds a window, so a saving of a percent or two is not worth the decoding
 window of many small vertices (docs/PERFORMANCE.md, "Decode speed")."""
 
 
-def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: np.ndarray | None = None, label_graph: LabelGraph | None = None
-                  ) -> tuple[bytes, bytes, bytes]:
+def window_chunks(
+    q: QuantisedBasis,
+    first_frame: int,
+    zstd_level: int,
+    faces: np.ndarray | None = None,
+    label_graph: LabelGraph | None = None,
+) -> tuple[bytes, bytes, bytes]:
     """The label (LABL or LABM), RTTB and SMAL chunks of one quantised window (SMAL empty when no
     small vertex).
 
     ``faces`` give the pieces' neighbours, candidates for translation references (spec 4.5);
     ``label_graph`` (the base mesh's) allows LABM where it is smaller than LABL."""
     label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
-    table = TransformTable(q.translation_step, q.rotation_steps, q.change_mask, q.rotation_ints, q.translation_ints, piece_pairs=piece_pairs(q.labels, faces),
-                           key_interpolation=KEYS_LINEAR if q.linear else KEYS_HELD,
-                           compact_steps=steps_have_codes(q.rotation_steps, q.translation_step))
+    table = TransformTable(
+        q.translation_step,
+        q.rotation_steps,
+        q.change_mask,
+        q.rotation_ints,
+        q.translation_ints,
+        piece_pairs=piece_pairs(q.labels, faces),
+        key_interpolation=KEYS_LINEAR if q.linear else KEYS_HELD,
+        compact_steps=steps_have_codes(q.rotation_steps, q.translation_step),
+    )
     labels_chunk = label_chunk(label, label_graph, zstd_level)
     table_chunk = build_chunk(table.tag, table.to_payload(), critical=True, zstd_level=zstd_level)
     small_chunk = b""
     if label.small_count:
-        small = SmallTable(q.small_coding, q.small_step, q.small_references, q.small_ints, q.small_second_references, q.small_blend_weights)
+        small = SmallTable(
+            q.small_coding,
+            q.small_step,
+            q.small_references,
+            q.small_ints,
+            q.small_second_references,
+            q.small_blend_weights,
+        )
         if small.coding == SMALL_CODING_QUANTISED and zstd_level is not None:
             # also coding 2, the three kinds of bytes in zstd frames of their own: smaller for
             # large tables (fine tolerances), larger for small ones; and, given the graph,
             # coding 3, the predictors range-coded over it (fewer bytes, slower to decode)
             if label_graph is not None:
-                small = replace(small, coded_predictors=encode_predictors(*small.predictor_arrays(), q.labels, label.piece_count, label_graph))
+                small = replace(
+                    small,
+                    coded_predictors=encode_predictors(
+                        *small.predictor_arrays(), q.labels, label.piece_count, label_graph
+                    ),
+                )
             plain, sections, *graph = small.grid_payloads(zstd_level)
-            small_chunk = min(build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level),
-                              build_chunk(TAG_SMAL, sections, critical=True, zstd_level=None), key=len)
+            small_chunk = min(
+                build_chunk(TAG_SMAL, plain, critical=True, zstd_level=zstd_level),
+                build_chunk(TAG_SMAL, sections, critical=True, zstd_level=None),
+                key=len,
+            )
             if graph:
                 graph_chunk = build_chunk(TAG_SMAL, graph[0], critical=True, zstd_level=None)
                 if len(graph_chunk) <= SMALL_GRAPH_CODING_SHARE * len(small_chunk):
@@ -201,12 +266,19 @@ def window_chunks(q: QuantisedBasis, first_frame: int, zstd_level: int, faces: n
     return labels_chunk, table_chunk, small_chunk
 
 
-def decode_window_chunks(chunks: tuple[bytes, bytes, bytes], base: np.ndarray, vertex_count: int, label_graph: LabelGraph | None = None) -> np.ndarray:
+def decode_window_chunks(
+    chunks: tuple[bytes, bytes, bytes], base: np.ndarray, vertex_count: int, label_graph: LabelGraph | None = None
+) -> np.ndarray:
     """float32 ``(F, N, 3)``: what the decoder makes of one window's chunk bytes, unsmoothed."""
     labels_chunk, table_chunk, small_chunk = chunks
     label = read_label_chunk(parse_chunk(labels_chunk), vertex_count, DEFAULT_LIMITS, lambda: label_graph)
-    window = WindowDecoder(label, parse_chunk(table_chunk), parse_chunk(small_chunk) if small_chunk else None, base,
-                           None if label_graph is None else lambda: label_graph)
+    window = WindowDecoder(
+        label,
+        parse_chunk(table_chunk),
+        parse_chunk(small_chunk) if small_chunk else None,
+        base,
+        None if label_graph is None else lambda: label_graph,
+    )
     return np.stack(list(window.iter_frames()))
 
 
@@ -221,13 +293,17 @@ vertex-frames with a known frame count: it segments each window twice, which sho
 (docs/USAGE.md, "Fit search")."""
 
 
-def _pieces_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, first_frame: int,
-                   fit_scale: float = 1.0) -> tuple[EncodedWindow, int]:
+def _pieces_window(
+    frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, first_frame: int, fit_scale: float = 1.0
+) -> tuple[EncodedWindow, int]:
     """Pieces segmented within ``fit_scale`` of the fit tolerance, keys held or linear, verified:
     ``(window, the pieces' held key count)``. Vertices past tol after decoding (the bound leaves
     room, so this is a safety net) become small vertices, up to three times."""
     fit_budget = budget if fit_scale == 1.0 else replace(budget, fit=budget.fit * fit_scale)
-    report(f"frames {first_frame}-{first_frame + len(frames) - 1}: segmenting pieces" + ("" if fit_scale == 1.0 else " (finer fit)"))
+    report(
+        f"frames {first_frame}-{first_frame + len(frames) - 1}: segmenting pieces"
+        + ("" if fit_scale == 1.0 else " (finer fit)")
+    )
     basis = segment_pieces(frames, fit_budget, settings)
     for _attempt in range(3):
         best, errors = held_or_linear(basis, frames, budget, settings, first_frame)
@@ -235,7 +311,9 @@ def _pieces_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSett
             return best, basis.key_count
         over = np.flatnonzero((errors.max(axis=0) > budget.tol) & (basis.labels >= 0))
         basis = _canonical_pieces(_demote_to_small(basis, frames, over))
-    raise InvalidArgumentError(describe("could not meet the tolerance in this window", expected=f"error <= {budget.tol}", found=best.max_error))
+    raise InvalidArgumentError(
+        describe("could not meet the tolerance in this window", expected=f"error <= {budget.tol}", found=best.max_error)
+    )
 
 
 L2_FIRST_SCALE = 4.0
@@ -328,7 +406,9 @@ def _max_window(frames: np.ndarray, tol: float, settings: WindowSettings, first_
     def candidate(fit_scale: float) -> EncodedWindow:
         window, piece_key_count = _pieces_window(frames, budget, settings, first_frame, fit_scale)
         if settings.skinning and not budget.exact:
-            window = bone_window(frames, budget, settings, window, piece_key_count, first_frame, bone_search, bone_windows)
+            window = bone_window(
+                frames, budget, settings, window, piece_key_count, first_frame, bone_search, bone_windows
+            )
         return window
 
     best = candidate(1.0)
@@ -339,19 +419,35 @@ def _max_window(frames: np.ndarray, tol: float, settings: WindowSettings, first_
     return best
 
 
-def written_window(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, first_frame: int = 0,
-                   references: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> tuple[EncodedWindow, np.ndarray]:
+def written_window(
+    basis: RigidBasis,
+    frames: np.ndarray,
+    budget: ErrorBudget,
+    settings: WindowSettings,
+    first_frame: int = 0,
+    references: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[EncodedWindow, np.ndarray]:
     """``basis`` quantised within ``budget`` (:func:`~rtcodec.rt.quantize.quantise_basis`, with
     ``references`` for its small vertices if given), written as chunks (``settings``' faces, zstd
     level and label graph) and decoded by the real decoder: ``(window, errors (F, N) against frames)``."""
     faces = settings.faces
-    chunks = window_chunks(quantise_basis(basis, frames, budget, faces, references=references), first_frame, settings.zstd_level, faces,
-                           settings.label_graph)
+    chunks = window_chunks(
+        quantise_basis(basis, frames, budget, faces, references=references),
+        first_frame,
+        settings.zstd_level,
+        faces,
+        settings.label_graph,
+    )
     return _verified(chunks, basis, frames, settings, first_frame)
 
 
-def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.ndarray, settings: WindowSettings,
-              first_frame: int) -> tuple[EncodedWindow, np.ndarray]:
+def _verified(
+    chunks: tuple[bytes, bytes, bytes],
+    basis: RigidBasis,
+    frames: np.ndarray,
+    settings: WindowSettings,
+    first_frame: int,
+) -> tuple[EncodedWindow, np.ndarray]:
     """The window of ``chunks`` (written from ``basis``) as the real decoder rebuilds it, with its
     errors against ``frames`` ``(F, N)``."""
     base = settings.base
@@ -360,8 +456,17 @@ def _verified(chunks: tuple[bytes, bytes, bytes], basis: RigidBasis, frames: np.
     squared = np.einsum("fni,fni->fn", difference, difference)
     errors = np.sqrt(squared)
     e2 = float(np.mean(np.sqrt(np.mean(squared, axis=1))))
-    window = EncodedWindow(*chunks, basis.piece_count, basis.small_vertex_count, basis.key_count, float(errors.max()), e2,
-                           first_frame, len(frames), decoded)
+    window = EncodedWindow(
+        *chunks,
+        basis.piece_count,
+        basis.small_vertex_count,
+        basis.key_count,
+        float(errors.max()),
+        e2,
+        first_frame,
+        len(frames),
+        decoded,
+    )
     return window, errors
 
 
@@ -380,7 +485,9 @@ class BoneSearch:
 BONE_SEARCH = BoneSearch(counts=(8, 16, 32, 64), pieces_per_bone=4, scales=(1.0,))
 """The bones of every stream: fewer than a quarter as many bones as pieces (with
 :data:`BONE_MIN_KEY_SHARE`, this rule halves the encode time for a few percent of size)."""
-BONE_SEARCH_THOROUGH = BoneSearch(counts=(8, 12, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0))
+BONE_SEARCH_THOROUGH = BoneSearch(
+    counts=(8, 12, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0)
+)
 """The bones of a window whose fit is searched (short streams,
 :attr:`WindowSettings.fixed_size_per_frame`): more counts and coarser quantisation scales. Bone transforms, keyed every frame,
 are most of a bone window, and the small vertices they predict correct what coarser steps add.
@@ -397,8 +504,16 @@ of size, or for nothing; where nearly every piece keys every frame, bones can ma
 smaller."""
 
 
-def bone_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, best: EncodedWindow, piece_key_count: int,
-                first_frame: int = 0, search: BoneSearch = BONE_SEARCH, tried: dict[int, EncodedWindow | None] | None = None) -> EncodedWindow:
+def bone_window(
+    frames: np.ndarray,
+    budget: ErrorBudget,
+    settings: WindowSettings,
+    best: EncodedWindow,
+    piece_key_count: int,
+    first_frame: int = 0,
+    search: BoneSearch = BONE_SEARCH,
+    tried: dict[int, EncodedWindow | None] | None = None,
+) -> EncodedWindow:
     """``best`` or a bone basis of the window (:mod:`rtcodec.rt.skinning`: a few pieces with a key
     every frame, most vertices small and blended between two of them) that decodes within tol and
     has a smaller :func:`rate_distortion` product.
@@ -417,8 +532,11 @@ def bone_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSetting
     if frame_count < BONE_MIN_FRAMES or piece_key_count < BONE_MIN_KEY_SHARE * piece_count * frame_count:
         return best
     tried = {} if tried is None else tried
-    counts = [b for b in search.counts
-              if b * frame_count <= piece_key_count and search.pieces_per_bone * b < piece_count and b <= vertex_count // 4]
+    counts = [
+        b
+        for b in search.counts
+        if b * frame_count <= piece_key_count and search.pieces_per_bone * b < piece_count and b <= vertex_count // 4
+    ]
     for bone_count in reversed(counts):
         if bone_count not in tried:
             report(f"frames {first_frame}-{first_frame + frame_count - 1}: fitting {bone_count} bones")
@@ -430,8 +548,14 @@ def bone_window(frames: np.ndarray, budget: ErrorBudget, settings: WindowSetting
     return best
 
 
-def _bones(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, first_frame: int, bone_count: int,
-           scales: tuple[float, ...]) -> EncodedWindow | None:
+def _bones(
+    frames: np.ndarray,
+    budget: ErrorBudget,
+    settings: WindowSettings,
+    first_frame: int,
+    bone_count: int,
+    scales: tuple[float, ...],
+) -> EncodedWindow | None:
     """The window of ``bone_count`` bones quantised at ``scales`` in turn, while each is within tol
     and has a smaller :func:`rate_distortion` than the one before: the last of those, or None if
     the first is not within tol."""
@@ -439,7 +563,7 @@ def _bones(frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, fi
     base = settings.base
     bases = bone_bases(fit_bones(frames, base, bone_count), frames, base, [b.fit for b in bone_budgets])
     best = None
-    for bone_budget, (basis, references) in zip(bone_budgets, bases):
+    for bone_budget, (basis, references) in zip(bone_budgets, bases, strict=False):
         window, _ = written_window(basis, frames, bone_budget, settings, first_frame, references)
         if not _within_tol(window, budget) or (best is not None and rate_distortion(window) >= rate_distortion(best)):
             break
@@ -457,8 +581,9 @@ def rate_distortion(window: EncodedWindow) -> float:
     return window.size * max(window.e2, 1e-300)
 
 
-def held_or_linear(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings,
-                   first_frame: int = 0) -> tuple[EncodedWindow, np.ndarray]:
+def held_or_linear(
+    basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, settings: WindowSettings, first_frame: int = 0
+) -> tuple[EncodedWindow, np.ndarray]:
     """``basis`` with held keys or with linear keys (:mod:`rtcodec.rt.interpolate`, fitted within
     :data:`~rtcodec.rt.interpolate.LINEAR_FIT_SHARE` of ``budget``'s fit tolerance), each written
     and decoded (:func:`written_window`): ``(window, errors)`` of the one with the smaller
@@ -468,7 +593,13 @@ def held_or_linear(basis: RigidBasis, frames: np.ndarray, budget: ErrorBudget, s
     held = written_window(basis, frames, budget, settings, first_frame)
     if basis.key_count <= basis.piece_count:  # every piece holds one key: nothing to interpolate
         return held
-    linear_basis = linear_keys(basis, frames, tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2, metric=budget.metric, block_frame_count=block_frame_count_for(basis.piece_count))
+    linear_basis = linear_keys(
+        basis,
+        frames,
+        tol_squared=(LINEAR_FIT_SHARE * budget.fit) ** 2,
+        metric=budget.metric,
+        block_frame_count=block_frame_count_for(basis.piece_count),
+    )
     linear = written_window(linear_basis, frames, budget, settings, first_frame)
     candidates = [c for c in (held, linear) if _within_tol(c[0], budget)] or [held, linear]
     return min(candidates, key=lambda candidate: rate_distortion(candidate[0]))
@@ -511,5 +642,3 @@ def encode_block(frames: np.ndarray, settings: WindowSettings, first_frame: int 
         return split(block[:half], left, first) + split(block[half:], right, first + half)
 
     return split(np.asarray(frames, dtype=np.float64), whole, first_frame)
-
-

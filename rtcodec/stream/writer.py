@@ -33,7 +33,9 @@ class Writer:
     open; a path is owned (see the module docstring).
     """
 
-    def __init__(self, sink: str | os.PathLike | BinaryIO, faces, *, vertex_count: int | None = None, **encoder_options):
+    def __init__(
+        self, sink: str | os.PathLike | BinaryIO, faces, *, vertex_count: int | None = None, **encoder_options
+    ):
         if "tol" not in encoder_options:
             raise InvalidArgumentError(describe("a writer needs a tolerance", expected="tol=...", found="none"))
         self._faces = faces

@@ -70,6 +70,7 @@ MAX_CHUNK_BYTES = 1 << 30
 MAX_TOTAL_DECODED = 1 << 34
 MAX_META_BYTES = 1 << 20
 
+
 def unzigzag(u: int) -> int:
     """rtb 1 / bm 1: (u >> 1) ^ -(u & 1)."""
     return (u >> 1) ^ -(u & 1)
@@ -92,7 +93,7 @@ class Reader:
     def take(self, n: int) -> bytes:
         if n < 0 or self.pos + n > self.end:
             raise Truncated(f"{self.what}: needs {n} bytes at offset {self.pos}, {self.end - self.pos} left")
-        out = self.data[self.pos:self.pos + n]
+        out = self.data[self.pos : self.pos + n]
         self.pos += n
         return out
 
@@ -362,7 +363,8 @@ def conquest(data: bytes, V: int, T: int, C: int) -> tuple[list[tuple[int, int, 
     rc = RangeDecoder(data, what)
     op = [Model(18) for _ in range(18)]
     m_valence, m_dummy, m_split_offset, m_split_free, m_merge_index, m_merge_offset, m_merge_free = (
-        uint_model() for _ in range(7))
+        uint_model() for _ in range(7)
+    )
     dummy: list[bool] = []
     faces: list[tuple[int, int, int]] = []
     # nodes: vertex, free-edge count, links, removed mark
@@ -555,8 +557,9 @@ def set_rule(values: list[int]) -> tuple[int, int]:
     return (s[(n - 1) // 2] + s[n // 2]) // 2, 2 + min(bits(s[-1] - s[0]), 11)
 
 
-def geometry(data: bytes, faces: list[list[int]], M: int, copy_of: list[int], coordinate_bits: int,
-             lossless: bool) -> list[list[int]]:
+def geometry(
+    data: bytes, faces: list[list[int]], M: int, copy_of: list[int], coordinate_bits: int, lossless: bool
+) -> list[list[int]]:
     """bm 7: the integer coordinates of the M geometry ids. ``faces`` are the T conquest faces
     over geometry ids (dummy -1); ``copy_of[v]`` is v's primary, or -1."""
     what = "MESH geometry"
@@ -567,7 +570,7 @@ def geometry(data: bytes, faces: list[list[int]], M: int, copy_of: list[int], co
         raise Corrupt(f"{what}: mode {mode}")
     # opp(f, k) (bm 7): the tip of the corner with the smallest 3g + j across the directed edge
     across: dict[tuple[int, int], int] = {}
-    for g, face in enumerate(faces):
+    for face in faces:
         for j in range(3):
             key = (face[(j + 1) % 3], face[(j + 2) % 3])
             if key not in across:
@@ -729,7 +732,7 @@ def welds_v1(data: bytes, wfaces: list[list[int]], W: int, N: int) -> tuple[list
     split = [int(c) + 1 for c in counts]
     if sum(split) != N:
         raise Corrupt(f"{what}: copies sum to {sum(split)}, N = {N}")
-    rc = RangeDecoder(data[r.pos:], what)
+    rc = RangeDecoder(data[r.pos :], what)
     weld = [small_model() for _ in range(6)]
     used = [0] * W
     copies = []
@@ -866,8 +869,9 @@ class Unplaced:
         return pos
 
 
-def walk(data: bytes, n: int, neighbours: list[list[int]], version: int, points: np.ndarray | None,
-         what: str) -> list[int]:
+def walk(
+    data: bytes, n: int, neighbours: list[list[int]], version: int, points: np.ndarray | None, what: str
+) -> list[int]:
     """bm 9.2 (version 1), 9.3 (versions 2-4) and, with ``points``, 9.4: a permutation seq[0..n-1]."""
     rc = RangeDecoder(data, what)
     placed = [False] * n
@@ -1025,8 +1029,9 @@ def copies_table(data: bytes, K: int, V_r: int) -> list[int]:
     return copy_of
 
 
-def order_section(data: bytes, order_size: int, version: int, flags: int, canon_pos: np.ndarray,
-                  canon_faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def order_section(
+    data: bytes, order_size: int, version: int, flags: int, canon_pos: np.ndarray, canon_faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """bm 9: the input's order restored from the canonical mesh -> (positions, faces)."""
     N, F = len(canon_pos), len(canon_faces)
     canonical_faces = bool(flags & FLAG_CANONICAL_FACES)
@@ -1047,8 +1052,9 @@ def order_section(data: bytes, order_size: int, version: int, flags: int, canon_
         if nearest_faces:
             p = canon_pos[canon_faces]
             points = (p[:, 0] + p[:, 1]) + p[:, 2]
-        perm = np.array(walk(face_part, F, face_neighbours(canon_faces), version, points, "MESH face walk"),
-                        dtype=np.int64)
+        perm = np.array(
+            walk(face_part, F, face_neighbours(canon_faces), version, points, "MESH face walk"), dtype=np.int64
+        )
     else:
         perm = permutation_from_deltas(read_ints(face_part, F, "MESH face order"), F, "MESH face order")
     G = canon_faces[perm].reshape(F, 3)
@@ -1073,8 +1079,10 @@ def order_section(data: bytes, order_size: int, version: int, flags: int, canon_
             seq = ranks_to_seq(vertex_part[1:])
         elif coding == 1:
             points = canon_pos if nearest_vertices else None
-            seq = np.array(walk(vertex_part[1:], N, vertex_neighbours(canon_faces, N), version, points,
-                                "MESH vertex walk"), dtype=np.int64)
+            seq = np.array(
+                walk(vertex_part[1:], N, vertex_neighbours(canon_faces, N), version, points, "MESH vertex walk"),
+                dtype=np.int64,
+            )
         else:
             raise Corrupt(f"MESH vertex order: coding {coding}")
     if nearest_vertices and (version != 4 or vertex_part[0] != 1):
@@ -1119,14 +1127,16 @@ def rotations(data: bytes, H: np.ndarray, version: int) -> np.ndarray:
     return faces_out
 
 
-def decode_base_mesh(payload: bytes, max_vertices: int = MAX_VERTICES,
-                     max_faces: int = MAX_FACES) -> tuple[np.ndarray, np.ndarray]:
+def decode_base_mesh(
+    payload: bytes, max_vertices: int = MAX_VERTICES, max_faces: int = MAX_FACES
+) -> tuple[np.ndarray, np.ndarray]:
     """bm 2-9: (positions float64 (N, 3), faces int64 (F, 3)) from one valence payload."""
     what = "MESH valence"
     if len(payload) < 92:
         raise Truncated(f"{what}: header of {len(payload)} bytes (92)")
-    (version, flags, coordinate_bits, reserved, N, F, W, V, T, C, K, R, ox, oy, oz, step,
-     *sizes) = struct.unpack_from("<4B8I4d6I", payload, 0)
+    (version, flags, coordinate_bits, reserved, N, F, W, V, T, C, K, R, ox, oy, oz, step, *sizes) = struct.unpack_from(
+        "<4B8I4d6I", payload, 0
+    )
     # bm 2 header checks
     if not 1 <= version <= 4:
         raise UnsupportedVersion(f"{what}: base-mesh version {version}")
@@ -1188,7 +1198,7 @@ def decode_base_mesh(payload: bytes, max_vertices: int = MAX_VERTICES,
     parts = []
     pos = 92
     for size in sizes:
-        parts.append(payload[pos:pos + size])
+        parts.append(payload[pos : pos + size])
         pos += size
     conn_data, copies_data, rem_data, geo_data, welds_data, order_data = parts
 
@@ -1291,7 +1301,7 @@ class Framing:
         self.data = data
         self.decoded_total = 0
         if len(data) < 12:
-            if data[:len(MAGIC)] != MAGIC[:len(data)]:
+            if data[: len(MAGIC)] != MAGIC[: len(data)]:
                 raise RtbError("not an .rtb stream (bad magic)")
             raise Truncated(f"file header: {len(data)} of 12 bytes")
         if data[:8] != MAGIC:
@@ -1308,7 +1318,7 @@ class Framing:
         data, pos = self.data, self.pos
         if pos + 28 > len(data):
             raise Truncated(f"chunk header at offset {pos}: {len(data) - pos} of 28 bytes")
-        tag = data[pos:pos + 4]
+        tag = data[pos : pos + 4]
         header_size, flags, codec, payload_size, decoded_size, crc = struct.unpack_from("<HBBQQI", data, pos + 4)
         where = f"chunk {tag!r} at offset {pos}"
         if header_size < 28:
@@ -1319,8 +1329,8 @@ class Framing:
         end = pos + header_size + payload_size
         if end > len(data):
             raise Truncated(f"{where}: needs {end - pos} bytes, {len(data) - pos} left")
-        stored = data[pos + header_size:end]
-        check = zlib.crc32(data[pos + 28:pos + header_size], zlib.crc32(data[pos:pos + 24]))
+        stored = data[pos + header_size : end]
+        check = zlib.crc32(data[pos + 28 : pos + header_size], zlib.crc32(data[pos : pos + 24]))
         check = zlib.crc32(stored, check)
         if check != crc:
             raise Checksum(f"{where}: CRC-32 {check:08x}, stored {crc:08x}")
@@ -1437,7 +1447,7 @@ class Graph:
         s, d = pairs // N, pairs % N
         starts = np.searchsorted(s, np.arange(N + 1))
         dl = d.tolist()
-        self.neighbours = [dl[starts[v]:starts[v + 1]] for v in range(N)]
+        self.neighbours = [dl[starts[v] : starts[v + 1]] for v in range(N)]
         # breadth-first order
         visited = [False] * N
         order: list[int] = []
@@ -1475,8 +1485,9 @@ def parse_label_fields(payload: bytes, tag: str) -> tuple[Reader, int, int, int,
     return (r, *r.unpack("IIII"))
 
 
-def check_labels(tag: str, first: int, W: int, P: int, S: int, stored: np.ndarray, N: int, M: int | None,
-                 expected_first: int) -> Labels:
+def check_labels(
+    tag: str, first: int, W: int, P: int, S: int, stored: np.ndarray, N: int, M: int | None, expected_first: int
+) -> Labels:
     """rtb 4.4 rules, shared by LABL and LABM."""
     if first != expected_first:
         raise Corrupt(f"{tag}: first_frame {first}, expected {expected_first}")
@@ -1560,6 +1571,7 @@ def parse_labm(payload: bytes, N: int, M: int | None, expected_first: int, graph
 @dataclass
 class Table:
     """A decoded RTTB / RTTC chunk (rtb 4.5): the steps and every key's six integers."""
+
     qt: float
     qr: np.ndarray  # (P,)
     interpolation: int
@@ -1620,7 +1632,7 @@ def parse_table(payload: bytes, tag: str, labels: Labels) -> Table:
         nbytes = (P * n + 7) // 8
         if pos + nbytes > len(data):
             raise Truncated(f"{tag}: block {i} change mask cut short")
-        mask = np.unpackbits(np.frombuffer(data, np.uint8, nbytes, pos), bitorder="little")[:P * n].reshape(P, n)
+        mask = np.unpackbits(np.frombuffer(data, np.uint8, nbytes, pos), bitorder="little")[: P * n].reshape(P, n)
         pos += nbytes
         bp, bj = np.nonzero(mask)  # piece-major: by piece, then frame
         if i == 0:  # the P keys at frame 0 come first in their piece
@@ -1743,6 +1755,7 @@ def rodrigues(r: np.ndarray) -> np.ndarray:
 @dataclass
 class Small:
     """A decoded SMAL chunk (rtb 4.6): predictors and the accumulated integers a[f][s]."""
+
     coding: int
     qs: float
     ref: np.ndarray  # (S,) int64
@@ -2029,8 +2042,8 @@ def smooth(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, sigma: int, 
         ring = np.zeros((N, width), dtype=np.int64)
         factor = np.zeros((N, width))
         for j, r in enumerate(rings):
-            ring[j, :len(r)] = r
-            factor[j, :len(r)] = 1 / len(r)
+            ring[j, : len(r)] = r
+            factor[j, : len(r)] = 1 / len(r)
     out = np.empty_like(frames)
     for i in range(M):
         lo, hi = max(0, i - tau), min(M - 1, i + tau)
@@ -2041,8 +2054,8 @@ def smooth(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, sigma: int, 
         if ring is not None:  # each coordinate of R D: 0.0 + the terms (1 / |ring|) * D[l], l increasing
             RD = np.zeros_like(D)
             for col in range(ring.shape[1]):
-                term = factor[:, col:col + 1] * D[ring[:, col]]
-                RD = RD + np.where(factor[:, col:col + 1] > 0, term, 0.0)
+                term = factor[:, col : col + 1] * D[ring[:, col]]
+                RD = RD + np.where(factor[:, col : col + 1] > 0, term, 0.0)
             D = RD
         out[i] = (base + D).astype(np.float32)
     return out
@@ -2055,8 +2068,9 @@ def smooth(frames: np.ndarray, base: np.ndarray, faces: np.ndarray, sigma: int, 
 KNOWN = {b"HEAD", b"META", b"TIME", b"MESH", b"LABL", b"LABM", b"RTTB", b"RTTC", b"SMAL", b"FIDX", b"END "}
 
 
-def decode(data: bytes, smooth_frames: bool = False, sigma: int | None = None,
-           tau: int | None = None) -> dict[str, np.ndarray]:
+def decode(
+    data: bytes, smooth_frames: bool = False, sigma: int | None = None, tau: int | None = None
+) -> dict[str, np.ndarray]:
     """Decode a whole .rtb stream: ``vertices`` float32 (M, N, 3), ``faces`` int32 (F, 3), ``fps``,
     ``start_time`` where the stream has a TIME chunk, and with ``smooth_frames`` ``smoothed_vertices`` (HEAD's sigma and tau unless given). Raises
     RtbError."""
@@ -2187,8 +2201,9 @@ def decode(data: bytes, smooth_frames: bool = False, sigma: int | None = None,
         out["start_time"] = np.float64(start_time)
     if smooth_frames:
         with np.errstate(over="ignore", invalid="ignore"):
-            out["smoothed_vertices"] = smooth(vertices, base, faces, head.sigma if sigma is None else sigma,
-                                              head.tau if tau is None else tau)
+            out["smoothed_vertices"] = smooth(
+                vertices, base, faces, head.sigma if sigma is None else sigma, head.tau if tau is None else tau
+            )
     return out
 
 

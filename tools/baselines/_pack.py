@@ -66,7 +66,9 @@ def pack_ints(values: np.ndarray, *, level: int = 19) -> bytes:
 def unpack_ints(data: bytes, *, expected_count: int, what: str = "integer stream") -> np.ndarray:
     """Decode an integer stream holding exactly ``expected_count`` values, as int64."""
     if len(data) < _STREAM_HEADER.size:
-        raise TruncatedError(describe(f"{what} header", expected=f"{_STREAM_HEADER.size} bytes", found=f"{len(data)} bytes"))
+        raise TruncatedError(
+            describe(f"{what} header", expected=f"{_STREAM_HEADER.size} bytes", found=f"{len(data)} bytes")
+        )
     width, count = _STREAM_HEADER.unpack_from(data)
     if width not in _WIDTH_DTYPES:
         raise CorruptDataError(describe(f"{what} byte width", expected="1, 2, 4 or 8", found=width))
@@ -134,17 +136,38 @@ class SectionReader:
 
     def next(self, name: str) -> bytes:
         if self._offset + 4 > len(self._data):
-            raise TruncatedError(describe(f"{self._what} section {name!r} length", expected="4 bytes", found=f"{len(self._data) - self._offset} bytes", offset=self._offset))
+            raise TruncatedError(
+                describe(
+                    f"{self._what} section {name!r} length",
+                    expected="4 bytes",
+                    found=f"{len(self._data) - self._offset} bytes",
+                    offset=self._offset,
+                )
+            )
         (size,) = struct.unpack_from("<I", self._data, self._offset)
         start = self._offset + 4
         if start + size > len(self._data):
-            raise TruncatedError(describe(f"{self._what} section {name!r}", expected=f"{size} bytes", found=f"{len(self._data) - start} bytes", offset=start))
+            raise TruncatedError(
+                describe(
+                    f"{self._what} section {name!r}",
+                    expected=f"{size} bytes",
+                    found=f"{len(self._data) - start} bytes",
+                    offset=start,
+                )
+            )
         self._offset = start + size
         return bytes(self._data[start : self._offset])
 
     def finish(self) -> None:
         if self._offset != len(self._data):
-            raise CorruptDataError(describe(f"{self._what} trailing bytes", expected=0, found=len(self._data) - self._offset, offset=self._offset))
+            raise CorruptDataError(
+                describe(
+                    f"{self._what} trailing bytes",
+                    expected=0,
+                    found=len(self._data) - self._offset,
+                    offset=self._offset,
+                )
+            )
 
 
 class SpanningTree:
@@ -163,7 +186,9 @@ class SpanningTree:
 
         faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-        graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(vertex_count, vertex_count)).tocsr()
+        graph = sp.coo_matrix(
+            (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(vertex_count, vertex_count)
+        ).tocsr()
         graph = graph + graph.T
         self.parent = np.full(vertex_count, -1, dtype=np.int64)
         depth = np.zeros(vertex_count, dtype=np.int64)

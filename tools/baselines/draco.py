@@ -31,6 +31,7 @@ from rtcodec.errors import (
     LimitExceededError,
     describe,
 )
+
 from ._pack import (
     MAX_STREAM_VALUES,
     SectionReader,
@@ -75,7 +76,9 @@ def pack_indices(indices: np.ndarray, limit: int) -> bytes:
 def unpack_indices(data: bytes, count: int, limit: int) -> np.ndarray:
     bits = _index_bits(limit)
     if len(data) != (count * bits + 7) // 8:
-        raise CorruptDataError(describe("Draco vertex map", expected=f"{(count * bits + 7) // 8} bytes", found=len(data)))
+        raise CorruptDataError(
+            describe("Draco vertex map", expected=f"{(count * bits + 7) // 8} bytes", found=len(data))
+        )
     planes = np.unpackbits(np.frombuffer(data, dtype=np.uint8))[: count * bits].reshape(count, bits)
     weights = (1 << np.arange(bits - 1, -1, -1)).astype(np.int64)
     values = planes.astype(np.int64) @ weights
@@ -102,7 +105,11 @@ def encode(animation, faces: np.ndarray, *, quantization_bits: int = 12, compres
         original = frame.astype(np.float64)
         cell = float(np.ptp(original, axis=0).max()) / ((1 << quantization_bits) - 1)
         bound = 0.5 * np.sqrt(3.0) * cell * 1.001 + 1e-7
-        if previous is not None and len(points) == previous[0] and np.sqrt(np.sum((points[previous[1]] - original) ** 2, axis=1)).max() <= bound:
+        if (
+            previous is not None
+            and len(points) == previous[0]
+            and np.sqrt(np.sum((points[previous[1]] - original) ** 2, axis=1)).max() <= bound
+        ):
             writer.add(b"\x00")
             writer.add(buffer)
             continue
@@ -138,15 +145,25 @@ def decode(data: bytes) -> np.ndarray:
             (decoded_count,) = struct.unpack_from("<I", flag, 1)
             mapping = mapping + unpack_ints(flag[5:], expected_count=vertex_count, what="Draco map delta")
             if mapping.min() < 0 or mapping.max() >= decoded_count:
-                raise CorruptDataError(describe(f"Draco frame {index} map", expected=f"indices < {decoded_count}", found=int(mapping.max())))
+                raise CorruptDataError(
+                    describe(
+                        f"Draco frame {index} map", expected=f"indices < {decoded_count}", found=int(mapping.max())
+                    )
+                )
         elif flag != b"\x00" or mapping is None:
-            raise CorruptDataError(describe(f"Draco frame {index} map flag", expected="0 after a map, or 1", found=flag[:1]))
+            raise CorruptDataError(
+                describe(f"Draco frame {index} map flag", expected="0 after a map, or 1", found=flag[:1])
+            )
         try:
             points = np.asarray(_draco.decode(reader.next(f"frame {index}")).points, dtype=np.float32).reshape(-1, 3)
         except Exception as error:  # DracoPy raises its own types; re-raise as ours
-            raise CorruptDataError(describe(f"Draco frame {index}", found=f"{type(error).__name__}: {error}")) from error
+            raise CorruptDataError(
+                describe(f"Draco frame {index}", found=f"{type(error).__name__}: {error}")
+            ) from error
         if len(points) != decoded_count:
-            raise CorruptDataError(describe(f"Draco frame {index} vertex count", expected=decoded_count, found=len(points)))
+            raise CorruptDataError(
+                describe(f"Draco frame {index} vertex count", expected=decoded_count, found=len(points))
+            )
         frames[index] = points[mapping]
     reader.finish()
     return frames

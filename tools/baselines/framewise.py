@@ -21,6 +21,7 @@ from rtcodec.errors import (
     LimitExceededError,
     describe,
 )
+
 from ._pack import (
     MAX_STREAM_VALUES,
     SectionReader,
@@ -49,7 +50,13 @@ def _read_sizes(reader: SectionReader, what: str) -> tuple[int, int]:
         raise CorruptDataError(describe(f"{what} sizes", expected=f"{_SIZES.size} bytes", found=len(sizes)))
     frame_count, vertex_count = _SIZES.unpack(sizes)
     if frame_count < 1 or vertex_count < 1 or frame_count * vertex_count * 3 > MAX_STREAM_VALUES:
-        raise LimitExceededError(describe(f"{what} sizes", expected=f"1 <= M*N*3 <= {MAX_STREAM_VALUES}", found=f"M={frame_count} N={vertex_count}"))
+        raise LimitExceededError(
+            describe(
+                f"{what} sizes",
+                expected=f"1 <= M*N*3 <= {MAX_STREAM_VALUES}",
+                found=f"M={frame_count} N={vertex_count}",
+            )
+        )
     return frame_count, vertex_count
 
 
@@ -106,7 +113,9 @@ def decode_quantised(data: bytes) -> np.ndarray:
     if not 1 <= bits <= 31:
         raise CorruptDataError(describe("quantisation bits", expected="1..31", found=bits))
     low, span = np.array(numbers[:3]), np.array(numbers[3:])
-    integers = unpack_ints(reader.next("frames"), expected_count=frame_count * vertex_count * 3, what="quantised frames")
+    integers = unpack_ints(
+        reader.next("frames"), expected_count=frame_count * vertex_count * 3, what="quantised frames"
+    )
     reader.finish()
     levels = (1 << bits) - 1
     values = (integers.reshape(frame_count, vertex_count, 3) + (1 << (bits - 1))) / levels * span + low

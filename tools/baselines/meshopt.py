@@ -21,6 +21,7 @@ from rtcodec.errors import (
     LimitExceededError,
     describe,
 )
+
 from ._pack import MAX_STREAM_VALUES, SectionReader, SectionWriter
 
 __all__ = ["available", "decode", "encode"]
@@ -80,7 +81,9 @@ def decode(data: bytes) -> np.ndarray:
     try:
         declared = zstandard.frame_content_size(payload)
         if declared < 0 or declared > _MAX_DECOMPRESSED:
-            raise LimitExceededError(describe("meshopt zstd content size", expected=f"known and <= {_MAX_DECOMPRESSED}", found=declared))
+            raise LimitExceededError(
+                describe("meshopt zstd content size", expected=f"known and <= {_MAX_DECOMPRESSED}", found=declared)
+            )
         joined = zstandard.ZstdDecompressor().decompress(payload, max_output_size=declared)
     except zstandard.ZstdError as error:
         raise CorruptDataError(describe("meshopt zstd payload", found=str(error))) from error

@@ -55,6 +55,7 @@ from rtcodec.errors import (
     describe,
 )
 from rtcodec.rt.basis import rotation_matrices, rotation_vectors
+
 from ._pack import (
     SectionReader,
     SectionWriter,
@@ -147,7 +148,9 @@ class PcaFit:
         return float(np.sum(self.singular[components:] ** 2) / self.aligned.size)
 
 
-def fit(vertices: np.ndarray, *, motion: str = "affine", motion_step: float | None = None, faces: np.ndarray | None = None) -> PcaFit:
+def fit(
+    vertices: np.ndarray, *, motion: str = "affine", motion_step: float | None = None, faces: np.ndarray | None = None
+) -> PcaFit:
     """Remove motion (quantised parameters) and take the SVD of the aligned frames.
 
     ``motion_step`` defaults to ``1e-5`` of the base frame's bounding-box diagonal.
@@ -173,13 +176,28 @@ def fit(vertices: np.ndarray, *, motion: str = "affine", motion_step: float | No
     mean = aligned.mean(axis=0)
     left, singular, right = np.linalg.svd(aligned - mean, full_matrices=False)
     tree = None if faces is None else SpanningTree(_checked_faces(faces, vertex_count), vertex_count)
-    return PcaFit(frame_count, vertex_count, motion, float(motion_step), angular_step, integers, mean, left, singular, right, aligned, tree)
+    return PcaFit(
+        frame_count,
+        vertex_count,
+        motion,
+        float(motion_step),
+        angular_step,
+        integers,
+        mean,
+        left,
+        singular,
+        right,
+        aligned,
+        tree,
+    )
 
 
 def _checked_faces(faces, vertex_count: int) -> np.ndarray:
     faces = np.asarray(faces)
     if faces.size and (faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= vertex_count):
-        raise InvalidArgumentError(describe("PCA faces", expected=f"(f, 3) indices below {vertex_count}", found=f"shape {faces.shape}"))
+        raise InvalidArgumentError(
+            describe("PCA faces", expected=f"(f, 3) indices below {vertex_count}", found=f"shape {faces.shape}")
+        )
     return faces.reshape(-1, 3)
 
 
@@ -192,7 +210,9 @@ def _spatial_pack(integers: np.ndarray, tree: SpanningTree | None, *, level: int
 
 def _spatial_unpack(data: bytes, shape: tuple[int, ...], tree: SpanningTree | None, *, what: str) -> np.ndarray:
     planes_shape = (*shape[:-2], shape[-1], shape[-2])
-    integers = np.swapaxes(unpack_ints(data, expected_count=int(np.prod(shape)), what=what).reshape(planes_shape), -1, -2)
+    integers = np.swapaxes(
+        unpack_ints(data, expected_count=int(np.prod(shape)), what=what).reshape(planes_shape), -1, -2
+    )
     return integers if tree is None else tree.values(integers, axis=-2)
 
 
@@ -244,7 +264,16 @@ def encode_fit(pca: PcaFit, *, components: int, step: float | None = None, level
         coefficients = np.zeros((pca.frame_count, 0))
     coefficient_integers = quantise(coefficients, step)
     writer = SectionWriter(MAGIC)
-    header = _HEADER.pack(pca.frame_count, pca.vertex_count, k, MOTION_MODES.index(pca.motion), int(pca.tree is not None), step, pca.motion_step, pca.angular_step)
+    header = _HEADER.pack(
+        pca.frame_count,
+        pca.vertex_count,
+        k,
+        MOTION_MODES.index(pca.motion),
+        int(pca.tree is not None),
+        step,
+        pca.motion_step,
+        pca.angular_step,
+    )
     writer.add(header)
     writer.add(_pack_predicted(pca.motion_integers, level=level))
     writer.add(singular.tobytes())
@@ -254,12 +283,26 @@ def encode_fit(pca: PcaFit, *, components: int, step: float | None = None, level
     return writer.getvalue()
 
 
-def encode(animation, *, components: int, step: float | None = None, motion: str = "affine", motion_step: float | None = None, faces: np.ndarray | None = None, level: int = 19) -> bytes:
+def encode(
+    animation,
+    *,
+    components: int,
+    step: float | None = None,
+    motion: str = "affine",
+    motion_step: float | None = None,
+    faces: np.ndarray | None = None,
+    level: int = 19,
+) -> bytes:
     """Encode an :class:`~rtcodec.model.Animation` (or ``(M, N, 3)`` array) with PCA.
 
     ``faces``: mesh prediction (decode then needs the same faces).
     """
-    return encode_fit(fit(animation, motion=motion, motion_step=motion_step, faces=faces), components=components, step=step, level=level)
+    return encode_fit(
+        fit(animation, motion=motion, motion_step=motion_step, faces=faces),
+        components=components,
+        step=step,
+        level=level,
+    )
 
 
 def decode(data: bytes, *, faces: np.ndarray | None = None) -> np.ndarray:
@@ -272,15 +315,30 @@ def decode(data: bytes, *, faces: np.ndarray | None = None) -> np.ndarray:
     if mode_index >= len(MOTION_MODES) or mesh_prediction > 1 or frame_count < 1 or vertex_count < 1:
         raise CorruptDataError(describe("PCA header", found=f"M={frame_count} N={vertex_count} mode={mode_index}"))
     if frame_count * vertex_count * 3 > MAX_VALUES or k > min(frame_count, 3 * vertex_count):
-        raise LimitExceededError(describe("PCA sizes", expected=f"M*3N <= {MAX_VALUES}, k <= min(M, 3N)", found=f"M={frame_count} N={vertex_count} k={k}"))
-    if not (np.isfinite(step) and step > 0 and np.isfinite(motion_step) and motion_step > 0 and np.isfinite(angular_step) and angular_step > 0):
+        raise LimitExceededError(
+            describe(
+                "PCA sizes",
+                expected=f"M*3N <= {MAX_VALUES}, k <= min(M, 3N)",
+                found=f"M={frame_count} N={vertex_count} k={k}",
+            )
+        )
+    if not (
+        np.isfinite(step)
+        and step > 0
+        and np.isfinite(motion_step)
+        and motion_step > 0
+        and np.isfinite(angular_step)
+        and angular_step > 0
+    ):
         raise CorruptDataError(describe("PCA steps", expected="positive", found=(step, motion_step)))
     mode = MOTION_MODES[mode_index]
     n3 = 3 * vertex_count
     tree = None
     if mesh_prediction:
         if faces is None:
-            raise InvalidArgumentError("PCA stream uses mesh prediction: decode needs the faces given to the encoder (faces=...)")
+            raise InvalidArgumentError(
+                "PCA stream uses mesh prediction: decode needs the faces given to the encoder (faces=...)"
+            )
         tree = SpanningTree(_checked_faces(faces, vertex_count), vertex_count)
     motion_integers = _unpack_predicted(reader.next("motion"), (frame_count, _PARAMETER_COUNTS[mode]), what="motion")
     singular_bytes = reader.next("singular")
@@ -289,7 +347,11 @@ def decode(data: bytes, *, faces: np.ndarray | None = None) -> np.ndarray:
     singular = np.frombuffer(singular_bytes, dtype=np.float32).astype(np.float64)
     singular = np.where(singular > 0, singular, 1.0)
     mean = _spatial_unpack(reader.next("mean"), (vertex_count, 3), tree, what="PCA mean").reshape(n3) * step
-    basis = _spatial_unpack(reader.next("basis"), (k, vertex_count, 3), tree, what="PCA basis").reshape(k, n3) * step / singular[:, None]
+    basis = (
+        _spatial_unpack(reader.next("basis"), (k, vertex_count, 3), tree, what="PCA basis").reshape(k, n3)
+        * step
+        / singular[:, None]
+    )
     coefficients = _unpack_predicted(reader.next("coefficients"), (frame_count, k), what="coefficients") * step
     reader.finish()
     aligned = (mean + coefficients @ basis).reshape(frame_count, vertex_count, 3)

@@ -133,7 +133,8 @@ def fuzz_one(data: bytes) -> None:
     pushed = _push(data, smooth=False)
     if (plain is None) != (pushed is None):
         raise FuzzFinding(
-            f"decode() {'accepts' if plain is not None else 'rejects'} an input that the push decoder {'rejects' if plain is not None else 'accepts'}"
+            f"decode() {'accepts' if plain is not None else 'rejects'} an input that the push decoder "
+            f"{'rejects' if plain is not None else 'accepts'}"
         )
     if plain is not None and not np.array_equal(plain, pushed):
         raise FuzzFinding("push decoder frames differ from decode()")

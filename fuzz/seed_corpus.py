@@ -73,7 +73,8 @@ def rebuild(data: bytes, *, zstd_level: int | None, keep_index: bool = True) -> 
 def mutants(name: str, raw: bytes) -> dict[str, bytes]:
     """A few deterministic edge-value mutants of a raw-coded stream, CRCs repaired."""
     out = {}
-    # HEAD fields: vertex_count, frame_count, sigma/tau set to edge values (HEAD payload at byte 40: vertex_count +0, frame_count +8, tau +31)
+    # HEAD fields: vertex_count, frame_count, sigma/tau set to edge values (HEAD payload at byte 40: vertex_count +0,
+    # frame_count +8, tau +31)
     for label, offset, value in (
         ("head-vertices-max", 40, b"\xff\xff\x00\x00"),
         ("head-frames-unknown", 48, b"\xff\xff\xff\xff"),

@@ -443,7 +443,8 @@ def test_unknown_ancillary_chunk_is_skipped():
 
 
 def test_unknown_ancillary_chunk_inside_a_window_group_is_out_of_order():
-    """spec 3.1: ancillary chunks may appear anywhere after HEAD except between a window's label chunk, RTTC and SMAL."""
+    """spec 3.1: ancillary chunks may appear anywhere after HEAD except between a window's label chunk, RTTC and
+    SMAL."""
     data = _rebuild_with(b"zzZZ", b"private data", critical=False, insert_before=b"RTTC")
     with pytest.raises(CorruptDataError, match="out of order"):
         rtcodec.decode(data)

@@ -30,7 +30,8 @@ def _window(base, labels, table: TransformTable, frame_count: int) -> WindowDeco
 
 
 def _expected(base, labels, table: TransformTable, frame_count: int) -> np.ndarray:
-    """spec 4.5's formulas through RigidBasis.reconstruct (an independent path: per-frame Rodrigues, no sparse product)."""
+    """spec 4.5's formulas through RigidBasis.reconstruct (an independent path: per-frame Rodrigues, no sparse
+    product)."""
     offsets, key_frames = key_frames_from_mask(table.change_mask)
     piece_of_key = np.repeat(np.arange(table.piece_count), np.diff(offsets))
     basis = RigidBasis(
@@ -148,7 +149,8 @@ def test_unknown_key_interpolation_is_unsupported():
 
 
 def _spinning_piece(frame_count: int, stop_at: int | None = None) -> tuple[RigidBasis, np.ndarray]:
-    """One 16-vertex grid spinning at constant speed (then still from ``stop_at``), as a held basis that keys every frame."""
+    """One 16-vertex grid spinning at constant speed (then still from ``stop_at``), as a held basis that keys every
+    frame."""
     animation = rigid_bodies(1, frame_count, seed=3)
     frames = animation.vertices.astype(np.float64)
     if stop_at is not None:

@@ -73,7 +73,8 @@ def grid_graph(side: int) -> tuple[np.ndarray, np.ndarray]:
 def random_predictors(
     rng: np.random.Generator, small_count: int, piece_count: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Predictors that keep the SMAL rules: refs -1 or a piece, a different second piece or -1, weights 1-15 with a second."""
+    """Predictors that keep the SMAL rules: refs -1 or a piece, a different second piece or -1, weights 1-15 with a
+    second."""
     first = rng.integers(-1, piece_count, small_count) if piece_count else np.full(small_count, -1)
     second = np.full(small_count, -1)
     if piece_count > 1:

@@ -1,4 +1,5 @@
-"""Small vertices predicted by a blend of two pieces' motions (spec 4.6): layout, checks, decoding, the encoder's choice."""
+"""Small vertices predicted by a blend of two pieces' motions (spec 4.6): layout, checks, decoding, the encoder's
+choice."""
 
 from __future__ import annotations
 
@@ -55,7 +56,8 @@ def test_exact_small_vertices_cannot_blend():
 
 
 def test_a_blended_small_vertex_decodes_as_the_spec_says():
-    """Two one-key pieces (A turned about z, B shifted); small vertex 6 is 5/16 A's motion plus 11/16 B's, plus its residual."""
+    """Two one-key pieces (A turned about z, B shifted); small vertex 6 is 5/16 A's motion plus 11/16 B's, plus its
+    residual."""
     base = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [3, 0, 0], [4, 0, 0], [3, 1, 0], [2, 0.5, 0]])
     labels = np.array([0, 0, 0, 1, 1, 1, -1], dtype=np.int32)
     rotation_steps = np.array([0.01, 0.01])

@@ -1,6 +1,7 @@
 """Decode speed and memory on a real animation, beside per-frame Draco decoding.
 
-    python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01] [--repeats 5] [--rss-runs 3]
+    python tools/bench_decode.py [--input ../shared/data/anim/chicken-crossing/chickenCrossing.npz] [--tol 0.01]
+        [--repeats 5] [--rss-runs 3]
     python tools/bench_decode.py --input FILE.npz --baseline REV [--repeats 5]
 
 Encodes the input at ``--tol`` (written to a file in the system's temporary folder) and prints the
@@ -76,7 +77,20 @@ with rtcodec.open(sys.argv[1], smooth=sys.argv[2] == "1", sigma=1, tau=3) as rea
         peak = max(peak, rss())
 frames_peak = tracemalloc.get_traced_memory()[1]
 high_water = rss("VmHWM:") if hwm_reset else None  # includes opening and every moment between two frames
-print(json.dumps(dict(cold=cold, warm=warm, after_header=after_header, peak=peak, high_water=high_water, open_peak=open_peak, frames_peak=frames_peak, frames=count)))
+print(
+    json.dumps(
+        dict(
+            cold=cold,
+            warm=warm,
+            after_header=after_header,
+            peak=peak,
+            high_water=high_water,
+            open_peak=open_peak,
+            frames_peak=frames_peak,
+            frames=count,
+        )
+    )
+)
 """
 
 
@@ -270,13 +284,14 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
     print(
         "Peak RSS of a streaming decode (`rtcodec.open`, iteration) in a fresh process. cold: after `import rtcodec`; "
         "warm: after decoding a 3-vertex stream once (the decoder's code loaded, as in a player). peak: RSS sampled at "
-        "every frame; high water: the kernel's VmHWM, reset at warm, so opening and the moments between frames count (both "
-        f"medians of {args.rss_runs} processes without tracemalloc). traced: Python "
+        "every frame; high water: the kernel's VmHWM, reset at warm, so opening and the moments between frames count "
+        f"(both medians of {args.rss_runs} processes without tracemalloc). traced: Python "
         "allocations (tracemalloc) while opening (header, base mesh, smoothing rings) and while reading the frames. "
         f"budget: base mesh (float64 positions, int32 faces) + 3 tau-windows of 7 float32 frames = {budget:.2f} MiB.\n"
     )
     print(
-        "| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | high water - warm MiB | peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |"
+        "| streaming decode | cold RSS MiB | warm RSS MiB | peak RSS MiB | peak - warm MiB | high water - warm MiB | "
+        "peak - cold MiB | traced open MiB | traced frames MiB | budget MiB |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     child_env = dict(
@@ -309,7 +324,8 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
         label = "sigma 1, tau 3" if smooth == "1" else "unsmoothed"
         high_water = "n/a" if r["high_water_above_warm"] is None else f"{r['high_water_above_warm'] / mib:.2f}"
         print(
-            f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | {r['above_warm'] / mib:.2f} | {high_water} | {r['above_cold'] / mib:.1f} | "
+            f"| {label} | {r['cold'] / mib:.1f} | {r['warm'] / mib:.1f} | {r['peak'] / mib:.1f} | "
+            f"{r['above_warm'] / mib:.2f} | {high_water} | {r['above_cold'] / mib:.1f} | "
             f"{r['open_peak'] / mib:.2f} | {r['frames_peak'] / mib:.2f} | {budget:.2f} |"
         )
     return 0

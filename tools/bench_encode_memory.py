@@ -112,12 +112,14 @@ def main(argv=None) -> int:
         r = json.loads(out.stdout)
     mib = 1 << 20
     print(
-        f"{args.frames} frames x {args.vertices} vertices, PC2 {pc2_size / mib:.0f} MiB (written in {written:.0f} s), tol {args.tol}\n"
+        f"{args.frames} frames x {args.vertices} vertices, PC2 {pc2_size / mib:.0f} MiB (written in {written:.0f} "
+        f"s), tol {args.tol}\n"
     )
     print("| window | windows | RSS after imports MiB | peak RSS MiB | .rtb bytes | encode s |")
     print("|---|---|---|---|---|---|")
     print(
-        f"| {r['window']} | {r['windows']} | {r['after_imports'] / mib:.0f} | {r['peak'] / mib:.0f} | {r['size']} | {r['seconds']:.0f} |"
+        f"| {r['window']} | {r['windows']} | {r['after_imports'] / mib:.0f} | {r['peak'] / mib:.0f} | {r['size']} | "
+        f"{r['seconds']:.0f} |"
     )
     return 0
 

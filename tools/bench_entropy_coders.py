@@ -72,6 +72,7 @@ for tol, window in ((0.1, 173), (0.01, 173), (0.01, 50)):
             small_ours += len(w.small_chunk)
             small_ranged += range_coded([delta[:, :, c].ravel() for c in range(3)])
     print(
-        f"tol {tol} window {window}: RTTB zstd {ours} B, range coder {ranged} B ({ranged / ours:.2f}); SMAL zstd {small_ours} B, range coder {small_ranged} B ({small_ranged / max(small_ours, 1):.2f})",
+        f"tol {tol} window {window}: RTTB zstd {ours} B, range coder {ranged} B ({ranged / ours:.2f}); SMAL zstd "
+        f"{small_ours} B, range coder {small_ranged} B ({small_ranged / max(small_ours, 1):.2f})",
         flush=True,
     )

@@ -118,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     frames, faces = data["vertices"], data["faces"]
     frame_count, vertex_count = frames.shape[:2]
     print(
-        f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base {args.base}, codec mode {args.codec_mode}\n"
+        f"data: {args.data.name}, {vertex_count} vertices x {frame_count} frames, metric {args.metric}, base "
+        f"{args.base}, codec mode {args.codec_mode}\n"
     )
     print("| tol | segmenter | window | time s | cpu s | big | small | % RTs | max error | e2 | size KiB |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -129,8 +130,8 @@ def main(argv: list[str] | None = None) -> int:
                 r = run(frames, faces, tol, segmenter, window, args.metric, args.base, args.codec_mode)
                 rts = 100.0 * r["keys"] / r["transforms"] if r["transforms"] else 0.0
                 print(
-                    f"| {tol:g} | {segmenter} | {window} | {r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['big']} | {r['small']} | "
-                    f"{rts:.1f} | {r['max_error']:.4g} | {r['e2']:.4g} | {r['bits'] / 8192:.1f} |",
+                    f"| {tol:g} | {segmenter} | {window} | {r['time_s']:.2f} | {r['cpu_s']:.2f} | {r['big']} | "
+                    f"{r['small']} | {rts:.1f} | {r['max_error']:.4g} | {r['e2']:.4g} | {r['bits'] / 8192:.1f} |",
                     flush=True,
                 )
         if tol in PAPER_ROWS:

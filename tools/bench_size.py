@@ -50,10 +50,12 @@ def main(argv=None) -> int:
     data = np.load(args.input)
     animation = rtcodec.Animation(data["vertices"], data["faces"])
     print(
-        f"{args.input.name}: {animation.vertex_count} vertices, {animation.frame_count} frames, metric {args.metric}, segmenter {args.segmenter}\n"
+        f"{args.input.name}: {animation.vertex_count} vertices, {animation.frame_count} frames, metric "
+        f"{args.metric}, segmenter {args.segmenter}\n"
     )
     print(
-        "| tol | window (count) | bytes | KiB | paper K | ratio | max err | pieces | small | % RTs | mesh | labels | RT tables | small tab | encode s |"
+        "| tol | window (count) | bytes | KiB | paper K | ratio | max err | pieces | small | % RTs | mesh | labels | "
+        "RT tables | small tab | encode s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for tol in args.tols:
@@ -82,13 +84,16 @@ def main(argv=None) -> int:
             paper_k = f"{paper[0]}" if paper else ""
             ratio = f"{size / 1024 / paper[0]:.3f}" if paper else ""
             print(
-                f"| {tol:g} | {window if window != '0' else 'all'} ({len(windows)}) | {size} | {size / 1024:.1f} | {paper_k} | {ratio} | {error:.4g} | "
-                f"{sum(w.piece_count for w in windows)} | {sum(w.small_vertex_count for w in windows)} | {100 * keys / max(slots, 1):.1f} | "
-                f"{stats.mesh_size} | {sum(w.label_size for w in windows)} | {sum(w.table_size for w in windows)} | {sum(w.small_size for w in windows)} | {seconds:.1f} |"
+                f"| {tol:g} | {window if window != '0' else 'all'} ({len(windows)}) | {size} | {size / 1024:.1f} | "
+                f"{paper_k} | {ratio} | {error:.4g} | {sum(w.piece_count for w in windows)} | "
+                f"{sum(w.small_vertex_count for w in windows)} | "
+                f"{100 * keys / max(slots, 1):.1f} | {stats.mesh_size} | {sum(w.label_size for w in windows)} | "
+                f"{sum(w.table_size for w in windows)} | {sum(w.small_size for w in windows)} | {seconds:.1f} |"
             )
             sys.stdout.flush()
     print(
-        "\nratio = KiB / paper K (the paper's K read as KiB; read as 1000 bytes the ratios are 2.4% larger). Pieces and small vertices are summed over windows."
+        "\nratio = KiB / paper K (the paper's K read as KiB; read as 1000 bytes the ratios are 2.4% larger). Pieces "
+        "and small vertices are summed over windows."
     )
     return 0
 

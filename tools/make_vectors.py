@@ -457,7 +457,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "two-bodies-rigid",
-            "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTC (2-byte rotation step codes) differences, linear keys (key_interpolation 1)",
+            "two rigid bodies over 10 frames (metric max): pieces, key changes, RTTC (2-byte rotation step codes) "
+            "differences, linear keys (key_interpolation 1)",
             two_bodies(10),
             0.01,
             raw,
@@ -478,8 +479,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "small-vertices-sections",
-            "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 3, the bitmaps and deltas in zstd frames of their own (spec 4.6.1), "
-            "the predictors range-coded over the base mesh's graph (4.6.2)",
+            "12 of a 6x6 sheet's vertices on random walks over 24 frames: SMAL coding 3, the bitmaps and deltas in "
+            "zstd frames of their own (spec 4.6.1), the predictors range-coded over the base mesh's graph (4.6.2)",
             wandering_sheet(6, 24, 12, seed=3),
             0.01,
             raw,
@@ -495,7 +496,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "two-windows",
-            "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries, META (metadata given: it and the encoder's settings)",
+            "window=4 over 8 frames: two windows (label chunk, RTTC), FIDX with two entries, META (metadata given: "
+            "it and the encoder's settings)",
             two_bodies(8),
             0.01,
             dict(raw, window=4, metadata={"name": "2w"}),
@@ -511,7 +513,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "valence-mesh",
-            "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk (base-mesh version 2, flags keep_order | face_walk)",
+            "the base mesh coded by the valence codec (MESH mesh_codec 1), the input's face order as a walk "
+            "(base-mesh version 2, flags keep_order | face_walk)",
             two_bodies(5),
             0.01,
             {"mesh_codec": "valence"},
@@ -519,7 +522,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "valence-vertex-order",
-            "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh version 2, flags keep_order | canonical_faces)",
+            "order='vertices': the valence coder keeps the vertex order, faces in its own order (base-mesh version "
+            "2, flags keep_order | canonical_faces)",
             reversed_faces(two_bodies(5)),
             0.01,
             {"mesh_codec": "valence", "order": "vertices"},
@@ -528,7 +532,8 @@ def vectors() -> list[Vector]:
         Vector(
             "valence-welds",
             "a sheet cut along a seam (vertices doubled there, one copy used by no face): welded for coding, "
-            "the welds section of spec base-mesh.md 8.2 (version 4 since format 1.7: its face walk takes nearest jumps; v1.6/ holds it as version 3)",
+            "the welds section of spec base-mesh.md 8.2 (version 4 since format 1.7: its face walk takes nearest "
+            "jumps; v1.6/ holds it as version 3)",
             seamed_sheet(4),
             0.01,
             {"mesh_codec": "valence"},
@@ -546,7 +551,8 @@ def vectors() -> list[Vector]:
         Vector(
             "valence-nearest-vertices",
             "4 x 4 squares with vertices of their own, faces in a random order, order='vertices': the vertex walk's "
-            "jumps named by distance (base-mesh version 4, flags keep_order | canonical_faces | nearest_vertices; spec base-mesh.md 9.4)",
+            "jumps named by distance (base-mesh version 4, flags keep_order | canonical_faces | nearest_vertices; "
+            "spec base-mesh.md 9.4)",
             scattered_squares(4, 4, seed=1),
             0.01,
             {"mesh_codec": "valence", "order": "vertices"},
@@ -554,9 +560,10 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "valence-awkward",
-            "the valence coder's rarer paths (spec base-mesh.md 4-6): a torus (MERGE, SPLIT), a 20-triangle fan (a component "
-            "starting with an escaped ADD, a dummy), two pyramids sharing their apex (a copy), a vertex in no face (an extra welded vertex), "
-            "a degenerate face (the remainder), in the input's face order (base-mesh version 4); HEAD recommends sigma 1, tau 1 (set by the writer), "
+            "the valence coder's rarer paths (spec base-mesh.md 4-6): a torus (MERGE, SPLIT), a 20-triangle fan (a "
+            "component starting with an escaped ADD, a dummy), two pyramids sharing their apex (a copy), a vertex in "
+            "no face (an extra welded vertex), a degenerate face (the remainder), in the input's face order (base-mesh "
+            "version 4); HEAD recommends sigma 1, tau 1 (set by the writer), "
             "so smoothed_vertices average over rings that meet these (spec 6)",
             awkward_mesh(6),
             0.01,
@@ -610,7 +617,8 @@ def vectors() -> list[Vector]:
         Vector(
             "container-extensions",
             "two-bodies-rigid's stream with a 4-byte header extension on its MESH chunk and an unknown "
-            "ancillary chunk XTRA after it (written by tools/make_vectors.py, not by the encoder): a reader skips both (spec 3)",
+            "ancillary chunk XTRA after it (written by tools/make_vectors.py, not by the encoder): a reader skips "
+            "both (spec 3)",
             two_bodies(10),
             0.01,
             raw,
@@ -620,8 +628,9 @@ def vectors() -> list[Vector]:
         Vector(
             "criticality-swapped",
             "two-windows' stream with its META and FIDX chunks flagged critical and its second window's "
-            "label and RTTC chunks flagged ancillary (written by tools/make_vectors.py, not by the encoder): known tags with the "
-            "other criticality, which a reader SHOULD read as those tags (spec 3); decodes as two-windows",
+            "label and RTTC chunks flagged ancillary (written by tools/make_vectors.py, not by the encoder): known "
+            "tags with the other criticality, which a reader SHOULD read as those tags (spec 3); decodes as "
+            "two-windows",
             two_bodies(8),
             0.01,
             dict(raw, window=4, metadata={"name": "2w"}),
@@ -630,8 +639,9 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "rttc-blocks",
-            "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame blocks, "
-            "two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next key lies in the next block",
+            "130 triangles turning at their own speeds over 17 frames: 130 pieces, so the RTTC table has 16-frame "
+            "blocks, two in this window (spec 4.5: a block's change mask and residuals), with linear keys whose next "
+            "key lies in the next block",
             spinning_triangles(130, 17),
             0.01,
             raw,
@@ -651,8 +661,9 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "blended-skin-graph",
-            "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL coding 3 "
-            "(their references ranked among the pieces around them, weights in neighbours' contexts: spec 4.6.2)",
+            "a 25 x 8 grid bending between two rigid bars over 6 frames: 72 small vertices, most blended, in SMAL "
+            "coding 3 (their references ranked among the pieces around them, weights in neighbours' contexts: spec "
+            "4.6.2)",
             bending_grid(25, 6),
             0.002,
             raw,
@@ -660,7 +671,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "flat-shaded-twins",
-            "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec 4.4.1)",
+            "a vertex per face corner (no shared vertices): LABM labels carried across faces by twin links (spec "
+            "4.4.1)",
             flat_shaded_cubes(6),
             0.01,
             raw,
@@ -668,7 +680,8 @@ def vectors() -> list[Vector]:
         ),
         Vector(
             "translation-references",
-            "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the left's (RTTC references)",
+            "two hinged bars on one random walk: the right bar's translation residuals stored as differences to the "
+            "left's (RTTC references)",
             hinged_bars(8),
             0.01,
             raw,
@@ -685,7 +698,8 @@ def vectors() -> list[Vector]:
         Vector(
             "streamed-unknown-count",
             "encoded without a frame count (HEAD frame_count 0xFFFFFFFF), window=3 over 7 frames: a short last window; "
-            "HEAD recommends sigma 1, tau 7 (set by the writer, not measured), so smoothed_vertices are smoothed across window borders and at the stream's end",
+            "HEAD recommends sigma 1, tau 7 (set by the writer, not measured), so smoothed_vertices are smoothed "
+            "across window borders and at the stream's end",
             two_bodies(7),
             0.01,
             dict(raw, window=3, smoothing=(1, 7)),
@@ -850,7 +864,8 @@ def hex_dump(data: bytes) -> str:
         header = chunk.header
         raw_header = data[offset : offset + CHUNK_HEADER_SIZE]
         lines.append(
-            f"# chunk {header.name!r} ({'critical' if header.critical else 'ancillary'}, {'zstd' if header.codec == CODEC_ZSTD else 'raw'})"
+            f"# chunk {header.name!r} ({'critical' if header.critical else 'ancillary'}, "
+            f"{'zstd' if header.codec == CODEC_ZSTD else 'raw'})"
         )
         for name, start, size, fmt in _CHUNK_FIELDS:
             value = raw_header[start : start + size]
@@ -891,11 +906,15 @@ def hex_dump(data: bytes) -> str:
             elif header.tag == b"SMAL" and payload[0] == SMALL_CODING_SECTIONS:
                 what = "three zstd frames: predictors, bitmaps, deltas (spec/rtb-v1.md section 4.6.1)"
             elif header.tag == b"SMAL" and payload[0] == SMALL_CODING_GRAPH:
-                what = "range-coded predictors, then two zstd frames: bitmaps, deltas (spec/rtb-v1.md sections 4.6.1, 4.6.2)"
+                what = (
+                    "range-coded predictors, then two zstd frames: bitmaps, deltas (spec/rtb-v1.md sections "
+                    "4.6.1, 4.6.2)"
+                )
             else:
                 what = "packed arrays (spec/rtb-v1.md section 4)"
             lines.append(
-                f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: {rest} more decoded bytes ({header.payload_size} stored): {what}"
+                f"{payload_offset + (0 if header.codec == CODEC_ZSTD else position):08x}  ...{'':21}  payload: "
+                f"{rest} more decoded bytes ({header.payload_size} stored): {what}"
             )
         offset += header.total_size
     parser.finish()
@@ -1002,7 +1021,8 @@ def build_all() -> dict[str, bytes]:
         files[f"{vector.name}.npz"] = npz_bytes(outputs)
         files[f"{vector.name}.hex.txt"] = hex_dump(data).encode("utf-8")
         rows.append(
-            f"| `{vector.name}` | {len(data)} | {plain.frame_count} | {plain.vertex_count} | {vector.tol:g} | {vector.metric} | {error:.3g} | {vector.tests} |"
+            f"| `{vector.name}` | {len(data)} | {plain.frame_count} | {plain.vertex_count} | {vector.tol:g} | "
+            f"{vector.metric} | {error:.3g} | {vector.tests} |"
         )
     files["README.md"] = (README_HEAD + "\n".join(rows) + "\n").encode("utf-8")
     return files

@@ -141,7 +141,8 @@ def main(argv=None) -> int:
         frame_stages = sum(value for key, value in median.items() if not key.startswith("_"))
         count = runs[0]["_count"]
         print(
-            f"{path.name}: {count} frames, {'sigma 1, tau 3' if args.smooth else 'unsmoothed'}, medians of {args.repeats} runs\n"
+            f"{path.name}: {count} frames, {'sigma 1, tau 3' if args.smooth else 'unsmoothed'}, medians of "
+            f"{args.repeats} runs\n"
         )
         print("| stage | ms | share of the first frame |")
         print("|---|---|---|")
@@ -155,7 +156,8 @@ def main(argv=None) -> int:
         print(f"| frames after the first ({count - 1}) | {after * 1000:.1f} | {rate:,.0f} frames/s |")
         if args.cprofile:
             print(
-                f"\nrange decoder's own calls (cProfile): {_range_decoder_share(path, args.smooth):.0%} of the time to the first frame"
+                f"\nrange decoder's own calls (cProfile): {_range_decoder_share(path, args.smooth):.0%} of the time "
+                "to the first frame"
             )
         print()
     return 0

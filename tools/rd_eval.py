@@ -596,17 +596,17 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
         "### Target: rtcodec bpvf / best peer bpvf at equal KG error (target <= 0.5)",
         "",
         (
-            f"Every file keeps the user's vertex order; faces come back as the same oriented triangles in the coder's order "
-            f'(rtcodec `order="{ORDER}"`, as Draco does). Peers without connectivity are charged what rtcodec\'s mesh coder '
-            f"takes for the faces coded that way (see the notices). "
-            "Rates read off each codec's Pareto front by log-log interpolation (`tools/baselines/rd.py`; PCA as one curve per motion mode); "
-            "`bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
+            "Every file keeps the user's vertex order; faces come back as the same oriented triangles in the "
+            f'coder\'s order (rtcodec `order="{ORDER}"`, as Draco does). Peers without connectivity are charged what '
+            "rtcodec's mesh coder takes for the faces coded that way (see the notices). "
+            "Rates read off each codec's Pareto front by log-log interpolation (`tools/baselines/rd.py`; PCA as one "
+            "curve per motion mode); `bound`: the KG asked is above the codec's coarsest point, whose rate is used; "
             "`unreached`: finer than the codec's finest point. "
-            "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh chunk, "
-            "headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
+            "`floor`: the ratio if rtcodec's windows cost nothing, i.e. the bytes outside its windows (base mesh "
+            "chunk, headers, frame index) over the best peer's, at rtcodec's point nearest that KG: "
             "above 0.5 the target cannot be met with the base mesh coded as it is. "
-            "`window room B`: the most rtcodec's windows may cost there for ratio 0.5 (half the best peer's bytes minus "
-            "rtcodec's bytes outside its windows; negative: out of reach whatever the windows cost); "
+            "`window room B`: the most rtcodec's windows may cost there for ratio 0.5 (half the best peer's bytes "
+            "minus rtcodec's bytes outside its windows; negative: out of reach whatever the windows cost); "
             "`windows B`: what they cost at that point."
         ),
         "",
@@ -637,8 +637,9 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
             "### The same with the user's face order kept",
             "",
             (
-                f'rtcodec encoded again with `order="{STRICT_ORDER}"` (faces in the user\'s order, corner rotation included); '
-                "the peers without connectivity charged for faces coded that way; Draco's points unchanged (it reorders faces). "
+                f'rtcodec encoded again with `order="{STRICT_ORDER}"` (faces in the user\'s order, corner rotation '
+                "included); the peers without connectivity charged for faces coded that way; Draco's points unchanged "
+                "(it reorders faces). "
             ),
             "",
             table(["sequence", "KG %", "bpvf", "best peer", "peer bpvf", "ratio", "<= 0.5"], strict_rows),
@@ -660,7 +661,8 @@ def write_results(out: Path, quick: bool, command: str, per_sequence, notices: l
     for name, animation, results in per_sequence:
         diagonal = metrics.bbox_diagonal(animation.vertices[0])
         lines += [
-            f"### {name} ({animation.vertex_count} vertices x {animation.frame_count} frames, base diagonal {diagonal:.3g})",
+            f"### {name} ({animation.vertex_count} vertices x {animation.frame_count} frames, base diagonal "
+            f"{diagonal:.3g})",
             "",
         ]
         if any(r.codec == "rtcodec" for r in results):

@@ -158,8 +158,8 @@ class ProgressBar:
     print nothing), then at most once per ``min_interval_s``, and once a second by a background
     thread while the bar is open (so the elapsed time moves during a long stage). ``total`` may be ``None`` (no bar,
     just the count). :meth:`update` counts frames; :meth:`stage` names what runs now (a window's
-    search: the frames may all be in by then) and :meth:`detail` how far it is; :meth:`finished` counts frames whose work is done,
-    from which the estimate of the time left is ``elapsed x (total - finished) / finished``. Before
+    search: the frames may all be in by then) and :meth:`detail` how far it is; :meth:`finished` counts frames whose
+    work is done, from which the estimate of the time left is ``elapsed x (total - finished) / finished``. Before
     any frame is finished (inside the first window), a detail that measures its ``share`` of the
     stage gives the stage's estimate, ``time in stage x (1 - share) / share``.
     ``close()`` clears the line. No dependency beyond the standard library.

@@ -185,7 +185,8 @@ def decode_main(args: argparse.Namespace) -> int:
     kind = output_kind(args.output)
     if kind == "folder" and os.path.lexists(args.output.rstrip("/" + os.sep)) and not os.path.isdir(args.output):
         raise UsageError(
-            f"-o {args.output} is a file, and OBJ frames need a folder: choose another name, or give a file name ending in .npz, .pc2 or .mdd"
+            f"-o {args.output} is a file, and OBJ frames need a folder: choose another name, or give a file name "
+            "ending in .npz, .pc2 or .mdd"
         )
     refuse_inputs(args.output, [args.input])
     check_output_free(args.output, args.force)
@@ -234,8 +235,8 @@ def decode_main(args: argparse.Namespace) -> int:
         rate = frames.frames_written / seconds if seconds > 0 else float("inf")
         smoothing = "off" if reader.sigma == 0 and reader.tau == 0 else f"sigma {reader.sigma}, tau {reader.tau}"
         print(
-            f"{PROG}: {frames.frames_written} frames x {frames.vertex_count} vertices -> {args.output} ({format_size(output_size)}), "
-            f"smoothing {smoothing}, {seconds:.2f} s ({rate:.0f} frames/s)",
+            f"{PROG}: {frames.frames_written} frames x {frames.vertex_count} vertices -> {args.output} "
+            f"({format_size(output_size)}), smoothing {smoothing}, {seconds:.2f} s ({rate:.0f} frames/s)",
             file=sys.stderr,
         )
     return 0

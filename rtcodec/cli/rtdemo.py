@@ -130,7 +130,9 @@ def demo_main(args: argparse.Namespace) -> int:
         ("encoded size", f"{result['encoded_size']} bytes ({format_size(result['encoded_size'])})"),
         (
             "compression ratio",
-            f"{result['ratio']:.1f} : 1   ({8 * result['encoded_size'] / (result['vertex_count'] * result['frame_count']):.3f} bits per vertex per frame)",
+            f"{result['ratio']:.1f} : 1   "
+            f"({8 * result['encoded_size'] / (result['vertex_count'] * result['frame_count']):.3f} bits per "
+            "vertex per frame)",
         ),
         (
             "tolerance",
@@ -144,7 +146,8 @@ def demo_main(args: argparse.Namespace) -> int:
         ),
         (
             "pieces",
-            f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% of RTs kept",
+            f"{result['big_pieces']} big, {result['small_pieces']} small vertices, {result['rts_kept_percent']:.1f}% "
+            "of RTs kept",
         ),
         ("encode time", f"{result['encode_seconds']:.2f} s"),
         (

@@ -99,14 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--window",
         type=_window,
         metavar="N|auto",
-        help="frames per window (default: from a memory budget); auto: split each such block where that makes the file smaller (slower)",
+        help="frames per window (default: from a memory budget); auto: split each such block where that makes the "
+        "file smaller (slower)",
     )
     parser.add_argument(
         "--jobs",
         type=_positive_int,
         default=1,
         metavar="N",
-        help="windows encoded in parallel by N processes (default 1); with --scheduler, windows in flight on the cluster",
+        help="windows encoded in parallel by N processes (default 1); with --scheduler, windows in flight on the "
+        "cluster",
     )
     parser.add_argument(
         "--scheduler",
@@ -130,7 +132,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-skinning",
         dest="skinning",
         action="store_false",
-        help="pieces only: do not try bone bases (a few pieces, most vertices blended between two), which suit soft motion",
+        help="pieces only: do not try bone bases (a few pieces, most vertices blended between two), which suit soft "
+        "motion",
     )
     parser.add_argument(
         "--fit-search",
@@ -138,7 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_const",
         const=True,
         default=None,
-        help="also segment every window within half the fit tolerance and keep the better (twice the time); default: only for short streams",
+        help="also segment every window within half the fit tolerance and keep the better (twice the time); default: "
+        "only for short streams",
     )
     parser.add_argument(
         "--no-fit-search",
@@ -151,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--order",
         choices=("input", "vertices", "canonical"),
         default="input",
-        help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither (smallest; decoded vertex order differs from the input)",
+        help="what the decoded mesh keeps of the input's order: input: vertices and faces (default); vertices: the "
+        "vertex order, faces in the coder's order (smaller; the same triangles); canonical: neither "
+        "(smallest; decoded vertex order differs from the input)",
     )
     parser.add_argument(
         "--mesh-codec", choices=("valence", "raw"), default=None, help="base mesh coding (default: valence)"
@@ -159,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--rank-jumps",
         action="store_true",
-        help="code the base mesh's order walks with rank jumps only, not nearest jumps: a few %% more bytes for the order, faster to open",
+        help="code the base mesh's order walks with rank jumps only, not nearest jumps: a few %% more bytes for the "
+        "order, faster to open",
     )
     parser.add_argument("--mesh", metavar="BASE", help="base mesh file with the faces, for .pc2 and .mdd inputs")
     parser.add_argument("--clip", metavar="NAME", help="glTF clip to bake: name or index (default: the first)")
@@ -174,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-metadata",
         dest="metadata",
         action="store_false",
-        help="write no META chunk (the input's path, format and clip, and the encoder's settings): a smaller file, the same frames",
+        help="write no META chunk (the input's path, format and clip, and the encoder's settings): a smaller file, "
+        "the same frames",
     )
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress, no warnings and no summary")
     parser.add_argument("--force", "-f", action="store_true", help="replace an existing output file")
@@ -473,9 +481,10 @@ def summary_line(source: TrackedSource, encoder, seconds: float) -> str:
     pieces = sum(w.piece_count for w in stats.windows)
     small = sum(w.small_vertex_count for w in stats.windows)
     return (
-        f"{PROG}: {frames} frames x {vertices} vertices, raw {format_size(raw_size)} -> {format_size(stats.total_size)} "
-        f"({ratio:.1f}:1), max error {stats.max_error:.4g} (tol {encoder.tol:.4g}, {encoder.metric}), "
-        f"{pieces} pieces + {small} small vertices in {len(stats.windows)} window{'' if len(stats.windows) == 1 else 's'}, {seconds:.2f} s"
+        f"{PROG}: {frames} frames x {vertices} vertices, raw {format_size(raw_size)} -> "
+        f"{format_size(stats.total_size)} ({ratio:.1f}:1), max error {stats.max_error:.4g} (tol {encoder.tol:.4g}, "
+        f"{encoder.metric}), {pieces} pieces + {small} small vertices in {len(stats.windows)} "
+        f"window{'' if len(stats.windows) == 1 else 's'}, {seconds:.2f} s"
     )
 
 

@@ -61,14 +61,16 @@ def format_report(info: dict, *, max_windows: int = 20) -> str:
     ratio = raw_size / info["file_bytes"] if info["file_bytes"] else 0.0
     lines = [
         f"format         .rtb {info['format_version']}",
-        f"vertices       {info['vertex_count']}   faces {info['face_count']}   frames {info['frame_count']} at {info['fps']:g} fps"
-        + (f", from {info['start_time']:g} s" if info.get("start_time") else ""),
+        f"vertices       {info['vertex_count']}   faces {info['face_count']}   frames {info['frame_count']} at "
+        f"{info['fps']:g} fps" + (f", from {info['start_time']:g} s" if info.get("start_time") else ""),
         f"tolerance      {info['tol']:.6g} ({info['metric']})   smoothing sigma {info['sigma']} tau {info['tau']}",
         f"base           frame {info['base_frame_index']}, mesh codec {info['mesh_codec']}"
         + (f" (base-mesh version {info['mesh_version']})" if info.get("mesh_version") is not None else "")
         + f", vertex order {info['vertex_order']}, face order {info['face_order']}",
-        f"size           {info['file_bytes']} bytes ({format_size(info['file_bytes'])}); raw float32 {raw_size} bytes, ratio {ratio:.1f}:1",
-        f"pieces         {info['big_pieces']} big, {info['small_pieces']} small vertices (sums over {info['window_count']} windows)",
+        f"size           {info['file_bytes']} bytes ({format_size(info['file_bytes'])}); raw float32 {raw_size} "
+        f"bytes, ratio {ratio:.1f}:1",
+        f"pieces         {info['big_pieces']} big, {info['small_pieces']} small vertices (sums over "
+        f"{info['window_count']} windows)",
         f"transforms     {info['key_count']} kept = {info['rts_kept_percent']:.1f}% of pieces x frames",
     ]
     if info["metadata"]:

@@ -442,8 +442,8 @@ TABLE_LAYOUT = cs.Struct(
 MIN_BLOCK_FRAME_COUNT = 16
 BLOCK_KEY_BUDGET = 2048
 """RTTB blocks chosen by the encoder: ``max(16, ceil(2048 / P))`` frames (at most 65535), so a
-streaming decoder holds at most ``max(16 P, 2048 + P)`` keys (twice that with linear keys), and few-piece windows keep long blocks
-(short blocks make the tables of few-piece windows larger; spec/rtb-v1.md section 9)."""
+streaming decoder holds at most ``max(16 P, 2048 + P)`` keys (twice that with linear keys), and few-piece windows keep
+long blocks (short blocks make the tables of few-piece windows larger; spec/rtb-v1.md section 9)."""
 
 
 STEP_CODE_EXPONENT_BIAS = 136
@@ -789,7 +789,8 @@ class TransformReader:
                     raise CorruptDataError(
                         describe(
                             "linear keys: a piece's next key lies more than one block ahead",
-                            expected=f"a key of piece {piece} in block {number - 1} or none after block {int(last_block[piece])}",
+                            expected=f"a key of piece {piece} in block {number - 1} or none after block "
+                            f"{int(last_block[piece])}",
                             found=f"a key in block {number}",
                             chunk=self.name,
                             field=f"block {number} mask",

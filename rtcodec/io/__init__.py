@@ -301,8 +301,8 @@ def _validated(source: FrameSource) -> Iterator[np.ndarray]:
 def write_animation(path: str | Path, animation: Animation | FrameSource) -> None:
     """Write an animation or frame source; the format follows ``path``.
 
-    ``.npz``, ``.pc2``, ``.mdd`` (each keeps ``fps`` and ``start_time``); a path with no suffix (or an existing directory, or a path
-    ending in a separator) is a new or empty directory for an OBJ sequence
+    ``.npz``, ``.pc2``, ``.mdd`` (each keeps ``fps`` and ``start_time``); a path with no suffix (or an existing
+    directory, or a path ending in a separator) is a new or empty directory for an OBJ sequence
     (``frame_0001.obj`` ...). Every writer goes through a temporary file or directory renamed at
     the end. PC2 and MDD store no faces: keep the base mesh (e.g. write it as OBJ) beside them.
     """

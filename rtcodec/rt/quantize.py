@@ -307,7 +307,8 @@ def choose_references(
         wins[has] = single[anchor[has]] < best[has]
         best[wins] = single[anchor[wins]]
         references[first:last][wins] = candidates[anchor[wins], 1]
-        # blends of the anchor with each other candidate of its vertex: residual step dD - w dE, dD = target - b, dE = a - b
+        # blends of the anchor with each other candidate of its vertex: residual step dD - w dE,
+        # dD = target - b, dE = a - b
         other = np.flatnonzero(np.arange(single.size) != anchor[local])
         for chunk in range(0, other.size, 256):
             ib = other[chunk : chunk + 256]

@@ -268,7 +268,8 @@ def _refit(by_vertex: np.ndarray, base: np.ndarray, fit: BoneFit) -> tuple[np.nd
 
 
 def fit_bones(frames: np.ndarray, base: np.ndarray, bone_count: int, *, iterations: int = 3) -> BoneFit:
-    """A two-influence linear blend skin of ``frames`` ``(F, N, 3)`` over ``base`` with ``bone_count`` bones (see the module doc)."""
+    """A two-influence linear blend skin of ``frames`` ``(F, N, 3)`` over ``base`` with ``bone_count`` bones (see the
+    module doc)."""
     frames = np.asarray(frames, dtype=np.float64)
     base = np.asarray(base, dtype=np.float64)
     f, n = frames.shape[:2]

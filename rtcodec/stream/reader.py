@@ -89,7 +89,8 @@ class Reader:
     # -- set-up -----------------------------------------------------------------
 
     def _read_info(self, decoder: Decoder) -> None:
-        """Read up to the first window (base mesh and metadata); keep the bytes read only when the input cannot seek back."""
+        """Read up to the first window (base mesh and metadata); keep the bytes read only when the input cannot seek
+        back."""
         self._prefix = bytearray()
         while not decoder.read_info():
             block = self._file.read(READ_BLOCK_SIZE)

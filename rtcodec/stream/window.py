@@ -221,7 +221,8 @@ class WindowDecoder:
         vertex-major (as the product gives it).
 
         One sparse product with ``3 k`` columns: each output element is the same sum, in the same
-        order, as in the product of one frame (scipy's CSR product sums each row's entries in order, for every column alike)."""
+        order, as in the product of one frame (scipy's CSR product sums each row's entries in order, for every column
+        alike)."""
         k = transforms.shape[0]
         n = self.base.shape[0]
         if not self._moved_count:

@@ -387,9 +387,9 @@ def _max_window(frames: np.ndarray, tol: float, settings: WindowSettings, first_
     The check decodes the chunk bytes with the real decoder (:func:`_pieces_window`).
     With ``settings.skinning``, bone bases (:func:`bone_window`) compete with the pieces.
     ``fixed_size`` (``settings.fixed_size_per_frame`` times the frames: the window's share of the
-    stream's base mesh), when given, searches the fit: the pieces are also segmented within :data:`FINE_FIT_SCALE` of the fit tolerance (bones
-    competing with them too: finer pieces key more often, which lets bones be tried), and of the
-    two windows the one with the smaller ``(fixed_size + size) x sqrt(e2)`` is kept: the file's
+    stream's base mesh), when given, searches the fit: the pieces are also segmented within :data:`FINE_FIT_SCALE` of
+    the fit tolerance (bones competing with them too: finer pieces key more often, which lets bones be tried), and of
+    the two windows the one with the smaller ``(fixed_size + size) x sqrt(e2)`` is kept: the file's
     rate, so that a stream whose base mesh is most of the file buys error cheaply, against the
     error weighed as these curves trade it where the search runs (log-log slope about -0.5, not
     the -1 of :func:`rate_distortion`, which gives short clips larger files at equal error); bones
@@ -489,8 +489,8 @@ BONE_SEARCH_THOROUGH = BoneSearch(
     counts=(8, 12, 16, 20, 24, 28, 32, 40, 48, 64, 96, 128), pieces_per_bone=3, scales=(1.0, 2.0, 3.0)
 )
 """The bones of a window whose fit is searched (short streams,
-:attr:`WindowSettings.fixed_size_per_frame`): more counts and coarser quantisation scales. Bone transforms, keyed every frame,
-are most of a bone window, and the small vertices they predict correct what coarser steps add.
+:attr:`WindowSettings.fixed_size_per_frame`): more counts and coarser quantisation scales. Bone transforms, keyed every
+frame, are most of a bone window, and the small vertices they predict correct what coarser steps add.
 Long streams use :data:`BONE_SEARCH`: the thorough search would cost them more encode time than
 its few percent of size are worth."""
 BONE_MIN_FRAMES = 64

@@ -2072,8 +2072,8 @@ def decode(
     data: bytes, smooth_frames: bool = False, sigma: int | None = None, tau: int | None = None
 ) -> dict[str, np.ndarray]:
     """Decode a whole .rtb stream: ``vertices`` float32 (M, N, 3), ``faces`` int32 (F, 3), ``fps``,
-    ``start_time`` where the stream has a TIME chunk, and with ``smooth_frames`` ``smoothed_vertices`` (HEAD's sigma and tau unless given). Raises
-    RtbError."""
+    ``start_time`` where the stream has a TIME chunk, and with ``smooth_frames`` ``smoothed_vertices`` (HEAD's sigma and
+    tau unless given). Raises RtbError."""
     framing = Framing(bytes(data))
     head: Head | None = None
     base = faces = None

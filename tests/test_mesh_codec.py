@@ -193,7 +193,7 @@ def test_welded_duplicates_keep_their_identity():
 @pytest.mark.slow
 def test_seams_round_trip_and_cost_under_two_bits_per_seam_corner():
     """spec 8.2: a corner inherits the copy of the face across an edge unless the edge is a seam."""
-    from rtcodec.mesh.codec import _HEADER
+    from rtcodec.mesh.codec import BASE_MESH_HEADER, HEADER_SIZE
 
     vertices, faces = seamed_sphere()
     for order in ORDERS:
@@ -201,7 +201,7 @@ def test_seams_round_trip_and_cost_under_two_bits_per_seam_corner():
         assert enc.payload[0] == (4 if _nearest_flags(enc.payload) else 3)
     vertices, faces = seamed_sphere(extra_copies=False)
     enc = check_round_trip(vertices, faces, 1e-3, "input")
-    weld_size = _HEADER.unpack_from(enc.payload, 0)[-2]
+    weld_size = BASE_MESH_HEADER.parse(enc.payload[:HEADER_SIZE]).welds_size
     split = np.bincount(np.unique(vertices, axis=0, return_inverse=True)[1].ravel())
     welded = np.unique(vertices, axis=0, return_inverse=True)[1].ravel()
     seam_corner_count = int((split[welded[faces]] > 1).sum())

@@ -118,12 +118,10 @@ class Decoder:
         sigma: int | None = None,
         tau: int | None = None,
         limits: Limits = DEFAULT_LIMITS,
-        mesh_cache: dict | None = None,
     ):
         self._parser = ChunkParser(limits=limits)
-        # decoded base meshes by (stream offset, CRC) of their MESH chunk: a Reader shares one between
-        # the decoders it starts, so iterating again does not decode the base mesh again
-        self._mesh_cache = {} if mesh_cache is None else mesh_cache
+        # decoded base meshes by (stream offset, CRC, size) of their MESH chunk (see sharing_meshes)
+        self._mesh_cache: dict = {}
         self._limits = limits
         self._smooth = (smooth, sigma, tau)
         self.info: StreamInfo | None = None
@@ -139,6 +137,15 @@ class Decoder:
         self._frames_out = 0
         self._grammar = _DecoderChunks(self)
         self._closed = False
+
+    @classmethod
+    def sharing_meshes(cls, mesh_cache: dict, **options) -> Decoder:
+        """A decoder (``options`` as the constructor's) that keeps its decoded base mesh in
+        ``mesh_cache`` and takes it from there: a :class:`~rtcodec.stream.reader.Reader` shares one
+        between the decoders it starts, so reading again does not decode the base mesh again."""
+        decoder = cls(**options)
+        decoder._mesh_cache = mesh_cache
+        return decoder
 
     # -- state ------------------------------------------------------------------
 

@@ -78,7 +78,7 @@ class Reader:
         try:
             self._start = self._file.tell() if self._seekable else 0
             self._mesh_cache: dict = {}
-            self._read_info(Decoder(smooth=False, limits=limits, mesh_cache=self._mesh_cache))
+            self._read_info(Decoder.sharing_meshes(self._mesh_cache, smooth=False, limits=limits))
             self.sigma, self.tau = resolve_smoothing(self.info.header, smooth, sigma, tau)
             if self._seekable:
                 self._read_tail()
@@ -283,7 +283,7 @@ class Reader:
 
     def __iter__(self) -> Iterator[np.ndarray]:
         smooth, sigma, tau = self._smooth_arguments
-        decoder = Decoder(smooth=smooth, sigma=sigma, tau=tau, limits=self._limits, mesh_cache=self._mesh_cache)
+        decoder = Decoder.sharing_meshes(self._mesh_cache, smooth=smooth, sigma=sigma, tau=tau, limits=self._limits)
         if self._seekable:
             self._file.seek(self._start)
         else:

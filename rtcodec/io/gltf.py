@@ -605,10 +605,33 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
     order = _preorder(roots, children)
     primitives, faces, table = _read_primitives(doc, order, notes)
     channels = _channels(doc, clip_index, notes)
+    times = _sample_times(doc, channels, len(parent), fps)
+    pose = _rest_pose(doc, len(parent), len(times))
+    node_weights = _sample_channels(doc, channels, primitives, times, pose, notes)
+    world = _world_matrices(pose, parent, children)
+    names = _clip_names(doc)
+    return GltfBake(
+        faces=faces,
+        vertex_count=sum(len(p.positions) for p in primitives),
+        times=times,
+        fps=fps,
+        clip_name=names[clip_index],
+        clip_index=clip_index,
+        notes=notes,
+        primitives=table,
+        path=str(doc.path),
+        _world=world,
+        _node_weights=node_weights,
+        _primitives=primitives,
+        _joint_matrices=_joint_matrices(doc, primitives, world),
+    )
 
+
+def _sample_times(doc: GltfDocument, channels: list, node_count: int, fps: float) -> np.ndarray:
+    """The baked frames' times: from the clip's first key to its last at ``fps`` (at most
+    :data:`MAX_BAKED_NODE_FRAMES` frames x nodes)."""
     start = min(float(c[3][0]) for c in channels)
     end = max(float(c[3][-1]) for c in channels)
-    node_count = len(parent)
     frames_wanted = np.floor((end - start) * fps + 1e-6) + 1
     if frames_wanted * max(node_count, 1) > MAX_BAKED_NODE_FRAMES:
         raise UnsupportedInputError(
@@ -619,22 +642,44 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
                 path=doc.path,
             )
         )
-    frame_count = int(frames_wanted)
-    times = start + np.arange(frame_count) / fps
+    return start + np.arange(int(frames_wanted)) / fps
 
-    translation = np.zeros((node_count, frame_count, 3))
-    rotation = np.zeros((node_count, frame_count, 4))
-    scale = np.ones((node_count, frame_count, 3))
-    fixed_matrix: dict[int, np.ndarray] = {}
+
+@dataclass
+class _Pose:
+    """Every node's translation, rotation and scale per frame ``(nodes, frames, 3 or 4)``, and the
+    fixed matrices of the nodes that have one instead."""
+
+    translation: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+    fixed_matrix: dict[int, np.ndarray]
+
+
+def _rest_pose(doc: GltfDocument, node_count: int, frame_count: int) -> _Pose:
+    """The nodes' own TRS (or matrix) at every frame, before the clip's channels are applied."""
+    pose = _Pose(
+        translation=np.zeros((node_count, frame_count, 3)),
+        rotation=np.zeros((node_count, frame_count, 4)),
+        scale=np.ones((node_count, frame_count, 3)),
+        fixed_matrix={},
+    )
     for index in range(node_count):
         node = get_item(doc, "nodes", index)
         where = f"nodes[{index}]"
         if "matrix" in node:
-            fixed_matrix[index] = _number_list(node["matrix"], 16, doc, f"{where}.matrix").reshape(4, 4).T
-        translation[index] = _number_list(node.get("translation", [0, 0, 0]), 3, doc, f"{where}.translation")
-        rotation[index] = _number_list(node.get("rotation", [0, 0, 0, 1]), 4, doc, f"{where}.rotation")
-        scale[index] = _number_list(node.get("scale", [1, 1, 1]), 3, doc, f"{where}.scale")
+            pose.fixed_matrix[index] = _number_list(node["matrix"], 16, doc, f"{where}.matrix").reshape(4, 4).T
+        pose.translation[index] = _number_list(node.get("translation", [0, 0, 0]), 3, doc, f"{where}.translation")
+        pose.rotation[index] = _number_list(node.get("rotation", [0, 0, 0, 1]), 4, doc, f"{where}.rotation")
+        pose.scale[index] = _number_list(node.get("scale", [1, 1, 1]), 3, doc, f"{where}.scale")
+    return pose
 
+
+def _sample_channels(
+    doc: GltfDocument, channels: list, primitives: list, times: np.ndarray, pose: _Pose, notes: list[str]
+) -> dict[int, np.ndarray]:
+    """Sample the clip's channels at ``times``: TRS channels into ``pose``; return the morph
+    weights by node, ``(frames, targets)``."""
     target_counts: dict[int, int] = {}
     for primitive in primitives:
         previous = target_counts.setdefault(primitive.node_index, len(primitive.targets))
@@ -669,24 +714,33 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
             raise doc.error(
                 f"{where}.output has the wrong shape for {path}", expected=(keys, width), found=output.shape
             )
-        if node_index in fixed_matrix:
+        if node_index in pose.fixed_matrix:
             raise doc.error(
                 f"{where}: animates node {node_index}, which has a matrix (the spec "
                 "allows only translation/rotation/scale on animated nodes)"
             )
         values = output.reshape(len(key_times), 3, width) if cubic else output
         sampled = sample_channel(key_times, values, interpolation, times, rotation=path == "rotation")
-        {"translation": translation, "rotation": rotation, "scale": scale}[path][node_index] = sampled
+        getattr(pose, path)[node_index] = sampled
+    return node_weights
 
+
+def _world_matrices(pose: _Pose, parent: list, children: list) -> np.ndarray:
+    """Every node's world matrix per frame ``(frames, nodes, 4, 4)``, parents before children."""
+    node_count, frame_count = pose.translation.shape[:2]
     world = np.zeros((frame_count, node_count, 4, 4))
     for node_index in _preorder([i for i in range(node_count) if parent[i] is None], children):
-        if node_index in fixed_matrix:
-            local = np.broadcast_to(fixed_matrix[node_index], (frame_count, 4, 4))
+        if node_index in pose.fixed_matrix:
+            local = np.broadcast_to(pose.fixed_matrix[node_index], (frame_count, 4, 4))
         else:
-            local = trs_matrices(translation[node_index], rotation[node_index], scale[node_index])
+            local = trs_matrices(pose.translation[node_index], pose.rotation[node_index], pose.scale[node_index])
         up = parent[node_index]
         world[:, node_index] = local if up is None else world[:, up] @ local
+    return world
 
+
+def _joint_matrices(doc: GltfDocument, primitives: list, world: np.ndarray) -> dict[int, np.ndarray]:
+    """By skin that a primitive uses: ``world(joint) @ inverseBind`` per frame and joint."""
     joint_matrices: dict[int, np.ndarray] = {}
     for skin_index in {p.skin_index for p in primitives if p.skin_index is not None}:
         skin = get_item(doc, "skins", skin_index)
@@ -717,20 +771,4 @@ def _bake(doc: GltfDocument, clip: str | int | None, fps: float) -> GltfBake:
                     expected=f"< {len(joints)}",
                     found=int(primitive.joints.max()),
                 )
-
-    names = _clip_names(doc)
-    return GltfBake(
-        faces=faces,
-        vertex_count=sum(len(p.positions) for p in primitives),
-        times=times,
-        fps=fps,
-        clip_name=names[clip_index],
-        clip_index=clip_index,
-        notes=notes,
-        primitives=table,
-        path=str(doc.path),
-        _world=world,
-        _node_weights=node_weights,
-        _primitives=primitives,
-        _joint_matrices=joint_matrices,
-    )
+    return joint_matrices

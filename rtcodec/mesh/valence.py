@@ -264,69 +264,89 @@ def encode_connectivity(
     """Code a closed oriented manifold. Ids ``>= dummy_start`` are dummies; the first
     ``real_face_count`` faces are real (components start on them). Returns (bytes, result, component count).
     """
-    faces = np.asarray(closed_faces, np.int64)
-    third = _third_table(faces, vertex_total)
-    valence = np.bincount(faces.ravel(), minlength=vertex_total).tolist()
-    enc = RangeEncoder()
-    models = _Models()
-    st = Conquest(track=True)
-    n_total = vertex_total
-    add_id = [-1] * vertex_total  # ADD-order id of each vertex, -1 while unvisited
-    order: list[int] = []
-    context = [0]
+    coder = _ConquestCoder(np.asarray(closed_faces, np.int64), vertex_total, dummy_start)
+    component_count = 0
+    for a, b, c in coder.faces[:real_face_count].tolist():
+        if coder.add_id[a] < 0:
+            component_count += 1
+            coder.code_component(a, b, c)
+    data = coder.enc.finish()
+    add_faces = np.asarray(coder.add_id, np.int64)[np.asarray(coder.st.faces, np.int64).reshape(-1, 3)]
+    order = np.asarray(coder.order, np.int64)
+    return data, ConnectivityResult(order, order >= dummy_start, add_faces), component_count
 
-    def code_op(symbol: int) -> None:
-        enc.encode(models.ops[context[0]], symbol)
-        context[0] = symbol
 
-    def code_add(v: int) -> None:
-        val = valence[v]
-        if v >= dummy_start:
-            code_op(OP_DUMMY)
-            enc.encode_uint(models.dummy_valence, val)
+class _ConquestCoder:
+    """The encoder's side of the conquest (spec/base-mesh.md 4): walks the active lists of
+    :class:`Conquest` over ``faces`` and range-codes each step (ADD with its valence, DUMMY, SPLIT,
+    MERGE)."""
+
+    def __init__(self, faces: np.ndarray, vertex_total: int, dummy_start: int):
+        self.faces = faces
+        self.n_total = vertex_total
+        self.dummy_start = dummy_start
+        self.third = _third_table(faces, vertex_total)
+        self.valence = np.bincount(faces.ravel(), minlength=vertex_total).tolist()
+        self.enc = RangeEncoder()
+        self.models = _Models()
+        self.st = Conquest(track=True)
+        self.add_id = [-1] * vertex_total  # ADD-order id of each vertex, -1 while unvisited
+        self.order: list[int] = []
+        self.context = 0
+
+    def code_op(self, symbol: int) -> None:
+        self.enc.encode(self.models.ops[self.context], symbol)
+        self.context = symbol
+
+    def code_add(self, v: int) -> None:
+        val = self.valence[v]
+        if v >= self.dummy_start:
+            self.code_op(OP_DUMMY)
+            self.enc.encode_uint(self.models.dummy_valence, val)
         elif val - 2 < VALENCE_SYMBOLS and val >= 2:
-            code_op(val - 2)
+            self.code_op(val - 2)
         else:
-            code_op(OP_ADD_ESCAPE)
-            enc.encode_uint(models.valence_escape, val)
-        add_id[v] = len(order)
-        order.append(v)
+            self.code_op(OP_ADD_ESCAPE)
+            self.enc.encode_uint(self.models.valence_escape, val)
+        self.add_id[v] = len(self.order)
+        self.order.append(v)
 
-    def fan_count(w: int, start: int, stop: int) -> int:
+    def fan_count(self, w: int, start: int, stop: int) -> int:
         """Vertices strictly between ``start`` and ``stop`` walking w's outgoing edges forward."""
+        third, row = self.third, w * self.n_total
         count = 0
-        r = third[w * n_total + start]
-        limit = valence[w]
+        r = third[row + start]
+        limit = self.valence[w]
         while r != stop:
             count += 1
             if count > limit:
                 raise RuntimeError("fan walk did not terminate; mesh is not manifold")
-            r = third[w * n_total + r]
+            r = third[row + r]
         return count
 
-    def fan_has_face(node: int, w: int, f: int, n: int) -> bool:
+    def fan_has_face(self, node: int, w: int, f: int, n: int) -> bool:
+        """Whether the face ``(w, f, n)`` lies in the fan of ``w`` between the neighbours of the
+        active-list ``node`` (which of several occurrences of ``w`` the step meets)."""
+        st, third, row = self.st, self.third, w * self.n_total
         q = st.vert[st.nxt[node]]
         p = st.vert[st.prv[node]]
         h = q
-        for _ in range(valence[w] + 1):
+        for _ in range(self.valence[w] + 1):
             if h == p:
                 return False
-            h2 = third[w * n_total + h]
+            h2 = third[row + h]
             if h == f and h2 == n:
                 return True
             h = h2
         return False
 
-    visited_face_start = faces[:real_face_count].tolist()
-    component_count = 0
-    for a, b, c in visited_face_start:
-        if add_id[a] >= 0:
-            continue
-        component_count += 1
-        context[0] = 0
-        code_add(a)
-        code_add(b)
-        code_add(c)
+    def code_component(self, a: int, b: int, c: int) -> None:
+        """Conquer the component that the face ``(a, b, c)`` starts."""
+        st, third, n_total, valence = self.st, self.third, self.n_total, self.valence
+        self.context = 0
+        self.code_add(a)
+        self.code_add(b)
+        self.code_add(c)
         st.start(a, b, c, valence[a] - 2, valence[b] - 2, valence[c] - 2)
         while st.next_list():
             rec = st.cur
@@ -335,54 +355,58 @@ def encode_connectivity(
             f = st.vert[f_node]
             n = st.vert[n_node]
             w = third[f * n_total + n]
-            if add_id[w] < 0:
-                code_add(w)
+            if self.add_id[w] < 0:
+                self.code_add(w)
                 st.add(w, valence[w] - 2)
                 continue
             candidates = st.occ[w]
             if len(candidates) == 1:
                 o = candidates[0]
             else:
-                o = next(c for c in candidates if fan_has_face(c, w, f, n))
+                o = next(c for c in candidates if self.fan_has_face(c, w, f, n))
             if st.lid[o] == rec[2]:
-                # Split: distance from f to o; relabel n .. o's predecessor as the pushed list.
-                st.list_counter += 1
-                new_lid = st.list_counter
-                distance = 1
-                node = n_node
-                while node != o:
-                    st.lid[node] = new_lid
-                    node = st.nxt[node]
-                    distance += 1
-                ak = st.vert[st.prv[o]]
-                split_free = fan_count(w, n, ak)
-                code_op(OP_SPLIT)
-                enc.encode_uint(models.split_offset, distance - 3)
-                enc.encode_uint(models.split_free, split_free)
-                st.split(distance, split_free, new_lid)
+                self._split(n_node, o, w, n)
             else:
-                stack_index = next(i for i, r in enumerate(st.stack) if r[2] == st.lid[o])
-                other = st.stack[stack_index]
-                offset = 0
-                node = other[0]
-                while node != o:
-                    node = st.nxt[node]
-                    offset += 1
-                node = other[0]
-                for _ in range(other[1]):
-                    st.lid[node] = rec[2]
-                    node = st.nxt[node]
-                first_free = fan_count(w, st.vert[st.nxt[o]], f)
-                code_op(OP_MERGE)
-                enc.encode_uint(models.merge_index, len(st.stack) - 1 - stack_index)
-                enc.encode_uint(models.merge_offset, offset)
-                enc.encode_uint(models.merge_free, first_free)
-                st.merge(stack_index, offset, first_free)
-    data = enc.finish()
-    add_faces = np.asarray(add_id, np.int64)[np.asarray(st.faces, np.int64).reshape(-1, 3)]
-    order_arr = np.asarray(order, np.int64)
-    result = ConnectivityResult(order_arr, order_arr >= dummy_start, add_faces)
-    return data, result, component_count
+                self._merge(rec, o, w, f)
+
+    def _split(self, n_node: int, o: int, w: int, n: int) -> None:
+        """SPLIT: the distance from f to o; n .. o's predecessor relabelled as the pushed list."""
+        st, models = self.st, self.models
+        st.list_counter += 1
+        new_lid = st.list_counter
+        distance = 1
+        node = n_node
+        while node != o:
+            st.lid[node] = new_lid
+            node = st.nxt[node]
+            distance += 1
+        ak = st.vert[st.prv[o]]
+        split_free = self.fan_count(w, n, ak)
+        self.code_op(OP_SPLIT)
+        self.enc.encode_uint(models.split_offset, distance - 3)
+        self.enc.encode_uint(models.split_free, split_free)
+        st.split(distance, split_free, new_lid)
+
+    def _merge(self, rec, o: int, w: int, f: int) -> None:
+        """MERGE: the stacked list holding o joins the current one at o's offset in it."""
+        st, models = self.st, self.models
+        stack_index = next(i for i, r in enumerate(st.stack) if r[2] == st.lid[o])
+        other = st.stack[stack_index]
+        offset = 0
+        node = other[0]
+        while node != o:
+            node = st.nxt[node]
+            offset += 1
+        node = other[0]
+        for _ in range(other[1]):
+            st.lid[node] = rec[2]
+            node = st.nxt[node]
+        first_free = self.fan_count(w, st.vert[st.nxt[o]], f)
+        self.code_op(OP_MERGE)
+        self.enc.encode_uint(models.merge_index, len(st.stack) - 1 - stack_index)
+        self.enc.encode_uint(models.merge_offset, offset)
+        self.enc.encode_uint(models.merge_free, first_free)
+        st.merge(stack_index, offset, first_free)
 
 
 def decode_connectivity(

@@ -11,6 +11,7 @@ from concurrent.futures import Executor
 from typing import BinaryIO
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InvalidAnimationError, InvalidArgumentError, describe
 from .format.limits import DEFAULT_LIMITS, Limits
@@ -118,7 +119,7 @@ def encode_to(
     metadata: dict | None = None,
     jobs: int = 1,
     executor: Executor | None = None,
-    base=None,
+    base: ArrayLike | None = None,
     base_frame_index: int = 0,
     segmenter: str = "grow",
     skinning: bool = True,
@@ -191,7 +192,7 @@ def encode(
     metadata: dict | None = None,
     jobs: int = 1,
     executor: Executor | None = None,
-    base=None,
+    base: ArrayLike | None = None,
     base_frame_index: int = 0,
     segmenter: str = "grow",
     skinning: bool = True,
@@ -262,7 +263,7 @@ def open(  # noqa: A001
     sigma: int | None = None,
     tau: int | None = None,
     limits: Limits = DEFAULT_LIMITS,
-    faces=None,
+    faces: ArrayLike | None = None,
     **encoder_options,
 ) -> Reader | Writer:
     """Open an .rtb file (a path or binary file) as ``lzma.open`` does; both results are context managers.

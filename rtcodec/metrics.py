@@ -9,6 +9,7 @@ in float64 whatever the input dtype.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InvalidArgumentError, describe
 
@@ -37,41 +38,41 @@ def _pair(original, approximation) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def vertex_errors(original, approximation) -> np.ndarray:
+def vertex_errors(original: ArrayLike, approximation: ArrayLike) -> np.ndarray:
     """``d[i, j] = |B[i, j] - A[i, j]|``, float64 ``(M, N)``."""
     a, b = _pair(original, approximation)
     return np.sqrt(np.sum((b - a) ** 2, axis=2))
 
 
-def max_error(original, approximation) -> float:
+def max_error(original: ArrayLike, approximation: ArrayLike) -> float:
     """The paper's max metric (eq. 3): ``max_i max_j d[i, j]``."""
     return float(vertex_errors(original, approximation).max())
 
 
-def frame_rmse(original, approximation) -> np.ndarray:
+def frame_rmse(original: ArrayLike, approximation: ArrayLike) -> np.ndarray:
     """Per-frame RMSE, float64 ``(M,)``: ``sqrt( (1/N) sum_j d[i, j]^2 )``."""
     a, b = _pair(original, approximation)
     return np.sqrt(np.mean(np.sum((b - a) ** 2, axis=2), axis=1))
 
 
-def e2_error(original, approximation) -> float:
+def e2_error(original: ArrayLike, approximation: ArrayLike) -> float:
     """The paper's L2 metric (eq. 2): mean over frames of the per-frame RMSE."""
     return float(np.mean(frame_rmse(original, approximation)))
 
 
-def rmse(original, approximation) -> float:
+def rmse(original: ArrayLike, approximation: ArrayLike) -> float:
     """RMSE over all vertices of all frames: ``sqrt( (1/(M N)) sum_ij d[i, j]^2 )``."""
     a, b = _pair(original, approximation)
     return float(np.sqrt(np.mean(np.sum((b - a) ** 2, axis=2))))
 
 
-def bbox_diagonal(frame) -> float:
+def bbox_diagonal(frame: ArrayLike) -> float:
     """Length of the diagonal of the axis-aligned bounding box of one ``(N, 3)`` frame."""
     f = np.asarray(frame, dtype=np.float64).reshape(-1, 3)
     return float(np.linalg.norm(f.max(axis=0) - f.min(axis=0)))
 
 
-def snr_db(original, approximation, *, base_frame_index: int = 0) -> float:
+def snr_db(original: ArrayLike, approximation: ArrayLike, *, base_frame_index: int = 0) -> float:
     """SNR as in the paper (after Khodakovsky): ``20 log10(diag / RMSE)`` in dB.
 
     ``diag`` is the bounding-box diagonal of the base frame of the original (not
@@ -83,7 +84,7 @@ def snr_db(original, approximation, *, base_frame_index: int = 0) -> float:
     return float("inf") if error == 0 else float(20.0 * np.log10(diag / error))
 
 
-def kg_error(original, approximation) -> float:
+def kg_error(original: ArrayLike, approximation: ArrayLike) -> float:
     """Karni-Gotsman error in percent: ``100 |A - B|_F / |A - E(A)|_F``.
 
     ``E(A)`` repeats each frame's centroid at every vertex of that frame.

@@ -97,14 +97,14 @@ PAYLOADS = [encoded.payload for encoded in ENCODED]
 
 
 def _decode_bounded(data: bytes) -> None:
-    """Decode in under SECONDS_PER_DECODE; what decodes is a mesh: float64 (N, 3) positions and
-    int32 (F, 3) faces indexing them."""
-    start = time.perf_counter()
+    """Decode in under SECONDS_PER_DECODE of CPU time (a hang fails, a loaded machine does not);
+    what decodes is a mesh: float64 (N, 3) positions and int32 (F, 3) faces indexing them."""
+    start = time.process_time()
     try:
         positions, faces = decode_base_mesh(data, **LIMITS)
     except RtcodecError:
         positions = faces = None
-    assert time.perf_counter() - start < SECONDS_PER_DECODE
+    assert time.process_time() - start < SECONDS_PER_DECODE
     if positions is not None:
         assert positions.dtype == np.float64 and positions.ndim == 2 and positions.shape[1] == 3
         assert faces.dtype == np.int32 and faces.ndim == 2 and faces.shape[1] == 3

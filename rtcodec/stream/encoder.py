@@ -22,6 +22,7 @@ from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InvalidAnimationError, InvalidArgumentError, describe
 from ..format.chunks import EndRecord, FrameIndex, MeshRecord, MetadataRecord, StreamHeader, TimeRecord
@@ -190,7 +191,7 @@ class Encoder:
 
     def __init__(
         self,
-        faces,
+        faces: ArrayLike,
         vertex_count: int,
         *,
         tol: float,
@@ -450,7 +451,7 @@ class Encoder:
             out.append(self._write_block(first, frames, future.result()))
         return b"".join(out)
 
-    def push(self, frame) -> bytes:
+    def push(self, frame: ArrayLike) -> bytes:
         """Add the next frame; return bytes that are ready to write (often empty)."""
         if self._finished:
             raise InvalidArgumentError("push() after finish()")

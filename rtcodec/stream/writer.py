@@ -16,10 +16,11 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InvalidArgumentError, OutputFileError, describe
 from ..format.constants import FILE_HEADER_SIZE
-from .encoder import Encoder
+from .encoder import Encoder, EncodeStats
 
 __all__ = ["Writer"]
 
@@ -34,7 +35,12 @@ class Writer:
     """
 
     def __init__(
-        self, sink: str | os.PathLike | BinaryIO, faces, *, vertex_count: int | None = None, **encoder_options
+        self,
+        sink: str | os.PathLike | BinaryIO,
+        faces: ArrayLike,
+        *,
+        vertex_count: int | None = None,
+        **encoder_options,
     ):
         if "tol" not in encoder_options:
             raise InvalidArgumentError(describe("a writer needs a tolerance", expected="tol=...", found="none"))
@@ -53,7 +59,7 @@ class Writer:
         self._start = _tell(self._sink)
         self.closed = False
 
-    def write(self, frame) -> None:
+    def write(self, frame: ArrayLike) -> None:
         """Encode one frame ``(n, 3)``."""
         if self.closed:
             raise InvalidArgumentError("write() on a closed writer")
@@ -103,7 +109,7 @@ class Writer:
             self._staging = None
 
     @property
-    def stats(self):
+    def stats(self) -> EncodeStats | None:
         """The encoder's :class:`~rtcodec.stream.encoder.EncodeStats` (complete after close)."""
         return None if self.encoder is None else self.encoder.stats
 

@@ -1,4 +1,4 @@
-"""LABM: labels range-coded over the base mesh's graph (spec/rtb-v1.md 4.4.1, rtcodec.mesh.labels)."""
+"""LABM: labels range-coded over the base mesh's graph (spec/rtb-v1.md 4.4.1, rtcodec.graph.labels)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from rtcodec.errors import CorruptDataError, RtbFormatError, TruncatedError
 from rtcodec.format.chunks import LabelRecord
 from rtcodec.format.framing import chunk_crc32, parse_chunk, parse_chunk_header
 from rtcodec.format.limits import DEFAULT_LIMITS
-from rtcodec.mesh.labels import LabelGraph, decode_labels, encode_labels
+from rtcodec.graph.labels import LabelGraph, decode_labels, encode_labels
 from rtcodec.stream.labels import label_chunk, read_label_chunk
 
 
@@ -169,7 +169,7 @@ def test_bad_streams_raise_format_errors():
 
 def _hand_coded(steps) -> bytes:
     """A stream of ``("raw", value, bits)``, ``("run", value)``, ``("rank", model, rank)`` steps."""
-    from rtcodec.mesh.labels import RANK_MODEL_COUNT, RANK_SYMBOL_COUNT
+    from rtcodec.graph.labels import RANK_MODEL_COUNT, RANK_SYMBOL_COUNT
     from rtcodec.mesh.rangecoder import AdaptiveModel, RangeEncoder, uint_model
 
     encoder = RangeEncoder()

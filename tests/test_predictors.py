@@ -1,5 +1,5 @@
 """SMAL coding 3: small vertices' predictors range-coded over the base mesh's graph (spec/rtb-v1.md
-4.6.2, rtcodec.mesh.predictors)."""
+4.6.2, rtcodec.graph.predictors)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from rtcodec import metrics
 from rtcodec.errors import CorruptDataError, RtbFormatError, TruncatedError, UnsupportedVersionError
 from rtcodec.format.chunks import SmallTable
 from rtcodec.format.constants import BLEND_STEPS, SMALL_CODING_GRAPH, SMALL_CODING_SECTIONS
-from rtcodec.mesh.labels import LabelGraph
-from rtcodec.mesh.predictors import decode_predictors, encode_predictors
+from rtcodec.graph.labels import LabelGraph
+from rtcodec.graph.predictors import decode_predictors, encode_predictors
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeEncoder
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))

@@ -404,7 +404,7 @@ def test_tidy_moves_an_island_vertex_only_where_the_other_piece_holds_it():
     motions, so it moves to piece 0; vertex ``follower`` moves with piece 1 only, so it stays."""
     from synthetic import grid_mesh
 
-    from rtcodec.mesh.labels import neighbour_csr
+    from rtcodec.graph.labels import neighbour_csr
     from rtcodec.rt.segment import _adjacency, _GrowSegmenter
 
     base, faces = grid_mesh(6, 6)

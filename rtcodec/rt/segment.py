@@ -72,7 +72,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..errors import InvalidArgumentError, describe
-from ..mesh.labels import neighbour_csr
+from ..graph.labels import neighbour_csr
 from ..progress import report_detail
 from .aggregate import aggregate_keys, build_basis, frames_fit, refit_pieces
 from .basis import RigidBasis
@@ -412,7 +412,7 @@ class _GrowSegmenter:
         self.free = np.ones(vertex_count, dtype=bool)
         self.small_groups = small_groups
         self.prune_small_pieces = prune_small_pieces
-        # the labels' graph (mesh.labels.neighbour_csr: edges and twins), which step 10 tidies over
+        # the labels' graph (graph.labels.neighbour_csr: edges and twins), which step 10 tidies over
         self.label_neighbours = label_neighbours
 
     def _sq(self, fit, vertices, probe=False, fit_on_probe=False):

@@ -28,7 +28,7 @@ from ..format.chunks import EndRecord, LabelRecord, MeshRecord, MetadataRecord, 
 from ..format.constants import MESH_CODEC_RAW
 from ..format.framing import Chunk, ChunkParser
 from ..format.limits import DEFAULT_LIMITS, Limits
-from ..mesh.labels import LabelGraph, lazy_label_graph
+from ..graph.labels import LabelGraph, lazy_label_graph
 from ..rt.smooth import StreamingSmoother
 from .grammar import ChunkGrammar
 from .labels import read_label_chunk

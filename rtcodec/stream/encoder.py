@@ -39,8 +39,8 @@ from ..format.constants import (
     VERTEX_ORDER_USER,
 )
 from ..format.framing import build_chunk, build_file_header
+from ..graph.labels import LabelGraph
 from ..mesh.codec import NEAREST_VERSION, ORDERS
-from ..mesh.labels import LabelGraph
 from ..model import validate_faces, validate_frame
 from ..progress import report_finished
 from ..rt.quantize import ErrorBudget, split_budget

@@ -2,7 +2,7 @@
 readers take either.
 
 LABL packs the stored labels and lets zstd find what repeats; LABM range-codes each label by its
-rank among the labels of the vertex's neighbours already coded (:mod:`rtcodec.mesh.labels`), which
+rank among the labels of the vertex's neighbours already coded (:mod:`rtcodec.graph.labels`), which
 needs the base mesh and pays off where pieces are large patches: 2-4x fewer label bytes on the
 shared animations.
 """
@@ -15,7 +15,7 @@ from ..format.chunks import LABEL_HEAD_SIZE, LabelHead, LabelRecord
 from ..format.constants import TAG_LABL, TAG_LABM
 from ..format.framing import Chunk, build_chunk
 from ..format.limits import Limits
-from ..mesh.labels import LabelGraph, decode_labels, encode_labels
+from ..graph.labels import LabelGraph, decode_labels, encode_labels
 
 __all__ = ["label_chunk", "read_label_chunk"]
 

@@ -12,8 +12,8 @@ from ..errors import CorruptDataError, describe
 from ..format.chunks import LabelRecord, SmallReader, SmallRows, TransformReader, TransformTable
 from ..format.constants import BLEND_STEPS, KEYS_LINEAR, SMALL_CODING_EXACT
 from ..format.framing import Chunk
-from ..mesh.labels import LabelGraph
-from ..mesh.predictors import decode_predictors
+from ..graph.labels import LabelGraph
+from ..graph.predictors import decode_predictors
 from ..rt.basis import rotation_matrices
 from ..rt.quantize import key_frames_from_mask, piece_pivots
 

@@ -25,8 +25,8 @@ from ..format.chunks import LabelRecord, SmallTable, TransformTable, block_frame
 from ..format.constants import KEYS_HELD, KEYS_LINEAR, SMALL_CODING_QUANTISED, TAG_SMAL
 from ..format.framing import build_chunk, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
-from ..mesh.labels import LabelGraph
-from ..mesh.predictors import encode_predictors
+from ..graph.labels import LabelGraph
+from ..graph.predictors import encode_predictors
 from ..progress import report
 from ..rt.basis import RigidBasis
 from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
@@ -61,7 +61,7 @@ class WindowSettings:
     ``tol``, ``metric``: the stream's tolerance and metric (``"max"`` or ``"l2"``).
     ``segmenter``: ``"grow"`` or ``"paper"``. ``zstd_level``: for the chunks (None: no zstd).
     ``skinning``: bone bases compete with the pieces. ``label_graph``: the base mesh's
-    (:class:`~rtcodec.mesh.labels.LabelGraph`), for LABM chunks and SMAL coding 3; None: LABL only.
+    (:class:`~rtcodec.graph.labels.LabelGraph`), for LABM chunks and SMAL coding 3; None: LABL only.
     ``adaptive``: :func:`encode_block` splits blocks where that is smaller.
     ``fixed_size_per_frame``: the stream's fixed bytes (its base mesh) per frame; given, each
     window searches the fit weighing its share (:func:`encode_window`); None: no fit search.

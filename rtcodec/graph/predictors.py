@@ -5,7 +5,7 @@ or blended between it and a second piece ``ref2[s]`` with weight ``k[s] / 16``. 
 between two rigid parts sees the same pieces as its neighbours, so each reference is coded as its
 rank among the pieces the vertex's neighbours show (their labels, and the references of small
 neighbours coded before it), and each weight in the context of a coded neighbour blending the
-same pair. The coding order is the graph's (:class:`~rtcodec.mesh.labels.LabelGraph`), small
+same pair. The coding order is the graph's (:class:`~rtcodec.graph.labels.LabelGraph`), small
 vertices only. Models: ``first[c]`` (c = candidates, 0-4; 5 symbols: a rank, or 4 = raw),
 ``second[5 c + f]`` (c = second candidates, f = the first symbol; 6 symbols: 0 = none, 1-4 a
 rank, 5 = raw), ``weight[w]`` (w = the neighbour's weight, 0 if none; 15 symbols, ``k - 1``).
@@ -18,7 +18,7 @@ import numpy as np
 from rtcodec.errors import CorruptDataError, InvalidArgumentError, describe
 from rtcodec.format.chunks import SmallTable
 from rtcodec.format.constants import BLEND_STEPS, SMALL_CODING_GRAPH
-from rtcodec.mesh.labels import LabelGraph, by_count
+from rtcodec.graph.labels import LabelGraph, by_count
 from rtcodec.mesh.packing import int_array
 from rtcodec.mesh.rangecoder import AdaptiveModel, RangeDecoder, RangeEncoder
 

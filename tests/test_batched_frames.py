@@ -11,10 +11,10 @@ import pytest
 from synthetic import rigid_bodies
 
 import rtcodec
-from rtcodec.format import chunks
 from rtcodec.format.chunks import LabelRecord, TransformTable
 from rtcodec.format.constants import KEYS_HELD, KEYS_LINEAR, TAG_RTTB
 from rtcodec.format.framing import build_chunk, parse_chunk
+from rtcodec.stream import table_choice
 from rtcodec.stream import window as window_module
 from rtcodec.stream.window import WindowDecoder
 
@@ -36,7 +36,7 @@ def several_blocks():
     """45 frames in windows of 20 (RTTB blocks of 16: borders inside a window and at windows'),
     noise so that keys change and some vertices are small."""
     mp = pytest.MonkeyPatch()
-    mp.setattr(chunks, "BLOCK_KEY_BUDGET", 1)
+    mp.setattr(table_choice, "BLOCK_KEY_BUDGET", 1)
     try:
         animation = rigid_bodies(3, 45, noise=0.01, seed=7)
         data = rtcodec.encode(animation, tol=0.03, window=20, mesh_codec="raw")
@@ -102,7 +102,7 @@ def test_window_blocks_with_held_and_linear_keys(monkeypatch, interpolation):
         mask,
         rng.integers(-2000, 2000, size=(keys, 3)),
         rng.integers(-500, 500, size=(keys, 3)),
-        0,
+        2,
         3,
         key_interpolation=interpolation,
     )

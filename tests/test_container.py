@@ -52,6 +52,7 @@ from rtcodec.format.framing import (
     read_chunk_at,
 )
 from rtcodec.format.limits import DEFAULT_LIMITS, Limits
+from rtcodec.stream.table_choice import block_frame_count_for, chosen_transform_table
 
 VECTOR = Path(__file__).resolve().parent.parent / "spec" / "vectors" / "two-windows.rtb"
 
@@ -201,17 +202,20 @@ def test_label_small_count_must_match():
 
 
 def _table(order: int = 0) -> TransformTable:
+    """Order 0: the encoder's choice (:func:`~rtcodec.stream.table_choice.chosen_transform_table`)."""
     rng = np.random.default_rng(1)
     mask = np.array([[False, True, False, True], [False, False, False, False]])
     key_count = 2 + int(mask.sum())
-    return TransformTable(
+    fields = dict(
         translation_step=1e-3,
         rotation_steps=np.array([1e-4, 2e-4]),
         change_mask=mask,
         rotation_ints=rng.integers(-5000, 5000, size=(key_count, 3)),
         translation_ints=rng.integers(-(1 << 40), 1 << 40, size=(key_count, 3)),
-        predictor_order=order,
     )
+    if not order:
+        return chosen_transform_table(*fields.values())[0]
+    return TransformTable(**fields, predictor_order=order, block_frame_count=block_frame_count_for(2))
 
 
 @pytest.mark.parametrize("order", [0, 1, 2])
@@ -239,6 +243,7 @@ def test_transform_table_without_pieces():
         np.zeros((0, 3), dtype=np.int64),
         np.zeros((0, 3), dtype=np.int64),
         1,
+        16,
     )
     parsed = TransformTable.from_payload(table.to_payload(), 0, 4)
     assert parsed.piece_count == 0 and parsed.key_count == 0

@@ -16,11 +16,11 @@ from rtcodec.errors import (
     RtbFormatError,
     TruncatedError,
 )
-from rtcodec.format.chunks import block_frame_count_for
 from rtcodec.format.constants import VERSION_MAJOR, VERSION_MINOR
 from rtcodec.model import Animation
 from rtcodec.samples import sample_animation
 from rtcodec.stream.inspect import inspect, list_chunks
+from rtcodec.stream.table_choice import block_frame_count_for
 
 TOL = 0.004
 

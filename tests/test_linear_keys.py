@@ -69,8 +69,9 @@ def linear_tables(draw):
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     rotations = rng.integers(-2000, 2000, size=(key_count, 3))
     translations = rng.integers(-500, 500, size=(key_count, 3))
+    order = draw(st.sampled_from([1, 2]))
     table = TransformTable(
-        1e-2, np.array([1e-3, 2e-3]), mask, rotations, translations, 0, block, key_interpolation=KEYS_LINEAR
+        1e-2, np.array([1e-3, 2e-3]), mask, rotations, translations, order, block, key_interpolation=KEYS_LINEAR
     )
     return table, frame_count
 
@@ -263,9 +264,9 @@ def test_held_or_linear_keeps_the_smaller_size_times_e2_within_tol(first_frame, 
     cost more bytes than held keys but lower e2 by more: they are kept."""
     from conftest import shared_path
 
-    from rtcodec.format.chunks import block_frame_count_for
     from rtcodec.rt.interpolate import LINEAR_FIT_SHARE
     from rtcodec.rt.quantize import split_budget
+    from rtcodec.stream.table_choice import block_frame_count_for
     from rtcodec.stream.window_search import (
         WindowSettings,
         held_or_linear,

@@ -386,13 +386,13 @@ def test_windows_of_several_rttb_blocks_stream_as_random_access_does(monkeypatch
     longer ones for few pieces, so the key budget is lowered here): streaming (one block of keys at
     a time), random access (the whole table) and the bound agree; noise makes keys change and some
     small vertices."""
-    from rtcodec.format import chunks
+    from rtcodec.stream import table_choice
 
-    monkeypatch.setattr(chunks, "BLOCK_KEY_BUDGET", 1)
+    monkeypatch.setattr(table_choice, "BLOCK_KEY_BUDGET", 1)
     animation = rigid_bodies(3, 45, noise=0.01, seed=7)
     data = rtcodec.encode(animation, tol=0.03, window=40, mesh_codec="raw")
     block_frame_counts = [window["block_frames"] for window in rtcodec.inspect(data)["windows"]]
-    assert block_frame_counts == [chunks.MIN_BLOCK_FRAME_COUNT] * 2  # 40 frames: blocks of 16, 16, 8
+    assert block_frame_counts == [table_choice.MIN_BLOCK_FRAME_COUNT] * 2  # 40 frames: blocks of 16, 16, 8
     streamed = rtcodec.decode(data, smooth=False).vertices
     with rtcodec.open(io.BytesIO(data), smooth=False) as reader:
         random_order = np.random.default_rng(0).permutation(len(reader))

@@ -13,6 +13,7 @@ from rtcodec.errors import CorruptDataError, RtbFormatError
 from rtcodec.format.chunks import TransformReader, TransformTable, representable_rotation_steps
 from rtcodec.format.framing import build_chunk, parse_chunk
 from rtcodec.format.intcode import ByteCursor
+from rtcodec.stream.table_choice import chosen_transform_table
 
 
 def _one_piece_table(order: int, block_frame_count: int) -> TransformTable:
@@ -62,7 +63,7 @@ def tables(draw):
     rng = np.random.default_rng(seed)
     scale = draw(st.sampled_from([3, 1000, 1 << 40]))
     ints = rng.integers(-scale, scale, size=(key_count, 6))
-    order = draw(st.sampled_from([0, 1, 2]))
+    order = draw(st.sampled_from([None, 1, 2]))  # None: the encoder chooses
     block = draw(st.integers(1, frame_count + 3))
     references = None
     pairs = None
@@ -75,9 +76,22 @@ def tables(draw):
     compact = draw(st.booleans())  # RTTC (spec 4.5.1): the steps on its codes' grid
     if compact:
         steps = representable_rotation_steps(steps, 1e-3)
-    table = TransformTable(
-        1e-3, steps, mask, ints[:, :3], ints[:, 3:], order, block, references, pairs, compact_steps=compact
-    )
+    if references is None:
+        table, _ = chosen_transform_table(
+            1e-3,
+            steps,
+            mask,
+            ints[:, :3],
+            ints[:, 3:],
+            piece_pairs=pairs,
+            compact_steps=compact,
+            block_frame_count=block,
+            predictor_order=order,
+        )
+    else:
+        table = TransformTable(
+            1e-3, steps, mask, ints[:, :3], ints[:, 3:], order or 1, block, references, compact_steps=compact
+        )
     return table, frame_count
 
 

@@ -439,13 +439,6 @@ TABLE_LAYOUT = cs.Struct(
     "block_frame_count" / cs.Int16ul,
     "key_interpolation" / cs.Int8ul,
 )
-MIN_BLOCK_FRAME_COUNT = 16
-BLOCK_KEY_BUDGET = 2048
-"""RTTB blocks chosen by the encoder: ``max(16, ceil(2048 / P))`` frames (at most 65535), so a
-streaming decoder holds at most ``max(16 P, 2048 + P)`` keys (twice that with linear keys), and few-piece windows keep
-long blocks (short blocks make the tables of few-piece windows larger; spec/rtb-v1.md section 9)."""
-
-
 STEP_CODE_EXPONENT_BIAS = 136
 """RTTC rotation step codes (spec 4.5.1): code ``c`` (u16) gives ``qr = qt * ldexp(256 + (c & 255), (c >> 8) - 136)``,
 a factor ``(1 + m / 256) * 2**(e - 128)`` that float64 holds exactly, so one rounding (the product)."""
@@ -508,11 +501,6 @@ def representable_rotation_steps(steps: np.ndarray, translation_step: float) -> 
     return np.asarray(steps, dtype=np.float64) if codes is None else decode_rotation_step_codes(codes, translation_step)
 
 
-def block_frame_count_for(piece_count: int) -> int:
-    """The encoder's RTTB block length for a window of ``piece_count`` pieces (see :data:`BLOCK_KEY_BUDGET`)."""
-    return int(min(65535, max(MIN_BLOCK_FRAME_COUNT, -(-BLOCK_KEY_BUDGET // max(piece_count, 1)))))
-
-
 MAX_REFERENCE_DEPTH = 8
 """Longest chain of translation references (spec 4.5): a decoder resolves them in that many passes."""
 
@@ -559,45 +547,6 @@ def reference_depths(references: np.ndarray) -> np.ndarray | None:
         ready = pending & (depth[np.maximum(references, 0)] == level - 1)
         depth[ready] = level
     return None if (depth < 0).any() else depth
-
-
-def choose_translation_references(residual: np.ndarray, starts_at: np.ndarray, piece_pairs: np.ndarray) -> np.ndarray:
-    """Greedy translation references (spec 4.5): int32 ``(P,)``, -1 for none.
-
-    ``residual`` (K, 6) temporal residuals piece-major, ``starts_at`` (P, F) key
-    starts, ``piece_pairs`` (E, 2) pieces adjacent on the mesh. In piece order,
-    piece q takes the earlier adjacent piece (depth below the limit) whose
-    residuals, subtracted where both have a key, leave the smallest sum of
-    absolute values, if that beats no reference.
-    """
-    p, frame_count = starts_at.shape
-    references = np.full(p, -1, dtype=np.int32)
-    if p < 2 or len(piece_pairs) == 0:
-        return references
-    dense = np.zeros((p, frame_count, 3), dtype=np.int64)
-    dense[starts_at] = residual[:, 3:]
-    own_cost = np.abs(dense).sum(axis=(1, 2))
-    pairs = np.unique(np.sort(np.asarray(piece_pairs, dtype=np.int64), axis=1), axis=0)
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    pairs = pairs[np.lexsort((pairs[:, 0], pairs[:, 1]))]  # by the later piece, then the earlier
-    cost = np.empty(len(pairs), dtype=np.int64)
-    for start in range(0, len(pairs), 256):  # (pairs, F, 3) temporaries in batches
-        earlier, later = pairs[start : start + 256, 0], pairs[start : start + 256, 1]
-        cost[start : start + 256] = np.abs(dense[later] - dense[earlier] * starts_at[later][:, :, None]).sum(
-            axis=(1, 2)
-        )
-    bounds = np.searchsorted(pairs[:, 1], np.arange(p + 1))
-    depth = np.zeros(p, dtype=np.int64)
-    for q in np.flatnonzero(bounds[1:] > bounds[:-1]):
-        candidates, candidate_cost = pairs[bounds[q] : bounds[q + 1], 0], cost[bounds[q] : bounds[q + 1]]
-        allowed = depth[candidates] < MAX_REFERENCE_DEPTH
-        if not allowed.any():
-            continue
-        best = int(np.argmin(np.where(allowed, candidate_cost, np.iinfo(np.int64).max)))
-        if candidate_cost[best] < own_cost[q]:
-            references[q] = candidates[best]
-            depth[q] = depth[candidates[best]] + 1
-    return references
 
 
 def _reference_keys(
@@ -903,6 +852,11 @@ class TransformTable:
     next key then lies in the same block or the next). ``compact_steps``: written as RTTC,
     the rotation steps as 2-byte codes (spec 4.5.1; the steps must be exactly what their
     codes give, see :func:`representable_rotation_steps`), else RTTB's float64.
+    ``references``: each piece's translation reference (its translation residuals are stored
+    less those of the reference's key at the same frame), -1 or None for none.
+
+    The record writes its fields and chooses none of them: the encoder picks the order, the
+    block length and the references (:mod:`rtcodec.stream.table_choice`).
     """
 
     translation_step: float
@@ -910,10 +864,9 @@ class TransformTable:
     change_mask: np.ndarray
     rotation_ints: np.ndarray
     translation_ints: np.ndarray
-    predictor_order: int = 0  # 0: let to_payload choose the smaller of 1 and 2
-    block_frame_count: int = 0  # 0: block_frame_count_for(piece_count)
-    references: np.ndarray | None = None  # int32 (P,): translation reference piece, -1 none; None: choose
-    piece_pairs: np.ndarray | None = None  # (E, 2) pieces adjacent on the mesh, candidates when choosing
+    predictor_order: int  # 1 or 2
+    block_frame_count: int  # 1 to 65535
+    references: np.ndarray | None = None  # int32 (P,): translation reference piece, -1 none; None: none
     key_interpolation: int = KEYS_HELD  # KEYS_LINEAR: linear between a piece's keys (spec 4.5)
     compact_steps: bool = False  # True: RTTC (spec 4.5.1)
 
@@ -948,10 +901,30 @@ class TransformTable:
         per_piece = 1 + self.change_mask.sum(axis=1)
         return np.concatenate([[0], np.cumsum(per_piece)]).astype(np.int64)
 
-    def _body(self, order: int) -> bytes:
+    def key_starts(self) -> np.ndarray:
+        """bool ``(P, F)``: a key of piece p starts at window frame f (every piece at frame 0)."""
+        return np.concatenate([np.ones((self.piece_count, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)
+
+    def temporal_residuals(self, order: int) -> np.ndarray:
+        """int64 ``(K, 6)``: the keys' per-piece residuals of predictor ``order`` (spec 4.5),
+        before translation references are subtracted."""
+        values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
+        return _predict(values, self.key_offsets()[:-1], order) if self.key_count else values
+
+    def to_payload(self) -> bytes:
+        """The payload: the fields as they are (spec 4.5); the encoder chooses them
+        (:mod:`rtcodec.stream.table_choice`)."""
         p, k = self.piece_count, self.key_count
         frame_count = self.change_mask.shape[1] + 1
-        block_frame_count = self.block_frame_count or block_frame_count_for(p)
+        order, block_frame_count = self.predictor_order, self.block_frame_count
+        if order not in (1, 2) or not 1 <= block_frame_count <= 65535:
+            raise InvalidArgumentError(
+                describe(
+                    "RTTB predictor_order or block_frame_count out of range",
+                    expected="predictor_order 1 or 2, block_frame_count 1 to 65535",
+                    found=f"{order}, {block_frame_count}",
+                )
+            )
         head = TABLE_LAYOUT.build(
             dict(
                 piece_count=p,
@@ -962,7 +935,7 @@ class TransformTable:
                 key_interpolation=self.key_interpolation,
             )
         )
-        starts_at = np.concatenate([np.ones((p, 1), dtype=bool), self.change_mask.astype(bool)], axis=1)  # (P, F)
+        starts_at = self.key_starts()
         key_pieces, key_frames = np.nonzero(starts_at)  # row-major: piece-major, then time: the key order
         if self.key_interpolation == KEYS_LINEAR:
             blocks = key_frames // block_frame_count
@@ -974,13 +947,10 @@ class TransformTable:
                         expected=f"keys of a piece at most one {block_frame_count}-frame block apart",
                     )
                 )
-        values = np.concatenate([self.rotation_ints, self.translation_ints], axis=1)  # (K, 6)
-        residual = _predict(values, self.key_offsets()[:-1], order) if k else values
-        references = self.references
-        if references is None:
-            pairs = np.zeros((0, 2), dtype=np.int64) if self.piece_pairs is None else self.piece_pairs
-            references = choose_translation_references(residual, starts_at, pairs)
-        references = np.asarray(references, dtype=np.int64)
+        residual = self.temporal_residuals(order)
+        references = (
+            np.full(p, -1, dtype=np.int64) if self.references is None else np.asarray(self.references, dtype=np.int64)
+        )
         reference_keys = _reference_keys(references, key_pieces, key_frames, 0, frame_count)
         predicted = reference_keys >= 0
         stored = residual.copy()
@@ -994,13 +964,6 @@ class TransformTable:
             in_block = (key_frames >= start) & (key_frames < end)
             parts.append(pack_varints(residual[in_block].T.ravel()))
         return b"".join(parts)
-
-    def to_payload(self) -> bytes:
-        if self.predictor_order:
-            return self._body(self.predictor_order)
-        candidates = [self._body(order) for order in (1, 2)]
-        sizes = [len(zstandard.ZstdCompressor(level=9).compress(c)) for c in candidates]
-        return candidates[int(np.argmin(sizes))]
 
     @classmethod
     def from_payload(cls, data: bytes, piece_count: int, frame_count: int, tag: bytes = TAG_RTTB) -> "TransformTable":

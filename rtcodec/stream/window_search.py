@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import InvalidArgumentError, describe
-from ..format.chunks import LabelRecord, SmallTable, TransformTable, block_frame_count_for, steps_have_codes
+from ..format.chunks import LabelRecord, SmallTable, steps_have_codes
 from ..format.constants import KEYS_HELD, KEYS_LINEAR, SMALL_CODING_QUANTISED, TAG_SMAL
 from ..format.framing import build_chunk, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
@@ -33,6 +33,7 @@ from ..rt.interpolate import LINEAR_FIT_SHARE, linear_keys
 from ..rt.quantize import ErrorBudget, QuantisedBasis, coarser_transforms, quantise_basis, split_budget
 from ..rt.skinning import bone_bases, fit_bones
 from .labels import label_chunk, read_label_chunk
+from .table_choice import block_frame_count_for, chosen_transform_table
 from .window import WindowDecoder
 
 __all__ = [
@@ -218,7 +219,7 @@ def window_chunks(
     ``faces`` give the pieces' neighbours, candidates for translation references (spec 4.5);
     ``label_graph`` (the base mesh's) allows LABM where it is smaller than LABL."""
     label = LabelRecord(first_frame, q.frame_count, q.labels, int(q.rotation_steps.shape[0]))
-    table = TransformTable(
+    table, table_payload = chosen_transform_table(
         q.translation_step,
         q.rotation_steps,
         q.change_mask,
@@ -229,7 +230,7 @@ def window_chunks(
         compact_steps=steps_have_codes(q.rotation_steps, q.translation_step),
     )
     labels_chunk = label_chunk(label, label_graph, zstd_level)
-    table_chunk = build_chunk(table.tag, table.to_payload(), critical=True, zstd_level=zstd_level)
+    table_chunk = build_chunk(table.tag, table_payload, critical=True, zstd_level=zstd_level)
     small_chunk = b""
     if label.small_count:
         small = SmallTable(

@@ -225,7 +225,7 @@ def test_reference_chains_longer_than_the_limit_are_corrupt():
 
 @given(st.integers(0, 40), st.integers(1, 70), st.integers(1, 20))
 def test_mask_size_formula_matches_the_blocks(piece_count, frame_count, block_frame_count):
-    from rtcodec.format.chunks import _block_ranges, _mask_size
+    from rtcodec.format.chunks.table import _block_ranges, _mask_size
 
     walked = sum(
         (piece_count * (end - max(start, 1)) + 7) // 8 for start, end in _block_ranges(frame_count, block_frame_count)

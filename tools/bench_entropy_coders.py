@@ -19,7 +19,8 @@ try:
     import constriction
 except ImportError:
     sys.exit("this measurement needs constriction: pip install constriction")
-from rtcodec.format.chunks import LabelRecord, SmallTable, TransformTable, _predict
+from rtcodec.format.chunks import LabelRecord, SmallTable, TransformTable
+from rtcodec.format.chunks.table import _predict
 from rtcodec.format.framing import parse_chunk
 from rtcodec.format.intcode import pack_varints
 from rtcodec.format.limits import DEFAULT_LIMITS

@@ -71,7 +71,7 @@ class LabelRecord:
     """A window's frame range and the piece of every vertex (-1: small vertex).
 
     Labels are stored as ``label + 1`` (0 = small). LABL packs them at the narrowest width; LABM
-    codes them over the base mesh (:mod:`rtcodec.mesh.labels`), which this layer does not know:
+    codes them over the base mesh (:mod:`rtcodec.graph.labels`), which this layer does not know:
     it takes and gives the stored values.
     """
 

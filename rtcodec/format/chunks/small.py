@@ -52,7 +52,7 @@ class SmallTable:
     bitmaps and all the deltas in three zstd frames of their own (zstd codes each
     kind much better alone than interleaved), read side by side. coding 3: as coding 2, with
     the predictors section the range-coded stream ``coded_predictors`` (coded over the base
-    mesh's graph by the caller: :func:`rtcodec.mesh.predictors.encode_predictors`).
+    mesh's graph by the caller: :func:`rtcodec.graph.predictors.encode_predictors`).
     """
 
     coding: int

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ..numbers import BLEND_STEPS  # noqa: F401  (SMAL's blend weight steps, defined with the maths)
+
 MAGIC = b"\x89RTB\r\n\x1a\n"
 """8 bytes: a non-ASCII first byte, the name, CR LF, ^Z, LF (the PNG trick: text-mode damage shows)."""
 
@@ -47,8 +49,6 @@ SMALL_CODING_QUANTISED = 0  # integer displacements on a grid, delta over frames
 SMALL_CODING_EXACT = 1  # float32 positions bit-exact (the lossless tol = 0 case)
 SMALL_CODING_SECTIONS = 2  # as 0, predictors, bitmaps and deltas as three zstd frames (since 1.3)
 SMALL_CODING_GRAPH = 3  # as 2, the predictors range-coded over the base mesh's graph (since 1.5)
-
-BLEND_STEPS = 16  # SMAL: a small vertex blended between two pieces' motions weighs the first k / 16
 
 KEYS_HELD = 0  # RTTB key_interpolation: a key holds until the piece's next key
 KEYS_LINEAR = 1  # RTTB key_interpolation: linear between a piece's keys, held after its last

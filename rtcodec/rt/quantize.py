@@ -37,8 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import InvalidArgumentError, describe
-from ..format.chunks import representable_rotation_steps
-from ..format.constants import BLEND_STEPS
+from ..numbers import BLEND_STEPS, representable_rotation_steps
 from .basis import RigidBasis, nearest_equivalent
 
 __all__ = [
@@ -188,7 +187,7 @@ class QuantisedBasis:
     change_mask: np.ndarray  # bool (P, F-1)
     rotation_ints: np.ndarray  # int64 (K, 3)
     translation_ints: np.ndarray  # int64 (K, 3)
-    small_coding: int  # 0 grid residuals, 1 exact float32 bits
+    small_exact: bool  # small vertices' values: False grid residuals, True exact float32 bits
     small_step: float
     small_references: np.ndarray  # int32 (S,): piece whose motion predicts the small vertex, -1: none
     small_ints: np.ndarray  # int64 (F, S, 3)
@@ -339,19 +338,17 @@ def choose_references(
 
 def quantise_small(
     frames: np.ndarray, prediction: np.ndarray, small_vertices: np.ndarray, budget: ErrorBudget
-) -> tuple[int, float, np.ndarray]:
-    """Small vertices' per-frame values: ``(coding, step, ints (F, S, 3))``.
+) -> tuple[bool, float, np.ndarray]:
+    """Small vertices' per-frame values: ``(exact, step, ints (F, S, 3))``.
 
     Grid coding stores ``v - prediction`` on a grid and holds the previous frame's
     value while it stays within ``budget.small_threshold`` of the original (closed
     loop: the check uses the decoded value ``prediction + step * ints``), else
     rounds to the grid. Exact coding stores the float32 bit patterns.
     """
-    from ..format.constants import SMALL_CODING_EXACT, SMALL_CODING_QUANTISED
-
     original = np.asarray(frames[:, small_vertices], dtype=np.float32)
     if budget.exact:
-        return SMALL_CODING_EXACT, 0.0, original.view(np.uint32).astype(np.int64)
+        return True, 0.0, original.view(np.uint32).astype(np.int64)
     step = budget.small_step
     target = original.astype(np.float64) - prediction
     ints = np.empty(target.shape, dtype=np.int64)
@@ -365,7 +362,7 @@ def quantise_small(
             current = current.copy()
             current[moved] = np.rint(target[f, moved] / step).astype(np.int64)
         ints[f] = current
-    return SMALL_CODING_QUANTISED, step, ints
+    return False, step, ints
 
 
 def _transforms(
@@ -473,7 +470,7 @@ def quantise_basis(
         change_mask=change_mask,
         rotation_ints=rotation_ints,
         translation_ints=translation_ints,
-        small_coding=0,
+        small_exact=False,
         small_step=0.0,
         small_references=np.full(basis.small_vertex_count, -1, dtype=np.int32),
         small_ints=np.zeros((basis.frame_count, basis.small_vertex_count, 3), dtype=np.int64),
@@ -488,10 +485,10 @@ def quantise_basis(
     else:
         references, second, weights = choose_references(rigid, frames, faces)
     prediction = reference_positions(rigid, basis.small_vertices, references, second, weights)
-    coding, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
+    exact, small_step, small_ints = quantise_small(frames, prediction, basis.small_vertices, budget)
     return replace(
         q,
-        small_coding=coding,
+        small_exact=exact,
         small_step=float(small_step),
         small_references=references,
         small_ints=small_ints,

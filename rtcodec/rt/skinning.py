@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..format.constants import BLEND_STEPS
+from ..numbers import BLEND_STEPS
 from .basis import RigidBasis, rotation_vectors
 from .kabsch import fit_rigid, proper_rotations
 from .quantize import piece_pivots

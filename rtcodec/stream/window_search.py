@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import InvalidArgumentError, describe
 from ..format.chunks import LabelRecord, SmallTable, steps_have_codes
-from ..format.constants import KEYS_HELD, KEYS_LINEAR, SMALL_CODING_QUANTISED, TAG_SMAL
+from ..format.constants import KEYS_HELD, KEYS_LINEAR, SMALL_CODING_EXACT, SMALL_CODING_QUANTISED, TAG_SMAL
 from ..format.framing import build_chunk, parse_chunk
 from ..format.limits import DEFAULT_LIMITS
 from ..graph.labels import LabelGraph
@@ -234,7 +234,7 @@ def window_chunks(
     small_chunk = b""
     if label.small_count:
         small = SmallTable(
-            q.small_coding,
+            SMALL_CODING_EXACT if q.small_exact else SMALL_CODING_QUANTISED,
             q.small_step,
             q.small_references,
             q.small_ints,

@@ -16,19 +16,19 @@ construct structs here must agree.
 
 from __future__ import annotations
 
-from .head import HEAD_LAYOUT, StreamHeader
-from .index import END_LAYOUT, END_PAYLOAD_SIZE, EndRecord, FrameIndex
-from .labels import LABEL_HEAD_SIZE, LABEL_LAYOUT, LabelHead, LabelRecord
-from .mesh import MeshRecord
-from .meta import MetadataRecord
-from .small import SMAL_LAYOUT, SMAL_SECTIONS_LAYOUT, SMALL_CODINGS, SmallReader, SmallRows, SmallTable
-from .step_codes import (
+from ...numbers import (
     STEP_CODE_EXPONENT_BIAS,
     decode_rotation_step_codes,
     representable_rotation_steps,
     rotation_step_codes,
     steps_have_codes,
 )
+from .head import HEAD_LAYOUT, StreamHeader
+from .index import END_LAYOUT, END_PAYLOAD_SIZE, EndRecord, FrameIndex
+from .labels import LABEL_HEAD_SIZE, LABEL_LAYOUT, LabelHead, LabelRecord
+from .mesh import MeshRecord
+from .meta import MetadataRecord
+from .small import SMAL_LAYOUT, SMAL_SECTIONS_LAYOUT, SMALL_CODINGS, SmallReader, SmallRows, SmallTable
 from .table import MAX_REFERENCE_DEPTH, TABLE_LAYOUT, TransformBlock, TransformReader, TransformTable, reference_depths
 from .time import TIME_LAYOUT, TimeRecord
 

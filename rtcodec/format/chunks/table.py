@@ -15,10 +15,10 @@ import construct as cs
 import numpy as np
 
 from ...errors import CorruptDataError, InvalidArgumentError, UnsupportedVersionError, describe
+from ...numbers import decode_rotation_step_codes, exact_step_codes
 from ..constants import KEYS_HELD, KEYS_LINEAR, TAG_RTTB, TAG_RTTC
 from ..intcode import ByteCursor, pack_uints, pack_varints, read_packed_uints
 from ._fixed import exact_length, finite_positive, parse_fixed
-from .step_codes import decode_rotation_step_codes, exact_step_codes
 
 TABLE_LAYOUT = cs.Struct(
     "piece_count" / cs.Int32ul,

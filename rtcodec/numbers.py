@@ -1,10 +1,16 @@
-"""RTTC rotation step codes (spec/rtb-v1.md 4.5.1): 2-byte codes of the rotation steps."""
+"""Number formats that the codec maths and the byte layer share (this module imports nothing of
+rtcodec): blend weights in steps of ``1 / BLEND_STEPS``, and RTTC's 2-byte rotation step codes
+(spec/rtb-v1.md 4.5.1), which the quantiser must use so that what it measures is what is stored."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+BLEND_STEPS = 16
+"""SMAL: a small vertex blended between two pieces' motions weighs the first ``k / BLEND_STEPS``
+(spec 4.6)."""
 
 STEP_CODE_EXPONENT_BIAS = 136
 """RTTC rotation step codes (spec 4.5.1): code ``c`` (u16) gives ``qr = qt * ldexp(256 + (c & 255), (c >> 8) - 136)``,

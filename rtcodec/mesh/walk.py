@@ -1,9 +1,9 @@
 """The user's vertex or face order as a walk over the decoded mesh (spec/base-mesh.md, sections 9.2, 9.3).
 
-Exporters write vertices and faces along walks over the surface: on the horse 75% of consecutive
-vertices share an edge, and 51% of consecutive faces. Coding each item as "the j-th not yet placed
-neighbour of the item placed just before" (or of one placed up to :data:`BACK_COUNT` + 1 steps
-before), and only the rest as a jump, takes 42% fewer bytes than ranks for the horse's vertices.
+Exporters write vertices and faces along walks over the surface: most consecutive items share an
+edge. Each item is coded as "the j-th not yet placed neighbour of the item placed just before" (or
+of one placed up to :data:`BACK_COUNT` + 1 steps before), and only the rest as a jump, which takes
+far fewer bytes than ranks (docs/BASEMESH.md, "Walks").
 
 ``sequence[u]`` is the canonical item (vertex or face) that becomes output item ``u``;
 :func:`encode_walk` and :func:`decode_walk` turn it into a range-coded stream and back, given the
@@ -12,15 +12,12 @@ items' neighbour lists (:func:`vertex_neighbours`, :func:`face_neighbours`).
 Version 2 (spec 9.3) codes the same kinds of symbol with three changes: an item's open neighbours
 are listed most recently touched first (by a placed neighbour of theirs other than the item
 itself); a jump is a step in rank among the items not yet placed rather than in canonical id; and
-the models are chosen by how the item before was coded. On the shared animations that takes the
-vertex walks 3-14% and the face walks 5-19% below version 1 (the horse's 4,438 -> 3,998 and
-12,475 -> 10,970 bytes).
+the models are chosen by how the item before was coded: shorter walks than version 1's.
 
 *Nearest jumps* (spec 9.4, base-mesh version 4): given a point per item (a vertex's position, a
 face's corner sum), a jump codes the target's index among the items not yet placed ordered by
 squared distance to the point of the item placed before. Exporters number vertices and faces along
-strips and patches that end near where the next begins: the horse's face walk takes 15% fewer
-bytes so (10,970 -> 9,369), CesiumMan's vertex walk 6% (2,427 -> 2,291). Finding the target costs
+strips and patches that end near where the next begins, so such jumps are short. Finding the target costs
 far more than a rank jump: a k-d tree search per jump (:class:`_Nearest`).
 """
 

@@ -593,6 +593,51 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     :class:`UnsupportedVersionError` on bad bytes, and nothing else.
     """
     data = bytes(payload)
+    header = _read_header(data, max_vertex_count, max_face_count)
+    sections = _sections(data, header)
+    welded_faces, coded_faces, geo_copy = _decode_topology(header, sections)
+    positions = _decode_positions(header, sections["geometry"], coded_faces, geo_copy)
+    del coded_faces  # an (F, 3) table: not kept while the order decodes
+    if header.h.welds_size:
+        positions, canonical_faces = _decode_welds(
+            sections["welds"],
+            positions,
+            welded_faces,
+            header.h.vertex_count,
+            decode_welds_v3 if header.h.version >= WELDS_VERSION else decode_welds_v1,
+        )
+    else:
+        canonical_faces = welded_faces
+    if not header.keep_order:
+        return positions, canonical_faces.astype(np.int32)
+    return _decode_order(header, sections["order"], positions, canonical_faces)
+
+
+@dataclass(frozen=True)
+class _Header:
+    """The checked base-mesh header (``h``, spec/base-mesh.md 2) and its flags."""
+
+    h: object
+    keep_order: bool
+    lossless: bool
+    canonical_faces: bool
+    face_walk: bool
+    vertex_nearest: bool
+    face_nearest: bool
+
+
+_SECTION_SIZES = (
+    ("connectivity", "connectivity_size"),
+    ("copies", "copies_size"),
+    ("remainder", "remainder_size"),
+    ("geometry", "geometry_size"),
+    ("welds", "welds_size"),
+    ("order", "order_size"),
+)
+
+
+def _read_header(data: bytes, max_vertex_count: int, max_face_count: int) -> _Header:
+    """Parse the header and make every check of spec/base-mesh.md 2 that needs nothing else."""
     if len(data) < HEADER_SIZE:
         raise TruncatedError(
             describe(
@@ -604,13 +649,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             )
         )
     h = BASE_MESH_HEADER.parse(data[:HEADER_SIZE])
-    version, flags, coordinate_bits, reserved = h.version, h.flags, h.coordinate_bits, h.reserved
-    vertex_count, face_count, welded_count = h.vertex_count, h.face_count, h.welded_vertex_count
-    tg_vertex_count, tg_face_count, component_count = h.tg_vertex_count, h.tg_face_count, h.component_count
-    copy_count, remainder_count = h.copy_count, h.remainder_face_count
-    (ox, oy, oz), step = h.origin, h.step
-    conn_size, copies_size, remainder_size = h.connectivity_size, h.copies_size, h.remainder_size
-    geo_size, weld_size, order_size = h.geometry_size, h.welds_size, h.order_size
+    version, flags = h.version, h.flags
     if version not in FORMAT_VERSIONS:
         raise UnsupportedVersionError(
             describe(
@@ -624,77 +663,101 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     known_flags = FLAG_KEEP_ORDER | FLAG_LOSSLESS | FLAG_CANONICAL_FACES | FLAG_FACE_WALK
     if version == NEAREST_VERSION:
         known_flags |= FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS
-    if flags & ~known_flags or reserved:
+    if flags & ~known_flags or h.reserved:
         raise _corrupt("unknown flag bits", "flags", _AT["flags"], found=flags)
     if version == NEAREST_VERSION and not flags & (FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS):
         raise _corrupt("version 4 without nearest jumps", "flags", _AT["flags"], found=flags)
-    vertex_nearest = bool(flags & FLAG_NEAREST_VERTEX_JUMPS)
-    face_nearest = bool(flags & FLAG_NEAREST_FACE_JUMPS)
-    keep_order = bool(flags & FLAG_KEEP_ORDER)
-    canonical_faces_flag = bool(flags & FLAG_CANONICAL_FACES)
-    face_walk = bool(flags & FLAG_FACE_WALK)
-    if canonical_faces_flag and not keep_order:
+    header = _Header(
+        h=h,
+        keep_order=bool(flags & FLAG_KEEP_ORDER),
+        lossless=bool(flags & FLAG_LOSSLESS),
+        canonical_faces=bool(flags & FLAG_CANONICAL_FACES),
+        face_walk=bool(flags & FLAG_FACE_WALK),
+        vertex_nearest=bool(flags & FLAG_NEAREST_VERTEX_JUMPS),
+        face_nearest=bool(flags & FLAG_NEAREST_FACE_JUMPS),
+    )
+    if header.canonical_faces and not header.keep_order:
         raise _corrupt("canonical_faces flag without keep_order", "flags", _AT["flags"], found=flags)
-    if face_walk and (not keep_order or canonical_faces_flag or face_count == 0):
+    if header.face_walk and (not header.keep_order or header.canonical_faces or h.face_count == 0):
         raise _corrupt("face_walk flag without a face part", "flags", _AT["flags"], found=flags)
-    if face_nearest and not face_walk:
+    if header.face_nearest and not header.face_walk:
         raise _corrupt("nearest face jumps without face_walk", "flags", _AT["flags"], found=flags)
-    if vertex_nearest and not keep_order:
+    if header.vertex_nearest and not header.keep_order:
         raise _corrupt("nearest vertex jumps without keep_order", "flags", _AT["flags"], found=flags)
-    lossless = bool(flags & FLAG_LOSSLESS)
-    if vertex_count < 1:
+    _check_counts(h, max_vertex_count, max_face_count)
+    _check_grid(h, header.lossless)
+    return header
+
+
+def _check_counts(h, max_vertex_count: int, max_face_count: int) -> None:
+    """The counts' limits, before anything they declare is allocated."""
+    if h.vertex_count < 1:
         raise _corrupt("vertex count", "vertex_count", _AT["vertex_count"], expected=">= 1", found=0)
-    _limit("vertex count", vertex_count, max_vertex_count, "vertex_count", _AT["vertex_count"])
-    _limit("face count", face_count, max_face_count, "face_count", _AT["face_count"])
-    if welded_count < 1:
+    _limit("vertex count", h.vertex_count, max_vertex_count, "vertex_count", _AT["vertex_count"])
+    _limit("face count", h.face_count, max_face_count, "face_count", _AT["face_count"])
+    if h.welded_vertex_count < 1:
         raise _corrupt(
             "welded vertex count", "welded_vertex_count", _AT["welded_vertex_count"], expected=">= 1", found=0
         )
-    _limit("welded vertex count", welded_count, vertex_count, "welded_vertex_count", _AT["welded_vertex_count"])
-    _limit("remainder face count", remainder_count, face_count, "remainder_face_count", _AT["remainder_face_count"])
-    tg_real_faces = face_count - remainder_count
+    _limit(
+        "welded vertex count",
+        h.welded_vertex_count,
+        h.vertex_count,
+        "welded_vertex_count",
+        _AT["welded_vertex_count"],
+    )
+    _limit(
+        "remainder face count",
+        h.remainder_face_count,
+        h.face_count,
+        "remainder_face_count",
+        _AT["remainder_face_count"],
+    )
+    tg_real_faces = h.face_count - h.remainder_face_count
     # Each boundary edge adds one dummy face: at most 3 per real face.
-    _limit("coded face count", tg_face_count, 4 * tg_real_faces, "tg_face_count", _AT["tg_face_count"])
-    _limit("component count", component_count, tg_real_faces, "component_count", _AT["component_count"])
+    _limit("coded face count", h.tg_face_count, 4 * tg_real_faces, "tg_face_count", _AT["tg_face_count"])
+    _limit("component count", h.component_count, tg_real_faces, "component_count", _AT["component_count"])
     _limit(
         "coded vertex count",
-        tg_vertex_count,
-        3 * tg_real_faces + component_count,
+        h.tg_vertex_count,
+        3 * tg_real_faces + h.component_count,
         "tg_vertex_count",
         _AT["tg_vertex_count"],
     )
-    _limit("copy count", copy_count, tg_vertex_count, "copy_count", _AT["copy_count"])
-    if (tg_real_faces > 0) != (component_count > 0):
-        raise _corrupt("component count", "component_count", _AT["component_count"], found=component_count)
+    _limit("copy count", h.copy_count, h.tg_vertex_count, "copy_count", _AT["copy_count"])
+    if (tg_real_faces > 0) != (h.component_count > 0):
+        raise _corrupt("component count", "component_count", _AT["component_count"], found=h.component_count)
+
+
+def _check_grid(h, lossless: bool) -> None:
+    """Lossless: 32 coordinate bits, zero origin and step; quantised: a finite grid."""
+    (ox, oy, oz), step = h.origin, h.step
     if lossless:
-        if coordinate_bits != 32 or (ox, oy, oz, step) != (0.0, 0.0, 0.0, 0.0):
+        if h.coordinate_bits != 32 or (ox, oy, oz, step) != (0.0, 0.0, 0.0, 0.0):
             raise _corrupt(
                 "lossless header",
                 "coordinate_bits",
                 _AT["coordinate_bits"],
                 expected="32 and zero origin/step",
-                found=coordinate_bits,
+                found=h.coordinate_bits,
             )
-    else:
-        if coordinate_bits > _MAX_COORDINATE_BITS:
-            raise _corrupt(
-                "coordinate bits",
-                "coordinate_bits",
-                _AT["coordinate_bits"],
-                expected=f"<= {_MAX_COORDINATE_BITS}",
-                found=coordinate_bits,
-            )
-        if not (np.isfinite(step) and step > 0 and np.isfinite(ox) and np.isfinite(oy) and np.isfinite(oz)):
-            raise _corrupt("grid origin/step", "step", _AT["step"], expected="finite, step > 0", found=step)
-    sizes = (
-        ("connectivity", conn_size),
-        ("copies", copies_size),
-        ("remainder", remainder_size),
-        ("geometry", geo_size),
-        ("welds", weld_size),
-        ("order", order_size),
-    )
-    total = HEADER_SIZE + sum(size for _, size in sizes)
+        return
+    if h.coordinate_bits > _MAX_COORDINATE_BITS:
+        raise _corrupt(
+            "coordinate bits",
+            "coordinate_bits",
+            _AT["coordinate_bits"],
+            expected=f"<= {_MAX_COORDINATE_BITS}",
+            found=h.coordinate_bits,
+        )
+    if not (np.isfinite(step) and step > 0 and np.isfinite(ox) and np.isfinite(oy) and np.isfinite(oz)):
+        raise _corrupt("grid origin/step", "step", _AT["step"], expected="finite, step > 0", found=step)
+
+
+def _sections(data: bytes, header: _Header) -> dict[str, tuple[bytes, int]]:
+    """The six sections, ``name -> (bytes, offset)``, once their sizes add up to the payload's."""
+    h = header.h
+    total = HEADER_SIZE + sum(h[field] for _, field in _SECTION_SIZES)
     if total > len(data):
         raise TruncatedError(
             describe(
@@ -709,34 +772,38 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         raise _corrupt(
             "base-mesh payload length", "section sizes", _AT["connectivity_size"], expected=total, found=len(data)
         )
-    if keep_order != (order_size > 0):
-        raise _corrupt("order section size", "order_size", _AT["order_size"], found=order_size)
-    if (welded_count != vertex_count) != (weld_size > 0):
-        raise _corrupt("welds section size", "welds_size", _AT["welds_size"], found=weld_size)
+    if header.keep_order != (h.order_size > 0):
+        raise _corrupt("order section size", "order_size", _AT["order_size"], found=h.order_size)
+    if (h.welded_vertex_count != h.vertex_count) != (h.welds_size > 0):
+        raise _corrupt("welds section size", "welds_size", _AT["welds_size"], found=h.welds_size)
     off = HEADER_SIZE
     sections = {}
-    for name, size in sizes:
-        sections[name] = (data[off : off + size], off)
-        off += size
+    for name, field in _SECTION_SIZES:
+        sections[name] = (data[off : off + h[field]], off)
+        off += h[field]
+    return sections
 
-    # Connectivity.
-    if component_count:
+
+def _decode_topology(header: _Header, sections: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Connectivity, copies and remainder (spec/base-mesh.md 4-6): ``(welded_faces, coded_faces,
+    geo_copy)``, the faces over welded vertices, the conquest's faces over real coded vertices
+    (what the geometry is predicted along) and the copy of each coded vertex (-1: none)."""
+    h = header.h
+    if h.component_count:
         conn, conn_off = sections["connectivity"]
         res = decode_connectivity(
             conn,
             offset=conn_off,
-            component_count=component_count,
-            vertex_total=tg_vertex_count,
-            face_total=tg_face_count,
+            component_count=h.component_count,
+            vertex_total=h.tg_vertex_count,
+            face_total=h.tg_face_count,
         )
-        is_dummy = res.is_dummy
-        add_faces = res.faces
+        is_dummy, add_faces = res.is_dummy, res.faces
     else:
-        if conn_size or tg_vertex_count or tg_face_count:
+        if h.connectivity_size or h.tg_vertex_count or h.tg_face_count:
             raise _corrupt("connectivity without components", "connectivity", HEADER_SIZE)
-        res = None
-        is_dummy = np.zeros(0, bool)
-        add_faces = np.zeros((0, 3), np.int64)
+        is_dummy, add_faces = np.zeros(0, bool), np.zeros((0, 3), np.int64)
+    tg_real_faces = h.face_count - h.remainder_face_count
     add_to_real = np.where(is_dummy, -1, np.cumsum(~is_dummy) - 1)
     real_count = int((~is_dummy).sum())
     real_faces_mask = ~is_dummy[add_faces].any(axis=1) if len(add_faces) else np.zeros(0, bool)
@@ -748,11 +815,29 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             expected=tg_real_faces,
             found=int(real_faces_mask.sum()),
         )
-    if copy_count > real_count or real_count - copy_count > welded_count:
-        raise _corrupt("copy count", "copy_count", 28, found=copy_count)
+    if h.copy_count > real_count or real_count - h.copy_count > h.welded_vertex_count:
+        raise _corrupt("copy count", "copy_count", _AT["copy_count"], found=h.copy_count)
+    copy_of = _decode_copies(sections["copies"], h.copy_count, real_count)
+    is_copy = copy_of >= 0
+    extra_count = h.welded_vertex_count - (real_count - h.copy_count)
+    real_to_canonical = np.cumsum(~is_copy) - 1
+    real_to_canonical = np.where(is_copy, real_to_canonical[np.maximum(copy_of, 0)], real_to_canonical)
 
-    # Copies.
-    copies_data, copies_off = sections["copies"]
+    rem_data, rem_off = sections["remainder"]
+    count = h.remainder_face_count
+    rem_flat = np.cumsum(unzigzag(unpack_zpacked(rem_data, 3 * count, field="remainder", offset=rem_off)))
+    if rem_flat.size and (rem_flat.min() < 0 or rem_flat.max() >= h.welded_vertex_count):
+        raise _corrupt("remainder vertex index", "remainder", rem_off, expected=f"in [0, {h.welded_vertex_count})")
+    tg_real = add_faces[real_faces_mask]
+    tg_canonical = real_to_canonical[add_to_real[tg_real]] if len(tg_real) else np.zeros((0, 3), np.int64)
+    welded_faces = np.concatenate([tg_canonical.reshape(-1, 3), rem_flat.reshape(-1, 3)])
+    geo_copy = np.concatenate([copy_of, np.full(extra_count, -1, np.int64)])
+    return welded_faces, add_to_real[add_faces], geo_copy
+
+
+def _decode_copies(section: tuple[bytes, int], copy_count: int, real_count: int) -> np.ndarray:
+    """Copies (spec/base-mesh.md 5): the primary of each real coded vertex, -1 where it is one."""
+    copies_data, copies_off = section
     copy_values = unpack_zpacked(copies_data, 2 * copy_count, field="copies", offset=copies_off).reshape(-1, 2)
     copy_of = np.full(real_count, -1, np.int64)
     if copy_count:
@@ -769,58 +854,37 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         copy_of[copy_index] = primary
         if np.any(copy_of[primary] >= 0):
             raise _corrupt("copy refers to a copy", "copies", copies_off)
-    is_copy = copy_of >= 0
-    primary_count = real_count - copy_count
-    extra_count = welded_count - primary_count
-    real_to_canonical = np.cumsum(~is_copy) - 1
-    real_to_canonical = np.where(is_copy, real_to_canonical[np.maximum(copy_of, 0)], real_to_canonical)
+    return copy_of
 
-    # Remainder faces.
-    rem_data, rem_off = sections["remainder"]
-    rem_delta = unzigzag(unpack_zpacked(rem_data, 3 * remainder_count, field="remainder", offset=rem_off))
-    rem_flat = np.cumsum(rem_delta)
-    if rem_flat.size and (rem_flat.min() < 0 or rem_flat.max() >= welded_count):
-        raise _corrupt("remainder vertex index", "remainder", rem_off, expected=f"in [0, {welded_count})")
-    tg_real = add_faces[real_faces_mask]
-    tg_canonical = real_to_canonical[add_to_real[tg_real]] if len(tg_real) else np.zeros((0, 3), np.int64)
-    welded_faces = np.concatenate([tg_canonical.reshape(-1, 3), rem_flat.reshape(-1, 3)])
-    coded_faces = add_to_real[add_faces]
-    del res, add_faces, tg_real, tg_canonical, rem_flat, rem_delta  # (F, 3) tables: not kept while coordinates decode
 
-    # Geometry.
-    geo_copy = np.concatenate([copy_of, np.full(extra_count, -1, np.int64)])
-    geo_data, geo_off = sections["geometry"]
+def _decode_positions(
+    header: _Header, section: tuple[bytes, int], coded_faces: np.ndarray, geo_copy: np.ndarray
+) -> np.ndarray:
+    """Geometry (spec/base-mesh.md 7): the welded vertices' float64 positions."""
+    h = header.h
+    geo_data, geo_off = section
     coords = decode_coordinates(
-        geo_data, offset=geo_off, faces=coded_faces, copy_of=geo_copy, value_bits=coordinate_bits
+        geo_data, offset=geo_off, faces=coded_faces, copy_of=geo_copy, value_bits=h.coordinate_bits
     )
-    del coded_faces
     coords = coords[geo_copy < 0]
-    if lossless:
-        positions = ordered_to_float32(coords).astype(np.float64)
-    else:
-        if coords.size and (coords.min() < 0 or coords.max() >= (1 << coordinate_bits)):
-            raise _corrupt("grid coordinate", "geometry", geo_off, expected=f"in [0, 2**{coordinate_bits})")
-        with np.errstate(over="ignore", invalid="ignore"):
-            positions = _dequantise(coords, np.array([ox, oy, oz]), step)
-        if not np.all(np.isfinite(positions)):
-            raise _corrupt("dequantised position", "step", _AT["step"], expected="finite values", found="overflow")
+    if header.lossless:
+        return ordered_to_float32(coords).astype(np.float64)
+    if coords.size and (coords.min() < 0 or coords.max() >= (1 << h.coordinate_bits)):
+        raise _corrupt("grid coordinate", "geometry", geo_off, expected=f"in [0, 2**{h.coordinate_bits})")
+    with np.errstate(over="ignore", invalid="ignore"):
+        positions = _dequantise(coords, np.array(list(h.origin)), h.step)
+    if not np.all(np.isfinite(positions)):
+        raise _corrupt("dequantised position", "step", _AT["step"], expected="finite values", found="overflow")
+    return positions
 
-    # Welds.
-    if weld_size:
-        positions, canonical_faces = _decode_welds(
-            sections["welds"],
-            positions,
-            welded_faces,
-            vertex_count,
-            decode_welds_v3 if version >= WELDS_VERSION else decode_welds_v1,
-        )
-    else:
-        canonical_faces = welded_faces
-    if not keep_order:
-        return positions, canonical_faces.astype(np.int32)
 
-    # Order.
-    order_data, order_off = sections["order"]
+def _decode_order(
+    header: _Header, section: tuple[bytes, int], positions: np.ndarray, canonical_faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Order (spec/base-mesh.md 9): the positions and faces in the user's order."""
+    h = header.h
+    version, face_count, vertex_count = h.version, h.face_count, h.vertex_count
+    order_data, order_off = section
     if len(order_data) < _ORDER_HEADER.size:
         raise TruncatedError(
             describe(
@@ -844,7 +908,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     face_part = order_data[p : p + face_size]
     vertex_part = order_data[p + face_size : p + face_size + vertex_size]
     rotation_part = order_data[p + face_size + vertex_size :]
-    if canonical_faces_flag:
+    if header.canonical_faces:
         if face_size or rotation_size:
             raise _corrupt(
                 "face or rotation part with canonical faces",
@@ -854,7 +918,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
                 found=(face_size, rotation_size),
             )
         face_perm = np.arange(face_count, dtype=np.int64)
-    elif face_walk:
+    elif header.face_walk:
         face_perm = decode_walk(
             face_part,
             face_neighbours(canonical_faces),
@@ -862,14 +926,14 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             field="order.faces",
             offset=order_off + p,
             version=min(version, WALK_VERSION),
-            points=face_points(canonical_faces, positions) if face_nearest else None,
+            points=face_points(canonical_faces, positions) if header.face_nearest else None,
         )
     else:
         face_perm = _unpack_permutation(face_part, face_count, "face permutation", "order.faces", order_off + p)
     user_order_canon = canonical_faces[face_perm]
     vertex_off = order_off + p + face_size
     coding = VERTEX_CODING_RANKS
-    if canonical_faces_flag or version >= 2:
+    if header.canonical_faces or version >= 2:
         if not vertex_part:
             raise TruncatedError(
                 describe(
@@ -879,7 +943,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
         coding, vertex_part, vertex_off = vertex_part[0], vertex_part[1:], vertex_off + 1
         if coding not in (VERTEX_CODING_RANKS, VERTEX_CODING_WALK):
             raise _corrupt("vertex coding", "order.vertices", vertex_off - 1, expected="0 or 1", found=coding)
-    if vertex_nearest and coding != VERTEX_CODING_WALK:
+    if header.vertex_nearest and coding != VERTEX_CODING_WALK:
         raise _corrupt(
             "nearest vertex jumps without a vertex walk",
             "order.vertices",
@@ -895,7 +959,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
             field="order.vertices",
             offset=vertex_off,
             version=min(version, WALK_VERSION),
-            points=positions if vertex_nearest else None,
+            points=positions if header.vertex_nearest else None,
         )
     else:
         rank = _first_appearance_rank(user_order_canon, vertex_count)
@@ -909,7 +973,7 @@ def decode_base_mesh(payload: bytes, *, max_vertex_count: int, max_face_count: i
     user_of_canonical[canonical_of_user] = np.arange(vertex_count)
     mapped = user_of_canonical[user_order_canon]
     rot_off = order_off + p + face_size + vertex_size
-    if face_count and not canonical_faces_flag:
+    if face_count and not header.canonical_faces:
         m, _ = _lexmin_rotation(mapped)
         contexts = _rotation_contexts(mapped, m, vertex_count) if version >= 2 else np.zeros(face_count, np.int64)
         shifts = _decode_rotations(rotation_part, contexts, rot_off)

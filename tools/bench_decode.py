@@ -8,7 +8,7 @@ Encodes the input at ``--tol`` (written to a file in the system's temporary fold
 time to open it (header and base mesh, once per file), then a markdown table: frames/s (median of
 repeats, opening excluded) for rtcodec unsmoothed, smoothed (sigma 1, tau 3), random access,
 DracoPy decoding each frame of the same animation (14-bit positions) and meshoptimizer's vertex
-codec (``rtcodec.baselines.meshopt``, grid step diagonal / 16384, all frames in one call), and the
+codec (``tools/baselines/meshopt.py``, grid step diagonal / 16384, all frames in one call), and the
 ratios. Then the
 memory of a streaming decode in fresh processes (medians of --rss-runs): RSS after import (cold),
 after decoding a 3-vertex stream once (warm), sampled at every frame (peak), the kernel's VmHWM
@@ -253,7 +253,7 @@ def _measure(args, animation, encoded: bytes, path: Path) -> int:
     except ImportError:
         draco_note = "DracoPy not installed (pip install .[peers]): no Draco row"
     reference = rows[-1][1] if draco_note.startswith("Draco bytes") else None
-    from rtcodec.baselines import meshopt
+    from baselines import meshopt
 
     if meshopt.available():
         diagonal = float(np.linalg.norm(np.ptp(animation.vertices.reshape(-1, 3), axis=0)))

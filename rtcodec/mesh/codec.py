@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import construct as cs
 import numpy as np
@@ -233,11 +234,11 @@ def _check_inputs(positions, faces, step):
     return pos, f
 
 
-def _quantise(pos: np.ndarray, step: float | None):
-    """(integer coordinates, origin, step, coordinate_bits, dequantised float64 positions)."""
+def _quantise(pos: np.ndarray, step: float | None) -> _Grid:
+    """The grid of ``step`` over ``pos`` (origin: the per-axis minimum), or float32 bits when lossless."""
     if step is None:
         values = pos.astype(np.float32)
-        return float32_to_ordered(values), np.zeros(3), 0.0, 32, values.astype(np.float64)
+        return _Grid(float32_to_ordered(values), np.zeros(3), 0.0, 32, values.astype(np.float64))
     pos64 = pos.astype(np.float64)
     origin = pos64.min(axis=0)
     step = float(step)
@@ -247,7 +248,7 @@ def _quantise(pos: np.ndarray, step: float | None):
         raise InvalidArgumentError(describe("step", expected=f"extent / step < 2**{_MAX_COORDINATE_BITS}", found=step))
     q = scaled.astype(np.int64)
     bits = int(q.max()).bit_length()
-    return q, origin, step, bits, _dequantise(q, origin, step)
+    return _Grid(q, origin, step, bits, _dequantise(q, origin, step))
 
 
 def _dequantise(q: np.ndarray, origin: np.ndarray, step: float) -> np.ndarray:
@@ -289,79 +290,191 @@ def encode_base_mesh(
         raise InvalidArgumentError(
             describe("vertex or face count", expected=f"<= {_U32_MAX}", found=(pos.shape[0], len(in_faces)))
         )
-    quantised = _quantise(pos, step)
-    coords = quantised[0]
+    grid = _quantise(pos, step)
+    coords = grid.coords
     # Weld vertices at bit-identical input positions (float32 bits when lossless).
     weld_key = coords if step is None else np.ascontiguousarray(pos, dtype=np.float64).view(np.int64)
     weld_of_input, welded_rep = _weld(weld_key)
     identity = np.arange(pos.shape[0], dtype=np.int64)
     merged_count = pos.shape[0] - len(welded_rep)
+    options = dict(step=step, order=order, grid=grid, nearest_jumps=nearest_jumps)
+    plain_welding = _Welding(identity, identity)
     if merged_count == 0 or merged_count < WELD_MIN_SHARE * pos.shape[0]:
-        return _encode(pos, in_faces, step, order, quantised, identity, identity, nearest_jumps)
-    welded = _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, nearest_jumps)
-    plain = _encode(pos, in_faces, step, order, quantised, identity, identity, nearest_jumps)
+        return _encode(pos, in_faces, welding=plain_welding, **options)
+    welded = _encode(pos, in_faces, welding=_Welding(weld_of_input, welded_rep), **options)
+    plain = _encode(pos, in_faces, welding=plain_welding, **options)
     return welded if len(welded.payload) <= len(plain.payload) else plain
 
 
-def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, nearest_jumps) -> EncodedBaseMesh:
-    vertex_count = pos.shape[0]
-    face_count = len(in_faces)
-    coords, origin, step_value, coordinate_bits, dequantised = quantised
-    welded_count = len(welded_rep)
-    w_faces = weld_of_input[in_faces] if face_count else in_faces
-    w_coords = coords[welded_rep]
+class _Grid(NamedTuple):
+    """The quantised positions (:func:`_quantise`)."""
 
+    coords: np.ndarray  # int64 (N, 3): grid indices, or ordered float32 bits when lossless
+    origin: np.ndarray
+    step: float  # 0.0 when lossless
+    coordinate_bits: int
+    dequantised: np.ndarray  # float64 (N, 3): what the decoder rebuilds
+
+
+class _Welding(NamedTuple):
+    """Input vertices merged for coding: ``weld_of_input`` (N,) their welded vertex, ``welded_rep``
+    (W,) one input vertex of each (both the identity when nothing is welded)."""
+
+    weld_of_input: np.ndarray
+    welded_rep: np.ndarray
+
+
+class _Coded(NamedTuple):
+    """The conquest's result over the welded faces (spec/base-mesh.md 4-6)."""
+
+    conn_bytes: bytes
+    component_count: int
+    tg_vertex_count: int
+    add_faces: np.ndarray  # the conquest's faces over ADD ids, dummies included
+    add_to_real: np.ndarray  # ADD id -> real coded vertex, -1 for dummies
+    source: np.ndarray  # welded vertex of each real coded vertex
+    copy_of: np.ndarray  # primary of each real coded vertex, -1 where it is one
+    extras: np.ndarray  # welded vertices in no coded face (unreferenced or remainder-only)
+    welded_to_canonical: np.ndarray
+    welded_faces: np.ndarray  # faces over canonical welded vertices: coded real faces, then remainder
+    remainder: np.ndarray
+
+
+def _encode(
+    pos: np.ndarray,
+    in_faces: np.ndarray,
+    *,
+    step: float | None,
+    order: str,
+    grid: _Grid,
+    welding: _Welding,
+    nearest_jumps: bool,
+) -> EncodedBaseMesh:
+    """One payload of :func:`encode_base_mesh` for one choice of welding."""
+    vertex_count, face_count = pos.shape[0], len(in_faces)
+    welded_count = len(welding.welded_rep)
+    w_faces = welding.weld_of_input[in_faces] if face_count else in_faces
+    coded = _conquer(w_faces, welded_count)
+    w_coords = grid.coords[welding.welded_rep]
+    # Geometry: real coded vertices in ADD order, then the extras.
+    geo_coords = np.concatenate([w_coords[coded.source], w_coords[coded.extras]])
+    geo_copy = np.concatenate([coded.copy_of, np.full(len(coded.extras), -1, np.int64)])
+    geo_bytes = encode_coordinates(geo_coords, coded.add_to_real[coded.add_faces], geo_copy)
+    copy_index = np.flatnonzero(coded.copy_of >= 0)
+    copy_values = np.stack([np.diff(copy_index, prepend=-1) - 1, coded.copy_of[copy_index]], axis=1)
+    copies_bytes = pack_zpacked(copy_values.astype(np.uint64))
+    remainder_bytes = pack_zpacked(zigzag(np.diff(coded.remainder.ravel(), prepend=0)))
+
+    user_welded = coded.welded_to_canonical[w_faces] if face_count else w_faces
+    face_perm, corner_input = _match_faces(coded.welded_faces, user_welded, in_faces)
+    canonical_to_input, input_to_canonical, weld_bytes = _unweld(
+        coded, welding.weld_of_input, corner_input, vertex_count
+    )
+    canonical_faces = input_to_canonical[corner_input].reshape(-1, 3)
+    order_bytes, flags, out_positions, out_faces, vertex_order = _order_part(
+        order,
+        grid.dequantised,
+        canonical_faces,
+        face_perm,
+        canonical_to_input,
+        input_to_canonical,
+        in_faces,
+        nearest_jumps,
+    )
+    flags |= FLAG_LOSSLESS if step is None else 0
+    nearest = flags & (FLAG_NEAREST_VERTEX_JUMPS | FLAG_NEAREST_FACE_JUMPS)
+    version = (
+        NEAREST_VERSION if nearest else WELDS_VERSION if weld_bytes else 1 if order == "canonical" else FORMAT_VERSION
+    )
+    header = BASE_MESH_HEADER.build(
+        dict(
+            version=version,
+            flags=flags,
+            coordinate_bits=grid.coordinate_bits,
+            reserved=0,
+            vertex_count=vertex_count,
+            face_count=face_count,
+            welded_vertex_count=welded_count,
+            tg_vertex_count=coded.tg_vertex_count,
+            tg_face_count=len(coded.add_faces),
+            component_count=coded.component_count,
+            copy_count=len(copy_index),
+            remainder_face_count=len(coded.remainder),
+            origin=[float(grid.origin[0]), float(grid.origin[1]), float(grid.origin[2])],
+            step=grid.step,
+            connectivity_size=len(coded.conn_bytes),
+            copies_size=len(copies_bytes),
+            remainder_size=len(remainder_bytes),
+            geometry_size=len(geo_bytes),
+            welds_size=len(weld_bytes),
+            order_size=len(order_bytes),
+        )
+    )
+    sections = (coded.conn_bytes, copies_bytes, remainder_bytes, geo_bytes, weld_bytes, order_bytes)
+    return EncodedBaseMesh(
+        payload=header + b"".join(sections),
+        positions=out_positions,
+        faces=out_faces,
+        vertex_order=vertex_order,
+        connectivity_size=len(coded.conn_bytes) + len(copies_bytes) + len(remainder_bytes) + len(weld_bytes),
+        geometry_size=len(geo_bytes),
+        order_size=len(order_bytes),
+    )
+
+
+def _conquer(w_faces: np.ndarray, welded_count: int) -> _Coded:
+    """Split the welded faces into a manifold and a remainder, code the manifold's connectivity, and
+    number the welded vertices canonically (coded primaries in ADD order, then the extras)."""
     split = split_manifold(w_faces, welded_count)
     mv = split.manifold_vertex_count
     if len(split.accepted_face_index):
         conn_bytes, res, component_count = encode_connectivity(
             split.closed_faces, mv + split.dummy_count, mv, len(split.accepted_face_index)
         )
-        add_vertices = res.vertex_order
-        add_faces = res.faces
+        add_vertices, add_faces = res.vertex_order, res.faces
     else:
         conn_bytes, component_count = b"", 0
-        add_vertices = np.zeros(0, np.int64)
-        add_faces = np.zeros((0, 3), np.int64)
-    tg_vertex_count = len(add_vertices)
-    tg_face_count = len(add_faces)
+        add_vertices, add_faces = np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
     is_dummy = add_vertices >= mv
     add_to_real = np.where(is_dummy, -1, np.cumsum(~is_dummy) - 1)
-    real_manifold = add_vertices[~is_dummy]
-    source = split.source_vertex[real_manifold]  # welded vertex of each real coded vertex
+    source = split.source_vertex[add_vertices[~is_dummy]]  # welded vertex of each real coded vertex
     real_count = len(source)
     first_real = np.full(welded_count, -1, np.int64)
     if real_count:
         rev = np.arange(real_count - 1, -1, -1)
         first_real[source[rev]] = rev
     copy_of = np.where(first_real[source] == np.arange(real_count), -1, first_real[source])
-    is_copy = copy_of >= 0
     extras = np.flatnonzero(first_real < 0)
-    canonical_to_welded = np.concatenate([source[~is_copy], extras])
+    canonical_to_welded = np.concatenate([source[copy_of < 0], extras])
     welded_to_canonical = np.empty(welded_count, np.int64)
     welded_to_canonical[canonical_to_welded] = np.arange(welded_count)
-
-    real_faces_mask = ~is_dummy[add_faces].any(axis=1) if tg_face_count else np.zeros(0, bool)
+    real_faces_mask = ~is_dummy[add_faces].any(axis=1) if len(add_faces) else np.zeros(0, bool)
     tg_real_faces = add_faces[real_faces_mask]
     tg_canonical = (
         welded_to_canonical[source[add_to_real[tg_real_faces]]] if len(tg_real_faces) else np.zeros((0, 3), np.int64)
     )
     remainder = welded_to_canonical[w_faces[split.remainder_face_index]].reshape(-1, 3)
-    welded_faces = np.concatenate([tg_canonical, remainder]).reshape(-1, 3)
+    return _Coded(
+        conn_bytes=conn_bytes,
+        component_count=component_count,
+        tg_vertex_count=len(add_vertices),
+        add_faces=add_faces,
+        add_to_real=add_to_real,
+        source=source,
+        copy_of=copy_of,
+        extras=extras,
+        welded_to_canonical=welded_to_canonical,
+        welded_faces=np.concatenate([tg_canonical, remainder]).reshape(-1, 3),
+        remainder=remainder,
+    )
 
-    # Geometry: real coded vertices in ADD order, then the extras.
-    geo_coords = np.concatenate([w_coords[source], w_coords[extras]])
-    geo_copy = np.concatenate([copy_of, np.full(len(extras), -1, np.int64)])
-    geo_bytes = encode_coordinates(geo_coords, add_to_real[add_faces], geo_copy)
 
-    copy_index = np.flatnonzero(is_copy)
-    copy_values = np.stack([np.diff(copy_index, prepend=-1) - 1, copy_of[copy_index]], axis=1)
-    copies_bytes = pack_zpacked(copy_values.astype(np.uint64))
-    remainder_bytes = pack_zpacked(zigzag(np.diff(remainder.ravel(), prepend=0)))
-
-    # Match coded faces to input faces (face_perm: input face -> coded face) and find, for every
-    # coded corner, its input vertex.
-    user_welded = welded_to_canonical[w_faces] if face_count else w_faces
+def _match_faces(
+    welded_faces: np.ndarray, user_welded: np.ndarray, in_faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(face_perm, corner_input)``: the coded face of each input face, and the input vertex of
+    every coded corner (coded corner k of face j is input corner ``(k - shift) % 3`` of its input face)."""
+    face_count = len(in_faces)
     _, canon_key = _lexmin_rotation(welded_faces)
     _, user_key = _lexmin_rotation(user_welded)
     order_c = np.lexsort((canon_key[:, 2], canon_key[:, 1], canon_key[:, 0]))
@@ -375,118 +488,90 @@ def _encode(pos, in_faces, step, order, quantised, weld_of_input, welded_rep, ne
         shift = np.where((np.roll(welded_faces, -k, axis=1) == user_welded[src]).all(axis=1), k, shift)
     if face_count and shift.min() < 0:
         raise RuntimeError("face matching lost a face (bug)")
-    # Coded corner k of face j is input corner (k - shift) % 3 of input face src[j].
     corner_input = np.take_along_axis(in_faces[src], (np.arange(3)[None, :] - shift[:, None]) % 3, axis=1)
+    return face_perm, corner_input
 
-    # Unweld: input vertices of one welded vertex numbered by first use in coded corner order.
-    split_count = np.bincount(welded_to_canonical[weld_of_input], minlength=welded_count)
+
+def _unweld(
+    coded: _Coded, weld_of_input: np.ndarray, corner_input: np.ndarray, vertex_count: int
+) -> tuple[np.ndarray, np.ndarray, bytes]:
+    """Number the input vertices of each welded vertex by first use in coded corner order:
+    ``(canonical_to_input, input_to_canonical, welds section)`` (empty when nothing is welded)."""
+    welded_count = len(coded.welded_to_canonical)
+    input_welded = coded.welded_to_canonical[weld_of_input]
+    split_count = np.bincount(input_welded, minlength=welded_count)
     first_use = np.full(vertex_count, np.iinfo(np.int64).max, np.int64)
     flat_input = corner_input.ravel()
     if flat_input.size:
         np.minimum.at(first_use, flat_input, np.arange(flat_input.size, dtype=np.int64))
-    input_welded = welded_to_canonical[weld_of_input]
     canonical_to_input = np.lexsort((np.arange(vertex_count), first_use, input_welded))
     input_to_canonical = np.empty(vertex_count, np.int64)
     input_to_canonical[canonical_to_input] = np.arange(vertex_count)
+    if welded_count == vertex_count:
+        return canonical_to_input, input_to_canonical, b""
     welded_base = np.concatenate([[0], np.cumsum(split_count)[:-1]])
     input_copy = input_to_canonical - welded_base[input_welded]
-    canonical_faces = input_to_canonical[corner_input].reshape(-1, 3)
-    weld_bytes = b""
-    if welded_count != vertex_count:
-        weld_bytes = encode_welds_v3(welded_faces, input_copy[corner_input], split_count)
-
-    order_bytes = b""
-    faces_in_coder_order = face_walk = face_nearest = vertex_nearest = vertex_part_walk = False
-    if order == "canonical":
-        out_positions = dequantised[canonical_to_input]
-        out_faces = canonical_faces.astype(np.int32)
-        vertex_order = canonical_to_input
-    else:
-        canonical_positions = dequantised[canonical_to_input] if nearest_jumps else None
-        walk, vertex_nearest = _shorter_walk(
-            input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), canonical_positions
-        )
-        vertex_walk = bytes((VERTEX_CODING_WALK,)) + walk
-        vertices_only = None
-        if order == "vertices":
-            # The user's vertex order often follows the user's face order (exporters number vertices
-            # by first use): then restoring the face order too can cost less than the vertex order alone.
-            rank = _first_appearance_rank(canonical_faces, vertex_count)
-            vertex_part, vertices_only_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
-            vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
-        whole = _input_order_section(
-            canonical_faces,
-            face_perm,
-            canonical_to_input,
-            input_to_canonical,
-            in_faces,
-            vertex_walk,
-            canonical_positions,
-            beat=None if vertices_only is None else len(vertices_only),
-        )
-        if whole is not None and (vertices_only is None or len(whole[0]) <= len(vertices_only)):
-            order_bytes, face_walk, face_nearest, vertex_part_walk = whole
-            out_faces = in_faces.astype(np.int32)
-        else:
-            order_bytes = vertices_only
-            out_faces = canonical_to_input[canonical_faces].astype(np.int32)
-            faces_in_coder_order, vertex_part_walk = True, vertices_only_walk
-        out_positions = dequantised
-        vertex_order = np.arange(vertex_count, dtype=np.int64)
-
-    nearest_flags = (FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0) | (
-        FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0
+    return (
+        canonical_to_input,
+        input_to_canonical,
+        encode_welds_v3(coded.welded_faces, input_copy[corner_input], split_count),
     )
+
+
+def _order_part(
+    order: str,
+    dequantised: np.ndarray,
+    canonical_faces: np.ndarray,
+    face_perm: np.ndarray,
+    canonical_to_input: np.ndarray,
+    input_to_canonical: np.ndarray,
+    in_faces: np.ndarray,
+    nearest_jumps: bool,
+) -> tuple[bytes, int, np.ndarray, np.ndarray, np.ndarray]:
+    """The order section (spec/base-mesh.md 9) ``order`` asks for, with the header flags it sets
+    (all but ``lossless``) and what the decoder will rebuild: ``(section, flags, positions, faces,
+    vertex_order)``."""
+    vertex_count = len(canonical_to_input)
+    if order == "canonical":
+        return b"", 0, dequantised[canonical_to_input], canonical_faces.astype(np.int32), canonical_to_input
+    face_walk = face_nearest = faces_in_coder_order = False
+    canonical_positions = dequantised[canonical_to_input] if nearest_jumps else None
+    walk, vertex_nearest = _shorter_walk(
+        input_to_canonical, vertex_neighbours(canonical_faces, vertex_count), canonical_positions
+    )
+    vertex_walk = bytes((VERTEX_CODING_WALK,)) + walk
+    vertices_only = None
+    if order == "vertices":
+        # The user's vertex order often follows the user's face order (exporters number vertices
+        # by first use): then restoring the face order too can cost less than the vertex order alone.
+        rank = _first_appearance_rank(canonical_faces, vertex_count)
+        vertex_part, vertices_only_walk = _vertex_part(rank[input_to_canonical], vertex_walk)
+        vertices_only = _ORDER_HEADER.pack(0, len(vertex_part), 0) + vertex_part
+    whole = _input_order_section(
+        canonical_faces,
+        face_perm,
+        canonical_to_input,
+        input_to_canonical,
+        in_faces,
+        vertex_walk,
+        canonical_positions,
+        beat=None if vertices_only is None else len(vertices_only),
+    )
+    if whole is not None and (vertices_only is None or len(whole[0]) <= len(vertices_only)):
+        section, face_walk, face_nearest, vertex_part_walk = whole
+        out_faces = in_faces.astype(np.int32)
+    else:
+        section = vertices_only
+        out_faces = canonical_to_input[canonical_faces].astype(np.int32)
+        faces_in_coder_order, vertex_part_walk = True, vertices_only_walk
     flags = (
-        (0 if order == "canonical" else FLAG_KEEP_ORDER)
+        FLAG_KEEP_ORDER
         | (FLAG_CANONICAL_FACES if faces_in_coder_order else 0)
         | (FLAG_FACE_WALK if face_walk else 0)
-        | (FLAG_LOSSLESS if step is None else 0)
-        | nearest_flags
+        | (FLAG_NEAREST_VERTEX_JUMPS if vertex_nearest and vertex_part_walk else 0)
+        | (FLAG_NEAREST_FACE_JUMPS if face_nearest and face_walk else 0)
     )
-    version = (
-        NEAREST_VERSION
-        if nearest_flags
-        else WELDS_VERSION
-        if weld_bytes
-        else 1
-        if order == "canonical"
-        else FORMAT_VERSION
-    )
-    header = BASE_MESH_HEADER.build(
-        dict(
-            version=version,
-            flags=flags,
-            coordinate_bits=coordinate_bits,
-            reserved=0,
-            vertex_count=vertex_count,
-            face_count=face_count,
-            welded_vertex_count=welded_count,
-            tg_vertex_count=tg_vertex_count,
-            tg_face_count=tg_face_count,
-            component_count=component_count,
-            copy_count=int(is_copy.sum()),
-            remainder_face_count=len(remainder),
-            origin=[float(origin[0]), float(origin[1]), float(origin[2])],
-            step=step_value,
-            connectivity_size=len(conn_bytes),
-            copies_size=len(copies_bytes),
-            remainder_size=len(remainder_bytes),
-            geometry_size=len(geo_bytes),
-            welds_size=len(weld_bytes),
-            order_size=len(order_bytes),
-        )
-    )
-    payload = header + conn_bytes + copies_bytes + remainder_bytes + geo_bytes + weld_bytes + order_bytes
-    return EncodedBaseMesh(
-        payload=payload,
-        positions=out_positions,
-        faces=out_faces,
-        vertex_order=vertex_order,
-        connectivity_size=len(conn_bytes) + len(copies_bytes) + len(remainder_bytes) + len(weld_bytes),
-        geometry_size=len(geo_bytes),
-        order_size=len(order_bytes),
-    )
+    return section, flags, dequantised, out_faces, np.arange(vertex_count, dtype=np.int64)
 
 
 def _limit(what: str, value: int, limit: int, field: str, offset: int) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import io
 import os
+import time
 
 import pytest
 
@@ -228,6 +229,25 @@ def test_run_maps_errors_to_exit_status(capsys, error, status, message):
 
     assert run("tool", _parser(), body, ["x"]) == status
     assert capsys.readouterr().err.strip().splitlines()[-1] == message
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "replacement"), [(15, 143, TypeError), (1, 129, OSError), (2, 130, ValueError)]
+)
+def test_a_signal_whose_exception_a_library_replaced_still_ends_with_its_status(capsys, signum, status, replacement):
+    """numpy can catch the exception a signal handler raised inside its code and raise its own:
+    the command still exits with 128 + signal, quietly, not with a traceback or exit 1."""
+
+    def body(args):
+        try:
+            os.kill(os.getpid(), signum)
+            time.sleep(5)  # the handler raises here
+        except BaseException:
+            raise replacement("cannot compare structured arrays") from None
+        return 0
+
+    assert run("tool", _parser(), body, ["x"]) == status
+    assert "cannot compare" not in capsys.readouterr().err
 
 
 def test_run_returns_argparse_status(capsys):

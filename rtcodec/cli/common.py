@@ -21,7 +21,7 @@ from typing import Self, TextIO
 
 from ..errors import InvalidArgumentError, RtcodecError
 from .output_files import STDIO, UsageError
-from .signals import Terminated, handled
+from .signals import Terminated, handled, received
 
 __all__ = [
     "EXIT_OK",
@@ -75,6 +75,14 @@ def add_version(parser: argparse.ArgumentParser, prog: str) -> None:
     )
 
 
+def _signal_exit(prog: str) -> int:
+    """The exit of a command that a signal ended, when the code it interrupted raised another
+    exception in place of the signal's (:func:`~rtcodec.cli.signals.received`)."""
+    signum = received()
+    print(f"\n{prog}: {'interrupted' if signum == signal.SIGINT else Terminated(signum)}", file=sys.stderr)
+    return 128 + signum
+
+
 def run(
     prog: str, parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv: list[str] | None
 ) -> int:
@@ -103,6 +111,8 @@ def run(
             print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
             return EXIT_USAGE
         except (RtcodecError, OSError) as exc:
+            if received() is not None:
+                return _signal_exit(prog)
             plain_os_error = isinstance(exc, OSError) and not isinstance(exc, RtcodecError)
             message = exc.strerror if plain_os_error and exc.strerror else exc
             where = f" ({exc.filename})" if plain_os_error and exc.filename else ""
@@ -114,6 +124,10 @@ def run(
         except Terminated as exc:
             print(f"\n{prog}: {exc}", file=sys.stderr)
             return 128 + exc.signum
+        except Exception:
+            if received() is None:
+                raise
+            return _signal_exit(prog)
 
 
 def parse_tolerance(text: str) -> tuple[float, bool]:

@@ -17,7 +17,7 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["Terminated", "handled", "held", "committing", "HANDLED_SIGNALS"]
+__all__ = ["Terminated", "handled", "held", "committing", "received", "HANDLED_SIGNALS"]
 
 HANDLED_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -37,6 +37,7 @@ class _State:
     deferring = False
     deferred: int | None = None
     raised = False
+    signum: int | None = None  # the signal that raised, once one has
 
 
 _state = _State()
@@ -47,10 +48,17 @@ def _handler(signum: int, _frame) -> None:
         # committing, or already on the way out: cleanup must not be interrupted a second time
         _state.deferred = _state.deferred or signum
         return
-    _state.raised = True
+    _state.raised, _state.signum = True, signum
     if signum == signal.SIGINT:
         raise KeyboardInterrupt
     raise Terminated(signum)
+
+
+def received() -> int | None:
+    """The signal that has interrupted the current command, if any. A library that catches the
+    exception a signal raised inside its own code may raise another in its place (numpy can):
+    the command is still ending because of the signal."""
+    return _state.signum
 
 
 @contextlib.contextmanager
@@ -60,13 +68,13 @@ def handled() -> Iterator[None]:
         yield
         return
     previous = {signum: signal.signal(signum, _handler) for signum in HANDLED_SIGNALS}
-    _state.deferring, _state.deferred, _state.raised = False, None, False
+    _state.deferring, _state.deferred, _state.raised, _state.signum = False, None, False, None
     try:
         yield
     finally:
         for signum, old in previous.items():
             signal.signal(signum, old)
-        _state.deferring, _state.deferred, _state.raised = False, None, False
+        _state.deferring, _state.deferred, _state.raised, _state.signum = False, None, False, None
 
 
 @contextlib.contextmanager
@@ -83,7 +91,7 @@ def held() -> Iterator[None]:
         _state.deferring = False
     signum, _state.deferred = _state.deferred, None
     if signum is not None and not _state.raised:
-        _state.raised = True
+        _state.raised, _state.signum = True, signum
         raise KeyboardInterrupt if signum == signal.SIGINT else Terminated(signum)
 
 

@@ -153,6 +153,12 @@ class EncoderOptions:
             raise InvalidArgumentError(describe("smoothing must be (sigma, tau) in [0, 255]", found=smoothing))
         if self.base_frame_index < 0:
             raise InvalidArgumentError(describe("base_frame_index must be >= 0", found=self.base_frame_index))
+        # the encoder's own types: a frame index, flags, a count of windows in flight of at least 1
+        object.__setattr__(self, "base_frame_index", int(self.base_frame_index))
+        object.__setattr__(self, "skinning", bool(self.skinning))
+        object.__setattr__(self, "fit_search", None if self.fit_search is None else bool(self.fit_search))
+        object.__setattr__(self, "nearest_jumps", bool(self.nearest_jumps))
+        object.__setattr__(self, "jobs", max(1, int(self.jobs)))
 
 
 class Encoder:
@@ -243,17 +249,9 @@ class Encoder:
         self.start_time = float(start_time)
         self.frame_count = frame_count
         self.window = int(window)
-        self.segmenter = options.segmenter
-        self.skinning = bool(options.skinning)
-        self.fit_search = None if options.fit_search is None else bool(options.fit_search)
         self.order = order
-        self.mesh_codec = options.mesh_codec
-        self.nearest_jumps = bool(options.nearest_jumps)
         self.metadata = dict(metadata or {})
-        self.zstd_level = options.zstd_level
         self.executor = executor
-        self.jobs = max(1, int(options.jobs))
-        self.base_frame_index = int(options.base_frame_index)
         smoothing = options.smoothing
         self._smoothing = None if smoothing is None else (int(smoothing[0]), int(smoothing[1]))
         self.header_smoothing: tuple[int, int] | None = None  # what the HEAD written so far says
@@ -286,15 +284,19 @@ class Encoder:
         They are written with the first window, once HEAD's recommended smoothing
         has been measured on it.
         """
-        base = self._user_base if self._user_base is not None else self._pending[self.base_frame_index]
+        base = self._user_base if self._user_base is not None else self._pending[self.options.base_frame_index]
         budget = split_budget(self.tol, self.metric, float(np.abs(base).max()))
         self.stats.budget = budget
-        codec = self.mesh_codec or "valence"
+        codec = self.options.mesh_codec or "valence"
         if codec == "valence":
             from ..mesh import encode_base_mesh
 
             encoded = encode_base_mesh(
-                base, self.faces, step=budget.base_step or None, order=self.order, nearest_jumps=self.nearest_jumps
+                base,
+                self.faces,
+                step=budget.base_step or None,
+                order=self.order,
+                nearest_jumps=self.options.nearest_jumps,
             )
             if encoded.payload[0] == NEAREST_VERSION and len(encoded.payload) < SMALL_MESH_SIZE:
                 # A walk's nearest jumps save a few bytes of a small payload, which the chunk's zstd
@@ -309,7 +311,7 @@ class Encoder:
                             TAG_MESH,
                             MeshRecord(MESH_CODEC_VALENCE, e.payload).to_payload(),
                             critical=True,
-                            zstd_level=self.zstd_level,
+                            zstd_level=self.options.zstd_level,
                         )
                     ),
                 )
@@ -326,15 +328,15 @@ class Encoder:
         else:
             raise InvalidArgumentError(describe("unknown mesh_codec", expected="'raw' or 'valence'", found=codec))
         self._smoothing_check = SmoothingCheck(self._base, stream_faces, self.tol, self.metric)
-        self._mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.zstd_level)
+        self._mesh_chunk = build_chunk(TAG_MESH, mesh.to_payload(), critical=True, zstd_level=self.options.zstd_level)
         self.window_settings = WindowSettings(
             base=self._base,
             faces=stream_faces,
             tol=self.tol,
             metric=self.metric,
-            segmenter=self.segmenter,
-            zstd_level=self.zstd_level,
-            skinning=self.skinning,
+            segmenter=self.options.segmenter,
+            zstd_level=self.options.zstd_level,
+            skinning=self.options.skinning,
             label_graph=LabelGraph(self._base, stream_faces),
             adaptive=self.adaptive_windows,
             fixed_size_per_frame=self._fixed_size_per_frame(),
@@ -353,7 +355,7 @@ class Encoder:
             vertex_order=VERTEX_ORDER_USER if self._stream_order is None else VERTEX_ORDER_CANONICAL,
             sigma=sigma,
             tau=tau,
-            base_frame_index=self.base_frame_index,
+            base_frame_index=self.options.base_frame_index,
         )
         return build_chunk(TAG_HEAD, header.to_payload(), critical=True, zstd_level=None)
 
@@ -372,10 +374,12 @@ class Encoder:
         metadata = {key: value for key, value in self.metadata.items() if key not in SETTINGS_METADATA_KEYS}
         if metadata:
             metadata["encoder"] = "rtcodec"
-            metadata["segmenter"] = self.segmenter
+            metadata["segmenter"] = self.options.segmenter
             metadata["window"] = f"auto, blocks of {self.window}" if self.adaptive_windows else self.window
             parts.append(
-                build_chunk(TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.zstd_level)
+                build_chunk(
+                    TAG_META, MetadataRecord(metadata).to_payload(), critical=False, zstd_level=self.options.zstd_level
+                )
             )
         return b"".join(parts)
 
@@ -391,9 +395,9 @@ class Encoder:
     def _fixed_size_per_frame(self) -> float | None:
         """The base mesh chunk's bytes per frame of the stream (of a window when the frame count is
         unknown) if the windows search the fit (``fit_search``), else None."""
-        if self.fit_search is False:
+        if self.options.fit_search is False:
             return None
-        if self.fit_search is None and (
+        if self.options.fit_search is None and (
             self.frame_count is None or self.frame_count * self.vertex_count > FIT_SEARCH_MAX_WORK
         ):
             return None
@@ -446,7 +450,7 @@ class Encoder:
                 self._in_flight.append(
                     (first, frames, self.executor.submit(encode_block, frames, self.window_settings, first))
                 )
-        while self._in_flight and (drain or len(self._in_flight) >= self.jobs):
+        while self._in_flight and (drain or len(self._in_flight) >= self.options.jobs):
             first, frames, future = self._in_flight.pop(0)
             out.append(self._write_block(first, frames, future.result()))
         return b"".join(out)
@@ -464,7 +468,7 @@ class Encoder:
         self._frames_seen += 1
         out = b""
         if self._base is None:
-            if self._user_base is None and len(self._pending) <= self.base_frame_index:
+            if self._user_base is None and len(self._pending) <= self.options.base_frame_index:
                 return b""
             self._start()
         if len(self._pending) >= self.window and not self._short_tail_follows():
@@ -492,7 +496,7 @@ class Encoder:
             raise InvalidArgumentError(
                 describe(
                     "base frame never arrived",
-                    expected=f"frame {self.base_frame_index}",
+                    expected=f"frame {self.options.base_frame_index}",
                     found=f"{self._frames_seen} frames",
                 )
             )
@@ -511,7 +515,7 @@ class Encoder:
                 TAG_FIDX,
                 FrameIndex.build(firsts, counts, offsets).to_payload(),
                 critical=False,
-                zstd_level=self.zstd_level,
+                zstd_level=self.options.zstd_level,
             )
         end = EndRecord(self._frames_seen, len(self._index), index_offset)
         end_chunk = build_chunk(TAG_END, end.to_payload(), critical=True, zstd_level=None)

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from ..errors import OutputFileError, describe
-from ..io import give_default_mode
+from ..io import atomic_write, give_default_mode
 from ..io.obj import FRAME_FILE_PATTERN
 from .signals import committing, held
 
@@ -120,24 +120,9 @@ def staged_file(path: str) -> Iterator[BinaryIO]:
         sys.stdout.buffer.flush()
         return
     target = Path(path)
-    parent = _parent(target)
-    temp_name = None
-    try:
-        with held(), _output_errors(target):
-            handle, temp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
-        with _output_errors(target):
-            with os.fdopen(handle, "wb") as stream:
-                yield stream
-                stream.flush()
-                os.fsync(stream.fileno())
-            give_default_mode(Path(temp_name))
-        with committing(), _output_errors(target):
-            os.replace(temp_name, target)
-    except BaseException:
-        if temp_name is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(temp_name)
-        raise
+    _parent(target)
+    with _output_errors(target), atomic_write(target, creating=held, committing=committing) as stream:
+        yield stream
 
 
 @contextlib.contextmanager

@@ -6,7 +6,7 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -109,26 +109,37 @@ def give_default_mode(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_write(path: Path) -> Iterator[BinaryIO]:
+def atomic_write(
+    path: Path,
+    *,
+    creating: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext,
+    committing: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext,
+) -> Iterator[BinaryIO]:
     """Open a temporary file beside ``path`` for writing; rename it to ``path`` on success.
 
     On any exception the temporary file is removed, so ``path`` never holds a partial file.
+    ``creating`` and ``committing`` are entered around making the temporary file (and keeping its
+    name) and around the rename: the command line holds signals there.
     """
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise InputFileError(describe("output directory does not exist", path=directory))
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    temp_name = None
     try:
+        with creating():
+            handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
         with os.fdopen(handle, "wb") as stream:
             yield stream
             stream.flush()
             os.fsync(stream.fileno())
         give_default_mode(Path(temp_name))
-        os.replace(temp_name, path)
+        with committing():
+            os.replace(temp_name, path)
     except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temp_name)
+        if temp_name is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(temp_name)
         raise
 
 
